@@ -1,4 +1,4 @@
-"""The articulated body: 15 joints, 10 truncated cones, a 36-DOF pose and batched forward kinematics.
+"""The articulated body: 15 joints, 10 truncated cones, a 36-DOF pose and batched kinematics.
 
 The pose of the paper (section 3.1) is ``x = (r, o, theta)``: root position ``r`` (metres, the
 pelvis), root orientation ``o`` (radians) and 30 joint angles ``theta``. eetrack lays it out as a

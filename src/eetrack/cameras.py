@@ -201,7 +201,7 @@ class Camera:
             Unit directions from :attr:`centre`; ``centre + s * ray`` projects to the pixel.
         """
         xy = self.undistort_pixels(pixels)
-        d_cam = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+        d_cam = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
         d = d_cam @ self.R  # R^T d_cam, row-vector form
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
@@ -219,7 +219,7 @@ class Camera:
         ndarray of shape (..., 3)
         """
         xy = self.undistort_pixels(pixels)
-        xc = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1) * np.asarray(
+        xc = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1) * np.asarray(
             depth)[..., None]
         return (xc - self.t) @ self.R
 

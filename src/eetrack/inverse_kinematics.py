@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from .body import DOF_INDEX, J, N_DOF, BodyShape, forward_kinematics, pose_limits
+from .body import DOF_INDEX, N_DOF, BodyShape, J, forward_kinematics, pose_limits
 
 __all__ = ["pose_from_joints", "root_from_joints"]
 

@@ -1,0 +1,170 @@
+"""The ``eetrack`` command: a thin layer over the library.
+
+    eetrack demo [--out DIR]
+    eetrack synth --out SEQ [--frames N] [--cameras N] [--seed S] [--fps F] [--distortion]
+    eetrack track SEQ --out OUT [--method pf|apf] [--particles N] [--layers L]
+                  [--init groundtruth] [--frames A:B] [--seed S] [--config FILE]
+    eetrack evaluate OUT SEQ
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _frame_range(text: str | None, n_frames: int) -> range:
+    """Parse ``A:B`` (Python slice semantics, either end optional) into a range of frames."""
+    if text is None:
+        return range(n_frames)
+    try:
+        a, b = ([*text.split(":"), ""])[:2] if ":" in text else (text, "")
+        start = int(a) if a else 0
+        stop = int(b) if b else n_frames
+    except ValueError:
+        raise ValueError(f"--frames must look like A:B, got {text!r}") from None
+    frames = range(n_frames)[start:stop]
+    if len(frames) < 2:
+        raise ValueError(f"--frames {text} selects {len(frames)} frame(s) of {n_frames}; "
+                         "tracking needs at least 2")
+    return frames
+
+
+def _track_config(args):
+    from .config import load_config
+    from .tracking import TrackConfig
+
+    overrides = {k: v for k, v in (("method", args.method), ("particles", args.particles),
+                                   ("layers", args.layers), ("seed", args.seed),
+                                   ("init", args.init)) if v is not None}
+    return load_config(TrackConfig, args.config, overrides)
+
+
+def _print_report(report: dict, out: Path) -> None:
+    line = (f"{report['method']}: {len(report['frames'])} frames, "
+            f"{report['seconds_per_frame']:.3f} s/frame, "
+            f"{report['likelihood_evaluations_per_frame']:.0f} likelihood evaluations/frame")
+    if report.get("mean_error_mm") is not None:
+        line += (f"\nmean joint error {report['mean_error_mm']:.1f} mm "
+                 f"(worst frame {report['max_frame_error_mm']:.1f} mm)")
+    print(line)
+    print(f"results in {out}")
+
+
+def cmd_synth(args) -> None:
+    from .datasets.synthetic import synthesize
+
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    path = synthesize(args.out, n_frames=args.frames, n_cameras=args.cameras, seed=args.seed,
+                      fps=args.fps, distortion=args.distortion, size=(w, h), progress=True)
+    print(f"wrote sequence {path}")
+
+
+def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool) -> dict:
+    from .datasets.sequence import Sequence
+    from .outputs import write_outputs
+    from .tracking import track
+
+    with Sequence.open(seq_path) as seq:
+        frames = _frame_range(frames_text, seq.n_frames)
+        result = track(seq, config, frames, progress=True)
+        return write_outputs(out, seq, config, result, figures=figures)
+
+
+def cmd_track(args) -> None:
+    config = _track_config(args)
+    report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
+                        not args.no_figures)
+    _print_report(report, Path(args.out))
+
+
+def cmd_evaluate(args) -> None:
+    from .datasets.sequence import Sequence
+    from .outputs import evaluate_result, load_joints
+
+    joints, frames = load_joints(Path(args.output))
+    with Sequence.open(args.sequence) as seq:
+        if seq.groundtruth is None:
+            raise ValueError(f"{args.sequence} has no groundtruth.npz to evaluate against")
+        if frames.max() >= seq.n_frames:
+            raise ValueError(f"{args.output} has frames up to {frames.max()} but "
+                             f"{args.sequence} has {seq.n_frames}")
+        summary = evaluate_result(joints, frames, seq.groundtruth)
+    print(json.dumps({k: summary[k] for k in ("mean_error_mm", "max_frame_error_mm",
+                                              "mean_error_relative_mm", "per_joint_error_mm")
+                      if k in summary}, indent=2))
+
+
+def cmd_demo(args) -> None:
+    from .datasets.synthetic import synthesize
+    from .tracking import TrackConfig
+
+    out = Path(args.out)
+    start = time.perf_counter()
+    print(f"synthesising a {args.frames}-frame walk seen by 3 cameras ...")
+    seq = synthesize(out / "sequence", n_frames=args.frames, n_cameras=3, seed=args.seed,
+                     progress=True)
+    report = _run_track(seq, out / "track", TrackConfig(method="apf", seed=args.seed), None,
+                        True)
+    _print_report(report, out / "track")
+    print(f"demo finished in {time.perf_counter() - start:.0f} s")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="eetrack", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("demo", help="synthesise a walk, track it, evaluate and plot")
+    p.add_argument("--out", default="demo_output", help="output folder (default demo_output)")
+    p.add_argument("--frames", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("synth", help="render a synthetic walking sequence folder")
+    p.add_argument("--out", required=True)
+    p.add_argument("--frames", type=int, default=100)
+    p.add_argument("--cameras", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=float, default=60.0)
+    p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
+    p.add_argument("--distortion", action="store_true", help="HumanEva-like lens distortion")
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("track", help="track a sequence folder")
+    p.add_argument("sequence")
+    p.add_argument("--out", required=True)
+    p.add_argument("--method", choices=["pf", "apf"])
+    p.add_argument("--particles", type=int, help="particles (per layer for apf)")
+    p.add_argument("--layers", type=int, help="annealing layers (apf)")
+    p.add_argument("--init", choices=["groundtruth"])
+    p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--config", help="TOML configuration file (see README)")
+    p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
+    p.set_defaults(func=cmd_track)
+
+    p = sub.add_parser("evaluate", help="HumanEva errors of an output folder")
+    p.add_argument("output")
+    p.add_argument("sequence")
+    p.set_defaults(func=cmd_evaluate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"eetrack {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Datasets: the sequence folder format and readers/writers of motion-capture files."""

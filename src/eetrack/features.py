@@ -1,0 +1,223 @@
+"""Image features per camera and frame: edge map E^I, its distance transform D^I, foreground.
+
+Edges are Canny edges of the blurred grey image. When a static background can be estimated
+(the per-pixel temporal median of frames spread over the sequence), edges are kept only near the
+foreground, which removes the background clutter that a pure chamfer term (eq. 4) is otherwise
+attracted to. ``D^I`` is the Euclidean distance (pixels) to the nearest edge, truncated at
+``max_distance_px`` so that a single missing edge cannot dominate the error.
+
+Features of a frame are computed once and kept in a small least-recently-used cache, because the
+pose and limb filters evaluate many particles against the same frame.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map", "edge_map"]
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Parameters of the image features.
+
+    Attributes
+    ----------
+    blur_sigma_px : float
+        Gaussian blur before edge detection.
+    canny_low, canny_high : float
+        Canny hysteresis thresholds (grey levels of the blurred image gradient).
+    max_distance_px : float
+        Truncation of the distance transform D^I.
+    foreground : {"auto", "median", "none"}
+        Gate edges with a median-background foreground mask: "median" always, "none" never,
+        "auto" when the mask looks usable (see :meth:`FeatureExtractor.foreground_usable`).
+    background_frames : int
+        Frames spread over the sequence used for the median background.
+    foreground_threshold : float
+        Colour distance (grey levels) from the background above which a pixel is foreground.
+    foreground_margin_px : int
+        Dilation of the foreground mask before it gates the edges.
+    cache_frames : int
+        Number of frames whose features are cached.
+    """
+
+    blur_sigma_px: float = 1.0
+    canny_low: float = 30.0
+    canny_high: float = 80.0
+    max_distance_px: float = 25.0
+    foreground: str = "auto"
+    background_frames: int = 40
+    foreground_threshold: float = 30.0
+    foreground_margin_px: int = 4
+    cache_frames: int = 4
+
+    def __post_init__(self):
+        if self.foreground not in ("auto", "median", "none"):
+            raise ValueError(f"foreground must be auto, median or none, got {self.foreground!r}")
+
+
+@dataclass(frozen=True)
+class FrameFeatures:
+    """Features of one frame in all cameras.
+
+    Attributes
+    ----------
+    edges : ndarray of shape (C, H, W) bool
+        Edge map E^I.
+    distance : ndarray of shape (C, H, W) float32
+        Truncated distance transform D^I (pixels).
+    foreground : ndarray of shape (C, H, W) bool or None
+    """
+
+    edges: np.ndarray
+    distance: np.ndarray
+    foreground: np.ndarray | None
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+
+
+def edge_map(image: np.ndarray, config: FeatureConfig) -> np.ndarray:
+    """Canny edges of an image.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3) uint8 BGR or (H, W) uint8
+
+    Returns
+    -------
+    ndarray of shape (H, W) bool
+    """
+    grey = _grey(image)
+    if config.blur_sigma_px > 0:
+        grey = cv2.GaussianBlur(grey, (0, 0), config.blur_sigma_px)
+    return cv2.Canny(grey, config.canny_low, config.canny_high, L2gradient=True) > 0
+
+
+def distance_map(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
+    """Exact Euclidean distance to the nearest edge pixel, truncated.
+
+    Parameters
+    ----------
+    edges : ndarray of shape (H, W) bool
+
+    Returns
+    -------
+    ndarray of shape (H, W) float32
+    """
+    if not edges.any():
+        return np.full(edges.shape, max_distance_px, dtype=np.float32)
+    d = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.minimum(d, max_distance_px).astype(np.float32)
+
+
+class FeatureExtractor:
+    """Per-frame features of a sequence, computed once and cached.
+
+    Parameters
+    ----------
+    sequence : eetrack.datasets.sequence.Sequence
+        Any object with ``cameras``, ``n_frames`` and ``image(t, c)``.
+    config : FeatureConfig
+    """
+
+    def __init__(self, sequence, config: FeatureConfig | None = None):
+        self.sequence = sequence
+        self.config = config or FeatureConfig()
+        self._cache: OrderedDict[int, FrameFeatures] = OrderedDict()
+        self._images: OrderedDict[int, list[np.ndarray]] = OrderedDict()
+        self.background: np.ndarray | None = None
+        self.use_foreground = False
+        if self.config.foreground != "none":
+            self.background = self._median_background()
+            self.use_foreground = True
+
+    # ------------------------------------------------------------------ background
+    def _median_background(self) -> np.ndarray:
+        """Per-camera temporal median of frames spread over the sequence, (C, H, W, 3) uint8."""
+        n = self.sequence.n_frames
+        picks = np.unique(np.linspace(0, n - 1, min(n, self.config.background_frames)).round())
+        C = len(self.sequence.cameras)
+        stacks = [[self.sequence.image(int(t), c) for t in picks] for c in range(C)]
+        return np.stack([np.median(np.stack(s), axis=0).astype(np.uint8) for s in stacks])
+
+    def foreground_mask(self, image: np.ndarray, c: int) -> np.ndarray:
+        """Foreground of camera ``c``: colour distance from the median background.
+
+        Returns
+        -------
+        ndarray of shape (H, W) bool
+        """
+        diff = image.astype(np.int16) - self.background[c].astype(np.int16)
+        dist = np.sqrt(np.sum(diff.astype(np.float32) ** 2, axis=-1))
+        mask = (dist > self.config.foreground_threshold).astype(np.uint8)
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
+        return mask > 0
+
+    def foreground_usable(self, t: int, model_masks: list[np.ndarray]) -> bool:
+        """Decide the "auto" foreground mode from a frame with a known pose.
+
+        A median background is useless when the subject barely moves (the median then contains
+        the subject). The mask is kept when it covers at least half of the model's silhouette
+        in every camera at frame ``t``.
+
+        Parameters
+        ----------
+        model_masks : list of ndarray of shape (H, W) bool
+            The known pose's silhouette per camera.
+        """
+        for c, model in enumerate(model_masks):
+            fg = self.foreground_mask(self.image(t, c), c)
+            if model.sum() == 0 or (fg & model).sum() < 0.5 * model.sum():
+                return False
+        return True
+
+    def set_foreground(self, enabled: bool) -> None:
+        """Switch foreground gating on or off (clears the cache)."""
+        self.use_foreground = enabled and self.background is not None
+        self._cache.clear()
+
+    # ------------------------------------------------------------------ frames
+    def images(self, t: int) -> list[np.ndarray]:
+        """The frame ``t`` of every camera (cached with the features)."""
+        if t not in self._images:
+            self._images[t] = [self.sequence.image(t, c)
+                               for c in range(len(self.sequence.cameras))]
+            while len(self._images) > self.config.cache_frames:
+                self._images.popitem(last=False)
+        return self._images[t]
+
+    def image(self, t: int, c: int) -> np.ndarray:
+        return self.images(t)[c]
+
+    def __call__(self, t: int) -> FrameFeatures:
+        """Features of frame ``t``."""
+        if t in self._cache:
+            self._cache.move_to_end(t)
+            return self._cache[t]
+        cfg = self.config
+        edges, dists, fgs = [], [], []
+        margin = cv2.getStructuringElement(
+            cv2.MORPH_ELLIPSE, (2 * cfg.foreground_margin_px + 1,) * 2)
+        for c, image in enumerate(self.images(t)):
+            e = edge_map(image, cfg)
+            if self.use_foreground:
+                fg = self.foreground_mask(image, c)
+                e &= cv2.dilate(fg.astype(np.uint8), margin) > 0
+                fgs.append(fg)
+            edges.append(e)
+            dists.append(distance_map(e, cfg.max_distance_px))
+        feats = FrameFeatures(np.stack(edges), np.stack(dists),
+                              np.stack(fgs) if fgs else None)
+        self._cache[t] = feats
+        while len(self._cache) > cfg.cache_frames:
+            self._cache.popitem(last=False)
+        return feats

@@ -1,0 +1,312 @@
+"""Projection of the cone body model into cameras, contour sampling and self-occlusion.
+
+Every body part is a truncated cone between two joints with radii ``(r0, r1)`` (metres). Its
+image is approximated by a *tapered capsule*: the axis end points ``c0, c1`` projected with the
+full lens model, pixel radii ``rho_k = f r_k / z_k`` at the end depths, and the outline made of the
+two side lines ``c_k +- rho_k n`` (``n`` the unit normal of the projected axis) plus, for parts
+whose end is a real silhouette end (the top of the head, the shoulders), the outer half circle of that
+end. A pixel ``q`` lies inside part ``j`` when its distance to the projected axis segment is below
+the radius interpolated at the closest axis point.
+
+Self-occlusion (section 3.1, "easy to check its limb occlusions"): a contour point of part ``i`` at
+axis depth ``z_i`` is hidden when it lies inside another part ``j`` whose front surface
+``z_j(t) - r_j(t)`` at the closest axis point is nearer to the camera. The same rule, evaluated per
+pixel over all parts, gives the filled, occlusion-aware label image (:func:`label_image`) used for
+limb visibility (Fig. 4) and overlays.
+
+The contour template (which part, which side, where along the axis) is fixed for the model, so
+the hot kernels in :mod:`eetrack.likelihoods` generate contour points on the fly from the
+projected parts, with no per-particle Python loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .body import PART_JOINTS, PART_NAMES
+from .cameras import Camera
+
+__all__ = [
+    "ContourTemplate",
+    "ProjectedParts",
+    "contour_points",
+    "default_template",
+    "label_image",
+    "project_parts",
+]
+
+#: minimum depth (metres) in front of a camera for a part end to count as visible
+NEAR_M = 0.05
+
+#: side-line samples per side and outer-cap samples, per part kind (a 640x480 view at 4-5 m)
+_LINE_SAMPLES = {"torso": 10, "head": 5, "upperarm": 6, "forearm": 6, "thigh": 8, "shin": 8}
+#: parts whose distal end is a silhouette end, with their number of cap samples
+_DISTAL_CAP = {"torso": 5, "head": 5}
+
+
+@dataclass(frozen=True)
+class ContourTemplate:
+    """Where the contour samples of the model lie.
+
+    Attributes
+    ----------
+    part : ndarray of shape (N,) int
+        Part index of every sample.
+    kind : ndarray of shape (N,) int
+        0 / 1: left / right side line (param = axis fraction t); 2: distal cap (param = angle).
+    param : ndarray of shape (N,) float
+    """
+
+    part: np.ndarray
+    kind: np.ndarray
+    param: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return int(self.part.shape[0])
+
+
+def default_template(density: float = 1.0) -> ContourTemplate:
+    """The contour template of the 10-part model.
+
+    Parameters
+    ----------
+    density : float
+        Multiplies the number of samples per part (1.0 gives about 150 points).
+    """
+    part, kind, param = [], [], []
+    for s, name in enumerate(PART_NAMES):
+        key = name[2:] if name[:2] in ("l_", "r_") else name
+        n = max(2, round(_LINE_SAMPLES[key] * density))
+        t = (np.arange(n) + 0.5) / n
+        for side in (0, 1):
+            part += [s] * n
+            kind += [side] * n
+            param += list(t)
+        if key in _DISTAL_CAP:
+            m = max(2, round(_DISTAL_CAP[key] * density))
+            part += [s] * m
+            kind += [2] * m
+            param += list((np.arange(m) + 0.5) / m * np.pi)
+    return ContourTemplate(np.array(part, dtype=np.int64), np.array(kind, dtype=np.int64),
+                           np.array(param, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class ProjectedParts:
+    """The cone model of P poses seen by C cameras.
+
+    Attributes
+    ----------
+    centres : ndarray of shape (P, C, S, 2, 2)
+        Pixel positions of the proximal and distal end of every part.
+    radius_px : ndarray of shape (P, C, S, 2)
+        Pixel radius at both ends.
+    depth : ndarray of shape (P, C, S, 2)
+        Camera depth (metres) of both ends.
+    radius_m : ndarray of shape (S, 2)
+        Metric radii of the cones.
+    """
+
+    centres: np.ndarray
+    radius_px: np.ndarray
+    depth: np.ndarray
+    radius_m: np.ndarray
+
+
+def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
+                  ) -> ProjectedParts:
+    """Project the cones of P poses into C cameras.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (P, 15, 3)
+        World joint positions.
+    radius_m : ndarray of shape (S, 2)
+        Cone radii (proximal, distal), see :meth:`eetrack.body.BodyShape.radii_array`.
+    cameras : list of Camera
+
+    Returns
+    -------
+    ProjectedParts
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    ends = joints[:, PART_JOINTS]  # (P, S, 2, 3)
+    P, S = ends.shape[:2]
+    C = len(cameras)
+    centres = np.empty((P, C, S, 2, 2))
+    depth = np.empty((P, C, S, 2))
+    for c, cam in enumerate(cameras):
+        centres[:, c], depth[:, c] = cam.project(ends, return_depth=True)
+    focal = np.array([cam.focal_px for cam in cameras])[None, :, None, None]
+    radius_px = focal * radius_m[None, None] / np.maximum(depth, NEAR_M)
+    return ProjectedParts(centres, radius_px, depth, np.asarray(radius_m, dtype=np.float64))
+
+
+# ---------------------------------------------------------------------------- kernels
+@njit(cache=True, inline="always")
+def _axis_frame(x0, y0, x1, y1):
+    """Unit axis direction (ux, uy), its normal (nx, ny) and the axis length in pixels."""
+    dx, dy = x1 - x0, y1 - y0
+    length = np.sqrt(dx * dx + dy * dy)
+    if length < 1e-9:
+        return 0.0, 1.0, -1.0, 0.0, length
+    ux, uy = dx / length, dy / length
+    return ux, uy, -uy, ux, length
+
+
+@njit(cache=True)
+def contour_point(c, rho, z, kind, param):
+    """One contour sample of a projected part.
+
+    Parameters
+    ----------
+    c : ndarray of shape (2, 2)
+        Pixel end points. rho, z : ndarray of shape (2,): pixel radii and depths of the ends.
+    kind, param : int, float
+        Template entry (see :class:`ContourTemplate`).
+
+    Returns
+    -------
+    x, y, depth, t : float
+        Pixel position, depth (metres) and axis fraction of the sample.
+    """
+    ux, uy, nx, ny, _ = _axis_frame(c[0, 0], c[0, 1], c[1, 0], c[1, 1])
+    if kind == 2:  # outer half circle of the distal end
+        ca, sa = np.cos(param), np.sin(param)
+        x = c[1, 0] + rho[1] * (ca * nx + sa * ux)
+        y = c[1, 1] + rho[1] * (ca * ny + sa * uy)
+        return x, y, z[1], 1.0
+    t = param
+    side = 1.0 if kind == 0 else -1.0
+    r = rho[0] + t * (rho[1] - rho[0])
+    x = c[0, 0] + t * (c[1, 0] - c[0, 0]) + side * r * nx
+    y = c[0, 1] + t * (c[1, 1] - c[0, 1]) + side * r * ny
+    return x, y, z[0] + t * (z[1] - z[0]), t
+
+
+@njit(cache=True)
+def front_depth_at(c, rho, z, r_m, x, y):
+    """Front-surface depth of a projected part at pixel (x, y), or +inf if outside it.
+
+    Parameters
+    ----------
+    c : ndarray of shape (2, 2); rho, z, r_m : ndarray of shape (2,)
+        Pixel ends, pixel radii, end depths and metric radii of the part.
+    """
+    ux, uy, _, _, length = _axis_frame(c[0, 0], c[0, 1], c[1, 0], c[1, 1])
+    qx, qy = x - c[0, 0], y - c[0, 1]
+    s = qx * ux + qy * uy
+    t = 0.0 if length < 1e-9 else min(max(s / length, 0.0), 1.0)
+    px, py = qx - t * length * ux, qy - t * length * uy
+    r = rho[0] + t * (rho[1] - rho[0])
+    if px * px + py * py >= r * r:
+        return np.inf
+    return z[0] + t * (z[1] - z[0]) - (r_m[0] + t * (r_m[1] - r_m[0]))
+
+
+@njit(cache=True)
+def point_hidden(centres, rho, depth, r_m, own, x, y, z):
+    """Whether a point of part ``own`` at pixel (x, y), depth z is behind another part.
+
+    Parameters
+    ----------
+    centres : ndarray of shape (S, 2, 2); rho, depth : ndarray of shape (S, 2)
+        One pose in one camera. r_m : ndarray of shape (S, 2).
+    """
+    for j in range(centres.shape[0]):
+        if j != own and front_depth_at(centres[j], rho[j], depth[j], r_m[j], x, y) < z:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_visible):
+    P, C = centres.shape[:2]
+    N = part.shape[0]
+    for p in range(P):
+        for c in range(C):
+            for k in range(N):
+                s = part[k]
+                x, y, z, _ = contour_point(centres[p, c, s], rho[p, c, s], depth[p, c, s],
+                                           kind[k], param[k])
+                out_xy[p, c, k, 0] = x
+                out_xy[p, c, k, 1] = y
+                out_visible[p, c, k] = (depth[p, c, s, 0] > NEAR_M and depth[p, c, s, 1] > NEAR_M
+                                        and not point_hidden(centres[p, c], rho[p, c],
+                                                             depth[p, c], r_m, s, x, y, z))
+
+
+def contour_points(proj: ProjectedParts, template: ContourTemplate
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Model contour samples with their self-occlusion flags.
+
+    Parameters
+    ----------
+    proj : ProjectedParts
+        P poses in C cameras.
+    template : ContourTemplate
+        N samples.
+
+    Returns
+    -------
+    xy : ndarray of shape (P, C, N, 2)
+        Pixel positions.
+    visible : ndarray of shape (P, C, N) bool
+        False where the sample is hidden behind another part or the part is behind the camera.
+    """
+    P, C = proj.centres.shape[:2]
+    xy = np.empty((P, C, template.n_points, 2))
+    visible = np.empty((P, C, template.n_points), dtype=np.bool_)
+    _contours_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
+                     template.kind, template.param, xy, visible)
+    return xy, visible
+
+
+@njit(cache=True)
+def _label_kernel(centres, rho, depth, r_m, x0, y0, only, out):
+    H, W = out.shape
+    S = centres.shape[0]
+    for iy in range(H):
+        for ix in range(W):
+            best, label = np.inf, -1
+            for j in range(S):
+                if only >= 0 and j != only:
+                    continue
+                d = front_depth_at(centres[j], rho[j], depth[j], r_m[j], ix + x0, iy + y0)
+                if d < best:
+                    best, label = d, j
+            out[iy, ix] = label
+
+
+def label_image(proj: ProjectedParts, p: int, c: int, size: tuple[int, int],
+                only: int | None = None, offset: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Occlusion-aware part labels of one pose in one camera.
+
+    Parameters
+    ----------
+    proj : ProjectedParts
+    p, c : int
+        Pose and camera index.
+    size : (int, int)
+        ``(width, height)`` of the label image.
+    only : int, optional
+        Render this part alone (no occluders): the area ``A_i0`` of Fig. 4.
+    offset : (int, int)
+        Pixel coordinates of the label image's top-left pixel (for crops).
+
+    Returns
+    -------
+    ndarray of shape (height, width) int
+        Index of the nearest part at every pixel, -1 for background.
+    """
+    w, h = size
+    out = np.empty((h, w), dtype=np.int64)
+    valid = proj.depth[p, c] > NEAR_M
+    depth = np.where(valid, proj.depth[p, c], np.inf)
+    _label_kernel(proj.centres[p, c], proj.radius_px[p, c], depth, proj.radius_m,
+                  float(offset[0]), float(offset[1]), -1 if only is None else int(only), out)
+    return out

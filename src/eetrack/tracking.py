@@ -1,0 +1,225 @@
+"""Pose tracking over a sequence: the particle-filter baseline of the paper's comparison.
+
+One frame (eq. 2 without the end-effector term): resample the previous particle set, propagate it
+with the random-walk dynamics (:mod:`eetrack.motion`), weight it by the chamfer observation model
+of eqs. (3)-(4) (:mod:`eetrack.likelihoods`) and take the weighted mean as the estimate. ``pf`` is
+sequential importance resampling with one weighting per frame; ``apf`` is the annealed particle
+filter (L layers). Every likelihood call is counted per particle and camera, so that methods can be
+compared at an equal budget.
+
+The tracker is initialised from the ground truth of its first frame (the HumanEva protocol): the
+body's segment lengths are measured on that frame, the pose is fitted to it by inverse
+kinematics, and that frame is not counted in the error.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import filters
+from .body import BodyShape, forward_kinematics
+from .features import FeatureConfig, FeatureExtractor
+from .inverse_kinematics import pose_from_joints
+from .likelihoods import ChamferConfig, chamfer_errors, log_likelihood, select_edge_points
+from .motion import RandomWalk, RandomWalkConfig
+from .render import ContourTemplate, contour_points, default_template, label_image, project_parts
+
+__all__ = ["TrackConfig", "TrackResult", "body_shape_for", "track"]
+
+METHODS = ("pf", "apf")
+#: default particle counts: both methods spend the same number of evaluations per frame
+DEFAULT_PARTICLES = {"pf": 4000, "apf": 500}
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Everything that defines a tracking run.
+
+    Attributes
+    ----------
+    method : {"pf", "apf"}
+    particles : int
+        Particles per layer; 0 takes the method's default (:data:`DEFAULT_PARTICLES`).
+    layers : int
+        Annealing layers of ``apf`` (``pf`` uses one weighting per frame).
+    survival : float
+        Target survival rate of every annealing layer.
+    seed : int
+        Seed of the tracker's random generator.
+    init : {"groundtruth"}
+        Initialisation of the first frame.
+    resample : str
+        Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
+    features, chamfer, dynamics
+        Image features, observation model and motion model.
+    """
+
+    method: str = "apf"
+    particles: int = 0
+    layers: int = 8
+    survival: float = 0.5
+    seed: int = 0
+    init: str = "groundtruth"
+    resample: str = "systematic"
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    chamfer: ChamferConfig = field(default_factory=ChamferConfig)
+    dynamics: RandomWalkConfig = field(default_factory=RandomWalkConfig)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.init != "groundtruth":
+            raise ValueError(f"init must be 'groundtruth', got {self.init!r}")
+        if self.particles < 0 or self.layers < 1:
+            raise ValueError("particles must be >= 0 and layers >= 1")
+
+    @property
+    def n_particles(self) -> int:
+        return self.particles or DEFAULT_PARTICLES[self.method]
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Output of :func:`track`.
+
+    Attributes
+    ----------
+    frames : ndarray of shape (T,) int
+        Sequence frame indices; the first is the initialisation frame.
+    poses : ndarray of shape (T, 36)
+    joints : ndarray of shape (T, 15, 3)
+    seconds_per_frame : ndarray of shape (T - 1,)
+    evaluations_per_frame : ndarray of shape (T - 1,) int
+        Image likelihood evaluations (particle x camera) per tracked frame.
+    shape : BodyShape
+    foreground : bool
+        Whether edges were gated by a foreground mask.
+    """
+
+    frames: np.ndarray
+    poses: np.ndarray
+    joints: np.ndarray
+    seconds_per_frame: np.ndarray
+    evaluations_per_frame: np.ndarray
+    shape: BodyShape
+    foreground: bool
+
+
+def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
+    """The subject's body: lengths measured on ``joints``, radii from ``sequence.toml [body]``.
+
+    ``[body]`` may give ``stature_m`` (scales the anthropometric radii), a ``radii`` table of
+    ``part = [proximal, distal]`` (metres) and a ``lengths`` table overriding measured lengths.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (15, 3)
+    """
+    body = dict(getattr(sequence, "body", {}) or {})
+    radii = {k: tuple(v) for k, v in body.get("radii", {}).items()}
+    shape = BodyShape.from_joints(joints, stature_m=body.get("stature_m"), radii=radii)
+    if body.get("lengths"):
+        shape = BodyShape(lengths={**shape.lengths, **body["lengths"]}, radii=shape.radii)
+    return shape
+
+
+class _Observation:
+    """The chamfer log-likelihood of one frame, counting evaluations."""
+
+    def __init__(self, cameras, shape: BodyShape, template: ContourTemplate, distance,
+                 edge_points, config: ChamferConfig, max_distance_px: float):
+        self.cameras, self.shape, self.template = cameras, shape, template
+        self.distance, self.edge_points = distance, edge_points
+        self.config, self.max_distance_px = config, max_distance_px
+        self.radii = shape.radii_array()
+        self.evaluations = 0
+
+    def __call__(self, particles: np.ndarray) -> np.ndarray:
+        proj = project_parts(forward_kinematics(particles, self.shape), self.radii, self.cameras)
+        eps = chamfer_errors(proj, self.template, self.distance, self.edge_points,
+                             self.max_distance_px)
+        self.evaluations += eps.size
+        return log_likelihood(eps, self.config.sigma_z_px)  # eq. (3)
+
+
+def _model_masks(pose: np.ndarray, shape: BodyShape, cameras) -> list[np.ndarray]:
+    proj = project_parts(forward_kinematics(pose[None], shape), shape.radii_array(), cameras)
+    return [label_image(proj, 0, c, cam.size) >= 0 for c, cam in enumerate(cameras)]
+
+
+def track(sequence, config: TrackConfig, frames: range | None = None, progress: bool = False
+          ) -> TrackResult:
+    """Track the pose through a sequence.
+
+    Parameters
+    ----------
+    sequence : eetrack.datasets.sequence.Sequence
+        Needs ground truth at the first frame of ``frames``.
+    config : TrackConfig
+    frames : range, optional
+        Frames to track (default: all); the first is the initialisation frame.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    TrackResult
+    """
+    frames = range(sequence.n_frames) if frames is None else frames
+    if len(frames) < 2:
+        raise ValueError(f"need at least two frames to track, got {len(frames)}")
+    gt = sequence.groundtruth
+    t0 = frames[0]
+    if gt is None or not gt.valid[t0]:
+        raise ValueError(f"{sequence.path}: --init groundtruth needs valid ground truth at "
+                         f"frame {t0}")
+    cameras = sequence.cameras
+    shape = body_shape_for(sequence, gt.joints[t0])
+    x0, _ = pose_from_joints(gt.joints[t0], shape)
+
+    extractor = FeatureExtractor(sequence, config.features)
+    if config.features.foreground == "auto" and extractor.background is not None:
+        extractor.set_foreground(extractor.foreground_usable(t0, _model_masks(x0, shape,
+                                                                               cameras)))
+    template = default_template(config.chamfer.contour_density)
+    dynamics = RandomWalk(config.dynamics, sequence.fps)
+    rng = np.random.default_rng(config.seed)
+    P = config.n_particles
+    particles = np.repeat(x0[None], P, axis=0)
+    logw = np.full(P, -np.log(P))
+
+    poses = [x0]
+    seconds, evaluations = [], []
+    for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
+                  unit="frame"):
+        start = time.perf_counter()
+        feats = extractor(t)
+        predicted = project_parts(forward_kinematics(poses[-1][None], shape),
+                                  shape.radii_array(), cameras)
+        xy, visible = contour_points(predicted, template)
+        edge_points = [select_edge_points(feats.edges[c], xy[0, c][visible[0, c]],
+                                          config.chamfer.band_px, config.chamfer.edge_points)
+                       for c in range(len(cameras))]
+        observe = _Observation(cameras, shape, template, feats.distance, edge_points,
+                               config.chamfer, config.features.max_distance_px)
+        if config.method == "apf":
+            step = filters.annealed_step(particles, logw, dynamics.propagate, observe, rng,
+                                         layers=config.layers, survival=config.survival,
+                                         resample=config.resample)
+        else:
+            step = filters.sir_step(particles, logw, dynamics.propagate, observe, rng,
+                                    resample=config.resample)
+        particles, logw = step.particles, step.logw
+        poses.append(step.estimate)
+        seconds.append(time.perf_counter() - start)
+        evaluations.append(observe.evaluations)
+    poses = np.array(poses)
+    return TrackResult(frames=np.array(list(frames)), poses=poses,
+                       joints=forward_kinematics(poses, shape),
+                       seconds_per_frame=np.array(seconds),
+                       evaluations_per_frame=np.array(evaluations), shape=shape,
+                       foreground=extractor.use_foreground)
