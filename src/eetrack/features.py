@@ -1,6 +1,6 @@
 """Image features per camera and frame: edge map E^I, its distance transform D^I, foreground.
 
-Edges are Canny edges of the blurred grey image. When a static background can be estimated
+Edges are Canny edges of the blurred colour channels. When a static background can be estimated
 (the per-pixel temporal median of frames spread over the sequence), edges are kept only near the
 foreground, which removes the background clutter that a pure chamfer term (eq. 4) is otherwise
 attracted to. ``D^I`` is the Euclidean distance (pixels) to the nearest edge, truncated at
@@ -47,8 +47,8 @@ class FeatureConfig:
     """
 
     blur_sigma_px: float = 1.0
-    canny_low: float = 30.0
-    canny_high: float = 80.0
+    canny_low: float = 20.0
+    canny_high: float = 50.0
     max_distance_px: float = 25.0
     foreground: str = "auto"
     background_frames: int = 40
@@ -79,12 +79,11 @@ class FrameFeatures:
     foreground: np.ndarray | None
 
 
-def _grey(image: np.ndarray) -> np.ndarray:
-    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-
-
 def edge_map(image: np.ndarray, config: FeatureConfig) -> np.ndarray:
-    """Canny edges of an image.
+    """Canny edges of an image, the union over its colour channels.
+
+    A colour boundary between regions of similar brightness (a purple shirt on a grey wall) has
+    no grey-level edge, so each channel is searched separately.
 
     Parameters
     ----------
@@ -94,10 +93,13 @@ def edge_map(image: np.ndarray, config: FeatureConfig) -> np.ndarray:
     -------
     ndarray of shape (H, W) bool
     """
-    grey = _grey(image)
     if config.blur_sigma_px > 0:
-        grey = cv2.GaussianBlur(grey, (0, 0), config.blur_sigma_px)
-    return cv2.Canny(grey, config.canny_low, config.canny_high, L2gradient=True) > 0
+        image = cv2.GaussianBlur(image, (0, 0), config.blur_sigma_px)
+    channels = [image] if image.ndim == 2 else cv2.split(image)
+    edges = np.zeros(image.shape[:2], dtype=bool)
+    for channel in channels:
+        edges |= cv2.Canny(channel, config.canny_low, config.canny_high, L2gradient=True) > 0
+    return edges
 
 
 def distance_map(edges: np.ndarray, max_distance_px: float) -> np.ndarray:

@@ -4,9 +4,9 @@ Every body part is a truncated cone between two joints with radii ``(r0, r1)`` (
 image is approximated by a *tapered capsule*: the axis end points ``c0, c1`` projected with the
 full lens model, pixel radii ``rho_k = f r_k / z_k`` at the end depths, and the outline made of the
 two side lines ``c_k +- rho_k n`` (``n`` the unit normal of the projected axis) plus, for parts
-whose end is a real silhouette end (the top of the head, the shoulders), the outer half circle of that
-end. A pixel ``q`` lies inside part ``j`` when its distance to the projected axis segment is below
-the radius interpolated at the closest axis point.
+whose end is a real silhouette end (the top of the head, the shoulders), the outer half circle
+of that end. A pixel ``q`` lies inside part ``j`` when its distance to the projected axis segment
+is below the radius interpolated at the closest axis point.
 
 Self-occlusion (section 3.1, "easy to check its limb occlusions"): a contour point of part ``i`` at
 axis depth ``z_i`` is hidden when it lies inside another part ``j`` whose front surface

@@ -3,13 +3,14 @@
 The gait cycle of the right leg has phase ``phi`` in cycles (0 = right heel strike); the left leg
 runs half a cycle later. The joint angle curves follow the textbook sagittal patterns:
 
-- hip flexion ``off + A cos(2 pi (phi + 0.05))``: most flexed just before heel strike, most extended
-  around toe-off; the amplitude ``A`` is the one that makes the step length match the stride,
-  ``stride = 4 L sin(A) cos(off)`` with ``L`` the leg length;
+- hip flexion ``off + A w(phi)``, ``w`` a smoothed wave from +1 at heel strike down to -1 at 50% of
+  the cycle (steady extension in stance), back to +1 by 85%; the amplitude ``A`` keeps the stance
+  foot still at mid stance (:attr:`GaitParameters.hip_amplitude_rad`);
 - knee flexion with two humps: a small one in loading response (about 15 degrees at 14% of the
   cycle) and a large one in swing (about 60 degrees at 72%);
 - arms swing opposite to the legs, elbows slightly bent and bending more when the arm is forward;
-- the pelvis yaws with the swinging leg and rolls down on the swing side, the thorax counter-rotates;
+- the pelvis yaws with the swinging leg and rolls down on the swing side; the thorax
+  counter-rotates;
 - the root height puts the lower ankle at ``ankle_height = 0.045 stature`` (plus a small lift at
   double support), so the stance foot stays on the floor and the vertical bob follows.
 
@@ -26,12 +27,13 @@ import numpy as np
 
 from ..body import (
     DOF_INDEX,
-    J,
     N_DOF,
     REFERENCE_LENGTHS_M,
     REFERENCE_STATURE_M,
     BodyShape,
+    J,
     forward_kinematics,
+    root_rotation,
 )
 
 __all__ = ["ANKLE_HEIGHT_FRACTION", "GaitParameters", "walking_poses"]
@@ -196,11 +198,15 @@ class GaitParameters:
 
     @property
     def hip_amplitude_rad(self) -> float:
-        """Hip flexion amplitude whose step length matches the stride (slightly bent legs)."""
+        """Hip flexion amplitude that keeps the stance foot still at mid stance.
+
+        The foot moves back relative to the hip at ``L cos(off) A |w'| f`` (``w'`` the slope of
+        the hip wave at mid stance, per cycle, ``f`` the stride frequency), which must equal the
+        walking speed ``stride f``.
+        """
         L = self.body_shape().lengths
         leg_m = 0.97 * 0.5 * (L["l_thigh"] + L["r_thigh"] + L["l_shin"] + L["r_shin"])
-        ratio = self.stride_length_m / (4.0 * leg_m * np.cos(self.hip_offset_rad))
-        return float(np.arcsin(np.clip(ratio, 0.0, 0.7)))
+        return float(self.stride_length_m / (leg_m * np.cos(self.hip_offset_rad) * _HIP_SLOPE))
 
 
 def _bump(phase: np.ndarray, centre: float, width: float) -> np.ndarray:
@@ -209,11 +215,41 @@ def _bump(phase: np.ndarray, centre: float, width: float) -> np.ndarray:
     return np.exp(-0.5 * (d / width) ** 2)
 
 
-def _leg_angles(phase: np.ndarray, params: GaitParameters) -> tuple[np.ndarray, np.ndarray]:
-    """Hip and knee flexion (radians) of one leg at gait phases (cycles), each of shape (T,)."""
-    hip = params.hip_offset_rad + params.hip_amplitude_rad * np.cos(2 * np.pi * (phase + 0.05))
-    knee = (np.deg2rad(4.0) + params.knee_stance_rad * _bump(phase, 0.14, 0.07)
-            + params.knee_swing_rad * _bump(phase, 0.72, 0.11))
+def _hip_wave(n_samples: int = 512, smoothing: float = 0.05) -> np.ndarray:
+    """One cycle of the hip flexion curve, shape (n_samples,), between -1 and +1.
+
+    Piecewise linear: steady extension over the stance phase (heel strike to 50%), flexion in
+    early and mid swing, held in terminal swing; smoothed by a periodic Gaussian of ``smoothing``
+    cycles. Close to the measured curve, and the steady extension in stance keeps the stance foot
+    from sliding (a pure sinusoid makes it slide).
+    """
+    phase = np.arange(n_samples) / n_samples
+    keys = np.interp(phase, [0.0, 0.5, 0.85, 1.0], [1.0, -1.0, 1.0, 1.0])
+    freq = np.fft.rfftfreq(n_samples, d=1.0 / n_samples)
+    wave = np.fft.irfft(np.fft.rfft(keys) * np.exp(-0.5 * (2 * np.pi * freq * smoothing) ** 2),
+                        n_samples)
+    return 2 * (wave - wave.min()) / (wave.max() - wave.min()) - 1
+
+
+_HIP_WAVE = _hip_wave()
+#: steepest slope of the hip wave in stance, per cycle
+_HIP_SLOPE = float(-np.min(np.gradient(_HIP_WAVE)) * _HIP_WAVE.size)
+
+
+def _leg_angles(phase: np.ndarray, params: GaitParameters, shin_fraction: float,
+                amplitude_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Hip and knee flexion (radians) of one leg at gait phases (cycles), each of shape (T,).
+
+    ``shin_fraction`` is shin / (thigh + shin): the hip flexes by that fraction of the stance knee
+    flexion, which keeps the foot in place while the knee absorbs the loading.
+    ``amplitude_scale`` scales the hip amplitude (the outer leg of a turn makes longer steps).
+    """
+    grid = np.arange(_HIP_WAVE.size + 1) / _HIP_WAVE.size
+    wave = np.interp(phase % 1.0, grid, np.append(_HIP_WAVE, _HIP_WAVE[0]))
+    stance_knee = params.knee_stance_rad * _bump(phase, 0.14, 0.07)
+    hip = (params.hip_offset_rad + amplitude_scale * params.hip_amplitude_rad * wave
+           + shin_fraction * stance_knee)
+    knee = np.deg2rad(4.0) + stance_knee + params.knee_swing_rad * _bump(phase, 0.72, 0.11)
     return hip, knee
 
 
@@ -259,10 +295,10 @@ def walking_poses(params: GaitParameters, n_frames: int, fps: float, rng: np.ran
     if n_frames < 1 or not fps > 0:
         raise ValueError(f"need n_frames >= 1 and fps > 0, got {n_frames} and {fps}")
     shape = params.body_shape()
+    L = shape.lengths
     t = np.arange(n_frames) / fps
-    phase_r = params.start_phase + params.stride_frequency_hz * t
-    phase_l = phase_r + 0.5
-    cycle = 2 * np.pi * phase_r
+    f_hz = params.stride_frequency_hz
+    phase_r = params.start_phase + f_hz * t
     poses = np.zeros((n_frames, N_DOF))
     poses[:, 6:] = _smooth_jitter(n_frames, fps, N_DOF - 6, rng)
 
@@ -271,28 +307,51 @@ def walking_poses(params: GaitParameters, n_frames: int, fps: float, rng: np.ran
 
     # root: position on the circle, heading tangent to it, pelvis yaw and roll oscillations
     direction = 1.0 if params.counter_clockwise else -1.0
-    azimuth = params.start_angle_rad + direction * params.speed_m_s * t / params.circle_radius_m
+    turn_rad_s = direction * params.speed_m_s / params.circle_radius_m
+
+    def yaw(time: np.ndarray) -> np.ndarray:  # right hip forward at right heel strike
+        cycle = 2 * np.pi * (params.start_phase + f_hz * time)
+        return (params.start_angle_rad + turn_rad_s * time + direction * np.pi / 2
+                + params.pelvis_yaw_rad * np.cos(cycle))
+
+    azimuth = params.start_angle_rad + turn_rad_s * t
     poses[:, 0] = params.circle_radius_m * np.cos(azimuth)
     poses[:, 1] = params.circle_radius_m * np.sin(azimuth)
-    roll = -params.pelvis_roll_rad * np.sin(cycle)  # swing side drops
-    yaw_osc = params.pelvis_yaw_rad * np.cos(cycle)  # right hip forward at right heel strike
+    roll = -params.pelvis_roll_rad * np.sin(2 * np.pi * phase_r)  # swing side drops
     poses[:, 3] = roll
-    poses[:, 5] = azimuth + direction * np.pi / 2 + yaw_osc
-    add("waist_twist", -(params.pelvis_yaw_rad + params.torso_twist_rad) * np.cos(cycle))
+    poses[:, 5] = yaw(t)
+    add("waist_twist", -(params.pelvis_yaw_rad + params.torso_twist_rad)
+        * np.cos(2 * np.pi * phase_r))
     add("waist_flexion", params.trunk_lean_rad)
     add("neck_flexion", -0.7 * params.trunk_lean_rad)
 
-    for side, phase in (("l", phase_l), ("r", phase_r)):
-        hip, knee = _leg_angles(phase, params)
+    sides = (("l", phase_r + 0.5, 1.0), ("r", phase_r, -1.0))
+    for side, phase, lateral in sides:
+        # the hip on the outside of the circle moves faster, and so must the leg
+        hip_y_m = lateral * 0.5 * L["hip_width"]
+        hip, knee = _leg_angles(phase, params, L[f"{side}_shin"] / (
+            L[f"{side}_thigh"] + L[f"{side}_shin"]), 1.0 - turn_rad_s * hip_y_m / params.speed_m_s)
         add(f"{side}_hip_flexion", hip)
         add(f"{side}_knee_flexion", knee)
         # the legs stay vertical in the frontal plane while the pelvis rolls
-        add(f"{side}_hip_abduction", np.deg2rad(1.5) + (-roll if side == "l" else roll))
+        add(f"{side}_hip_abduction", np.deg2rad(1.5) - lateral * roll)
         shoulder, elbow = _arm_angles(phase, params)
         add(f"{side}_shoulder_flexion", shoulder)
         add(f"{side}_elbow_flexion", elbow)
         add(f"{side}_shoulder_abduction", params.shoulder_abduction_rad)
         add(f"{side}_elbow_carrying", np.deg2rad(6.0))
+
+    # while the pelvis turns over a stance foot, the leg swings in a plane fixed in the world:
+    # the foot moves sideways in the pelvis frame by -x sin(yaw - yaw at mid stance)
+    joints = forward_kinematics(poses, shape)
+    forward = root_rotation(poses[:, 3:6])[:, :, 0]
+    for side, phase, lateral in sides:
+        x_m = np.sum((joints[:, J[f"{side}_ankle"]] - joints[:, J[f"{side}_hip"]]) * forward, -1)
+        to_mid = (phase - 0.25 + 0.5) % 1.0 - 0.5  # cycles since mid stance
+        turned = yaw(t) - yaw(t - to_mid / f_hz)
+        weight = np.clip((0.3 - np.abs(to_mid)) / 0.1, 0.0, 1.0)
+        leg_m = L[f"{side}_thigh"] + L[f"{side}_shin"]
+        add(f"{side}_hip_abduction", -lateral * weight * x_m * np.sin(turned) / leg_m)
 
     # root height: the lower ankle at the ankle height (plus the lift at double support)
     joints = forward_kinematics(poses, shape)

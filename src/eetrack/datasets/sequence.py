@@ -120,13 +120,11 @@ class GroundTruth:
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as data:
-                if "joints" not in data:
-                    raise SequenceError(f"{path}: missing array 'joints'")
-                arrays = {k: data[k] for k in ("joints", "valid", "joint_names") if k in data}
+                arrays = {k: data[k] for k in data.files}
         except (OSError, ValueError) as err:
-            if isinstance(err, SequenceError):
-                raise
             raise SequenceError(f"{path}: not a readable .npz file: {err}") from None
+        if "joints" not in arrays:
+            raise SequenceError(f"{path}: missing array 'joints' (found {sorted(arrays)})")
         try:
             return cls(arrays["joints"], arrays.get("valid"),
                        tuple(arrays.get("joint_names", JOINT_NAMES)))
@@ -143,13 +141,13 @@ def _natural_key(path: Path):
     return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.name)]
 
 
-def _fit(image: np.ndarray, camera: Camera, where: str) -> np.ndarray:
+def _fit(image: np.ndarray, camera: Camera, where: str, pad: bool = True) -> np.ndarray:
     """Check an image against the calibrated size; pad a slightly smaller one right/bottom."""
     h, w = image.shape[:2]
     W, H = camera.size
     if (w, h) == (W, H):
         return image
-    if 0 <= W - w <= MAX_PAD_PX and 0 <= H - h <= MAX_PAD_PX:
+    if pad and 0 <= W - w <= MAX_PAD_PX and 0 <= H - h <= MAX_PAD_PX:
         return cv2.copyMakeBorder(image, 0, H - h, 0, W - w, cv2.BORDER_REPLICATE)
     raise SequenceError(f"{where}: image is {w}x{h} but camera {camera.name!r} is calibrated "
                         f"for {W}x{H}")
@@ -171,11 +169,7 @@ class _ImageFolder:
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
             raise SequenceError(f"{path}: unreadable image")
-        if image.shape[:2] != (self.camera.height, self.camera.width):
-            raise SequenceError(f"{path}: image is {image.shape[1]}x{image.shape[0]} but camera "
-                                f"{self.camera.name!r} is calibrated for "
-                                f"{self.camera.width}x{self.camera.height}")
-        return image
+        return _fit(image, self.camera, str(path), pad=False)
 
     def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
         for t in range(start, stop):

@@ -118,7 +118,8 @@ def write_trc(path, marker_names, times, points, units: str = "m",
     if rate_hz is None:
         if times.size < 2:
             raise ValueError(f"write_trc {path}: rate_hz is needed for fewer than 2 frames")
-        rate_hz = 1.0 / float(np.median(np.diff(times)))
+        rate_hz = 1.0 / np.median(np.diff(times))
+    rate_hz = float(rate_hz)
     T, M = times.size, len(names)
     header = [
         f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
@@ -129,8 +130,8 @@ def write_trc(path, marker_names, times, points, units: str = "m",
         "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, M + 1)),
     ]
     body = [
-        f"{k + 1}\t{times[k]!r}\t" + "\t".join("" if np.isnan(v) else repr(v)
-                                               for v in points[k].ravel().tolist())
-        for k in range(T)
+        f"{k + 1}\t{time!r}\t" + "\t".join("" if np.isnan(v) else repr(v) for v in row)
+        for k, (time, row) in enumerate(zip(times.tolist(), points.reshape(T, -1).tolist(),
+                                            strict=True))
     ]
     path.write_text("\n".join(header + body) + "\n", encoding="utf-8")

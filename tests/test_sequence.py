@@ -1,0 +1,303 @@
+"""The sequence folder: write_sequence, Sequence.open and its validation, GroundTruth."""
+
+import dataclasses
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+from eetrack.body import JOINT_NAMES
+from eetrack.calibration_io import read_calibration_toml, write_calibration_toml
+from eetrack.cameras import Camera
+from eetrack.datasets.sequence import GroundTruth, Sequence, SequenceError, write_sequence
+
+W, H = 32, 24
+
+
+def make_cameras():
+    return [Camera.look_at(f"c{i}", (W, H), 30.0, [3 * np.cos(a), 3 * np.sin(a), 1.5], [0, 0, 1],
+                           dist=[0.01 * i, 0, 0, 0, 0])
+            for i, a in enumerate([0.0, 1.6])]
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    """A 2-camera, 3-frame sequence on disk and what was written."""
+    rng = np.random.default_rng(0)
+    cameras = make_cameras()
+    frames = [[rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in cameras]
+              for _ in range(3)]
+    joints = rng.normal(size=(3, 15, 3))
+    joints[1, 4] = np.nan  # frame 1 becomes invalid
+    truth = GroundTruth(joints, valid=np.array([True, True, False]))
+    path = write_sequence(tmp_path / "seq", cameras, iter(frames), truth, fps=50.0,
+                          body={"height_m": 1.72})
+    return path, cameras, frames, truth
+
+
+def test_write_then_open_round_trip(tiny):
+    path, cameras, frames, truth = tiny
+    with Sequence.open(path) as seq:
+        assert seq.path == path and seq.camera_names == ["c0", "c1"]
+        assert seq.n_frames == 3 and seq.fps == 50.0 and seq.image_size == (W, H)
+        assert seq.body == {"height_m": 1.72}
+        for a, b in zip(seq.cameras, cameras, strict=True):
+            for attr in ("K", "dist", "R", "t"):
+                np.testing.assert_allclose(getattr(a, attr), getattr(b, attr), atol=1e-12)
+        for t in range(3):
+            for c in range(2):
+                np.testing.assert_array_equal(seq.image(t, c), frames[t][c])
+        np.testing.assert_array_equal(seq.image(2, "c1"), frames[2][1])
+        ts, views = zip(*seq.frames(1, 3), strict=True)
+        assert ts == (1, 2)
+        np.testing.assert_array_equal(views[1][0], frames[2][0])
+        np.testing.assert_array_equal(seq.groundtruth.joints, truth.joints)
+        np.testing.assert_array_equal(seq.groundtruth.valid, [True, False, False])
+        np.testing.assert_array_equal(seq.world_from_file, np.eye(4))
+        with pytest.raises(IndexError, match="frame 3 out of range"):
+            seq.image(3, 0)
+        with pytest.raises(KeyError, match="no camera 'c7'"):
+            seq.image(0, "c7")
+
+
+def test_write_sequence_streams(tmp_path):
+    cameras = make_cameras()
+    out = tmp_path / "s"
+
+    def frames():
+        for t in range(3):
+            if t:  # the previous frame is on disk before the next one is asked for
+                assert (out / "images" / "c1" / f"{t - 1:06d}.png").is_file()
+            yield [np.full((H, W, 3), t, np.uint8)] * 2
+
+    write_sequence(out, cameras, frames())
+    seq = Sequence.open(out)
+    assert seq.n_frames == 3 and seq.fps == 60.0 and seq.body == {} and seq.groundtruth is None
+
+
+def test_write_sequence_errors(tmp_path, tiny):
+    cameras = make_cameras()
+    good = [np.zeros((H, W, 3), np.uint8)] * 2
+    with pytest.raises(ValueError, match="exists and is not an empty folder"):
+        write_sequence(tiny[0], cameras, [good])
+    with pytest.raises(ValueError, match=r"frame 1, camera 'c1': expected a uint8 image"):
+        write_sequence(tmp_path / "a", cameras, [good, [good[0], good[0][:, :-1]]])
+    with pytest.raises(ValueError, match="frame 0 has 1 images for 2 cameras"):
+        write_sequence(tmp_path / "b", cameras, [good[:1]])
+    with pytest.raises(ValueError, match="ground truth has 3 frames, images 1"):
+        write_sequence(tmp_path / "c", cameras, [good], GroundTruth(np.zeros((3, 15, 3))))
+
+
+def test_groundtruth_reorders_and_validates():
+    rng = np.random.default_rng(1)
+    joints = rng.normal(size=(2, 15, 3))
+    order = np.random.default_rng(2).permutation(15)
+    truth = GroundTruth(joints[:, order], joint_names=tuple(np.array(JOINT_NAMES)[order]))
+    np.testing.assert_array_equal(truth.joints, joints)
+    assert truth.joint_names == JOINT_NAMES and truth.valid.all()
+    with pytest.raises(ValueError, match=r"unknown \['nose'\]"):
+        GroundTruth(joints, joint_names=("nose", *JOINT_NAMES[1:]))
+    with pytest.raises(ValueError, match=r"shape \(T, 15, 3\), got \(2, 14, 3\)"):
+        GroundTruth(joints[:, :14])
+    with pytest.raises(ValueError, match=r"valid must have shape \(2,\)"):
+        GroundTruth(joints, valid=np.ones(3, bool))
+
+
+# --------------------------------------------------------------------------- bad sequences
+def open_error(path) -> str:
+    with pytest.raises(SequenceError) as info:
+        Sequence.open(path)
+    return str(info.value)
+
+
+def test_missing_calibration(tiny):
+    (tiny[0] / "calibration.toml").unlink()
+    assert "missing calibration.toml" in open_error(tiny[0])
+
+
+def test_no_frames_folder(tiny):
+    (tiny[0] / "images").rename(tiny[0] / "frames")
+    assert "no images/ or videos/ folder" in open_error(tiny[0])
+
+
+def test_missing_camera_folder(tiny):
+    (tiny[0] / "images" / "c1").rename(tiny[0] / "elsewhere")
+    message = open_error(tiny[0])
+    assert "images: no image folder for calibrated camera(s) ['c1']" in message
+
+
+def test_extra_camera_folder(tiny):
+    (tiny[0] / "images" / "c9").mkdir()
+    assert "image folder(s) ['c9'] are not cameras of calibration.toml" in open_error(tiny[0])
+
+
+def test_frame_counts_differ(tiny):
+    (tiny[0] / "images" / "c1" / "000002.png").unlink()
+    assert "frame counts differ between cameras: c0 3, c1 2" in open_error(tiny[0])
+
+
+def test_unreadable_image(tiny):
+    first = tiny[0] / "images" / "c1" / "000000.png"
+    first.write_bytes(b"not a png")
+    assert open_error(tiny[0]) == f"{first}: unreadable image"
+
+
+def test_unreadable_later_image_is_named_when_read(tiny):
+    last = tiny[0] / "images" / "c0" / "000002.png"
+    last.write_bytes(b"not a png")
+    seq = Sequence.open(tiny[0])
+    with pytest.raises(SequenceError, match=r"000002\.png: unreadable image"):
+        list(seq.frames())
+
+
+def test_image_size_differs_from_calibration(tiny):
+    first = tiny[0] / "images" / "c0" / "000000.png"
+    cv2.imwrite(str(first), np.zeros((H, W - 4, 3), np.uint8))
+    message = open_error(tiny[0])
+    assert message == f"{first}: image is {W - 4}x{H} but camera 'c0' is calibrated for {W}x{H}"
+
+
+def test_bad_calibration(tiny):
+    path = tiny[0] / "calibration.toml"
+    path.write_text(path.read_text().replace("matrix = [[30.0", "matrix = [[nan", 1))
+    message = open_error(tiny[0])
+    assert str(path) in message and "[c0]" in message and "matrix contains non-finite" in message
+
+
+def test_groundtruth_wrong_shape(tiny):
+    path = tiny[0] / "groundtruth.npz"
+    np.savez(path, joints=np.zeros((3, 14, 3)))
+    assert open_error(tiny[0]) == (f"{path}: ground truth joints must have shape (T, 15, 3), "
+                                   "got (3, 14, 3)")
+
+
+def test_groundtruth_frame_count(tiny):
+    path = tiny[0] / "groundtruth.npz"
+    GroundTruth(np.zeros((2, 15, 3))).save(path)
+    assert open_error(tiny[0]) == f"{path}: 2 frames of ground truth but 3 frames of images"
+
+
+def test_groundtruth_unknown_names(tiny):
+    path = tiny[0] / "groundtruth.npz"
+    np.savez(path, joints=np.zeros((3, 15, 3)), joint_names=np.array(["neck", *JOINT_NAMES[1:]]))
+    message = open_error(tiny[0])
+    assert str(path) in message and "unknown ['neck']" in message
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('up_axis = "x"', 'up_axis must be "z" or "y", got \'x\''),
+    ('units = "inch"', "units must be one of ['m', 'cm', 'mm'], got 'inch'"),
+    ("fps = -3", "fps must be a positive number, got -3"),
+    ("fps = [", "not a valid TOML file"),
+])
+def test_bad_sequence_toml(tiny, text, message):
+    path = tiny[0] / "sequence.toml"
+    path.write_text(text)
+    assert open_error(tiny[0]).startswith(f"{path}: {message}")
+
+
+def test_unknown_sequence_keys_warn(tiny):
+    path = tiny[0] / "sequence.toml"
+    path.write_text('fps = 25\nframerate = 25\nsubject = "S1"\n')
+    with pytest.warns(UserWarning, match=r"sequence.toml: unknown keys \['framerate', 'subject'\]"):
+        seq = Sequence.open(tiny[0])
+    assert seq.fps == 25.0
+
+
+def test_y_up_millimetre_sequence_converted_to_z_up_metres(tmp_path):
+    """Cameras and joints in a Y-up millimetre world project identically after conversion."""
+    rng = np.random.default_rng(4)
+    file_cams = [Camera.look_at(f"c{i}", (W, H), 30.0, e, [0, 900, 0], up=[0, 1, 0])
+                 for i, e in enumerate([[3000, 1500, 0], [0, 1500, 3000]])]
+    file_joints = rng.normal(scale=200, size=(2, 15, 3)) + np.array([0, 900, 0])
+    frames = [[np.zeros((H, W, 3), np.uint8)] * 2] * 2
+    path = write_sequence(tmp_path / "y", file_cams, frames, GroundTruth(file_joints))
+    (path / "sequence.toml").write_text('up_axis = "y"\nunits = "mm"\n')
+    seq = Sequence.open(path)
+    joints = seq.groundtruth.joints
+    expected = 0.001 * np.stack([file_joints[..., 0], -file_joints[..., 2], file_joints[..., 1]],
+                                axis=-1)
+    np.testing.assert_allclose(joints, expected, atol=1e-12)
+    for cam, file_cam in zip(seq.cameras, file_cams, strict=True):
+        np.testing.assert_allclose(cam.project(joints), file_cam.project(file_joints), atol=1e-9)
+        np.testing.assert_allclose(cam.centre, 0.001 * file_cam.centre[[0, 2, 1]] * [1, -1, 1],
+                                   atol=1e-12)
+    np.testing.assert_allclose(seq.file_from_world(joints), file_joints, atol=1e-9)
+    np.testing.assert_allclose(seq.world_from_file[:3, :3] @ file_joints[0, 3], joints[0, 3])
+
+
+# ---------------------------------------------------------------------------------- videos
+def write_video(path, frames):
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (w, h))
+    assert writer.isOpened()
+    for frame in frames:
+        writer.write(frame)
+    writer.release()
+
+
+@pytest.fixture
+def video_sequence(tmp_path):
+    cameras = make_cameras()
+    path = tmp_path / "v"
+    (path / "videos").mkdir(parents=True)
+    write_calibration_toml(path / "calibration.toml", cameras)
+    levels = [[40, 120, 200], [90, 160, 230]]
+    for cam, level in zip(cameras, levels, strict=True):
+        write_video(path / "videos" / f"{cam.name}.avi",
+                    [np.full((H, W, 3), v, np.uint8) for v in level])
+    return path, levels
+
+
+def test_video_sequence(video_sequence):
+    path, levels = video_sequence
+    with Sequence.open(path) as seq:
+        assert seq.n_frames == 3
+        means = [[view.mean() for view in views] for _, views in seq.frames()]
+        np.testing.assert_allclose(means, np.transpose(levels), atol=3)  # MJPG is lossy
+        assert seq.image(2, 1).shape == (H, W, 3)
+        assert seq.image(2, 1).mean() == pytest.approx(230, abs=3)  # seek back
+        assert seq.image(0, 1).mean() == pytest.approx(90, abs=3)
+
+
+def test_narrower_video_is_padded_with_a_warning(video_sequence):
+    path, _ = video_sequence
+    video = path / "videos" / "c1.avi"
+    write_video(video, [np.full((H, W - 4, 3), 100, np.uint8)] * 3)
+    with pytest.warns(UserWarning, match=f"c1.avi: decodes as {W - 4}x{H}.*padding"):
+        seq = Sequence.open(path)
+    image = seq.image(1, "c1")
+    assert image.shape == (H, W, 3)
+    assert (image[:, -4:] == image[:, -5:-4]).all()  # edge replicated, no false edge
+
+
+def test_bad_videos(video_sequence):
+    path, _ = video_sequence
+    video = path / "videos" / "c1.avi"
+    write_video(video, [np.zeros((H, 2 * W, 3), np.uint8)] * 3)
+    assert open_error(path) == (f"{video}: image is {2 * W}x{H} but camera 'c1' is calibrated "
+                                f"for {W}x{H}")
+    video.write_bytes(b"garbage")
+    assert str(video) in open_error(path)
+    (path / "videos" / "c1.mp4").write_bytes(b"")
+    assert "several videos for camera 'c1'" in open_error(path)
+
+
+def test_real_pose2sim_videos(shared_data, tmp_path):
+    data = shared_data / "pose2sim-balancing"
+    cameras = read_calibration_toml(data / "calibration" / "Calib_scene_charuco_pose2sim.toml")
+    # the charuco names are int_camXX_img, the videos camXX.mp4
+    cameras = [dataclasses.replace(c, name=c.name.removeprefix("int_").removesuffix("_img"))
+               for c in cameras]
+    (tmp_path / "videos").mkdir()
+    for cam in cameras:
+        os.symlink(data / "videos" / f"{cam.name}.mp4", tmp_path / "videos" / f"{cam.name}.mp4")
+    write_calibration_toml(tmp_path / "calibration.toml", cameras)
+    with pytest.warns(UserWarning, match="decodes as 1080x1920") as record:
+        seq = Sequence.open(tmp_path)
+    assert len(record) == 2  # cam01 and cam02
+    assert seq.n_frames == 100 and seq.camera_names == ["cam01", "cam02", "cam03", "cam04"]
+    _, views = next(seq.frames(0, 1))
+    assert [v.shape for v in views] == [(1920, 1088, 3)] * 4
+    assert all(v.std() > 10 for v in views)  # real content, not blank frames
