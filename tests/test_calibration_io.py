@@ -8,7 +8,6 @@ import pytest
 
 from eetrack.calibration_io import (
     CalibrationError,
-    format_toml,
     read_calibration,
     read_calibration_toml,
     read_humaneva_cal,
@@ -17,6 +16,7 @@ from eetrack.calibration_io import (
 )
 from eetrack.cameras import Camera
 from eetrack.datasets.trc import TRCError, read_trc, write_trc
+from eetrack.tomlfmt import format_toml
 
 POSE2SIM = "pose2sim-balancing"
 CHARUCO = "calibration/Calib_scene_charuco_pose2sim.toml"

@@ -12,7 +12,7 @@ import tomllib
 import typing
 from pathlib import Path
 
-import tomli_w
+from .tomlfmt import format_toml
 
 __all__ = ["ConfigError", "from_dict", "load_config", "save_config", "to_dict"]
 
@@ -104,7 +104,7 @@ def load_config(cls, path: str | Path | None = None, overrides: dict | None = No
 
 def save_config(config, path: str | Path) -> None:
     """Write the resolved configuration as TOML."""
-    Path(path).write_text(tomli_w.dumps(_toml_safe(to_dict(config))))
+    Path(path).write_text(format_toml(_toml_safe(to_dict(config))))
 
 
 def _toml_safe(value):

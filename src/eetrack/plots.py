@@ -231,8 +231,10 @@ def error_over_time(frames: np.ndarray, errors_mm: Mapping[str, np.ndarray], pat
         ax.plot(frames[isolated], e[isolated], ".", color=color)
     if threshold_mm is not None:
         ax.axhline(threshold_mm, color="0.3", ls="--", lw=1, label=f"{threshold_mm:g} mm")
-    values = np.concatenate([e[np.isfinite(e)] for e in curves.values()]
-                            + [[threshold_mm]] * (threshold_mm is not None))
+    values = [e[np.isfinite(e)] for e in curves.values()]
+    if threshold_mm is not None:
+        values.append(np.array([threshold_mm], dtype=np.float64))
+    values = np.concatenate(values)
     top = values.max() if values.size else 1.0
     ax.set_ylim(0, max(top, 1e-3) * (1.12 + 0.07 * (len(curves) + 1)))  # headroom for the legend
     ax.set_xlabel("frame")

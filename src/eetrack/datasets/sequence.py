@@ -41,11 +41,11 @@ import numpy as np
 from ..body import JOINT_NAMES
 from ..calibration_io import (
     CalibrationError,
-    format_toml,
     read_calibration_toml,
     write_calibration_toml,
 )
 from ..cameras import Camera
+from ..tomlfmt import format_toml
 
 __all__ = ["GroundTruth", "Sequence", "SequenceError", "write_sequence"]
 
