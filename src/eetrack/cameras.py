@@ -182,10 +182,16 @@ class Camera:
 
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Normalised, undistorted image coordinates of pixels, shape (..., 2) -> (..., 2)."""
-        pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
-        und = cv2.undistortPointsIter(
-            pts, self.K, self.dist, None, None,
-            (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+        pts = np.array(pixels, dtype=np.float64).reshape(-1, 1, 2)
+        K = self.K.copy()
+        if K[0, 1] != 0.0:  # OpenCV ignores the skew: remove it, u = fx x + s y + cx
+            pts[..., 0] -= K[0, 1] * (pts[..., 1] - K[1, 2]) / K[1, 1]
+            K[0, 1] = 0.0
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4
+            und = cv2.undistortPointsIter(pts, K, self.dist, None, None, criteria)
+        else:  # OpenCV 5 dropped undistortPointsIter; undistortPoints takes the criteria
+            und = cv2.undistortPoints(pts, K, self.dist, None, None, None, criteria)
         return und.reshape(np.shape(pixels))
 
     def rays(self, pixels: np.ndarray) -> np.ndarray:

@@ -242,8 +242,10 @@ def _front_depth_image(proj: ProjectedParts, p: int, c: int, exclude: int,
         t = np.clip(((xs - x0) * axis[0] + (ys - y0) * axis[1]) / length2, 0.0, 1.0)
         dx, dy = xs - (x0 + t * axis[0]), ys - (y0 + t * axis[1])
         r = rho[0] + t * (rho[1] - rho[0])
-        front = z[0] + t * (z[1] - z[0]) - (rm[0] + t * (rm[1] - rm[0]))
-        inside = dx * dx + dy * dy < r * r
+        d2 = dx * dx + dy * dy
+        inside = d2 < r * r
+        bulge = np.sqrt(np.clip(1.0 - d2 / np.maximum(r * r, 1e-12), 0.0, 1.0))
+        front = z[0] + t * (z[1] - z[0]) - bulge * (rm[0] + t * (rm[1] - rm[0]))
         zbuf = np.where(inside & (front < zbuf), front, zbuf)
     return zbuf
 

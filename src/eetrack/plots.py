@@ -81,6 +81,8 @@ SKELETON_BONES = np.array([[JOINT_NAMES.index(a), JOINT_NAMES.index(b)] for a, b
 
 #: contour samples per part used by the overlays (denser than tracking's, for smooth outlines)
 OVERLAY_TEMPLATE_DENSITY = 3.0
+#: overlay lines are one pixel thick per this many pixels of the smaller image side
+OVERLAY_PX_PER_LINE_PX = 300
 _SHIFT = 4  # sub-pixel bits of OpenCV drawing coordinates
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
@@ -260,7 +262,7 @@ def _fixed(points: np.ndarray) -> np.ndarray:
 
 
 def _font_scale(image: np.ndarray) -> float:
-    return max(0.35, min(image.shape[:2]) / 1000)
+    return float(np.clip(min(image.shape[:2]) / 1100, 0.3, 1.0))
 
 
 def _legend_rows(color_by_part: bool, groundtruth: bool = False) -> list:
@@ -348,8 +350,10 @@ def draw_cones(image: np.ndarray, proj: ProjectedParts, p: int, c: int,
         inside = labels >= 0
         blended = (1 - fill_alpha) * out[inside] + fill_alpha * palette[labels[inside]]
         out[inside] = np.round(blended).astype(np.uint8)
-    xy, visible = contour_points(proj, template)
-    xy, visible = xy[p, c], visible[p, c] & np.isfinite(xy[p, c]).all(axis=-1)
+    one = ProjectedParts(proj.centres[p:p + 1, c:c + 1], proj.radius_px[p:p + 1, c:c + 1],
+                         proj.depth[p:p + 1, c:c + 1], proj.radius_m)
+    xy, visible = contour_points(one, template)
+    xy, visible = xy[0, 0], visible[0, 0] & np.isfinite(xy[0, 0]).all(axis=-1)
     for s in range(len(PART_NAMES)):
         for kind in (0, 1, 2):
             idx = np.flatnonzero((template.part == s) & (template.kind == kind))
@@ -509,16 +513,20 @@ def _check_result(sequence: Sequence, result_joints, frames, groundtruth, where:
 def _frame_overlay(sequence: Sequence, joints: np.ndarray, frame: int, radius_m: np.ndarray,
                    template: ContourTemplate, gt_joints: np.ndarray | None,
                    max_width: int) -> np.ndarray:
-    """The grid of every camera's frame with the cones (and the ground truth) drawn on."""
+    """The grid of every camera's frame with the cones (and the ground truth) drawn on, and the
+    colour legend in the first camera's view."""
     proj = project_parts(joints[None], radius_m, sequence.cameras)
     views = []
     for c, cam in enumerate(sequence.cameras):
-        view = draw_cones(sequence.image(int(frame), c), proj, 0, c, template, legend=False)
+        thickness = max(1, round(min(cam.size) / OVERLAY_PX_PER_LINE_PX))
+        view = draw_cones(sequence.image(int(frame), c), proj, 0, c, template,
+                          thickness=thickness, legend=False)
         if gt_joints is not None:
             px, depth = cam.project(gt_joints, return_depth=True)
-            view = draw_skeleton(view, np.where((depth > NEAR_M)[:, None], px, np.nan))
-        _draw_legend(view, _legend_rows(True, gt_joints is not None))
+            view = draw_skeleton(view, np.where((depth > NEAR_M)[:, None], px, np.nan),
+                                 radius=2 + thickness, thickness=thickness)
         views.append(view)
+    _draw_legend(views[0], _legend_rows(True, gt_joints is not None))  # once per grid
     labels = [f"{name}  frame {frame}" for name in sequence.camera_names]
     return tile_images(views, labels, max_width)
 

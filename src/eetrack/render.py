@@ -9,9 +9,10 @@ of that end. A pixel ``q`` lies inside part ``j`` when its distance to the proje
 is below the radius interpolated at the closest axis point.
 
 Self-occlusion (section 3.1, "easy to check its limb occlusions"): a contour point of part ``i`` at
-axis depth ``z_i`` is hidden when it lies inside another part ``j`` whose front surface
-``z_j(t) - r_j(t)`` at the closest axis point is nearer to the camera. The same rule, evaluated per
-pixel over all parts, gives the filled, occlusion-aware label image (:func:`label_image`) used for
+axis depth ``z_i`` is hidden when it lies inside another part ``j`` whose front surface is nearer
+to the camera there: ``z_j(t) - r_j(t) sqrt(1 - (d / rho_j(t))^2)`` at the closest axis point
+``t``, with ``d`` the pixel distance to the axis (a round cross-section is nearest on its axis
+and recedes to the axis depth at its outline). The same rule, evaluated per pixel over all parts, gives the filled, occlusion-aware label image (:func:`label_image`) used for
 limb visibility (Fig. 4) and overlays.
 
 The contour template (which part, which side, where along the axis) is fixed for the model, so
@@ -203,9 +204,11 @@ def front_depth_at(c, rho, z, r_m, x, y):
     t = 0.0 if length < 1e-9 else min(max(s / length, 0.0), 1.0)
     px, py = qx - t * length * ux, qy - t * length * uy
     r = rho[0] + t * (rho[1] - rho[0])
-    if px * px + py * py >= r * r:
+    d2 = px * px + py * py
+    if d2 >= r * r:
         return np.inf
-    return z[0] + t * (z[1] - z[0]) - (r_m[0] + t * (r_m[1] - r_m[0]))
+    bulge = np.sqrt(1.0 - d2 / (r * r))  # round cross-section: nearest at the axis
+    return z[0] + t * (z[1] - z[0]) - bulge * (r_m[0] + t * (r_m[1] - r_m[0]))
 
 
 @njit(cache=True)

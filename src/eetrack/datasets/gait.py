@@ -52,6 +52,33 @@ def _kind(length_name: str) -> str:
     return length_name[2:] if length_name[:2] in ("l_", "r_") else length_name
 
 
+def _bump(phase: np.ndarray, centre: float, width: float) -> np.ndarray:
+    """Periodic Gaussian bump of a phase in cycles, 1 at ``centre``."""
+    d = (phase - centre + 0.5) % 1.0 - 0.5
+    return np.exp(-0.5 * (d / width) ** 2)
+
+
+def _hip_wave(n_samples: int = 512, smoothing: float = 0.05) -> np.ndarray:
+    """One cycle of the hip flexion curve, shape (n_samples,), between -1 and +1.
+
+    Piecewise linear: steady extension over the stance phase (heel strike to 50%), flexion in
+    early and mid swing, held in terminal swing; smoothed by a periodic Gaussian of ``smoothing``
+    cycles. Close to the measured curve, and the steady extension in stance keeps the stance foot
+    from sliding (a pure sinusoid makes it slide).
+    """
+    phase = np.arange(n_samples) / n_samples
+    keys = np.interp(phase, [0.0, 0.5, 0.85, 1.0], [1.0, -1.0, 1.0, 1.0])
+    freq = np.fft.rfftfreq(n_samples, d=1.0 / n_samples)
+    wave = np.fft.irfft(np.fft.rfft(keys) * np.exp(-0.5 * (2 * np.pi * freq * smoothing) ** 2),
+                        n_samples)
+    return 2 * (wave - wave.min()) / (wave.max() - wave.min()) - 1
+
+
+_HIP_WAVE = _hip_wave()
+#: steepest slope of the hip wave in stance, per cycle
+_HIP_SLOPE = float(-np.min(np.gradient(_HIP_WAVE)) * _HIP_WAVE.size)
+
+
 @dataclass(frozen=True)
 class GaitParameters:
     """Subject and gait of one synthetic walk.
@@ -207,33 +234,6 @@ class GaitParameters:
         L = self.body_shape().lengths
         leg_m = 0.97 * 0.5 * (L["l_thigh"] + L["r_thigh"] + L["l_shin"] + L["r_shin"])
         return float(self.stride_length_m / (leg_m * np.cos(self.hip_offset_rad) * _HIP_SLOPE))
-
-
-def _bump(phase: np.ndarray, centre: float, width: float) -> np.ndarray:
-    """Periodic Gaussian bump of a phase in cycles, 1 at ``centre``."""
-    d = (phase - centre + 0.5) % 1.0 - 0.5
-    return np.exp(-0.5 * (d / width) ** 2)
-
-
-def _hip_wave(n_samples: int = 512, smoothing: float = 0.05) -> np.ndarray:
-    """One cycle of the hip flexion curve, shape (n_samples,), between -1 and +1.
-
-    Piecewise linear: steady extension over the stance phase (heel strike to 50%), flexion in
-    early and mid swing, held in terminal swing; smoothed by a periodic Gaussian of ``smoothing``
-    cycles. Close to the measured curve, and the steady extension in stance keeps the stance foot
-    from sliding (a pure sinusoid makes it slide).
-    """
-    phase = np.arange(n_samples) / n_samples
-    keys = np.interp(phase, [0.0, 0.5, 0.85, 1.0], [1.0, -1.0, 1.0, 1.0])
-    freq = np.fft.rfftfreq(n_samples, d=1.0 / n_samples)
-    wave = np.fft.irfft(np.fft.rfft(keys) * np.exp(-0.5 * (2 * np.pi * freq * smoothing) ** 2),
-                        n_samples)
-    return 2 * (wave - wave.min()) / (wave.max() - wave.min()) - 1
-
-
-_HIP_WAVE = _hip_wave()
-#: steepest slope of the hip wave in stance, per cycle
-_HIP_SLOPE = float(-np.min(np.gradient(_HIP_WAVE)) * _HIP_WAVE.size)
 
 
 def _leg_angles(phase: np.ndarray, params: GaitParameters, shin_fraction: float,
