@@ -10,7 +10,9 @@ from eetrack.render import (
     ContourTemplate,
     contour_points,
     default_template,
+    front_depth_at,
     label_image,
+    part_ends,
     point_hidden,
     project_parts,
 )
@@ -66,8 +68,15 @@ def test_project_parts_shapes_and_radii():
     assert proj.centres.shape == (2, 2, S, 2, 2)
     assert proj.radius_px.shape == proj.depth.shape == (2, 2, S, 2)
     joints = forward_kinematics(poses, SHAPE)
+    ends = part_ends(joints, RADII)
+    # limbs run joint to joint; the torso and the head's top are pulled in by their radius
+    limbs = [i for i, name in enumerate(PART_NAMES) if name not in ("torso", "head")]
+    np.testing.assert_allclose(ends[:, limbs], joints[:, PART_JOINTS[limbs]], atol=1e-12)
+    head = PART_NAMES.index("head")
+    top = joints[:, PART_JOINTS[head, 1]]
+    np.testing.assert_allclose(np.linalg.norm(top - ends[:, head, 1], axis=-1), RADII[head, 1])
     for c, cam in enumerate(cams):
-        pix, z = cam.project(joints[:, PART_JOINTS], return_depth=True)
+        pix, z = cam.project(ends, return_depth=True)
         np.testing.assert_allclose(proj.centres[:, c], pix, atol=1e-12)
         np.testing.assert_allclose(proj.depth[:, c], z, atol=1e-12)
         np.testing.assert_allclose(proj.radius_px[:, c], cam.focal_px * RADII / z, rtol=1e-12)
@@ -125,10 +134,15 @@ def test_forearm_behind_torso_is_hidden_and_in_front_is_visible():
     mine = tpl.part == s
     # seen from the left side, the torso is between the camera and the right forearm
     assert not visible[0, 0, mine].any()
-    # and the torso alone hides every sample: a two-part model (torso, forearm)
+    # and the torso alone hides every sample inside its outline: a two-part model
     pair = [torso, s]
     for c, expect_hidden in ((0, True), (1, False)):
         for k in np.nonzero(mine)[0]:
+            inside = np.isfinite(front_depth_at(
+                proj.centres[0, c, torso], proj.radius_px[0, c, torso], proj.depth[0, c, torso],
+                proj.radius_m[torso], xy[0, c, k, 0], xy[0, c, k, 1]))
+            if not inside:
+                continue
             z = np.interp(tpl.param[k], [0, 1], proj.depth[0, c, s])
             hidden = point_hidden(proj.centres[0, c, pair], proj.radius_px[0, c, pair],
                                   proj.depth[0, c, pair], proj.radius_m[pair], 1,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import types
 import typing
 from pathlib import Path
 
@@ -70,11 +71,11 @@ def _coerce(value, hint, name, where):
         return float(value)
     if base in (int, str, bool) and type(value) is base:
         return value
-    if base is typing.Union or base is type(None) or str(base).startswith("types.UnionType"):
+    if base is typing.Union or base is type(None) or base is types.UnionType:
         return value
     if base is tuple and isinstance(value, list | tuple):
         return tuple(value)
-    if isinstance(value, base):
+    if isinstance(value, base) and not isinstance(value, bool):  # True is an int, not a count
         return value
     raise ConfigError(f"{name} in {where} must be {getattr(base, '__name__', base)}, "
                       f"got {value!r}")

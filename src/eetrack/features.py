@@ -71,11 +71,16 @@ class FrameFeatures:
         Edge map E^I.
     distance : ndarray of shape (C, H, W) float32
         Truncated distance transform D^I (pixels).
+    outline : ndarray of shape (C, H, W) bool
+        The edges that the second chamfer term measures: with foreground gating, the edges on
+        the outline of the foreground (texture inside the body is not a model edge); without it,
+        all edges.
     foreground : ndarray of shape (C, H, W) bool or None
     """
 
     edges: np.ndarray
     distance: np.ndarray
+    outline: np.ndarray
     foreground: np.ndarray | None
 
 
@@ -206,18 +211,22 @@ class FeatureExtractor:
             self._cache.move_to_end(t)
             return self._cache[t]
         cfg = self.config
-        edges, dists, fgs = [], [], []
+        edges, dists, outlines, fgs = [], [], [], []
         margin = cv2.getStructuringElement(
             cv2.MORPH_ELLIPSE, (2 * cfg.foreground_margin_px + 1,) * 2)
         for c, image in enumerate(self.images(t)):
             e = edge_map(image, cfg)
+            outline = e
             if self.use_foreground:
-                fg = self.foreground_mask(image, c)
-                e &= cv2.dilate(fg.astype(np.uint8), margin) > 0
-                fgs.append(fg)
+                fg = self.foreground_mask(image, c).astype(np.uint8)
+                grown, shrunk = cv2.dilate(fg, margin) > 0, cv2.erode(fg, margin) > 0
+                e &= grown
+                outline = e & ~shrunk
+                fgs.append(fg > 0)
             edges.append(e)
+            outlines.append(outline)
             dists.append(distance_map(e, cfg.max_distance_px))
-        feats = FrameFeatures(np.stack(edges), np.stack(dists),
+        feats = FrameFeatures(np.stack(edges), np.stack(dists), np.stack(outlines),
                               np.stack(fgs) if fgs else None)
         self._cache[t] = feats
         while len(self._cache) > cfg.cache_frames:

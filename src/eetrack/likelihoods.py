@@ -7,9 +7,11 @@ in both directions:
 
 The first term reads the image distance transform at the visible model contour samples (see
 :mod:`eetrack.render`); the second is the mean distance from a fixed set ``Q_k`` of image edge
-points near the predicted body (:func:`select_edge_points`) to the nearest visible model contour
-sample, i.e. ``D^M(x)`` evaluated at the image edges. Both distances are truncated at
-``max_distance_px``. The observation model of eq. (3) sums over cameras:
+points near the predicted body (:func:`select_edge_points`) to the visible model outline (the
+polyline through consecutive visible samples of a part's side), i.e. ``D^M(x)`` evaluated at the
+image edges. The distances are truncated (``max_distance_px`` and the smaller
+``edge_max_distance_px``, which limits the pull of edges of body parts the cone model lacks:
+feet, hands, hair). The observation model of eq. (3) sums over cameras:
 
     log P(z | x) = - sum_k eps_k(x)^2 / sigma_z^2
 
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numba import njit, prange
 from scipy import ndimage
@@ -61,12 +64,15 @@ class ChamferConfig:
         Image edges within this distance of the predicted model contour count as "near the body".
     contour_density : float
         Contour samples per part, relative to the default template (about 150 points).
+    edge_max_distance_px : float
+        Truncation of the second term of eq. (4) (see :func:`chamfer_errors`).
     """
 
     sigma_z_px: float = 3.0
     edge_points: int = 80
     band_px: float = 15.0
     contour_density: float = 1.0
+    edge_max_distance_px: float = 10.0
 
 
 def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float, n: int
@@ -109,14 +115,26 @@ def _bilinear(img, x, y):
             + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
 
 
+@njit(cache=True, inline="always")
+def _segment_distance2(ax, ay, bx, by, qx, qy):
+    """Squared distance from (qx, qy) to the segment a-b."""
+    vx, vy = bx - ax, by - ay
+    wx, wy = qx - ax, qy - ay
+    vv = vx * vx + vy * vy
+    t = 0.0 if vv < 1e-12 else min(max((wx * vx + wy * vy) / vv, 0.0), 1.0)
+    dx, dy = wx - t * vx, wy - t * vy
+    return dx * dx + dy * dy
+
+
 @njit(cache=True, parallel=True)
-def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, dist, edge_xy, n_edge,
-                    max_d, part_weight, out):
+def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, edge_xy,
+                    n_edge, max_d, max_d2, part_weight, out):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
     H, W = dist.shape[1:]
     for p in prange(P):
         buf = np.empty((N, 2))
+        linked = np.empty(N, dtype=np.bool_)
         for c in range(C):
             behind = False
             for s in range(S):
@@ -128,6 +146,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, dist, edge_xy, 
                 continue
             count = 0
             total = 0.0
+            last = -2  # template index of the last visible sample
             for k in range(N):
                 s = part[k]
                 if part_weight[s] <= 0:
@@ -141,20 +160,26 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, dist, edge_xy, 
                 total += min(_bilinear(dist[c], x, y), max_d)  # D^I . E^M
                 buf[count, 0] = x
                 buf[count, 1] = y
+                linked[count] = follows[k] and last == k - 1
+                last = k
                 count += 1
             if count < MIN_VISIBLE:
                 out[p, c] = 2.0 * max_d
                 continue
             e = total / count
             M = n_edge[c]
-            if M > 0:  # D^M . E^I
+            if M > 0:  # D^M . E^I: distance to the visible model outline
                 acc = 0.0
                 for m in range(M):
                     qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
-                    best = max_d * max_d
+                    best = max_d2 * max_d2
                     for k in range(count):
-                        dx, dy = buf[k, 0] - qx, buf[k, 1] - qy
-                        d2 = dx * dx + dy * dy
+                        if linked[k]:
+                            d2 = _segment_distance2(buf[k - 1, 0], buf[k - 1, 1], buf[k, 0],
+                                                    buf[k, 1], qx, qy)
+                        else:
+                            dx, dy = buf[k, 0] - qx, buf[k, 1] - qy
+                            d2 = dx * dx + dy * dy
                         if d2 < best:
                             best = d2
                     acc += np.sqrt(best)
@@ -175,6 +200,7 @@ def _pack_edge_points(edge_points: list[np.ndarray]) -> tuple[np.ndarray, np.nda
 
 def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
                    edge_points: list[np.ndarray], max_distance_px: float,
+                   edge_max_distance_px: float | None = None,
                    parts: np.ndarray | None = None) -> np.ndarray:
     """Bidirectional chamfer error eps of eq. (4) for P particles in C cameras.
 
@@ -188,7 +214,11 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     edge_points : list of C ndarrays of shape (M_k, 2)
         Image edge points near the predicted body (second term).
     max_distance_px : float
-        Truncation of both distance terms.
+        Truncation of the first term (model contour to image edges).
+    edge_max_distance_px : float, optional
+        Truncation of the second term (image edges to model contour); default
+        ``max_distance_px``. A smaller value limits the pull of edges of body parts that the
+        cone model lacks (feet, hands, hair).
     parts : ndarray of shape (S,) bool, optional
         Restrict the model contour to these parts (the limb edge energy d_c). Occlusion by the
         other parts still applies.
@@ -205,8 +235,10 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-                    template.kind, template.param, np.ascontiguousarray(distance, np.float32),
-                    packed, counts, float(max_distance_px), weight, out)
+                    template.kind, template.param, template.follows,
+                    np.ascontiguousarray(distance, np.float32),
+                    packed, counts, float(max_distance_px),
+                    float(edge_max_distance_px or max_distance_px), weight, out)
     return out
 
 
@@ -252,12 +284,13 @@ def _front_depth_image(proj: ProjectedParts, p: int, c: int, exclude: int,
 
 def chamfer_error_reference(proj: ProjectedParts, template: ContourTemplate, p: int, c: int,
                             distance: np.ndarray, edge_points: np.ndarray,
-                            max_distance_px: float) -> float:
+                            max_distance_px: float,
+                            edge_max_distance_px: float | None = None) -> float:
     """Slow reference of :func:`chamfer_errors` for one particle ``p`` in camera ``c``.
 
     Visibility comes from per-pixel depth buffers of the other parts, the model edge map
-    E^M is rasterised from the visible contour samples, and D^M is scipy's exact Euclidean
-    distance transform of it.
+    E^M is rasterised from the visible contour samples and the lines joining consecutive ones,
+    and D^M is scipy's exact Euclidean distance transform of it.
 
     Parameters
     ----------
@@ -267,24 +300,32 @@ def chamfer_error_reference(proj: ProjectedParts, template: ContourTemplate, p: 
     """
     H, W = distance.shape
     zbufs = {}
-    lookups, model_edges = [], np.zeros((H, W), dtype=bool)
+    lookups, model_edges = [], np.zeros((H, W), dtype=np.uint8)
+    follows, previous = template.follows, None
     for k in range(template.n_points):
         s = template.part[k]
         x, y, z, _ = contour_point(proj.centres[p, c, s], proj.radius_px[p, c, s],
                                    proj.depth[p, c, s], template.kind[k], template.param[k])
         if not (0 <= x <= W - 1 and 0 <= y <= H - 1):
+            previous = None
             continue
         if s not in zbufs:
             zbufs[s] = _front_depth_image(proj, p, c, s, (H, W))
         if zbufs[s][round(y), round(x)] < z:
+            previous = None
             continue
         lookups.append(ndimage.map_coordinates(distance, [[y], [x]], order=1)[0])
-        model_edges[round(y), round(x)] = True
+        here = (round(x), round(y))
+        model_edges[here[1], here[0]] = 1
+        if follows[k] and previous is not None:  # the outline between consecutive samples
+            cv2.line(model_edges, previous, here, 1)
+        previous = here
     if len(lookups) < MIN_VISIBLE:
         return 2.0 * max_distance_px
     eps = float(np.mean(np.minimum(lookups, max_distance_px)))
     if len(edge_points):
-        dm = ndimage.distance_transform_edt(~model_edges)
+        dm = ndimage.distance_transform_edt(model_edges == 0)
         q = np.round(edge_points).astype(int)
-        eps += float(np.mean(np.minimum(dm[q[:, 1], q[:, 0]], max_distance_px)))
+        eps += float(np.mean(np.minimum(dm[q[:, 1], q[:, 0]],
+                                        edge_max_distance_px or max_distance_px)))
     return eps

@@ -6,14 +6,18 @@ full lens model, pixel radii ``rho_k = f r_k / z_k`` at the end depths, and the 
 two side lines ``c_k +- rho_k n`` (``n`` the unit normal of the projected axis) plus, for parts
 whose end is a real silhouette end (the top of the head, the shoulders), the outer half circle
 of that end. A pixel ``q`` lies inside part ``j`` when its distance to the projected axis segment
-is below the radius interpolated at the closest axis point.
+is below the radius interpolated at the closest axis point. Rounded ends bulge beyond the joint
+for the limbs (a joint is the centre of its roundness); the torso's and the head's outer ends are
+pulled in by their radius so that the outline stops at the shoulders, the hips and the top of
+the head.
 
 Self-occlusion (section 3.1, "easy to check its limb occlusions"): a contour point of part ``i`` at
 axis depth ``z_i`` is hidden when it lies inside another part ``j`` whose front surface is nearer
 to the camera there: ``z_j(t) - r_j(t) sqrt(1 - (d / rho_j(t))^2)`` at the closest axis point
 ``t``, with ``d`` the pixel distance to the axis (a round cross-section is nearest on its axis
-and recedes to the axis depth at its outline). The same rule, evaluated per pixel over all parts, gives the filled, occlusion-aware label image (:func:`label_image`) used for
-limb visibility (Fig. 4) and overlays.
+and recedes to the axis depth at its outline). The same rule, evaluated per pixel over all
+parts, gives the filled, occlusion-aware label image (:func:`label_image`) used for limb
+visibility (Fig. 4) and overlays.
 
 The contour template (which part, which side, where along the axis) is fixed for the model, so
 the hot kernels in :mod:`eetrack.likelihoods` generate contour points on the fly from the
@@ -36,6 +40,7 @@ __all__ = [
     "contour_points",
     "default_template",
     "label_image",
+    "part_ends",
     "project_parts",
 ]
 
@@ -46,6 +51,10 @@ NEAR_M = 0.05
 _LINE_SAMPLES = {"torso": 10, "head": 5, "upperarm": 6, "forearm": 6, "thigh": 8, "shin": 8}
 #: parts whose distal end is a silhouette end, with their number of cap samples
 _DISTAL_CAP = {"torso": 5, "head": 5}
+#: (S, 2): ends whose rounded cap must stay within the segment (1) rather than bulge beyond the
+#: joint (0): the head ends at the top of the head, the torso at the shoulder line and the hips
+_END_INSET = np.array([[1.0, 1.0] if name == "torso" else [0.0, 1.0] if name == "head"
+                       else [0.0, 0.0] for name in PART_NAMES])
 
 
 @dataclass(frozen=True)
@@ -68,6 +77,12 @@ class ContourTemplate:
     @property
     def n_points(self) -> int:
         return int(self.part.shape[0])
+
+    @property
+    def follows(self) -> np.ndarray:
+        """(N,) bool: sample k continues the outline of sample k - 1 (same part and kind)."""
+        same = (self.part[1:] == self.part[:-1]) & (self.kind[1:] == self.kind[:-1])
+        return np.concatenate([[False], same])
 
 
 def default_template(density: float = 1.0) -> ContourTemplate:
@@ -118,6 +133,30 @@ class ProjectedParts:
     radius_m: np.ndarray
 
 
+def part_ends(joints: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """3D axis end points of the cones.
+
+    Limb cones run between their joints; the torso's ends and the head's top end are pulled in
+    along the axis by their radius (see the module docstring).
+
+    Parameters
+    ----------
+    joints : ndarray of shape (P, 15, 3)
+    radius_m : ndarray of shape (S, 2)
+
+    Returns
+    -------
+    ndarray of shape (P, S, 2, 3)
+        Proximal and distal axis end of every part.
+    """
+    ends = np.asarray(joints, dtype=np.float64)[:, PART_JOINTS]  # (P, S, 2, 3)
+    axis = ends[:, :, 1] - ends[:, :, 0]
+    axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-9)
+    inset = _END_INSET * np.asarray(radius_m)  # (S, 2)
+    return ends + np.stack([inset[None, :, 0, None] * axis, -inset[None, :, 1, None] * axis],
+                           axis=2)
+
+
 def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
                   ) -> ProjectedParts:
     """Project the cones of P poses into C cameras.
@@ -134,8 +173,7 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
     -------
     ProjectedParts
     """
-    joints = np.asarray(joints, dtype=np.float64)
-    ends = joints[:, PART_JOINTS]  # (P, S, 2, 3)
+    ends = part_ends(joints, radius_m)
     P, S = ends.shape[:2]
     C = len(cameras)
     centres = np.empty((P, C, S, 2, 2))

@@ -141,7 +141,7 @@ class _Observation:
     def __call__(self, particles: np.ndarray) -> np.ndarray:
         proj = project_parts(forward_kinematics(particles, self.shape), self.radii, self.cameras)
         eps = chamfer_errors(proj, self.template, self.distance, self.edge_points,
-                             self.max_distance_px)
+                             self.max_distance_px, self.config.edge_max_distance_px)
         self.evaluations += eps.size
         return log_likelihood(eps, self.config.sigma_z_px)  # eq. (3)
 
@@ -201,7 +201,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         predicted = project_parts(forward_kinematics(poses[-1][None], shape),
                                   shape.radii_array(), cameras)
         xy, visible = contour_points(predicted, template)
-        edge_points = [select_edge_points(feats.edges[c], xy[0, c][visible[0, c]],
+        edge_points = [select_edge_points(feats.outline[c], xy[0, c][visible[0, c]],
                                           config.chamfer.band_px, config.chamfer.edge_points)
                        for c in range(len(cameras))]
         observe = _Observation(cameras, shape, template, feats.distance, edge_points,

@@ -104,8 +104,8 @@ class Bvh:
         try:
             return self.names.index(name)
         except ValueError:
-            raise KeyError(f"no joint {name!r} in {self.path}; joints: {', '.join(self.names)}") \
-                from None
+            message = f"no joint {name!r} in {self.path}; joints: {', '.join(self.names)}"
+            raise KeyError(message) from None
 
     def world_positions(self, frames=None) -> np.ndarray:
         """Batched forward kinematics: every joint's world position in every frame.
@@ -317,18 +317,24 @@ def _motion(lines: list[str], start: int, n_channels: int, path: Path) -> tuple[
     try:
         motion = np.array([words for _, words in rows], dtype=float).reshape(T, n_channels)
     except ValueError:
-        motion = None
-    if motion is None or not np.all(np.isfinite(motion)):
-        for n, words in rows:
-            for k, word in enumerate(words):
-                try:
-                    bad = not np.isfinite(float(word))
-                except ValueError:
-                    bad = True
-                if bad:
-                    raise BvhError(f"{path}, line {n}: value {k + 1}, {word!r}, is not a finite "
-                                   "number")
+        raise _bad_number(rows, path) from None
+    if not np.all(np.isfinite(motion)):
+        raise _bad_number(rows, path)
     return motion, frame_time
+
+
+def _is_finite_number(word: str) -> bool:
+    try:
+        return bool(np.isfinite(float(word)))
+    except ValueError:
+        return False
+
+
+def _bad_number(rows: list[tuple[int, list[str]]], path: Path) -> BvhError:
+    """The error for the first value of the motion block that is not a finite number."""
+    n, k, word = next((n, k, word) for n, words in rows for k, word in enumerate(words)
+                      if not _is_finite_number(word))
+    return BvhError(f"{path}, line {n}: value {k + 1}, {word!r}, is not a finite number")
 
 
 def read_bvh(path, translation: str = "add") -> Bvh:

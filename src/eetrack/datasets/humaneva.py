@@ -24,8 +24,10 @@ segment rotation between two mocap rows is interpolated with a standard (shortes
 not the toolbox slerp that can take the long way round (§5.2); at integer rows both agree. A frame
 is invalid (§6) when one of the 39 physical markers is missing (coordinate sum 0) in row
 ``floor(t)`` or ``ceil(t)``; where the official code would warn (a needed virtual point missing:
-identity axes) or stop (axes not orthogonal, "Bad marker data") the frame is invalid too, and its
-end points are NaN when they cannot be computed.
+identity axes) or stop (axes not orthogonal, "Bad marker data", tested here on |dot|) the frame
+is invalid too and its end points are NaN. ``r``, the torso radius that tilts the torso, comes
+from ``Static.mat`` as officially; without it, from the dynamic trial (rows with both shoulder
+markers). Labels are POINT/LABELS followed by LABELS2, ... (C3D files with over 255 points).
 
 Joints (§7). eetrack's 15 joints (DESIGN.md) are HumanEva's common 15 joints in the same order;
 :data:`JOINT_ENDPOINTS` names the end points averaged into each one.
@@ -61,10 +63,12 @@ __all__ = [
     "TrialFiles",
     "body_radii_m",
     "endpoints_from_joints",
+    "first_frame",
     "frame_range",
     "joints_from_endpoints",
     "locate",
     "official_error_mm",
+    "pose_endpoints",
     "read_calibration",
     "read_measurements",
     "read_mocap",
@@ -72,6 +76,7 @@ __all__ = [
     "read_video",
     "synchronise",
     "torso_radius_m",
+    "video_frame_count",
 ]
 
 SUBJECTS = ("S1", "S2", "S3", "S4")
@@ -169,9 +174,17 @@ class HumanEvaError(ValueError):
 
 
 def _check_name(value, known: Sequence, what: str) -> None:
-    if value not in known:
+    if isinstance(value, bool) or value not in known:
         raise HumanEvaError(
             f"unknown HumanEva {what} {value!r} (known: {', '.join(map(str, known))})")
+
+
+def _trial(trial) -> int:
+    """A trial number given as an int or a string of digits."""
+    if isinstance(trial, str) and trial.strip().isdigit():
+        trial = int(trial)
+    _check_name(trial, TRIALS, "trial")
+    return trial
 
 
 def first_frame(trial: int) -> int:
@@ -196,7 +209,7 @@ def frame_range(subject: str, action: str, trial: int, partition: str) -> tuple[
     """
     _check_name(subject, SUBJECTS, "subject")
     _check_name(action, ACTIONS, "action")
-    _check_name(trial, TRIALS, "trial")
+    trial = _trial(trial)
     column = {(1, "validate"): 0, (1, "train"): 1, (2, "test"): 2, (3, "train"): 3}.get(
         (trial, partition))
     if column is None:
@@ -271,7 +284,7 @@ def locate(root, subject: str, action: str, trial: int,
     root = Path(root)
     _check_name(subject, SUBJECTS, "subject")
     _check_name(action, ACTIONS, "action")
-    _check_name(trial, TRIALS, "trial")
+    trial = _trial(trial)
     cameras = tuple(cameras)
     for camera in cameras:
         _check_name(camera, CAMERAS, "camera")
@@ -431,7 +444,9 @@ def synchronise(offsets: Mapping[str, SyncOffsets]) -> Synchronisation:
     if T0 < 1.0:
         start = {c: s - (T0 - 1.0) / S for c, s in start.items()}
         T0 = 1.0
-    return Synchronisation(float(T0), float(S), {c: round(s) for c, s in start.items()})
+    # MATLAB's round (halves away from zero; every start is >= 1 here)
+    return Synchronisation(float(T0), float(S),
+                           {c: int(np.floor(s + 0.5)) for c, s in start.items()})
 
 
 # --------------------------------------------------------------------------------------- video
@@ -550,18 +565,25 @@ class Mocap:
     def n_rows(self) -> int:
         return self.markers.shape[0]
 
-    def column(self, name: str) -> int:
+    def find(self, name: str) -> int | None:
         """The official label lookup (§2.2): the first label containing ``name`` or contained in it.
 
-        Raises
-        ------
-        HumanEvaError
-            No such label.
+        Returns
+        -------
+        int or None
+            The column, None when no label matches.
         """
         for i, label in enumerate(self.labels):
             if label and (name in label or label in name):
                 return i
-        raise HumanEvaError(f"{self.path}: no point labelled {name!r} in POINT/LABELS")
+        return None
+
+    def column(self, name: str) -> int:
+        """:meth:`find`, raising a HumanEvaError when no label matches."""
+        column = self.find(name)
+        if column is None:
+            raise HumanEvaError(f"{self.path}: no point labelled {name!r} in POINT/LABELS")
+        return column
 
 
 def read_mocap(path) -> Mocap:
@@ -722,10 +744,11 @@ class _Sampler:
         for row in (self.lo, self.hi):
             m = self.mocap.markers[row]
             origin, zp, xp, yp = (m[:, o + i] for i in range(4))
-            bad = _missing(origin) | _missing(zp) | _missing(xp) | _missing(yp)
             u = np.stack([xp - origin, yp - origin, zp - origin], axis=-1)  # columns x, y, z
             norm = np.linalg.norm(u, axis=1, keepdims=True)
-            u = np.where(bad[:, None, None] | (norm == 0), np.eye(3), u / np.where(norm, norm, 1))
+            bad = (_missing(origin) | _missing(zp) | _missing(xp) | _missing(yp)
+                   | np.any(norm[:, 0] == 0, axis=1))
+            u = np.where(bad[:, None, None], np.eye(3), u / np.where(norm > 0, norm, 1.0))
             dots = np.abs(np.einsum("tij,tik->tjk", u, u)[:, [0, 0, 1], [1, 2, 2]])
             self.bad |= bad | np.any(dots > ORTHOGONALITY_TOL, axis=1) | (np.linalg.det(u) <= 0)
             ends.append(Rotation.from_matrix(u))
@@ -747,7 +770,12 @@ class _Sampler:
 
 def _physical_valid(mocap: Mocap, sampler: _Sampler) -> np.ndarray:
     """(T,): no physical marker has coordinate sum 0 in rows floor(t), ceil(t) (§6)."""
-    columns = [min(mocap.column(n) for n in name.split("|")) for name in PHYSICAL_MARKERS]
+    columns = []
+    for name in PHYSICAL_MARKERS:  # "A|B": the smaller column of the spellings present
+        found = [i for i in map(mocap.find, name.split("|")) if i is not None]
+        if not found:
+            raise HumanEvaError(f"{mocap.path}: no point labelled {name!r} in POINT/LABELS")
+        columns.append(min(found))
     valid = np.ones(sampler.a.size, bool)
     for row in (sampler.lo, sampler.hi):
         valid &= np.all(mocap.markers[row][:, columns].sum(axis=-1) != 0.0, axis=1)

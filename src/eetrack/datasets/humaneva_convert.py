@@ -118,6 +118,7 @@ def convert(root, subject: str = "S1", action: str = "Walking", trial: int = 1,
     if not cameras:
         raise HumanEvaError("convert: give at least one camera")
     trial_data = HumanEvaTrial.open(root, subject, action, trial, cameras)
+    trial = trial_data.files.trial
     first, last = parse_frames(frames, subject, action, trial, trial_data.last_frame())
     ks = np.arange(first, last + 1)
     endpoints, joints, valid = trial_data.groundtruth(ks)

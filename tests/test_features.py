@@ -1,0 +1,194 @@
+"""Tests of image features: edges, distance transforms, median background, gating, cache."""
+
+import cv2
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from eetrack.features import FeatureConfig, FeatureExtractor, distance_map, edge_map
+
+
+@pytest.mark.parametrize("density", [0.001, 0.02, 0.2])
+def test_distance_map_equals_scipy_edt(density):
+    rng = np.random.default_rng(0)
+    edges = rng.random((90, 120)) < density
+    edges[5, 7] = True
+    for max_d in (5.0, 25.0, 1000.0):
+        d = distance_map(edges, max_d)
+        assert d.dtype == np.float32 and d.shape == edges.shape
+        ref = np.minimum(ndimage.distance_transform_edt(~edges), max_d)
+        np.testing.assert_allclose(d, ref, atol=0.01)
+        assert np.all(d[edges] == 0)
+
+
+def test_distance_map_without_edges_is_the_truncation():
+    d = distance_map(np.zeros((10, 12), bool), 17.0)
+    assert d.dtype == np.float32
+    np.testing.assert_array_equal(d, 17.0)
+
+
+def ring(mask):
+    """Pixels of ``mask`` with a 4-neighbour outside it."""
+    return mask & ~ndimage.binary_erosion(mask, border_value=0)
+
+
+def test_edge_map_finds_a_bright_rectangle():
+    img = np.full((80, 120), 30, np.uint8)
+    rect = np.zeros(img.shape, bool)
+    rect[20:60, 30:90] = True
+    img[rect] = 200
+    cfg = FeatureConfig()
+    for image in (img, cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)):
+        edges = edge_map(image, cfg)
+        assert edges.dtype == np.bool_ and edges.shape == img.shape
+        boundary = ring(rect) | ring(~rect)  # the pixels on either side of the step
+        # every edge lies within 1 px of the step, every step pixel has an edge within 2 px
+        assert ndimage.distance_transform_edt(~boundary)[edges].max() <= 1.0
+        assert ndimage.distance_transform_edt(~edges)[ring(rect)].max() <= 2.0
+        assert not edges[25:55, 35:85].any() and not edges[:15].any()
+
+
+def test_edge_map_finds_an_isoluminant_colour_boundary():
+    """Two colours with the same grey level: the channels still see the boundary."""
+    img = np.zeros((60, 80, 3), np.uint8)
+    img[:, :40] = (200, 100, 0)  # BGR, grey 81.5
+    img[:, 40:] = (0, 100, 68)  # grey 79.0
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    cfg = FeatureConfig()
+    assert not edge_map(grey, cfg).any()
+    edges = edge_map(img, cfg)
+    cols = np.nonzero(edges.any(axis=0))[0]
+    assert set(cols) <= {38, 39, 40, 41}
+    assert edges[5:55, 38:42].any(axis=1).all()
+
+
+class FakeSequence:
+    """Two cameras, a static background and a white square moving right by 6 px per frame."""
+
+    def __init__(self, n_frames=20, size=(160, 64), square=12, step=6):
+        self.cameras = ["cam0", "cam1"]
+        self.n_frames = n_frames
+        self.square, self.step = square, step
+        w, h = size
+        xs = np.arange(w)
+        bg = np.empty((2, h, w, 3), np.uint8)
+        for c in range(2):
+            bg[c, ..., 0] = (40 + xs / 4 + 10 * c).astype(np.uint8)[None]
+            bg[c, ..., 1] = 50
+            bg[c, ..., 2] = 60 - 10 * c
+            bg[c, 4:24, 8:40] = (200, 190, 180)  # a static bright box: background clutter
+        self.background = bg
+        self.calls = 0
+
+    def square_mask(self, t):
+        h, w = self.background.shape[1:3]
+        mask = np.zeros((h, w), bool)
+        x0 = 4 + self.step * t
+        mask[36:36 + self.square, x0:x0 + self.square] = True
+        return mask
+
+    def image(self, t, c):
+        self.calls += 1
+        img = self.background[c].copy()
+        img[self.square_mask(t)] = 255
+        return img
+
+
+def test_median_background_recovers_the_static_scene():
+    seq = FakeSequence()
+    # every pixel is covered in at most 2 of the 20 frames
+    cover = np.sum([seq.square_mask(t) for t in range(seq.n_frames)], axis=0)
+    assert 0 < cover.max() <= 2 < seq.n_frames / 2
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="median", background_frames=40))
+    assert ex.background.shape == (2, 64, 160, 3) and ex.background.dtype == np.uint8
+    np.testing.assert_array_equal(ex.background, seq.background)
+    assert ex.use_foreground
+
+
+def test_foreground_mask_marks_the_square():
+    seq = FakeSequence()
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="median"))
+    for t in (0, 7, 13):
+        for c in range(2):
+            square = seq.square_mask(t)
+            fg = ex.foreground_mask(seq.image(t, c), c)
+            iou = (fg & square).sum() / (fg | square).sum()
+            assert iou > 0.9
+            assert fg[ndimage.binary_erosion(square, iterations=2)].all()
+            assert not fg[~ndimage.binary_dilation(square, iterations=2)].any()
+
+
+def test_edges_away_from_the_foreground_are_removed():
+    seq = FakeSequence()
+    cfg = FeatureConfig(foreground="median", foreground_margin_px=4)
+    gated = FeatureExtractor(seq, cfg)(10)
+    plain = FeatureExtractor(seq, FeatureConfig(foreground="none"))(10)
+    square = seq.square_mask(10)
+    box = np.zeros_like(square)
+    box[4:24, 8:40] = True
+    near_box = ndimage.binary_dilation(ring(box) | ring(~box), iterations=2)
+    near_square = ndimage.binary_dilation(ring(square), iterations=2)
+    assert plain.foreground is None
+    assert gated.foreground.shape == (2, 64, 160)
+    for c in range(2):
+        # the static box has edges without gating, none with it
+        assert plain.edges[c][near_box].sum() > 50
+        assert not gated.edges[c][near_box].any()
+        # the moving square keeps its outline
+        assert gated.edges[c][near_square].sum() > 30
+        assert ndimage.distance_transform_edt(~gated.edges[c])[ring(square)].max() <= 2.0
+        # gated edges all lie within the dilated foreground
+        reach = ndimage.binary_dilation(gated.foreground[c], iterations=4 + 1)
+        assert not gated.edges[c][~reach].any()
+        # D^I is the truncated distance transform of the gated edges
+        np.testing.assert_allclose(gated.distance[c],
+                                   distance_map(gated.edges[c], cfg.max_distance_px), atol=1e-5)
+
+
+def test_feature_cache():
+    seq = FakeSequence()
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="median", cache_frames=3))
+    first = ex(5)
+    calls = seq.calls
+    assert ex(5) is first
+    assert seq.calls == calls  # no image read again
+    for t in (6, 7, 8):
+        ex(t)
+    again = ex(5)  # evicted (least recently used), recomputed with equal content
+    assert again is not first
+    np.testing.assert_array_equal(again.edges, first.edges)
+    # least-recently-used, not first-in: touching 7 keeps it
+    ex(7)
+    seven = ex(7)
+    ex(9)
+    assert ex(7) is seven
+    # switching the foreground off clears the cache and drops the gating
+    ex.set_foreground(False)
+    off = ex(7)
+    assert off is not seven and off.foreground is None
+    assert off.edges.sum() > seven.edges.sum()
+
+
+def test_foreground_usable():
+    seq = FakeSequence()
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="auto"))
+    model_on_square = [seq.square_mask(3)] * 2
+    assert ex.foreground_usable(3, model_on_square)
+    static = np.zeros((64, 160), bool)
+    static[50:60, 140:150] = True  # a "subject" where nothing moves
+    assert not ex.foreground_usable(3, [static, static])
+    assert not ex.foreground_usable(3, [np.zeros((64, 160), bool)] * 2)
+
+
+def test_no_background_when_foreground_is_none():
+    seq = FakeSequence()
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="none"))
+    assert ex.background is None and not ex.use_foreground
+    assert seq.calls == 0  # no frames read for a background
+    ex.set_foreground(True)  # nothing to gate with
+    assert not ex.use_foreground
+
+
+def test_feature_config_rejects_unknown_foreground_mode():
+    with pytest.raises(ValueError, match="foreground"):
+        FeatureConfig(foreground="mog2")
