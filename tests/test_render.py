@@ -12,6 +12,7 @@ from eetrack.render import (
     default_template,
     front_depth_at,
     label_image,
+    part_bounds,
     part_ends,
     point_hidden,
     project_parts,
@@ -136,7 +137,11 @@ def test_forearm_behind_torso_is_hidden_and_in_front_is_visible():
     assert not visible[0, 0, mine].any()
     # and the torso alone hides every sample inside its outline: a two-part model
     pair = [torso, s]
+    checked = 0
     for c, expect_hidden in ((0, True), (1, False)):
+        bounds = np.empty((2, 5))
+        part_bounds(proj.centres[0, c, pair], proj.radius_px[0, c, pair],
+                    proj.depth[0, c, pair], proj.radius_m[pair], bounds)
         for k in np.nonzero(mine)[0]:
             inside = np.isfinite(front_depth_at(
                 proj.centres[0, c, torso], proj.radius_px[0, c, torso], proj.depth[0, c, torso],
@@ -145,9 +150,11 @@ def test_forearm_behind_torso_is_hidden_and_in_front_is_visible():
                 continue
             z = np.interp(tpl.param[k], [0, 1], proj.depth[0, c, s])
             hidden = point_hidden(proj.centres[0, c, pair], proj.radius_px[0, c, pair],
-                                  proj.depth[0, c, pair], proj.radius_m[pair], 1,
+                                  proj.depth[0, c, pair], proj.radius_m[pair], bounds, 1,
                                   xy[0, c, k, 0], xy[0, c, k, 1], z)
             assert hidden == expect_hidden, (cams[c].name, k)
+            checked += 1
+    assert checked >= mine.sum()  # most samples lie inside the torso's outline in both views
     # seen from the right side, the same forearm is in front of the torso and fully visible
     assert visible[0, 1, mine].all()
     # the left forearm (raised) is visible from the left and at least partly hidden from the right

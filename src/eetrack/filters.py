@@ -272,9 +272,14 @@ def weighted_mean(particles: NDArray, logw: NDArray) -> NDArray[np.float64]:
     return np.exp(normalise_log_weights(logw)) @ particles
 
 
-def _survival_rate(loglik: NDArray[np.float64], beta: float) -> float:
-    """``ESS(beta * loglik) / P`` for ``beta > 0``."""
-    return effective_sample_size(beta * loglik) / loglik.shape[0]
+def _survival_rate(shifted: NDArray[np.float64], n: int, beta: float) -> float:
+    """``ESS(beta * loglik) / P`` for ``beta > 0``.
+
+    ``shifted`` holds the finite log-likelihoods minus their maximum (the others have zero
+    weight), ``n`` the number of particles; ``ESS = (sum w)^2 / sum w^2``.
+    """
+    w = np.exp(beta * shifted)
+    return float(w.sum() ** 2 / (w @ w)) / n
 
 
 def annealing_exponent(loglik: NDArray, survival: float = 0.5, tol: float = 1e-6) -> float:
@@ -321,14 +326,15 @@ def annealing_exponent(loglik: NDArray, survival: float = 0.5, tol: float = 1e-6
         return tol / max(spread, 1.0)
     if np.count_nonzero(finite == finite.max()) / n >= survival:
         return _BETA_MAX
+    shifted = finite - finite.max()
     lo, hi = 0.0, 1.0 / spread
-    while _survival_rate(loglik, hi) >= survival:
+    while _survival_rate(shifted, n, hi) >= survival:
         lo, hi = hi, 2.0 * hi
         if hi >= _BETA_MAX:
             return _BETA_MAX
     for _ in range(_MAX_BISECTIONS):
         beta = 0.5 * (lo + hi)
-        alpha = _survival_rate(loglik, beta)
+        alpha = _survival_rate(shifted, n, beta)
         if abs(alpha - survival) <= tol:
             return beta
         if alpha > survival:

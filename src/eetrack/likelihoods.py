@@ -35,6 +35,7 @@ from .render import (
     ContourTemplate,
     ProjectedParts,
     contour_point,
+    part_bounds,
     point_hidden,
 )
 
@@ -135,6 +136,9 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
     for p in prange(P):
         buf = np.empty((N, 2))
         linked = np.empty(N, dtype=np.bool_)
+        bounds = np.empty((S, 5))
+        first = np.zeros(S + 1, dtype=np.int64)  # part s owns buf[first[s]:first[s + 1]]
+        box = np.empty((S, 4))  # their bounding box
         for c in range(C):
             behind = False
             for s in range(S):
@@ -144,9 +148,14 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
             if behind:
                 out[p, c] = 2.0 * max_d
                 continue
+            part_bounds(centres[p, c], rho[p, c], depth[p, c], r_m, bounds)
             count = 0
             total = 0.0
             last = -2  # template index of the last visible sample
+            first[:] = 0
+            for s in range(S):
+                box[s, 0] = box[s, 2] = np.inf
+                box[s, 1] = box[s, 3] = -np.inf
             for k in range(N):
                 s = part[k]
                 if part_weight[s] <= 0:
@@ -155,7 +164,8 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
                                            kind[k], param[k])
                 if x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0:
                     continue
-                if point_hidden(centres[p, c], rho[p, c], depth[p, c], r_m, s, x, y, z):
+                if point_hidden(centres[p, c], rho[p, c], depth[p, c], r_m, bounds, s, x, y,
+                                z):
                     continue
                 total += min(_bilinear(dist[c], x, y), max_d)  # D^I . E^M
                 buf[count, 0] = x
@@ -163,6 +173,9 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
                 linked[count] = follows[k] and last == k - 1
                 last = k
                 count += 1
+                box[s, 0], box[s, 1] = min(box[s, 0], x), max(box[s, 1], x)
+                box[s, 2], box[s, 3] = min(box[s, 2], y), max(box[s, 3], y)
+                first[s + 1] = count
             if count < MIN_VISIBLE:
                 out[p, c] = 2.0 * max_d
                 continue
@@ -170,18 +183,25 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
             M = n_edge[c]
             if M > 0:  # D^M . E^I: distance to the visible model outline
                 acc = 0.0
+                for s in range(S):  # parts without visible samples keep an empty range
+                    first[s + 1] = max(first[s + 1], first[s])
                 for m in range(M):
                     qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
                     best = max_d2 * max_d2
-                    for k in range(count):
-                        if linked[k]:
-                            d2 = _segment_distance2(buf[k - 1, 0], buf[k - 1, 1], buf[k, 0],
-                                                    buf[k, 1], qx, qy)
-                        else:
-                            dx, dy = buf[k, 0] - qx, buf[k, 1] - qy
-                            d2 = dx * dx + dy * dy
-                        if d2 < best:
-                            best = d2
+                    for s in range(S):
+                        gx = max(box[s, 0] - qx, qx - box[s, 1], 0.0)
+                        gy = max(box[s, 2] - qy, qy - box[s, 3], 0.0)
+                        if gx * gx + gy * gy >= best:  # the whole part is farther
+                            continue
+                        for k in range(first[s], first[s + 1]):
+                            if linked[k]:
+                                d2 = _segment_distance2(buf[k - 1, 0], buf[k - 1, 1],
+                                                        buf[k, 0], buf[k, 1], qx, qy)
+                            else:
+                                dx, dy = buf[k, 0] - qx, buf[k, 1] - qy
+                                d2 = dx * dx + dy * dy
+                            if d2 < best:
+                                best = d2
                     acc += np.sqrt(best)
                 e += acc / M
             out[p, c] = e

@@ -250,26 +250,53 @@ def front_depth_at(c, rho, z, r_m, x, y):
 
 
 @njit(cache=True)
-def point_hidden(centres, rho, depth, r_m, own, x, y, z):
+def part_bounds(centres, rho, depth, r_m, out):
+    """Screen boxes and nearest depths of the parts of one pose in one camera.
+
+    Parameters
+    ----------
+    centres : ndarray of shape (S, 2, 2); rho, depth, r_m : ndarray of shape (S, 2)
+    out : ndarray of shape (S, 5)
+        Filled with ``(x_min, x_max, y_min, y_max, z_min)``: no pixel outside the box is inside
+        the part and no point of it is nearer than ``z_min``.
+    """
+    for j in range(centres.shape[0]):
+        r = max(rho[j, 0], rho[j, 1])
+        out[j, 0] = min(centres[j, 0, 0], centres[j, 1, 0]) - r
+        out[j, 1] = max(centres[j, 0, 0], centres[j, 1, 0]) + r
+        out[j, 2] = min(centres[j, 0, 1], centres[j, 1, 1]) - r
+        out[j, 3] = max(centres[j, 0, 1], centres[j, 1, 1]) + r
+        out[j, 4] = min(depth[j, 0], depth[j, 1]) - max(r_m[j, 0], r_m[j, 1])
+
+
+@njit(cache=True)
+def point_hidden(centres, rho, depth, r_m, bounds, own, x, y, z):
     """Whether a point of part ``own`` at pixel (x, y), depth z is behind another part.
 
     Parameters
     ----------
     centres : ndarray of shape (S, 2, 2); rho, depth : ndarray of shape (S, 2)
         One pose in one camera. r_m : ndarray of shape (S, 2).
+    bounds : ndarray of shape (S, 5)
+        From :func:`part_bounds` (a cheap rejection test before the exact one).
     """
     for j in range(centres.shape[0]):
-        if j != own and front_depth_at(centres[j], rho[j], depth[j], r_m[j], x, y) < z:
+        if (j == own or z <= bounds[j, 4] or x < bounds[j, 0] or x > bounds[j, 1]
+                or y < bounds[j, 2] or y > bounds[j, 3]):
+            continue
+        if front_depth_at(centres[j], rho[j], depth[j], r_m[j], x, y) < z:
             return True
     return False
 
 
 @njit(cache=True)
 def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_visible):
-    P, C = centres.shape[:2]
+    P, C, S = centres.shape[:3]
     N = part.shape[0]
+    bounds = np.empty((S, 5))
     for p in range(P):
         for c in range(C):
+            part_bounds(centres[p, c], rho[p, c], depth[p, c], r_m, bounds)
             for k in range(N):
                 s = part[k]
                 x, y, z, _ = contour_point(centres[p, c, s], rho[p, c, s], depth[p, c, s],
@@ -278,7 +305,8 @@ def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_vi
                 out_xy[p, c, k, 1] = y
                 out_visible[p, c, k] = (depth[p, c, s, 0] > NEAR_M and depth[p, c, s, 1] > NEAR_M
                                         and not point_hidden(centres[p, c], rho[p, c],
-                                                             depth[p, c], r_m, s, x, y, z))
+                                                             depth[p, c], r_m, bounds, s, x, y,
+                                                             z))
 
 
 def contour_points(proj: ProjectedParts, template: ContourTemplate
