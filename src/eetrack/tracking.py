@@ -22,17 +22,18 @@ from tqdm.auto import tqdm
 
 from . import filters
 from .body import BodyShape, forward_kinematics
-from .features import FeatureConfig, FeatureExtractor
+from .features import FeatureConfig, FeatureExtractor, FrameFeatures
 from .inverse_kinematics import pose_from_joints
 from .likelihoods import ChamferConfig, chamfer_errors, log_likelihood, select_edge_points
 from .motion import RandomWalk, RandomWalkConfig
 from .render import ContourTemplate, contour_points, default_template, label_image, project_parts
+from .silhouette import SilhouetteConfig, interior_points, interior_template, silhouette_errors
 
 __all__ = ["TrackConfig", "TrackResult", "body_shape_for", "track"]
 
 METHODS = ("pf", "apf")
 #: default particle counts: both methods spend the same number of evaluations per frame
-DEFAULT_PARTICLES = {"pf": 4000, "apf": 500}
+DEFAULT_PARTICLES = {"pf": 8000, "apf": 800}
 
 
 @dataclass(frozen=True)
@@ -54,19 +55,21 @@ class TrackConfig:
         Initialisation of the first frame.
     resample : str
         Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
-    features, chamfer, dynamics
-        Image features, observation model and motion model.
+    features, chamfer, silhouette, dynamics
+        Image features, the observation model (eq. 4 and the silhouette term) and the motion
+        model.
     """
 
     method: str = "apf"
     particles: int = 0
-    layers: int = 8
+    layers: int = 10
     survival: float = 0.5
     seed: int = 0
     init: str = "groundtruth"
     resample: str = "systematic"
     features: FeatureConfig = field(default_factory=FeatureConfig)
     chamfer: ChamferConfig = field(default_factory=ChamferConfig)
+    silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
     dynamics: RandomWalkConfig = field(default_factory=RandomWalkConfig)
 
     def __post_init__(self):
@@ -127,23 +130,31 @@ def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
     return shape
 
 
+@dataclass
 class _Observation:
-    """The chamfer log-likelihood of one frame, counting evaluations."""
+    """The image log-likelihood of one frame, counting evaluations (particle x camera)."""
 
-    def __init__(self, cameras, shape: BodyShape, template: ContourTemplate, distance,
-                 edge_points, config: ChamferConfig, max_distance_px: float):
-        self.cameras, self.shape, self.template = cameras, shape, template
-        self.distance, self.edge_points = distance, edge_points
-        self.config, self.max_distance_px = config, max_distance_px
-        self.radii = shape.radii_array()
-        self.evaluations = 0
+    cameras: list
+    shape: BodyShape
+    template: ContourTemplate
+    features: FrameFeatures
+    edge_points: list
+    config: TrackConfig
+    silhouette: tuple | None = None  # (InteriorTemplate, foreground points per camera)
+    evaluations: int = 0
 
     def __call__(self, particles: np.ndarray) -> np.ndarray:
-        proj = project_parts(forward_kinematics(particles, self.shape), self.radii, self.cameras)
-        eps = chamfer_errors(proj, self.template, self.distance, self.edge_points,
-                             self.max_distance_px, self.config.edge_max_distance_px)
+        proj = project_parts(forward_kinematics(particles, self.shape), self.shape.radii_array(),
+                             self.cameras)
+        cfg = self.config
+        eps = chamfer_errors(proj, self.template, self.features.distance, self.edge_points,
+                             cfg.features.max_distance_px, cfg.chamfer.edge_max_distance_px)
+        if self.silhouette is not None:
+            interior, fg_points = self.silhouette
+            eps += cfg.silhouette.weight_px * silhouette_errors(
+                proj, interior, self.features.foreground, fg_points)
         self.evaluations += eps.size
-        return log_likelihood(eps, self.config.sigma_z_px)  # eq. (3)
+        return log_likelihood(eps, cfg.chamfer.sigma_z_px)  # eq. (3)
 
 
 def _model_masks(pose: np.ndarray, shape: BodyShape, cameras) -> list[np.ndarray]:
@@ -186,6 +197,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         extractor.set_foreground(extractor.foreground_usable(t0, _model_masks(x0, shape,
                                                                                cameras)))
     template = default_template(config.chamfer.contour_density)
+    interior = interior_template()
     dynamics = RandomWalk(config.dynamics, sequence.fps)
     rng = np.random.default_rng(config.seed)
     P = config.n_particles
@@ -204,8 +216,14 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         edge_points = [select_edge_points(feats.outline[c], xy[0, c][visible[0, c]],
                                           config.chamfer.band_px, config.chamfer.edge_points)
                        for c in range(len(cameras))]
-        observe = _Observation(cameras, shape, template, feats.distance, edge_points,
-                               config.chamfer, config.features.max_distance_px)
+        silhouette = None
+        if extractor.use_foreground and config.silhouette.weight_px > 0:
+            inner = interior_points(predicted, interior)
+            silhouette = (interior, [select_edge_points(
+                feats.foreground[c], np.concatenate([xy[0, c][visible[0, c]], inner[0, c]]),
+                config.silhouette.band_px, config.silhouette.foreground_points)
+                for c in range(len(cameras))])
+        observe = _Observation(cameras, shape, template, feats, edge_points, config, silhouette)
         if config.method == "apf":
             step = filters.annealed_step(particles, logw, dynamics.propagate, observe, rng,
                                          layers=config.layers, survival=config.survival,
