@@ -45,7 +45,7 @@ def likelihood_rates(seq: Sequence, repeats: int = 3) -> list[tuple]:
     xy, vis = contour_points(proj0, template)
     edges = [select_edge_points(feats.edges[c], xy[0, c][vis[0, c]], 15.0, 80)
              for c in range(len(seq.cameras))]
-    walk = RandomWalk(config.dynamics, seq.fps)
+    walk = RandomWalk(config.dynamics, shape, seq.fps)
     rng = np.random.default_rng(0)
     rows = []
     for P in (200, 1000, 5000):

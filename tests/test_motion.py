@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from eetrack.body import DOF_NAMES, N_DOF, pose_limits
+from eetrack.body import DOF_NAMES, N_DOF, BodyShape, pose_limits
 from eetrack.motion import REFERENCE_FPS, RandomWalk, RandomWalkConfig
 
 
@@ -19,7 +19,7 @@ def centre_of_limits():
 @pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
 def test_empirical_std_matches_config(fps):
     config = RandomWalkConfig()
-    walk = RandomWalk(config, fps)
+    walk = RandomWalk(config, BodyShape(), fps)
     expected = config.std() * REFERENCE_FPS / fps
     np.testing.assert_allclose(walk.std, expected, rtol=1e-12)
     P = 20000
@@ -62,7 +62,7 @@ def test_std_per_dof_follows_the_config():
 
 def test_samples_respect_joint_limits():
     lo, hi = pose_limits()
-    walk = RandomWalk(RandomWalkConfig(), 25.0)
+    walk = RandomWalk(RandomWalkConfig(), BodyShape(), 25.0)
     rng = np.random.default_rng(2)
     P = 5000
     for start in (np.where(np.isfinite(hi), hi, 0.0), np.where(np.isfinite(lo), lo, 0.0)):
@@ -82,7 +82,7 @@ def test_samples_respect_joint_limits():
 
 
 def test_same_seed_same_samples():
-    walk = RandomWalk(RandomWalkConfig(), 60.0)
+    walk = RandomWalk(RandomWalkConfig(), BodyShape(), 60.0)
     x = np.repeat(centre_of_limits()[None], 10, axis=0)
     a = walk.propagate(x, 1.0, np.random.default_rng(5))
     b = walk.propagate(x, 1.0, np.random.default_rng(5))

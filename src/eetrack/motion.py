@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .body import DOF_NAMES, N_DOF, pose_limits
+from .body import DOF_NAMES, N_DOF, BodyShape, forward_kinematics, pose_limits
+from .inverse_kinematics import pose_from_joints
 
 __all__ = ["RandomWalk", "RandomWalkConfig"]
 
@@ -99,18 +100,33 @@ class RandomWalkConfig:
 
 
 class RandomWalk:
-    """Gaussian random-walk dynamics with joint limits.
+    """Gaussian random-walk dynamics over the 36-DOF pose, with joint limits.
+
+    A pose state model: the tracker's particles are poses ``x = (r, o, theta)``
+    (:mod:`eetrack.body`); any state model offers the same three methods
+    (:meth:`initial_state`, :meth:`joints`, :meth:`propagate`).
 
     Parameters
     ----------
     config : RandomWalkConfig
+    shape : BodyShape
+        The subject's body (forward kinematics).
     fps : float
         Frame rate of the sequence; the standard deviations scale with ``60 / fps``.
     """
 
-    def __init__(self, config: RandomWalkConfig, fps: float):
+    def __init__(self, config: RandomWalkConfig, shape: BodyShape, fps: float):
+        self.shape = shape
         self.std = config.std() * (REFERENCE_FPS / fps)
         self.lower, self.upper = pose_limits()
+
+    def initial_state(self, joints: np.ndarray) -> np.ndarray:
+        """The pose fitted to 15 joints, ndarray of shape (36,)."""
+        return pose_from_joints(joints, self.shape)[0]
+
+    def joints(self, states: np.ndarray) -> np.ndarray:
+        """Joint positions of poses, (P, 36) -> (P, 15, 3)."""
+        return forward_kinematics(states, self.shape)
 
     def propagate(self, particles: np.ndarray, scale: float, rng: np.random.Generator
                   ) -> np.ndarray:

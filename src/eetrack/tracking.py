@@ -21,9 +21,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import filters
-from .body import BodyShape, forward_kinematics
+from .body import BodyShape
 from .features import FeatureConfig, FeatureExtractor, FrameFeatures
-from .inverse_kinematics import pose_from_joints
 from .likelihoods import ChamferConfig, chamfer_errors, log_likelihood, select_edge_points
 from .motion import RandomWalk, RandomWalkConfig
 from .render import ContourTemplate, contour_points, default_template, label_image, project_parts
@@ -53,6 +52,8 @@ class TrackConfig:
         Seed of the tracker's random generator.
     init : {"groundtruth"}
         Initialisation of the first frame.
+    prior : str
+        "none" (random walk over the 36-DOF pose) or the path of a motion prior ``.npz``.
     resample : str
         Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
     features, chamfer, silhouette, dynamics
@@ -66,6 +67,7 @@ class TrackConfig:
     survival: float = 0.5
     seed: int = 0
     init: str = "groundtruth"
+    prior: str = "none"
     resample: str = "systematic"
     features: FeatureConfig = field(default_factory=FeatureConfig)
     chamfer: ChamferConfig = field(default_factory=ChamferConfig)
@@ -93,7 +95,8 @@ class TrackResult:
     ----------
     frames : ndarray of shape (T,) int
         Sequence frame indices; the first is the initialisation frame.
-    poses : ndarray of shape (T, 36)
+    poses : ndarray of shape (T, D)
+        Estimated states of the pose model (the 36-DOF pose for the random walk).
     joints : ndarray of shape (T, 15, 3)
     seconds_per_frame : ndarray of shape (T - 1,)
     evaluations_per_frame : ndarray of shape (T - 1,) int
@@ -134,6 +137,7 @@ def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
 class _Observation:
     """The image log-likelihood of one frame, counting evaluations (particle x camera)."""
 
+    model: object
     cameras: list
     shape: BodyShape
     template: ContourTemplate
@@ -144,7 +148,7 @@ class _Observation:
     evaluations: int = 0
 
     def __call__(self, particles: np.ndarray) -> np.ndarray:
-        proj = project_parts(forward_kinematics(particles, self.shape), self.shape.radii_array(),
+        proj = project_parts(self.model.joints(particles), self.shape.radii_array(),
                              self.cameras)
         cfg = self.config
         eps = chamfer_errors(proj, self.template, self.features.distance, self.edge_points,
@@ -157,8 +161,22 @@ class _Observation:
         return log_likelihood(eps, cfg.chamfer.sigma_z_px)  # eq. (3)
 
 
-def _model_masks(pose: np.ndarray, shape: BodyShape, cameras) -> list[np.ndarray]:
-    proj = project_parts(forward_kinematics(pose[None], shape), shape.radii_array(), cameras)
+def state_model(config: TrackConfig, shape: BodyShape, fps: float):
+    """The pose state model.
+
+    ``prior = "none"``: the random walk over the 36-DOF pose (:class:`RandomWalk`); otherwise
+    the path of a motion prior file (``eetrack train-prior``), tracked in ``(r, o, y~)``
+    (:mod:`eetrack.prior`, eqs. 6-8).
+    """
+    if config.prior == "none":
+        return RandomWalk(config.dynamics, shape, fps)
+    from .prior import load_prior
+
+    return load_prior(config.prior).state_model(shape, fps)
+
+
+def _model_masks(joints: np.ndarray, shape: BodyShape, cameras) -> list[np.ndarray]:
+    proj = project_parts(joints, shape.radii_array(), cameras)
     return [label_image(proj, 0, c, cam.size) >= 0 for c, cam in enumerate(cameras)]
 
 
@@ -190,28 +208,28 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                          f"frame {t0}")
     cameras = sequence.cameras
     shape = body_shape_for(sequence, gt.joints[t0])
-    x0, _ = pose_from_joints(gt.joints[t0], shape)
+    model = state_model(config, shape, sequence.fps)
+    x0 = model.initial_state(gt.joints[t0])
 
     extractor = FeatureExtractor(sequence, config.features)
     if config.features.foreground == "auto" and extractor.background is not None:
-        extractor.set_foreground(extractor.foreground_usable(t0, _model_masks(x0, shape,
-                                                                               cameras)))
+        extractor.set_foreground(extractor.foreground_usable(
+            t0, _model_masks(model.joints(x0[None]), shape, cameras)))
     template = default_template(config.chamfer.contour_density)
     interior = interior_template()
-    dynamics = RandomWalk(config.dynamics, sequence.fps)
     rng = np.random.default_rng(config.seed)
     P = config.n_particles
     particles = np.repeat(x0[None], P, axis=0)
     logw = np.full(P, -np.log(P))
 
     poses = [x0]
+    joints = [model.joints(x0[None])[0]]
     seconds, evaluations = [], []
     for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
                   unit="frame"):
         start = time.perf_counter()
         feats = extractor(t)
-        predicted = project_parts(forward_kinematics(poses[-1][None], shape),
-                                  shape.radii_array(), cameras)
+        predicted = project_parts(joints[-1][None], shape.radii_array(), cameras)
         xy, visible = contour_points(predicted, template)
         edge_points = [select_edge_points(feats.outline[c], xy[0, c][visible[0, c]],
                                           config.chamfer.band_px, config.chamfer.edge_points)
@@ -223,21 +241,22 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                 feats.foreground[c], np.concatenate([xy[0, c][visible[0, c]], inner[0, c]]),
                 config.silhouette.band_px, config.silhouette.foreground_points)
                 for c in range(len(cameras))])
-        observe = _Observation(cameras, shape, template, feats, edge_points, config, silhouette)
+        observe = _Observation(model, cameras, shape, template, feats, edge_points, config,
+                               silhouette)
         if config.method == "apf":
-            step = filters.annealed_step(particles, logw, dynamics.propagate, observe, rng,
+            step = filters.annealed_step(particles, logw, model.propagate, observe, rng,
                                          layers=config.layers, survival=config.survival,
                                          resample=config.resample)
         else:
-            step = filters.sir_step(particles, logw, dynamics.propagate, observe, rng,
+            step = filters.sir_step(particles, logw, model.propagate, observe, rng,
                                     resample=config.resample)
         particles, logw = step.particles, step.logw
         poses.append(step.estimate)
+        joints.append(model.joints(step.estimate[None])[0])
         seconds.append(time.perf_counter() - start)
         evaluations.append(observe.evaluations)
-    poses = np.array(poses)
-    return TrackResult(frames=np.array(list(frames)), poses=poses,
-                       joints=forward_kinematics(poses, shape),
+    return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
+                       joints=np.array(joints),
                        seconds_per_frame=np.array(seconds),
                        evaluations_per_frame=np.array(evaluations), shape=shape,
                        foreground=extractor.use_foreground)
