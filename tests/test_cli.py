@@ -1,0 +1,68 @@
+"""The eetrack command: track/evaluate write and read the output folder; bad input is reported."""
+
+import json
+
+import numpy as np
+import pytest
+
+from eetrack.body import JOINT_NAMES
+from eetrack.cli import main
+
+QUICK = 'particles = 100\nlayers = 3\n[chamfer]\nedge_points = 40\n'
+
+
+@pytest.fixture(scope="module")
+def tracked(small_sequence, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    config = out / "quick.toml"
+    config.write_text(QUICK)
+    code = main(["track", str(small_sequence), "--out", str(out / "run"), "--frames", "2:9",
+                 "--config", str(config), "--seed", "3"])
+    assert code == 0
+    return out / "run"
+
+
+def test_track_writes_the_output_folder(tracked):
+    with np.load(tracked / "joints.npz") as data:
+        assert data["joints"].shape == (7, 15, 3)
+        assert data["frames"].tolist() == list(range(2, 9))
+        assert tuple(data["joint_names"]) == JOINT_NAMES
+    report = json.loads((tracked / "report.json").read_text())
+    assert report["method"] == "apf"
+    assert report["configuration"]["particles"] == 100
+    assert report["configuration"]["seed"] == 3  # command line over the file's default
+    assert report["likelihood_evaluations_per_frame"] == 100 * 3 * 3
+    assert set(report["per_joint_error_mm"]) == set(JOINT_NAMES)
+    assert report["evaluated_frames"] == list(range(3, 9))  # the initial frame is not scored
+    assert 0 < report["mean_error_mm"] < 150
+    for figure in ("per_joint_error.png", "error_over_time.png"):
+        assert (tracked / figure).stat().st_size > 1000
+    assert list((tracked / "overlays").glob("*.png"))
+    assert "particles = 100" in (tracked / "config.toml").read_text()
+
+
+def test_evaluate_reproduces_the_report(tracked, small_sequence, capsys):
+    assert main(["evaluate", str(tracked), str(small_sequence)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    report = json.loads((tracked / "report.json").read_text())
+    assert printed["mean_error_mm"] == pytest.approx(report["mean_error_mm"])
+
+
+@pytest.mark.parametrize("args, message", [
+    (["track", "{missing}", "--out", "{out}"], "calibration.toml"),
+    (["track", "{seq}", "--out", "{out}", "--frames", "5:6"], "at least 2"),
+    (["track", "{seq}", "--out", "{out}", "--frames", "a:b"], "A:B"),
+    (["track", "{seq}", "--out", "{out}", "--config", "{badconfig}"], "unknown configuration"),
+    (["evaluate", "{out}", "{seq}"], "joints.npz"),
+])
+def test_bad_input_gets_one_clear_message(args, message, small_sequence, tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("partcles = 10\n")
+    (tmp_path / "missing").mkdir()
+    values = {"missing": tmp_path / "missing", "out": tmp_path / "out", "seq": small_sequence,
+              "badconfig": bad}
+    code = main([a.format(**values) for a in args])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert "Traceback" not in err

@@ -1,0 +1,67 @@
+"""End-to-end tracking on a rendered sequence: accuracy, budgets, determinism, bad input."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from eetrack.datasets.sequence import Sequence
+from eetrack.evaluation import summarise
+from eetrack.tracking import TrackConfig, track
+
+FAST = TrackConfig(method="apf", particles=150, layers=5)
+
+
+@pytest.fixture(scope="module")
+def apf_run(small_sequence):
+    with Sequence.open(small_sequence) as seq:
+        return seq.groundtruth, track(seq, FAST, range(16))
+
+
+def test_apf_tracks_a_rendered_walk(apf_run):
+    gt, result = apf_run
+    summary = summarise(result.joints[1:], gt.joints[1:16], gt.valid[1:16])
+    # standing still at the initial pose: the error the tracker must beat by far
+    static = summarise(np.repeat(gt.joints[:1], 15, axis=0), gt.joints[1:16], gt.valid[1:16])
+    assert static.mean_error_mm > 150.0
+    # a small budget on small images: the subject is followed, never lost
+    assert summary.mean_error_mm < 75.0
+    assert summary.max_frame_error_mm < 120.0
+    assert summary.mean_error_mm < 0.4 * static.mean_error_mm
+    # the initial frame is the ground truth fitted by inverse kinematics
+    np.testing.assert_allclose(result.joints[0], gt.joints[0], atol=2e-3)
+
+
+def test_evaluation_counts_are_particles_times_layers_times_cameras(apf_run):
+    _, result = apf_run
+    assert result.frames.tolist() == list(range(16))
+    assert np.all(result.evaluations_per_frame == 150 * 5 * 3)
+    assert result.seconds_per_frame.shape == (15,)
+
+
+def test_pf_spends_its_budget_and_is_reproducible(small_sequence):
+    config = TrackConfig(method="pf", particles=300, seed=4)
+    with Sequence.open(small_sequence) as seq:
+        a = track(seq, config, range(4))
+        b = track(seq, config, range(4))
+        c = track(seq, dataclasses.replace(config, seed=5), range(4))
+    assert np.all(a.evaluations_per_frame == 300 * 3)
+    np.testing.assert_array_equal(a.joints, b.joints)
+    assert not np.array_equal(a.joints, c.joints)
+
+
+def test_tracking_needs_ground_truth_at_the_first_frame(small_sequence, tmp_path):
+    with Sequence.open(small_sequence) as seq:
+        gt = seq.groundtruth
+        valid = gt.valid.copy()
+        valid[3] = False
+        seq.groundtruth = dataclasses.replace(gt, valid=valid)
+        with pytest.raises(ValueError, match="valid ground truth at frame 3"):
+            track(seq, FAST, range(3, 8))
+        with pytest.raises(ValueError, match="at least two frames"):
+            track(seq, FAST, range(0, 1))
+
+
+def test_unknown_method_is_rejected():
+    with pytest.raises(ValueError, match="method must be one of"):
+        TrackConfig(method="icp")
