@@ -52,6 +52,7 @@ def test_evaluate_reproduces_the_report(tracked, small_sequence, capsys):
     (["track", "{missing}", "--out", "{out}"], "calibration.toml"),
     (["track", "{seq}", "--out", "{out}", "--frames", "5:6"], "at least 2"),
     (["track", "{seq}", "--out", "{out}", "--frames", "a:b"], "A:B"),
+    (["track", "{seq}", "--out", "{out}", "--frames", "3"], "A:B"),
     (["track", "{seq}", "--out", "{out}", "--config", "{badconfig}"], "unknown configuration"),
     (["evaluate", "{out}", "{seq}"], "joints.npz"),
 ])

@@ -23,11 +23,12 @@ def _frame_range(text: str | None, n_frames: int) -> range:
     if text is None:
         return range(n_frames)
     try:
-        a, b = ([*text.split(":"), ""])[:2] if ":" in text else (text, "")
+        a, b = text.split(":")
         start = int(a) if a else 0
         stop = int(b) if b else n_frames
     except ValueError:
-        raise ValueError(f"--frames must look like A:B, got {text!r}") from None
+        raise ValueError(f"--frames must look like A:B (A: or :B also work), got {text!r}"
+                         ) from None
     frames = range(n_frames)[start:stop]
     if len(frames) < 2:
         raise ValueError(f"--frames {text} selects {len(frames)} frame(s) of {n_frames}; "
