@@ -31,11 +31,12 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .render import (
+    GEOMETRY_SIZE,
     NEAR_M,
     ContourTemplate,
     ProjectedParts,
     contour_point,
-    part_bounds,
+    part_geometry,
     point_hidden,
 )
 
@@ -136,7 +137,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
     for p in prange(P):
         buf = np.empty((N, 2))
         linked = np.empty(N, dtype=np.bool_)
-        bounds = np.empty((S, 5))
+        geom = np.empty((S, GEOMETRY_SIZE))
         first = np.zeros(S + 1, dtype=np.int64)  # part s owns buf[first[s]:first[s + 1]]
         box = np.empty((S, 4))  # their bounding box
         for c in range(C):
@@ -148,7 +149,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
             if behind:
                 out[p, c] = 2.0 * max_d
                 continue
-            part_bounds(centres[p, c], rho[p, c], depth[p, c], r_m, bounds)
+            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
             count = 0
             total = 0.0
             last = -2  # template index of the last visible sample
@@ -161,11 +162,10 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
                 if part_weight[s] <= 0:
                     continue
                 x, y, z, _ = contour_point(centres[p, c, s], rho[p, c, s], depth[p, c, s],
-                                           kind[k], param[k])
+                                           geom[s], kind[k], param[k])
                 if x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0:
                     continue
-                if point_hidden(centres[p, c], rho[p, c], depth[p, c], r_m, bounds, s, x, y,
-                                z):
+                if point_hidden(centres[p, c], rho[p, c], depth[p, c], r_m, geom, s, x, y, z):
                     continue
                 total += min(_bilinear(dist[c], x, y), max_d)  # D^I . E^M
                 buf[count, 0] = x
@@ -322,10 +322,14 @@ def chamfer_error_reference(proj: ProjectedParts, template: ContourTemplate, p: 
     zbufs = {}
     lookups, model_edges = [], np.zeros((H, W), dtype=np.uint8)
     follows, previous = template.follows, None
+    geom = np.empty((proj.radius_m.shape[0], GEOMETRY_SIZE))
+    part_geometry(proj.centres[p, c], proj.radius_px[p, c], proj.depth[p, c], proj.radius_m,
+                  geom)
     for k in range(template.n_points):
         s = template.part[k]
         x, y, z, _ = contour_point(proj.centres[p, c, s], proj.radius_px[p, c, s],
-                                   proj.depth[p, c, s], template.kind[k], template.param[k])
+                                   proj.depth[p, c, s], geom[s], template.kind[k],
+                                   template.param[k])
         if not (0 <= x <= W - 1 and 0 <= y <= H - 1):
             previous = None
             continue

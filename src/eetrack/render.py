@@ -186,25 +186,49 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
 
 
 # ---------------------------------------------------------------------------- kernels
-@njit(cache=True, inline="always")
-def _axis_frame(x0, y0, x1, y1):
-    """Unit axis direction (ux, uy), its normal (nx, ny) and the axis length in pixels."""
-    dx, dy = x1 - x0, y1 - y0
-    length = np.sqrt(dx * dx + dy * dy)
-    if length < 1e-9:
-        return 0.0, 1.0, -1.0, 0.0, length
-    ux, uy = dx / length, dy / length
-    return ux, uy, -uy, ux, length
+#: columns of the per-part geometry rows written by :func:`part_geometry`
+GEOMETRY_SIZE = 8
 
 
 @njit(cache=True)
-def contour_point(c, rho, z, kind, param):
+def part_geometry(centres, rho, depth, r_m, out):
+    """Per-part quantities shared by every sample of one pose in one camera.
+
+    Parameters
+    ----------
+    centres : ndarray of shape (S, 2, 2); rho, depth, r_m : ndarray of shape (S, 2)
+    out : ndarray of shape (S, 8)
+        Filled with ``(x_min, x_max, y_min, y_max, z_min, ux, uy, length)``: the screen box
+        outside which no pixel is inside the part, the nearest depth of the part, the unit
+        direction of the projected axis and its length in pixels.
+    """
+    for j in range(centres.shape[0]):
+        r = max(rho[j, 0], rho[j, 1])
+        x0, y0, x1, y1 = centres[j, 0, 0], centres[j, 0, 1], centres[j, 1, 0], centres[j, 1, 1]
+        out[j, 0] = min(x0, x1) - r
+        out[j, 1] = max(x0, x1) + r
+        out[j, 2] = min(y0, y1) - r
+        out[j, 3] = max(y0, y1) + r
+        out[j, 4] = min(depth[j, 0], depth[j, 1]) - max(r_m[j, 0], r_m[j, 1])
+        dx, dy = x1 - x0, y1 - y0
+        length = np.sqrt(dx * dx + dy * dy)
+        if length < 1e-9:  # axis along the viewing ray: any direction will do
+            out[j, 5], out[j, 6] = 0.0, 1.0
+        else:
+            out[j, 5], out[j, 6] = dx / length, dy / length
+        out[j, 7] = length
+
+
+@njit(cache=True)
+def contour_point(c, rho, z, geom, kind, param):
     """One contour sample of a projected part.
 
     Parameters
     ----------
     c : ndarray of shape (2, 2)
         Pixel end points. rho, z : ndarray of shape (2,): pixel radii and depths of the ends.
+    geom : ndarray of shape (8,)
+        The part's row of :func:`part_geometry`.
     kind, param : int, float
         Template entry (see :class:`ContourTemplate`).
 
@@ -213,7 +237,8 @@ def contour_point(c, rho, z, kind, param):
     x, y, depth, t : float
         Pixel position, depth (metres) and axis fraction of the sample.
     """
-    ux, uy, nx, ny, _ = _axis_frame(c[0, 0], c[0, 1], c[1, 0], c[1, 1])
+    ux, uy = geom[5], geom[6]
+    nx, ny = -uy, ux
     if kind == 2:  # outer half circle of the distal end
         ca, sa = np.cos(param), np.sin(param)
         x = c[1, 0] + rho[1] * (ca * nx + sa * ux)
@@ -228,15 +253,17 @@ def contour_point(c, rho, z, kind, param):
 
 
 @njit(cache=True)
-def front_depth_at(c, rho, z, r_m, x, y):
+def front_depth_at(c, rho, z, r_m, geom, x, y):
     """Front-surface depth of a projected part at pixel (x, y), or +inf if outside it.
 
     Parameters
     ----------
     c : ndarray of shape (2, 2); rho, z, r_m : ndarray of shape (2,)
         Pixel ends, pixel radii, end depths and metric radii of the part.
+    geom : ndarray of shape (8,)
+        The part's row of :func:`part_geometry`.
     """
-    ux, uy, _, _, length = _axis_frame(c[0, 0], c[0, 1], c[1, 0], c[1, 1])
+    ux, uy, length = geom[5], geom[6], geom[7]
     qx, qy = x - c[0, 0], y - c[0, 1]
     s = qx * ux + qy * uy
     t = 0.0 if length < 1e-9 else min(max(s / length, 0.0), 1.0)
@@ -250,41 +277,21 @@ def front_depth_at(c, rho, z, r_m, x, y):
 
 
 @njit(cache=True)
-def part_bounds(centres, rho, depth, r_m, out):
-    """Screen boxes and nearest depths of the parts of one pose in one camera.
-
-    Parameters
-    ----------
-    centres : ndarray of shape (S, 2, 2); rho, depth, r_m : ndarray of shape (S, 2)
-    out : ndarray of shape (S, 5)
-        Filled with ``(x_min, x_max, y_min, y_max, z_min)``: no pixel outside the box is inside
-        the part and no point of it is nearer than ``z_min``.
-    """
-    for j in range(centres.shape[0]):
-        r = max(rho[j, 0], rho[j, 1])
-        out[j, 0] = min(centres[j, 0, 0], centres[j, 1, 0]) - r
-        out[j, 1] = max(centres[j, 0, 0], centres[j, 1, 0]) + r
-        out[j, 2] = min(centres[j, 0, 1], centres[j, 1, 1]) - r
-        out[j, 3] = max(centres[j, 0, 1], centres[j, 1, 1]) + r
-        out[j, 4] = min(depth[j, 0], depth[j, 1]) - max(r_m[j, 0], r_m[j, 1])
-
-
-@njit(cache=True)
-def point_hidden(centres, rho, depth, r_m, bounds, own, x, y, z):
+def point_hidden(centres, rho, depth, r_m, geom, own, x, y, z):
     """Whether a point of part ``own`` at pixel (x, y), depth z is behind another part.
 
     Parameters
     ----------
     centres : ndarray of shape (S, 2, 2); rho, depth : ndarray of shape (S, 2)
         One pose in one camera. r_m : ndarray of shape (S, 2).
-    bounds : ndarray of shape (S, 5)
-        From :func:`part_bounds` (a cheap rejection test before the exact one).
+    geom : ndarray of shape (S, 8)
+        From :func:`part_geometry` (its boxes give a cheap rejection before the exact test).
     """
     for j in range(centres.shape[0]):
-        if (j == own or z <= bounds[j, 4] or x < bounds[j, 0] or x > bounds[j, 1]
-                or y < bounds[j, 2] or y > bounds[j, 3]):
+        if (j == own or z <= geom[j, 4] or x < geom[j, 0] or x > geom[j, 1]
+                or y < geom[j, 2] or y > geom[j, 3]):
             continue
-        if front_depth_at(centres[j], rho[j], depth[j], r_m[j], x, y) < z:
+        if front_depth_at(centres[j], rho[j], depth[j], r_m[j], geom[j], x, y) < z:
             return True
     return False
 
@@ -293,19 +300,19 @@ def point_hidden(centres, rho, depth, r_m, bounds, own, x, y, z):
 def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_visible):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
-    bounds = np.empty((S, 5))
+    geom = np.empty((S, GEOMETRY_SIZE))
     for p in range(P):
         for c in range(C):
-            part_bounds(centres[p, c], rho[p, c], depth[p, c], r_m, bounds)
+            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
             for k in range(N):
                 s = part[k]
                 x, y, z, _ = contour_point(centres[p, c, s], rho[p, c, s], depth[p, c, s],
-                                           kind[k], param[k])
+                                           geom[s], kind[k], param[k])
                 out_xy[p, c, k, 0] = x
                 out_xy[p, c, k, 1] = y
                 out_visible[p, c, k] = (depth[p, c, s, 0] > NEAR_M and depth[p, c, s, 1] > NEAR_M
                                         and not point_hidden(centres[p, c], rho[p, c],
-                                                             depth[p, c], r_m, bounds, s, x, y,
+                                                             depth[p, c], r_m, geom, s, x, y,
                                                              z))
 
 
@@ -339,13 +346,17 @@ def contour_points(proj: ProjectedParts, template: ContourTemplate
 def _label_kernel(centres, rho, depth, r_m, x0, y0, only, out):
     H, W = out.shape
     S = centres.shape[0]
+    geom = np.empty((S, GEOMETRY_SIZE))
+    part_geometry(centres, rho, depth, r_m, geom)
     for iy in range(H):
         for ix in range(W):
             best, label = np.inf, -1
+            x, y = ix + x0, iy + y0
             for j in range(S):
-                if only >= 0 and j != only:
+                if (only >= 0 and j != only) or x < geom[j, 0] or x > geom[j, 1] or (
+                        y < geom[j, 2] or y > geom[j, 3]):
                     continue
-                d = front_depth_at(centres[j], rho[j], depth[j], r_m[j], ix + x0, iy + y0)
+                d = front_depth_at(centres[j], rho[j], depth[j], r_m[j], geom[j], x, y)
                 if d < best:
                     best, label = d, j
             out[iy, ix] = label

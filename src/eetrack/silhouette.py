@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from .body import PART_NAMES
-from .render import ProjectedParts, front_depth_at, part_bounds
+from .render import GEOMETRY_SIZE, ProjectedParts, front_depth_at, part_geometry
 
 __all__ = [
     "InteriorTemplate",
@@ -110,18 +110,17 @@ def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_
     N = part.shape[0]
     H, W = fg.shape[1:]
     for p in prange(P):
-        bounds = np.empty((S, 5))
+        geom = np.empty((S, GEOMETRY_SIZE))
         for c in range(C):
+            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
             miss, count = 0.0, 0
             for k in range(N):  # model interior outside the foreground
                 s = part[k]
                 c0x, c0y = centres[p, c, s, 0, 0], centres[p, c, s, 0, 1]
-                dx, dy = centres[p, c, s, 1, 0] - c0x, centres[p, c, s, 1, 1] - c0y
-                length = np.sqrt(dx * dx + dy * dy)
-                nx, ny = (-dy / length, dx / length) if length > 1e-9 else (1.0, 0.0)
+                ux, uy, length = geom[s, 5], geom[s, 6], geom[s, 7]
                 r = rho[p, c, s, 0] + t[k] * (rho[p, c, s, 1] - rho[p, c, s, 0])
-                x = c0x + t[k] * dx + lateral[k] * r * nx
-                y = c0y + t[k] * dy + lateral[k] * r * ny
+                x = c0x + t[k] * length * ux - lateral[k] * r * uy
+                y = c0y + t[k] * length * uy + lateral[k] * r * ux
                 ix, iy = int(x + 0.5), int(y + 0.5)
                 if ix < 0 or iy < 0 or ix >= W or iy >= H:
                     continue
@@ -129,17 +128,15 @@ def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_
                 if not fg[c, iy, ix]:
                     miss += 1.0
             a = miss / count if count > 0 else 1.0
-            part_bounds(centres[p, c], rho[p, c], depth[p, c], r_m, bounds)
             uncovered = 0.0
             for m in range(n_fg[c]):  # foreground outside the model
                 x, y = fg_xy[c, m, 0], fg_xy[c, m, 1]
                 covered = False
                 for j in range(S):
-                    if (x < bounds[j, 0] or x > bounds[j, 1] or y < bounds[j, 2]
-                            or y > bounds[j, 3]):
+                    if x < geom[j, 0] or x > geom[j, 1] or y < geom[j, 2] or y > geom[j, 3]:
                         continue
                     if np.isfinite(front_depth_at(centres[p, c, j], rho[p, c, j],
-                                                  depth[p, c, j], r_m[j], x, y)):
+                                                  depth[p, c, j], r_m[j], geom[j], x, y)):
                         covered = True
                         break
                 if not covered:
