@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/eetrack demo --out demo_output
 
-test: $(STAMP)
+lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments
+
+test: lint
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -7,7 +7,7 @@ import pytest
 
 from eetrack.body import _LENGTH_JOINTS, DOF_INDEX, BodyShape, J, forward_kinematics, rot_z
 from eetrack.datasets.gait import GaitParameters, walking_poses
-from eetrack.datasets.mocap import resample
+from eetrack.datasets.mocap import resample, split_at_jumps
 from eetrack.prior import (
     CLIP_SIGMA,
     MotionPrior,
@@ -17,12 +17,7 @@ from eetrack.prior import (
     save_prior,
     to_root_frame,
 )
-from eetrack.prior_cli import (
-    procedural_prior,
-    read_body_file,
-    split_at_jumps,
-    train_prior,
-)
+from eetrack.prior_cli import procedural_prior, read_body_file, train_prior
 from eetrack.retarget import retarget
 
 #: K = 6 on the shared CMU walks explains 97.3 % of the variance (measured); the bound leaves room

@@ -2,8 +2,12 @@
 
     eetrack demo [--out DIR]
     eetrack synth --out SEQ [--frames N] [--cameras N] [--seed S] [--fps F] [--distortion]
+                  [--motion FILE.bvh [--joint-map FILE]]
+    eetrack train-prior MOCAP... --out prior.npz [--components K] [--fps F]
+                  [--body SEQ_OR_BODYFILE] [--joint-map FILE]
     eetrack track SEQ --out OUT [--method pf|apf] [--particles N] [--layers L]
-                  [--init groundtruth] [--frames A:B] [--seed S] [--config FILE]
+                  [--prior FILE|none] [--init groundtruth] [--frames A:B] [--seed S]
+                  [--config FILE]
     eetrack evaluate OUT SEQ
 """
 
@@ -42,7 +46,7 @@ def _track_config(args):
 
     overrides = {k: v for k, v in (("method", args.method), ("particles", args.particles),
                                    ("layers", args.layers), ("seed", args.seed),
-                                   ("init", args.init)) if v is not None}
+                                   ("init", args.init), ("prior", args.prior)) if v is not None}
     return load_config(TrackConfig, args.config, overrides)
 
 
@@ -58,12 +62,28 @@ def _print_report(report: dict, out: Path) -> None:
 
 
 def cmd_synth(args) -> None:
-    from .datasets.synthetic import synthesize
+    from .datasets.synthetic import synthesize, synthesize_from_mocap
 
-    w, h = (int(v) for v in args.size.lower().split("x"))
-    path = synthesize(args.out, n_frames=args.frames, n_cameras=args.cameras, seed=args.seed,
-                      fps=args.fps, distortion=args.distortion, size=(w, h), progress=True)
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size must look like 640x480, got {args.size!r}") from None
+    common = dict(n_cameras=args.cameras, seed=args.seed, fps=args.fps,
+                  distortion=args.distortion, size=(w, h), progress=True)
+    if args.motion:
+        path = synthesize_from_mocap(args.out, args.motion, n_frames=args.frames,
+                                     joint_map=args.joint_map, **common)
+    else:
+        path = synthesize(args.out, n_frames=args.frames or 100, **common)
     print(f"wrote sequence {path}")
+
+
+def cmd_train_prior(args) -> None:
+    from .prior_cli import train_prior
+
+    _, report = train_prior(args.mocap, args.out, components=args.components, fps=args.fps,
+                            body=args.body, joint_map=args.joint_map)
+    print(report)
 
 
 def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool) -> dict:
@@ -102,17 +122,29 @@ def cmd_evaluate(args) -> None:
 
 
 def cmd_demo(args) -> None:
+    from .datasets.sequence import Sequence
     from .datasets.synthetic import synthesize
-    from .tracking import TrackConfig
+    from .prior import save_prior
+    from .prior_cli import procedural_prior
+    from .tracking import TrackConfig, body_shape_for
 
     out = Path(args.out)
     start = time.perf_counter()
     print(f"synthesising a {args.frames}-frame walk seen by 3 cameras ...")
-    seq = synthesize(out / "sequence", n_frames=args.frames, n_cameras=3, seed=args.seed,
-                     progress=True)
-    report = _run_track(seq, out / "track", TrackConfig(method="apf", seed=args.seed), None,
-                        True)
-    _print_report(report, out / "track")
+    seq_path = synthesize(out / "sequence", n_frames=args.frames, n_cameras=3, seed=args.seed,
+                          progress=True)
+    with Sequence.open(seq_path) as seq:
+        shape = body_shape_for(seq, seq.groundtruth.joints[0])
+        fps = seq.fps
+    print("training a motion prior on procedural gaits (other seeds than the rendered one) ...")
+    prior_path = out / "procedural_prior.npz"
+    save_prior(procedural_prior(shape, fps), prior_path)
+    for name, config in (("track_random_walk", TrackConfig(method="apf", seed=args.seed)),
+                         ("track_prior", TrackConfig(method="apf", seed=args.seed,
+                                                     prior=str(prior_path)))):
+        print(f"{name}: ", end="")
+        report = _run_track(seq_path, out / name, config, None, True)
+        _print_report(report, out / name)
     print(f"demo finished in {time.perf_counter() - start:.0f} s")
 
 
@@ -129,13 +161,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("synth", help="render a synthetic walking sequence folder")
     p.add_argument("--out", required=True)
-    p.add_argument("--frames", type=int, default=100)
+    p.add_argument("--frames", type=int,
+                   help="frames (default 100; with --motion all that stay in view)")
     p.add_argument("--cameras", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fps", type=float, default=60.0)
     p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
     p.add_argument("--distortion", action="store_true", help="HumanEva-like lens distortion")
+    p.add_argument("--motion", help="drive the subject with a BVH mocap file")
+    p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
     p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("train-prior", help="learn the PCA motion prior (eqs. 6-8) from mocap")
+    p.add_argument("mocap", nargs="+", help="BVH files")
+    p.add_argument("--out", required=True, help="prior file to write (.npz)")
+    p.add_argument("--components", type=int, default=6, help="PCA components K (default 6)")
+    p.add_argument("--fps", type=float, help="frame rate of the prior (default: the mocap's)")
+    p.add_argument("--body", help="retarget to this subject: a sequence folder or body TOML")
+    p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
+    p.set_defaults(func=cmd_train_prior)
 
     p = sub.add_parser("track", help="track a sequence folder")
     p.add_argument("sequence")
@@ -143,6 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["pf", "apf"])
     p.add_argument("--particles", type=int, help="particles (per layer for apf)")
     p.add_argument("--layers", type=int, help="annealing layers (apf)")
+    p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk)")
     p.add_argument("--init", choices=["groundtruth"])
     p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
     p.add_argument("--seed", type=int)

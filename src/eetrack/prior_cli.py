@@ -1,9 +1,9 @@
 """Training motion priors: the library side of ``eetrack train-prior`` and the demo's prior.
 
 ``train-prior`` reads mocap files (:func:`eetrack.datasets.mocap.load_mocap`), cuts each clip at
-discontinuities (a joint moving faster than :data:`MAX_JOINT_SPEED_M_S` between two frames, such
-as the T-pose frame some converters put before the motion: the differences across a cut would
-corrupt the learned dynamics), chooses the body to retarget to and fits the prior of
+discontinuities (:func:`eetrack.datasets.mocap.split_at_jumps`, such as the T-pose frame some
+converters put before the motion: the differences across a cut would corrupt the learned
+dynamics), chooses the body to retarget to and fits the prior of
 :mod:`eetrack.prior`.
 
 A body file is TOML::
@@ -27,41 +27,15 @@ import numpy as np
 
 from .body import REFERENCE_STATURE_M, BodyShape, forward_kinematics
 from .datasets.gait import GaitParameters, walking_poses
-from .datasets.mocap import load_mocap
+from .datasets.mocap import load_mocap, split_at_jumps
 from .prior import MotionPrior, fit_prior, save_prior
 
 __all__ = [
-    "MAX_JOINT_SPEED_M_S",
     "prior_report",
     "procedural_prior",
     "read_body_file",
-    "split_at_jumps",
     "train_prior",
 ]
-
-#: Joint speed above which two consecutive mocap frames are taken as a discontinuity (m/s).
-MAX_JOINT_SPEED_M_S = 25.0
-
-
-def split_at_jumps(joints: np.ndarray, fps: float, max_speed_m_s: float = MAX_JOINT_SPEED_M_S
-                   ) -> list[np.ndarray]:
-    """Cut a clip where some joint moves faster than ``max_speed_m_s`` between two frames.
-
-    Parameters
-    ----------
-    joints : ndarray of shape (T, 15, 3)
-    fps : float
-    max_speed_m_s : float
-
-    Returns
-    -------
-    list of ndarray of shape (T_i, 15, 3)
-        The pieces with at least 2 frames, in order.
-    """
-    step = np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=1)
-    pieces = np.split(joints, np.flatnonzero(step > max_speed_m_s / fps) + 1)
-    return [p for p in pieces if p.shape[0] >= 2]
-
 
 def read_body_file(path) -> BodyShape:
     """A body from a TOML file (format in the module docstring).
@@ -189,8 +163,8 @@ def train_prior(mocap_paths, out, components: int = 6, fps: float | None = None,
         pieces = split_at_jumps(clip.joints, clip.fps)
         kept = sum(p.shape[0] for p in pieces)
         if kept < clip.n_frames or len(pieces) > 1:
-            notes.append(f"  {path.name}: cut into {len(pieces)} piece(s) at discontinuities, "
-                         f"{clip.n_frames - kept} of {clip.n_frames} frames dropped")
+            notes.append(f"  {path.name}: {clip.n_frames - kept} of {clip.n_frames} frames dropped "
+                         f"at discontinuities, {len(pieces)} piece(s) kept")
         clips += [(p, clip.fps) for p in pieces]
         sources.append(str(path))
     if not clips:

@@ -68,7 +68,11 @@ __all__ = [
     "load_mocap",
     "read_joint_map",
     "resample",
+    "split_at_jumps",
 ]
+
+#: Joint speed above which two consecutive mocap frames are taken as a discontinuity (m/s).
+MAX_JOINT_SPEED_M_S = 25.0
 
 #: The CMU mocap length unit in metres: ASF ``length 0.45`` means file value = inches * 0.45.
 CMU_UNIT_M = 0.0254 / 0.45
@@ -430,3 +434,23 @@ def load_mocap(path, joint_map=None, units="auto", fps: float | None = None, up_
     if path.suffix.lower() != ".bvh":
         raise MocapError(f"{path}: unsupported motion-capture format {path.suffix!r} (use .bvh)")
     return clip_from_bvh(read_bvh(path), joint_map, units, fps, up_axis, floor, first_frame)
+
+
+def split_at_jumps(joints: np.ndarray, fps: float, max_speed_m_s: float = MAX_JOINT_SPEED_M_S
+                   ) -> list[np.ndarray]:
+    """Cut a clip where some joint moves faster than ``max_speed_m_s`` between two frames.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3)
+    fps : float
+    max_speed_m_s : float
+
+    Returns
+    -------
+    list of ndarray of shape (T_i, 15, 3)
+        The pieces with at least 2 frames, in order.
+    """
+    step = np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=1)
+    pieces = np.split(joints, np.flatnonzero(step > max_speed_m_s / fps) + 1)
+    return [p for p in pieces if p.shape[0] >= 2]

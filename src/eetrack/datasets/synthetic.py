@@ -36,6 +36,7 @@ from tqdm import tqdm
 from ..body import JOINT_NAMES, REFERENCE_STATURE_M, BodyShape, J, forward_kinematics
 from ..cameras import Camera
 from .gait import GaitParameters, walking_poses
+from .mocap import load_mocap, split_at_jumps
 from .sequence import GroundTruth, write_sequence
 
 __all__ = [
@@ -43,6 +44,7 @@ __all__ = [
     "Ellipsoids",
     "SubjectAppearance",
     "body_ellipsoids",
+    "centre_walk",
     "default_cameras",
     "pixel_rays",
     "render_frame",
@@ -50,6 +52,7 @@ __all__ = [
     "sensor_effects",
     "synthesize",
     "synthesize_from_joints",
+    "synthesize_from_mocap",
 ]
 
 #: Colour regions of the body; ``head`` is hair above the hairline and skin below.
@@ -801,3 +804,60 @@ def synthesize(out, n_frames: int = 100, n_cameras: int = 3, seed: int = 0, fps:
     cameras = default_cameras(n_cameras, distortion=distortion, size=size)
     return synthesize_from_joints(out, joints, fps, cameras, seed=int(rng.integers(2**63)),
                                   stature_m=params.stature_m, progress=progress)
+
+
+def centre_walk(joints: np.ndarray, fps: float, radius_m: float = 1.3) -> np.ndarray:
+    """A mocap walk moved into the capture volume of :func:`default_cameras`.
+
+    The longest piece without discontinuities (:func:`eetrack.datasets.mocap.split_at_jumps`) is
+    shifted horizontally so that the middle of its pelvis path lies at the origin, then cut to the
+    longest run of frames whose pelvis stays within ``radius_m`` of the origin (the default
+    cameras see the whole body there; a 4 m straight walk keeps its middle 2.6 m).
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3)
+        Metres, Z up, floor at z = 0.
+    fps : float
+    radius_m : float
+
+    Returns
+    -------
+    ndarray of shape (T', 15, 3)
+    """
+    piece = max(split_at_jumps(joints, fps), key=len)
+    pelvis = piece[:, JOINT_NAMES.index("pelvis"), :2]
+    centre = 0.5 * (pelvis.min(axis=0) + pelvis.max(axis=0))
+    moved = piece - np.array([centre[0], centre[1], 0.0])
+    inside = np.linalg.norm(pelvis - centre, axis=1) <= radius_m
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
+    starts, stops = edges[::2], edges[1::2]
+    if len(starts) == 0 or (stops - starts).max() < 2:
+        raise ValueError(f"the motion never comes within {radius_m} m of its path's centre")
+    best = int(np.argmax(stops - starts))
+    return moved[starts[best]:stops[best]]
+
+
+def synthesize_from_mocap(out, motion, n_frames: int | None = None, n_cameras: int = 3,
+                          seed: int = 0, fps: float = 60.0, distortion: bool = False,
+                          size: tuple[int, int] = (640, 480), joint_map=None,
+                          progress: bool = False) -> Path:
+    """A synthetic sequence driven by a BVH file (``eetrack synth --motion FILE.bvh``).
+
+    The mocap is read as 15 joints (:func:`eetrack.datasets.mocap.load_mocap`, feet put on the
+    floor), resampled to ``fps``, moved into the capture volume (:func:`centre_walk`) and rendered
+    with the synthetic subject, room and cameras of :func:`synthesize`.
+
+    Parameters
+    ----------
+    motion : str or Path
+        A ``.bvh`` file.
+    n_frames : int, optional
+        Keep at most this many frames (default: all that stay in the capture volume).
+    joint_map : str or Path, optional
+        A joint map TOML for skeletons with unknown joint names.
+    """
+    clip = load_mocap(motion, joint_map=joint_map, fps=fps, floor=True)
+    joints = centre_walk(clip.joints, clip.fps)[:n_frames]
+    cameras = default_cameras(n_cameras, distortion=distortion, size=size)
+    return synthesize_from_joints(out, joints, clip.fps, cameras, seed=seed, progress=progress)
