@@ -446,3 +446,17 @@ def test_convert_writes_a_sequence(tree, tmp_path):
         convert(tree, "S1", "Walking", 1, ["C1"], frames="6:99", out=tmp_path / "late")
     with pytest.warns(UserWarning, match="validate partition ends at synced frame 590"):
         convert(tree, "S1", "Walking", 1, ["C2"], frames="validate", out=tmp_path / "val")
+
+
+def test_command_line_convert_and_its_errors(tree, tmp_path, capsys):
+    from eetrack.cli import main
+
+    out = tmp_path / "cli_seq"
+    assert main(["humaneva", "convert", str(tree), "--subject", "S1", "--action", "Walking",
+                 "--trial", "1", "--cameras", "C1,C2", "--frames", "6:12", "--out",
+                 str(out)]) == 0
+    with Sequence.open(out) as seq:
+        assert seq.camera_names == ["C1", "C2"] and seq.n_frames == 7
+    assert main(["humaneva", "convert", str(tree), "--cameras", "C7", "--out",
+                 str(tmp_path / "bad")]) == 2
+    assert "C7" in capsys.readouterr().err

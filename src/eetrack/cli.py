@@ -9,6 +9,8 @@
                   [--prior FILE|none] [--init groundtruth] [--frames A:B] [--seed S]
                   [--config FILE]
     eetrack evaluate OUT SEQ
+    eetrack humaneva convert ROOT --subject S1 --action Walking --trial 1 --cameras C1,C2,C3
+                  [--frames validate|train|A:B] --out SEQ
 """
 
 from __future__ import annotations
@@ -148,6 +150,15 @@ def cmd_demo(args) -> None:
     print(f"demo finished in {time.perf_counter() - start:.0f} s")
 
 
+def cmd_humaneva_convert(args) -> None:
+    from .datasets.humaneva_convert import convert
+
+    path = convert(args.root, subject=args.subject, action=args.action, trial=args.trial,
+                   cameras=[c.strip() for c in args.cameras.split(",") if c.strip()],
+                   frames=args.frames, out=args.out)
+    print(f"wrote sequence {path}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eetrack", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -199,6 +210,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("output")
     p.add_argument("sequence")
     p.set_defaults(func=cmd_evaluate)
+
+    humaneva = sub.add_parser("humaneva", help="HumanEva-I: convert a trial to a sequence folder"
+                              ).add_subparsers(dest="humaneva_command", required=True)
+    p = humaneva.add_parser("convert", help="write a HumanEva-I trial as a sequence folder")
+    p.add_argument("root", help="the HumanEva folder holding S1, S2, ...")
+    p.add_argument("--subject", default="S1")
+    p.add_argument("--action", default="Walking")
+    p.add_argument("--trial", type=int, default=1)
+    p.add_argument("--cameras", default="C1,C2,C3")
+    p.add_argument("--frames", help="validate, train or A:B (synced frames, inclusive)")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_humaneva_convert)
     return parser
 
 
