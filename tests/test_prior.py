@@ -343,3 +343,17 @@ def test_train_prior_retargets_to_the_given_body(shared_data, tmp_path):
     assert "stature 1.60 m" in report and "r  (mm/frame" in report
     with pytest.raises(ValueError, match="neither"):
         train_prior(files, tmp_path / "q.npz", body=tmp_path / "nothing")
+
+
+def test_train_prior_command(shared_data, tmp_path, capsys):
+    from eetrack.cli import main
+
+    files = sorted(str(p) for p in (shared_data / "mocap" / "cmu-walks").glob("00[25]_*.bvh"))
+    out = tmp_path / "prior.npz"
+    assert main(["train-prior", *files, "--out", str(out), "--components", "4"]) == 0
+    printed = capsys.readouterr().out
+    assert "the 4 components explain" in printed
+    prior = load_prior(out)
+    assert prior.components.shape == (45, 4)
+    assert main(["train-prior", str(tmp_path / "nope.bvh"), "--out", str(out)]) == 2
+    assert "nope.bvh" in capsys.readouterr().err

@@ -288,3 +288,35 @@ def test_synthesize_from_joints_checks_its_input(tmp_path):
         synthesize_from_joints(tmp_path / "y", joints, 60.0, cams, seed=0)
     with pytest.raises(ValueError, match="camera"):
         synthesize_from_joints(tmp_path / "z", _walk(0, 2)[2], 60.0, [], seed=0)
+
+
+def test_centre_walk_moves_a_straight_walk_into_the_capture_volume():
+    from eetrack.datasets.synthetic import centre_walk
+
+    t = np.arange(300) / 60.0
+    joints = np.zeros((300, 15, 3))
+    joints[:, :, 0] = 5.0 + 1.4 * t[:, None]  # 4.2 m along x, starting 5 m away
+    joints[:, :, 2] = 1.0
+    joints[150, :, 0] += 3.0  # a one-frame glitch splits the clip; the longer piece is kept
+    walk = centre_walk(joints, 60.0, radius_m=1.3)
+    pelvis = walk[:, 0, :2]
+    assert np.all(np.linalg.norm(pelvis, axis=1) <= 1.3 + 1e-9)
+    assert 1.3 * 2 - 0.05 < np.ptp(pelvis[:, 0]) <= 2.6 + 1e-9
+    np.testing.assert_allclose(np.diff(walk[:, 0, 0]), 1.4 / 60.0)  # contiguous frames
+    with pytest.raises(ValueError, match="never comes within"):
+        centre_walk(joints[:2] + np.array([0.0, 0.0, 0.0]), 60.0, radius_m=0.0)
+
+
+def test_synth_from_bvh_renders_real_mocap(shared_data, tmp_path):
+    from eetrack.cli import main
+
+    bvh = shared_data / "mocap" / "cmu-walks" / "002_01.bvh"
+    out = tmp_path / "bvh_seq"
+    assert main(["synth", "--motion", str(bvh), "--out", str(out), "--frames", "6",
+                 "--size", "160x120"]) == 0
+    with Sequence.open(out) as seq:
+        gt = seq.groundtruth
+        assert seq.n_frames == 6 and gt.valid.all()
+        assert 1.5 < gt.joints[:, 14, 2].max() < 2.1  # head top of an adult
+        for c, cam in enumerate(seq.cameras):
+            assert cam.in_image(cam.project(gt.joints[0])).all(), cam.name
