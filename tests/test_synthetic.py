@@ -318,5 +318,5 @@ def test_synth_from_bvh_renders_real_mocap(shared_data, tmp_path):
         gt = seq.groundtruth
         assert seq.n_frames == 6 and gt.valid.all()
         assert 1.5 < gt.joints[:, 14, 2].max() < 2.1  # head top of an adult
-        for c, cam in enumerate(seq.cameras):
+        for cam in seq.cameras:
             assert cam.in_image(cam.project(gt.joints[0])).all(), cam.name
