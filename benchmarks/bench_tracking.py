@@ -3,8 +3,9 @@
     python benchmarks/bench_tracking.py [--frames 20] [--out DIR]
 
 Prints two tables:
-1. particle-camera likelihood evaluations per second (projection + occlusion + both chamfer
-   terms of eq. 4) at P = 200, 1000, 5000, with the slow reference's rate for comparison;
+1. particle-camera likelihood evaluations per second at P = 200, 1000, 5000: the chamfer error
+   of eq. (4) (forward kinematics, projection, occlusion, both terms) and the tracker's full
+   observation (eq. 4 plus the silhouette term), with the ratio to the slow reference;
 2. seconds per frame of PF and APF at their default settings on a synthetic walk, with the
    likelihood evaluations per frame and the peak memory of the run (tracemalloc, NumPy
    allocations included).
@@ -21,48 +22,63 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.body import forward_kinematics
 from eetrack.datasets.sequence import Sequence
 from eetrack.datasets.synthetic import synthesize
 from eetrack.features import FeatureExtractor
-from eetrack.inverse_kinematics import pose_from_joints
-from eetrack.likelihoods import chamfer_error_reference, chamfer_errors, select_edge_points
+from eetrack.likelihoods import chamfer_error_reference, chamfer_errors
 from eetrack.motion import RandomWalk
-from eetrack.render import contour_points, default_template, project_parts
+from eetrack.observation import ImageObservation
+from eetrack.render import default_template, project_parts
+from eetrack.silhouette import interior_template
 from eetrack.tracking import TrackConfig, body_shape_for, track
 
 
-def likelihood_rates(seq: Sequence, repeats: int = 3) -> list[tuple]:
-    """Evaluations per second of the vectorised kernel and of the reference, per P."""
+def likelihood_rates(seq: Sequence, repeats: int = 3) -> tuple[list[tuple], float]:
+    """Evaluations per second per P: chamfer (eq. 4) alone, and the tracker's full observation.
+
+    Both include forward kinematics and the projection of the cones into the cameras.
+    """
     config = TrackConfig()
     gt = seq.groundtruth
     shape = body_shape_for(seq, gt.joints[0])
-    x0, _ = pose_from_joints(gt.joints[1], shape)
-    feats = FeatureExtractor(seq, config.features)(1)
-    template = default_template()
-    radii = shape.radii_array()
-    proj0 = project_parts(forward_kinematics(x0[None], shape), radii, seq.cameras)
-    xy, vis = contour_points(proj0, template)
-    edges = [select_edge_points(feats.edges[c], xy[0, c][vis[0, c]], 15.0, 80)
-             for c in range(len(seq.cameras))]
     walk = RandomWalk(config.dynamics, shape, seq.fps)
+    x0 = walk.initial_state(gt.joints[1])
+    extractor = FeatureExtractor(seq, config.features)
+    extractor.set_foreground(True)
+    feats = extractor(1)
+    template = default_template()
+    image = ImageObservation.for_frame(seq.cameras, shape, template, interior_template(), feats,
+                                       gt.joints[1], config.chamfer, config.silhouette,
+                                       config.features.max_distance_px)
     rng = np.random.default_rng(0)
+    radii = shape.radii_array()
     rows = []
     for P in (200, 1000, 5000):
         particles = walk.propagate(np.repeat(x0[None], P, 0), 3.0, rng)
-        times = []
-        for _ in range(repeats + 1):
-            start = time.perf_counter()
-            proj = project_parts(forward_kinematics(particles, shape), radii, seq.cameras)
-            chamfer_errors(proj, template, feats.distance, edges, 25.0)
-            times.append(time.perf_counter() - start)
-        best = min(times[1:])
-        rows.append((P, P * len(seq.cameras) / best))
+
+        def chamfer_only(particles=particles):
+            proj = project_parts(walk.joints(particles), radii, seq.cameras)
+            return chamfer_errors(proj, template, feats.distance, image.edge_points, 25.0,
+                                  config.chamfer.edge_max_distance_px)
+
+        def full(particles=particles):
+            return image(walk.joints(particles))
+
+        rates = []
+        for fn in (chamfer_only, full):
+            times = []
+            for _ in range(repeats + 1):
+                start = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - start)
+            rates.append(P * len(seq.cameras) / min(times[1:]))  # the first call warms up
+        rows.append((P, *rates))
+    proj = project_parts(walk.joints(particles[:3]), radii, seq.cameras)
     start = time.perf_counter()
-    n_ref = 3
-    for p in range(n_ref):
-        chamfer_error_reference(proj, template, p, 0, feats.distance[0], edges[0], 25.0)
-    ref_rate = n_ref / (time.perf_counter() - start)
+    for p in range(3):
+        chamfer_error_reference(proj, template, p, 0, feats.distance[0], image.edge_points[0],
+                                25.0, config.chamfer.edge_max_distance_px)
+    ref_rate = 3 / (time.perf_counter() - start)
     return rows, ref_rate
 
 
@@ -94,11 +110,12 @@ def main() -> None:
             synthesize(path, n_frames=args.frames, n_cameras=3, seed=7)
         seq = Sequence.open(path)
         rows, ref_rate = likelihood_rates(seq)
-        print("\nChamfer likelihood, 3 cameras 640x480 (particle-camera evaluations / s)")
-        print(f"{'P':>6} {'evals/s':>12} {'x reference':>12}")
-        for P, rate in rows:
-            print(f"{P:>6} {rate:>12,.0f} {rate / ref_rate:>12,.0f}")
-        print(f"reference (depth buffers + rasterised EDT): {ref_rate:,.1f} evals/s")
+        print("\nLikelihood, 3 cameras 640x480: particle-camera evaluations per second")
+        print("(forward kinematics and projection included; full = eq. 4 + silhouette term)")
+        print(f"{'P':>6} {'eq. 4':>10} {'full':>10} {'eq. 4 / reference':>18}")
+        for P, chamfer, full in rows:
+            print(f"{P:>6} {chamfer:>10,.0f} {full:>10,.0f} {chamfer / ref_rate:>18,.0f}")
+        print(f"slow reference (depth buffers + rasterised EDT): {ref_rate:,.1f} evals/s")
         print(f"\nTracker on a {args.frames}-frame synthetic walk, default settings")
         print(f"{'method':>6} {'particles':>9} {'layers':>6} {'s/frame':>8} {'evals/frame':>11} "
               f"{'peak MiB':>8} {'error mm':>8}")

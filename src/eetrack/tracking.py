@@ -22,11 +22,12 @@ from tqdm.auto import tqdm
 
 from . import filters
 from .body import BodyShape
-from .features import FeatureConfig, FeatureExtractor, FrameFeatures
-from .likelihoods import ChamferConfig, chamfer_errors, log_likelihood, select_edge_points
+from .features import FeatureConfig, FeatureExtractor
+from .likelihoods import ChamferConfig
 from .motion import RandomWalk, RandomWalkConfig
-from .render import ContourTemplate, contour_points, default_template, label_image, project_parts
-from .silhouette import SilhouetteConfig, interior_points, interior_template, silhouette_errors
+from .observation import ImageObservation
+from .render import default_template, label_image, project_parts
+from .silhouette import SilhouetteConfig, interior_template
 
 __all__ = ["TrackConfig", "TrackResult", "body_shape_for", "track"]
 
@@ -133,34 +134,6 @@ def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
     return shape
 
 
-@dataclass
-class _Observation:
-    """The image log-likelihood of one frame, counting evaluations (particle x camera)."""
-
-    model: object
-    cameras: list
-    shape: BodyShape
-    template: ContourTemplate
-    features: FrameFeatures
-    edge_points: list
-    config: TrackConfig
-    silhouette: tuple | None = None  # (InteriorTemplate, foreground points per camera)
-    evaluations: int = 0
-
-    def __call__(self, particles: np.ndarray) -> np.ndarray:
-        proj = project_parts(self.model.joints(particles), self.shape.radii_array(),
-                             self.cameras)
-        cfg = self.config
-        eps = chamfer_errors(proj, self.template, self.features.distance, self.edge_points,
-                             cfg.features.max_distance_px, cfg.chamfer.edge_max_distance_px)
-        if self.silhouette is not None:
-            interior, fg_points = self.silhouette
-            eps += cfg.silhouette.weight_px * silhouette_errors(
-                proj, interior, self.features.foreground, fg_points)
-        self.evaluations += eps.size
-        return log_likelihood(eps, cfg.chamfer.sigma_z_px)  # eq. (3)
-
-
 def state_model(config: TrackConfig, shape: BodyShape, fps: float):
     """The pose state model.
 
@@ -229,20 +202,13 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                   unit="frame"):
         start = time.perf_counter()
         feats = extractor(t)
-        predicted = project_parts(joints[-1][None], shape.radii_array(), cameras)
-        xy, visible = contour_points(predicted, template)
-        edge_points = [select_edge_points(feats.outline[c], xy[0, c][visible[0, c]],
-                                          config.chamfer.band_px, config.chamfer.edge_points)
-                       for c in range(len(cameras))]
-        silhouette = None
-        if extractor.use_foreground and config.silhouette.weight_px > 0:
-            inner = interior_points(predicted, interior)
-            silhouette = (interior, [select_edge_points(
-                feats.foreground[c], np.concatenate([xy[0, c][visible[0, c]], inner[0, c]]),
-                config.silhouette.band_px, config.silhouette.foreground_points)
-                for c in range(len(cameras))])
-        observe = _Observation(model, cameras, shape, template, feats, edge_points, config,
-                               silhouette)
+        image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
+                                           joints[-1], config.chamfer, config.silhouette,
+                                           config.features.max_distance_px)
+
+        def observe(particles, image=image):
+            return image(model.joints(particles))
+
         if config.method == "apf":
             step = filters.annealed_step(particles, logw, model.propagate, observe, rng,
                                          layers=config.layers, survival=config.survival,
@@ -254,7 +220,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         poses.append(step.estimate)
         joints.append(model.joints(step.estimate[None])[0])
         seconds.append(time.perf_counter() - start)
-        evaluations.append(observe.evaluations)
+        evaluations.append(image.evaluations)
     return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
                        joints=np.array(joints),
                        seconds_per_frame=np.array(seconds),
