@@ -5,6 +5,8 @@
                   [--motion FILE.bvh [--joint-map FILE]]
     eetrack train-prior MOCAP... --out prior.npz [--components K] [--fps F]
                   [--body SEQ_OR_BODYFILE] [--joint-map FILE]
+    eetrack train-appearance SEQ... --out appearance.npz [--frames A:B] [--patches N]
+                  [--components K]
     eetrack track SEQ --out OUT [--method pf|apf] [--particles N] [--layers L]
                   [--prior FILE|none] [--init groundtruth] [--frames A:B] [--seed S]
                   [--config FILE]
@@ -150,6 +152,23 @@ def cmd_demo(args) -> None:
     print(f"demo finished in {time.perf_counter() - start:.0f} s")
 
 
+def cmd_train_appearance(args) -> None:
+    from .appearance import save_eigen_figure, train_appearance
+
+    frames = None
+    if args.frames:
+        a, _, b = args.frames.partition(":")
+        try:
+            frames = range(int(a or 0), int(b))
+        except ValueError:
+            raise ValueError(f"--frames must look like A:B, got {args.frames!r}") from None
+    model, report = train_appearance(args.sequences, args.out, frames=frames,
+                                     n_patches=args.patches, components=args.components)
+    figure = save_eigen_figure(model, Path(args.out).with_suffix(".png"))
+    print(report)
+    print(f"eigen-templates (Fig. 3) in {figure}")
+
+
 def cmd_humaneva_convert(args) -> None:
     from .datasets.humaneva_convert import convert
 
@@ -191,6 +210,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--body", help="retarget to this subject: a sequence folder or body TOML")
     p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
     p.set_defaults(func=cmd_train_prior)
+
+    p = sub.add_parser("train-appearance",
+                       help="learn the limb eigen-templates from sequences with ground truth")
+    p.add_argument("sequences", nargs="+", help="sequence folders with groundtruth.npz")
+    p.add_argument("--out", required=True, help="appearance model to write (.npz)")
+    p.add_argument("--frames", help="candidate frames A:B (default: all valid)")
+    p.add_argument("--patches", type=int, default=40, help="patches per limb type (default 40)")
+    p.add_argument("--components", type=int, default=15)
+    p.set_defaults(func=cmd_train_appearance)
 
     p = sub.add_parser("track", help="track a sequence folder")
     p.add_argument("sequence")
