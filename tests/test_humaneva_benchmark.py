@@ -193,3 +193,16 @@ def test_errors(tree, tmp_path):
         run_benchmark(tree, action="Jog", out=tmp_path / "c")
     with pytest.raises(HumanEvaError, match="the files end at synced frame"):
         run_benchmark(tree, frames="6:99", out=tmp_path / "d")
+
+
+def test_command_line_benchmark(tree, tmp_path, capsys):
+    from eetrack.cli import main
+
+    out = tmp_path / "cli"
+    assert main(["humaneva", "benchmark", str(tree), "--frames", FRAMES, "--methods", "pf",
+                 "--particles-budget", "20", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((out / "benchmark.json").read_text())
+    assert f"{report['methods']['pf']['official_error_mm']:.1f} mm" in printed
+    assert main(["humaneva", "benchmark", str(tree), "--methods", "icp", "--out",
+                 str(tmp_path / "bad")]) == 2

@@ -13,6 +13,9 @@
     eetrack evaluate OUT SEQ
     eetrack humaneva convert ROOT --subject S1 --action Walking --trial 1 --cameras C1,C2,C3
                   [--frames validate|train|A:B] --out SEQ
+    eetrack humaneva benchmark ROOT [--subject S1 --action Walking --trial 1
+                  --cameras C1,C2,C3] [--frames validate|A:B] [--methods pf,apf,ee]
+                  [--particles-budget N] [--seed S] --out DIR
 """
 
 from __future__ import annotations
@@ -173,9 +176,28 @@ def cmd_humaneva_convert(args) -> None:
     from .datasets.humaneva_convert import convert
 
     path = convert(args.root, subject=args.subject, action=args.action, trial=args.trial,
-                   cameras=[c.strip() for c in args.cameras.split(",") if c.strip()],
-                   frames=args.frames, out=args.out)
+                   cameras=_names(args.cameras), frames=args.frames, out=args.out)
     print(f"wrote sequence {path}")
+
+
+def cmd_humaneva_benchmark(args) -> None:
+    from .humaneva_benchmark import run_benchmark
+
+    report = run_benchmark(args.root, subject=args.subject, action=args.action,
+                           trial=args.trial, cameras=_names(args.cameras), frames=args.frames,
+                           out=args.out, methods=_names(args.methods),
+                           particles_budget=args.particles_budget, seed=args.seed,
+                           progress=True)
+    for note in report["notes"]:
+        print(f"note: {note}")
+    for method, result in report["methods"].items():
+        print(f"{method}: official error {result['official_error_mm']:.1f} mm, "
+              f"pelvis-relative {result['official_relative_error_mm']:.1f} mm")
+    print(f"report in {Path(args.out) / 'benchmark.md'}")
+
+
+def _names(text: str) -> list[str]:
+    return [c.strip() for c in text.split(",") if c.strip()]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -250,6 +272,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", help="validate, train or A:B (synced frames, inclusive)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_humaneva_convert)
+    p = humaneva.add_parser("benchmark", help="the paper's protocol: every method, equal budget")
+    p.add_argument("root", help="the HumanEva folder holding S1, S2, ...")
+    p.add_argument("--subject", default="S1")
+    p.add_argument("--action", default="Walking")
+    p.add_argument("--trial", type=int, default=1)
+    p.add_argument("--cameras", default="C1,C2,C3")
+    p.add_argument("--frames", default="validate", help="validate (default), train or A:B")
+    p.add_argument("--methods", default="pf,apf,ee")
+    p.add_argument("--particles-budget", type=int,
+                   help="particles x layers of every method (default: each method's default)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_humaneva_benchmark)
     return parser
 
 

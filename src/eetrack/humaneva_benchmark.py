@@ -367,7 +367,8 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
         ``per_frame_relative_error_mm`` (None where the ground truth is invalid),
         ``seconds_per_frame``, ``likelihood_evaluations_per_frame``, ``particles``, ``layers``,
         ``likelihood_budget`` and ``output``; plus the trial, ``frames`` (synced, inclusive),
-        ``initial_frame``, ``evaluated_frames``, ``prior``, ``appearance`` and ``notes``.
+        ``initial_frame``, ``tracked_frames`` (synced frames after it), ``evaluated_frames``
+        (how many of them have valid ground truth), ``prior``, ``appearance`` and ``notes``.
 
     Raises
     ------
