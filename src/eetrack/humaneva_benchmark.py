@@ -225,11 +225,6 @@ def _train_appearance(trial: HumanEvaTrial, root, tracked: tuple[int, int], out:
 
 
 # ------------------------------------------------------------------------------ methods
-def _layers(config: TrackConfig) -> int:
-    """Likelihood weightings per frame and particle (as :func:`eetrack.outputs.write_outputs`)."""
-    return config.layers if config.method == "apf" else 1
-
-
 def _runnable(methods: Sequence[str], seed: int, prior: str, notes: list[str]
               ) -> dict[str, TrackConfig]:
     """The default configuration of every method this eetrack can run."""
@@ -257,12 +252,12 @@ def _with_budget(configs: dict[str, TrackConfig], particles_budget: int | None,
     """Particles so that particles x layers is ``particles_budget`` for every method."""
     if particles_budget is not None:
         for method, config in configs.items():
-            particles = particles_budget // _layers(config)
+            particles = particles_budget // config.n_layers
             if particles < 2:
                 raise ValueError(f"particles_budget {particles_budget} gives {method} fewer than "
-                                 f"2 particles per layer ({_layers(config)} layers)")
+                                 f"2 particles per layer ({config.n_layers} layers)")
             configs[method] = replace(config, particles=particles)
-    budgets = {m: c.n_particles * _layers(c) for m, c in configs.items()}
+    budgets = {m: c.n_particles * c.n_layers for m, c in configs.items()}
     if len(set(budgets.values())) > 1:
         notes.append(f"unequal likelihood budgets (particles x layers): {budgets}; give a "
                      "particles_budget divisible by every method's layers")
@@ -419,15 +414,15 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
         results = {}
         for method, config in configs.items():
             _say(progress, f"tracking with {method} ({config.n_particles} particles x "
-                           f"{_layers(config)} layers)")
+                           f"{config.n_layers} layers)")
             result = track(seq, config, tracked, progress=progress)
             write_outputs(out / method, seq, config, result)
             results[method] = {
                 **_evaluate(result.joints[1:], truth, evaluated),
                 "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
                 "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
-                "particles": config.n_particles, "layers": _layers(config),
-                "likelihood_budget": config.n_particles * _layers(config),
+                "particles": config.n_particles, "layers": config.n_layers,
+                "likelihood_budget": config.n_particles * config.n_layers,
                 "output": str(out / method),
             }
     if not results:

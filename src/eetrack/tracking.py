@@ -87,6 +87,11 @@ class TrackConfig:
     def n_particles(self) -> int:
         return self.particles or DEFAULT_PARTICLES[self.method]
 
+    @property
+    def n_layers(self) -> int:
+        """Weightings of the pose particles per frame: ``layers`` for ``apf``, else 1."""
+        return self.layers if self.method == "apf" else 1
+
 
 @dataclass(frozen=True)
 class TrackResult:
