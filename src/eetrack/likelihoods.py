@@ -45,6 +45,7 @@ __all__ = [
     "chamfer_error_reference",
     "chamfer_errors",
     "log_likelihood",
+    "pack_points",
     "select_edge_points",
 ]
 
@@ -207,7 +208,18 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
             out[p, c] = e
 
 
-def _pack_edge_points(edge_points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def pack_points(edge_points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-camera point sets of different sizes as one padded array and their counts.
+
+    Parameters
+    ----------
+    edge_points : list of C ndarrays of shape (M_k, 2)
+
+    Returns
+    -------
+    packed : ndarray of shape (C, max M_k, 2)
+    counts : ndarray of shape (C,) int
+    """
     C = len(edge_points)
     M = max([len(q) for q in edge_points] + [1])
     packed = np.zeros((C, M, 2))
@@ -251,7 +263,7 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     """
     S = proj.radius_m.shape[0]
     weight = np.ones(S) if parts is None else np.asarray(parts, dtype=np.float64)
-    packed, counts = _pack_edge_points(edge_points)
+    packed, counts = pack_points(edge_points)
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,

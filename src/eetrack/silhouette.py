@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from .body import PART_NAMES
+from .likelihoods import pack_points
 from .render import GEOMETRY_SIZE, ProjectedParts, front_depth_at, part_geometry
 
 __all__ = [
@@ -161,14 +162,8 @@ def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foregrou
     ndarray of shape (P, C)
         In [0, 1].
     """
-    C = len(foreground_points)
-    M = max([len(q) for q in foreground_points] + [1])
-    packed = np.zeros((C, M, 2))
-    counts = np.zeros(C, dtype=np.int64)
-    for c, q in enumerate(foreground_points):
-        packed[c, :len(q)] = q
-        counts[c] = len(q)
-    P = proj.centres.shape[0]
+    packed, counts = pack_points(foreground_points)
+    P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     _silhouette_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
                        template.t, template.lateral, np.ascontiguousarray(foreground, np.bool_),
