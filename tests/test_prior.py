@@ -194,7 +194,7 @@ def test_load_prior_errors(training, tmp_path):
         load_prior(text)
     other = tmp_path / "other.npz"
     np.savez(other, joints=np.zeros((2, 15, 3)))
-    with pytest.raises(PriorError, match="missing metadata"):
+    with pytest.raises(PriorError, match="not a motion prior: no metadata"):
         load_prior(other)
     clips, shape = training
     good = tmp_path / "good.npz"

@@ -52,7 +52,6 @@ the image, over its pixels rendered alone). :func:`save_eigen_figure` draws the 
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,6 +63,7 @@ from matplotlib.figure import Figure
 
 from .body import PART_NAMES, BodyShape
 from .datasets.sequence import Sequence
+from .npzfile import read_npz, write_npz
 from .render import NEAR_M, ProjectedParts, label_image, project_parts
 
 __all__ = [
@@ -468,9 +468,7 @@ def save_appearance(model: AppearanceModel, path) -> Path:
     for t, m in model.items():
         arrays.update({f"{t}__mean": m.mean, f"{t}__components": m.components,
                        f"{t}__eigenvalues": m.eigenvalues, f"{t}__sources": model.sources[t]})
-    with open(path, "wb") as f:
-        np.savez(f, metadata=np.array(json.dumps(meta)), **arrays)
-    return path
+    return write_npz(path, meta, arrays)
 
 
 def load_appearance(path) -> AppearanceModel:
@@ -481,19 +479,9 @@ def load_appearance(path) -> AppearanceModel:
     AppearanceError
         If the file is missing, not an ``.npz``, or lacks or has malformed arrays or metadata.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise AppearanceError(f"{path}: no such appearance model file")
+    meta, arrays = read_npz(path, AppearanceError, "appearance model")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as err:
-        raise AppearanceError(f"{path}: not a readable .npz file: {err}") from None
-    if "metadata" not in arrays:
-        raise AppearanceError(f"{path}: not an appearance model: no metadata")
-    try:
-        meta = json.loads(str(arrays["metadata"]))
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        if meta.get("format") != FORMAT:
             raise ValueError(f"format is not {FORMAT!r}")
         if meta.get("version") != FORMAT_VERSION:
             raise ValueError(f"unsupported version {meta.get('version')!r}")

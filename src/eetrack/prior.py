@@ -38,15 +38,14 @@ contains.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from scipy.linalg import block_diag
 
 from .body import JOINT_NAMES, BodyShape, root_rotation
 from .datasets.mocap import resample
+from .npzfile import read_npz, write_npz
 from .retarget import impose_lengths, retarget, root_frame, rpy_from_rotation
 
 __all__ = [
@@ -474,8 +473,7 @@ def save_prior(prior: MotionPrior, path) -> None:
     }
     arrays = {name: getattr(prior, name) for name in _ARRAYS}
     arrays.update({_LIMB_PREFIX + k: np.asarray(v) for k, v in prior.limb_dynamics.items()})
-    with open(path, "wb") as f:
-        np.savez(f, metadata=np.array(json.dumps(metadata)), **arrays)
+    write_npz(path, metadata, arrays)
 
 
 def load_prior(path) -> MotionPrior:
@@ -486,20 +484,12 @@ def load_prior(path) -> MotionPrior:
     PriorError
         If the file is missing, not an ``.npz``, or lacks or has malformed arrays or metadata.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise PriorError(f"{path}: no such motion prior file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as err:
-        raise PriorError(f"{path}: not a readable .npz file: {err}") from None
-    missing = [k for k in ("metadata", *_ARRAYS) if k not in arrays]
+    meta, arrays = read_npz(path, PriorError, "motion prior")
+    missing = [k for k in _ARRAYS if k not in arrays]
     if missing:
         raise PriorError(f"{path}: not a motion prior: missing {', '.join(missing)}")
     try:
-        meta = json.loads(str(arrays["metadata"]))
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        if meta.get("format") != FORMAT:
             raise ValueError(f"format is not {FORMAT!r}")
         if meta.get("version") != FORMAT_VERSION:
             raise ValueError(f"unsupported version {meta.get('version')!r}")
