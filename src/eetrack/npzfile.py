@@ -48,7 +48,7 @@ def read_npz(path, error: type[Exception], what: str) -> tuple[dict, dict[str, n
     try:
         metadata = json.loads(str(arrays.pop("metadata")))
     except json.JSONDecodeError as err:
-        raise error(f"{path}: not a {what}: bad metadata: {err}") from None
+        raise error(f"{path}: malformed {what}: the metadata is not JSON: {err}") from None
     if not isinstance(metadata, dict):
-        raise error(f"{path}: not a {what}: bad metadata")
+        raise error(f"{path}: malformed {what}: the metadata is not a JSON object")
     return metadata, arrays
