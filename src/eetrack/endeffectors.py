@@ -43,10 +43,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import filters
-from .appearance import AppearanceModel, grey_image
+from .appearance import AppearanceModel, fit_eigen_template, grey_image, limb_patches
 from .body import BodyShape
 from .cameras import Camera
 from .features import FrameFeatures
+from .likelihoods import chamfer_errors
 from .limbs import (
     LIMB_JOINTS,
     LIMB_KINDS,
@@ -54,7 +55,6 @@ from .limbs import (
     LIMB_PART_INDEX,
     appearance_energies,
     direction_from_tilt,
-    edge_energies,
     heading_yaw,
     limb_covariances,
     limb_edge_points,
@@ -63,15 +63,18 @@ from .limbs import (
     limb_projection,
     limb_states_from_joints,
     limb_template,
+    limb_visibility,
     propagate_limb,
     psd_sqrt,
     tilt_from_direction,
 )
+from .render import project_parts
 
 __all__ = [
     "EndEffectorConfig",
     "EndEffectorTracker",
     "LimbEstimate",
+    "appearance_from_frame",
     "kinematic_log_likelihood",
     "limb_weights",
 ]
@@ -87,9 +90,10 @@ class EndEffectorConfig:
     Attributes
     ----------
     particles : int
-        Particles per limb filter (200).
+        Particles per limb filter (100).
     layers : int
-        Annealing layers per frame (2); 1 is SIR with an adaptively tempered likelihood.
+        Annealing layers per frame (6); 1 is SIR with an adaptively tempered likelihood. On the
+        synthetic walks 100 particles x 6 layers track better than 200 x 3 or 400 x 2.
     survival : float
         Target survival rate ``ESS / P`` of every layer, which sets the temperature of eq. (10)
         (0.5).
@@ -98,11 +102,13 @@ class EndEffectorConfig:
     noise_scale : float
         Multiplies the standard deviations of the dynamics of eq. (9) (1.0).
     alpha_a : float
-        Weight of the appearance energy in eq. (10), in [0, 1] (0.3); used only when the tracker
+        Weight of the appearance energy in eq. (10), in [0, 1] (0.5); used only when the tracker
         has an appearance model, otherwise the edge energy alone weights the particles.
-    appearance_outside : float
-        ``d_a`` of a particle whose patch is mostly outside the image or behind the camera (8.0;
-        a limb at its place scores 1-3, background about 3-6).
+    appearance_max : float
+        Truncation of ``d_a``, also the energy of a particle whose patch is mostly outside the
+        image or behind the camera (100; ``d_a`` is about 1 for a patch of the model, a few units
+        for a limb at its place, tens to hundreds for background with a model trained on few
+        patches).
     contour_density : float
         Outline samples of the limb relative to :func:`eetrack.render.default_template`
         (2.0: 24 samples on a forearm, 32 on a shin).
@@ -118,21 +124,23 @@ class EndEffectorConfig:
         A left/right pair is swapped when the swapped assignment is nearer the prediction by
         more than this (0.05 m).
     kinematic_sigma_p_m : float
-        ``sigma_p`` of ``Sigma_g`` in eq. (5), proximal joint (0.03 m).
+        ``sigma_p`` of ``Sigma_g`` in eq. (5), proximal joint (0.03 m: the limb filters' error
+        on synthetic walks with eigen-templates of another subject).
     kinematic_sigma_dir_rad : float
-        ``sigma_dir`` of ``Sigma_g`` in eq. (5), limb direction (0.15 rad).
+        ``sigma_dir`` of ``Sigma_g`` in eq. (5), limb direction (0.1 rad, about twice their
+        direction error there).
     full_views : float
         With visibility weighting, a limb whose visibilities sum to this many views weighs fully
         in eq. (5) (2.0: the paper finds that a limb must be seen by at least two cameras).
     """
 
-    particles: int = 200
-    layers: int = 2
+    particles: int = 100
+    layers: int = 6
     survival: float = 0.5
     resample: str = "systematic"
     noise_scale: float = 1.0
-    alpha_a: float = 0.3
-    appearance_outside: float = 8.0
+    alpha_a: float = 0.5
+    appearance_max: float = 100.0
     contour_density: float = 2.0
     max_distance_px: float = 15.0
     edge_max_distance_px: float = 10.0
@@ -140,7 +148,7 @@ class EndEffectorConfig:
     band_px: float = 12.0
     swap_margin_m: float = 0.05
     kinematic_sigma_p_m: float = 0.03
-    kinematic_sigma_dir_rad: float = 0.15
+    kinematic_sigma_dir_rad: float = 0.1
     full_views: float = 2.0
 
     def __post_init__(self):
@@ -153,8 +161,9 @@ class EndEffectorConfig:
         if self.resample not in filters.RESAMPLERS:
             raise ValueError(f"unknown resampling scheme {self.resample!r}; choose one of "
                              f"{sorted(filters.RESAMPLERS)}")
-        positive = ("noise_scale", "contour_density", "max_distance_px", "edge_max_distance_px",
-                    "band_px", "kinematic_sigma_p_m", "kinematic_sigma_dir_rad", "full_views")
+        positive = ("noise_scale", "appearance_max", "contour_density", "max_distance_px",
+                    "edge_max_distance_px", "band_px", "kinematic_sigma_p_m",
+                    "kinematic_sigma_dir_rad", "full_views")
         bad = [name for name in positive if not getattr(self, name) > 0]
         if bad or self.swap_margin_m < 0:
             raise ValueError(f"{', '.join(bad) or 'swap_margin_m'} must be positive")
@@ -386,12 +395,12 @@ class EndEffectorTracker:
         proximal = states[:, :3]
         distal = proximal + length * direction_from_tilt(states[:, 3:])
         proj = limb_projection(proximal, distal, self._radii[limb], self.cameras)
-        d_c = edge_energies(proj, self._templates[limb], features.distance, edge_points,
-                            cfg.max_distance_px, cfg.edge_max_distance_px)
+        d_c = chamfer_errors(proj, self._templates[limb], features.distance, edge_points,
+                             cfg.max_distance_px, cfg.edge_max_distance_px)  # eq. (4)
         if greys is None:
             return limb_energy(d_c, visibility)
         d_a = appearance_energies(proj, greys, self.appearance[LIMB_KINDS[limb]],
-                                  cfg.appearance_outside)
+                                  cfg.appearance_max)
         return limb_energy(d_c, visibility, d_a, cfg.alpha_a)
 
     def _resolve_swaps(self, predicted: np.ndarray) -> tuple[str, ...]:
@@ -488,3 +497,48 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
     if w.shape != (len(LIMB_NAMES),):
         raise ValueError(f"weights must have shape (4,), got {w.shape}")
     return log_n @ w  # eq. (5), summed over the limbs
+
+
+def appearance_from_frame(images: list[np.ndarray], joints: np.ndarray, shape: BodyShape,
+                          cameras: list[Camera], rng: np.random.Generator, copies: int = 12,
+                          jitter_px: float = 1.5, visibility_min: float = 0.5,
+                          components: int = 8) -> AppearanceModel:
+    """Eigen-templates learned from one frame of known pose (the initial frame of ``ee``).
+
+    eetrack replaces the paper's hand-labelled patches by patches cut at a known pose. When no
+    trained model is given, the initial frame (ground truth, the HumanEva protocol) is the only
+    one: every limb seen with visibility ``>= visibility_min`` gives ``copies`` patches whose
+    projected ends are jittered by ``jitter_px`` (and radius by 5 %), so that the PCA learns the
+    small misplacements a tracked limb will show.
+
+    Parameters
+    ----------
+    images : list of C ndarrays of shape (H, W, 3)
+    joints : ndarray of shape (15, 3)
+        The known pose.
+
+    Returns
+    -------
+    AppearanceModel
+    """
+    proj = project_parts(joints[None], shape.radii_array(), cameras)
+    visibility = limb_visibility(joints, shape, cameras)
+    patches: dict[str, list[np.ndarray]] = {kind: [] for kind in LIMB_KINDS}
+    for c, image in enumerate(images):
+        grey = grey_image(image)
+        for i, s in enumerate(LIMB_PART_INDEX):
+            if visibility[i, c] < visibility_min:
+                continue
+            ends = proj.centres[0, c, s] + rng.normal(0.0, jitter_px, (copies, 2, 2))
+            rho = proj.radius_px[0, c, s].max() * (1.0 + rng.normal(0.0, 0.05, copies))
+            patches[LIMB_KINDS[i]].append(limb_patches(grey, ends[:, 0], ends[:, 1], rho))
+    missing = [kind for kind, found in patches.items() if not found]
+    if missing:
+        raise ValueError(f"no camera sees a {' or '.join(missing)} well enough (visibility >= "
+                         f"{visibility_min}) in the initial frame to learn its appearance")
+    templates = {}
+    for kind, found in patches.items():
+        stack = np.concatenate(found)
+        templates[kind] = fit_eigen_template(stack, kind,
+                                             components=min(components, len(stack) - 2))
+    return AppearanceModel(templates)

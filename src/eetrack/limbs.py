@@ -45,14 +45,18 @@ Visibility, Fig. 4
 where limb i is the nearest part of the whole body rendered with occlusion
 (:func:`eetrack.render.label_image`), ``A_i0`` the pixels covered by limb i rendered alone. Both are
 counted on a crop around the limb; ``A_ik`` counts only pixels inside the image, so a limb half
-outside the image has ``v = 0.5`` and one behind the camera ``v = 0``.
+outside the image has ``v = 0.5`` and one behind the camera ``v = 0``. The rounded ends of the
+cones of the limb and of its parent (upper arm, thigh) overlap around the joint they share; there
+the parent does not count as an occluder, so that an unoccluded limb has ``v = 1``.
 
 Energies, eqs. (4), (10), (11)
 ------------------------------
-``d_c(g_i^k)`` is the chamfer error of eq. (4) restricted to the limb's own projected outline: the
-limb is projected as a one-part model (:func:`limb_projection`, :func:`limb_template`), with no
-occlusion (occlusion enters through ``v_ik``), against the image edges attributed to the limb
-(:func:`limb_edge_points`). ``d_a(g_i^k)`` is the eigen-template energy (DIFS + DFFS, Moghaddam and
+``d_c(g_i^k)`` is the chamfer error of eq. (4) (:func:`eetrack.likelihoods.chamfer_errors`)
+restricted to the limb's own projected outline: the limb is projected as a one-part model
+(:func:`limb_projection`, :func:`limb_template`), with no occlusion (occlusion enters through
+``v_ik``), against the image edges attributed to the limb (:func:`limb_edge_points`). All the
+foreground edges count, not only the silhouette's: a forearm in front of the torso has no
+silhouette edges. ``d_a(g_i^k)`` is the eigen-template energy (DIFS + DFFS, Moghaddam and
 Pentland) of the patch cut along the projected limb (:func:`appearance_energies`). Eq. (11) sums
 each over the cameras weighted by ``v_ik`` and eq. (10) mixes them (:func:`limb_energy`).
 """
@@ -65,7 +69,6 @@ from scipy.spatial import cKDTree
 from .appearance import EigenTemplate, limb_patches
 from .body import PART_JOINTS, PART_NAMES, BodyShape
 from .cameras import Camera
-from .likelihoods import chamfer_errors
 from .render import (
     NEAR_M,
     ContourTemplate,
@@ -84,7 +87,6 @@ __all__ = [
     "appearance_energies",
     "default_limb_dynamics",
     "direction_from_tilt",
-    "edge_energies",
     "fit_limb_dynamics",
     "heading_yaw",
     "limb_covariances",
@@ -108,6 +110,9 @@ LIMB_KINDS: tuple[str, ...] = ("forearm", "forearm", "shin", "shin")
 LIMB_PART_INDEX = np.array([PART_NAMES.index(name) for name in LIMB_NAMES], dtype=np.int64)
 #: (4, 2) joint indices of the proximal and distal end of every limb
 LIMB_JOINTS = PART_JOINTS[LIMB_PART_INDEX]
+#: (4,) index of every limb's parent part (upper arm, thigh), which shares its proximal joint
+LIMB_PARENT_INDEX = np.array([PART_NAMES.index(name.replace("forearm", "upperarm")
+                                               .replace("shin", "thigh")) for name in LIMB_NAMES])
 N_STATE = 5
 
 #: Minimum standard deviations of the dynamics per second of motion (divided by the sequence
@@ -122,6 +127,9 @@ _DEFAULT_STD = {
     "shin": ((0.028, 0.0045, 0.0043), (0.044, 0.010)),
 }
 _DYNAMICS_KEYS = ("fps", "sigma_p", "sigma_dir")
+#: a limb whose projection is more than this many image sizes across is right at the camera:
+#: visibility 0
+MAX_CROP = 4
 
 
 # ----------------------------------------------------------------------------- limb state
@@ -312,7 +320,8 @@ def limb_covariances(dynamics: dict | None, fps: float) -> tuple[np.ndarray, np.
     ----------
     dynamics : dict or None
         As returned by :func:`fit_limb_dynamics` (values may be 0-d arrays, as read back from a
-        prior file); None takes :func:`default_limb_dynamics`.
+        prior file); None or an empty dict (a prior without limb dynamics) takes
+        :func:`default_limb_dynamics`.
     fps : float
         Frame rate of the tracked sequence.
 
@@ -325,7 +334,7 @@ def limb_covariances(dynamics: dict | None, fps: float) -> tuple[np.ndarray, np.
     """
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be positive, got {fps}")
-    dynamics = default_limb_dynamics() if dynamics is None else dynamics
+    dynamics = dynamics or default_limb_dynamics()
     if set(dynamics) != set(_DYNAMICS_KEYS):
         raise ValueError(f"limb dynamics must have the keys {_DYNAMICS_KEYS}, got "
                          f"{sorted(dynamics)}")
@@ -403,26 +412,36 @@ def limb_visibility(joints: np.ndarray, shape: BodyShape, cameras: list[Camera])
         raise ValueError(f"joints must have shape (15, 3), got {joints.shape}")
     proj = project_parts(joints[None], shape.radii_array(), cameras)
     out = np.zeros((len(LIMB_NAMES), len(cameras)))
-    for c, cam in enumerate(cameras):
-        w, h = cam.size
-        for i, s in enumerate(LIMB_PART_INDEX):
-            if np.any(proj.depth[0, c, s] <= NEAR_M):
-                continue
-            r = proj.radius_px[0, c, s].max()
-            lo = np.floor(proj.centres[0, c, s].min(axis=0) - r - 1).astype(int)
-            hi = np.ceil(proj.centres[0, c, s].max(axis=0) + r + 1).astype(int)
-            if hi[0] < 0 or hi[1] < 0 or lo[0] >= w or lo[1] >= h:
-                continue
-            size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
-            alone = label_image(proj, 0, c, size, only=int(s), offset=(lo[0], lo[1])) >= 0
-            area0 = np.count_nonzero(alone)  # A_i0
-            if area0 == 0:
-                continue
-            labels = label_image(proj, 0, c, size, offset=(lo[0], lo[1]))
-            xs, ys = lo[0] + np.arange(size[0]), lo[1] + np.arange(size[1])
-            inside = ((ys >= 0) & (ys < h))[:, None] & ((xs >= 0) & (xs < w))[None, :]
-            out[i, c] = np.count_nonzero((labels == s) & inside) / area0  # A_ik / A_i0
+    for i, (s, parent) in enumerate(zip(LIMB_PART_INDEX, LIMB_PARENT_INDEX, strict=True)):
+        for c, cam in enumerate(cameras):
+            out[i, c] = _visible_fraction(proj, c, int(s), int(parent), cam.size)
     return out
+
+
+def _visible_fraction(proj: ProjectedParts, c: int, s: int, parent: int,
+                      image_size: tuple[int, int]) -> float:
+    """``A_ik / A_i0`` of part ``s`` of pose 0 in camera ``c``, counted on a crop around it."""
+    if np.any(proj.depth[0, c, s] <= NEAR_M):
+        return 0.0
+    w, h = image_size
+    ends, rho = proj.centres[0, c, s], proj.radius_px[0, c, s]
+    lo = np.floor(ends.min(axis=0) - rho.max() - 1).astype(int)
+    hi = np.ceil(ends.max(axis=0) + rho.max() + 1).astype(int)
+    size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
+    if (hi[0] < 0 or hi[1] < 0 or lo[0] >= w or lo[1] >= h or size[0] > MAX_CROP * w
+            or size[1] > MAX_CROP * h):
+        return 0.0
+    alone = label_image(proj, 0, c, size, only=s, offset=(lo[0], lo[1])) >= 0
+    area0 = np.count_nonzero(alone)  # A_i0
+    if area0 == 0:
+        return 0.0
+    labels = label_image(proj, 0, c, size, offset=(lo[0], lo[1]))
+    xs, ys = lo[0] + np.arange(size[0]), lo[1] + np.arange(size[1])
+    joint_r = max(rho[0], proj.radius_px[0, c, parent, 1])  # the rounded ends at the joint
+    at_joint = (xs[None, :] - ends[0, 0]) ** 2 + (ys[:, None] - ends[0, 1]) ** 2 <= joint_r**2
+    inside = ((ys >= 0) & (ys < h))[:, None] & ((xs >= 0) & (xs < w))[None, :]
+    seen = alone & ((labels == s) | ((labels == parent) & at_joint))
+    return np.count_nonzero(seen & inside) / area0  # A_ik / A_i0
 
 
 # ----------------------------------------------------------------------------- energies
@@ -521,36 +540,8 @@ def limb_edge_points(outline: np.ndarray, joints: np.ndarray, shape: BodyShape,
     return out
 
 
-def edge_energies(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
-                  edge_points: list[np.ndarray], max_distance_px: float,
-                  edge_max_distance_px: float) -> np.ndarray:
-    """``d_c(g_i^k)``: eq. (4) on the outline of a one-part limb model.
-
-    Parameters
-    ----------
-    proj : ProjectedParts
-        One limb, N particles, C cameras (:func:`limb_projection`).
-    template : ContourTemplate
-        :func:`limb_template` of that limb.
-    distance : ndarray of shape (C, H, W)
-        Image distance transforms D^I.
-    edge_points : list of C ndarrays of shape (M_k, 2)
-        The limb's image edges (:func:`limb_edge_points`).
-    max_distance_px, edge_max_distance_px : float
-        Truncations of the two terms of eq. (4).
-
-    Returns
-    -------
-    ndarray of shape (N, C)
-        Pixels; ``2 * max_distance_px`` where the limb is behind the camera or mostly outside
-        the image.
-    """
-    return chamfer_errors(proj, template, distance, edge_points, max_distance_px,
-                          edge_max_distance_px)
-
-
 def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template: EigenTemplate,
-                        outside: float, min_inside: float = 0.5) -> np.ndarray:
+                        max_energy: float, min_inside: float = 0.5) -> np.ndarray:
     """``d_a(g_i^k)``: eigen-template energy of the patch along the projected limb.
 
     Parameters
@@ -561,9 +552,10 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
         Grey frames (:func:`eetrack.appearance.grey_image`).
     template : EigenTemplate
         The model of the limb's type; patches are cut with its size and margin.
-    outside : float
-        Energy of a particle whose limb is behind the camera or whose patch lies less than
-        ``min_inside`` inside the image.
+    max_energy : float
+        Truncation of the energy (like the distance truncation of eq. 4, it bounds the weight
+        of one camera with a misleading patch), and the energy of a particle whose limb is
+        behind the camera or whose patch lies less than ``min_inside`` inside the image.
     min_inside : float
         Fraction of a patch that must lie inside the image.
 
@@ -572,7 +564,7 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
     ndarray of shape (N, C)
     """
     N, C = proj.centres.shape[:2]
-    out = np.full((N, C), float(outside))
+    out = np.full((N, C), float(max_energy))
     front = np.all(proj.depth[:, :, 0] > NEAR_M, axis=2)  # (N, C)
     cut, kept = [], []
     for c, grey in enumerate(greys):
@@ -584,8 +576,8 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
             cut.append(patches)
             kept.append(inside >= min_inside)
     if cut:  # one energy call for all cameras
-        energy = template.energy(np.concatenate(cut))
-        out.T[front.T] = np.where(np.concatenate(kept), energy, outside)  # camera-major
+        energy = np.minimum(template.energy(np.concatenate(cut)), max_energy)
+        out.T[front.T] = np.where(np.concatenate(kept), energy, max_energy)  # camera-major
     return out
 
 

@@ -21,9 +21,18 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import filters
+from .appearance import load_appearance
 from .body import BodyShape
-from .features import FeatureConfig, FeatureExtractor
+from .endeffectors import (
+    EndEffectorConfig,
+    EndEffectorTracker,
+    appearance_from_frame,
+    kinematic_log_likelihood,
+    limb_weights,
+)
+from .features import FeatureConfig, FeatureExtractor, FrameFeatures
 from .likelihoods import ChamferConfig
+from .limbs import LIMB_JOINTS, limb_visibility
 from .motion import RandomWalk, RandomWalkConfig
 from .observation import ImageObservation
 from .render import default_template, label_image, project_parts
@@ -31,9 +40,10 @@ from .silhouette import SilhouetteConfig, interior_template
 
 __all__ = ["TrackConfig", "TrackResult", "body_shape_for", "track"]
 
-METHODS = ("pf", "apf")
-#: default particle counts: both methods spend the same number of evaluations per frame
-DEFAULT_PARTICLES = {"pf": 8000, "apf": 800}
+METHODS = ("pf", "apf", "ee")
+#: default pose particles: every method spends 8000 particle weightings per frame (x cameras);
+#: ``ee`` leaves 2400 of them to its limb filters (4 limbs x 100 particles x 6 layers)
+DEFAULT_PARTICLES = {"pf": 8000, "apf": 800, "ee": 560}
 
 
 @dataclass(frozen=True)
@@ -42,11 +52,14 @@ class TrackConfig:
 
     Attributes
     ----------
-    method : {"pf", "apf"}
+    method : {"pf", "apf", "ee"}
+        ``pf``: SIR; ``apf``: annealed particle filter; ``ee``: the paper's method, the annealed
+        pose filter weighted by ``P(z|x) P(g|x)`` with the end-effector estimate ``g`` of four
+        limb filters (eq. 2).
     particles : int
-        Particles per layer; 0 takes the method's default (:data:`DEFAULT_PARTICLES`).
+        Pose particles per layer; 0 takes the method's default (:data:`DEFAULT_PARTICLES`).
     layers : int
-        Annealing layers of ``apf`` (``pf`` uses one weighting per frame).
+        Annealing layers of ``apf`` and ``ee`` (``pf`` uses one weighting per frame).
     survival : float
         Target survival rate of every annealing layer.
     seed : int
@@ -54,12 +67,18 @@ class TrackConfig:
     init : {"groundtruth"}
         Initialisation of the first frame.
     prior : str
-        "none" (random walk over the 36-DOF pose) or the path of a motion prior ``.npz``.
+        "none" (random walk over the 36-DOF pose) or the path of a motion prior ``.npz``; its
+        limb dynamics (eq. 9) drive the limb filters of ``ee``.
+    appearance : str
+        Eigen-templates of the limb filters of ``ee``: the path of a model
+        (``eetrack train-appearance``), "initial" (learned from the initialisation frame,
+        :func:`eetrack.endeffectors.appearance_from_frame`) or "none" (edges alone, which lets
+        the limbs drift).
     resample : str
         Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
-    features, chamfer, silhouette, dynamics
-        Image features, the observation model (eq. 4 and the silhouette term) and the motion
-        model.
+    features, chamfer, silhouette, dynamics, endeffectors
+        Image features, the observation model (eq. 4 and the silhouette term), the random-walk
+        motion model and the limb filters of ``ee``.
     """
 
     method: str = "apf"
@@ -69,11 +88,13 @@ class TrackConfig:
     seed: int = 0
     init: str = "groundtruth"
     prior: str = "none"
+    appearance: str = "initial"
     resample: str = "systematic"
     features: FeatureConfig = field(default_factory=FeatureConfig)
     chamfer: ChamferConfig = field(default_factory=ChamferConfig)
     silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
     dynamics: RandomWalkConfig = field(default_factory=RandomWalkConfig)
+    endeffectors: EndEffectorConfig = field(default_factory=EndEffectorConfig)
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -89,8 +110,8 @@ class TrackConfig:
 
     @property
     def n_layers(self) -> int:
-        """Weightings of the pose particles per frame: ``layers`` for ``apf``, else 1."""
-        return self.layers if self.method == "apf" else 1
+        """Weightings of the pose particles per frame: ``layers`` for ``apf`` and ``ee``."""
+        return 1 if self.method == "pf" else self.layers
 
 
 @dataclass(frozen=True)
@@ -106,10 +127,18 @@ class TrackResult:
     joints : ndarray of shape (T, 15, 3)
     seconds_per_frame : ndarray of shape (T - 1,)
     evaluations_per_frame : ndarray of shape (T - 1,) int
-        Image likelihood evaluations (particle x camera) per tracked frame.
+        Image likelihood evaluations (particle x camera) per tracked frame, pose and limb
+        filters together.
+    limb_evaluations_per_frame : ndarray of shape (T - 1,) int
+        The part of them spent by the limb filters (``ee``; zeros otherwise).
     shape : BodyShape
     foreground : bool
         Whether edges were gated by a foreground mask.
+    limbs : ndarray of shape (T, 4, 2, 3) or None
+        ``ee``: the end-effector estimates (proximal and distal joint of l_forearm, r_forearm,
+        l_shin, r_shin; row 0 is the initial pose's).
+    swaps : dict of str to int
+        ``ee``: left/right swaps resolved per limb pair.
     """
 
     frames: np.ndarray
@@ -117,8 +146,11 @@ class TrackResult:
     joints: np.ndarray
     seconds_per_frame: np.ndarray
     evaluations_per_frame: np.ndarray
+    limb_evaluations_per_frame: np.ndarray
     shape: BodyShape
     foreground: bool
+    limbs: np.ndarray | None = None
+    swaps: dict = field(default_factory=dict)
 
 
 def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
@@ -202,7 +234,9 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
 
     poses = [x0]
     joints = [model.joints(x0[None])[0]]
-    seconds, evaluations = [], []
+    seconds, evaluations, limb_evaluations = [], [], []
+    limbs = _limb_trackers(config, shape, cameras, sequence.fps, rng, joints[0],
+                           extractor.images(t0))
     for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
                   unit="frame"):
         start = time.perf_counter()
@@ -211,10 +245,16 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                                            joints[-1], config.chamfer, config.silhouette,
                                            config.features.max_distance_px)
 
-        def observe(particles, image=image):
-            return image(model.joints(particles))
+        constraint = None
+        if limbs is not None:  # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
+            constraint = limbs.step(feats, extractor.images(t), joints[-1])
 
-        if config.method == "apf":
+        def observe(particles, image=image, constraint=constraint):
+            pose_joints = model.joints(particles)
+            loglik = image(pose_joints)
+            return loglik if constraint is None else loglik + constraint(pose_joints)
+
+        if config.method in ("apf", "ee"):
             step = filters.annealed_step(particles, logw, model.propagate, observe, rng,
                                          layers=config.layers, survival=config.survival,
                                          resample=config.resample)
@@ -225,9 +265,59 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         poses.append(step.estimate)
         joints.append(model.joints(step.estimate[None])[0])
         seconds.append(time.perf_counter() - start)
-        evaluations.append(image.evaluations)
+        limb_evaluations.append(0 if limbs is None else limbs.last_evaluations)
+        evaluations.append(image.evaluations + limb_evaluations[-1])
     return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
-                       joints=np.array(joints),
-                       seconds_per_frame=np.array(seconds),
-                       evaluations_per_frame=np.array(evaluations), shape=shape,
-                       foreground=extractor.use_foreground)
+                       joints=np.array(joints), seconds_per_frame=np.array(seconds),
+                       evaluations_per_frame=np.array(evaluations),
+                       limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
+                       foreground=extractor.use_foreground,
+                       limbs=None if limbs is None else np.array(limbs.history),
+                       swaps={} if limbs is None else dict(limbs.tracker.swap_counts))
+
+
+class _LimbConstraint:
+    """The four limb filters of ``ee`` and the kinematic constraint P(g|x) they give (eq. 5)."""
+
+    def __init__(self, tracker: EndEffectorTracker, shape: BodyShape, cameras,
+                 config: EndEffectorConfig, initial_joints: np.ndarray):
+        self.tracker, self.shape, self.cameras, self.config = tracker, shape, cameras, config
+        tracker.initialise(initial_joints)
+        self.history = [np.stack([initial_joints[LIMB_JOINTS[:, 0]],
+                                  initial_joints[LIMB_JOINTS[:, 1]]], axis=1)]
+        self.last_evaluations = 0
+
+    def step(self, features: FrameFeatures, images, previous_joints: np.ndarray):
+        """Track the limbs into the frame; return ``joints (P, 15, 3) -> log P(g|x) (P,)``."""
+        visibility = limb_visibility(previous_joints, self.shape, self.cameras)  # Fig. 4
+        estimate = self.tracker.step(features, images, visibility, previous_joints)
+        self.last_evaluations = estimate.evaluations
+        self.history.append(np.stack([estimate.proximal, estimate.distal], axis=1))
+        weights = limb_weights(visibility, self.config.full_views)
+        cfg = self.config
+
+        def constraint(joints):
+            return kinematic_log_likelihood(joints, estimate, cfg.kinematic_sigma_p_m,
+                                            cfg.kinematic_sigma_dir_rad, weights)
+        return constraint
+
+
+def _limb_trackers(config: TrackConfig, shape: BodyShape, cameras, fps: float,
+                   rng: np.random.Generator, initial_joints: np.ndarray, initial_images
+                   ) -> _LimbConstraint | None:
+    """The limb filters of ``ee`` (None for the other methods)."""
+    if config.method != "ee":
+        return None
+    dynamics = None
+    if config.prior != "none":
+        from .prior import load_prior
+
+        dynamics = load_prior(config.prior).limb_dynamics or None
+    if config.appearance == "initial":
+        appearance = appearance_from_frame(initial_images, initial_joints, shape, cameras, rng)
+    else:
+        appearance = (None if config.appearance == "none"
+                      else load_appearance(config.appearance))
+    tracker = EndEffectorTracker(cameras, shape, fps, rng, config.endeffectors, dynamics,
+                                 appearance)
+    return _LimbConstraint(tracker, shape, cameras, config.endeffectors, initial_joints)

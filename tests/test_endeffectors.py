@@ -1,0 +1,385 @@
+"""End-effector tracking (section 3.2): limb state, dynamics, visibility, energies, eq. (5)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from eetrack.appearance import train_appearance
+from eetrack.body import JOINT_NAMES, BodyShape, forward_kinematics, pose_limits
+from eetrack.cameras import Camera
+from eetrack.datasets.sequence import Sequence
+from eetrack.endeffectors import (
+    EndEffectorConfig,
+    EndEffectorTracker,
+    LimbEstimate,
+    kinematic_log_likelihood,
+    limb_weights,
+)
+from eetrack.features import FeatureExtractor, FrameFeatures, distance_map
+from eetrack.likelihoods import chamfer_errors
+from eetrack.limbs import (
+    LIMB_JOINTS,
+    LIMB_NAMES,
+    LIMB_PART_INDEX,
+    default_limb_dynamics,
+    direction_from_tilt,
+    fit_limb_dynamics,
+    heading_yaw,
+    limb_covariances,
+    limb_edge_points,
+    limb_energy,
+    limb_joints,
+    limb_projection,
+    limb_states_from_joints,
+    limb_template,
+    limb_visibility,
+    propagate_limb,
+    psd_sqrt,
+    tilt_from_direction,
+)
+from eetrack.render import contour_points, default_template, project_parts
+from eetrack.tracking import body_shape_for
+
+J = {name: i for i, name in enumerate(JOINT_NAMES)}
+
+
+def random_poses(rng, n):
+    """Poses with every joint angle uniform in its limits and a random heading."""
+    lo, hi = pose_limits()
+    pose = rng.uniform(np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi),
+                       size=(n, len(lo)))
+    pose[:, :3] = rng.normal(0, 1, (n, 3)) + np.array([0, 0, 1])
+    return pose
+
+
+# --------------------------------------------------------------------------------- limb state
+def test_tilt_coordinates_of_known_directions():
+    down, up = [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]
+    forward_30 = [np.sin(np.pi / 6), 0.0, -np.cos(np.pi / 6)]
+    left_horizontal = [0.0, 1.0, 0.0]
+    tilt = tilt_from_direction(np.array([down, up, forward_30, left_horizontal]))
+    np.testing.assert_allclose(tilt, [[0, 0], [np.pi, 0], [np.pi / 6, 0], [0, np.pi / 2]],
+                               atol=1e-12)
+    # regular at straight down: a small tilt is the direction's horizontal component
+    np.testing.assert_allclose(direction_from_tilt(np.array([1e-4, -2e-4])),
+                               [1e-4, -2e-4, -1.0], atol=1e-7)
+    t = np.random.default_rng(0).uniform(-2.2, 2.2, (500, 2))
+    np.testing.assert_allclose(tilt_from_direction(direction_from_tilt(t)), t, atol=1e-9)
+
+
+def test_limb_states_round_trip_to_joints():
+    rng = np.random.default_rng(1)
+    shape = BodyShape()
+    joints = forward_kinematics(random_poses(rng, 200), shape).reshape(10, 20, 15, 3)
+    states = limb_states_from_joints(joints)
+    assert states.shape == (10, 20, 4, 5)
+    assert np.all(np.hypot(states[..., 3], states[..., 4]) <= np.pi + 1e-12)
+    proximal, distal = limb_joints(states, shape)
+    np.testing.assert_allclose(proximal, joints[..., LIMB_JOINTS[:, 0], :], atol=1e-12)
+    np.testing.assert_allclose(distal, joints[..., LIMB_JOINTS[:, 1], :], atol=1e-9)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 15, 3\)"):
+        limb_states_from_joints(joints[..., :14, :])
+
+
+# ----------------------------------------------------------------------------------- dynamics
+def _random_walk_clips(rng, yaw, std_p, std_dir, n_clips=40, T=100):
+    """Clips whose four limbs random-walk with heading-frame std ``std_p`` and ``std_dir``."""
+    shape = BodyShape()
+    base = forward_kinematics(np.concatenate([[0, 0, 1, 0, 0, yaw], np.zeros(30)]), shape)
+    lengths = np.array([shape.lengths[name] for name in LIMB_NAMES])
+    c, s = np.cos(yaw), np.sin(yaw)
+    turn = np.array([[c, -s], [s, c]])
+    clips = []
+    for _ in range(n_clips):
+        dp = rng.normal(0, std_p, (T, 4, 3))
+        dp[..., :2] = dp[..., :2] @ turn.T
+        dd = rng.normal(0, std_dir, (T, 4, 2)) @ turn.T
+        p = base[LIMB_JOINTS[:, 0]] + np.cumsum(dp, axis=0)
+        tilt = np.array([0.2, -0.1]) + np.cumsum(dd, axis=0)
+        joints = np.repeat(base[None], T, axis=0)
+        joints[:, LIMB_JOINTS[:, 0]] = p
+        joints[:, LIMB_JOINTS[:, 1]] = p + lengths[:, None] * direction_from_tilt(tilt)
+        clips.append(joints)
+    return clips
+
+
+def test_fit_limb_dynamics_recovers_a_known_random_walk_in_the_heading_frame():
+    rng = np.random.default_rng(2)
+    std_p, std_dir = np.array([0.02, 0.006, 0.003]), np.array([0.04, 0.01])
+    clips = _random_walk_clips(rng, yaw=2.0, std_p=std_p, std_dir=std_dir)
+    assert np.allclose(heading_yaw(clips[0]), 2.0)
+    dynamics = fit_limb_dynamics(clips, fps=60.0)
+    assert dynamics["fps"] == 60.0
+    for i in range(4):  # axes forward, left, up whatever the walking direction
+        np.testing.assert_allclose(np.sqrt(np.diag(dynamics["sigma_p"][i])), std_p, rtol=0.05)
+        np.testing.assert_allclose(np.sqrt(np.diag(dynamics["sigma_dir"][i])), std_dir,
+                                   rtol=0.05)
+    # at twice the frame rate the steps are half as long
+    sigma_p, sigma_dir = limb_covariances(dynamics, 120.0)
+    np.testing.assert_allclose(sigma_p, dynamics["sigma_p"] / 4, rtol=1e-9)
+    np.testing.assert_allclose(sigma_dir, dynamics["sigma_dir"] / 4, rtol=1e-9)
+
+
+def test_dynamics_defaults_floors_and_bad_input():
+    sigma_p, sigma_dir = limb_covariances(None, 60.0)
+    default = default_limb_dynamics()
+    np.testing.assert_allclose(sigma_p, default["sigma_p"])
+    np.testing.assert_allclose(limb_covariances({}, 60.0)[1], sigma_dir)  # a prior without them
+    assert sigma_dir.shape == (4, 2, 2)
+    frozen = {"fps": np.array(60.0), "sigma_p": np.zeros((4, 3, 3)),
+              "sigma_dir": np.zeros((4, 2, 2))}  # 0-d fps as read back from a prior file
+    sigma_p, sigma_dir = limb_covariances(frozen, 30.0)
+    np.testing.assert_allclose(np.sqrt(np.diagonal(sigma_p, axis1=1, axis2=2)), 0.03 / 30)
+    with pytest.raises(ValueError, match="keys"):
+        limb_covariances({"fps": 60.0}, 60.0)
+    with pytest.raises(ValueError, match=r"shape \(4, 3, 3\)"):
+        limb_covariances({**default, "sigma_p": np.zeros((3, 3))}, 60.0)
+    with pytest.raises(ValueError, match="clip 0"):
+        fit_limb_dynamics([np.zeros((5, 14, 3))], 60.0)
+
+
+def test_propagation_noise_is_turned_into_the_heading():
+    rng = np.random.default_rng(3)
+    sqrt_p = psd_sqrt(np.diag([0.02, 0.0, 0.0]) ** 2)  # forward only
+    sqrt_dir = psd_sqrt(np.diag([0.05, 0.0]) ** 2)
+    states = np.zeros((20000, 5))
+    moved = propagate_limb(states, sqrt_p, sqrt_dir, np.pi / 2, 1.0, rng)  # facing world +y
+    np.testing.assert_allclose(moved[:, [0, 2, 3]], 0.0, atol=1e-12)
+    assert moved[:, 1].std() == pytest.approx(0.02, rel=0.03)
+    assert moved[:, 4].std() == pytest.approx(0.05, rel=0.03)
+    assert propagate_limb(states, sqrt_p, sqrt_dir, 0.0, 0.5, rng)[:, 0].std() == pytest.approx(
+        0.01, rel=0.03)
+    # states stay canonical (|tilt| <= pi) and the direction is continuous across straight up
+    near_up = np.tile([0.0, 0.0, 0.0, np.pi - 0.01, 0.0], (2000, 1))
+    out = propagate_limb(near_up, np.zeros((3, 3)), psd_sqrt(np.eye(2) * 0.1**2), 0.0, 1.0, rng)
+    assert np.all(np.hypot(out[:, 3], out[:, 4]) <= np.pi + 1e-12)
+    assert np.all(direction_from_tilt(out[:, 3:])[:, 2] > np.cos(0.6))
+
+
+# --------------------------------------------------------------------------------- visibility
+def _arm_across_the_belly():
+    """Standing subject facing +x, the left forearm horizontal across the front of the torso."""
+    joints = np.zeros((15, 3))
+    joints[J["pelvis"]], joints[J["thorax"]], joints[J["head"]] = [0, 0, 1.0], [0, 0, 1.5], [
+        0, 0, 1.78]
+    joints[J["l_shoulder"]], joints[J["r_shoulder"]] = [0, 0.19, 1.45], [0, -0.19, 1.45]
+    joints[J["l_elbow"]], joints[J["l_wrist"]] = [0.2, 0.09, 1.2], [0.2, -0.09, 1.2]
+    joints[J["r_elbow"]], joints[J["r_wrist"]] = [0, -0.26, 1.16], [0, -0.28, 0.9]
+    for side, y in (("l", 0.1), ("r", -0.1)):
+        joints[J[f"{side}_hip"]] = [0, y, 1.0]
+        joints[J[f"{side}_knee"]] = [0, y, 0.55]
+        joints[J[f"{side}_ankle"]] = [0, y, 0.1]
+    return joints
+
+
+def test_visibility_of_an_unoccluded_and_of_a_hidden_limb():
+    joints = _arm_across_the_belly()
+    shape = BodyShape.from_joints(joints)
+    cameras = [Camera.look_at("front", (320, 240), 400.0, (4, 0, 1.2), (0, 0, 1.2)),
+               Camera.look_at("back", (320, 240), 400.0, (-4, 0, 1.2), (0, 0, 1.2)),
+               Camera.look_at("away", (320, 240), 400.0, (4, 0, 1.2), (8, 0, 1.2)),
+               Camera.look_at("up", (320, 240), 400.0, (4, 0, 1.2), (0, 0, 1.6))]
+    v = limb_visibility(joints, shape, cameras)
+    assert v.shape == (4, 4)
+    l_forearm, r_forearm, l_shin, r_shin = range(4)
+    assert v[l_forearm, 0] == 1.0  # in front of everything
+    assert v[l_forearm, 1] < 0.02  # behind the torso seen from the back
+    assert v[r_forearm, 1] == 1.0 and v[l_shin, 1] == 1.0 and v[r_shin, 0] == 1.0
+    assert np.all(v[:, 2] == 0.0)  # behind the camera
+    # the bottom of an upward-looking camera's image cuts the shins (measured 0.34)
+    np.testing.assert_allclose(v[[l_shin, r_shin], 3], 0.34, atol=0.05)
+    assert np.all(v[[l_forearm, r_forearm], 3] == 1.0)
+    assert np.all((v >= 0) & (v <= 1))
+
+
+# ----------------------------------------------------------------------------------- energies
+def _model_edge_features(joints, shape, cameras):
+    """Edges of the cone model itself (visible outline polylines) and their distance maps."""
+    template = default_template(3.0)
+    xy, visible = contour_points(project_parts(joints[None], shape.radii_array(), cameras),
+                                 template)
+    edges = []
+    for c, cam in enumerate(cameras):
+        img = np.zeros((cam.height, cam.width), np.uint8)
+        follows = template.follows
+        for k in range(template.n_points):
+            if visible[0, c, k]:
+                here = tuple(np.round(xy[0, c, k]).astype(int))
+                if follows[k] and visible[0, c, k - 1]:
+                    cv2.line(img, tuple(np.round(xy[0, c, k - 1]).astype(int)), here, 1)
+                img[here[1], here[0]] = 1
+        edges.append(img > 0)
+    edges = np.stack(edges)
+    distance = np.stack([distance_map(e, 25.0) for e in edges])
+    return FrameFeatures(edges, distance, edges, None)
+
+
+def test_edge_energy_is_minimal_at_the_true_limb_state():
+    rng = np.random.default_rng(4)
+    shape = BodyShape()
+    pose = np.zeros(36)
+    pose[2], pose[5] = 1.0, 0.4
+    pose[[16, 19, 26, 32]] = np.deg2rad([30, -20, 40, 50])  # shoulders, hips, knees bent
+    joints = forward_kinematics(pose, shape)
+    cameras = [Camera.look_at(f"C{k}", (320, 240), 380.0,
+                              (4.5 * np.cos(a), 4.5 * np.sin(a), 1.4), (0, 0, 0.9))
+               for k, a in enumerate([0.3, 2.2, 4.0])]
+    features = _model_edge_features(joints, shape, cameras)
+    edges = limb_edge_points(features.edges, joints, shape, cameras, 12.0, 40)
+    visibility = limb_visibility(joints, shape, cameras)
+    truth = limb_states_from_joints(joints)
+    for i, name in enumerate(LIMB_NAMES):
+        assert visibility[i].sum() > 1.0, name
+        states = np.repeat(truth[i][None], 200, axis=0)
+        states[1:, :3] += rng.normal(0, 0.03, (199, 3))
+        states[1:, 3:] += rng.normal(0, 0.08, (199, 2))
+        proximal = states[:, :3]
+        distal = proximal + shape.lengths[name] * direction_from_tilt(states[:, 3:])
+        proj = limb_projection(proximal, distal, shape.radii_array()[LIMB_PART_INDEX[i]],
+                               cameras)
+        d_c = chamfer_errors(proj, limb_template(i, 2.0), features.distance, edges[i], 15.0,
+                             10.0)
+        energy = limb_energy(d_c, visibility[i])  # eq. (11)
+        assert energy[0] < visibility[i].sum(), name  # the model's own edges: < 1 px a view
+        assert np.argmin(energy) == 0, name
+        offset = np.linalg.norm(states[:, :3] - truth[i, :3], axis=1)
+        assert np.median(energy[offset > 0.04]) > 5 * energy[0] + 1.0, name
+
+
+def test_energy_mixes_appearance_and_edges_by_visibility():
+    d_c = np.array([[1.0, 2.0, 3.0], [4.0, 0.0, 0.0]])
+    d_a = np.array([[10.0, 0.0, 0.0], [0.0, 0.0, 20.0]])
+    v = np.array([1.0, 0.5, 0.0])
+    np.testing.assert_allclose(limb_energy(d_c, v), [2.0, 4.0])
+    np.testing.assert_allclose(limb_energy(d_c, v, d_a, 0.25), [0.25 * 10 + 0.75 * 2.0,
+                                                                 0.75 * 4.0])
+
+
+# ------------------------------------------------------------------------------------ tracking
+@pytest.fixture(scope="module")
+def tracked(small_sequence, tmp_path_factory):
+    """The four limb filters over frames 0-19 of the shared rendered walk."""
+    model, _ = train_appearance([small_sequence], tmp_path_factory.mktemp("app") / "a.npz",
+                                frames=range(8))
+    with Sequence.open(small_sequence) as seq:
+        gt = seq.groundtruth.joints
+        shape = body_shape_for(seq, gt[0])
+        extractor = FeatureExtractor(seq)
+        tracker = EndEffectorTracker(seq.cameras, shape, seq.fps, np.random.default_rng(0),
+                                     appearance=model)
+        tracker.initialise(gt[0])
+        estimates = []
+        for t in range(1, 20):  # the pose tracker's prediction: the previous frame's pose
+            visibility = limb_visibility(gt[t - 1], shape, seq.cameras)
+            estimates.append(tracker.step(extractor(t), extractor.images(t), visibility,
+                                          gt[t - 1]))
+    return gt[:20], estimates, tracker
+
+
+def test_limb_filters_recover_the_limb_trajectory(tracked):
+    gt, estimates, tracker = tracked
+    true_p = gt[1:, LIMB_JOINTS[:, 0]]  # (19, 4, 3)
+    true_d = gt[1:, LIMB_JOINTS[:, 1]] - true_p
+    true_d /= np.linalg.norm(true_d, axis=-1, keepdims=True)
+    p = np.array([e.proximal for e in estimates])
+    d = np.array([e.directions for e in estimates])
+    error_mm = 1000 * np.linalg.norm(p - true_p, axis=-1)
+    angle_deg = np.degrees(np.arccos(np.clip(np.sum(d * true_d, axis=-1), -1, 1)))
+    static_mm = 1000 * np.linalg.norm(gt[:1, LIMB_JOINTS[:, 0]] - true_p, axis=-1)
+    previous_mm = 1000 * np.linalg.norm(gt[:-1, LIMB_JOINTS[:, 0]] - true_p, axis=-1)
+    assert static_mm.mean() > 150.0  # the limbs move far
+    # measured: 10.4 mm (8.8-11.6 over generator seeds), 1.4 deg; worst limb 19 mm
+    assert error_mm.mean() < 20.0
+    assert error_mm.mean(axis=0).max() < 35.0
+    assert angle_deg.mean() < 3.0
+    # better than holding the previous frame's true limbs (24 mm): the images are used
+    assert error_mm.mean() < 0.75 * previous_mm.mean()
+    assert all(e.evaluations == 4 * 100 * 3 * 6 for e in estimates)
+    assert tracker.swap_counts == {"forearm": 0, "shin": 0}
+    last = estimates[-1]
+    assert last.position_cov.shape == (4, 3, 3) and np.all(last.direction_std_rad < 0.2)
+    assert np.all(last.ess > 1.0)
+
+
+def _blank_features(cameras):
+    C, (w, h) = len(cameras), cameras[0].size
+    edges = np.zeros((C, h, w), bool)
+    return FrameFeatures(edges, np.full((C, h, w), 25.0, np.float32), edges, None)
+
+
+def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
+    with Sequence.open(small_sequence) as seq:
+        gt = seq.groundtruth.joints[0]
+        shape = body_shape_for(seq, gt)
+        cameras = seq.cameras
+    crossed = gt.copy()  # the shin filters start on the wrong legs
+    crossed[[J["l_knee"], J["l_ankle"], J["r_knee"], J["r_ankle"]]] = gt[
+        [J["r_knee"], J["r_ankle"], J["l_knee"], J["l_ankle"]]]
+    tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(1),
+                                 EndEffectorConfig(particles=20, layers=1))
+    tracker.initialise(crossed)
+    blind = np.zeros((4, len(cameras)))  # no image evidence: the dynamics alone
+    est = tracker.step(_blank_features(cameras), [], blind, gt)
+    assert est.swapped == ("shin",)
+    assert tracker.swap_counts == {"forearm": 0, "shin": 1}
+    np.testing.assert_allclose(est.proximal[2], gt[J["l_knee"]], atol=0.05)
+    np.testing.assert_allclose(est.proximal[3], gt[J["r_knee"]], atol=0.05)
+    assert est.evaluations == 4 * 20 * len(cameras)
+    # nothing more to swap in the next frame
+    assert tracker.step(_blank_features(cameras), [], blind, gt).swapped == ()
+
+
+def test_tracker_rejects_bad_use(small_sequence):
+    with Sequence.open(small_sequence) as seq:
+        gt, cameras = seq.groundtruth.joints[0], seq.cameras
+    tracker = EndEffectorTracker(cameras, BodyShape.from_joints(gt), 60.0,
+                                 np.random.default_rng(0))
+    features = _blank_features(cameras)
+    with pytest.raises(RuntimeError, match="before initialise"):
+        tracker.step(features, [], np.zeros((4, 3)), gt)
+    tracker.initialise(gt)
+    with pytest.raises(ValueError, match=r"visibility must be finite with shape \(4, 3\)"):
+        tracker.step(features, [], np.zeros((4, 2)), gt)
+    with pytest.raises(ValueError, match="alpha_a"):
+        EndEffectorConfig(alpha_a=1.5)
+    with pytest.raises(ValueError, match="layers"):
+        EndEffectorConfig(layers=0)
+
+
+# ---------------------------------------------------------------------------------- eq. (5)
+def _estimate_of(joints, shape):
+    states = limb_states_from_joints(joints)
+    proximal, distal = limb_joints(states, shape)
+    return LimbEstimate(states, proximal, distal, np.zeros((4, 3, 3)), np.zeros(4),
+                        np.ones((4, 3)), np.full(4, 100.0), 0)
+
+
+def test_kinematic_log_likelihood_is_maximal_at_the_estimate_and_matches_eq_5():
+    rng = np.random.default_rng(5)
+    shape = BodyShape()
+    joints = forward_kinematics(random_poses(rng, 1), shape)
+    estimate = _estimate_of(joints[0], shape)
+    sp, sd = 0.03, 0.1
+    const = -2.5 * np.log(2 * np.pi) - 3 * np.log(sp) - 2 * np.log(sd)
+    # a pose whose left forearm is shifted by 2 cm and whose right shin is turned by 0.15 rad
+    moved = joints.copy()
+    moved[0, [J["l_elbow"], J["l_wrist"]]] += [0.0, 0.02, 0.0]
+    knee, ankle = moved[0, J["r_knee"]], moved[0, J["r_ankle"]]
+    axis = (ankle - knee) / np.linalg.norm(ankle - knee)
+    normal = np.cross(axis, [1.0, 0.0, 0.0])
+    normal /= np.linalg.norm(normal)
+    moved[0, J["r_ankle"]] = knee + np.linalg.norm(ankle - knee) * (
+        np.cos(0.15) * axis + np.sin(0.15) * normal)
+    ll = kinematic_log_likelihood(np.concatenate([joints, moved]), estimate, sp, sd)
+    assert ll.shape == (2,)
+    assert ll[0] == pytest.approx(4 * const)
+    per_limb = np.array([-0.5 * 0.02**2 / sp**2, 0.0, 0.0, -0.5 * 0.15**2 / sd**2]) + const
+    assert ll[1] == pytest.approx(per_limb.sum())
+    w = np.array([1.0, 0.0, 0.5, 0.25])
+    weighted = kinematic_log_likelihood(moved, estimate, sp, sd, w)
+    assert weighted[0] == pytest.approx(per_limb @ w)
+    # every random perturbation of the pose scores lower than f(x) = g
+    others = joints + rng.normal(0, 0.02, (50, 15, 3))
+    assert np.all(kinematic_log_likelihood(others, estimate, sp, sd) < ll[0])
+    np.testing.assert_allclose(limb_weights(np.array([[1, 1, 1], [0.5, 0, 0], [0, 0, 0],
+                                                      [0.6, 0.6, 0]])), [1, 0.25, 0, 0.6])
