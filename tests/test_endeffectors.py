@@ -315,8 +315,9 @@ def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
     crossed = gt.copy()  # the shin filters start on the wrong legs
     crossed[[J["l_knee"], J["l_ankle"], J["r_knee"], J["r_ankle"]]] = gt[
         [J["r_knee"], J["r_ankle"], J["l_knee"], J["l_ankle"]]]
+    # no reseeding from the prediction: the swap test alone must put the shins back
     tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(1),
-                                 EndEffectorConfig(particles=20, layers=1))
+                                 EndEffectorConfig(particles=20, layers=1, reseed_fraction=0.0))
     tracker.initialise(crossed)
     blind = np.zeros((4, len(cameras)))  # no image evidence: the dynamics alone
     est = tracker.step(_blank_features(cameras), [], blind, gt)
@@ -383,3 +384,22 @@ def test_kinematic_log_likelihood_is_maximal_at_the_estimate_and_matches_eq_5():
     assert np.all(kinematic_log_likelihood(others, estimate, sp, sd) < ll[0])
     np.testing.assert_allclose(limb_weights(np.array([[1, 1, 1], [0.5, 0, 0], [0, 0, 0],
                                                       [0.6, 0.6, 0]])), [1, 0.25, 0, 0.6])
+
+
+def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
+    with Sequence.open(small_sequence) as seq:
+        gt = seq.groundtruth.joints[0]
+        shape = body_shape_for(seq, gt)
+        cameras = seq.cameras
+    lost = gt.copy()
+    lost[[J["l_elbow"], J["l_wrist"]]] += np.array([0.0, 0.0, 0.5])  # half a metre off
+    config = EndEffectorConfig(particles=40, layers=1, reseed_fraction=0.25)
+    tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(2), config)
+    tracker.initialise(lost)
+    tracker.step(_blank_features(cameras), [], np.zeros((4, len(cameras))), gt)
+    elbows = tracker.particles[0, :, :3]
+    near = np.linalg.norm(elbows - gt[J["l_elbow"]], axis=1) < 0.1
+    # about a quarter of the particles restarted at the predicted elbow (then one diffusion)
+    assert 0.15 <= near.mean() <= 0.4
+    far = np.linalg.norm(elbows - lost[J["l_elbow"]], axis=1) < 0.1
+    assert far.mean() > 0.5

@@ -65,3 +65,22 @@ def test_tracking_needs_ground_truth_at_the_first_frame(small_sequence, tmp_path
 def test_unknown_method_is_rejected():
     with pytest.raises(ValueError, match="method must be one of"):
         TrackConfig(method="icp")
+
+
+def test_end_effector_method_counts_pose_and_limb_budgets(small_sequence):
+    from eetrack.endeffectors import EndEffectorConfig
+
+    config = TrackConfig(method="ee", particles=100, layers=3,
+                         endeffectors=EndEffectorConfig(particles=30, layers=2))
+    with Sequence.open(small_sequence) as seq:
+        gt = seq.groundtruth
+        result = track(seq, config, range(10))
+    limb = 4 * 30 * 2 * 3
+    assert np.all(result.limb_evaluations_per_frame == limb)
+    assert np.all(result.evaluations_per_frame == 100 * 3 * 3 + limb)
+    assert result.limbs.shape == (10, 4, 2, 3)
+    # the limb filters follow the elbows and knees (l_elbow, r_elbow, l_knee, r_knee)
+    truth = gt.joints[1:10][:, [3, 6, 9, 12]]
+    assert np.linalg.norm(result.limbs[1:, :, 0] - truth, axis=-1).mean() < 0.08
+    summary = summarise(result.joints[1:], gt.joints[1:10], gt.valid[1:10])
+    assert summary.mean_error_mm < 75.0

@@ -123,6 +123,9 @@ class EndEffectorConfig:
     swap_margin_m : float
         A left/right pair is swapped when the swapped assignment is nearer the prediction by
         more than this (0.05 m).
+    reseed_fraction : float
+        Fraction of every limb filter's particles restarted each frame at the pose tracker's
+        predicted limb (0.25; see :meth:`EndEffectorTracker._reseed`).
     kinematic_sigma_p_m : float
         ``sigma_p`` of ``Sigma_g`` in eq. (5), proximal joint (0.03 m: the limb filters' error
         on synthetic walks with eigen-templates of another subject).
@@ -147,6 +150,7 @@ class EndEffectorConfig:
     edge_points: int = 40
     band_px: float = 12.0
     swap_margin_m: float = 0.05
+    reseed_fraction: float = 0.25
     kinematic_sigma_p_m: float = 0.03
     kinematic_sigma_dir_rad: float = 0.1
     full_views: float = 2.0
@@ -156,6 +160,8 @@ class EndEffectorConfig:
             raise ValueError("particles must be >= 2, layers >= 1 and edge_points >= 0")
         if not 0.0 < self.survival <= 1.0:
             raise ValueError(f"survival must be in (0, 1], got {self.survival}")
+        if not 0.0 <= self.reseed_fraction < 1.0:
+            raise ValueError(f"reseed_fraction must be in [0, 1), got {self.reseed_fraction}")
         if not 0.0 <= self.alpha_a <= 1.0:
             raise ValueError(f"alpha_a must be in [0, 1], got {self.alpha_a}")
         if self.resample not in filters.RESAMPLERS:
@@ -339,6 +345,7 @@ class EndEffectorTracker:
                                  cfg.band_px, cfg.edge_points)
         greys = ([grey_image(image) for image in images] if self.appearance is not None
                  and cfg.alpha_a > 0 else None)
+        self._reseed(limb_states_from_joints(predicted))
         evaluations = 0
         for i in range(len(LIMB_NAMES)):
             counter = [0]
@@ -367,6 +374,26 @@ class EndEffectorTracker:
             direction_std_rad=np.array([s[2] for s in summaries]), visibility=visibility,
             ess=np.array([filters.effective_sample_size(w) for w in self.logw]),
             evaluations=evaluations, swapped=swapped)
+
+    def _reseed(self, predicted_states: np.ndarray) -> None:
+        """Interleave with the pose tracker (Fig. 1): the ``reseed_fraction`` lightest particles
+        of every limb filter restart at the limb of the pose tracker's prediction.
+
+        A limb filter that has lost its limb cannot find it again on its own; the pose, which
+        sees the whole body, gives it a way back. Weights are reset to uniform.
+
+        Parameters
+        ----------
+        predicted_states : ndarray of shape (4, 5)
+        """
+        P = self.particles.shape[1]
+        k = round(self.config.reseed_fraction * P)
+        if k == 0:
+            return
+        for i in range(len(LIMB_NAMES)):
+            lightest = np.argsort(self.logw[i])[:k]
+            self.particles[i, lightest] = predicted_states[i]
+        self.logw[:] = -np.log(P)
 
     def energy(self, limb: int, states: np.ndarray, features: FrameFeatures,
                greys: list[np.ndarray] | None, visibility: np.ndarray,
@@ -458,10 +485,12 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
                              ) -> np.ndarray:
     """``log P(g | x)`` of eq. (5) for P poses, summed over the four limbs.
 
-    Per limb, ``log N(f(x); g, Sigma_g)`` with ``Sigma_g = diag(sigma_p^2 I_3, sigma_dir^2 I_2)``:
+    Per limb, ``log N(f(x); g, Sigma_g)`` with ``Sigma_g = diag(s_p^2 I_3, s_d^2 I_2)``,
+    ``s_p^2 = sigma_p^2 + tr(position_cov) / 3`` and ``s_d^2 = sigma_dir^2 +
+    direction_std^2`` (the limb filter's own spread widens its constraint):
 
-    ``-|p(x) - p|^2 / (2 sigma_p^2) - angle(d(x), d)^2 / (2 sigma_dir^2) - 5/2 log(2 pi)
-    - 3 log sigma_p - 2 log sigma_dir``
+    ``-|p(x) - p|^2 / (2 s_p^2) - angle(d(x), d)^2 / (2 s_d^2) - 5/2 log(2 pi)
+    - 3 log s_p - 2 log s_d``
 
     with ``p`` the proximal joint and ``d`` the unit direction of the limb.
 
@@ -491,8 +520,11 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
     g = estimate.directions  # (4, 3)
     angle = np.arctan2(np.linalg.norm(np.cross(d, g), axis=-1), np.sum(d * g, axis=-1))
     dp2 = np.sum((proximal - estimate.proximal) ** 2, axis=-1)
-    log_n = (-0.5 * dp2 / sigma_p_m**2 - 0.5 * angle**2 / sigma_dir_rad**2
-             - 2.5 * np.log(2 * np.pi) - 3 * np.log(sigma_p_m) - 2 * np.log(sigma_dir_rad))
+    # Sigma_g: the constraint's own spread plus the limb filter's (an uncertain limb pulls less)
+    var_p = sigma_p_m**2 + np.trace(estimate.position_cov, axis1=1, axis2=2) / 3.0  # (4,)
+    var_d = sigma_dir_rad**2 + estimate.direction_std_rad**2
+    log_n = (-0.5 * dp2 / var_p - 0.5 * angle**2 / var_d
+             - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d))
     w = np.ones(len(LIMB_NAMES)) if weights is None else np.asarray(weights, dtype=np.float64)
     if w.shape != (len(LIMB_NAMES),):
         raise ValueError(f"weights must have shape (4,), got {w.shape}")
