@@ -146,9 +146,9 @@ def cmd_demo(args) -> None:
     print("training a motion prior on procedural gaits (other seeds than the rendered one) ...")
     prior_path = out / "procedural_prior.npz"
     save_prior(procedural_prior(shape, fps), prior_path)
-    for name, config in (("track_random_walk", TrackConfig(method="apf", seed=args.seed)),
-                         ("track_prior", TrackConfig(method="apf", seed=args.seed,
-                                                     prior=str(prior_path)))):
+    runs = (("track_apf", TrackConfig(method="apf", seed=args.seed)),
+            ("track_ee_prior", TrackConfig(method="ee", seed=args.seed, prior=str(prior_path))))
+    for name, config in runs:
         print(f"{name}: ", end="")
         report = _run_track(seq_path, out / name, config, None, True)
         _print_report(report, out / name)

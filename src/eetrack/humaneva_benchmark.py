@@ -172,8 +172,6 @@ def prior_training_clips(trial: HumanEvaTrial) -> tuple[list[np.ndarray], list[d
 
 def _train_prior(trial: HumanEvaTrial, shape, out: Path) -> dict:
     """Fit and save the prior (eqs. 6-9) on the subject's other mocap; the report's entry."""
-    from .limbs import fit_limb_dynamics
-
     clips, sources = prior_training_clips(trial)
     entry = {"sources": sources}
     n_frames = sum(len(c) for c in clips)
@@ -185,7 +183,6 @@ def _train_prior(trial: HumanEvaTrial, shape, out: Path) -> dict:
         return entry
     prior = fit_prior([(c, PRIOR_FPS) for c in clips], shape, PRIOR_COMPONENTS, PRIOR_FPS,
                       sources=[s["file"] for s in sources if s.get("frames")])
-    prior = replace(prior, limb_dynamics=fit_limb_dynamics(clips, PRIOR_FPS))
     save_prior(prior, out)
     entry.update(kind=f"PCA prior, K = {prior.K}", path=str(out), training_frames=n_frames,
                  explained_variance=prior.explained_variance_total)

@@ -45,6 +45,7 @@ from scipy.linalg import block_diag
 
 from .body import JOINT_NAMES, BodyShape, root_rotation
 from .datasets.mocap import resample
+from .limbs import fit_limb_dynamics
 from .npzfile import read_npz, write_npz
 from .retarget import impose_lengths, retarget, root_frame, rpy_from_rotation
 
@@ -305,7 +306,8 @@ def fit_prior(clips, shape: BodyShape, components: int = 6, fps: float | None = 
     MotionPrior
     """
     arrays, fps = _checked_clips(clips, fps)
-    parts = [to_root_frame(retarget(a, shape)) for a in arrays]
+    retargeted = [retarget(a, shape) for a in arrays]
+    parts = [to_root_frame(a) for a in retargeted]
     Y = np.concatenate([local.reshape(-1, N_Y) for _, _, local in parts])
     n = Y.shape[0]
     if not 1 <= components <= min(N_Y, n - 1):
@@ -331,6 +333,7 @@ def fit_prior(clips, shape: BodyShape, components: int = 6, fps: float | None = 
         sources=tuple(sources),
         body_lengths=dict(shape.lengths),
         n_frames=n,
+        limb_dynamics=fit_limb_dynamics(retargeted, fps),  # eq. (9)
     )
 
 
