@@ -32,6 +32,8 @@ def test_track_writes_the_output_folder(tracked):
     assert report["configuration"]["particles"] == 100
     assert report["configuration"]["seed"] == 3  # command line over the file's default
     assert report["likelihood_evaluations_per_frame"] == 100 * 3 * 3
+    assert report["pose_likelihood_evaluations_per_frame"] == 100 * 3 * 3
+    assert report["limb_likelihood_evaluations_per_frame"] == 0
     assert set(report["per_joint_error_mm"]) == set(JOINT_NAMES)
     assert report["evaluated_frames"] == list(range(3, 9))  # the initial frame is not scored
     assert 0 < report["mean_error_mm"] < 150

@@ -85,7 +85,7 @@ def tree(tmp_path_factory):
 def benchmark(tree, tmp_path_factory):
     out = tmp_path_factory.mktemp("benchmark")
     report = run_benchmark(tree, "S1", "Walking", 1, ("C1", "C2", "C3"), frames=FRAMES, out=out,
-                           particles_budget=300, seed=3)
+                           particles_budget=1200, seed=3)
     return out, report
 
 
@@ -142,11 +142,13 @@ def test_report_lists_every_method_with_official_errors(tree, benchmark):
 def test_budgets_are_equal(benchmark):
     _, report = benchmark
     methods = report["methods"]
-    assert {m["likelihood_budget"] for m in methods.values()} == {300}
-    assert (methods["pf"]["particles"], methods["apf"]["particles"]) == (300, 30)
-    # the image likelihood is evaluated once per particle, layer and camera
-    assert methods["pf"]["likelihood_evaluations_per_frame"] == 300 * 3
-    assert methods["apf"]["likelihood_evaluations_per_frame"] == 300 * 3
+    assert {m["likelihood_budget"] for m in methods.values()} == {1200}
+    assert (methods["pf"]["particles"], methods["apf"]["particles"]) == (1200, 120)
+    # the image likelihood is evaluated once per particle, layer and camera, pose and limbs
+    for method in methods.values():
+        assert method["likelihood_evaluations_per_frame"] == 1200 * 3
+    # ee keeps its limb filters' default share (30 %): 4 x 15 particles x 6 layers
+    assert methods["ee"]["particles"] == (1200 - 4 * 15 * 6) // 10
 
 
 def test_markdown_and_figures(benchmark):

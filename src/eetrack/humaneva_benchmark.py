@@ -246,15 +246,25 @@ def _with_appearance(config: TrackConfig, appearance: dict, notes: list[str]) ->
 
 def _with_budget(configs: dict[str, TrackConfig], particles_budget: int | None,
                  notes: list[str]) -> dict[str, TrackConfig]:
-    """Particles so that particles x layers is ``particles_budget`` for every method."""
+    """Pose particles so that every method spends ``particles_budget`` weightings per frame.
+
+    The limb filters of ``ee`` keep the share of it they have by default
+    (:attr:`TrackConfig.limb_weightings`).
+    """
     if particles_budget is not None:
         for method, config in configs.items():
-            particles = particles_budget // config.n_layers
+            if config.limb_weightings:  # the limb filters keep their default share
+                share = config.limb_weightings / config.weightings_per_frame
+                limb_particles = max(2, round(particles_budget * share
+                                              / (4 * config.endeffectors.layers)))
+                config = replace(config, endeffectors=replace(config.endeffectors,
+                                                              particles=limb_particles))
+            particles = (particles_budget - config.limb_weightings) // config.n_layers
             if particles < 2:
                 raise ValueError(f"particles_budget {particles_budget} gives {method} fewer than "
                                  f"2 particles per layer ({config.n_layers} layers)")
             configs[method] = replace(config, particles=particles)
-    budgets = {m: c.n_particles * c.n_layers for m, c in configs.items()}
+    budgets = {m: c.weightings_per_frame for m, c in configs.items()}
     if len(set(budgets.values())) > 1:
         notes.append(f"unequal likelihood budgets (particles x layers): {budgets}; give a "
                      "particles_budget divisible by every method's layers")
@@ -419,7 +429,7 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
                 "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
                 "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
                 "particles": config.n_particles, "layers": config.n_layers,
-                "likelihood_budget": config.n_particles * config.n_layers,
+                "likelihood_budget": config.weightings_per_frame,
                 "output": str(out / method),
             }
     if not results:

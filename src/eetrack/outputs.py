@@ -52,8 +52,9 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    extra = {} if result.limbs is None else {"end_effectors": result.limbs}
     np.savez(out / "joints.npz", joints=result.joints, frames=result.frames,
-             joint_names=np.array(JOINT_NAMES), poses=result.poses)
+             joint_names=np.array(JOINT_NAMES), poses=result.poses, **extra)
     save_config(config, out / "config.toml")
     report = {
         "method": config.method,
@@ -66,6 +67,11 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "foreground_gating": result.foreground,
         "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
         "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
+        "pose_likelihood_evaluations_per_frame": float(np.mean(
+            result.evaluations_per_frame - result.limb_evaluations_per_frame)),
+        "limb_likelihood_evaluations_per_frame": float(np.mean(
+            result.limb_evaluations_per_frame)),
+        "left_right_swaps": result.swaps,
         "body_lengths_m": result.shape.lengths,
         "body_radii_m": {k: list(v) for k, v in result.shape.radii.items()},
     }

@@ -113,6 +113,18 @@ class TrackConfig:
         """Weightings of the pose particles per frame: ``layers`` for ``apf`` and ``ee``."""
         return 1 if self.method == "pf" else self.layers
 
+    @property
+    def limb_weightings(self) -> int:
+        """Limb-particle weightings per frame of the four limb filters (``ee``; else 0)."""
+        if self.method != "ee":
+            return 0
+        return 4 * self.endeffectors.particles * self.endeffectors.layers
+
+    @property
+    def weightings_per_frame(self) -> int:
+        """Particle weightings per frame, pose and limbs: the budget (times the cameras)."""
+        return self.n_particles * self.n_layers + self.limb_weightings
+
 
 @dataclass(frozen=True)
 class TrackResult:
