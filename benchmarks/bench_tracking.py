@@ -6,9 +6,9 @@ Prints two tables:
 1. particle-camera likelihood evaluations per second at P = 200, 1000, 5000: the chamfer error
    of eq. (4) (forward kinematics, projection, occlusion, both terms) and the tracker's full
    observation (eq. 4 plus the silhouette term), with the ratio to the slow reference;
-2. seconds per frame of PF and APF at their default settings on a synthetic walk, with the
-   likelihood evaluations per frame and the peak memory of the run (tracemalloc, NumPy
-   allocations included).
+2. seconds per frame of PF, APF and EE (end-effectors, limb filters included) at their default
+   settings on a synthetic walk, with the likelihood evaluations per frame and the peak memory
+   of the run (tracemalloc, NumPy allocations included).
 The first timed call of each kernel is excluded (numba compiles or loads its cache).
 """
 
@@ -84,7 +84,7 @@ def likelihood_rates(seq: Sequence, repeats: int = 3) -> tuple[list[tuple], floa
 
 def tracker_rows(seq: Sequence, n_frames: int) -> list[tuple]:
     rows = []
-    for method in ("pf", "apf"):
+    for method in ("pf", "apf", "ee"):
         config = TrackConfig(method=method)
         tracemalloc.start()
         result = track(seq, config, range(n_frames))
@@ -92,7 +92,7 @@ def tracker_rows(seq: Sequence, n_frames: int) -> list[tuple]:
         tracemalloc.stop()
         err = np.linalg.norm(result.joints[1:] - seq.groundtruth.joints[1:n_frames],
                              axis=-1).mean() * 1000
-        rows.append((method, config.n_particles, config.layers if method == "apf" else 1,
+        rows.append((method, config.n_particles, config.n_layers,
                      float(np.mean(result.seconds_per_frame)),
                      float(np.mean(result.evaluations_per_frame)), peak / 2**20, err))
     return rows
@@ -101,7 +101,7 @@ def tracker_rows(seq: Sequence, n_frames: int) -> list[tuple]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--out", help="keep the synthetic sequence here")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
