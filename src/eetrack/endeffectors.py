@@ -125,7 +125,7 @@ class EndEffectorConfig:
         more than this (0.05 m).
     reseed_fraction : float
         Fraction of every limb filter's particles restarted each frame at the pose tracker's
-        predicted limb (0.25; see :meth:`EndEffectorTracker._reseed`).
+        predicted limb (0.5; see :meth:`EndEffectorTracker._reseed`).
     kinematic_sigma_p_m : float
         ``sigma_p`` of ``Sigma_g`` in eq. (5), proximal joint (0.03 m: the limb filters' error
         on synthetic walks with eigen-templates of another subject).
@@ -150,7 +150,7 @@ class EndEffectorConfig:
     edge_points: int = 40
     band_px: float = 12.0
     swap_margin_m: float = 0.05
-    reseed_fraction: float = 0.25
+    reseed_fraction: float = 0.5
     kinematic_sigma_p_m: float = 0.03
     kinematic_sigma_dir_rad: float = 0.1
     full_views: float = 2.0
