@@ -88,8 +88,9 @@ def main() -> None:
         mine = [r for r in rows if r[1] == method]
         frames = sum(r[8] - 1 for r in mine)
         swaps = sum(r[5] for r in mine)
+        limb_mm = [r[4] for r in mine if np.isfinite(r[4])]
         print(f"{'mean':>7} {args.cameras:>4} {method:>6} {np.mean([r[2] for r in mine]):>8.1f} "
-              f"{max(r[3] for r in mine):>8.1f} {np.nanmean([r[4] for r in mine]):>7.1f} "
+              f"{max(r[3] for r in mine):>8.1f} {np.mean(limb_mm) if limb_mm else np.nan:>7.1f} "
               f"{swaps:>5} {np.mean([r[6] for r in mine]):>7.2f}   "
               f"(shin swaps per 100 frames: {100 * swaps / frames:.2f})")
     means = {m: {j: float(np.mean([d[j] for d in per_joint[m]])) for j in per_joint[m][0]}
