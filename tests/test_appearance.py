@@ -23,7 +23,7 @@ from eetrack.appearance import (
 from eetrack.body import PART_NAMES
 from eetrack.datasets.sequence import Sequence
 from eetrack.datasets.synthetic import synthesize
-from eetrack.render import project_parts
+from eetrack.render import project_parts, visible_fraction
 from eetrack.tracking import body_shape_for
 
 SIZE = (32, 16)
@@ -349,7 +349,7 @@ def test_true_limb_scores_lower_energy_than_displaced(walk):
                 grey = grey_image(seq.image(t, c))
                 for part, limb_type in PART_LIMB_TYPE.items():
                     s = PART_NAMES.index(part)
-                    if appearance._limb_visibility(proj, c, s, cam.size) < 0.8:
+                    if visible_fraction(proj, c, s, appearance._PARENT[s], cam.size) < 0.8:
                         continue
                     p0, p1 = proj.centres[0, c, s]
                     axis = p1 - p0

@@ -64,7 +64,7 @@ from matplotlib.figure import Figure
 from .body import PART_NAMES, BodyShape
 from .datasets.sequence import Sequence
 from .npzfile import read_npz, write_npz
-from .render import NEAR_M, ProjectedParts, label_image, project_parts
+from .render import project_parts, visible_fraction
 
 __all__ = [
     "LIMB_PARTS",
@@ -91,6 +91,10 @@ LIMB_PARTS: dict[str, tuple[str, str]] = {"forearm": ("l_forearm", "r_forearm"),
 LIMB_TYPES: tuple[str, ...] = tuple(LIMB_PARTS)
 #: limb type of every end-effector part
 PART_LIMB_TYPE: dict[str, str] = {p: t for t, parts in LIMB_PARTS.items() for p in parts}
+#: part index -> index of the part it hangs from (upper arm of a forearm, thigh of a shin)
+_PARENT = {PART_NAMES.index(p): PART_NAMES.index(p.replace("forearm", "upperarm")
+                                                  .replace("shin", "thigh"))
+           for p in PART_LIMB_TYPE}
 #: default patch ``(height, width)`` in pixels: height along the limb axis
 PATCH_SIZE: tuple[int, int] = (32, 16)
 #: default patch width over the limb's diameter (its larger pixel radius, times 2)
@@ -108,8 +112,6 @@ FORMAT_VERSION = 1
 _REMAP_MAX_ROWS = 32766
 #: patches whose grey-level norm after mean removal is below this stay zero (no contrast)
 _MIN_CONTRAST = 1e-3
-#: limbs whose projected box exceeds the image this many times are too close to the camera
-_MAX_BOX_OVER_IMAGE = 4
 _TEMPLATE_ARRAYS = ("mean", "components", "eigenvalues", "sources")
 
 
@@ -506,26 +508,6 @@ def load_appearance(path) -> AppearanceModel:
 
 
 # ------------------------------------------------------------------------------- training data
-def _limb_visibility(proj: ProjectedParts, c: int, s: int, image_size: tuple[int, int]) -> float:
-    """``A_ik / A_i0`` of part ``s`` of pose 0 in camera ``c`` (Fig. 4), counting only pixels
-    inside the image for ``A_ik``; 0 for parts behind the camera or absurdly close to it."""
-    ends, rho = proj.centres[0, c, s], proj.radius_px[0, c, s].max()
-    if not (np.isfinite(ends).all() and np.isfinite(rho)) or proj.depth[0, c, s].min() <= NEAR_M:
-        return 0.0
-    W, H = image_size
-    lo = np.floor(ends.min(axis=0) - rho).astype(int) - 1
-    hi = np.ceil(ends.max(axis=0) + rho).astype(int) + 2
-    box = hi - lo
-    if box[0] > _MAX_BOX_OVER_IMAGE * W or box[1] > _MAX_BOX_OVER_IMAGE * H:
-        return 0.0
-    alone = int((label_image(proj, 0, c, tuple(box), only=s, offset=tuple(lo)) == s).sum())
-    clo, chi = np.maximum(lo, 0), np.minimum(hi, (W, H))
-    if alone == 0 or np.any(chi <= clo):
-        return 0.0
-    seen = label_image(proj, 0, c, tuple(chi - clo), offset=tuple(clo)) == s
-    return float(seen.sum()) / alone
-
-
 def collect_patches(sequence: Sequence, frames: Iterable[int], shape: BodyShape,
                     visibility_min: float = VISIBILITY_MIN, size: tuple[int, int] = PATCH_SIZE,
                     margin: float = PATCH_MARGIN, max_patches: int | None = None,
@@ -580,7 +562,7 @@ def collect_patches(sequence: Sequence, frames: Iterable[int], shape: BodyShape,
         proj = project_parts(gt.joints[t][None], radius_m, sequence.cameras)
         for c, cam in enumerate(sequence.cameras):
             seen = [(s, kind) for s, kind in parts
-                    if _limb_visibility(proj, c, s, cam.size) >= visibility_min]
+                    if visible_fraction(proj, c, s, _PARENT[s], cam.size) >= visibility_min]
             if not seen:
                 continue
             grey = grey_image(sequence.image(t, c))

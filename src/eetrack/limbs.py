@@ -75,8 +75,8 @@ from .render import (
     ProjectedParts,
     contour_points,
     default_template,
-    label_image,
     project_parts,
+    visible_fraction,
 )
 
 __all__ = [
@@ -127,9 +127,6 @@ _DEFAULT_STD = {
     "shin": ((0.028, 0.0045, 0.0043), (0.044, 0.010)),
 }
 _DYNAMICS_KEYS = ("fps", "sigma_p", "sigma_dir")
-#: a limb whose projection is more than this many image sizes across is right at the camera:
-#: visibility 0
-MAX_CROP = 4
 
 
 # ----------------------------------------------------------------------------- limb state
@@ -414,34 +411,8 @@ def limb_visibility(joints: np.ndarray, shape: BodyShape, cameras: list[Camera])
     out = np.zeros((len(LIMB_NAMES), len(cameras)))
     for i, (s, parent) in enumerate(zip(LIMB_PART_INDEX, LIMB_PARENT_INDEX, strict=True)):
         for c, cam in enumerate(cameras):
-            out[i, c] = _visible_fraction(proj, c, int(s), int(parent), cam.size)
+            out[i, c] = visible_fraction(proj, c, int(s), int(parent), cam.size)
     return out
-
-
-def _visible_fraction(proj: ProjectedParts, c: int, s: int, parent: int,
-                      image_size: tuple[int, int]) -> float:
-    """``A_ik / A_i0`` of part ``s`` of pose 0 in camera ``c``, counted on a crop around it."""
-    if np.any(proj.depth[0, c, s] <= NEAR_M):
-        return 0.0
-    w, h = image_size
-    ends, rho = proj.centres[0, c, s], proj.radius_px[0, c, s]
-    lo = np.floor(ends.min(axis=0) - rho.max() - 1).astype(int)
-    hi = np.ceil(ends.max(axis=0) + rho.max() + 1).astype(int)
-    size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
-    if (hi[0] < 0 or hi[1] < 0 or lo[0] >= w or lo[1] >= h or size[0] > MAX_CROP * w
-            or size[1] > MAX_CROP * h):
-        return 0.0
-    alone = label_image(proj, 0, c, size, only=s, offset=(lo[0], lo[1])) >= 0
-    area0 = np.count_nonzero(alone)  # A_i0
-    if area0 == 0:
-        return 0.0
-    labels = label_image(proj, 0, c, size, offset=(lo[0], lo[1]))
-    xs, ys = lo[0] + np.arange(size[0]), lo[1] + np.arange(size[1])
-    joint_r = max(rho[0], proj.radius_px[0, c, parent, 1])  # the rounded ends at the joint
-    at_joint = (xs[None, :] - ends[0, 0]) ** 2 + (ys[:, None] - ends[0, 1]) ** 2 <= joint_r**2
-    inside = ((ys >= 0) & (ys < h))[:, None] & ((xs >= 0) & (xs < w))[None, :]
-    seen = alone & ((labels == s) | ((labels == parent) & at_joint))
-    return np.count_nonzero(seen & inside) / area0  # A_ik / A_i0
 
 
 # ----------------------------------------------------------------------------- energies

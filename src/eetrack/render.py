@@ -42,6 +42,7 @@ __all__ = [
     "label_image",
     "part_ends",
     "project_parts",
+    "visible_fraction",
 ]
 
 #: minimum depth (metres) in front of a camera for a part end to count as visible
@@ -390,3 +391,52 @@ def label_image(proj: ProjectedParts, p: int, c: int, size: tuple[int, int],
     _label_kernel(proj.centres[p, c], proj.radius_px[p, c], depth, proj.radius_m,
                   float(offset[0]), float(offset[1]), -1 if only is None else int(only), out)
     return out
+
+
+#: parts whose crop exceeds the image this many times are too close to the camera to score
+MAX_CROP = 4
+
+
+def visible_fraction(proj: ProjectedParts, c: int, s: int, parent: int,
+                     image_size: tuple[int, int]) -> float:
+    """Visibility ``A_ik / A_i0`` (Fig. 4) of part ``s`` of pose 0 in camera ``c``.
+
+    ``A_i0`` is the part's area rendered alone, ``A_ik`` the in-image part of it that stays
+    the part's own when the whole body is rendered with occlusion; around the joint the part
+    shares with ``parent`` (the upper arm of a forearm, the thigh of a shin) the parent's rounded
+    end does not count as an occluder. Counted on a crop around the part.
+
+    Parameters
+    ----------
+    proj : ProjectedParts
+    c, s, parent : int
+        Camera, part and parent part indices.
+    image_size : (int, int)
+        ``(width, height)`` of camera ``c``.
+
+    Returns
+    -------
+    float
+        In [0, 1]; 0 behind the camera, outside the image or absurdly close to the camera.
+    """
+    if np.any(proj.depth[0, c, s] <= NEAR_M):
+        return 0.0
+    w, h = image_size
+    ends, rho = proj.centres[0, c, s], proj.radius_px[0, c, s]
+    lo = np.floor(ends.min(axis=0) - rho.max() - 1).astype(int)
+    hi = np.ceil(ends.max(axis=0) + rho.max() + 1).astype(int)
+    size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
+    if (hi[0] < 0 or hi[1] < 0 or lo[0] >= w or lo[1] >= h or size[0] > MAX_CROP * w
+            or size[1] > MAX_CROP * h):
+        return 0.0
+    alone = label_image(proj, 0, c, size, only=s, offset=(lo[0], lo[1])) >= 0
+    area0 = np.count_nonzero(alone)  # A_i0
+    if area0 == 0:
+        return 0.0
+    labels = label_image(proj, 0, c, size, offset=(lo[0], lo[1]))
+    xs, ys = lo[0] + np.arange(size[0]), lo[1] + np.arange(size[1])
+    joint_r = max(rho[0], proj.radius_px[0, c, parent, 1])  # the rounded ends at the joint
+    at_joint = (xs[None, :] - ends[0, 0]) ** 2 + (ys[:, None] - ends[0, 1]) ** 2 <= joint_r**2
+    inside = ((ys >= 0) & (ys < h))[:, None] & ((xs >= 0) & (xs < w))[None, :]
+    seen = alone & ((labels == s) | ((labels == parent) & at_joint))
+    return np.count_nonzero(seen & inside) / area0  # A_ik / A_i0
