@@ -22,19 +22,12 @@ from eetrack.render import (
     label_image,
     project_parts,
 )
+from poses import make_pose
 
 SHAPE = BodyShape()
 RADII = SHAPE.radii_array()
 MAX_D = 25.0
 NO_EDGES = [np.empty((0, 2))] * 3
-
-
-def make_pose(**angles_deg) -> np.ndarray:
-    pose = np.zeros(N_DOF)
-    pose[2] = 0.95
-    for name, value in angles_deg.items():
-        pose[DOF_INDEX[name]] = np.deg2rad(value)
-    return pose
 
 
 OBSERVED = make_pose(l_shoulder_abduction=35, r_shoulder_abduction=30, l_elbow_flexion=30,

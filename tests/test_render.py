@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eetrack.body import DOF_INDEX, N_DOF, PART_JOINTS, PART_NAMES, BodyShape, forward_kinematics
+from eetrack.body import N_DOF, PART_JOINTS, PART_NAMES, BodyShape, forward_kinematics
 from eetrack.cameras import Camera
 from eetrack.render import (
     GEOMETRY_SIZE,
@@ -18,19 +18,12 @@ from eetrack.render import (
     point_hidden,
     project_parts,
 )
+from poses import make_pose
 
 SHAPE = BodyShape()
 RADII = SHAPE.radii_array()
 SIZE = (640, 480)
 TARGET = (0.0, 0.0, 1.0)
-
-
-def make_pose(**angles_deg) -> np.ndarray:
-    pose = np.zeros(N_DOF)
-    pose[2] = 0.95
-    for name, value in angles_deg.items():
-        pose[DOF_INDEX[name]] = np.deg2rad(value)
-    return pose
 
 
 #: arms and legs spread, elbows and knees bent, so that every part is seen on its own

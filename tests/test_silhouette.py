@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from eetrack.body import DOF_INDEX, N_DOF, BodyShape, forward_kinematics
+from eetrack.body import BodyShape, forward_kinematics
 from eetrack.cameras import Camera
 from eetrack.likelihoods import select_edge_points
 from eetrack.render import label_image, project_parts
@@ -12,6 +12,7 @@ from eetrack.silhouette import (
     silhouette_error_reference,
     silhouette_errors,
 )
+from poses import make_pose
 
 SHAPE = BodyShape()
 SIZE = (320, 240)
@@ -19,15 +20,7 @@ CAMERAS = [Camera.look_at("front", SIZE, 380.0, (4.0, 0.3, 1.5), (0, 0, 0.9)),
            Camera.look_at("side", SIZE, 380.0, (0.5, 4.0, 1.4), (0, 0, 0.9))]
 
 
-def pose(**angles_deg) -> np.ndarray:
-    x = np.zeros(N_DOF)
-    x[2] = 0.95
-    for name, value in angles_deg.items():
-        x[DOF_INDEX[name]] = np.deg2rad(value)
-    return x
-
-
-TRUE = pose(l_shoulder_abduction=40, r_elbow_flexion=60, l_hip_flexion=25, l_knee_flexion=30)
+TRUE = make_pose(l_shoulder_abduction=40, r_elbow_flexion=60, l_hip_flexion=25, l_knee_flexion=30)
 
 
 def observed():

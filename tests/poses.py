@@ -1,0 +1,19 @@
+"""Poses for tests: a standing subject with some joint angles set."""
+
+import numpy as np
+
+from eetrack.body import DOF_INDEX, N_DOF
+
+
+def make_pose(**angles_deg) -> np.ndarray:
+    """The zero pose standing at pelvis height 0.95 m, with the named angles in degrees.
+
+    Returns
+    -------
+    ndarray of shape (36,)
+    """
+    pose = np.zeros(N_DOF)
+    pose[2] = 0.95
+    for name, value in angles_deg.items():
+        pose[DOF_INDEX[name]] = np.deg2rad(value)
+    return pose
