@@ -28,8 +28,9 @@ from eetrack.datasets.sequence import Sequence
 from eetrack.datasets.synthetic import synthesize_from_mocap
 from eetrack.limbs import LIMB_JOINTS
 from eetrack.outputs import write_outputs
+from eetrack.prior import load_prior
 from eetrack.prior_cli import train_prior
-from eetrack.tracking import TrackConfig, track
+from eetrack.tracking import TrackConfig, body_shape_for, track
 
 DEFAULT_MOCAP = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu-walks"
 METHODS = ("pf", "apf", "ee")
@@ -64,6 +65,11 @@ def main() -> None:
         train_prior(others, prior, body=seq_path)
         with Sequence.open(seq_path) as seq:
             gt = seq.groundtruth
+            floor = _prior_floor_mm(seq, prior)
+            print(f"{motion.stem:>7} {args.cameras:>4}  prior floor (ground truth projected "
+                  f"onto the prior) {floor.mean():.1f} mm; elbows/wrists "
+                  f"{floor[[3, 6]].mean():.0f}/{floor[[4, 7]].mean():.0f} mm, knees/ankles "
+                  f"{floor[[9, 12]].mean():.0f}/{floor[[10, 13]].mean():.0f} mm", flush=True)
             for method in args.methods:
                 config = TrackConfig(method=method, prior=str(prior))
                 result = track(seq, config)
@@ -97,6 +103,17 @@ def main() -> None:
              for m in args.methods}
     plots.per_joint_error_bars(means, args.out / f"fig5_per_joint_{args.cameras}cams.png",
                                title=f"Mean joint error, {args.cameras} cameras (Fig. 5)")
+
+
+def _prior_floor_mm(seq: Sequence, prior: Path) -> np.ndarray:
+    """Per-joint error (15,) of the ground truth projected onto the prior's pose model, mm.
+
+    The best a tracker confined to the prior's subspace can do on this walk.
+    """
+    gt = seq.groundtruth.joints[seq.groundtruth.valid]
+    model = load_prior(prior).state_model(body_shape_for(seq, gt[0]), seq.fps)
+    best = model.joints(np.array([model.initial_state(g) for g in gt]))
+    return 1000 * np.linalg.norm(best - gt, axis=-1).mean(axis=0)
 
 
 def _draw_end_effectors(seq: Sequence, result, path: Path) -> None:

@@ -12,8 +12,10 @@ from eetrack.endeffectors import (
     EndEffectorConfig,
     EndEffectorTracker,
     LimbEstimate,
+    anchor_proximal,
     kinematic_log_likelihood,
     limb_weights,
+    trust_region,
 )
 from eetrack.features import FeatureExtractor, FrameFeatures, distance_map
 from eetrack.likelihoods import chamfer_errors
@@ -315,9 +317,11 @@ def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
     crossed = gt.copy()  # the shin filters start on the wrong legs
     crossed[[J["l_knee"], J["l_ankle"], J["r_knee"], J["r_ankle"]]] = gt[
         [J["r_knee"], J["r_ankle"], J["l_knee"], J["l_ankle"]]]
-    # no reseeding from the prediction: the swap test alone must put the shins back
-    tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(1),
-                                 EndEffectorConfig(particles=20, layers=1, reseed_fraction=0.0))
+    # no reseeding from the prediction and no trust region around it: the swap test alone must
+    # put the shins back
+    config = EndEffectorConfig(particles=20, layers=1, reseed_fraction=0.0,
+                               anchor_proximal=False, trust_radius_m=10.0, trust_angle_rad=np.pi)
+    tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(1), config)
     tracker.initialise(crossed)
     blind = np.zeros((4, len(cameras)))  # no image evidence: the dynamics alone
     est = tracker.step(_blank_features(cameras), [], blind, gt)
@@ -393,7 +397,9 @@ def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
         cameras = seq.cameras
     lost = gt.copy()
     lost[[J["l_elbow"], J["l_wrist"]]] += np.array([0.0, 0.0, 0.5])  # half a metre off
-    config = EndEffectorConfig(particles=40, layers=1, reseed_fraction=0.25)
+    # no trust region: it alone would pull the lost particles back (tested on its own)
+    config = EndEffectorConfig(particles=40, layers=1, reseed_fraction=0.25,
+                               anchor_proximal=False, trust_radius_m=10.0, trust_angle_rad=np.pi)
     tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(2), config)
     tracker.initialise(lost)
     tracker.step(_blank_features(cameras), [], np.zeros((4, len(cameras))), gt)
@@ -403,3 +409,58 @@ def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
     assert 0.15 <= near.mean() <= 0.4
     far = np.linalg.norm(elbows - lost[J["l_elbow"]], axis=1) < 0.1
     assert far.mean() > 0.5
+
+
+def test_kinematic_gate_truncates_the_penalty_of_far_poses():
+    rng = np.random.default_rng(8)
+    shape = BodyShape()
+    joints = forward_kinematics(random_poses(rng, 1), shape)
+    estimate = _estimate_of(joints[0], shape)
+    far = joints + np.array([0.3, 0.0, 0.0])  # every limb 10 sigma_p away
+    farther = joints + np.array([0.6, 0.0, 0.0])
+    near = joints + np.array([0.03, 0.0, 0.0])  # 1 sigma_p
+    plain = kinematic_log_likelihood(np.concatenate([near, far, farther]), estimate, 0.03, 0.1)
+    gated = kinematic_log_likelihood(np.concatenate([near, far, farther]), estimate, 0.03, 0.1,
+                                     gate=4.0)
+    assert plain[1] > plain[2]  # the Gaussian keeps pushing
+    assert gated[1] == pytest.approx(gated[2])  # the gated constraint does not
+    assert gated[0] == pytest.approx(plain[0])  # and is the Gaussian near g
+    assert gated[0] - gated[1] == pytest.approx(4 * 0.5 * (16 - 1))
+
+
+def test_trust_region_bounds_position_and_direction_and_leaves_the_inside_alone():
+    rng = np.random.default_rng(9)
+    predicted = np.concatenate([[0.2, -0.1, 0.5], tilt_from_direction(np.array([0.0, 0.6, -0.8]))])
+    states = np.repeat(predicted[None], 400, axis=0)
+    states[:, :3] += rng.normal(0, 0.2, (400, 3))
+    states[:, 3:] += rng.normal(0, 1.0, (400, 2))
+    out = trust_region(states, predicted, 0.15, 0.5)
+    distance = np.linalg.norm(out[:, :3] - predicted[:3], axis=1)
+    d, d0 = direction_from_tilt(out[:, 3:]), direction_from_tilt(predicted[3:])
+    angle = np.arccos(np.clip(d @ d0, -1, 1))
+    before = np.linalg.norm(states[:, :3] - predicted[:3], axis=1)
+    angle_before = np.arccos(np.clip(direction_from_tilt(states[:, 3:]) @ d0, -1, 1))
+    assert np.all(distance <= 0.15 + 1e-9) and np.all(angle <= 0.5 + 1e-9)
+    outside = before > 0.15
+    assert outside.any() and np.allclose(distance[outside], 0.15)
+    # positions keep their direction from the prediction, directions their plane
+    u0 = (states[outside, :3] - predicted[:3]) / before[outside, None]
+    u1 = (out[outside, :3] - predicted[:3]) / 0.15
+    np.testing.assert_allclose(u0, u1, atol=1e-9)
+    turned = angle_before > 0.5
+    assert turned.any() and np.allclose(angle[turned], 0.5)
+    d_before = direction_from_tilt(states[turned, 3:])
+    normal = np.cross(d0, d_before)
+    np.testing.assert_allclose(np.sum(normal * d[turned], axis=1), 0.0, atol=1e-9)
+    inside = ~outside & ~turned
+    np.testing.assert_allclose(out[inside], states[inside])
+
+
+def test_anchor_puts_the_proximal_joint_on_the_parent_sphere():
+    rng = np.random.default_rng(10)
+    anchor = np.array([0.1, 0.2, 1.4])
+    proximal = anchor + rng.normal(0, 0.3, (50, 3))
+    out = anchor_proximal(proximal, anchor, 0.28)
+    np.testing.assert_allclose(np.linalg.norm(out - anchor, axis=1), 0.28)
+    u = (proximal - anchor) / np.linalg.norm(proximal - anchor, axis=1, keepdims=True)
+    np.testing.assert_allclose((out - anchor) / 0.28, u, atol=1e-12)

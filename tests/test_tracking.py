@@ -84,3 +84,28 @@ def test_end_effector_method_counts_pose_and_limb_budgets(small_sequence):
     assert np.linalg.norm(result.limbs[1:, :, 0] - truth, axis=-1).mean() < 0.08
     summary = summarise(result.joints[1:], gt.joints[1:10], gt.valid[1:10])
     assert summary.mean_error_mm < 75.0
+
+
+def test_end_effector_output_is_the_pose_fused_with_the_limbs(small_sequence):
+    from eetrack.endeffectors import EndEffectorConfig
+    from eetrack.limbs import LIMB_JOINTS
+    from eetrack.tracking import state_model
+
+    runs = {}
+    for fuse in (True, False):
+        config = TrackConfig(method="ee", particles=60, layers=2,
+                             endeffectors=EndEffectorConfig(particles=20, layers=2, fuse=fuse))
+        with Sequence.open(small_sequence) as seq:
+            result = track(seq, config, range(5))
+            model = state_model(config, result.shape, seq.fps)
+        runs[fuse] = result, model.joints(result.poses)
+    result, pose_only = runs[False]
+    np.testing.assert_allclose(result.joints, pose_only)  # the paper's output
+    result, pose_only = runs[True]
+    limb_joints = LIMB_JOINTS.ravel()
+    others = np.setdiff1d(np.arange(15), limb_joints)
+    np.testing.assert_allclose(result.joints[1:, others], pose_only[1:, others], atol=1e-9)
+    estimate = result.limbs[1:].reshape(-1, 8, 3)
+    fused_gap = np.linalg.norm(result.joints[1:, limb_joints] - estimate, axis=-1)
+    pose_gap = np.linalg.norm(pose_only[1:, limb_joints] - estimate, axis=-1)
+    assert np.all(fused_gap <= pose_gap + 1e-3) and fused_gap.mean() < 0.7 * pose_gap.mean()

@@ -6,7 +6,10 @@ the visibility of Fig. 4 and the energies of eqs. (4), (10) and (11)). One frame
 :meth:`EndEffectorTracker.step`, for each limb:
 
 1. resample and propagate the particles with eq. (9), the covariances turned into the heading of
-   the pose tracker's predicted pose;
+   the pose tracker's predicted pose; the proximal joint is kept at the upper arm's or thigh's
+   length from the predicted shoulder or hip (:func:`anchor_proximal`) and every particle within
+   a trust region around the predicted limb (:func:`trust_region`: 15 cm, 46 degrees), so that a
+   limb hidden in most views cannot diffuse away (both eetrack's additions);
 2. weight them by eq. (10), ``log P(z | g_i) = -E_i / T`` with ``E_i = alpha_a d_a + (1 - alpha_a)
    d_c`` summed over the cameras with the visibilities ``v_ik`` (eq. 11). The temperature ``T`` is
    not a fixed constant: as in the annealed particle filter (:func:`eetrack.filters.
@@ -44,7 +47,7 @@ import numpy as np
 
 from . import filters
 from .appearance import AppearanceModel, fit_eigen_template, grey_image, limb_patches
-from .body import BodyShape
+from .body import PART_JOINTS, PART_NAMES, BodyShape
 from .cameras import Camera
 from .features import FrameFeatures
 from .likelihoods import chamfer_errors
@@ -52,6 +55,7 @@ from .limbs import (
     LIMB_JOINTS,
     LIMB_KINDS,
     LIMB_NAMES,
+    LIMB_PARENT_INDEX,
     LIMB_PART_INDEX,
     appearance_energies,
     direction_from_tilt,
@@ -135,6 +139,25 @@ class EndEffectorConfig:
     full_views : float
         With visibility weighting, a limb whose visibilities sum to this many views weighs fully
         in eq. (5) (2.0: the paper finds that a limb must be seen by at least two cameras).
+    kinematic_gate : float
+        Robust eq. (5): the Mahalanobis distance of a pose's limb to ``g`` is truncated at this
+        many standard deviations, so that a limb filter that lost its limb cannot push the pose
+        particles away from what the image shows (4.0).
+    fuse : bool
+        Return the pose filter's joints fused with the end-effectors (:mod:`eetrack.fusion`)
+        rather than the pose filter's estimate alone (True).
+    fusion_sigma_pose_m : float
+        The pose model's own error per joint in the fusion (0.08 m: the order of a K = 6 PCA
+        prior's representation error at the elbows and wrists of a subject it has not seen).
+    fusion_gate : float
+        A limb further than this many RMS standard deviations per axis from the pose filter's is
+        left out of the fusion (3.0).
+    anchor_proximal : bool
+        Keep every particle's proximal joint (elbow, knee) at the upper arm's or thigh's length
+        from the predicted shoulder or hip (True; :func:`anchor_proximal`).
+    trust_radius_m, trust_angle_rad : float
+        The trust region of :func:`trust_region` around the pose tracker's predicted limb:
+        proximal joint within 0.15 m, direction within 0.8 rad (46 deg).
     """
 
     particles: int = 100
@@ -154,6 +177,13 @@ class EndEffectorConfig:
     kinematic_sigma_p_m: float = 0.03
     kinematic_sigma_dir_rad: float = 0.1
     full_views: float = 2.0
+    kinematic_gate: float = 4.0
+    fuse: bool = True
+    fusion_sigma_pose_m: float = 0.08
+    fusion_gate: float = 3.0
+    anchor_proximal: bool = True
+    trust_radius_m: float = 0.15
+    trust_angle_rad: float = 0.8
 
     def __post_init__(self):
         if self.particles < 2 or self.layers < 1 or self.edge_points < 0:
@@ -169,7 +199,9 @@ class EndEffectorConfig:
                              f"{sorted(filters.RESAMPLERS)}")
         positive = ("noise_scale", "appearance_max", "contour_density", "max_distance_px",
                     "edge_max_distance_px", "band_px", "kinematic_sigma_p_m",
-                    "kinematic_sigma_dir_rad", "full_views")
+                    "kinematic_sigma_dir_rad", "full_views", "kinematic_gate",
+                    "fusion_sigma_pose_m", "fusion_gate", "trust_radius_m",
+                    "trust_angle_rad")
         bad = [name for name in positive if not getattr(self, name) > 0]
         if bad or self.swap_margin_m < 0:
             raise ValueError(f"{', '.join(bad) or 'swap_margin_m'} must be positive")
@@ -277,6 +309,8 @@ class EndEffectorTracker:
         self._templates = [limb_template(i, self.config.contour_density)
                            for i in range(len(LIMB_NAMES))]
         self._radii = shape.radii_array()[LIMB_PART_INDEX]  # (4, 2)
+        self._parent_lengths = np.array([shape.lengths[PART_NAMES[p]]
+                                         for p in LIMB_PARENT_INDEX])
         self.particles: np.ndarray | None = None
         self.logw: np.ndarray | None = None
         self.swap_counts = {name: 0 for name, _, _ in PAIRS}
@@ -345,14 +379,21 @@ class EndEffectorTracker:
                                  cfg.band_px, cfg.edge_points)
         greys = ([grey_image(image) for image in images] if self.appearance is not None
                  and cfg.alpha_a > 0 else None)
-        self._reseed(limb_states_from_joints(predicted))
+        anchors = predicted[PART_JOINTS[LIMB_PARENT_INDEX, 0]]  # shoulders and hips (4, 3)
+        prediction = limb_states_from_joints(predicted)  # (4, 5)
+        self._reseed(prediction)
         evaluations = 0
         for i in range(len(LIMB_NAMES)):
             counter = [0]
 
             def propagate(states, scale, rng, i=i):
-                return propagate_limb(states, self._sqrt_p[i], self._sqrt_dir[i], yaw, scale,
-                                      rng)
+                states = propagate_limb(states, self._sqrt_p[i], self._sqrt_dir[i], yaw, scale,
+                                        rng)
+                if cfg.anchor_proximal:
+                    states[:, :3] = anchor_proximal(states[:, :3], anchors[i],
+                                                    self._parent_lengths[i])
+                return trust_region(states, prediction[i], cfg.trust_radius_m,
+                                    cfg.trust_angle_rad)
 
             def log_likelihood(states, i=i, counter=counter):
                 counter[0] += states.shape[0] * len(self.cameras)
@@ -463,6 +504,79 @@ class EndEffectorTracker:
         return tuple(swapped)
 
 
+def anchor_proximal(proximal: np.ndarray, anchor: np.ndarray, length: float) -> np.ndarray:
+    """Move proximal joints onto the sphere of the parent segment's length around its joint.
+
+    The elbow is an upper arm's length from the shoulder and the knee a thigh's length from the
+    hip; the pose filter tracks shoulders and hips well (they sit on the torso), so the limb
+    particles search the sphere around the predicted ones rather than all of space, which keeps a
+    thin forearm from drifting onto the torso's edges. (The paper leaves ``p_i`` free.)
+
+    Parameters
+    ----------
+    proximal : ndarray of shape (N, 3)
+    anchor : ndarray of shape (3,)
+        The predicted shoulder or hip.
+    length : float
+        Upper arm or thigh length, metres.
+
+    Returns
+    -------
+    ndarray of shape (N, 3)
+    """
+    offset = proximal - anchor
+    norm = np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-9)
+    return anchor + length * offset / norm
+
+
+def trust_region(states: np.ndarray, predicted: np.ndarray, radius_m: float, angle_rad: float
+                 ) -> np.ndarray:
+    """Limb states moved into the trust region around the pose tracker's predicted limb.
+
+    A limb filter sees only its limb; when the limb is hidden in most views (an arm behind the
+    torso) nothing in eq. (10) stops its particles from diffusing away, and a filter that has
+    drifted attracts the edges near its own estimate and stays lost. The pose tracker's
+    prediction, which sees the whole body, bounds the search: a proximal joint further than
+    ``radius_m`` from the predicted one is pulled back onto that sphere, and a direction more than
+    ``angle_rad`` from the predicted direction is turned back onto that cone (in the plane of
+    the two directions). Inside the region the particles are left alone. (eetrack's addition.)
+
+    Parameters
+    ----------
+    states : ndarray of shape (N, 5)
+    predicted : ndarray of shape (5,)
+        The limb state of the predicted pose.
+    radius_m, angle_rad : float
+
+    Returns
+    -------
+    ndarray of shape (N, 5)
+    """
+    out = np.array(states, dtype=np.float64)
+    offset = out[:, :3] - predicted[:3]
+    distance = np.linalg.norm(offset, axis=1, keepdims=True)
+    out[:, :3] = predicted[:3] + offset * np.minimum(1.0, radius_m / np.maximum(distance, 1e-12))
+    d = direction_from_tilt(out[:, 3:])
+    d0 = direction_from_tilt(predicted[3:])
+    angle = np.arccos(np.clip(d @ d0, -1.0, 1.0))
+    far = angle > angle_rad
+    if far.any():
+        # d = cos(a) d0 + sin(a) u with u the unit vector orthogonal to d0 in their plane
+        u = d[far] - np.cos(angle[far])[:, None] * d0
+        norm = np.linalg.norm(u, axis=1, keepdims=True)
+        u = np.where(norm > 1e-12, u / np.maximum(norm, 1e-12), _orthogonal(d0))
+        d[far] = np.cos(angle_rad) * d0 + np.sin(angle_rad) * u
+        out[far, 3:] = tilt_from_direction(d[far])
+    return out
+
+
+def _orthogonal(d: np.ndarray) -> np.ndarray:
+    """A unit vector orthogonal to the unit vector ``d`` (3,)."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    v = np.cross(d, helper)
+    return v / np.linalg.norm(v)
+
+
 def limb_weights(visibility: np.ndarray, full_views: float = 2.0) -> np.ndarray:
     """Weights of the four limbs in eq. (5) from their visibility.
 
@@ -481,18 +595,20 @@ def limb_weights(visibility: np.ndarray, full_views: float = 2.0) -> np.ndarray:
 
 
 def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p_m: float,
-                             sigma_dir_rad: float, weights: np.ndarray | None = None
-                             ) -> np.ndarray:
+                             sigma_dir_rad: float, weights: np.ndarray | None = None,
+                             gate: float = np.inf) -> np.ndarray:
     """``log P(g | x)`` of eq. (5) for P poses, summed over the four limbs.
 
     Per limb, ``log N(f(x); g, Sigma_g)`` with ``Sigma_g = diag(s_p^2 I_3, s_d^2 I_2)``,
     ``s_p^2 = sigma_p^2 + tr(position_cov) / 3`` and ``s_d^2 = sigma_dir^2 +
     direction_std^2`` (the limb filter's own spread widens its constraint):
 
-    ``-|p(x) - p|^2 / (2 s_p^2) - angle(d(x), d)^2 / (2 s_d^2) - 5/2 log(2 pi)
-    - 3 log s_p - 2 log s_d``
+    ``-min(m^2, gate^2) / 2 - 5/2 log(2 pi) - 3 log s_p - 2 log s_d``,
+    ``m^2 = |p(x) - p|^2 / s_p^2 + angle(d(x), d)^2 / s_d^2``
 
-    with ``p`` the proximal joint and ``d`` the unit direction of the limb.
+    with ``p`` the proximal joint and ``d`` the unit direction of the limb. The truncation at
+    ``gate`` (infinite: the plain Gaussian) makes the constraint robust: poses far from a wrong
+    ``g`` all get the same penalty, so the image decides between them.
 
     Parameters
     ----------
@@ -504,6 +620,8 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
         Standard deviations of ``Sigma_g``.
     weights : ndarray of shape (4,), optional
         Per-limb exponents (e.g. :func:`limb_weights` of the estimate's visibility); default 1.
+    gate : float
+        Truncation of the Mahalanobis distance, standard deviations.
 
     Returns
     -------
@@ -523,8 +641,8 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
     # Sigma_g: the constraint's own spread plus the limb filter's (an uncertain limb pulls less)
     var_p = sigma_p_m**2 + np.trace(estimate.position_cov, axis1=1, axis2=2) / 3.0  # (4,)
     var_d = sigma_dir_rad**2 + estimate.direction_std_rad**2
-    log_n = (-0.5 * dp2 / var_p - 0.5 * angle**2 / var_d
-             - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d))
+    m2 = np.minimum(dp2 / var_p + angle**2 / var_d, gate**2)
+    log_n = -0.5 * m2 - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d)
     w = np.ones(len(LIMB_NAMES)) if weights is None else np.asarray(weights, dtype=np.float64)
     if w.shape != (len(LIMB_NAMES),):
         raise ValueError(f"weights must have shape (4,), got {w.shape}")

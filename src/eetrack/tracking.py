@@ -7,6 +7,11 @@ sequential importance resampling with one weighting per frame; ``apf`` is the an
 filter (L layers). Every likelihood call is counted per particle and camera, so that methods can be
 compared at an equal budget.
 
+With ``ee`` the limb filters run first in every frame, the pose particles are weighted by
+``P(z|x) P(g|x)`` (eq. 2), and the frame's output joints are the pose filter's estimate fused with
+the limb estimates (:mod:`eetrack.fusion`; ``endeffectors.fuse = false`` returns the pose
+filter's estimate alone, as the paper does).
+
 The tracker is initialised from the ground truth of its first frame (the HumanEva protocol): the
 body's segment lengths are measured on that frame, the pose is fitted to it by inverse
 kinematics, and that frame is not counted in the error.
@@ -31,11 +36,13 @@ from .endeffectors import (
     limb_weights,
 )
 from .features import FeatureConfig, FeatureExtractor, FrameFeatures
+from .fusion import fuse_end_effectors, joint_spread
 from .likelihoods import ChamferConfig
 from .limbs import LIMB_JOINTS, limb_visibility
 from .motion import RandomWalk, RandomWalkConfig
 from .observation import ImageObservation
 from .render import default_template, label_image, project_parts
+from .retarget import impose_lengths
 from .silhouette import SilhouetteConfig, interior_template
 
 __all__ = ["TrackConfig", "TrackResult", "body_shape_for", "track"]
@@ -137,6 +144,8 @@ class TrackResult:
     poses : ndarray of shape (T, D)
         Estimated states of the pose model (the 36-DOF pose for the random walk).
     joints : ndarray of shape (T, 15, 3)
+        The output joints: the pose model's joints of ``poses``, or for ``ee`` with
+        ``endeffectors.fuse`` those fused with the end-effectors (:mod:`eetrack.fusion`).
     seconds_per_frame : ndarray of shape (T - 1,)
     evaluations_per_frame : ndarray of shape (T - 1,) int
         Image likelihood evaluations (particle x camera) per tracked frame, pose and limb
@@ -246,8 +255,12 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
 
     poses = [x0]
     joints = [model.joints(x0[None])[0]]
+    pose_joints = joints[-1]  # the pose filter's own estimate (joints[-1] may be fused)
     seconds, evaluations, limb_evaluations = [], [], []
-    limbs = _limb_trackers(config, shape, cameras, sequence.fps, rng, joints[0],
+    # the limb filters and their templates start at the measured pose, not at its projection
+    # onto the pose model (a prior's subspace misses the limbs by centimetres)
+    limbs = _limb_trackers(config, shape, cameras, sequence.fps, rng,
+                           impose_lengths(gt.joints[t0], shape),
                            extractor.images(t0))
     for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
                   unit="frame"):
@@ -259,7 +272,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
 
         constraint = None
         if limbs is not None:  # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
-            constraint = limbs.step(feats, extractor.images(t), joints[-1])
+            constraint = limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
 
         def observe(particles, image=image, constraint=constraint):
             pose_joints = model.joints(particles)
@@ -275,7 +288,9 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                                     resample=config.resample)
         particles, logw = step.particles, step.logw
         poses.append(step.estimate)
-        joints.append(model.joints(step.estimate[None])[0])
+        pose_joints = model.joints(step.estimate[None])[0]
+        joints.append(pose_joints if limbs is None else
+                      limbs.fuse(pose_joints, joint_spread(model.joints(particles), logw)))
         seconds.append(time.perf_counter() - start)
         limb_evaluations.append(0 if limbs is None else limbs.last_evaluations)
         evaluations.append(image.evaluations + limb_evaluations[-1])
@@ -298,20 +313,42 @@ class _LimbConstraint:
         self.history = [np.stack([initial_joints[LIMB_JOINTS[:, 0]],
                                   initial_joints[LIMB_JOINTS[:, 1]]], axis=1)]
         self.last_evaluations = 0
+        self.fused: list[np.ndarray] = []
 
-    def step(self, features: FrameFeatures, images, previous_joints: np.ndarray):
-        """Track the limbs into the frame; return ``joints (P, 15, 3) -> log P(g|x) (P,)``."""
+    def step(self, features: FrameFeatures, images, previous_joints: np.ndarray,
+             predicted_joints: np.ndarray):
+        """Track the limbs into the frame; return ``joints (P, 15, 3) -> log P(g|x) (P,)``.
+
+        ``previous_joints`` (the last output) gives the visibilities of Fig. 4;
+        ``predicted_joints`` (the pose filter's own last estimate, not fused with the limbs) is
+        the prediction the limb filters are reseeded from and bounded by, so that a drifting limb
+        filter cannot move its own trust region.
+        """
         visibility = limb_visibility(previous_joints, self.shape, self.cameras)  # Fig. 4
-        estimate = self.tracker.step(features, images, visibility, previous_joints)
+        estimate = self.tracker.step(features, images, visibility, predicted_joints)
         self.last_evaluations = estimate.evaluations
         self.history.append(np.stack([estimate.proximal, estimate.distal], axis=1))
         weights = limb_weights(visibility, self.config.full_views)
+        self._last = estimate, weights
         cfg = self.config
 
         def constraint(joints):
             return kinematic_log_likelihood(joints, estimate, cfg.kinematic_sigma_p_m,
-                                            cfg.kinematic_sigma_dir_rad, weights)
+                                            cfg.kinematic_sigma_dir_rad, weights,
+                                            cfg.kinematic_gate)
         return constraint
+
+    def fuse(self, pose_joints: np.ndarray, pose_var: np.ndarray) -> np.ndarray:
+        """The frame's output joints (15, 3): the pose fused with the last ``g``, if enabled."""
+        cfg = self.config
+        if not cfg.fuse:
+            return pose_joints
+        estimate, weights = self._last
+        fused, used = fuse_end_effectors(pose_joints, pose_var, estimate, self.shape,
+                                         cfg.kinematic_sigma_p_m, cfg.kinematic_sigma_dir_rad,
+                                         weights, cfg.fusion_sigma_pose_m, cfg.fusion_gate)
+        self.fused.append(used)
+        return fused
 
 
 def _limb_trackers(config: TrackConfig, shape: BodyShape, cameras, fps: float,
