@@ -12,7 +12,6 @@ from eetrack.endeffectors import (
     EndEffectorConfig,
     EndEffectorTracker,
     LimbEstimate,
-    anchor_proximal,
     kinematic_log_likelihood,
     limb_weights,
     trust_region,
@@ -320,7 +319,7 @@ def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
     # no reseeding from the prediction and no trust region around it: the swap test alone must
     # put the shins back
     config = EndEffectorConfig(particles=20, layers=1, reseed_fraction=0.0,
-                               anchor_proximal=False, trust_radius_m=10.0, trust_angle_rad=np.pi)
+                               trust_radius_m=10.0, trust_angle_rad=np.pi)
     tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(1), config)
     tracker.initialise(crossed)
     blind = np.zeros((4, len(cameras)))  # no image evidence: the dynamics alone
@@ -399,7 +398,7 @@ def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
     lost[[J["l_elbow"], J["l_wrist"]]] += np.array([0.0, 0.0, 0.5])  # half a metre off
     # no trust region: it alone would pull the lost particles back (tested on its own)
     config = EndEffectorConfig(particles=40, layers=1, reseed_fraction=0.25,
-                               anchor_proximal=False, trust_radius_m=10.0, trust_angle_rad=np.pi)
+                               trust_radius_m=10.0, trust_angle_rad=np.pi)
     tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(2), config)
     tracker.initialise(lost)
     tracker.step(_blank_features(cameras), [], np.zeros((4, len(cameras))), gt)
@@ -454,13 +453,3 @@ def test_trust_region_bounds_position_and_direction_and_leaves_the_inside_alone(
     np.testing.assert_allclose(np.sum(normal * d[turned], axis=1), 0.0, atol=1e-9)
     inside = ~outside & ~turned
     np.testing.assert_allclose(out[inside], states[inside])
-
-
-def test_anchor_puts_the_proximal_joint_on_the_parent_sphere():
-    rng = np.random.default_rng(10)
-    anchor = np.array([0.1, 0.2, 1.4])
-    proximal = anchor + rng.normal(0, 0.3, (50, 3))
-    out = anchor_proximal(proximal, anchor, 0.28)
-    np.testing.assert_allclose(np.linalg.norm(out - anchor, axis=1), 0.28)
-    u = (proximal - anchor) / np.linalg.norm(proximal - anchor, axis=1, keepdims=True)
-    np.testing.assert_allclose((out - anchor) / 0.28, u, atol=1e-12)

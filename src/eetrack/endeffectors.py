@@ -6,10 +6,9 @@ the visibility of Fig. 4 and the energies of eqs. (4), (10) and (11)). One frame
 :meth:`EndEffectorTracker.step`, for each limb:
 
 1. resample and propagate the particles with eq. (9), the covariances turned into the heading of
-   the pose tracker's predicted pose; the proximal joint is kept at the upper arm's or thigh's
-   length from the predicted shoulder or hip (:func:`anchor_proximal`) and every particle within
-   a trust region around the predicted limb (:func:`trust_region`: 15 cm, 46 degrees), so that a
-   limb hidden in most views cannot diffuse away (both eetrack's additions);
+   the pose tracker's predicted pose, and every particle kept within a trust region around the
+   predicted limb (:func:`trust_region`: 15 cm, 46 degrees), so that a limb hidden in most views
+   cannot diffuse away (eetrack's addition);
 2. weight them by eq. (10), ``log P(z | g_i) = -E_i / T`` with ``E_i = alpha_a d_a + (1 - alpha_a)
    d_c`` summed over the cameras with the visibilities ``v_ik`` (eq. 11). The temperature ``T`` is
    not a fixed constant: as in the annealed particle filter (:func:`eetrack.filters.
@@ -47,7 +46,7 @@ import numpy as np
 
 from . import filters
 from .appearance import AppearanceModel, fit_eigen_template, grey_image, limb_patches
-from .body import PART_JOINTS, PART_NAMES, BodyShape
+from .body import BodyShape
 from .cameras import Camera
 from .features import FrameFeatures
 from .likelihoods import chamfer_errors
@@ -55,7 +54,6 @@ from .limbs import (
     LIMB_JOINTS,
     LIMB_KINDS,
     LIMB_NAMES,
-    LIMB_PARENT_INDEX,
     LIMB_PART_INDEX,
     appearance_energies,
     direction_from_tilt,
@@ -152,9 +150,6 @@ class EndEffectorConfig:
     fusion_gate : float
         A limb further than this many RMS standard deviations per axis from the pose filter's is
         left out of the fusion (3.0).
-    anchor_proximal : bool
-        Keep every particle's proximal joint (elbow, knee) at the upper arm's or thigh's length
-        from the predicted shoulder or hip (True; :func:`anchor_proximal`).
     trust_radius_m, trust_angle_rad : float
         The trust region of :func:`trust_region` around the pose tracker's predicted limb:
         proximal joint within 0.15 m, direction within 0.8 rad (46 deg).
@@ -181,7 +176,6 @@ class EndEffectorConfig:
     fuse: bool = True
     fusion_sigma_pose_m: float = 0.08
     fusion_gate: float = 3.0
-    anchor_proximal: bool = True
     trust_radius_m: float = 0.15
     trust_angle_rad: float = 0.8
 
@@ -309,8 +303,6 @@ class EndEffectorTracker:
         self._templates = [limb_template(i, self.config.contour_density)
                            for i in range(len(LIMB_NAMES))]
         self._radii = shape.radii_array()[LIMB_PART_INDEX]  # (4, 2)
-        self._parent_lengths = np.array([shape.lengths[PART_NAMES[p]]
-                                         for p in LIMB_PARENT_INDEX])
         self.particles: np.ndarray | None = None
         self.logw: np.ndarray | None = None
         self.swap_counts = {name: 0 for name, _, _ in PAIRS}
@@ -379,7 +371,6 @@ class EndEffectorTracker:
                                  cfg.band_px, cfg.edge_points)
         greys = ([grey_image(image) for image in images] if self.appearance is not None
                  and cfg.alpha_a > 0 else None)
-        anchors = predicted[PART_JOINTS[LIMB_PARENT_INDEX, 0]]  # shoulders and hips (4, 3)
         prediction = limb_states_from_joints(predicted)  # (4, 5)
         self._reseed(prediction)
         evaluations = 0
@@ -389,9 +380,6 @@ class EndEffectorTracker:
             def propagate(states, scale, rng, i=i):
                 states = propagate_limb(states, self._sqrt_p[i], self._sqrt_dir[i], yaw, scale,
                                         rng)
-                if cfg.anchor_proximal:
-                    states[:, :3] = anchor_proximal(states[:, :3], anchors[i],
-                                                    self._parent_lengths[i])
                 return trust_region(states, prediction[i], cfg.trust_radius_m,
                                     cfg.trust_angle_rad)
 
@@ -502,31 +490,6 @@ class EndEffectorTracker:
                 self.swap_counts[name] += 1
                 swapped.append(name)
         return tuple(swapped)
-
-
-def anchor_proximal(proximal: np.ndarray, anchor: np.ndarray, length: float) -> np.ndarray:
-    """Move proximal joints onto the sphere of the parent segment's length around its joint.
-
-    The elbow is an upper arm's length from the shoulder and the knee a thigh's length from the
-    hip; the pose filter tracks shoulders and hips well (they sit on the torso), so the limb
-    particles search the sphere around the predicted ones rather than all of space, which keeps a
-    thin forearm from drifting onto the torso's edges. (The paper leaves ``p_i`` free.)
-
-    Parameters
-    ----------
-    proximal : ndarray of shape (N, 3)
-    anchor : ndarray of shape (3,)
-        The predicted shoulder or hip.
-    length : float
-        Upper arm or thigh length, metres.
-
-    Returns
-    -------
-    ndarray of shape (N, 3)
-    """
-    offset = proximal - anchor
-    norm = np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-9)
-    return anchor + length * offset / norm
 
 
 def trust_region(states: np.ndarray, predicted: np.ndarray, radius_m: float, angle_rad: float
