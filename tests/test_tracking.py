@@ -101,7 +101,9 @@ def test_end_effector_output_is_the_pose_fused_with_the_limbs(small_sequence):
         runs[fuse] = result, model.joints(result.poses)
     result, pose_only = runs[False]
     np.testing.assert_allclose(result.joints, pose_only)  # the paper's output
+    assert result.limbs_fused is None
     result, pose_only = runs[True]
+    assert result.limbs_fused.shape == (4, 4) and result.limbs_fused.dtype == bool
     limb_joints = LIMB_JOINTS.ravel()
     others = np.setdiff1d(np.arange(15), limb_joints)
     np.testing.assert_allclose(result.joints[1:, others], pose_only[1:, others], atol=1e-9)

@@ -11,6 +11,7 @@ from . import plots
 from .body import JOINT_NAMES
 from .config import save_config, to_dict
 from .evaluation import summarise
+from .limbs import LIMB_NAMES
 from .tracking import TrackConfig, TrackResult
 
 __all__ = ["evaluate_result", "load_joints", "write_outputs"]
@@ -72,6 +73,9 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "limb_likelihood_evaluations_per_frame": float(np.mean(
             result.limb_evaluations_per_frame)),
         "left_right_swaps": result.swaps,
+        "limb_fusion_rate": ({} if result.limbs_fused is None else
+                             dict(zip(LIMB_NAMES, result.limbs_fused.mean(axis=0).tolist(),
+                                      strict=True))),
         "body_lengths_m": result.shape.lengths,
         "body_radii_m": {k: list(v) for k, v in result.shape.radii.items()},
     }

@@ -160,6 +160,10 @@ class TrackResult:
         l_shin, r_shin; row 0 is the initial pose's).
     swaps : dict of str to int
         ``ee``: left/right swaps resolved per limb pair.
+    limbs_fused : ndarray of shape (T - 1, 4) bool or None
+        ``ee`` with ``endeffectors.fuse``: the frames in which each limb's estimate entered the
+        output (:func:`eetrack.fusion.fuse_end_effectors`; False where it was too far from the
+        pose or unseen).
     """
 
     frames: np.ndarray
@@ -172,6 +176,7 @@ class TrackResult:
     foreground: bool
     limbs: np.ndarray | None = None
     swaps: dict = field(default_factory=dict)
+    limbs_fused: np.ndarray | None = None
 
 
 def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
@@ -300,7 +305,8 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                        limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
                        foreground=extractor.use_foreground,
                        limbs=None if limbs is None else np.array(limbs.history),
-                       swaps={} if limbs is None else dict(limbs.tracker.swap_counts))
+                       swaps={} if limbs is None else dict(limbs.tracker.swap_counts),
+                       limbs_fused=np.array(limbs.fused) if limbs and limbs.fused else None)
 
 
 class _LimbConstraint:
