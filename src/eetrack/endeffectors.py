@@ -240,6 +240,19 @@ class LimbEstimate:
         """Unit limb directions, ndarray of shape (4, 3)."""
         return direction_from_tilt(self.states[:, 3:])
 
+    def constraint_variances(self, sigma_p_m: float, sigma_dir_rad: float
+                             ) -> tuple[np.ndarray, np.ndarray]:
+        """``Sigma_g`` of eq. (5): the constraint's own spread plus the limb filter's.
+
+        Returns
+        -------
+        var_p, var_d : ndarray of shape (4,)
+            ``sigma_p^2 + tr(position_cov) / 3`` (m^2) and ``sigma_dir^2 + direction_std^2``
+            (rad^2): an uncertain limb pulls less.
+        """
+        var_p = sigma_p_m**2 + np.trace(self.position_cov, axis1=1, axis2=2) / 3.0
+        return var_p, sigma_dir_rad**2 + self.direction_std_rad**2
+
 
 def _summary(particles: np.ndarray, logw: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, float]:
@@ -601,9 +614,7 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
     g = estimate.directions  # (4, 3)
     angle = np.arctan2(np.linalg.norm(np.cross(d, g), axis=-1), np.sum(d * g, axis=-1))
     dp2 = np.sum((proximal - estimate.proximal) ** 2, axis=-1)
-    # Sigma_g: the constraint's own spread plus the limb filter's (an uncertain limb pulls less)
-    var_p = sigma_p_m**2 + np.trace(estimate.position_cov, axis1=1, axis2=2) / 3.0  # (4,)
-    var_d = sigma_dir_rad**2 + estimate.direction_std_rad**2
+    var_p, var_d = estimate.constraint_variances(sigma_p_m, sigma_dir_rad)  # Sigma_g
     m2 = np.minimum(dp2 / var_p + angle**2 / var_d, gate**2)
     log_n = -0.5 * m2 - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d)
     w = np.ones(len(LIMB_NAMES)) if weights is None else np.asarray(weights, dtype=np.float64)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .body import BodyShape
+from .filters import normalise_log_weights
 from .limbs import LIMB_JOINTS, limb_lengths
 from .retarget import impose_lengths
 
@@ -46,8 +47,7 @@ def joint_spread(joints: np.ndarray, logw: np.ndarray) -> np.ndarray:
     ndarray of shape (15,)
         m^2.
     """
-    w = np.exp(logw - logw.max())
-    w /= w.sum()
+    w = np.exp(normalise_log_weights(logw))
     mean = np.einsum("p,pjk->jk", w, joints)
     return np.einsum("p,pjk->j", w, (joints - mean) ** 2) / 3.0
 
@@ -84,8 +84,7 @@ def fuse_end_effectors(pose_joints: np.ndarray, pose_var: np.ndarray, estimate,
         The limbs that entered the fusion.
     """
     joints = np.array(pose_joints, dtype=np.float64)
-    var_p = sigma_p_m**2 + np.trace(estimate.position_cov, axis1=1, axis2=2) / 3.0  # (4,)
-    var_d = sigma_dir_rad**2 + estimate.direction_std_rad**2
+    var_p, var_d = estimate.constraint_variances(sigma_p_m, sigma_dir_rad)  # eq. (5), (4,)
     limb_var = np.stack([var_p, var_p + limb_lengths(shape) ** 2 * var_d], axis=1)  # (4, 2)
     limb_pos = np.stack([estimate.proximal, estimate.distal], axis=1)  # (4, 2, 3)
     x_pos = joints[LIMB_JOINTS]  # (4, 2, 3)

@@ -295,7 +295,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         poses.append(step.estimate)
         pose_joints = model.joints(step.estimate[None])[0]
         joints.append(pose_joints if limbs is None else
-                      limbs.fuse(pose_joints, joint_spread(model.joints(particles), logw)))
+                      limbs.fuse(pose_joints, model.joints, particles, logw))
         seconds.append(time.perf_counter() - start)
         limb_evaluations.append(0 if limbs is None else limbs.last_evaluations)
         evaluations.append(image.evaluations + limb_evaluations[-1])
@@ -306,7 +306,8 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                        foreground=extractor.use_foreground,
                        limbs=None if limbs is None else np.array(limbs.history),
                        swaps={} if limbs is None else dict(limbs.tracker.swap_counts),
-                       limbs_fused=np.array(limbs.fused) if limbs and limbs.fused else None)
+                       limbs_fused=(np.array(limbs.fused) if limbs is not None and limbs.fused
+                                    else None))
 
 
 class _LimbConstraint:
@@ -344,12 +345,18 @@ class _LimbConstraint:
                                             cfg.kinematic_gate)
         return constraint
 
-    def fuse(self, pose_joints: np.ndarray, pose_var: np.ndarray) -> np.ndarray:
-        """The frame's output joints (15, 3): the pose fused with the last ``g``, if enabled."""
+    def fuse(self, pose_joints: np.ndarray, joints_of, particles: np.ndarray, logw: np.ndarray
+             ) -> np.ndarray:
+        """The frame's output joints (15, 3): the pose fused with the last ``g``, if enabled.
+
+        The spread of the pose particles (P, D) under ``logw`` (P,) enters the fusion; their
+        joints ``joints_of(particles)`` (P, 15, 3) are computed only when fusing.
+        """
         cfg = self.config
         if not cfg.fuse:
             return pose_joints
         estimate, weights = self._last
+        pose_var = joint_spread(joints_of(particles), logw)
         fused, used = fuse_end_effectors(pose_joints, pose_var, estimate, self.shape,
                                          cfg.kinematic_sigma_p_m, cfg.kinematic_sigma_dir_rad,
                                          weights, cfg.fusion_sigma_pose_m, cfg.fusion_gate)
