@@ -240,9 +240,12 @@ def mocap_time_s(rows):
     return (np.asarray(rows, float) - PREROLL - 1) / 120.0
 
 
-@pytest.fixture(scope="module")
-def tree(tmp_path_factory):
-    root = tmp_path_factory.mktemp("humaneva")
+def write_walking_trial(root, missing: dict[int, str]):
+    """S1 Walking trial 1 under ``root``: calibration, sync, videos, mocap, static trial, .mp.
+
+    ``missing`` maps ground-truth frames to a marker zeroed (made invalid) in that frame.
+    Returns the subject folder.
+    """
     base = root / "S1"
     for sub in ("Calibration_Data", "Image_Data", "Sync_Data", "Mocap_Data"):
         (base / sub).mkdir(parents=True)
@@ -253,13 +256,19 @@ def tree(tmp_path_factory):
         write_video(base / "Image_Data" / f"Walking_1_({cam}).avi", DELAYS[cam] + N_GT)
     rows = np.arange(1, PREROLL + 2 * N_GT + 4)
     labels, markers = markers_from_joints(known_joints(mocap_time_s(rows)))
-    gt_row = PREROLL + 2 * MISSING_MARKER_FRAME  # 0-based row of that GT frame
-    markers[gt_row, labels.index("LTOE")] = 0.0
-    markers[PREROLL + 2 * MISSING_VIRTUAL_FRAME, labels.index("RTIA")] = 0.0
+    for frame, marker in missing.items():
+        markers[PREROLL + 2 * frame, labels.index(marker)] = 0.0  # 0-based row of that GT frame
     write_mat(base / "Mocap_Data" / "Walking_1.mat", labels, markers)
     write_mat(base / "Mocap_Data" / "Static.mat", labels, markers[:8])
     (base / "Mocap_Data" / "S1.mp").write_text(
         "".join(f"${k} = {v}\n" for k, v in MEASUREMENTS.items()))
+    return base
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    root = tmp_path_factory.mktemp("humaneva")
+    write_walking_trial(root, {MISSING_MARKER_FRAME: "LTOE", MISSING_VIRTUAL_FRAME: "RTIA"})
     return root
 
 

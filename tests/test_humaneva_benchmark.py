@@ -20,21 +20,7 @@ from eetrack.datasets.humaneva import (
 from eetrack.humaneva_benchmark import prior_training_clips, run_benchmark
 from eetrack.prior import load_prior
 from eetrack.tracking import TrackConfig
-from test_humaneva import (
-    DELAYS,
-    EXTRINSICS,
-    IM_ST,
-    INTRINSICS,
-    MEASUREMENTS,
-    N_GT,
-    PREROLL,
-    known_joints,
-    markers_from_joints,
-    mocap_time_s,
-    write_mat,
-    write_numbers,
-    write_video,
-)
+from test_humaneva import known_joints, markers_from_joints, write_mat, write_walking_trial
 
 FRAMES = "6:13"  # 8 synced frames; frame 11 (GT frame 9 of test_humaneva) is made invalid
 OTHER_ROWS = 160  # mocap rows of the training trial (120 Hz)
@@ -52,21 +38,7 @@ def _available_methods():
 
 def build_tree(root, other_mocap=True):
     """A HumanEva-I tree: S1 Walking 1 as test_humaneva's, plus Walking 3 and a bad Jog 1."""
-    base = root / "S1"
-    for sub in ("Calibration_Data", "Image_Data", "Sync_Data", "Mocap_Data"):
-        (base / sub).mkdir(parents=True)
-    for cam, (R, T) in EXTRINSICS.items():
-        write_numbers(base / "Calibration_Data" / f"{cam}.cal", INTRINSICS + R + T)
-        write_numbers(base / "Sync_Data" / f"Walking_1_({cam}).ofs",
-                      [IM_ST + DELAYS[cam], PREROLL + 1 + 2 * (IM_ST - 1), 2.0])
-        write_video(base / "Image_Data" / f"Walking_1_({cam}).avi", DELAYS[cam] + N_GT)
-    rows = np.arange(1, PREROLL + 2 * N_GT + 4)
-    labels, markers = markers_from_joints(known_joints(mocap_time_s(rows)))
-    markers[PREROLL + 2 * INVALID_GT_FRAME, labels.index("LTOE")] = 0.0
-    write_mat(base / "Mocap_Data" / "Walking_1.mat", labels, markers)
-    write_mat(base / "Mocap_Data" / "Static.mat", labels, markers[:8])
-    (base / "Mocap_Data" / "S1.mp").write_text(
-        "".join(f"${k} = {v}\n" for k, v in MEASUREMENTS.items()))
+    base = write_walking_trial(root, {INVALID_GT_FRAME: "LTOE"})
     if other_mocap:
         labels, markers = markers_from_joints(known_joints(2.0 + np.arange(OTHER_ROWS) / 120.0))
         markers[70, labels.index("RHEE")] = 0.0  # an invalid row: the clip is cut there
