@@ -200,6 +200,15 @@ def _names(text: str) -> list[str]:
     return [c.strip() for c in text.split(",") if c.strip()]
 
 
+def _add_trial_arguments(p: argparse.ArgumentParser) -> None:
+    """The HumanEva-I trial of ``humaneva convert`` and ``humaneva benchmark``."""
+    p.add_argument("root", help="the HumanEva folder holding S1, S2, ...")
+    p.add_argument("--subject", default="S1")
+    p.add_argument("--action", default="Walking")
+    p.add_argument("--trial", type=int, default=1)
+    p.add_argument("--cameras", default="C1,C2,C3")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eetrack", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -264,20 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     humaneva = sub.add_parser("humaneva", help="HumanEva-I: convert a trial to a sequence folder"
                               ).add_subparsers(dest="humaneva_command", required=True)
     p = humaneva.add_parser("convert", help="write a HumanEva-I trial as a sequence folder")
-    p.add_argument("root", help="the HumanEva folder holding S1, S2, ...")
-    p.add_argument("--subject", default="S1")
-    p.add_argument("--action", default="Walking")
-    p.add_argument("--trial", type=int, default=1)
-    p.add_argument("--cameras", default="C1,C2,C3")
+    _add_trial_arguments(p)
     p.add_argument("--frames", help="validate, train or A:B (synced frames, inclusive)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_humaneva_convert)
     p = humaneva.add_parser("benchmark", help="the paper's protocol: every method, equal budget")
-    p.add_argument("root", help="the HumanEva folder holding S1, S2, ...")
-    p.add_argument("--subject", default="S1")
-    p.add_argument("--action", default="Walking")
-    p.add_argument("--trial", type=int, default=1)
-    p.add_argument("--cameras", default="C1,C2,C3")
+    _add_trial_arguments(p)
     p.add_argument("--frames", default="validate", help="validate (default), train or A:B")
     p.add_argument("--methods", default="pf,apf,ee")
     p.add_argument("--particles-budget", type=int,
