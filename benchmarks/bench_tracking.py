@@ -22,15 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.datasets.sequence import Sequence
-from eetrack.datasets.synthetic import synthesize
-from eetrack.features import FeatureExtractor
-from eetrack.likelihoods import chamfer_error_reference, chamfer_errors
-from eetrack.motion import RandomWalk
-from eetrack.observation import ImageObservation
-from eetrack.render import default_template, project_parts
-from eetrack.silhouette import interior_template
-from eetrack.tracking import TrackConfig, body_shape_for, track
+from eetrack.geometry.projection import default_template, project_parts
+from eetrack.inference.tracker import TrackConfig, body_shape_for, track
+from eetrack.io.sequence import Sequence
+from eetrack.motion.random_walk import RandomWalk
+from eetrack.observation.chamfer import chamfer_error_reference, chamfer_errors
+from eetrack.observation.features import FeatureExtractor
+from eetrack.observation.image_model import ImageObservation
+from eetrack.observation.silhouette import interior_template
+from eetrack.synthetic.sequences import synthesize
 
 
 def likelihood_rates(seq: Sequence, repeats: int = 3) -> tuple[list[tuple], float]:

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.config import from_dict
-from eetrack.datasets.sequence import Sequence
-from eetrack.evaluation import summarise
-from eetrack.tracking import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.configfile import from_dict
+from eetrack.io.sequence import Sequence
+from eetrack.reporting.evaluation import summarise
 
 VARIANTS = {
     "default": {},

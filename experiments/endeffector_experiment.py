@@ -23,14 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack import plots
-from eetrack.datasets.sequence import Sequence
-from eetrack.datasets.synthetic import synthesize_from_mocap
-from eetrack.limbs import LIMB_JOINTS
-from eetrack.outputs import write_outputs
-from eetrack.prior import load_prior
-from eetrack.prior_cli import train_prior
-from eetrack.tracking import TrackConfig, body_shape_for, track
+from eetrack.geometry.limbs import LIMB_JOINTS
+from eetrack.inference.tracker import TrackConfig, body_shape_for, track
+from eetrack.io.sequence import Sequence
+from eetrack.motion.prior import load_prior
+from eetrack.reporting import plots
+from eetrack.reporting.outputs import write_outputs
+from eetrack.synthetic.sequences import synthesize_from_mocap
+from eetrack.training.prior import train_prior
 
 DEFAULT_MOCAP = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu-walks"
 METHODS = ("pf", "apf", "ee")

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.datasets.sequence import Sequence
-from eetrack.datasets.synthetic import synthesize_from_mocap
-from eetrack.outputs import write_outputs
-from eetrack.prior_cli import train_prior
-from eetrack.tracking import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import Sequence
+from eetrack.reporting.outputs import write_outputs
+from eetrack.synthetic.sequences import synthesize_from_mocap
+from eetrack.training.prior import train_prior
 
 DEFAULT_MOCAP = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu-walks"
 

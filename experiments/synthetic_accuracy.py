@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.datasets.sequence import Sequence
-from eetrack.datasets.synthetic import synthesize
-from eetrack.outputs import write_outputs
-from eetrack.tracking import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import Sequence
+from eetrack.reporting.outputs import write_outputs
+from eetrack.synthetic.sequences import synthesize
 
 
 def main() -> None:

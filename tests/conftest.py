@@ -18,7 +18,7 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def small_sequence(tmp_path_factory) -> Path:
     """A rendered 24-frame synthetic walk, 3 cameras at 320x240 (written once per session)."""
-    from eetrack.datasets.synthetic import synthesize
+    from eetrack.synthetic.sequences import synthesize
 
     return synthesize(tmp_path_factory.mktemp("seq") / "walk", n_frames=24, n_cameras=3,
                       seed=5, size=(320, 240))

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from eetrack.body import DOF_INDEX, N_DOF
+from eetrack.geometry.body import DOF_INDEX, N_DOF
 
 
 def make_pose(**angles_deg) -> np.ndarray:

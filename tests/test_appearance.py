@@ -4,8 +4,12 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack import appearance
-from eetrack.appearance import (
+from eetrack.geometry.body import PART_NAMES
+from eetrack.geometry.projection import project_parts, visible_fraction
+from eetrack.inference.tracker import body_shape_for
+from eetrack.io.sequence import Sequence
+from eetrack.observation import appearance
+from eetrack.observation.appearance import (
     LIMB_PARTS,
     LIMB_TYPES,
     PART_LIMB_TYPE,
@@ -20,11 +24,7 @@ from eetrack.appearance import (
     save_eigen_figure,
     train_appearance,
 )
-from eetrack.body import PART_NAMES
-from eetrack.datasets.sequence import Sequence
-from eetrack.datasets.synthetic import synthesize
-from eetrack.render import project_parts, visible_fraction
-from eetrack.tracking import body_shape_for
+from eetrack.synthetic.sequences import synthesize
 
 SIZE = (32, 16)
 MARGIN = 1.2

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eetrack.body import (
+from eetrack.geometry.body import (
     DOF_INDEX,
     DOFS,
     JOINT_NAMES,
@@ -15,9 +15,9 @@ from eetrack.body import (
     rot_y,
     rot_z,
 )
-from eetrack.body import _joint_rotations as joint_rotations
-from eetrack.body import root_rotation as root_rotation_matrix
-from eetrack.inverse_kinematics import pose_from_joints, root_from_joints
+from eetrack.geometry.body import _joint_rotations as joint_rotations
+from eetrack.geometry.body import root_rotation as root_rotation_matrix
+from eetrack.geometry.inverse_kinematics import pose_from_joints, root_from_joints
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 LENGTH_JOINTS = {

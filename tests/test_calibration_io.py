@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.calibration_io import (
+from eetrack.geometry.cameras import Camera
+from eetrack.io.calibration import (
     CalibrationError,
     read_calibration,
     read_calibration_toml,
@@ -14,9 +15,8 @@ from eetrack.calibration_io import (
     read_qualisys_qca,
     write_calibration_toml,
 )
-from eetrack.cameras import Camera
-from eetrack.datasets.trc import TRCError, read_trc, write_trc
-from eetrack.tomlfmt import format_toml
+from eetrack.io.tomlfile import format_toml
+from eetrack.io.trc import TRCError, read_trc, write_trc
 
 POSE2SIM = "pose2sim-balancing"
 CHARUCO = "calibration/Calib_scene_charuco_pose2sim.toml"

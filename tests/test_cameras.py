@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.cameras import Camera
+from eetrack.geometry.cameras import Camera
 
 DIST = np.array([-0.21, 0.07, 0.0012, -0.0009, -0.012])
 

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from eetrack.body import JOINT_NAMES
 from eetrack.cli import main
+from eetrack.geometry.body import JOINT_NAMES
 
 QUICK = 'particles = 100\nlayers = 3\n[chamfer]\nedge_points = 40\n'
 

@@ -5,11 +5,11 @@ import tomllib
 
 import pytest
 
-from eetrack.config import ConfigError, from_dict, load_config, save_config, to_dict
-from eetrack.features import FeatureConfig
-from eetrack.likelihoods import ChamferConfig
-from eetrack.motion import RandomWalkConfig
-from eetrack.tracking import TrackConfig
+from eetrack.inference.tracker import TrackConfig
+from eetrack.io.configfile import ConfigError, from_dict, load_config, save_config, to_dict
+from eetrack.motion.random_walk import RandomWalkConfig
+from eetrack.observation.chamfer import ChamferConfig
+from eetrack.observation.features import FeatureConfig
 
 
 def test_from_dict_fills_nested_dataclasses_and_keeps_defaults():

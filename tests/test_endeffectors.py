@@ -4,21 +4,9 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.appearance import train_appearance
-from eetrack.body import JOINT_NAMES, BodyShape, forward_kinematics, pose_limits
-from eetrack.cameras import Camera
-from eetrack.datasets.sequence import Sequence
-from eetrack.endeffectors import (
-    EndEffectorConfig,
-    EndEffectorTracker,
-    LimbEstimate,
-    kinematic_log_likelihood,
-    limb_weights,
-    trust_region,
-)
-from eetrack.features import FeatureExtractor, FrameFeatures, distance_map
-from eetrack.likelihoods import chamfer_errors
-from eetrack.limbs import (
+from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics, pose_limits
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.limbs import (
     LIMB_JOINTS,
     LIMB_NAMES,
     LIMB_PART_INDEX,
@@ -38,8 +26,20 @@ from eetrack.limbs import (
     psd_sqrt,
     tilt_from_direction,
 )
-from eetrack.render import contour_points, default_template, project_parts
-from eetrack.tracking import body_shape_for
+from eetrack.geometry.projection import contour_points, default_template, project_parts
+from eetrack.inference.endeffectors import (
+    EndEffectorConfig,
+    EndEffectorTracker,
+    LimbEstimate,
+    kinematic_log_likelihood,
+    limb_weights,
+    trust_region,
+)
+from eetrack.inference.tracker import body_shape_for
+from eetrack.io.sequence import Sequence
+from eetrack.observation.appearance import train_appearance
+from eetrack.observation.chamfer import chamfer_errors
+from eetrack.observation.features import FeatureExtractor, FrameFeatures, distance_map
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from eetrack.body import JOINT_NAMES
-from eetrack.evaluation import joint_errors_mm, left_right_swaps, summarise
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.reporting.evaluation import joint_errors_mm, left_right_swaps, summarise
 
 L_KNEE, L_ANKLE, R_KNEE, R_ANKLE = (JOINT_NAMES.index(n)
                                     for n in ("l_knee", "l_ankle", "r_knee", "r_ankle"))

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from eetrack.features import FeatureConfig, FeatureExtractor, distance_map, edge_map
+from eetrack.observation.features import FeatureConfig, FeatureExtractor, distance_map, edge_map
 
 
 @pytest.mark.parametrize("density", [0.001, 0.02, 0.2])

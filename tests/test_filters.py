@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eetrack.filters import (
+from eetrack.inference.filters import (
     RESAMPLERS,
     StepResult,
     annealed_step,

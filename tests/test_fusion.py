@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from eetrack.body import JOINT_NAMES, BodyShape, forward_kinematics
-from eetrack.endeffectors import LimbEstimate
-from eetrack.fusion import fuse_end_effectors, joint_spread
-from eetrack.limbs import LIMB_JOINTS, limb_joints, limb_states_from_joints
-from eetrack.retarget import impose_lengths
+from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics
+from eetrack.geometry.kinematics import impose_lengths
+from eetrack.geometry.limbs import LIMB_JOINTS, limb_joints, limb_states_from_joints
+from eetrack.inference.endeffectors import LimbEstimate
+from eetrack.inference.fusion import fuse_end_effectors, joint_spread
 from poses import make_pose
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}

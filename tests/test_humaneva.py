@@ -11,8 +11,9 @@ import pytest
 import scipy.io
 from scipy.optimize import least_squares
 
-from eetrack.body import JOINT_NAMES
-from eetrack.datasets.humaneva import (
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.io.humaneva.convert import convert
+from eetrack.io.humaneva.dataset import (
     ENDPOINT_NAMES,
     PHYSICAL_MARKERS,
     SEGMENTS,
@@ -31,8 +32,7 @@ from eetrack.datasets.humaneva import (
     read_ofs,
     synchronise,
 )
-from eetrack.datasets.humaneva_convert import convert
-from eetrack.datasets.sequence import Sequence
+from eetrack.io.sequence import Sequence
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 # S1 C1 (FORMAT.md section 9); C2, C3: VideoPose3D's extrinsics with C1's intrinsics

@@ -11,15 +11,15 @@ import shutil
 import numpy as np
 import pytest
 
-from eetrack.datasets.humaneva import (
+from eetrack.inference.tracker import TrackConfig
+from eetrack.io.humaneva.dataset import (
     HumanEvaError,
     HumanEvaTrial,
     endpoints_from_joints,
     official_error_mm,
 )
-from eetrack.humaneva_benchmark import prior_training_clips, run_benchmark
-from eetrack.prior import load_prior
-from eetrack.tracking import TrackConfig
+from eetrack.motion.prior import load_prior
+from eetrack.reporting.humaneva_benchmark import prior_training_clips, run_benchmark
 from test_humaneva import known_joints, markers_from_joints, write_mat, write_walking_trial
 
 FRAMES = "6:13"  # 8 synced frames; frame 11 (GT frame 9 of test_humaneva) is made invalid

@@ -5,23 +5,30 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from eetrack.body import DOF_INDEX, N_DOF, PART_NAMES, BodyShape, forward_kinematics, pose_limits
-from eetrack.cameras import Camera
-from eetrack.features import distance_map
-from eetrack.likelihoods import (
-    MIN_VISIBLE,
-    chamfer_error_reference,
-    chamfer_errors,
-    log_likelihood,
-    select_edge_points,
+from eetrack.geometry.body import (
+    DOF_INDEX,
+    N_DOF,
+    PART_NAMES,
+    BodyShape,
+    forward_kinematics,
+    pose_limits,
 )
-from eetrack.render import (
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.projection import (
     ContourTemplate,
     contour_points,
     default_template,
     label_image,
     project_parts,
 )
+from eetrack.observation.chamfer import (
+    MIN_VISIBLE,
+    chamfer_error_reference,
+    chamfer_errors,
+    log_likelihood,
+    select_edge_points,
+)
+from eetrack.observation.features import distance_map
 from poses import make_pose
 
 SHAPE = BodyShape()

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from eetrack.body import JOINT_NAMES
-from eetrack.datasets.bvh import read_bvh
-from eetrack.datasets.mocap import (
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.io.bvh import read_bvh
+from eetrack.io.mocap import (
     CMU_UNIT_M,
     HEAD_TOP_LEG_RATIO,
     JointMap,

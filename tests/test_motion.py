@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from eetrack.body import DOF_NAMES, N_DOF, BodyShape, pose_limits
-from eetrack.motion import REFERENCE_FPS, RandomWalk, RandomWalkConfig
+from eetrack.geometry.body import DOF_NAMES, N_DOF, BodyShape, pose_limits
+from eetrack.motion.random_walk import REFERENCE_FPS, RandomWalk, RandomWalkConfig
 
 
 def centre_of_limits():

@@ -4,10 +4,18 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.body import DOF_INDEX, JOINT_NAMES, N_DOF, PART_NAMES, BodyShape, forward_kinematics
-from eetrack.cameras import Camera
-from eetrack.datasets.sequence import GroundTruth, Sequence, write_sequence
-from eetrack.plots import (
+from eetrack.geometry.body import (
+    DOF_INDEX,
+    JOINT_NAMES,
+    N_DOF,
+    PART_NAMES,
+    BodyShape,
+    forward_kinematics,
+)
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.projection import contour_points, default_template, label_image, project_parts
+from eetrack.io.sequence import GroundTruth, Sequence, write_sequence
+from eetrack.reporting.plots import (
     GROUNDTRUTH_COLOR,
     PART_COLORS,
     SKELETON_BONES,
@@ -20,7 +28,6 @@ from eetrack.plots import (
     save_overlays,
     tile_images,
 )
-from eetrack.render import contour_points, default_template, label_image, project_parts
 
 SHAPE = BodyShape()
 SIZE = (320, 240)

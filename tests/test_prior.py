@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from eetrack.body import _LENGTH_JOINTS, DOF_INDEX, BodyShape, J, forward_kinematics, rot_z
-from eetrack.datasets.gait import GaitParameters, walking_poses
-from eetrack.datasets.mocap import resample, split_at_jumps
-from eetrack.prior import (
+from eetrack.geometry.body import _LENGTH_JOINTS, DOF_INDEX, BodyShape, J, forward_kinematics, rot_z
+from eetrack.geometry.kinematics import retarget
+from eetrack.io.mocap import resample, split_at_jumps
+from eetrack.motion.prior import (
     CLIP_SIGMA,
     MotionPrior,
     PriorError,
@@ -17,8 +17,8 @@ from eetrack.prior import (
     save_prior,
     to_root_frame,
 )
-from eetrack.prior_cli import procedural_prior, read_body_file, train_prior
-from eetrack.retarget import retarget
+from eetrack.synthetic.gait import GaitParameters, walking_poses
+from eetrack.training.prior import procedural_prior, read_body_file, train_prior
 
 #: K = 6 on the shared CMU walks explains 97.3 % of the variance (measured); the bound leaves room
 CMU_EXPLAINED_MIN = 0.95

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from eetrack.body import N_DOF, PART_JOINTS, PART_NAMES, BodyShape, forward_kinematics
-from eetrack.cameras import Camera
-from eetrack.render import (
+from eetrack.geometry.body import N_DOF, PART_JOINTS, PART_NAMES, BodyShape, forward_kinematics
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.projection import (
     GEOMETRY_SIZE,
     NEAR_M,
     ContourTemplate,

@@ -3,11 +3,18 @@
 import numpy as np
 import pytest
 
-from eetrack.body import _LENGTH_JOINTS, DOF_INDEX, BodyShape, J, forward_kinematics, root_rotation
-from eetrack.datasets.gait import GaitParameters, walking_poses
-from eetrack.datasets.mocap import load_mocap
-from eetrack.inverse_kinematics import root_from_joints
-from eetrack.retarget import impose_lengths, retarget, root_frame, rpy_from_rotation
+from eetrack.geometry.body import (
+    _LENGTH_JOINTS,
+    DOF_INDEX,
+    BodyShape,
+    J,
+    forward_kinematics,
+    root_rotation,
+)
+from eetrack.geometry.inverse_kinematics import root_from_joints
+from eetrack.geometry.kinematics import impose_lengths, retarget, root_frame, rpy_from_rotation
+from eetrack.io.mocap import load_mocap
+from eetrack.synthetic.gait import GaitParameters, walking_poses
 
 #: (joint, parent) of every segment but the hips, whose directions retargeting keeps
 SEGMENTS = [("thorax", "pelvis"), ("head", "thorax"), ("l_shoulder", "thorax"),

@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.body import JOINT_NAMES
-from eetrack.calibration_io import read_calibration_toml, write_calibration_toml
-from eetrack.cameras import Camera
-from eetrack.datasets.sequence import GroundTruth, Sequence, SequenceError, write_sequence
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.geometry.cameras import Camera
+from eetrack.io.calibration import read_calibration_toml, write_calibration_toml
+from eetrack.io.sequence import GroundTruth, Sequence, SequenceError, write_sequence
 
 W, H = 32, 24
 

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from eetrack.body import BodyShape, forward_kinematics
-from eetrack.cameras import Camera
-from eetrack.likelihoods import select_edge_points
-from eetrack.render import label_image, project_parts
-from eetrack.silhouette import (
+from eetrack.geometry.body import BodyShape, forward_kinematics
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.projection import label_image, project_parts
+from eetrack.observation.chamfer import select_edge_points
+from eetrack.observation.silhouette import (
     interior_points,
     interior_template,
     silhouette_error_reference,

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eetrack.body import JOINT_NAMES, J, forward_kinematics, pose_limits
-from eetrack.cameras import Camera
-from eetrack.datasets.gait import GaitParameters, walking_poses
-from eetrack.datasets.sequence import Sequence
-from eetrack.datasets.synthetic import (
+from eetrack.geometry.body import JOINT_NAMES, J, forward_kinematics, pose_limits
+from eetrack.geometry.cameras import Camera
+from eetrack.io.sequence import Sequence
+from eetrack.synthetic.gait import GaitParameters, walking_poses
+from eetrack.synthetic.sequences import (
     SubjectAppearance,
     body_ellipsoids,
     default_cameras,
@@ -291,7 +291,7 @@ def test_synthesize_from_joints_checks_its_input(tmp_path):
 
 
 def test_centre_walk_moves_a_straight_walk_into_the_capture_volume():
-    from eetrack.datasets.synthetic import centre_walk
+    from eetrack.synthetic.sequences import centre_walk
 
     t = np.arange(300) / 60.0
     joints = np.zeros((300, 15, 3))

@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from eetrack.datasets.sequence import Sequence
-from eetrack.evaluation import summarise
-from eetrack.tracking import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import Sequence
+from eetrack.reporting.evaluation import summarise
 
 FAST = TrackConfig(method="apf", particles=150, layers=5)
 
@@ -68,7 +68,7 @@ def test_unknown_method_is_rejected():
 
 
 def test_end_effector_method_counts_pose_and_limb_budgets(small_sequence):
-    from eetrack.endeffectors import EndEffectorConfig
+    from eetrack.inference.endeffectors import EndEffectorConfig
 
     config = TrackConfig(method="ee", particles=100, layers=3,
                          endeffectors=EndEffectorConfig(particles=30, layers=2))
@@ -87,9 +87,9 @@ def test_end_effector_method_counts_pose_and_limb_budgets(small_sequence):
 
 
 def test_end_effector_output_is_the_pose_fused_with_the_limbs(small_sequence):
-    from eetrack.endeffectors import EndEffectorConfig
-    from eetrack.limbs import LIMB_JOINTS
-    from eetrack.tracking import state_model
+    from eetrack.geometry.limbs import LIMB_JOINTS
+    from eetrack.inference.endeffectors import EndEffectorConfig
+    from eetrack.inference.tracker import state_model
 
     runs = {}
     for fuse in (True, False):

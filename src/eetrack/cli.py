@@ -48,8 +48,8 @@ def _frame_range(text: str | None, n_frames: int) -> range:
 
 
 def _track_config(args):
-    from .config import load_config
-    from .tracking import TrackConfig
+    from eetrack.inference.tracker import TrackConfig
+    from eetrack.io.configfile import load_config
 
     overrides = {k: v for k, v in (("method", args.method), ("particles", args.particles),
                                    ("layers", args.layers), ("seed", args.seed),
@@ -69,7 +69,7 @@ def _print_report(report: dict, out: Path) -> None:
 
 
 def cmd_synth(args) -> None:
-    from .datasets.synthetic import synthesize, synthesize_from_mocap
+    from eetrack.synthetic.sequences import synthesize, synthesize_from_mocap
 
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
@@ -86,7 +86,7 @@ def cmd_synth(args) -> None:
 
 
 def cmd_train_prior(args) -> None:
-    from .prior_cli import train_prior
+    from eetrack.training.prior import train_prior
 
     _, report = train_prior(args.mocap, args.out, components=args.components, fps=args.fps,
                             body=args.body, joint_map=args.joint_map)
@@ -94,9 +94,9 @@ def cmd_train_prior(args) -> None:
 
 
 def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool) -> dict:
-    from .datasets.sequence import Sequence
-    from .outputs import write_outputs
-    from .tracking import track
+    from eetrack.inference.tracker import track
+    from eetrack.io.sequence import Sequence
+    from eetrack.reporting.outputs import write_outputs
 
     with Sequence.open(seq_path) as seq:
         frames = _frame_range(frames_text, seq.n_frames)
@@ -112,8 +112,8 @@ def cmd_track(args) -> None:
 
 
 def cmd_evaluate(args) -> None:
-    from .datasets.sequence import Sequence
-    from .outputs import evaluate_result, load_joints
+    from eetrack.io.sequence import Sequence
+    from eetrack.reporting.outputs import evaluate_result, load_joints
 
     joints, frames = load_joints(Path(args.output))
     with Sequence.open(args.sequence) as seq:
@@ -129,11 +129,11 @@ def cmd_evaluate(args) -> None:
 
 
 def cmd_demo(args) -> None:
-    from .datasets.sequence import Sequence
-    from .datasets.synthetic import synthesize
-    from .prior import save_prior
-    from .prior_cli import procedural_prior
-    from .tracking import TrackConfig, body_shape_for
+    from eetrack.inference.tracker import TrackConfig, body_shape_for
+    from eetrack.io.sequence import Sequence
+    from eetrack.motion.prior import save_prior
+    from eetrack.synthetic.sequences import synthesize
+    from eetrack.training.prior import procedural_prior
 
     out = Path(args.out)
     start = time.perf_counter()
@@ -156,7 +156,7 @@ def cmd_demo(args) -> None:
 
 
 def cmd_train_appearance(args) -> None:
-    from .appearance import save_eigen_figure, train_appearance
+    from eetrack.observation.appearance import save_eigen_figure, train_appearance
 
     frames = None
     if args.frames:
@@ -173,7 +173,7 @@ def cmd_train_appearance(args) -> None:
 
 
 def cmd_humaneva_convert(args) -> None:
-    from .datasets.humaneva_convert import convert
+    from eetrack.io.humaneva.convert import convert
 
     path = convert(args.root, subject=args.subject, action=args.action, trial=args.trial,
                    cameras=_names(args.cameras), frames=args.frames, out=args.out)
@@ -181,7 +181,7 @@ def cmd_humaneva_convert(args) -> None:
 
 
 def cmd_humaneva_benchmark(args) -> None:
-    from .humaneva_benchmark import run_benchmark
+    from eetrack.reporting.humaneva_benchmark import run_benchmark
 
     report = run_benchmark(args.root, subject=args.subject, action=args.action,
                            trial=args.trial, cameras=_names(args.cameras), frames=args.frames,

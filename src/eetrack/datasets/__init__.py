@@ -1,1 +1,0 @@
-"""Datasets: the sequence folder format and readers/writers of motion-capture files."""

@@ -1,0 +1,161 @@
+"""Retargeting 15-joint motion to a subject's body, and the root frame of joint positions.
+
+The paper (section 3.1) learns its motion prior on training motion "retargeted to the body model of
+the subject to be tracked". With 15 joint positions in place of joint angles, retargeting keeps the
+direction of every segment of the training skeleton and imposes the subject's segment lengths,
+walking the skeleton tree from the pelvis (:data:`eetrack.body._LENGTH_JOINTS` names the lengths):
+
+- the pelvis keeps its position; the hips go to ``pelvis +- hip_width / 2 * u`` with ``u`` the unit
+  vector of the training hip line (right hip -> left hip), as in :func:`eetrack.body.
+  forward_kinematics`;
+- every other joint is its parent plus the subject's segment length times the unit direction
+  of the training segment: thorax from the pelvis (torso), head and both shoulders from the thorax
+  (head, clavicles), elbows from the shoulders, wrists from the elbows, knees from the hips, ankles
+  from the knees.
+
+The result is exact (segment lengths equal the body's to rounding) and keeps the joints consistent
+with the cone model, whose parts join these joints.
+
+The root frame is the one of :func:`eetrack.inverse_kinematics.root_from_joints`, vectorised: origin
+at the pelvis, y along the hip line (right -> left), z the pelvis -> thorax direction made
+orthogonal to y, x = y x z (forward). Its orientation as angles is ``R_root = Rz(yaw) Ry(pitch)
+Rx(roll)`` (:func:`eetrack.body.root_rotation`), yaw unwrapped over time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eetrack.geometry.body import _LENGTH_JOINTS, BodyShape, J
+
+__all__ = ["impose_lengths", "retarget", "root_frame", "rpy_from_rotation"]
+
+#: (joint, parent, length name) in tree order from the pelvis (the hips are placed separately)
+_TREE: tuple[tuple[str, str, str], ...] = (
+    ("thorax", "pelvis", "torso"),
+    ("head", "thorax", "head"),
+    ("l_shoulder", "thorax", "l_clavicle"),
+    ("r_shoulder", "thorax", "r_clavicle"),
+    ("l_elbow", "l_shoulder", "l_upperarm"),
+    ("r_elbow", "r_shoulder", "r_upperarm"),
+    ("l_wrist", "l_elbow", "l_forearm"),
+    ("r_wrist", "r_elbow", "r_forearm"),
+    ("l_knee", "l_hip", "l_thigh"),
+    ("r_knee", "r_hip", "r_thigh"),
+    ("l_ankle", "l_knee", "l_shin"),
+    ("r_ankle", "r_knee", "r_shin"),
+)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """Unit vectors along the last axis (a zero vector stays zero)."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(norm, np.finfo(float).tiny)
+
+
+def impose_lengths(joints: np.ndarray, shape: BodyShape) -> np.ndarray:
+    """The tree walk of the module docstring, without input checks (hot path of the trackers).
+
+    Parameters
+    ----------
+    joints : ndarray of shape (..., 15, 3)
+    shape : BodyShape
+
+    Returns
+    -------
+    ndarray of shape (..., 15, 3)
+        Same segment directions, the body's segment lengths.
+    """
+    L = shape.lengths
+    out = np.empty_like(joints)
+    pelvis = joints[..., J["pelvis"], :]
+    out[..., J["pelvis"], :] = pelvis
+    hip_line = _unit(joints[..., J["l_hip"], :] - joints[..., J["r_hip"], :])
+    out[..., J["l_hip"], :] = pelvis + 0.5 * L["hip_width"] * hip_line
+    out[..., J["r_hip"], :] = pelvis - 0.5 * L["hip_width"] * hip_line
+    for joint, parent, length in _TREE:
+        j, p = J[joint], J[parent]
+        out[..., j, :] = out[..., p, :] + L[length] * _unit(joints[..., j, :] - joints[..., p, :])
+    return out
+
+
+def retarget(joints: np.ndarray, shape: BodyShape) -> np.ndarray:
+    """Apply training motion to a subject's body: keep segment directions, impose its lengths.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3) or (15, 3)
+        Training joint positions, metres, DESIGN.md order.
+    shape : BodyShape
+        The subject's segment lengths.
+
+    Returns
+    -------
+    ndarray of the shape of ``joints``
+
+    Raises
+    ------
+    ValueError
+        If the joints are not finite or a segment has zero length (no direction to keep).
+    """
+    joints = _checked(joints)
+    for name, (a, b) in _LENGTH_JOINTS.items():
+        d = np.linalg.norm(joints[..., J[a], :] - joints[..., J[b], :], axis=-1)
+        if np.any(d < 1e-9):
+            frame = int(np.argmax(np.atleast_1d(d) < 1e-9))
+            raise ValueError(f"segment {name} ({a}-{b}) has zero length (frame {frame}): "
+                             "its direction is undefined")
+    return impose_lengths(joints, shape)
+
+
+def root_frame(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Root position and rotation of joint positions (the construction of the module docstring).
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3)
+
+    Returns
+    -------
+    r : ndarray of shape (T, 3)
+        The pelvis.
+    R : ndarray of shape (T, 3, 3)
+        ``world_from_root``: columns are the root's x (forward), y (left) and z (up) axes.
+    """
+    joints = _checked(joints)
+    y = _unit(joints[..., J["l_hip"], :] - joints[..., J["r_hip"], :])
+    up = joints[..., J["thorax"], :] - joints[..., J["pelvis"], :]
+    z = _unit(up - y * np.sum(up * y, axis=-1, keepdims=True))
+    x = np.cross(y, z)
+    return joints[..., J["pelvis"], :].copy(), np.stack([x, y, z], axis=-1)
+
+
+def rpy_from_rotation(R: np.ndarray, unwrap: bool = True) -> np.ndarray:
+    """Roll, pitch and yaw of ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    Parameters
+    ----------
+    R : ndarray of shape (T, 3, 3)
+    unwrap : bool
+        Unwrap the yaw over the frames (no 2 pi jumps between consecutive frames).
+
+    Returns
+    -------
+    ndarray of shape (T, 3)
+        ``(roll, pitch, yaw)`` radians; pitch in [-pi/2, pi/2].
+    """
+    pitch = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    if unwrap:
+        yaw = np.unwrap(yaw, axis=0)
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def _checked(joints) -> np.ndarray:
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.shape[-2:] != (15, 3) or joints.ndim not in (2, 3):
+        raise ValueError(f"joints must have shape (T, 15, 3) or (15, 3), got {joints.shape}")
+    if not np.all(np.isfinite(joints)):
+        raise ValueError("joints must be finite")
+    return joints

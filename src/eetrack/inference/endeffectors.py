@@ -1,0 +1,673 @@
+r"""The end-effector trackers of the paper (section 3.2) and their coupling to the pose, eq. (5).
+
+Four particle filters, one per limb of :data:`eetrack.limbs.LIMB_NAMES`, track the limb states
+``g_i = (p_i, alpha_i, beta_i)`` (:mod:`eetrack.limbs` defines the state, the dynamics of eq. (9),
+the visibility of Fig. 4 and the energies of eqs. (4), (10) and (11)). One frame of
+:meth:`EndEffectorTracker.step`, for each limb:
+
+1. resample and propagate the particles with eq. (9), the covariances turned into the heading of
+   the pose tracker's predicted pose, and every particle kept within a trust region around the
+   predicted limb (:func:`trust_region`: 15 cm, 46 degrees), so that a limb hidden in most views
+   cannot diffuse away (eetrack's addition);
+2. weight them by eq. (10), ``log P(z | g_i) = -E_i / T`` with ``E_i = alpha_a d_a + (1 - alpha_a)
+   d_c`` summed over the cameras with the visibilities ``v_ik`` (eq. 11). The temperature ``T`` is
+   not a fixed constant: as in the annealed particle filter (:func:`eetrack.filters.
+   annealed_step`) each layer's exponent ``1 / T`` is chosen so that the effective sample size is
+   ``survival`` times the number of particles, which keeps the filter from degenerating whatever
+   the scale of the energies (the number of cameras that see the limb, the image resolution).
+   With ``layers > 1`` the particles are resampled and diffused with shrinking noise between
+   layers (Deutscher's annealing); ``layers = 1`` is SIR with that tempered likelihood;
+3. the estimate is the weighted mean position and the normalised weighted mean direction.
+
+The image edges each limb's chamfer term measures are those nearest to that limb's outline in the
+predicted pose (:func:`eetrack.limbs.limb_edge_points`); the predicted pose is the pose tracker's
+prediction with the four limbs placed at their own previous estimates.
+
+Left/right confusion. The two shins (and, less often, the forearms) look alike, and the paper notes
+that the trackers get confused when the shins cross. After every step each pair is tested against
+the pose tracker's prediction: if the swapped assignment (left estimate with the predicted right
+limb and vice versa) is nearer than the direct one by more than ``swap_margin_m`` (mean distance of
+the proximal and distal joints), the two particle sets are exchanged and the swap is counted
+(:attr:`EndEffectorTracker.swap_counts`).
+
+Coupling to the pose, eq. (5). :func:`kinematic_log_likelihood` is ``log P(g | x)`` with
+``P(g | x) = N(f(x), Sigma_g)``, ``f(x)`` the limb states of the pose's joints
+(:func:`eetrack.limbs.limb_states_from_joints`) and ``Sigma_g`` isotropic: ``sigma_p`` on the
+proximal joint and ``sigma_dir`` on the direction, whose residual is the angle between the two
+limb directions (equal to the difference of the tilt coordinates to first order, and defined for
+every direction).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from eetrack.geometry.body import BodyShape
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.limbs import (
+    LIMB_JOINTS,
+    LIMB_KINDS,
+    LIMB_NAMES,
+    LIMB_PART_INDEX,
+    appearance_energies,
+    direction_from_tilt,
+    heading_yaw,
+    limb_covariances,
+    limb_edge_points,
+    limb_energy,
+    limb_joints,
+    limb_projection,
+    limb_states_from_joints,
+    limb_template,
+    limb_visibility,
+    propagate_limb,
+    psd_sqrt,
+    tilt_from_direction,
+)
+from eetrack.geometry.projection import project_parts
+from eetrack.inference import filters
+from eetrack.observation.appearance import (
+    AppearanceModel,
+    fit_eigen_template,
+    grey_image,
+    limb_patches,
+)
+from eetrack.observation.chamfer import chamfer_errors
+from eetrack.observation.features import FrameFeatures
+
+__all__ = [
+    "EndEffectorConfig",
+    "EndEffectorTracker",
+    "LimbEstimate",
+    "appearance_from_frame",
+    "kinematic_log_likelihood",
+    "limb_weights",
+]
+
+#: the left/right pairs tested for swaps: (name, left limb index, right limb index)
+PAIRS: tuple[tuple[str, int, int], ...] = (("forearm", 0, 1), ("shin", 2, 3))
+
+
+@dataclass(frozen=True)
+class EndEffectorConfig:
+    """Parameters of the four limb filters and of the kinematic constraint.
+
+    Attributes
+    ----------
+    particles : int
+        Particles per limb filter (100).
+    layers : int
+        Annealing layers per frame (6); 1 is SIR with an adaptively tempered likelihood. On the
+        synthetic walks 100 particles x 6 layers track better than 200 x 3 or 400 x 2.
+    survival : float
+        Target survival rate ``ESS / P`` of every layer, which sets the temperature of eq. (10)
+        (0.5).
+    resample : str
+        Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
+    noise_scale : float
+        Multiplies the standard deviations of the dynamics of eq. (9) (1.0).
+    alpha_a : float
+        Weight of the appearance energy in eq. (10), in [0, 1] (0.5); used only when the tracker
+        has an appearance model, otherwise the edge energy alone weights the particles.
+    appearance_max : float
+        Truncation of ``d_a``, also the energy of a particle whose patch is mostly outside the
+        image or behind the camera (100; ``d_a`` is about 1 for a patch of the model, a few units
+        for a limb at its place, tens to hundreds for background with a model trained on few
+        patches).
+    contour_density : float
+        Outline samples of the limb relative to :func:`eetrack.render.default_template`
+        (2.0: 24 samples on a forearm, 32 on a shin).
+    max_distance_px : float
+        Truncation of the first term of eq. (4), model outline to image edges (15).
+    edge_max_distance_px : float
+        Truncation of the second term, image edges to model outline (10).
+    edge_points : int
+        Image edge points per limb and camera for the second term (40).
+    band_px : float
+        Image edges within this distance of the predicted outline can belong to a limb (12).
+    swap_margin_m : float
+        A left/right pair is swapped when the swapped assignment is nearer the prediction by
+        more than this (0.05 m).
+    reseed_fraction : float
+        Fraction of every limb filter's particles restarted each frame at the pose tracker's
+        predicted limb (0.5; see :meth:`EndEffectorTracker._reseed`).
+    kinematic_sigma_p_m : float
+        ``sigma_p`` of ``Sigma_g`` in eq. (5), proximal joint (0.03 m: the limb filters' error
+        on synthetic walks with eigen-templates of another subject).
+    kinematic_sigma_dir_rad : float
+        ``sigma_dir`` of ``Sigma_g`` in eq. (5), limb direction (0.1 rad, about twice their
+        direction error there).
+    full_views : float
+        With visibility weighting, a limb whose visibilities sum to this many views weighs fully
+        in eq. (5) (2.0: the paper finds that a limb must be seen by at least two cameras).
+    kinematic_gate : float
+        Robust eq. (5): the Mahalanobis distance of a pose's limb to ``g`` is truncated at this
+        many standard deviations, so that a limb filter that lost its limb cannot push the pose
+        particles away from what the image shows (4.0).
+    fuse : bool
+        Return the pose filter's joints fused with the end-effectors (:mod:`eetrack.fusion`)
+        rather than the pose filter's estimate alone (True).
+    fusion_sigma_pose_m : float
+        The pose model's own error per joint in the fusion (0.08 m: the order of a K = 6 PCA
+        prior's representation error at the elbows and wrists of a subject it has not seen).
+    fusion_gate : float
+        A limb further than this many RMS standard deviations per axis from the pose filter's is
+        left out of the fusion (3.0).
+    trust_radius_m, trust_angle_rad : float
+        The trust region of :func:`trust_region` around the pose tracker's predicted limb:
+        proximal joint within 0.15 m, direction within 0.8 rad (46 deg).
+    """
+
+    particles: int = 100
+    layers: int = 6
+    survival: float = 0.5
+    resample: str = "systematic"
+    noise_scale: float = 1.0
+    alpha_a: float = 0.5
+    appearance_max: float = 100.0
+    contour_density: float = 2.0
+    max_distance_px: float = 15.0
+    edge_max_distance_px: float = 10.0
+    edge_points: int = 40
+    band_px: float = 12.0
+    swap_margin_m: float = 0.05
+    reseed_fraction: float = 0.5
+    kinematic_sigma_p_m: float = 0.03
+    kinematic_sigma_dir_rad: float = 0.1
+    full_views: float = 2.0
+    kinematic_gate: float = 4.0
+    fuse: bool = True
+    fusion_sigma_pose_m: float = 0.08
+    fusion_gate: float = 3.0
+    trust_radius_m: float = 0.15
+    trust_angle_rad: float = 0.8
+
+    def __post_init__(self):
+        if self.particles < 2 or self.layers < 1 or self.edge_points < 0:
+            raise ValueError("particles must be >= 2, layers >= 1 and edge_points >= 0")
+        if not 0.0 < self.survival <= 1.0:
+            raise ValueError(f"survival must be in (0, 1], got {self.survival}")
+        if not 0.0 <= self.reseed_fraction < 1.0:
+            raise ValueError(f"reseed_fraction must be in [0, 1), got {self.reseed_fraction}")
+        if not 0.0 <= self.alpha_a <= 1.0:
+            raise ValueError(f"alpha_a must be in [0, 1], got {self.alpha_a}")
+        if self.resample not in filters.RESAMPLERS:
+            raise ValueError(f"unknown resampling scheme {self.resample!r}; choose one of "
+                             f"{sorted(filters.RESAMPLERS)}")
+        positive = ("noise_scale", "appearance_max", "contour_density", "max_distance_px",
+                    "edge_max_distance_px", "band_px", "kinematic_sigma_p_m",
+                    "kinematic_sigma_dir_rad", "full_views", "kinematic_gate",
+                    "fusion_sigma_pose_m", "fusion_gate", "trust_radius_m",
+                    "trust_angle_rad")
+        bad = [name for name in positive if not getattr(self, name) > 0]
+        if bad or self.swap_margin_m < 0:
+            raise ValueError(f"{', '.join(bad) or 'swap_margin_m'} must be positive")
+
+
+@dataclass(frozen=True, eq=False)
+class LimbEstimate:
+    """The end-effector estimate ``g`` of one frame.
+
+    Attributes
+    ----------
+    states : ndarray of shape (4, 5)
+        ``(p, alpha, beta)`` of the limbs :data:`eetrack.limbs.LIMB_NAMES`.
+    proximal, distal : ndarray of shape (4, 3)
+        Elbows/knees and wrists/ankles of the estimate, metres.
+    position_cov : ndarray of shape (4, 3, 3)
+        Weighted covariance of the particles' proximal joints (m^2).
+    direction_std_rad : ndarray of shape (4,)
+        Weighted RMS angle between the particles' directions and the estimated one.
+    visibility : ndarray of shape (4, C)
+        The ``v_ik`` the particles were weighted with.
+    ess : ndarray of shape (4,)
+        Effective sample size of each filter's final weights.
+    evaluations : int
+        Image energy evaluations spent: limb particles x cameras x layers, summed over limbs.
+    swapped : tuple of str
+        The pairs (``"forearm"``, ``"shin"``) whose left and right estimates were exchanged.
+    """
+
+    states: np.ndarray
+    proximal: np.ndarray
+    distal: np.ndarray
+    position_cov: np.ndarray
+    direction_std_rad: np.ndarray
+    visibility: np.ndarray
+    ess: np.ndarray
+    evaluations: int
+    swapped: tuple[str, ...] = ()
+
+    @property
+    def directions(self) -> np.ndarray:
+        """Unit limb directions, ndarray of shape (4, 3)."""
+        return direction_from_tilt(self.states[:, 3:])
+
+    def constraint_variances(self, sigma_p_m: float, sigma_dir_rad: float
+                             ) -> tuple[np.ndarray, np.ndarray]:
+        """``Sigma_g`` of eq. (5): the constraint's own spread plus the limb filter's.
+
+        Returns
+        -------
+        var_p, var_d : ndarray of shape (4,)
+            ``sigma_p^2 + tr(position_cov) / 3`` (m^2) and ``sigma_dir^2 + direction_std^2``
+            (rad^2): an uncertain limb pulls less.
+        """
+        var_p = sigma_p_m**2 + np.trace(self.position_cov, axis1=1, axis2=2) / 3.0
+        return var_p, sigma_dir_rad**2 + self.direction_std_rad**2
+
+
+def _summary(particles: np.ndarray, logw: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Mean state (5,), position covariance (3, 3) and direction spread of one limb filter."""
+    w = np.exp(filters.normalise_log_weights(logw))
+    p = w @ particles[:, :3]
+    d = direction_from_tilt(particles[:, 3:])
+    mean_d = w @ d
+    mean_d /= max(np.linalg.norm(mean_d), 1e-12)
+    dp = particles[:, :3] - p
+    angle = np.arctan2(np.linalg.norm(np.cross(d, mean_d), axis=1), d @ mean_d)
+    return (np.concatenate([p, tilt_from_direction(mean_d)]), (w[:, None] * dp).T @ dp,
+            float(np.sqrt(w @ angle**2)))
+
+
+class EndEffectorTracker:
+    """Four limb particle filters (module docstring).
+
+    Parameters
+    ----------
+    cameras : list of Camera
+        C calibrated cameras.
+    shape : BodyShape
+        The subject's body: limb lengths and cone radii.
+    fps : float
+        Frame rate of the sequence (rescales the dynamics).
+    rng : numpy.random.Generator
+        The source of randomness (the tracker's seeded generator).
+    config : EndEffectorConfig, optional
+    dynamics : dict, optional
+        Covariances of eq. (9) (:func:`eetrack.limbs.fit_limb_dynamics`, e.g. the
+        ``limb_dynamics`` of a motion prior); default :func:`eetrack.limbs.default_limb_dynamics`.
+    appearance : AppearanceModel, optional
+        Eigen-templates for ``forearm`` and ``shin``; without them ``d_a`` is left out of eq. (10).
+
+    Attributes
+    ----------
+    particles : ndarray of shape (4, P, 5)
+        Current particles of the four filters.
+    logw : ndarray of shape (4, P)
+        Their normalised log weights.
+    swap_counts : dict of str to int
+        Left/right swaps so far per pair.
+    """
+
+    def __init__(self, cameras: list[Camera], shape: BodyShape, fps: float,
+                 rng: np.random.Generator, config: EndEffectorConfig | None = None,
+                 dynamics: dict | None = None, appearance: AppearanceModel | None = None):
+        self.cameras = list(cameras)
+        self.shape = shape
+        self.rng = rng
+        self.config = config or EndEffectorConfig()
+        if appearance is not None:
+            missing = sorted(set(LIMB_KINDS) - set(appearance))
+            if missing:
+                raise ValueError(f"the appearance model lacks eigen-templates for {missing}")
+        self.appearance = appearance
+        sigma_p, sigma_dir = limb_covariances(dynamics, fps)
+        self._sqrt_p = self.config.noise_scale * psd_sqrt(sigma_p)
+        self._sqrt_dir = self.config.noise_scale * psd_sqrt(sigma_dir)
+        self._templates = [limb_template(i, self.config.contour_density)
+                           for i in range(len(LIMB_NAMES))]
+        self._radii = shape.radii_array()[LIMB_PART_INDEX]  # (4, 2)
+        self.particles: np.ndarray | None = None
+        self.logw: np.ndarray | None = None
+        self.swap_counts = {name: 0 for name, _, _ in PAIRS}
+        self._estimate: np.ndarray | None = None
+
+    def initialise(self, joints: np.ndarray) -> None:
+        """Start every filter at the limb states of a known pose (all particles equal).
+
+        Parameters
+        ----------
+        joints : ndarray of shape (15, 3)
+        """
+        joints = np.asarray(joints, dtype=np.float64)
+        if joints.shape != (15, 3) or not np.all(np.isfinite(joints)):
+            raise ValueError(f"joints must be finite with shape (15, 3), got {joints.shape}")
+        states = limb_states_from_joints(joints)  # (4, 5)
+        P = self.config.particles
+        self.particles = np.repeat(states[:, None], P, axis=1)
+        self.logw = np.full((len(LIMB_NAMES), P), -np.log(P))
+        self._estimate = states
+
+    def _check_step(self, features: FrameFeatures, images, visibility, predicted_joints):
+        if self.particles is None:
+            raise RuntimeError("EndEffectorTracker.step before initialise")
+        C = len(self.cameras)
+        visibility = np.asarray(visibility, dtype=np.float64)
+        if visibility.shape != (len(LIMB_NAMES), C) or not np.all(np.isfinite(visibility)):
+            raise ValueError(f"visibility must be finite with shape (4, {C}), got "
+                             f"{visibility.shape}")
+        predicted = np.asarray(predicted_joints, dtype=np.float64)
+        if predicted.shape != (15, 3) or not np.all(np.isfinite(predicted)):
+            raise ValueError(f"predicted_joints must be finite with shape (15, 3), got "
+                             f"{predicted.shape}")
+        if features.distance.shape[0] != C or (self.appearance is not None
+                                               and len(images) != C):
+            raise ValueError(f"features and images must cover the {C} cameras")
+        return visibility, predicted
+
+    def step(self, features: FrameFeatures, images: list[np.ndarray], visibility: np.ndarray,
+             predicted_joints: np.ndarray) -> LimbEstimate:
+        """Track the four limbs into a new frame.
+
+        Parameters
+        ----------
+        features : FrameFeatures
+            Edges and distance transforms of the frame in the C cameras.
+        images : list of C ndarrays of shape (H, W, 3) uint8 BGR
+            The frame (read only with an appearance model).
+        visibility : ndarray of shape (4, C)
+            ``v_ik`` from the previous frame's pose (:func:`eetrack.limbs.limb_visibility`).
+        predicted_joints : ndarray of shape (15, 3)
+            The pose tracker's prediction for this frame: gives the heading of the dynamics, the
+            body around the limbs for the edge attribution and the reference of the swap test.
+
+        Returns
+        -------
+        LimbEstimate
+        """
+        visibility, predicted = self._check_step(features, images, visibility, predicted_joints)
+        cfg = self.config
+        yaw = float(heading_yaw(predicted))
+        around = predicted.copy()  # the limbs at their own previous estimates
+        proximal, distal = limb_joints(self._estimate, self.shape)
+        around[LIMB_JOINTS[:, 0]], around[LIMB_JOINTS[:, 1]] = proximal, distal
+        edges = limb_edge_points(features.edges, around, self.shape, self.cameras,
+                                 cfg.band_px, cfg.edge_points)
+        greys = ([grey_image(image) for image in images] if self.appearance is not None
+                 and cfg.alpha_a > 0 else None)
+        prediction = limb_states_from_joints(predicted)  # (4, 5)
+        self._reseed(prediction)
+        evaluations = 0
+        for i in range(len(LIMB_NAMES)):
+            counter = [0]
+
+            def propagate(states, scale, rng, i=i):
+                states = propagate_limb(states, self._sqrt_p[i], self._sqrt_dir[i], yaw, scale,
+                                        rng)
+                return trust_region(states, prediction[i], cfg.trust_radius_m,
+                                    cfg.trust_angle_rad)
+
+            def log_likelihood(states, i=i, counter=counter):
+                counter[0] += states.shape[0] * len(self.cameras)
+                return -self.energy(i, states, features, greys, visibility[i], edges[i])
+
+            result = filters.annealed_step(self.particles[i], self.logw[i], propagate,
+                                           log_likelihood, self.rng, layers=cfg.layers,
+                                           survival=cfg.survival, resample=cfg.resample)
+            self.particles[i], self.logw[i] = result.particles, result.logw
+            evaluations += counter[0]
+        swapped = self._resolve_swaps(predicted)
+        summaries = [_summary(self.particles[i], self.logw[i]) for i in range(len(LIMB_NAMES))]
+        states = np.array([s[0] for s in summaries])
+        self._estimate = states
+        proximal, distal = limb_joints(states, self.shape)
+        return LimbEstimate(
+            states=states, proximal=proximal, distal=distal,
+            position_cov=np.array([s[1] for s in summaries]),
+            direction_std_rad=np.array([s[2] for s in summaries]), visibility=visibility,
+            ess=np.array([filters.effective_sample_size(w) for w in self.logw]),
+            evaluations=evaluations, swapped=swapped)
+
+    def _reseed(self, predicted_states: np.ndarray) -> None:
+        """Interleave with the pose tracker (Fig. 1): the ``reseed_fraction`` lightest particles
+        of every limb filter restart at the limb of the pose tracker's prediction.
+
+        A limb filter that has lost its limb cannot find it again on its own; the pose, which
+        sees the whole body, gives it a way back. Weights are reset to uniform.
+
+        Parameters
+        ----------
+        predicted_states : ndarray of shape (4, 5)
+        """
+        P = self.particles.shape[1]
+        k = round(self.config.reseed_fraction * P)
+        if k == 0:
+            return
+        for i in range(len(LIMB_NAMES)):
+            lightest = np.argsort(self.logw[i])[:k]
+            self.particles[i, lightest] = predicted_states[i]
+        self.logw[:] = -np.log(P)
+
+    def energy(self, limb: int, states: np.ndarray, features: FrameFeatures,
+               greys: list[np.ndarray] | None, visibility: np.ndarray,
+               edge_points: list[np.ndarray]) -> np.ndarray:
+        """The energy of eqs. (10)-(11) of one limb's particles.
+
+        Parameters
+        ----------
+        limb : int
+            Index in :data:`eetrack.limbs.LIMB_NAMES`.
+        states : ndarray of shape (N, 5)
+        features : FrameFeatures
+        greys : list of C ndarrays of shape (H, W) float32, or None
+            Grey frames for the appearance term (None: edges only).
+        visibility : ndarray of shape (C,)
+            ``v_ik`` of the limb.
+        edge_points : list of C ndarrays of shape (M_k, 2)
+            The limb's image edges (:func:`eetrack.limbs.limb_edge_points`).
+
+        Returns
+        -------
+        ndarray of shape (N,)
+        """
+        cfg = self.config
+        length = self.shape.lengths[LIMB_NAMES[limb]]
+        proximal = states[:, :3]
+        distal = proximal + length * direction_from_tilt(states[:, 3:])
+        proj = limb_projection(proximal, distal, self._radii[limb], self.cameras)
+        d_c = chamfer_errors(proj, self._templates[limb], features.distance, edge_points,
+                             cfg.max_distance_px, cfg.edge_max_distance_px)  # eq. (4)
+        if greys is None:
+            return limb_energy(d_c, visibility)
+        d_a = appearance_energies(proj, greys, self.appearance[LIMB_KINDS[limb]],
+                                  cfg.appearance_max)
+        return limb_energy(d_c, visibility, d_a, cfg.alpha_a)
+
+    def _resolve_swaps(self, predicted: np.ndarray) -> tuple[str, ...]:
+        """Exchange left/right particle sets whose swapped assignment fits the prediction better.
+
+        Parameters
+        ----------
+        predicted : ndarray of shape (15, 3)
+
+        Returns
+        -------
+        tuple of str
+            The pairs swapped.
+        """
+        states = np.array([_summary(self.particles[i], self.logw[i])[0]
+                           for i in range(len(LIMB_NAMES))])
+        proximal, distal = limb_joints(states, self.shape)
+        ends = np.stack([proximal, distal], axis=1)  # (4, 2, 3)
+        target = predicted[LIMB_JOINTS]  # (4, 2, 3)
+
+        def cost(a, b):  # mean distance of estimate a's joints to the predicted limb b
+            return float(np.linalg.norm(ends[a] - target[b], axis=-1).mean())
+
+        swapped = []
+        for name, left, right in PAIRS:
+            direct = cost(left, left) + cost(right, right)
+            crossed = cost(left, right) + cost(right, left)
+            if crossed + self.config.swap_margin_m < direct:
+                self.particles[[left, right]] = self.particles[[right, left]]
+                self.logw[[left, right]] = self.logw[[right, left]]
+                self.swap_counts[name] += 1
+                swapped.append(name)
+        return tuple(swapped)
+
+
+def trust_region(states: np.ndarray, predicted: np.ndarray, radius_m: float, angle_rad: float
+                 ) -> np.ndarray:
+    """Limb states moved into the trust region around the pose tracker's predicted limb.
+
+    A limb filter sees only its limb; when the limb is hidden in most views (an arm behind the
+    torso) nothing in eq. (10) stops its particles from diffusing away, and a filter that has
+    drifted attracts the edges near its own estimate and stays lost. The pose tracker's
+    prediction, which sees the whole body, bounds the search: a proximal joint further than
+    ``radius_m`` from the predicted one is pulled back onto that sphere, and a direction more than
+    ``angle_rad`` from the predicted direction is turned back onto that cone (in the plane of
+    the two directions). Inside the region the particles are left alone. (eetrack's addition.)
+
+    Parameters
+    ----------
+    states : ndarray of shape (N, 5)
+    predicted : ndarray of shape (5,)
+        The limb state of the predicted pose.
+    radius_m, angle_rad : float
+
+    Returns
+    -------
+    ndarray of shape (N, 5)
+    """
+    out = np.array(states, dtype=np.float64)
+    offset = out[:, :3] - predicted[:3]
+    distance = np.linalg.norm(offset, axis=1, keepdims=True)
+    out[:, :3] = predicted[:3] + offset * np.minimum(1.0, radius_m / np.maximum(distance, 1e-12))
+    d = direction_from_tilt(out[:, 3:])
+    d0 = direction_from_tilt(predicted[3:])
+    angle = np.arccos(np.clip(d @ d0, -1.0, 1.0))
+    far = angle > angle_rad
+    if far.any():
+        # d = cos(a) d0 + sin(a) u with u the unit vector orthogonal to d0 in their plane
+        u = d[far] - np.cos(angle[far])[:, None] * d0
+        norm = np.linalg.norm(u, axis=1, keepdims=True)
+        u = np.where(norm > 1e-12, u / np.maximum(norm, 1e-12), _orthogonal(d0))
+        d[far] = np.cos(angle_rad) * d0 + np.sin(angle_rad) * u
+        out[far, 3:] = tilt_from_direction(d[far])
+    return out
+
+
+def _orthogonal(d: np.ndarray) -> np.ndarray:
+    """A unit vector orthogonal to the unit vector ``d`` (3,)."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    v = np.cross(d, helper)
+    return v / np.linalg.norm(v)
+
+
+def limb_weights(visibility: np.ndarray, full_views: float = 2.0) -> np.ndarray:
+    """Weights of the four limbs in eq. (5) from their visibility.
+
+    Parameters
+    ----------
+    visibility : ndarray of shape (4, C)
+    full_views : float
+        Visibility summed over the cameras at which a limb weighs fully.
+
+    Returns
+    -------
+    ndarray of shape (4,)
+        ``min(1, sum_k v_ik / full_views)``.
+    """
+    return np.minimum(1.0, np.asarray(visibility).sum(axis=1) / full_views)
+
+
+def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p_m: float,
+                             sigma_dir_rad: float, weights: np.ndarray | None = None,
+                             gate: float = np.inf) -> np.ndarray:
+    """``log P(g | x)`` of eq. (5) for P poses, summed over the four limbs.
+
+    Per limb, ``log N(f(x); g, Sigma_g)`` with ``Sigma_g = diag(s_p^2 I_3, s_d^2 I_2)``,
+    ``s_p^2 = sigma_p^2 + tr(position_cov) / 3`` and ``s_d^2 = sigma_dir^2 +
+    direction_std^2`` (the limb filter's own spread widens its constraint):
+
+    ``-min(m^2, gate^2) / 2 - 5/2 log(2 pi) - 3 log s_p - 2 log s_d``,
+    ``m^2 = |p(x) - p|^2 / s_p^2 + angle(d(x), d)^2 / s_d^2``
+
+    with ``p`` the proximal joint and ``d`` the unit direction of the limb. The truncation at
+    ``gate`` (infinite: the plain Gaussian) makes the constraint robust: poses far from a wrong
+    ``g`` all get the same penalty, so the image decides between them.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (P, 15, 3)
+        Joint positions of the pose particles.
+    estimate : LimbEstimate
+        The end-effector estimate ``g``.
+    sigma_p_m, sigma_dir_rad : float
+        Standard deviations of ``Sigma_g``.
+    weights : ndarray of shape (4,), optional
+        Per-limb exponents (e.g. :func:`limb_weights` of the estimate's visibility); default 1.
+    gate : float
+        Truncation of the Mahalanobis distance, standard deviations.
+
+    Returns
+    -------
+    ndarray of shape (P,)
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (15, 3):
+        raise ValueError(f"joints must have shape (P, 15, 3), got {joints.shape}")
+    if not (sigma_p_m > 0 and sigma_dir_rad > 0):
+        raise ValueError("sigma_p_m and sigma_dir_rad must be positive")
+    proximal = joints[:, LIMB_JOINTS[:, 0]]  # (P, 4, 3), f(x) of eq. (5)
+    axis = joints[:, LIMB_JOINTS[:, 1]] - proximal
+    d = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
+    g = estimate.directions  # (4, 3)
+    angle = np.arctan2(np.linalg.norm(np.cross(d, g), axis=-1), np.sum(d * g, axis=-1))
+    dp2 = np.sum((proximal - estimate.proximal) ** 2, axis=-1)
+    var_p, var_d = estimate.constraint_variances(sigma_p_m, sigma_dir_rad)  # Sigma_g
+    m2 = np.minimum(dp2 / var_p + angle**2 / var_d, gate**2)
+    log_n = -0.5 * m2 - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d)
+    w = np.ones(len(LIMB_NAMES)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (len(LIMB_NAMES),):
+        raise ValueError(f"weights must have shape (4,), got {w.shape}")
+    return log_n @ w  # eq. (5), summed over the limbs
+
+
+def appearance_from_frame(images: list[np.ndarray], joints: np.ndarray, shape: BodyShape,
+                          cameras: list[Camera], rng: np.random.Generator, copies: int = 12,
+                          jitter_px: float = 1.5, visibility_min: float = 0.5,
+                          components: int = 8) -> AppearanceModel:
+    """Eigen-templates learned from one frame of known pose (the initial frame of ``ee``).
+
+    eetrack replaces the paper's hand-labelled patches by patches cut at a known pose. When no
+    trained model is given, the initial frame (ground truth, the HumanEva protocol) is the only
+    one: every limb seen with visibility ``>= visibility_min`` gives ``copies`` patches whose
+    projected ends are jittered by ``jitter_px`` (and radius by 5 %), so that the PCA learns the
+    small misplacements a tracked limb will show.
+
+    Parameters
+    ----------
+    images : list of C ndarrays of shape (H, W, 3)
+    joints : ndarray of shape (15, 3)
+        The known pose.
+
+    Returns
+    -------
+    AppearanceModel
+    """
+    proj = project_parts(joints[None], shape.radii_array(), cameras)
+    visibility = limb_visibility(joints, shape, cameras)
+    patches: dict[str, list[np.ndarray]] = {kind: [] for kind in LIMB_KINDS}
+    for c, image in enumerate(images):
+        grey = grey_image(image)
+        for i, s in enumerate(LIMB_PART_INDEX):
+            if visibility[i, c] < visibility_min:
+                continue
+            ends = proj.centres[0, c, s] + rng.normal(0.0, jitter_px, (copies, 2, 2))
+            rho = proj.radius_px[0, c, s].max() * (1.0 + rng.normal(0.0, 0.05, copies))
+            patches[LIMB_KINDS[i]].append(limb_patches(grey, ends[:, 0], ends[:, 1], rho))
+    missing = [kind for kind, found in patches.items() if not found]
+    if missing:
+        raise ValueError(f"no camera sees a {' or '.join(missing)} well enough (visibility >= "
+                         f"{visibility_min}) in the initial frame to learn its appearance")
+    templates = {}
+    for kind, found in patches.items():
+        stack = np.concatenate(found)
+        templates[kind] = fit_eigen_template(stack, kind,
+                                             components=min(components, len(stack) - 2))
+    return AppearanceModel(templates)

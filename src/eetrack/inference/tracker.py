@@ -1,0 +1,385 @@
+"""Pose tracking over a sequence: the particle-filter baseline of the paper's comparison.
+
+One frame (eq. 2 without the end-effector term): resample the previous particle set, propagate it
+with the random-walk dynamics (:mod:`eetrack.motion`), weight it by the chamfer observation model
+of eqs. (3)-(4) (:mod:`eetrack.likelihoods`) and take the weighted mean as the estimate. ``pf`` is
+sequential importance resampling with one weighting per frame; ``apf`` is the annealed particle
+filter (L layers). Every likelihood call is counted per particle and camera, so that methods can be
+compared at an equal budget.
+
+With ``ee`` the limb filters run first in every frame, the pose particles are weighted by
+``P(z|x) P(g|x)`` (eq. 2), and the frame's output joints are the pose filter's estimate fused with
+the limb estimates (:mod:`eetrack.fusion`; ``endeffectors.fuse = false`` returns the pose
+filter's estimate alone, as the paper does).
+
+The tracker is initialised from the ground truth of its first frame (the HumanEva protocol): the
+body's segment lengths are measured on that frame, the pose is fitted to it by inverse
+kinematics, and that frame is not counted in the error.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from eetrack.geometry.body import BodyShape
+from eetrack.geometry.kinematics import impose_lengths
+from eetrack.geometry.limbs import LIMB_JOINTS, limb_visibility
+from eetrack.geometry.projection import default_template, label_image, project_parts
+from eetrack.inference import filters
+from eetrack.inference.endeffectors import (
+    EndEffectorConfig,
+    EndEffectorTracker,
+    appearance_from_frame,
+    kinematic_log_likelihood,
+    limb_weights,
+)
+from eetrack.inference.fusion import fuse_end_effectors, joint_spread
+from eetrack.motion.random_walk import RandomWalk, RandomWalkConfig
+from eetrack.observation.appearance import load_appearance
+from eetrack.observation.chamfer import ChamferConfig
+from eetrack.observation.features import FeatureConfig, FeatureExtractor, FrameFeatures
+from eetrack.observation.image_model import ImageObservation
+from eetrack.observation.silhouette import SilhouetteConfig, interior_template
+
+__all__ = ["TrackConfig", "TrackResult", "body_shape_for", "track"]
+
+METHODS = ("pf", "apf", "ee")
+#: default pose particles: every method spends 8000 particle weightings per frame (x cameras);
+#: ``ee`` leaves 2400 of them to its limb filters (4 limbs x 100 particles x 6 layers)
+DEFAULT_PARTICLES = {"pf": 8000, "apf": 800, "ee": 560}
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Everything that defines a tracking run.
+
+    Attributes
+    ----------
+    method : {"pf", "apf", "ee"}
+        ``pf``: SIR; ``apf``: annealed particle filter; ``ee``: the paper's method, the annealed
+        pose filter weighted by ``P(z|x) P(g|x)`` with the end-effector estimate ``g`` of four
+        limb filters (eq. 2).
+    particles : int
+        Pose particles per layer; 0 takes the method's default (:data:`DEFAULT_PARTICLES`).
+    layers : int
+        Annealing layers of ``apf`` and ``ee`` (``pf`` uses one weighting per frame).
+    survival : float
+        Target survival rate of every annealing layer.
+    seed : int
+        Seed of the tracker's random generator.
+    init : {"groundtruth"}
+        Initialisation of the first frame.
+    prior : str
+        "none" (random walk over the 36-DOF pose) or the path of a motion prior ``.npz``; its
+        limb dynamics (eq. 9) drive the limb filters of ``ee``.
+    appearance : str
+        Eigen-templates of the limb filters of ``ee``: the path of a model
+        (``eetrack train-appearance``), "initial" (learned from the initialisation frame,
+        :func:`eetrack.endeffectors.appearance_from_frame`) or "none" (edges alone, which lets
+        the limbs drift).
+    resample : str
+        Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
+    features, chamfer, silhouette, dynamics, endeffectors
+        Image features, the observation model (eq. 4 and the silhouette term), the random-walk
+        motion model and the limb filters of ``ee``.
+    """
+
+    method: str = "apf"
+    particles: int = 0
+    layers: int = 10
+    survival: float = 0.5
+    seed: int = 0
+    init: str = "groundtruth"
+    prior: str = "none"
+    appearance: str = "initial"
+    resample: str = "systematic"
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    chamfer: ChamferConfig = field(default_factory=ChamferConfig)
+    silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
+    dynamics: RandomWalkConfig = field(default_factory=RandomWalkConfig)
+    endeffectors: EndEffectorConfig = field(default_factory=EndEffectorConfig)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.init != "groundtruth":
+            raise ValueError(f"init must be 'groundtruth', got {self.init!r}")
+        if self.particles < 0 or self.layers < 1:
+            raise ValueError("particles must be >= 0 and layers >= 1")
+
+    @property
+    def n_particles(self) -> int:
+        return self.particles or DEFAULT_PARTICLES[self.method]
+
+    @property
+    def n_layers(self) -> int:
+        """Weightings of the pose particles per frame: ``layers`` for ``apf`` and ``ee``."""
+        return 1 if self.method == "pf" else self.layers
+
+    @property
+    def limb_weightings(self) -> int:
+        """Limb-particle weightings per frame of the four limb filters (``ee``; else 0)."""
+        if self.method != "ee":
+            return 0
+        return 4 * self.endeffectors.particles * self.endeffectors.layers
+
+    @property
+    def weightings_per_frame(self) -> int:
+        """Particle weightings per frame, pose and limbs: the budget (times the cameras)."""
+        return self.n_particles * self.n_layers + self.limb_weightings
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Output of :func:`track`.
+
+    Attributes
+    ----------
+    frames : ndarray of shape (T,) int
+        Sequence frame indices; the first is the initialisation frame.
+    poses : ndarray of shape (T, D)
+        Estimated states of the pose model (the 36-DOF pose for the random walk).
+    joints : ndarray of shape (T, 15, 3)
+        The output joints: the pose model's joints of ``poses``, or for ``ee`` with
+        ``endeffectors.fuse`` those fused with the end-effectors (:mod:`eetrack.fusion`).
+    seconds_per_frame : ndarray of shape (T - 1,)
+    evaluations_per_frame : ndarray of shape (T - 1,) int
+        Image likelihood evaluations (particle x camera) per tracked frame, pose and limb
+        filters together.
+    limb_evaluations_per_frame : ndarray of shape (T - 1,) int
+        The part of them spent by the limb filters (``ee``; zeros otherwise).
+    shape : BodyShape
+    foreground : bool
+        Whether edges were gated by a foreground mask.
+    limbs : ndarray of shape (T, 4, 2, 3) or None
+        ``ee``: the end-effector estimates (proximal and distal joint of l_forearm, r_forearm,
+        l_shin, r_shin; row 0 is the initial pose's).
+    swaps : dict of str to int
+        ``ee``: left/right swaps resolved per limb pair.
+    limbs_fused : ndarray of shape (T - 1, 4) bool or None
+        ``ee`` with ``endeffectors.fuse``: the frames in which each limb's estimate entered the
+        output (:func:`eetrack.fusion.fuse_end_effectors`; False where it was too far from the
+        pose or unseen).
+    """
+
+    frames: np.ndarray
+    poses: np.ndarray
+    joints: np.ndarray
+    seconds_per_frame: np.ndarray
+    evaluations_per_frame: np.ndarray
+    limb_evaluations_per_frame: np.ndarray
+    shape: BodyShape
+    foreground: bool
+    limbs: np.ndarray | None = None
+    swaps: dict = field(default_factory=dict)
+    limbs_fused: np.ndarray | None = None
+
+
+def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
+    """The subject's body: lengths measured on ``joints``, radii from ``sequence.toml [body]``.
+
+    ``[body]`` may give ``stature_m`` (scales the anthropometric radii), a ``radii`` table of
+    ``part = [proximal, distal]`` (metres) and a ``lengths`` table overriding measured lengths.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (15, 3)
+    """
+    body = dict(getattr(sequence, "body", {}) or {})
+    radii = {k: tuple(v) for k, v in body.get("radii", {}).items()}
+    shape = BodyShape.from_joints(joints, stature_m=body.get("stature_m"), radii=radii)
+    if body.get("lengths"):
+        shape = BodyShape(lengths={**shape.lengths, **body["lengths"]}, radii=shape.radii)
+    return shape
+
+
+def state_model(config: TrackConfig, shape: BodyShape, fps: float):
+    """The pose state model.
+
+    ``prior = "none"``: the random walk over the 36-DOF pose (:class:`RandomWalk`); otherwise
+    the path of a motion prior file (``eetrack train-prior``), tracked in ``(r, o, y~)``
+    (:mod:`eetrack.prior`, eqs. 6-8).
+    """
+    if config.prior == "none":
+        return RandomWalk(config.dynamics, shape, fps)
+    from eetrack.motion.prior import load_prior
+
+    return load_prior(config.prior).state_model(shape, fps)
+
+
+def _model_masks(joints: np.ndarray, shape: BodyShape, cameras) -> list[np.ndarray]:
+    proj = project_parts(joints, shape.radii_array(), cameras)
+    return [label_image(proj, 0, c, cam.size) >= 0 for c, cam in enumerate(cameras)]
+
+
+def track(sequence, config: TrackConfig, frames: range | None = None, progress: bool = False
+          ) -> TrackResult:
+    """Track the pose through a sequence.
+
+    Parameters
+    ----------
+    sequence : eetrack.datasets.sequence.Sequence
+        Needs ground truth at the first frame of ``frames``.
+    config : TrackConfig
+    frames : range, optional
+        Frames to track (default: all); the first is the initialisation frame.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    TrackResult
+    """
+    frames = range(sequence.n_frames) if frames is None else frames
+    if len(frames) < 2:
+        raise ValueError(f"need at least two frames to track, got {len(frames)}")
+    gt = sequence.groundtruth
+    t0 = frames[0]
+    if gt is None or not gt.valid[t0]:
+        raise ValueError(f"{sequence.path}: --init groundtruth needs valid ground truth at "
+                         f"frame {t0}")
+    cameras = sequence.cameras
+    shape = body_shape_for(sequence, gt.joints[t0])
+    model = state_model(config, shape, sequence.fps)
+    x0 = model.initial_state(gt.joints[t0])
+
+    extractor = FeatureExtractor(sequence, config.features)
+    if config.features.foreground == "auto" and extractor.background is not None:
+        extractor.set_foreground(extractor.foreground_usable(
+            t0, _model_masks(model.joints(x0[None]), shape, cameras)))
+    template = default_template(config.chamfer.contour_density)
+    interior = interior_template()
+    rng = np.random.default_rng(config.seed)
+    P = config.n_particles
+    particles = np.repeat(x0[None], P, axis=0)
+    logw = np.full(P, -np.log(P))
+
+    poses = [x0]
+    joints = [model.joints(x0[None])[0]]
+    pose_joints = joints[-1]  # the pose filter's own estimate (joints[-1] may be fused)
+    seconds, evaluations, limb_evaluations = [], [], []
+    # the limb filters and their templates start at the measured pose, not at its projection
+    # onto the pose model (a prior's subspace misses the limbs by centimetres)
+    limbs = _limb_trackers(config, shape, cameras, sequence.fps, rng,
+                           impose_lengths(gt.joints[t0], shape),
+                           extractor.images(t0))
+    for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
+                  unit="frame"):
+        start = time.perf_counter()
+        feats = extractor(t)
+        image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
+                                           joints[-1], config.chamfer, config.silhouette,
+                                           config.features.max_distance_px)
+
+        constraint = None
+        if limbs is not None:  # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
+            constraint = limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
+
+        def observe(particles, image=image, constraint=constraint):
+            pose_joints = model.joints(particles)
+            loglik = image(pose_joints)
+            return loglik if constraint is None else loglik + constraint(pose_joints)
+
+        if config.method in ("apf", "ee"):
+            step = filters.annealed_step(particles, logw, model.propagate, observe, rng,
+                                         layers=config.layers, survival=config.survival,
+                                         resample=config.resample)
+        else:
+            step = filters.sir_step(particles, logw, model.propagate, observe, rng,
+                                    resample=config.resample)
+        particles, logw = step.particles, step.logw
+        poses.append(step.estimate)
+        pose_joints = model.joints(step.estimate[None])[0]
+        joints.append(pose_joints if limbs is None else
+                      limbs.fuse(pose_joints, model.joints, particles, logw))
+        seconds.append(time.perf_counter() - start)
+        limb_evaluations.append(0 if limbs is None else limbs.last_evaluations)
+        evaluations.append(image.evaluations + limb_evaluations[-1])
+    return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
+                       joints=np.array(joints), seconds_per_frame=np.array(seconds),
+                       evaluations_per_frame=np.array(evaluations),
+                       limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
+                       foreground=extractor.use_foreground,
+                       limbs=None if limbs is None else np.array(limbs.history),
+                       swaps={} if limbs is None else dict(limbs.tracker.swap_counts),
+                       limbs_fused=(np.array(limbs.fused) if limbs is not None and limbs.fused
+                                    else None))
+
+
+class _LimbConstraint:
+    """The four limb filters of ``ee`` and the kinematic constraint P(g|x) they give (eq. 5)."""
+
+    def __init__(self, tracker: EndEffectorTracker, shape: BodyShape, cameras,
+                 config: EndEffectorConfig, initial_joints: np.ndarray):
+        self.tracker, self.shape, self.cameras, self.config = tracker, shape, cameras, config
+        tracker.initialise(initial_joints)
+        self.history = [np.stack([initial_joints[LIMB_JOINTS[:, 0]],
+                                  initial_joints[LIMB_JOINTS[:, 1]]], axis=1)]
+        self.last_evaluations = 0
+        self.fused: list[np.ndarray] = []
+
+    def step(self, features: FrameFeatures, images, previous_joints: np.ndarray,
+             predicted_joints: np.ndarray):
+        """Track the limbs into the frame; return ``joints (P, 15, 3) -> log P(g|x) (P,)``.
+
+        ``previous_joints`` (the last output) gives the visibilities of Fig. 4;
+        ``predicted_joints`` (the pose filter's own last estimate, not fused with the limbs) is
+        the prediction the limb filters are reseeded from and bounded by, so that a drifting limb
+        filter cannot move its own trust region.
+        """
+        visibility = limb_visibility(previous_joints, self.shape, self.cameras)  # Fig. 4
+        estimate = self.tracker.step(features, images, visibility, predicted_joints)
+        self.last_evaluations = estimate.evaluations
+        self.history.append(np.stack([estimate.proximal, estimate.distal], axis=1))
+        weights = limb_weights(visibility, self.config.full_views)
+        self._last = estimate, weights
+        cfg = self.config
+
+        def constraint(joints):
+            return kinematic_log_likelihood(joints, estimate, cfg.kinematic_sigma_p_m,
+                                            cfg.kinematic_sigma_dir_rad, weights,
+                                            cfg.kinematic_gate)
+        return constraint
+
+    def fuse(self, pose_joints: np.ndarray, joints_of, particles: np.ndarray, logw: np.ndarray
+             ) -> np.ndarray:
+        """The frame's output joints (15, 3): the pose fused with the last ``g``, if enabled.
+
+        The spread of the pose particles (P, D) under ``logw`` (P,) enters the fusion; their
+        joints ``joints_of(particles)`` (P, 15, 3) are computed only when fusing.
+        """
+        cfg = self.config
+        if not cfg.fuse:
+            return pose_joints
+        estimate, weights = self._last
+        pose_var = joint_spread(joints_of(particles), logw)
+        fused, used = fuse_end_effectors(pose_joints, pose_var, estimate, self.shape,
+                                         cfg.kinematic_sigma_p_m, cfg.kinematic_sigma_dir_rad,
+                                         weights, cfg.fusion_sigma_pose_m, cfg.fusion_gate)
+        self.fused.append(used)
+        return fused
+
+
+def _limb_trackers(config: TrackConfig, shape: BodyShape, cameras, fps: float,
+                   rng: np.random.Generator, initial_joints: np.ndarray, initial_images
+                   ) -> _LimbConstraint | None:
+    """The limb filters of ``ee`` (None for the other methods)."""
+    if config.method != "ee":
+        return None
+    dynamics = None
+    if config.prior != "none":
+        from eetrack.motion.prior import load_prior
+
+        dynamics = load_prior(config.prior).limb_dynamics or None
+    if config.appearance == "initial":
+        appearance = appearance_from_frame(initial_images, initial_joints, shape, cameras, rng)
+    else:
+        appearance = (None if config.appearance == "none"
+                      else load_appearance(config.appearance))
+    tracker = EndEffectorTracker(cameras, shape, fps, rng, config.endeffectors, dynamics,
+                                 appearance)
+    return _LimbConstraint(tracker, shape, cameras, config.endeffectors, initial_joints)

@@ -1,0 +1,116 @@
+"""Configuration: frozen dataclasses are the one source of defaults.
+
+A TOML file and command-line overrides fill them (:func:`from_dict`, :func:`load_config`);
+unknown keys are an error naming the key and the section; the resolved configuration is written
+next to every output (:func:`to_dict`, :func:`save_config`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from pathlib import Path
+
+from eetrack.io.tomlfile import format_toml
+
+__all__ = ["ConfigError", "from_dict", "load_config", "save_config", "to_dict"]
+
+
+class ConfigError(ValueError):
+    """A configuration file or override is invalid."""
+
+
+def to_dict(config) -> dict:
+    """A nested plain dict of a (nested) configuration dataclass."""
+    return dataclasses.asdict(config)
+
+
+def from_dict(cls, values: dict, section: str = ""):
+    """Build dataclass ``cls`` from a nested dict, keeping defaults for missing keys.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass; fields that are dataclasses are filled from sub-tables.
+    values : dict
+    section : str
+        Name of the table, for error messages.
+
+    Raises
+    ------
+    ConfigError
+        On unknown keys or values of the wrong type.
+    """
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    where = f"[{section}]" if section else "the top level"
+    if unknown:
+        raise ConfigError(f"unknown configuration key(s) {unknown} in {where}; "
+                          f"known: {sorted(fields)}")
+    kwargs = {}
+    for name, value in values.items():
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{name} in {where} must be a table")
+            kwargs[name] = from_dict(hint, value, f"{section}.{name}" if section else name)
+            continue
+        kwargs[name] = _coerce(value, hint, name, where)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"invalid configuration in {where}: {err}") from err
+
+
+def _coerce(value, hint, name, where):
+    base = typing.get_origin(hint) or hint
+    if base is float and isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    if base in (int, str, bool) and type(value) is base:
+        return value
+    if base is typing.Union or base is type(None) or base is types.UnionType:
+        return value
+    if base is tuple and isinstance(value, list | tuple):
+        return tuple(value)
+    if isinstance(value, base) and not isinstance(value, bool):  # True is an int, not a count
+        return value
+    raise ConfigError(f"{name} in {where} must be {getattr(base, '__name__', base)}, "
+                      f"got {value!r}")
+
+
+def load_config(cls, path: str | Path | None = None, overrides: dict | None = None):
+    """Defaults of ``cls``, updated by a TOML file, then by overrides (nested dicts)."""
+    values: dict = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            values = tomllib.loads(path.read_text())
+        except FileNotFoundError as err:
+            raise ConfigError(f"configuration file {path} does not exist") from err
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"configuration file {path} is not valid TOML: {err}") from err
+    for key, value in (overrides or {}).items():
+        if isinstance(value, dict):
+            values.setdefault(key, {}).update(value)
+        else:
+            values[key] = value
+    try:
+        return from_dict(cls, values)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}" if path else str(err)) from err
+
+
+def save_config(config, path: str | Path) -> None:
+    """Write the resolved configuration as TOML."""
+    Path(path).write_text(format_toml(_toml_safe(to_dict(config))))
+
+
+def _toml_safe(value):
+    if isinstance(value, dict):
+        return {k: _toml_safe(v) for k, v in value.items() if v is not None}
+    if isinstance(value, tuple):
+        return [_toml_safe(v) for v in value]
+    return value

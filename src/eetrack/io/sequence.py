@@ -1,0 +1,563 @@
+"""The sequence folder: calibrated multi-view frames and optional ground truth.
+
+Layout (DESIGN.md)::
+
+    calibration.toml   anipose / Pose2Sim cameras (see eetrack.calibration_io)
+    images/<camera name>/000000.png ...   or   videos/<camera name>.<mp4|avi|mov|mkv>
+    sequence.toml      optional: fps, up_axis = "z", units = "m", [body] measurements
+    groundtruth.npz    optional: joints (T, 15, 3), valid (T,) bool, joint_names (15,)
+
+When both ``images/`` and ``videos/`` exist the images are used. Image files of a camera are
+ordered by the numbers in their names. :meth:`Sequence.open` checks everything it can without
+decoding every frame: the calibration, one folder or video per camera and no extra ones, equal
+frame counts, the first frame of every camera (readable, of the calibrated size) and the ground
+truth; a frame that later turns out unreadable raises :class:`SequenceError` naming its file.
+
+Units and axes. ``units`` (m, cm or mm) applies to the calibration translations and the ground
+truth joints; ``up_axis = "y"`` marks a Y-up world. Both are converted when the sequence is opened
+so that everything inside eetrack is in metres with Z up:
+
+    X_world = s A X_file,   A = [[1, 0, 0], [0, 0, -1], [0, 1, 0]] (Y up) or I (Z up),
+
+i.e. ``(x, y, z)_zup = (x, -z, y)_yup``, a rotation by +90 degrees about x (OpenSim's
+x forward, y up, z right becomes x forward, z up, y left), and ``s`` the unit in metres. A camera
+``x_cam = R X_file + t`` (file units) becomes ``R' = R A^T``, ``t' = s t`` (metres).
+:attr:`Sequence.world_from_file` holds ``s A`` as a 4x4 matrix;
+:meth:`Sequence.file_from_world` maps results back to the file's frame.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+import warnings
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.geometry.cameras import Camera
+from eetrack.io.calibration import (
+    CalibrationError,
+    read_calibration_toml,
+    write_calibration_toml,
+)
+from eetrack.io.tomlfile import format_toml
+
+__all__ = ["GroundTruth", "Sequence", "SequenceError", "write_sequence"]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv")
+UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+#: rotation taking a Y-up file world to eetrack's Z-up world, (x, y, z)_zup = (x, -z, y)_yup
+ZUP_FROM_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+SEQUENCE_KEYS = ("fps", "up_axis", "units", "body")
+#: videos are counted by decoding (grabbing) every frame when they report at most this many
+VERIFY_FRAME_COUNT_UP_TO = 5000
+#: a decoded video this many pixels narrower/shorter than calibrated is padded (with a warning)
+MAX_PAD_PX = 16
+
+
+class SequenceError(ValueError):
+    """A sequence folder that cannot be used; the message names the file and the problem."""
+
+
+# ------------------------------------------------------------------------------- ground truth
+@dataclass(frozen=True, eq=False)
+class GroundTruth:
+    """Reference 3D joints of a sequence.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3)
+        Joint positions, metres, in ``joint_names`` order.
+    valid : ndarray of shape (T,) of bool, optional
+        Frames with usable ground truth (default: all). A frame with a non-finite joint is
+        made invalid.
+    joint_names : tuple of str
+        The 15 names of :data:`eetrack.body.JOINT_NAMES` in any order; the joints are reordered
+        to that order, so ``joint_names`` always equals ``JOINT_NAMES`` after construction.
+    """
+
+    joints: np.ndarray
+    valid: np.ndarray | None = None
+    joint_names: tuple[str, ...] = field(default=JOINT_NAMES)
+
+    def __post_init__(self):
+        joints = np.array(self.joints, dtype=np.float64)
+        if joints.ndim != 3 or joints.shape[1:] != (len(JOINT_NAMES), 3):
+            raise ValueError(f"ground truth joints must have shape (T, 15, 3), got {joints.shape}")
+        T = joints.shape[0]
+        valid = np.ones(T, bool) if self.valid is None else np.asarray(self.valid)
+        if valid.shape != (T,):
+            raise ValueError(f"ground truth valid must have shape ({T},), got {valid.shape}")
+        if valid.dtype != bool and not np.isin(valid, (0, 1)).all():
+            raise ValueError("ground truth valid must be booleans (or 0/1)")
+        names = tuple(str(n) for n in self.joint_names)
+        unknown = sorted(set(names) - set(JOINT_NAMES))
+        if unknown or len(names) != len(JOINT_NAMES) or len(set(names)) != len(names):
+            raise ValueError(
+                f"ground truth joint_names must be the 15 joints {list(JOINT_NAMES)} "
+                f"(any order); got {list(names)}" + (f", unknown {unknown}" if unknown else ""))
+        joints = joints[:, [names.index(n) for n in JOINT_NAMES]]
+        valid = valid.astype(bool) & np.isfinite(joints).all(axis=(1, 2))
+        joints.setflags(write=False)
+        valid.setflags(write=False)
+        object.__setattr__(self, "joints", joints)
+        object.__setattr__(self, "valid", valid)
+        object.__setattr__(self, "joint_names", JOINT_NAMES)
+
+    @property
+    def n_frames(self) -> int:
+        return self.joints.shape[0]
+
+    @classmethod
+    def load(cls, path) -> GroundTruth:
+        """Read ``groundtruth.npz`` (joints; valid and joint_names optional)."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError) as err:
+            raise SequenceError(f"{path}: not a readable .npz file: {err}") from None
+        if "joints" not in arrays:
+            raise SequenceError(f"{path}: missing array 'joints' (found {sorted(arrays)})")
+        try:
+            return cls(arrays["joints"], arrays.get("valid"),
+                       tuple(arrays.get("joint_names", JOINT_NAMES)))
+        except ValueError as err:
+            raise SequenceError(f"{path}: {err}") from None
+
+    def save(self, path) -> None:
+        """Write ``groundtruth.npz`` with joints, valid and joint_names."""
+        np.savez(path, joints=self.joints, valid=self.valid, joint_names=np.array(JOINT_NAMES))
+
+
+# ------------------------------------------------------------------------------------ sources
+def _natural_key(path: Path):
+    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.name)]
+
+
+def _fit(image: np.ndarray, camera: Camera, where: str, pad: bool = True) -> np.ndarray:
+    """Check an image against the calibrated size; pad a slightly smaller one right/bottom."""
+    h, w = image.shape[:2]
+    W, H = camera.size
+    if (w, h) == (W, H):
+        return image
+    if pad and 0 <= W - w <= MAX_PAD_PX and 0 <= H - h <= MAX_PAD_PX:
+        return cv2.copyMakeBorder(image, 0, H - h, 0, W - w, cv2.BORDER_REPLICATE)
+    raise SequenceError(f"{where}: image is {w}x{h} but camera {camera.name!r} is calibrated "
+                        f"for {W}x{H}")
+
+
+class _ImageFolder:
+    """Frames of one camera as numbered image files."""
+
+    def __init__(self, camera: Camera, folder: Path):
+        self.camera = camera
+        self.files = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                            key=_natural_key)
+        self.n_frames = len(self.files)
+        if self.files:
+            self.read(0)
+
+    def read(self, t: int) -> np.ndarray:
+        path = self.files[t]
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise SequenceError(f"{path}: unreadable image")
+        return _fit(image, self.camera, str(path), pad=False)
+
+    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
+        for t in range(start, stop):
+            yield self.read(t)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class _Video:
+    """Frames of one camera in a video file, read sequentially where possible."""
+
+    def __init__(self, camera: Camera, path: Path):
+        self.camera = camera
+        self.path = path
+        cap = self._open()
+        ok, first = cap.read()
+        if not ok:
+            cap.release()
+            raise SequenceError(f"{path}: no frame could be decoded")
+        shape = first.shape
+        if (shape[1], shape[0]) != camera.size:
+            _fit(first, camera, str(path))  # raises unless a few pixels are missing
+            warnings.warn(f"{path}: decodes as {shape[1]}x{shape[0]} but camera {camera.name!r} "
+                          f"is calibrated for {camera.width}x{camera.height}; padding the right/"
+                          "bottom edge (pixel coordinates unchanged)", stacklevel=3)
+        reported = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        if reported <= VERIFY_FRAME_COUNT_UP_TO:
+            count = 1
+            while cap.grab():
+                count += 1
+            reported = count
+        cap.release()
+        self.n_frames = reported
+        self._cap: cv2.VideoCapture | None = None
+        self._next = 0
+
+    def _open(self) -> cv2.VideoCapture:
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            raise SequenceError(f"{self.path}: unreadable video (OpenCV cannot open it)")
+        return cap
+
+    def _decode(self, cap: cv2.VideoCapture, t: int) -> np.ndarray:
+        ok, frame = cap.read()
+        if not ok:
+            raise SequenceError(f"{self.path}: frame {t} could not be decoded "
+                                f"({self.n_frames} frames expected)")
+        return _fit(frame, self.camera, f"{self.path} frame {t}")
+
+    def read(self, t: int) -> np.ndarray:
+        if self._cap is None:
+            self._cap, self._next = self._open(), 0
+        if t != self._next:
+            self._cap.set(cv2.CAP_PROP_POS_FRAMES, t)
+        frame = self._decode(self._cap, t)
+        self._next = t + 1
+        return frame
+
+    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
+        cap = self._open()
+        try:
+            if start:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+            for t in range(start, stop):
+                yield self._decode(cap, t)
+        finally:
+            cap.release()
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+# ----------------------------------------------------------------------------------- settings
+def _read_settings(path: Path) -> dict:
+    """``sequence.toml`` with defaults; unknown keys give a warning."""
+    settings = {"fps": 60.0, "up_axis": "z", "units": "m", "body": {}}
+    if not path.exists():
+        return settings
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise SequenceError(f"{path}: not a valid TOML file: {err}") from None
+    unknown = sorted(set(data) - set(SEQUENCE_KEYS))
+    if unknown:
+        warnings.warn(f"{path}: unknown keys {unknown} ignored (known: {list(SEQUENCE_KEYS)})",
+                      stacklevel=3)
+    settings.update({k: data[k] for k in SEQUENCE_KEYS if k in data})
+    fps = settings["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps < np.inf:
+        raise SequenceError(f"{path}: fps must be a positive number, got {fps!r}")
+    settings["fps"] = float(fps)
+    if settings["up_axis"] not in ("z", "y"):
+        raise SequenceError(f"{path}: up_axis must be \"z\" or \"y\", got {settings['up_axis']!r}")
+    if settings["units"] not in UNITS_M:
+        raise SequenceError(
+            f"{path}: units must be one of {list(UNITS_M)}, got {settings['units']!r}")
+    if not isinstance(settings["body"], dict):
+        raise SequenceError(f"{path}: body must be a table ([body]), got {settings['body']!r}")
+    return settings
+
+
+def _sources(path: Path, cameras: list[Camera]) -> list[_ImageFolder | _Video]:
+    """One frame source per camera, from ``images/`` (preferred) or ``videos/``."""
+    names = [c.name for c in cameras]
+    images, videos = path / "images", path / "videos"
+    if images.is_dir():
+        found = {d.name: d for d in images.iterdir() if d.is_dir()}
+        kind, folder = "image folder", images
+    elif videos.is_dir():
+        found = {}
+        for file in sorted(videos.iterdir()):
+            if file.suffix.lower() in VIDEO_SUFFIXES:
+                if file.stem in found:
+                    raise SequenceError(f"{videos}: several videos for camera {file.stem!r}: "
+                                        f"{found[file.stem].name}, {file.name}")
+                found[file.stem] = file
+        kind, folder = "video", videos
+    else:
+        raise SequenceError(f"{path}: no images/ or videos/ folder")
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise SequenceError(f"{folder}: no {kind} for calibrated camera(s) {missing} "
+                            f"(found {sorted(found)})")
+    extra = sorted(set(found) - set(names))
+    if extra:
+        raise SequenceError(f"{folder}: {kind}(s) {extra} are not cameras of calibration.toml "
+                            f"(cameras: {names})")
+    if kind == "video":
+        return [_Video(cam, found[cam.name]) for cam in cameras]
+    sources = [_ImageFolder(cam, found[cam.name]) for cam in cameras]
+    for source, cam in zip(sources, cameras, strict=True):
+        if source.n_frames == 0:
+            raise SequenceError(f"{found[cam.name]}: no images ({', '.join(IMAGE_SUFFIXES)})")
+    return sources
+
+
+# ----------------------------------------------------------------------------------- sequence
+class Sequence:
+    """A calibrated multi-view sequence folder, opened with :meth:`Sequence.open`.
+
+    Attributes
+    ----------
+    path : Path
+    cameras : list of Camera
+        Metres, Z-up world (converted from the file's units and axes).
+    groundtruth : GroundTruth or None
+        Metres, Z-up world.
+    fps : float
+        Frame rate (60 when sequence.toml does not say).
+    body : dict
+        The ``[body]`` table of sequence.toml, or ``{}``.
+    """
+
+    def __init__(self, path: Path, cameras: list[Camera], sources: list, fps: float,
+                 groundtruth: GroundTruth | None, body: dict, world_from_file: np.ndarray):
+        self.path = path
+        self.cameras = cameras
+        self._sources = sources
+        self.fps = fps
+        self.groundtruth = groundtruth
+        self.body = body
+        self._world_from_file = world_from_file
+
+    @classmethod
+    def open(cls, path) -> Sequence:
+        """Open and validate a sequence folder.
+
+        Parameters
+        ----------
+        path : str or Path
+
+        Returns
+        -------
+        Sequence
+
+        Raises
+        ------
+        SequenceError
+            With one message naming the file and the problem (see the module docstring).
+        """
+        path = Path(path)
+        if not path.is_dir():
+            raise SequenceError(f"{path}: not a sequence folder (no such directory)")
+        settings = _read_settings(path / "sequence.toml")
+        scale = UNITS_M[settings["units"]]
+        A = ZUP_FROM_YUP if settings["up_axis"] == "y" else np.eye(3)
+        calibration = path / "calibration.toml"
+        if not calibration.is_file():
+            raise SequenceError(f"{path}: missing calibration.toml")
+        try:
+            cameras = [Camera(c.name, c.size, c.K, c.dist, c.R @ A.T, scale * c.t)
+                       for c in read_calibration_toml(calibration)]
+        except CalibrationError as err:
+            raise SequenceError(str(err)) from None
+        sources = _sources(path, cameras)
+        counts = {cam.name: s.n_frames for cam, s in zip(cameras, sources, strict=True)}
+        if len(set(counts.values())) > 1:
+            listing = ", ".join(f"{name} {n}" for name, n in counts.items())
+            raise SequenceError(f"{path}: frame counts differ between cameras: {listing}")
+        groundtruth = None
+        gt_path = path / "groundtruth.npz"
+        if gt_path.exists():
+            gt = GroundTruth.load(gt_path)
+            n_frames = sources[0].n_frames
+            if gt.n_frames != n_frames:
+                raise SequenceError(f"{gt_path}: {gt.n_frames} frames of ground truth but "
+                                    f"{n_frames} frames of images")
+            groundtruth = GroundTruth(scale * gt.joints @ A.T, gt.valid)
+        world_from_file = np.eye(4)
+        world_from_file[:3, :3] = scale * A
+        return cls(path, cameras, sources, settings["fps"], groundtruth, settings["body"],
+                   world_from_file)
+
+    # ------------------------------------------------------------------------------ properties
+    @property
+    def camera_names(self) -> list[str]:
+        return [c.name for c in self.cameras]
+
+    @property
+    def n_frames(self) -> int:
+        return self._sources[0].n_frames
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """The ``(width, height)`` shared by all cameras."""
+        sizes = {c.size for c in self.cameras}
+        if len(sizes) > 1:
+            raise SequenceError(f"{self.path}: cameras have different image sizes "
+                                f"{[c.size for c in self.cameras]}: use cameras[c].size")
+        return self.cameras[0].size
+
+    @property
+    def world_from_file(self) -> np.ndarray:
+        """ndarray of shape (4, 4): eetrack world (metres, Z up) from the file's frame."""
+        return self._world_from_file.copy()
+
+    def file_from_world(self, points: np.ndarray) -> np.ndarray:
+        """Map world points (metres, Z up) back to the file's units and axes.
+
+        Parameters
+        ----------
+        points : ndarray of shape (..., 3)
+
+        Returns
+        -------
+        ndarray of shape (..., 3)
+        """
+        return np.asarray(points) @ np.linalg.inv(self._world_from_file[:3, :3]).T
+
+    # ---------------------------------------------------------------------------------- frames
+    def _camera_index(self, camera: int | str) -> int:
+        if isinstance(camera, str):
+            if camera not in self.camera_names:
+                raise KeyError(f"{self.path}: no camera {camera!r} (cameras: {self.camera_names})")
+            return self.camera_names.index(camera)
+        if not 0 <= camera < len(self.cameras):
+            raise IndexError(f"{self.path}: camera index {camera} out of range "
+                             f"0..{len(self.cameras) - 1}")
+        return camera
+
+    def image(self, t: int, camera: int | str) -> np.ndarray:
+        """One frame of one camera.
+
+        Parameters
+        ----------
+        t : int
+            Frame index, ``0 <= t < n_frames``.
+        camera : int or str
+            Camera index or name.
+
+        Returns
+        -------
+        ndarray of shape (H, W, 3), uint8, BGR
+        """
+        if not 0 <= t < self.n_frames:
+            raise IndexError(f"{self.path}: frame {t} out of range 0..{self.n_frames - 1}")
+        return self._sources[self._camera_index(camera)].read(t)
+
+    def frames(self, start: int = 0, stop: int | None = None
+               ) -> Iterator[tuple[int, list[np.ndarray]]]:
+        """Iterate over frames ``start <= t < stop``, reading videos sequentially.
+
+        Yields
+        ------
+        t : int
+        images : list of ndarray of shape (H, W, 3), uint8, BGR
+            One image per camera, in camera order.
+        """
+        stop = self.n_frames if stop is None else stop
+        if not 0 <= start <= stop <= self.n_frames:
+            raise IndexError(f"{self.path}: frames [{start}, {stop}) out of range "
+                             f"0..{self.n_frames}")
+        streams = [s.iterate(start, stop) for s in self._sources]
+        yield from enumerate((list(views) for views in zip(*streams, strict=True)), start=start)
+
+    def close(self) -> None:
+        """Release open video files (also done on leaving a ``with`` block)."""
+        for source in self._sources:
+            source.close()
+
+    def __enter__(self) -> Sequence:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"Sequence({str(self.path)!r}, cameras={self.camera_names}, "
+                f"n_frames={self.n_frames}, fps={self.fps}, "
+                f"groundtruth={self.groundtruth is not None})")
+
+
+# ------------------------------------------------------------------------------------- writer
+def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray]],
+                   groundtruth: GroundTruth | None = None, fps: float = 60.0,
+                   body: dict | None = None, image_format: str = "png") -> Path:
+    """Write a sequence folder (images, calibration.toml, sequence.toml, groundtruth.npz).
+
+    Frames are written as they come: ``frames`` may be a generator.
+
+    Parameters
+    ----------
+    path : str or Path
+        A folder that does not exist yet or is empty.
+    cameras : list of Camera
+        Metres, Z-up world; their names become the image folder names.
+    frames : iterable of list of ndarray of shape (H, W, 3), uint8, BGR
+        Over time; per frame one image per camera, in camera order, of the calibrated size.
+    groundtruth : GroundTruth, optional
+        With as many frames as ``frames``.
+    fps : float
+    body : dict, optional
+        Written as the ``[body]`` table of sequence.toml (numbers, strings, lists, tables).
+    image_format : str
+        Image file suffix: png (lossless, default), jpg, bmp, tif.
+
+    Returns
+    -------
+    Path
+        The sequence folder.
+    """
+    path = Path(path)
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise ValueError(f"write_sequence: {path} exists and is not an empty folder")
+    cameras = list(cameras)
+    if not cameras:
+        raise ValueError("write_sequence: no cameras")
+    bad = [c.name for c in cameras if c.name in (".", "..") or re.search(r"[/\\]", c.name)]
+    if bad:
+        raise ValueError(f"write_sequence: camera names {bad} cannot be folder names")
+    suffix = "." + image_format.lower().lstrip(".")
+    if suffix not in IMAGE_SUFFIXES:
+        raise ValueError(f"write_sequence: image_format must be one of {IMAGE_SUFFIXES}, "
+                         f"got {image_format!r}")
+    if not 0 < fps < np.inf:
+        raise ValueError(f"write_sequence: fps must be a positive number, got {fps!r}")
+    path.mkdir(parents=True, exist_ok=True)
+    write_calibration_toml(path / "calibration.toml", cameras)
+    settings = {"fps": float(fps), "up_axis": "z", "units": "m"}
+    if body:
+        settings["body"] = dict(body)
+    (path / "sequence.toml").write_text(format_toml(settings), encoding="utf-8")
+    folders = [path / "images" / cam.name for cam in cameras]
+    for folder in folders:
+        folder.mkdir(parents=True)
+    n_frames = 0
+    for t, views in enumerate(frames):
+        if len(views) != len(cameras):
+            raise ValueError(f"write_sequence: frame {t} has {len(views)} images for "
+                             f"{len(cameras)} cameras")
+        for cam, folder, image in zip(cameras, folders, views, strict=True):
+            image = np.asarray(image)
+            if image.dtype != np.uint8 or image.shape != (cam.height, cam.width, 3):
+                raise ValueError(
+                    f"write_sequence: frame {t}, camera {cam.name!r}: expected a uint8 image of "
+                    f"shape {(cam.height, cam.width, 3)}, got {image.dtype} {image.shape}")
+            file = folder / f"{t:06d}{suffix}"
+            if not cv2.imwrite(str(file), image):
+                raise ValueError(f"write_sequence: OpenCV could not write {file}")
+        n_frames += 1
+    if n_frames == 0:
+        raise ValueError("write_sequence: no frames")
+    if groundtruth is not None:
+        if groundtruth.n_frames != n_frames:
+            raise ValueError(f"write_sequence: ground truth has {groundtruth.n_frames} frames, "
+                             f"images {n_frames}")
+        groundtruth.save(path / "groundtruth.npz")
+    return path

@@ -1,0 +1,727 @@
+"""Eigen-templates of the end-effector limbs and the appearance energy ``d_a`` (section 3.2).
+
+The paper represents the look of the lower limbs with eigen-templates (Moghaddam and Pentland,
+"Probabilistic visual learning for object representation", PAMI 1997): image patches of a limb,
+cut along its projection, rotated to one orientation and rescaled to one size, are reduced by PCA;
+a new patch is scored by how far it is from the training patches in and from the principal
+subspace. Left and right limbs share a model, so there are two limb types (:data:`LIMB_PARTS`):
+``forearm`` (``l_forearm``, ``r_forearm``) and ``shin`` (``l_shin``, ``r_shin``).
+
+Patches (:func:`limb_patches`). A limb projects to the pixel segment from its proximal end ``c0``
+(elbow, knee) to its distal end ``c1`` (wrist, ankle) with a pixel radius ``rho``. With the unit
+axis ``u = (c1 - c0) / |c1 - c0|`` and the normal ``n = (u_y, -u_x)``, patch pixel (row i,
+column j) of an ``h x w`` patch samples the image at::
+
+    c0 + a_i (c1 - c0) + b_j m rho n,   a_i = (i + 1/2) / h,   b_j = 2 (j + 1/2) / w - 1
+
+so the patch covers the limb's length and ``2 m rho`` across (``m`` the margin, 1.2 by default:
+a strip of background on both sides carries the limb's outline), with the axis vertical and the
+proximal end at the top. ``(c0, c1) -> (top, bottom)`` is a rotation, not a reflection: a limb
+drawn downwards in the image gives the image's own pixels. The grey levels (OpenCV's BGR -> grey
+weights) are read by one bilinear :func:`cv2.remap` of all patches at once; samples outside the
+image read the nearest edge pixel, and :func:`limb_patches` can return the fraction of samples
+inside the image. Every patch is then shifted to zero mean and scaled to unit Euclidean norm,
+which removes the brightness and contrast of the illumination (an affine change of grey levels
+``g -> alpha g + beta``, ``alpha > 0``, leaves the patch unchanged); a patch without contrast stays
+all zeros.
+
+Eigen-templates (:class:`EigenTemplate`, :func:`fit_eigen_template`). From N training patches
+``x`` (D = h w values each): the mean ``mu``, the eigenvalues ``lambda_1 >= ... >= lambda_K`` and
+orthonormal eigenvectors ``Phi`` (D, K) of the sample covariance (1 / (N - 1) normalisation),
+computed by an SVD of the centred patches, K = 15 or at most N - 2. Moghaddam and Pentland's
+estimate of the residual variance is the mean of the D - K discarded eigenvalues,
+``rho = (trace - sum_{i <= K} lambda_i) / (D - K)``.
+
+Appearance energy (:meth:`EigenTemplate.energy`). With ``y = Phi^T (x - mu)`` and the residual
+``eps^2(x) = |x - mu|^2 - |y|^2``::
+
+    d_a(x) = (DIFS + DFFS) / D = (sum_{i <= K} y_i^2 / lambda_i + eps^2(x) / rho) / D
+
+the negative log-likelihood of M&P's two-part Gaussian density, up to a constant and a factor
+2 / D. Dividing by D makes energies comparable between patch sizes: a patch drawn from the
+Gaussian model scores 1 on average (DIFS ~ K, DFFS ~ D - K), a correctly placed limb in a new
+image a few units, background and misplaced limbs more. That is the scale eq. (10) combines with
+the edge energy (pixels).
+
+Training data (:func:`collect_patches`, :func:`train_appearance`). The paper labels about 30
+patches per limb type by hand; eetrack cuts them from frames whose pose is known (ground truth),
+in the cameras where the limb is mostly unoccluded: visibility ``v = A_ik / A_i0 >= 0.8`` (the
+ratio of Fig. 4: the limb's pixels in the occlusion-aware label image of the whole body, inside
+the image, over its pixels rendered alone). :func:`save_eigen_figure` draws the paper's Fig. 3.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from eetrack.geometry.body import PART_NAMES, BodyShape
+from eetrack.geometry.projection import project_parts, visible_fraction
+from eetrack.io.npzfile import read_npz, write_npz
+from eetrack.io.sequence import Sequence
+
+__all__ = [
+    "LIMB_PARTS",
+    "LIMB_TYPES",
+    "PART_LIMB_TYPE",
+    "PATCH_MARGIN",
+    "PATCH_SIZE",
+    "AppearanceError",
+    "AppearanceModel",
+    "EigenTemplate",
+    "collect_patches",
+    "fit_eigen_template",
+    "grey_image",
+    "limb_patches",
+    "load_appearance",
+    "save_appearance",
+    "save_eigen_figure",
+    "train_appearance",
+]
+
+#: The parts of each limb type; left and right share one eigen-template (paper, section 3.2).
+LIMB_PARTS: dict[str, tuple[str, str]] = {"forearm": ("l_forearm", "r_forearm"),
+                                          "shin": ("l_shin", "r_shin")}
+LIMB_TYPES: tuple[str, ...] = tuple(LIMB_PARTS)
+#: limb type of every end-effector part
+PART_LIMB_TYPE: dict[str, str] = {p: t for t, parts in LIMB_PARTS.items() for p in parts}
+#: part index -> index of the part it hangs from (upper arm of a forearm, thigh of a shin)
+_PARENT = {PART_NAMES.index(p): PART_NAMES.index(p.replace("forearm", "upperarm")
+                                                  .replace("shin", "thigh"))
+           for p in PART_LIMB_TYPE}
+#: default patch ``(height, width)`` in pixels: height along the limb axis
+PATCH_SIZE: tuple[int, int] = (32, 16)
+#: default patch width over the limb's diameter (its larger pixel radius, times 2)
+PATCH_MARGIN = 1.2
+#: default minimum visibility ``A_ik / A_i0`` of a limb for a training patch
+VISIBILITY_MIN = 0.8
+#: default number of principal components (the paper's Fig. 3 shows 15)
+N_COMPONENTS = 15
+#: default number of training patches per limb type (the paper: about 30)
+N_PATCHES = 40
+
+FORMAT = "eetrack-appearance"
+FORMAT_VERSION = 1
+#: cv2.remap takes maps of fewer than SHRT_MAX rows
+_REMAP_MAX_ROWS = 32766
+#: patches whose grey-level norm after mean removal is below this stay zero (no contrast)
+_MIN_CONTRAST = 1e-3
+_TEMPLATE_ARRAYS = ("mean", "components", "eigenvalues", "sources")
+
+
+class AppearanceError(ValueError):
+    """Unusable appearance data or files; the message names the file and the problem."""
+
+
+# ------------------------------------------------------------------------------------- patches
+def grey_image(image: np.ndarray) -> np.ndarray:
+    """Grey levels of an image as float32.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3) uint8 BGR, or (H, W)
+        A colour frame (converted with OpenCV's grey weights) or grey levels of any real dtype.
+
+    Returns
+    -------
+    ndarray of shape (H, W), float32
+    """
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    if image.ndim == 2 and (np.issubdtype(image.dtype, np.floating)
+                            or np.issubdtype(image.dtype, np.integer)):
+        return np.ascontiguousarray(image, dtype=np.float32)
+    raise ValueError(f"image must be (H, W, 3) uint8 BGR or (H, W) grey, got {image.dtype} "
+                     f"{image.shape}")
+
+
+def _check_size(size) -> tuple[int, int]:
+    h, w = (int(v) for v in size)
+    if h < 2 or w < 2 or (h, w) != tuple(size):
+        raise ValueError(f"patch size must be two integers (height, width) >= 2, got {size}")
+    return h, w
+
+
+def limb_patches(image: np.ndarray, proximal: np.ndarray, distal: np.ndarray,
+                 radius_px: np.ndarray, size: tuple[int, int] = PATCH_SIZE,
+                 margin: float = PATCH_MARGIN, return_inside: bool = False
+                 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Cut limb patches in canonical orientation, grey, zero mean and unit norm.
+
+    See the module docstring for the sampling grid. All patches come from one bilinear
+    :func:`cv2.remap` of a stacked map (2400 patches of 32 x 16 in about 10 ms).
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3) uint8 BGR, or (H, W)
+        The frame; pass :func:`grey_image` of it when cutting several batches from one frame.
+    proximal, distal : ndarray of shape (N, 2)
+        Pixel positions of the limb's proximal (top of the patch) and distal end.
+    radius_px : ndarray of shape (N,)
+        The limb's pixel radius (the larger of its two ends).
+    size : (int, int)
+        Patch ``(height, width)``.
+    margin : float
+        Patch width over the limb's diameter ``2 radius_px``.
+    return_inside : bool
+        Also return the fraction of samples inside the image.
+
+    Returns
+    -------
+    patches : ndarray of shape (N, height * width), float32
+        Row-major patches; zero for limbs with non-finite ends or radius.
+    inside : ndarray of shape (N,), only with ``return_inside``
+        Fraction of each patch's samples inside the image (0 for non-finite limbs); samples
+        outside read the nearest edge pixel.
+    """
+    grey = grey_image(image)
+    H, W = grey.shape
+    h, w = _check_size(size)
+    proximal = np.asarray(proximal, dtype=np.float64)
+    distal = np.asarray(distal, dtype=np.float64)
+    radius_px = np.asarray(radius_px, dtype=np.float64)
+    if proximal.ndim != 2 or proximal.shape[1] != 2 or distal.shape != proximal.shape:
+        raise ValueError(f"proximal and distal must both have shape (N, 2), got "
+                         f"{proximal.shape} and {distal.shape}")
+    if radius_px.shape != proximal.shape[:1]:
+        raise ValueError(f"radius_px must have shape ({proximal.shape[0]},), got "
+                         f"{radius_px.shape}")
+    if not margin > 0:
+        raise ValueError(f"margin must be positive, got {margin}")
+    ok = np.isfinite(proximal).all(axis=1) & np.isfinite(distal).all(axis=1) & np.isfinite(
+        radius_px)
+    p0 = np.where(ok[:, None], proximal, 0.0)
+    axis = np.where(ok[:, None], distal, 0.0) - p0
+    length = np.linalg.norm(axis, axis=1, keepdims=True)
+    u = np.where(length > 1e-9, axis / np.maximum(length, 1e-9), [0.0, 1.0])
+    across = np.where(ok, radius_px, 0.0)[:, None] * margin * np.stack([u[:, 1], -u[:, 0]], 1)
+    a = ((np.arange(h) + 0.5) / h).astype(np.float32)[None, :, None]  # along the axis
+    b = (2 * (np.arange(w) + 0.5) / w - 1).astype(np.float32)[None, None, :]  # across it
+    p0, axis, across = (v.astype(np.float32)[:, :, None, None] for v in (p0, axis, across))
+    xs = (p0[:, 0] + a * axis[:, 0] + b * across[:, 0]).reshape(-1, h * w)
+    ys = (p0[:, 1] + a * axis[:, 1] + b * across[:, 1]).reshape(-1, h * w)
+    if return_inside:
+        inside = ((xs >= -0.5) & (xs <= W - 0.5) & (ys >= -0.5) & (ys <= H - 0.5)).mean(axis=1)
+    # far-away samples read the edge anyway; clipping keeps cv2's fixed-point maps in range
+    np.clip(xs, -1, W, out=xs)
+    np.clip(ys, -1, H, out=ys)
+    patches = np.empty_like(xs)
+    for start in range(0, xs.shape[0], _REMAP_MAX_ROWS):
+        rows = slice(start, start + _REMAP_MAX_ROWS)
+        patches[rows] = cv2.remap(grey, xs[rows], ys[rows], cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_REPLICATE)
+    patches[~ok] = 0.0
+    _normalise(patches)
+    if return_inside:
+        return patches, np.where(ok, inside, 0.0)
+    return patches
+
+
+def _normalise(patches: np.ndarray) -> None:
+    """Zero mean and unit norm per row, in place (rows without contrast become 0)."""
+    patches -= patches.mean(axis=1, keepdims=True)
+    norm = np.sqrt(np.einsum("nd,nd->n", patches, patches))
+    patches *= np.where(norm >= _MIN_CONTRAST, 1 / np.maximum(norm, _MIN_CONTRAST), 0)[:, None]
+
+
+# ------------------------------------------------------------------------------ eigen-templates
+@dataclass(frozen=True, eq=False)
+class EigenTemplate:
+    """The PCA model of one limb type's patches (Moghaddam and Pentland).
+
+    Attributes
+    ----------
+    limb_type : str
+        One of :data:`LIMB_TYPES`.
+    size : (int, int)
+        Patch ``(height, width)``; ``D = height * width``.
+    mean : ndarray of shape (D,)
+        Mean training patch.
+    components : ndarray of shape (D, K)
+        Orthonormal eigenvectors of the patch covariance, by decreasing eigenvalue.
+    eigenvalues : ndarray of shape (K,)
+        Their variances ``lambda_i``.
+    rho : float
+        Mean of the D - K discarded eigenvalues: the residual variance per dimension.
+    n_training : int
+        Number of training patches.
+    margin : float
+        Patch width over the limb's diameter, as cut for training.
+    """
+
+    limb_type: str
+    size: tuple[int, int]
+    mean: np.ndarray
+    components: np.ndarray
+    eigenvalues: np.ndarray
+    rho: float
+    n_training: int
+    margin: float = PATCH_MARGIN
+
+    def __post_init__(self):
+        if self.limb_type not in LIMB_TYPES:
+            raise ValueError(f"unknown limb type {self.limb_type!r}; known: {LIMB_TYPES}")
+        size = _check_size(self.size)
+        D = size[0] * size[1]
+        mean = np.asarray(self.mean, dtype=np.float32)
+        components = np.asarray(self.components, dtype=np.float32)
+        eigenvalues = np.asarray(self.eigenvalues, dtype=np.float64)
+        if mean.shape != (D,):
+            raise ValueError(f"mean must have shape ({D},) for patches of {size}, got "
+                             f"{mean.shape}")
+        if components.ndim != 2 or components.shape[0] != D or not 1 <= components.shape[1] < D:
+            raise ValueError(f"components must have shape ({D}, K) with 1 <= K < {D}, got "
+                             f"{components.shape}")
+        if eigenvalues.shape != components.shape[1:] or not np.all(eigenvalues > 0):
+            raise ValueError(f"eigenvalues must be {components.shape[1]} positive numbers, got "
+                             f"{eigenvalues}")
+        if not (np.isfinite(self.rho) and self.rho > 0):
+            raise ValueError(f"rho must be positive, got {self.rho}")
+        for name, value in (("size", size), ("mean", mean), ("components", components),
+                            ("eigenvalues", eigenvalues), ("rho", float(self.rho)),
+                            ("n_training", int(self.n_training)),
+                            ("margin", float(self.margin))):
+            object.__setattr__(self, name, value)
+
+    @property
+    def D(self) -> int:
+        """Patch dimension ``height * width``."""
+        return self.mean.shape[0]
+
+    @property
+    def K(self) -> int:
+        """Number of principal components."""
+        return self.components.shape[1]
+
+    def patches(self, image: np.ndarray, proximal: np.ndarray, distal: np.ndarray,
+                radius_px: np.ndarray) -> np.ndarray:
+        """:func:`limb_patches` with this template's size and margin, ndarray of shape (N, D)."""
+        return limb_patches(image, proximal, distal, radius_px, self.size, self.margin)
+
+    def _centred(self, patches) -> np.ndarray:
+        x = np.asarray(patches, dtype=np.float32)
+        if x.ndim != 2 or x.shape[1] != self.D:
+            raise ValueError(f"{self.limb_type} patches must have shape (N, {self.D}), got "
+                             f"{x.shape}")
+        return x - self.mean
+
+    def project(self, patches: np.ndarray) -> np.ndarray:
+        """Principal-component coefficients ``y = Phi^T (x - mu)``.
+
+        Parameters
+        ----------
+        patches : ndarray of shape (N, D)
+
+        Returns
+        -------
+        ndarray of shape (N, K)
+        """
+        return self._centred(patches) @ self.components
+
+    def distances(self, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance in and distance from feature space.
+
+        Parameters
+        ----------
+        patches : ndarray of shape (N, D)
+
+        Returns
+        -------
+        difs : ndarray of shape (N,)
+            ``sum_i y_i^2 / lambda_i`` (Mahalanobis distance in the principal subspace).
+        dffs : ndarray of shape (N,)
+            ``eps^2(x) / rho`` (residual energy outside it over the residual variance).
+        """
+        xc = self._centred(patches)
+        y = xc @ self.components
+        residual = xc - y @ self.components.T
+        difs = (y.astype(np.float64) ** 2 / self.eigenvalues).sum(axis=1)
+        dffs = np.einsum("nd,nd->n", residual, residual).astype(np.float64) / self.rho
+        return difs, dffs
+
+    def energy(self, patches: np.ndarray) -> np.ndarray:
+        """Appearance energy ``d_a = (DIFS + DFFS) / D`` (about 1 for patches of the model).
+
+        Parameters
+        ----------
+        patches : ndarray of shape (N, D)
+            From :func:`limb_patches` with this template's size and margin.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+        """
+        difs, dffs = self.distances(patches)
+        return (difs + dffs) / self.D
+
+
+def fit_eigen_template(patches: np.ndarray, limb_type: str,
+                       size: tuple[int, int] = PATCH_SIZE, components: int = N_COMPONENTS,
+                       margin: float = PATCH_MARGIN) -> EigenTemplate:
+    """PCA of training patches by SVD.
+
+    Parameters
+    ----------
+    patches : ndarray of shape (N, D)
+        Training patches of one limb type (:func:`limb_patches`), N >= 3.
+    limb_type : str
+    size : (int, int)
+        Patch ``(height, width)`` with ``height * width == D``.
+    components : int
+        Number of principal components K; fewer (N - 2) when there are few patches, so that
+        some variance is left for ``rho``.
+    margin : float
+        The margin the patches were cut with (kept with the template).
+
+    Returns
+    -------
+    EigenTemplate
+    """
+    h, w = _check_size(size)
+    x = np.asarray(patches, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != h * w:
+        raise ValueError(f"patches must have shape (N, {h * w}) for size {size}, got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("patches contain non-finite values")
+    N, D = x.shape
+    if N < 3:
+        raise ValueError(f"{limb_type}: need at least 3 training patches, got {N}")
+    if components < 1:
+        raise ValueError(f"components must be at least 1, got {components}")
+    K = min(int(components), N - 2, D - 1)
+    mean = x.mean(axis=0)
+    _, s, vt = np.linalg.svd(x - mean, full_matrices=False)
+    variance = s**2 / (N - 1)  # eigenvalues of the sample covariance
+    total = variance.sum()
+    floor = 1e-12 * max(total, np.finfo(np.float64).tiny)
+    phi = vt[:K].T
+    peak = np.abs(phi).argmax(axis=0)
+    phi = phi * np.sign(phi[peak, np.arange(K)])  # deterministic signs: largest entry positive
+    rho = (total - variance[:K].sum()) / (D - K)  # mean of the D - K discarded eigenvalues
+    return EigenTemplate(limb_type, (h, w), mean, phi, np.maximum(variance[:K], floor),
+                         max(rho, floor), N, margin)
+
+
+# ------------------------------------------------------------------------------------ the model
+@dataclass(frozen=True, eq=False)
+class AppearanceModel(Mapping):
+    """The eigen-templates of the limb types, a read-only mapping ``limb type -> template``.
+
+    Attributes
+    ----------
+    templates : dict of str to EigenTemplate
+    sequences : tuple of str
+        The training sequence folders.
+    sources : dict of str to ndarray of shape (N, 4) int
+        Per limb type, where every training patch came from: sequence index (into
+        ``sequences``), frame, camera index and part index (:data:`eetrack.body.PART_NAMES`).
+    """
+
+    templates: dict[str, EigenTemplate]
+    sequences: tuple[str, ...] = ()
+    sources: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.templates:
+            raise ValueError("an appearance model needs at least one eigen-template")
+        for key, template in self.templates.items():
+            if key != template.limb_type:
+                raise ValueError(f"template of {template.limb_type!r} stored as {key!r}")
+        sources = {t: np.asarray(self.sources.get(t, np.zeros((0, 4))), dtype=np.int64)
+                   .reshape(-1, 4) for t in self.templates}
+        object.__setattr__(self, "templates", dict(self.templates))
+        object.__setattr__(self, "sequences", tuple(str(s) for s in self.sequences))
+        object.__setattr__(self, "sources", sources)
+
+    def __getitem__(self, limb_type: str) -> EigenTemplate:
+        if limb_type not in self.templates:
+            raise KeyError(f"no eigen-template for {limb_type!r} (have {list(self.templates)})")
+        return self.templates[limb_type]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.templates)
+
+    def __len__(self) -> int:
+        return len(self.templates)
+
+
+def save_appearance(model: AppearanceModel, path) -> Path:
+    """Write an appearance model as one ``.npz`` (arrays plus JSON metadata).
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"format": FORMAT, "version": FORMAT_VERSION, "limb_types": list(model),
+            "sequences": list(model.sequences),
+            "templates": {t: {"size": list(m.size), "K": m.K, "rho": m.rho,
+                              "n_training": m.n_training, "margin": m.margin}
+                          for t, m in model.items()}}
+    arrays = {}
+    for t, m in model.items():
+        arrays.update({f"{t}__mean": m.mean, f"{t}__components": m.components,
+                       f"{t}__eigenvalues": m.eigenvalues, f"{t}__sources": model.sources[t]})
+    return write_npz(path, meta, arrays)
+
+
+def load_appearance(path) -> AppearanceModel:
+    """Read a model written by :func:`save_appearance`.
+
+    Raises
+    ------
+    AppearanceError
+        If the file is missing, not an ``.npz``, or lacks or has malformed arrays or metadata.
+    """
+    meta, arrays = read_npz(path, AppearanceError, "appearance model")
+    try:
+        if meta.get("format") != FORMAT:
+            raise ValueError(f"format is not {FORMAT!r}")
+        if meta.get("version") != FORMAT_VERSION:
+            raise ValueError(f"unsupported version {meta.get('version')!r}")
+        missing = [f"{t}__{a}" for t in meta["limb_types"] for a in _TEMPLATE_ARRAYS
+                   if f"{t}__{a}" not in arrays]
+        if missing:
+            raise ValueError(f"missing arrays {missing}")
+        templates = {}
+        for t in meta["limb_types"]:
+            info = meta["templates"][t]
+            templates[t] = EigenTemplate(
+                t, tuple(info["size"]), arrays[f"{t}__mean"], arrays[f"{t}__components"],
+                arrays[f"{t}__eigenvalues"], float(info["rho"]), int(info["n_training"]),
+                float(info["margin"]))
+            if templates[t].K != info["K"]:
+                raise ValueError(f"{t}: metadata says K = {info['K']} but the components have "
+                                 f"{templates[t].K} columns")
+        return AppearanceModel(templates, tuple(meta["sequences"]),
+                               {t: arrays[f"{t}__sources"] for t in templates})
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise AppearanceError(f"{path}: malformed appearance model: {err}") from None
+
+
+# ------------------------------------------------------------------------------- training data
+def collect_patches(sequence: Sequence, frames: Iterable[int], shape: BodyShape,
+                    visibility_min: float = VISIBILITY_MIN, size: tuple[int, int] = PATCH_SIZE,
+                    margin: float = PATCH_MARGIN, max_patches: int | None = None,
+                    return_sources: bool = False):
+    """Training patches of the limb types, cut at the ground-truth pose.
+
+    For every frame (in the given order) with valid ground truth, the ground-truth cones are
+    projected into every camera; every end-effector limb with visibility ``A_ik / A_i0 >=
+    visibility_min`` (module docstring) gives one patch.
+
+    Parameters
+    ----------
+    sequence : Sequence
+        With ground truth.
+    frames : iterable of int
+        Frame indices; frames without valid ground truth are skipped.
+    shape : BodyShape
+        The subject's cone radii (e.g. :func:`eetrack.tracking.body_shape_for`).
+    visibility_min : float
+    size : (int, int)
+        Patch ``(height, width)``.
+    margin : float
+    max_patches : int, optional
+        Stop once every limb type has this many patches, and keep the first ``max_patches``.
+    return_sources : bool
+        Also return where every patch came from.
+
+    Returns
+    -------
+    patches : dict of str to ndarray of shape (N, height * width)
+        Per limb type of :data:`LIMB_TYPES`.
+    sources : dict of str to ndarray of shape (N, 3) int, only with ``return_sources``
+        Frame, camera index and part index of every patch.
+    """
+    gt = sequence.groundtruth
+    if gt is None:
+        raise AppearanceError(f"{sequence.path}: no ground truth (groundtruth.npz) to cut "
+                              f"training patches at")
+    h, w = _check_size(size)
+    radius_m = shape.radii_array()
+    parts = [(PART_NAMES.index(p), t) for p, t in PART_LIMB_TYPE.items()]
+    patches: dict[str, list] = {t: [] for t in LIMB_TYPES}
+    sources: dict[str, list] = {t: [] for t in LIMB_TYPES}
+    for t in frames:
+        t = int(t)
+        if not 0 <= t < sequence.n_frames:
+            raise IndexError(f"{sequence.path}: frame {t} out of range 0..{sequence.n_frames - 1}")
+        if max_patches is not None and all(len(v) >= max_patches for v in patches.values()):
+            break
+        if not gt.valid[t]:
+            continue
+        proj = project_parts(gt.joints[t][None], radius_m, sequence.cameras)
+        for c, cam in enumerate(sequence.cameras):
+            seen = [(s, kind) for s, kind in parts
+                    if visible_fraction(proj, c, s, _PARENT[s], cam.size) >= visibility_min]
+            if not seen:
+                continue
+            grey = grey_image(sequence.image(t, c))
+            idx = [s for s, _ in seen]
+            cut = limb_patches(grey, proj.centres[0, c, idx, 0], proj.centres[0, c, idx, 1],
+                               proj.radius_px[0, c, idx].max(axis=1), (h, w), margin)
+            for (s, kind), patch in zip(seen, cut, strict=True):
+                patches[kind].append(patch)
+                sources[kind].append((t, c, s))
+    out = {k: np.array(v[:max_patches], dtype=np.float32).reshape(-1, h * w)
+           for k, v in patches.items()}
+    if return_sources:
+        return out, {k: np.array(v[:max_patches], dtype=np.int64).reshape(-1, 3)
+                     for k, v in sources.items()}
+    return out
+
+
+def _spread_order(n: int) -> np.ndarray:
+    """A permutation of ``range(n)`` whose every prefix is spread evenly (van der Corput)."""
+    bits = max(1, (n - 1).bit_length())
+    keys = [int(f"{i:0{bits}b}"[::-1], 2) for i in range(n)]
+    return np.argsort(keys, kind="stable")
+
+
+def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None = None,
+                     n_patches: int | None = N_PATCHES, components: int = N_COMPONENTS,
+                     size: tuple[int, int] = PATCH_SIZE, margin: float = PATCH_MARGIN,
+                     visibility_min: float = VISIBILITY_MIN) -> tuple[AppearanceModel, str]:
+    """Learn the eigen-templates from sequences with ground truth and save them.
+
+    The candidate frames of every sequence (``frames``, default all with valid ground truth)
+    are visited in an evenly spread order (first, middle, quarters, ...) until every limb type
+    has its share of ``n_patches`` (split evenly between the sequences), so that the patches
+    cover the motion.
+
+    Parameters
+    ----------
+    sequence_paths : iterable of str or Path
+        Sequence folders with ``groundtruth.npz``.
+    out : str or Path
+        The ``.npz`` to write (:func:`save_appearance`).
+    frames : iterable of int, optional
+        Candidate frames, the same for every sequence.
+    n_patches : int or None
+        Training patches per limb type; None: every visible limb of every candidate frame.
+    components : int
+        Principal components per limb type (:func:`fit_eigen_template`).
+    size : (int, int)
+        Patch ``(height, width)``.
+    margin : float
+    visibility_min : float
+
+    Returns
+    -------
+    model : AppearanceModel
+    report : str
+        A few lines: patches, components and explained variance per limb type.
+    """
+    from eetrack.inference.tracker import (
+        body_shape_for,  # tracking uses this module: import at call time
+    )
+
+    paths = [Path(p) for p in sequence_paths]
+    if not paths:
+        raise ValueError("train_appearance: no sequences given")
+    if n_patches is not None and n_patches < 3:
+        raise ValueError(f"n_patches must be at least 3, got {n_patches}")
+    quotas = ([len(q) for q in np.array_split(np.arange(n_patches), len(paths))]
+              if n_patches is not None else [None] * len(paths))
+    frames = None if frames is None else [int(t) for t in frames]
+    patches: dict[str, list] = {t: [] for t in LIMB_TYPES}
+    sources: dict[str, list] = {t: [] for t in LIMB_TYPES}
+    for i, (path, quota) in enumerate(zip(paths, quotas, strict=True)):
+        with Sequence.open(path) as seq:
+            gt = seq.groundtruth
+            if gt is None or not gt.valid.any():
+                raise AppearanceError(f"{path}: no valid ground truth to train appearance on")
+            candidates = np.arange(seq.n_frames) if frames is None else np.asarray(
+                frames, dtype=np.int64)
+            bad = candidates[(candidates < 0) | (candidates >= seq.n_frames)]
+            if bad.size:
+                raise AppearanceError(f"{path}: frames {bad.tolist()} out of range "
+                                      f"0..{seq.n_frames - 1}")
+            candidates = candidates[gt.valid[candidates]]
+            cut, where = collect_patches(
+                seq, candidates[_spread_order(len(candidates))],
+                body_shape_for(seq, gt.joints[gt.valid]), visibility_min, size, margin,
+                max_patches=quota, return_sources=True)
+        for t in LIMB_TYPES:
+            patches[t].append(cut[t])
+            sources[t].append(np.column_stack([np.full(len(where[t]), i), where[t]]))
+    templates = {}
+    for t in LIMB_TYPES:
+        x = np.concatenate(patches[t])
+        if len(x) < 3:
+            raise AppearanceError(
+                f"{t}: only {len(x)} patches with visibility >= {visibility_min} in "
+                f"{', '.join(map(str, paths))}; give more frames or lower visibility_min")
+        templates[t] = fit_eigen_template(x, t, size, components, margin)
+    model = AppearanceModel(templates, tuple(str(p) for p in paths),
+                            {t: np.concatenate(sources[t]) for t in LIMB_TYPES})
+    save_appearance(model, out)
+    lines = [f"appearance model from {len(paths)} sequence(s), patches {size[0]}x{size[1]} px, "
+             f"margin {margin}, visibility >= {visibility_min}"]
+    for t, m in model.items():
+        src = model.sources[t]
+        explained = m.eigenvalues.sum() / (m.eigenvalues.sum() + (m.D - m.K) * m.rho)
+        lines.append(f"  {t}: {m.n_training} patches from {len(np.unique(src[:, :2], axis=0))} "
+                     f"frames (frames {src[:, 1].min()}-{src[:, 1].max()}), K = {m.K} components "
+                     f"explain {100 * explained:.1f}% of the variance, rho = {m.rho:.3g}")
+    lines.append(f"saved to {out}")
+    return model, "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------- figure
+def save_eigen_figure(model: AppearanceModel, path, n_components: int = N_COMPONENTS,
+                      dpi: int = 100) -> Path:
+    """The paper's Fig. 3: per limb type the mean patch and the first principal components.
+
+    One row per limb type; components are shown on a grey scale symmetric about zero.
+
+    Parameters
+    ----------
+    model : AppearanceModel
+    path : str or Path
+        PNG to write (parent folders are created).
+    n_components : int
+        At most this many components per limb type.
+    dpi : int
+
+    Returns
+    -------
+    Path
+    """
+    n_cols = 1 + max(min(n_components, m.K) for m in model.values())
+    aspect = max(m.size[0] / m.size[1] for m in model.values())
+    fig = Figure(figsize=(0.6 * n_cols + 0.6, len(model) * (0.6 * aspect + 0.45) + 0.3),
+                 dpi=dpi, layout="constrained")
+    axes = fig.subplots(len(model), n_cols, squeeze=False)
+    for row, (t, m) in zip(axes, model.items(), strict=True):
+        k = min(n_components, m.K)
+        images = [m.mean] + [m.components[:, i] for i in range(k)]
+        for j, ax in enumerate(row):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if j > k:
+                ax.set_axis_off()
+                continue
+            img = images[j].reshape(m.size)
+            if j == 0:
+                ax.imshow(img, cmap="gray", interpolation="nearest")
+                ax.set_title("mean", fontsize=8)
+                ax.set_ylabel(f"{t}\n(N = {m.n_training})", fontsize=8)
+            else:
+                lim = float(np.abs(img).max()) or 1.0
+                ax.imshow(img, cmap="gray", vmin=-lim, vmax=lim, interpolation="nearest")
+                ax.set_title(str(j), fontsize=8)
+    fig.suptitle("Eigen-templates: mean patch and principal components", fontsize=9)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig).print_png(str(path))
+    return path

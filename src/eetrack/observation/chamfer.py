@@ -1,0 +1,367 @@
+"""The edge (chamfer) observation model of the paper, eqs. (3) and (4).
+
+For a pose x in camera k, eq. (4) compares the model edge map E^M(x) with the image edge map E^I
+in both directions:
+
+    eps_k(x) = mean_{u in E^M(x), visible} D^I(u)  +  mean_{q in Q_k} min_{u in E^M(x)} |q - u|
+
+The first term reads the image distance transform at the visible model contour samples (see
+:mod:`eetrack.render`); the second is the mean distance from a fixed set ``Q_k`` of image edge
+points near the predicted body (:func:`select_edge_points`) to the visible model outline (the
+polyline through consecutive visible samples of a part's side), i.e. ``D^M(x)`` evaluated at the
+image edges. The distances are truncated (``max_distance_px`` and the smaller
+``edge_max_distance_px``, which limits the pull of edges of body parts the cone model lacks:
+feet, hands, hair). The observation model of eq. (3) sums over cameras:
+
+    log P(z | x) = - sum_k eps_k(x)^2 / sigma_z^2
+
+:func:`chamfer_errors` evaluates P particles x C cameras in one compiled call, parallel over
+particles; :func:`chamfer_error_reference` is a slow, independent implementation (per-pixel
+depth buffer, rasterised model edge map, exact Euclidean distance transform) used by the tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numba import njit, prange
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from eetrack.geometry.projection import (
+    GEOMETRY_SIZE,
+    NEAR_M,
+    ContourTemplate,
+    ProjectedParts,
+    contour_point,
+    part_geometry,
+    point_hidden,
+)
+
+__all__ = [
+    "ChamferConfig",
+    "chamfer_error_reference",
+    "chamfer_errors",
+    "log_likelihood",
+    "pack_points",
+    "select_edge_points",
+]
+
+#: fewer visible contour samples than this in a camera count as "body not seen"
+MIN_VISIBLE = 8
+
+
+@dataclass(frozen=True)
+class ChamferConfig:
+    """Parameters of the chamfer observation model.
+
+    Attributes
+    ----------
+    sigma_z_px : float
+        sigma_z of eq. (3), pixels.
+    edge_points : int
+        Image edge points per camera used by the second term of eq. (4).
+    band_px : float
+        Image edges within this distance of the predicted model contour count as "near the body".
+    contour_density : float
+        Contour samples per part, relative to the default template (about 150 points).
+    edge_max_distance_px : float
+        Truncation of the second term of eq. (4) (see :func:`chamfer_errors`).
+    """
+
+    sigma_z_px: float = 3.0
+    edge_points: int = 80
+    band_px: float = 15.0
+    contour_density: float = 1.0
+    edge_max_distance_px: float = 10.0
+
+
+def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float, n: int
+                       ) -> np.ndarray:
+    """Image edge pixels near a predicted model contour, evenly subsampled.
+
+    Parameters
+    ----------
+    edges : ndarray of shape (H, W) bool
+        Image edge map E^I of one camera.
+    contour_xy : ndarray of shape (N, 2)
+        Visible contour samples of the predicted pose in that camera.
+    band_px : float
+    n : int
+        Number of points to keep (fewer when fewer edges are near).
+
+    Returns
+    -------
+    ndarray of shape (M, 2) float64, M <= n
+        Pixel (x, y) positions.
+    """
+    ys, xs = np.nonzero(edges)
+    if xs.size == 0 or len(contour_xy) == 0:
+        return np.empty((0, 2))
+    pts = np.stack([xs, ys], axis=1).astype(np.float64)
+    d, _ = cKDTree(contour_xy).query(pts, distance_upper_bound=band_px)
+    near = pts[np.isfinite(d)]
+    if len(near) > n:
+        near = near[np.linspace(0, len(near) - 1, n).round().astype(np.int64)]
+    return near
+
+
+@njit(cache=True, inline="always")
+def _bilinear(img, x, y):
+    H, W = img.shape
+    x0 = min(max(int(np.floor(x)), 0), W - 2)
+    y0 = min(max(int(np.floor(y)), 0), H - 2)
+    fx, fy = x - x0, y - y0
+    return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1])
+            + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
+
+
+@njit(cache=True, inline="always")
+def _segment_distance2(ax, ay, bx, by, qx, qy):
+    """Squared distance from (qx, qy) to the segment a-b."""
+    vx, vy = bx - ax, by - ay
+    wx, wy = qx - ax, qy - ay
+    vv = vx * vx + vy * vy
+    t = 0.0 if vv < 1e-12 else min(max((wx * vx + wy * vy) / vv, 0.0), 1.0)
+    dx, dy = wx - t * vx, wy - t * vy
+    return dx * dx + dy * dy
+
+
+@njit(cache=True, parallel=True)
+def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, edge_xy,
+                    n_edge, max_d, max_d2, part_weight, out):
+    P, C, S = centres.shape[:3]
+    N = part.shape[0]
+    H, W = dist.shape[1:]
+    for p in prange(P):
+        buf = np.empty((N, 2))
+        linked = np.empty(N, dtype=np.bool_)
+        geom = np.empty((S, GEOMETRY_SIZE))
+        first = np.zeros(S + 1, dtype=np.int64)  # part s owns buf[first[s]:first[s + 1]]
+        box = np.empty((S, 4))  # their bounding box
+        for c in range(C):
+            behind = False
+            for s in range(S):
+                if part_weight[s] > 0 and (depth[p, c, s, 0] <= NEAR_M
+                                           or depth[p, c, s, 1] <= NEAR_M):
+                    behind = True
+            if behind:
+                out[p, c] = 2.0 * max_d
+                continue
+            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
+            count = 0
+            total = 0.0
+            last = -2  # template index of the last visible sample
+            first[:] = 0
+            for s in range(S):
+                box[s, 0] = box[s, 2] = np.inf
+                box[s, 1] = box[s, 3] = -np.inf
+            for k in range(N):
+                s = part[k]
+                if part_weight[s] <= 0:
+                    continue
+                x, y, z, _ = contour_point(centres[p, c, s], rho[p, c, s], depth[p, c, s],
+                                           geom[s], kind[k], param[k])
+                if x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0:
+                    continue
+                if point_hidden(centres[p, c], rho[p, c], depth[p, c], r_m, geom, s, x, y, z):
+                    continue
+                total += min(_bilinear(dist[c], x, y), max_d)  # D^I . E^M
+                buf[count, 0] = x
+                buf[count, 1] = y
+                linked[count] = follows[k] and last == k - 1
+                last = k
+                count += 1
+                box[s, 0], box[s, 1] = min(box[s, 0], x), max(box[s, 1], x)
+                box[s, 2], box[s, 3] = min(box[s, 2], y), max(box[s, 3], y)
+                first[s + 1] = count
+            if count < MIN_VISIBLE:
+                out[p, c] = 2.0 * max_d
+                continue
+            e = total / count
+            M = n_edge[c]
+            if M > 0:  # D^M . E^I: distance to the visible model outline
+                acc = 0.0
+                for s in range(S):  # parts without visible samples keep an empty range
+                    first[s + 1] = max(first[s + 1], first[s])
+                for m in range(M):
+                    qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
+                    best = max_d2 * max_d2
+                    for s in range(S):
+                        gx = max(box[s, 0] - qx, qx - box[s, 1], 0.0)
+                        gy = max(box[s, 2] - qy, qy - box[s, 3], 0.0)
+                        if gx * gx + gy * gy >= best:  # the whole part is farther
+                            continue
+                        for k in range(first[s], first[s + 1]):
+                            if linked[k]:
+                                d2 = _segment_distance2(buf[k - 1, 0], buf[k - 1, 1],
+                                                        buf[k, 0], buf[k, 1], qx, qy)
+                            else:
+                                dx, dy = buf[k, 0] - qx, buf[k, 1] - qy
+                                d2 = dx * dx + dy * dy
+                            if d2 < best:
+                                best = d2
+                    acc += np.sqrt(best)
+                e += acc / M
+            out[p, c] = e
+
+
+def pack_points(edge_points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-camera point sets of different sizes as one padded array and their counts.
+
+    Parameters
+    ----------
+    edge_points : list of C ndarrays of shape (M_k, 2)
+
+    Returns
+    -------
+    packed : ndarray of shape (C, max M_k, 2)
+    counts : ndarray of shape (C,) int
+    """
+    C = len(edge_points)
+    M = max([len(q) for q in edge_points] + [1])
+    packed = np.zeros((C, M, 2))
+    counts = np.zeros(C, dtype=np.int64)
+    for c, q in enumerate(edge_points):
+        packed[c, :len(q)] = q
+        counts[c] = len(q)
+    return packed, counts
+
+
+def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
+                   edge_points: list[np.ndarray], max_distance_px: float,
+                   edge_max_distance_px: float | None = None,
+                   parts: np.ndarray | None = None) -> np.ndarray:
+    """Bidirectional chamfer error eps of eq. (4) for P particles in C cameras.
+
+    Parameters
+    ----------
+    proj : ProjectedParts
+        P poses in C cameras.
+    template : ContourTemplate
+    distance : ndarray of shape (C, H, W) float32
+        Image distance transforms D^I.
+    edge_points : list of C ndarrays of shape (M_k, 2)
+        Image edge points near the predicted body (second term).
+    max_distance_px : float
+        Truncation of the first term (model contour to image edges).
+    edge_max_distance_px : float, optional
+        Truncation of the second term (image edges to model contour); default
+        ``max_distance_px``. A smaller value limits the pull of edges of body parts that the
+        cone model lacks (feet, hands, hair).
+    parts : ndarray of shape (S,) bool, optional
+        Restrict the model contour to these parts (the limb edge energy d_c). Occlusion by the
+        other parts still applies.
+
+    Returns
+    -------
+    ndarray of shape (P, C)
+        eps in pixels; ``2 * max_distance_px`` when the body is behind the camera or fewer than
+        :data:`MIN_VISIBLE` contour samples are visible.
+    """
+    S = proj.radius_m.shape[0]
+    weight = np.ones(S) if parts is None else np.asarray(parts, dtype=np.float64)
+    packed, counts = pack_points(edge_points)
+    P, C = proj.centres.shape[:2]
+    out = np.empty((P, C))
+    _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
+                    template.kind, template.param, template.follows,
+                    np.ascontiguousarray(distance, np.float32),
+                    packed, counts, float(max_distance_px),
+                    float(edge_max_distance_px or max_distance_px), weight, out)
+    return out
+
+
+def log_likelihood(eps: np.ndarray, sigma_z_px: float) -> np.ndarray:
+    """Observation model of eq. (3) summed over cameras.
+
+    Parameters
+    ----------
+    eps : ndarray of shape (P, C)
+
+    Returns
+    -------
+    ndarray of shape (P,)
+        ``-sum_k eps_k^2 / sigma_z^2``.
+    """
+    return -np.sum(eps ** 2, axis=1) / sigma_z_px ** 2
+
+
+# ---------------------------------------------------------------------------- reference
+def _front_depth_image(proj: ProjectedParts, p: int, c: int, exclude: int,
+                       shape: tuple[int, int]) -> np.ndarray:
+    """Per-pixel front-surface depth of all parts but ``exclude`` (numpy, no shared kernel)."""
+    H, W = shape
+    ys, xs = np.mgrid[0:H, 0:W].astype(np.float64)
+    zbuf = np.full((H, W), np.inf)
+    for j in range(proj.radius_m.shape[0]):
+        if j == exclude:
+            continue
+        (x0, y0), (x1, y1) = proj.centres[p, c, j]
+        rho, z, rm = proj.radius_px[p, c, j], proj.depth[p, c, j], proj.radius_m[j]
+        axis = np.array([x1 - x0, y1 - y0])
+        length2 = max(axis @ axis, 1e-18)
+        t = np.clip(((xs - x0) * axis[0] + (ys - y0) * axis[1]) / length2, 0.0, 1.0)
+        dx, dy = xs - (x0 + t * axis[0]), ys - (y0 + t * axis[1])
+        r = rho[0] + t * (rho[1] - rho[0])
+        d2 = dx * dx + dy * dy
+        inside = d2 < r * r
+        bulge = np.sqrt(np.clip(1.0 - d2 / np.maximum(r * r, 1e-12), 0.0, 1.0))
+        front = z[0] + t * (z[1] - z[0]) - bulge * (rm[0] + t * (rm[1] - rm[0]))
+        zbuf = np.where(inside & (front < zbuf), front, zbuf)
+    return zbuf
+
+
+def chamfer_error_reference(proj: ProjectedParts, template: ContourTemplate, p: int, c: int,
+                            distance: np.ndarray, edge_points: np.ndarray,
+                            max_distance_px: float,
+                            edge_max_distance_px: float | None = None) -> float:
+    """Slow reference of :func:`chamfer_errors` for one particle ``p`` in camera ``c``.
+
+    Visibility comes from per-pixel depth buffers of the other parts, the model edge map
+    E^M is rasterised from the visible contour samples and the lines joining consecutive ones,
+    and D^M is scipy's exact Euclidean distance transform of it.
+
+    Parameters
+    ----------
+    distance : ndarray of shape (H, W)
+        D^I of camera ``c``.
+    edge_points : ndarray of shape (M, 2)
+    """
+    H, W = distance.shape
+    zbufs = {}
+    lookups, model_edges = [], np.zeros((H, W), dtype=np.uint8)
+    follows, previous = template.follows, None
+    geom = np.empty((proj.radius_m.shape[0], GEOMETRY_SIZE))
+    part_geometry(proj.centres[p, c], proj.radius_px[p, c], proj.depth[p, c], proj.radius_m,
+                  geom)
+    for k in range(template.n_points):
+        s = template.part[k]
+        x, y, z, _ = contour_point(proj.centres[p, c, s], proj.radius_px[p, c, s],
+                                   proj.depth[p, c, s], geom[s], template.kind[k],
+                                   template.param[k])
+        if not (0 <= x <= W - 1 and 0 <= y <= H - 1):
+            previous = None
+            continue
+        if s not in zbufs:
+            zbufs[s] = _front_depth_image(proj, p, c, s, (H, W))
+        if zbufs[s][round(y), round(x)] < z:
+            previous = None
+            continue
+        lookups.append(ndimage.map_coordinates(distance, [[y], [x]], order=1)[0])
+        here = (round(x), round(y))
+        model_edges[here[1], here[0]] = 1
+        if follows[k] and previous is not None:  # the outline between consecutive samples
+            cv2.line(model_edges, previous, here, 1)
+        previous = here
+    if len(lookups) < MIN_VISIBLE:
+        return 2.0 * max_distance_px
+    eps = float(np.mean(np.minimum(lookups, max_distance_px)))
+    if len(edge_points):
+        dm = ndimage.distance_transform_edt(model_edges == 0)
+        q = np.round(edge_points).astype(int)
+        eps += float(np.mean(np.minimum(dm[q[:, 1], q[:, 0]],
+                                        edge_max_distance_px or max_distance_px)))
+    return eps

@@ -1,0 +1,196 @@
+"""A silhouette term beside the chamfer error of eq. (4) (eetrack's addition to the paper).
+
+Edges alone are weak where the subject's clothing has strong texture or where two limbs of the
+same colour overlap: the chamfer error of a limb drawn across the textured torso, or of a shin
+swung into empty floor next to the other leg, can stay small. When a foreground mask ``F`` of the
+subject is available (:mod:`eetrack.features`), the bidirectional silhouette mismatch used by the
+HumanEva baseline trackers (Sigal, Balan and Black) adds the missing evidence:
+
+    s_k(x) = 1/2 [ mean_{u in I(x)} (1 - F(u))  +  mean_{q in Q^F_k} (1 - S_x(q)) ]
+
+``I(x)`` are sample points inside the projected cones (along each axis at three lateral
+offsets), ``S_x`` is the model silhouette and ``Q^F_k`` a fixed set of foreground pixels near the
+predicted body. The tracker adds ``weight_px * s_k`` to ``eps_k`` of eq. (4) before eq. (3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from eetrack.geometry.body import PART_NAMES
+from eetrack.geometry.projection import GEOMETRY_SIZE, ProjectedParts, front_depth_at, part_geometry
+from eetrack.observation.chamfer import pack_points
+
+__all__ = [
+    "InteriorTemplate",
+    "SilhouetteConfig",
+    "interior_points",
+    "interior_template",
+    "silhouette_error_reference",
+    "silhouette_errors",
+]
+
+
+@dataclass(frozen=True)
+class SilhouetteConfig:
+    """Parameters of the silhouette term.
+
+    Attributes
+    ----------
+    weight_px : float
+        Pixels of chamfer error that a complete silhouette mismatch (s = 1) is worth; 0 turns the
+        term off. It is used only when foreground gating is on.
+    foreground_points : int
+        Foreground pixels per camera in ``Q^F``.
+    band_px : float
+        Foreground pixels within this distance of the predicted model (its contour and interior
+        samples) form ``Q^F`` (:func:`eetrack.likelihoods.select_edge_points` selects them).
+    """
+
+    weight_px: float = 30.0
+    foreground_points: int = 120
+    band_px: float = 20.0
+
+
+@dataclass(frozen=True)
+class InteriorTemplate:
+    """Sample points inside the cones.
+
+    Attributes
+    ----------
+    part : ndarray of shape (N,) int
+    t : ndarray of shape (N,)
+        Fraction along the axis.
+    lateral : ndarray of shape (N,)
+        Offset from the axis in units of the local pixel radius, in (-1, 1).
+    """
+
+    part: np.ndarray
+    t: np.ndarray
+    lateral: np.ndarray
+
+
+def interior_template(per_part: int = 5) -> InteriorTemplate:
+    """``per_part`` positions along every axis, each at lateral offsets -0.6, 0 and 0.6."""
+    t = (np.arange(per_part) + 0.5) / per_part
+    lateral = np.array([-0.6, 0.0, 0.6])
+    S = len(PART_NAMES)
+    part = np.repeat(np.arange(S), per_part * 3)
+    return InteriorTemplate(part, np.tile(np.repeat(t, 3), S), np.tile(lateral, per_part * S))
+
+
+def interior_points(proj: ProjectedParts, template: InteriorTemplate) -> np.ndarray:
+    """Pixel positions of the interior samples (NumPy; the kernel computes them inline).
+
+    Parameters
+    ----------
+    proj : ProjectedParts
+        P poses in C cameras.
+
+    Returns
+    -------
+    ndarray of shape (P, C, N, 2)
+    """
+    ends = proj.centres[:, :, template.part]  # (P, C, N, 2, 2)
+    axis = ends[..., 1, :] - ends[..., 0, :]
+    length = np.linalg.norm(axis, axis=-1, keepdims=True)
+    normal = np.where(length > 1e-9, np.stack([-axis[..., 1], axis[..., 0]], axis=-1)
+                      / np.maximum(length, 1e-9), np.array([1.0, 0.0]))
+    rho = proj.radius_px[:, :, template.part]
+    r = rho[..., 0] + template.t * (rho[..., 1] - rho[..., 0])
+    return (ends[..., 0, :] + template.t[:, None] * axis
+            + (template.lateral * r)[..., None] * normal)
+
+
+@njit(cache=True, parallel=True)
+def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_fg, out):
+    P, C, S = centres.shape[:3]
+    N = part.shape[0]
+    H, W = fg.shape[1:]
+    for p in prange(P):
+        geom = np.empty((S, GEOMETRY_SIZE))
+        for c in range(C):
+            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
+            miss, count = 0.0, 0
+            for k in range(N):  # model interior outside the foreground
+                s = part[k]
+                c0x, c0y = centres[p, c, s, 0, 0], centres[p, c, s, 0, 1]
+                ux, uy, length = geom[s, 5], geom[s, 6], geom[s, 7]
+                r = rho[p, c, s, 0] + t[k] * (rho[p, c, s, 1] - rho[p, c, s, 0])
+                x = c0x + t[k] * length * ux - lateral[k] * r * uy
+                y = c0y + t[k] * length * uy + lateral[k] * r * ux
+                ix, iy = int(x + 0.5), int(y + 0.5)
+                if ix < 0 or iy < 0 or ix >= W or iy >= H:
+                    continue
+                count += 1
+                if not fg[c, iy, ix]:
+                    miss += 1.0
+            a = miss / count if count > 0 else 1.0
+            uncovered = 0.0
+            for m in range(n_fg[c]):  # foreground outside the model
+                x, y = fg_xy[c, m, 0], fg_xy[c, m, 1]
+                covered = False
+                for j in range(S):
+                    if x < geom[j, 0] or x > geom[j, 1] or y < geom[j, 2] or y > geom[j, 3]:
+                        continue
+                    if np.isfinite(front_depth_at(centres[p, c, j], rho[p, c, j],
+                                                  depth[p, c, j], r_m[j], geom[j], x, y)):
+                        covered = True
+                        break
+                if not covered:
+                    uncovered += 1.0
+            b = uncovered / n_fg[c] if n_fg[c] > 0 else 0.0
+            out[p, c] = 0.5 * (a + b)
+
+
+def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foreground: np.ndarray,
+                      foreground_points: list[np.ndarray]) -> np.ndarray:
+    """Silhouette mismatch ``s_k(x)`` of P particles in C cameras.
+
+    Parameters
+    ----------
+    proj : ProjectedParts
+    template : InteriorTemplate
+    foreground : ndarray of shape (C, H, W) bool
+    foreground_points : list of C ndarrays of shape (M_k, 2)
+
+    Returns
+    -------
+    ndarray of shape (P, C)
+        In [0, 1].
+    """
+    packed, counts = pack_points(foreground_points)
+    P, C = proj.centres.shape[:2]
+    out = np.empty((P, C))
+    _silhouette_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
+                       template.t, template.lateral, np.ascontiguousarray(foreground, np.bool_),
+                       packed, counts, out)
+    return out
+
+
+def silhouette_error_reference(labels: np.ndarray, interior_xy: np.ndarray,
+                               foreground: np.ndarray, foreground_points: np.ndarray) -> float:
+    """Slow reference of :func:`silhouette_errors` for one pose in one camera.
+
+    Parameters
+    ----------
+    labels : ndarray of shape (H, W) int
+        The pose's part label image (:func:`eetrack.render.label_image`), -1 off the body.
+    interior_xy : ndarray of shape (N, 2)
+        The interior samples of the pose in pixels.
+    foreground : ndarray of shape (H, W) bool
+    foreground_points : ndarray of shape (M, 2)
+    """
+    H, W = foreground.shape
+    pix = np.floor(interior_xy + 0.5).astype(int)
+    inside = (pix[:, 0] >= 0) & (pix[:, 1] >= 0) & (pix[:, 0] < W) & (pix[:, 1] < H)
+    pix = pix[inside]
+    a = float(np.mean(~foreground[pix[:, 1], pix[:, 0]])) if len(pix) else 1.0
+    if len(foreground_points) == 0:
+        return 0.5 * a
+    q = foreground_points.astype(int)
+    b = float(np.mean(labels[q[:, 1], q[:, 0]] < 0))
+    return 0.5 * (a + b)
