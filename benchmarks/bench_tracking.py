@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.projection import default_template, project_parts
-from eetrack.inference.tracker import TrackConfig, body_shape_for, track
-from eetrack.io.sequence import Sequence
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.motion.random_walk import RandomWalk
 from eetrack.observation.chamfer import chamfer_error_reference, chamfer_errors
 from eetrack.observation.features import FeatureExtractor
@@ -33,7 +33,7 @@ from eetrack.observation.silhouette import interior_template
 from eetrack.synthetic.sequences import synthesize
 
 
-def likelihood_rates(seq: Sequence, repeats: int = 3) -> tuple[list[tuple], float]:
+def likelihood_rates(seq: SequenceFolder, repeats: int = 3) -> tuple[list[tuple], float]:
     """Evaluations per second per P: chamfer (eq. 4) alone, and the tracker's full observation.
 
     Both include forward kinematics and the projection of the cones into the cameras.
@@ -82,7 +82,7 @@ def likelihood_rates(seq: Sequence, repeats: int = 3) -> tuple[list[tuple], floa
     return rows, ref_rate
 
 
-def tracker_rows(seq: Sequence, n_frames: int) -> list[tuple]:
+def tracker_rows(seq: SequenceFolder, n_frames: int) -> list[tuple]:
     rows = []
     for method in ("pf", "apf", "ee"):
         config = TrackConfig(method=method)
@@ -108,7 +108,7 @@ def main() -> None:
         path = Path(args.out or tmp) / "bench_sequence"
         if not path.exists():
             synthesize(path, n_frames=args.frames, n_cameras=3, seed=7)
-        seq = Sequence.open(path)
+        seq = SequenceFolder.open(path)
         rows, ref_rate = likelihood_rates(seq)
         print("\nLikelihood, 3 cameras 640x480: particle-camera evaluations per second")
         print("(forward kinematics and projection included; full = eq. 4 + silhouette term)")

@@ -18,7 +18,7 @@ import numpy as np
 
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.configfile import from_dict
-from eetrack.io.sequence import Sequence
+from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.evaluation import summarise
 
 VARIANTS = {
@@ -49,7 +49,7 @@ def main() -> None:
             prior = args.runs / f"prior_without_{name.split('_')[0]}.npz"
             config = from_dict(TrackConfig, {"method": "ee", "prior": str(prior),
                                              "endeffectors": VARIANTS[variant]})
-            with Sequence.open(walk) as seq:
+            with SequenceFolder.open(walk) as seq:
                 result = track(seq, config)
                 gt = seq.groundtruth
                 frames = result.frames[1:]

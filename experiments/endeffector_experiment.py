@@ -24,16 +24,17 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.limbs import LIMB_JOINTS
-from eetrack.inference.tracker import TrackConfig, body_shape_for, track
-from eetrack.io.sequence import Sequence
+from eetrack.inference.methods import METHODS
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.motion.prior import load_prior
-from eetrack.reporting import plots
+from eetrack.reporting import overlays, plots
 from eetrack.reporting.outputs import write_outputs
 from eetrack.synthetic.sequences import synthesize_from_mocap
 from eetrack.training.prior import train_prior
 
 DEFAULT_MOCAP = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap" / "cmu-walks"
-METHODS = ("pf", "apf", "ee")
+
 
 
 def main() -> None:
@@ -63,7 +64,7 @@ def main() -> None:
             synthesize_from_mocap(seq_path, motion, n_cameras=args.cameras, seed=0)
         prior = args.out / f"prior_without_{subject}.npz"
         train_prior(others, prior, body=seq_path)
-        with Sequence.open(seq_path) as seq:
+        with SequenceFolder.open(seq_path) as seq:
             gt = seq.groundtruth
             floor = _prior_floor_mm(seq, prior)
             print(f"{motion.stem:>7} {args.cameras:>4}  prior floor (ground truth projected "
@@ -105,7 +106,7 @@ def main() -> None:
                                title=f"Mean joint error, {args.cameras} cameras (Fig. 5)")
 
 
-def _prior_floor_mm(seq: Sequence, prior: Path) -> np.ndarray:
+def _prior_floor_mm(seq: SequenceFolder, prior: Path) -> np.ndarray:
     """Per-joint error (15,) of the ground truth projected onto the prior's pose model, mm.
 
     The best a tracker confined to the prior's subspace can do on this walk.
@@ -116,7 +117,7 @@ def _prior_floor_mm(seq: Sequence, prior: Path) -> np.ndarray:
     return 1000 * np.linalg.norm(best - gt, axis=-1).mean(axis=0)
 
 
-def _draw_end_effectors(seq: Sequence, result, path: Path) -> None:
+def _draw_end_effectors(seq: SequenceFolder, result, path: Path) -> None:
     """The paper's Fig. 6: the tracked forearms and shins drawn in every camera."""
     import cv2
 
@@ -130,7 +131,7 @@ def _draw_end_effectors(seq: Sequence, result, path: Path) -> None:
             cv2.line(image, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)),
                      color, 3)
         images.append(image)
-    plots.overlay_grid(images, path, labels=[f"{c.name} frame {frame}" for c in seq.cameras])
+    overlays.overlay_grid(images, path, labels=[f"{c.name} frame {frame}" for c in seq.cameras])
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.sequence import Sequence
+from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.outputs import write_outputs
 from eetrack.synthetic.sequences import synthesize_from_mocap
 from eetrack.training.prior import train_prior
@@ -52,7 +52,7 @@ def main() -> None:
                 synthesize_from_mocap(seq_path, motion, seed=k)
             prior_path = args.out / f"prior_without_{subject}_for_{motion.stem}.npz"
             train_prior(others, prior_path, body=seq_path)
-            with Sequence.open(seq_path) as seq:
+            with SequenceFolder.open(seq_path) as seq:
                 for prior in ("none", str(prior_path)):
                     config = TrackConfig(method="apf", prior=prior)
                     result = track(seq, config)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.sequence import Sequence
+from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.outputs import write_outputs
 from eetrack.synthetic.sequences import synthesize
 
@@ -38,7 +38,7 @@ def main() -> None:
         path = out / f"walk_{seed}"
         if not path.exists():
             synthesize(path, n_frames=args.frames, seed=seed)
-        with Sequence.open(path) as seq:
+        with SequenceFolder.open(path) as seq:
             for method in args.methods:
                 config = TrackConfig(method=method)
                 result = track(seq, config, range(args.frames))

@@ -5,26 +5,28 @@ import numpy as np
 import pytest
 
 from eetrack.geometry.body import PART_NAMES
+from eetrack.geometry.limbs import (
+    LIMB_NAMES,
+    LIMB_PARENT_INDEX,
+    LIMB_PART_INDEX,
+    LIMB_TYPE_OF,
+    LIMB_TYPES,
+)
 from eetrack.geometry.projection import project_parts, visible_fraction
-from eetrack.inference.tracker import body_shape_for
-from eetrack.io.sequence import Sequence
+from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.observation import appearance
 from eetrack.observation.appearance import (
-    LIMB_PARTS,
-    LIMB_TYPES,
-    PART_LIMB_TYPE,
     AppearanceError,
     AppearanceModel,
-    collect_patches,
     fit_eigen_template,
     grey_image,
     limb_patches,
     load_appearance,
     save_appearance,
-    save_eigen_figure,
-    train_appearance,
 )
 from eetrack.synthetic.sequences import synthesize
+from eetrack.training import appearance as training_appearance
+from eetrack.training.appearance import collect_patches, save_eigen_figure, train_appearance
 
 SIZE = (32, 16)
 MARGIN = 1.2
@@ -279,10 +281,10 @@ def test_eigen_figure(model, tmp_path):
 
 
 def test_spread_order():
-    order = appearance._spread_order(20)
+    order = training_appearance._spread_order(20)
     assert sorted(order) == list(range(20))
     assert list(order[:4]) == [0, 16, 8, 4]
-    first = np.sort(appearance._spread_order(1000)[:8])
+    first = np.sort(training_appearance._spread_order(1000)[:8])
     assert np.diff(first).min() >= 100
 
 
@@ -306,7 +308,8 @@ def test_train_appearance(walk, tmp_path):
         src = model.sources[t]
         assert src.shape == (40, 4)
         assert np.all(src[:, 0] == 0) and np.all(src[:, 1] < 20)
-        assert set(PART_NAMES[s] for s in src[:, 3]) <= set(LIMB_PARTS[t])
+        of_type = {n for n, k in zip(LIMB_NAMES, LIMB_TYPE_OF, strict=True) if k == t}
+        assert set(PART_NAMES[s] for s in src[:, 3]) <= of_type
         assert np.ptp(src[:, 1]) >= 10  # frames spread over the candidates
         assert f"{t}: 40 patches" in report
         np.testing.assert_array_equal(loaded.sources[t], src)
@@ -319,7 +322,7 @@ def test_train_appearance(walk, tmp_path):
 
 def test_collected_patches_are_the_visible_limbs(walk):
     path = walk[0]
-    with Sequence.open(path) as seq:
+    with SequenceFolder.open(path) as seq:
         shape = body_shape_for(seq, seq.groundtruth.joints)
         everything, where = collect_patches(seq, [3], shape, visibility_min=0.0,
                                             return_sources=True)
@@ -340,16 +343,16 @@ def test_true_limb_scores_lower_energy_than_displaced(walk):
     """Issue 4: a patch at the true limb state beats sideways shifts and rotations."""
     path, _, model, _ = walk
     displaced_higher, energies = [], []
-    with Sequence.open(path) as seq:
+    with SequenceFolder.open(path) as seq:
         gt = seq.groundtruth
         shape = body_shape_for(seq, gt.joints)
         for t in range(20, 30, 3):
             proj = project_parts(gt.joints[t][None], shape.radii_array(), seq.cameras)
             for c, cam in enumerate(seq.cameras):
                 grey = grey_image(seq.image(t, c))
-                for part, limb_type in PART_LIMB_TYPE.items():
-                    s = PART_NAMES.index(part)
-                    if visible_fraction(proj, c, s, appearance._PARENT[s], cam.size) < 0.8:
+                for s, parent, limb_type in zip(LIMB_PART_INDEX, LIMB_PARENT_INDEX,
+                                                LIMB_TYPE_OF, strict=True):
+                    if visible_fraction(proj, c, s, parent, cam.size) < 0.8:
                         continue
                     p0, p1 = proj.centres[0, c, s]
                     axis = p1 - p0

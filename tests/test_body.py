@@ -17,7 +17,7 @@ from eetrack.geometry.body import (
 )
 from eetrack.geometry.body import _joint_rotations as joint_rotations
 from eetrack.geometry.body import root_rotation as root_rotation_matrix
-from eetrack.geometry.inverse_kinematics import pose_from_joints, root_from_joints
+from eetrack.geometry.kinematics import pose_from_joints, root_from_joints
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 LENGTH_JOINTS = {

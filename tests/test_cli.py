@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from eetrack.cli import main
+from eetrack.cli import build_parser, main
 from eetrack.geometry.body import JOINT_NAMES
+from eetrack.inference.methods import METHODS
 
 QUICK = 'particles = 100\nlayers = 3\n[chamfer]\nedge_points = 40\n'
 
@@ -69,3 +70,40 @@ def test_bad_input_gets_one_clear_message(args, message, small_sequence, tmp_pat
     assert code == 2
     assert message in err
     assert "Traceback" not in err
+
+
+def _subcommands(parser, prefix=()):
+    """Every (sub)command path of the parser, e.g. ("humaneva", "convert")."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _subcommands(sub, (*prefix, name))
+                yield (*prefix, name)
+
+
+@pytest.mark.parametrize("command", sorted(set(_subcommands(build_parser()))))
+def test_every_subcommand_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([*command, "--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: eetrack " + " ".join(command))
+
+
+def test_track_offers_every_method(capsys):
+    with pytest.raises(SystemExit):
+        main(["track", "--help"])
+    out = capsys.readouterr().out
+    assert all(m in out for m in METHODS) and "--appearance" in out
+
+
+def test_the_public_api_resolves():
+    import eetrack
+
+    assert set(eetrack.__all__) <= set(dir(eetrack))
+    for name in eetrack.__all__:
+        assert getattr(eetrack, name) is not None, name
+    with pytest.raises(AttributeError):
+        eetrack.no_such_thing  # noqa: B018

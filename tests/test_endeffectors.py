@@ -10,20 +10,13 @@ from eetrack.geometry.limbs import (
     LIMB_JOINTS,
     LIMB_NAMES,
     LIMB_PART_INDEX,
-    default_limb_dynamics,
     direction_from_tilt,
-    fit_limb_dynamics,
     heading_yaw,
-    limb_covariances,
-    limb_edge_points,
-    limb_energy,
     limb_joints,
     limb_projection,
     limb_states_from_joints,
     limb_template,
     limb_visibility,
-    propagate_limb,
-    psd_sqrt,
     tilt_from_direction,
 )
 from eetrack.geometry.projection import contour_points, default_template, project_parts
@@ -31,15 +24,21 @@ from eetrack.inference.endeffectors import (
     EndEffectorConfig,
     EndEffectorTracker,
     LimbEstimate,
-    kinematic_log_likelihood,
-    limb_weights,
     trust_region,
 )
-from eetrack.inference.tracker import body_shape_for
-from eetrack.io.sequence import Sequence
-from eetrack.observation.appearance import train_appearance
+from eetrack.inference.limb_constraint import kinematic_log_likelihood, limb_weights
+from eetrack.io.sequence import SequenceFolder, body_shape_for
+from eetrack.linalg import psd_sqrt
+from eetrack.motion.limb_dynamics import (
+    default_limb_dynamics,
+    fit_limb_dynamics,
+    limb_covariances,
+    propagate_limb,
+)
 from eetrack.observation.chamfer import chamfer_errors
 from eetrack.observation.features import FeatureExtractor, FrameFeatures, distance_map
+from eetrack.observation.limb_energy import limb_edge_points, limb_energy
+from eetrack.training.appearance import train_appearance
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 
@@ -262,7 +261,7 @@ def tracked(small_sequence, tmp_path_factory):
     """The four limb filters over frames 0-19 of the shared rendered walk."""
     model, _ = train_appearance([small_sequence], tmp_path_factory.mktemp("app") / "a.npz",
                                 frames=range(8))
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth.joints
         shape = body_shape_for(seq, gt[0])
         extractor = FeatureExtractor(seq)
@@ -309,7 +308,7 @@ def _blank_features(cameras):
 
 
 def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth.joints[0]
         shape = body_shape_for(seq, gt)
         cameras = seq.cameras
@@ -334,7 +333,7 @@ def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
 
 
 def test_tracker_rejects_bad_use(small_sequence):
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         gt, cameras = seq.groundtruth.joints[0], seq.cameras
     tracker = EndEffectorTracker(cameras, BodyShape.from_joints(gt), 60.0,
                                  np.random.default_rng(0))
@@ -390,7 +389,7 @@ def test_kinematic_log_likelihood_is_maximal_at_the_estimate_and_matches_eq_5():
 
 
 def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth.joints[0]
         shape = body_shape_for(seq, gt)
         cameras = seq.cameras

@@ -13,26 +13,19 @@ from scipy.optimize import least_squares
 
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.humaneva.convert import convert
-from eetrack.io.humaneva.dataset import (
+from eetrack.io.humaneva.joints import (
     ENDPOINT_NAMES,
-    PHYSICAL_MARKERS,
-    SEGMENTS,
-    HumanEvaError,
-    HumanEvaTrial,
-    Mocap,
-    SyncOffsets,
     endpoints_from_joints,
-    frame_range,
     joints_from_endpoints,
-    locate,
     official_error_mm,
-    read_calibration,
-    read_measurements,
-    read_mocap,
-    read_ofs,
-    synchronise,
 )
-from eetrack.io.sequence import Sequence
+from eetrack.io.humaneva.layout import HumanEvaError, frame_range, locate, read_calibration
+from eetrack.io.humaneva.measurements import read_measurements
+from eetrack.io.humaneva.mocap import Mocap, read_mocap
+from eetrack.io.humaneva.pose import PHYSICAL_MARKERS, SEGMENTS
+from eetrack.io.humaneva.sync import SyncOffsets, read_ofs, synchronise
+from eetrack.io.humaneva.trial import HumanEvaTrial
+from eetrack.io.sequence import SequenceFolder
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 # S1 C1 (FORMAT.md section 9); C2, C3: VideoPose3D's extrinsics with C1's intrinsics
@@ -434,7 +427,7 @@ def test_convert_writes_a_sequence(tree, tmp_path):
                   out=tmp_path / "seq")
     d0 = min(DELAYS.values())
     j = np.arange(6, 16) - 1 - d0
-    with Sequence.open(out) as seq:
+    with SequenceFolder.open(out) as seq:
         assert seq.n_frames == 10 and seq.fps == 60.0 and seq.camera_names == ["C1", "C2", "C3"]
         gt = seq.groundtruth
         np.testing.assert_array_equal(gt.valid, ~np.isin(j, [MISSING_MARKER_FRAME,
@@ -464,7 +457,7 @@ def test_command_line_convert_and_its_errors(tree, tmp_path, capsys):
     assert main(["humaneva", "convert", str(tree), "--subject", "S1", "--action", "Walking",
                  "--trial", "1", "--cameras", "C1,C2", "--frames", "6:12", "--out",
                  str(out)]) == 0
-    with Sequence.open(out) as seq:
+    with SequenceFolder.open(out) as seq:
         assert seq.camera_names == ["C1", "C2"] and seq.n_frames == 7
     assert main(["humaneva", "convert", str(tree), "--cameras", "C7", "--out",
                  str(tmp_path / "bad")]) == 2

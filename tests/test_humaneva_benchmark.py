@@ -12,12 +12,9 @@ import numpy as np
 import pytest
 
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.humaneva.dataset import (
-    HumanEvaError,
-    HumanEvaTrial,
-    endpoints_from_joints,
-    official_error_mm,
-)
+from eetrack.io.humaneva.joints import endpoints_from_joints, official_error_mm
+from eetrack.io.humaneva.layout import HumanEvaError
+from eetrack.io.humaneva.trial import HumanEvaTrial
 from eetrack.motion.prior import load_prior
 from eetrack.reporting.humaneva_benchmark import prior_training_clips, run_benchmark
 from test_humaneva import known_joints, markers_from_joints, write_mat, write_walking_trial

@@ -11,8 +11,13 @@ from eetrack.geometry.body import (
     forward_kinematics,
     root_rotation,
 )
-from eetrack.geometry.inverse_kinematics import root_from_joints
-from eetrack.geometry.kinematics import impose_lengths, retarget, root_frame, rpy_from_rotation
+from eetrack.geometry.kinematics import (
+    impose_lengths,
+    retarget,
+    root_frame,
+    root_from_joints,
+    rpy_from_rotation,
+)
 from eetrack.io.mocap import load_mocap
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 

@@ -1,4 +1,4 @@
-"""The sequence folder: write_sequence, Sequence.open and its validation, GroundTruth."""
+"""The sequence folder: write_sequence, SequenceFolder.open and its validation, GroundTruth."""
 
 import dataclasses
 import os
@@ -10,7 +10,7 @@ import pytest
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import read_calibration_toml, write_calibration_toml
-from eetrack.io.sequence import GroundTruth, Sequence, SequenceError, write_sequence
+from eetrack.io.sequence import GroundTruth, SequenceError, SequenceFolder, write_sequence
 
 W, H = 32, 24
 
@@ -38,7 +38,7 @@ def tiny(tmp_path):
 
 def test_write_then_open_round_trip(tiny):
     path, cameras, frames, truth = tiny
-    with Sequence.open(path) as seq:
+    with SequenceFolder.open(path) as seq:
         assert seq.path == path and seq.camera_names == ["c0", "c1"]
         assert seq.n_frames == 3 and seq.fps == 50.0 and seq.image_size == (W, H)
         assert seq.body == {"height_m": 1.72}
@@ -72,7 +72,7 @@ def test_write_sequence_streams(tmp_path):
             yield [np.full((H, W, 3), t, np.uint8)] * 2
 
     write_sequence(out, cameras, frames())
-    seq = Sequence.open(out)
+    seq = SequenceFolder.open(out)
     assert seq.n_frames == 3 and seq.fps == 60.0 and seq.body == {} and seq.groundtruth is None
 
 
@@ -107,7 +107,7 @@ def test_groundtruth_reorders_and_validates():
 # --------------------------------------------------------------------------- bad sequences
 def open_error(path) -> str:
     with pytest.raises(SequenceError) as info:
-        Sequence.open(path)
+        SequenceFolder.open(path)
     return str(info.value)
 
 
@@ -146,7 +146,7 @@ def test_unreadable_image(tiny):
 def test_unreadable_later_image_is_named_when_read(tiny):
     last = tiny[0] / "images" / "c0" / "000002.png"
     last.write_bytes(b"not a png")
-    seq = Sequence.open(tiny[0])
+    seq = SequenceFolder.open(tiny[0])
     with pytest.raises(SequenceError, match=r"000002\.png: unreadable image"):
         list(seq.frames())
 
@@ -201,7 +201,7 @@ def test_unknown_sequence_keys_warn(tiny):
     path = tiny[0] / "sequence.toml"
     path.write_text('fps = 25\nframerate = 25\nsubject = "S1"\n')
     with pytest.warns(UserWarning, match=r"sequence.toml: unknown keys \['framerate', 'subject'\]"):
-        seq = Sequence.open(tiny[0])
+        seq = SequenceFolder.open(tiny[0])
     assert seq.fps == 25.0
 
 
@@ -214,7 +214,7 @@ def test_y_up_millimetre_sequence_converted_to_z_up_metres(tmp_path):
     frames = [[np.zeros((H, W, 3), np.uint8)] * 2] * 2
     path = write_sequence(tmp_path / "y", file_cams, frames, GroundTruth(file_joints))
     (path / "sequence.toml").write_text('up_axis = "y"\nunits = "mm"\n')
-    seq = Sequence.open(path)
+    seq = SequenceFolder.open(path)
     joints = seq.groundtruth.joints
     expected = 0.001 * np.stack([file_joints[..., 0], -file_joints[..., 2], file_joints[..., 1]],
                                 axis=-1)
@@ -252,7 +252,7 @@ def video_sequence(tmp_path):
 
 def test_video_sequence(video_sequence):
     path, levels = video_sequence
-    with Sequence.open(path) as seq:
+    with SequenceFolder.open(path) as seq:
         assert seq.n_frames == 3
         means = [[view.mean() for view in views] for _, views in seq.frames()]
         np.testing.assert_allclose(means, np.transpose(levels), atol=3)  # MJPG is lossy
@@ -266,7 +266,7 @@ def test_narrower_video_is_padded_with_a_warning(video_sequence):
     video = path / "videos" / "c1.avi"
     write_video(video, [np.full((H, W - 4, 3), 100, np.uint8)] * 3)
     with pytest.warns(UserWarning, match=f"c1.avi: decodes as {W - 4}x{H}.*padding"):
-        seq = Sequence.open(path)
+        seq = SequenceFolder.open(path)
     image = seq.image(1, "c1")
     assert image.shape == (H, W, 3)
     assert (image[:, -4:] == image[:, -5:-4]).all()  # edge replicated, no false edge
@@ -295,7 +295,7 @@ def test_real_pose2sim_videos(shared_data, tmp_path):
         os.symlink(data / "videos" / f"{cam.name}.mp4", tmp_path / "videos" / f"{cam.name}.mp4")
     write_calibration_toml(tmp_path / "calibration.toml", cameras)
     with pytest.warns(UserWarning, match="decodes as 1080x1920") as record:
-        seq = Sequence.open(tmp_path)
+        seq = SequenceFolder.open(tmp_path)
     assert len(record) == 2  # cam01 and cam02
     assert seq.n_frames == 100 and seq.camera_names == ["cam01", "cam02", "cam03", "cam04"]
     _, views = next(seq.frames(0, 1))

@@ -7,19 +7,12 @@ import pytest
 
 from eetrack.geometry.body import JOINT_NAMES, J, forward_kinematics, pose_limits
 from eetrack.geometry.cameras import Camera
-from eetrack.io.sequence import Sequence
+from eetrack.io.sequence import SequenceFolder
 from eetrack.synthetic.gait import GaitParameters, walking_poses
-from eetrack.synthetic.sequences import (
-    SubjectAppearance,
-    body_ellipsoids,
-    default_cameras,
-    pixel_rays,
-    render_frame,
-    room_background,
-    sensor_effects,
-    synthesize,
-    synthesize_from_joints,
-)
+from eetrack.synthetic.render import pixel_rays, render_frame, sensor_effects
+from eetrack.synthetic.room import room_background
+from eetrack.synthetic.sequences import default_cameras, synthesize, synthesize_from_joints
+from eetrack.synthetic.subject import SubjectAppearance, body_ellipsoids
 
 SMALL = (160, 120)
 
@@ -262,7 +255,7 @@ def test_synthesize_writes_a_reproducible_sequence(tmp_path):
     path = synthesize(tmp_path / "a", n_frames=3, n_cameras=2, seed=4, size=SMALL)
     again = synthesize(tmp_path / "b", n_frames=3, n_cameras=2, seed=4, size=SMALL)
     params, _, joints = _walk(4, n_frames=3)
-    with Sequence.open(path) as seq, Sequence.open(again) as seq2:
+    with SequenceFolder.open(path) as seq, SequenceFolder.open(again) as seq2:
         assert seq.camera_names == ["C1", "C2"] and seq.n_frames == 3
         assert seq.fps == 60.0
         assert seq.body == {"stature_m": pytest.approx(params.stature_m, abs=1e-4)}
@@ -314,7 +307,7 @@ def test_synth_from_bvh_renders_real_mocap(shared_data, tmp_path):
     out = tmp_path / "bvh_seq"
     assert main(["synth", "--motion", str(bvh), "--out", str(out), "--frames", "6",
                  "--size", "160x120"]) == 0
-    with Sequence.open(out) as seq:
+    with SequenceFolder.open(out) as seq:
         gt = seq.groundtruth
         assert seq.n_frames == 6 and gt.valid.all()
         assert 1.5 < gt.joints[:, 14, 2].max() < 2.1  # head top of an adult

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.sequence import Sequence
+from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.evaluation import summarise
 
 FAST = TrackConfig(method="apf", particles=150, layers=5)
@@ -14,7 +14,7 @@ FAST = TrackConfig(method="apf", particles=150, layers=5)
 
 @pytest.fixture(scope="module")
 def apf_run(small_sequence):
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         return seq.groundtruth, track(seq, FAST, range(16))
 
 
@@ -41,7 +41,7 @@ def test_evaluation_counts_are_particles_times_layers_times_cameras(apf_run):
 
 def test_pf_spends_its_budget_and_is_reproducible(small_sequence):
     config = TrackConfig(method="pf", particles=300, seed=4)
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         a = track(seq, config, range(4))
         b = track(seq, config, range(4))
         c = track(seq, dataclasses.replace(config, seed=5), range(4))
@@ -51,7 +51,7 @@ def test_pf_spends_its_budget_and_is_reproducible(small_sequence):
 
 
 def test_tracking_needs_ground_truth_at_the_first_frame(small_sequence, tmp_path):
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth
         valid = gt.valid.copy()
         valid[3] = False
@@ -72,7 +72,7 @@ def test_end_effector_method_counts_pose_and_limb_budgets(small_sequence):
 
     config = TrackConfig(method="ee", particles=100, layers=3,
                          endeffectors=EndEffectorConfig(particles=30, layers=2))
-    with Sequence.open(small_sequence) as seq:
+    with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth
         result = track(seq, config, range(10))
     limb = 4 * 30 * 2 * 3
@@ -95,7 +95,7 @@ def test_end_effector_output_is_the_pose_fused_with_the_limbs(small_sequence):
     for fuse in (True, False):
         config = TrackConfig(method="ee", particles=60, layers=2,
                              endeffectors=EndEffectorConfig(particles=20, layers=2, fuse=fuse))
-        with Sequence.open(small_sequence) as seq:
+        with SequenceFolder.open(small_sequence) as seq:
             result = track(seq, config, range(5))
             model = state_model(config, result.shape, seq.fps)
         runs[fuse] = result, model.joints(result.poses)

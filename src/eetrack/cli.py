@@ -1,21 +1,22 @@
 """The ``eetrack`` command: a thin layer over the library.
 
-    eetrack demo [--out DIR]
-    eetrack synth --out SEQ [--frames N] [--cameras N] [--seed S] [--fps F] [--distortion]
-                  [--motion FILE.bvh [--joint-map FILE]]
-    eetrack train-prior MOCAP... --out prior.npz [--components K] [--fps F]
-                  [--body SEQ_OR_BODYFILE] [--joint-map FILE]
-    eetrack train-appearance SEQ... --out appearance.npz [--frames A:B] [--patches N]
-                  [--components K]
-    eetrack track SEQ --out OUT [--method pf|apf] [--particles N] [--layers L]
-                  [--prior FILE|none] [--init groundtruth] [--frames A:B] [--seed S]
-                  [--config FILE]
-    eetrack evaluate OUT SEQ
-    eetrack humaneva convert ROOT --subject S1 --action Walking --trial 1 --cameras C1,C2,C3
-                  [--frames validate|train|A:B] --out SEQ
-    eetrack humaneva benchmark ROOT [--subject S1 --action Walking --trial 1
-                  --cameras C1,C2,C3] [--frames validate|A:B] [--methods pf,apf,ee]
-                  [--particles-budget N] [--seed S] --out DIR
+eetrack demo [--out DIR]
+eetrack synth --out SEQ [--frames N] [--cameras N] [--seed S] [--fps F] [--distortion]
+[--motion FILE.bvh [--joint-map FILE]]
+eetrack train-prior MOCAP... --out prior.npz [--components K] [--fps F]
+[--body SEQ_OR_BODYFILE] [--joint-map FILE]
+eetrack train-appearance SEQ... --out appearance.npz [--frames A:B] [--patches N]
+[--components K]
+eetrack track SEQ --out OUT [--method pf|apf|ee] [--particles N] [--layers L]
+[--prior FILE|none] [--appearance FILE|initial|none] [--init groundtruth]
+[--frames A:B] [--seed S]
+[--config FILE]
+eetrack evaluate OUT SEQ
+eetrack humaneva convert ROOT --subject S1 --action Walking --trial 1 --cameras C1,C2,C3
+[--frames validate|train|A:B] --out SEQ
+eetrack humaneva benchmark ROOT [--subject S1 --action Walking --trial 1
+--cameras C1,C2,C3] [--frames validate|A:B] [--methods pf,apf,ee]
+[--particles-budget N] [--seed S] --out DIR
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+from eetrack.inference.methods import METHODS
 
 __all__ = ["main"]
 
@@ -53,7 +56,8 @@ def _track_config(args):
 
     overrides = {k: v for k, v in (("method", args.method), ("particles", args.particles),
                                    ("layers", args.layers), ("seed", args.seed),
-                                   ("init", args.init), ("prior", args.prior)) if v is not None}
+                                   ("init", args.init), ("prior", args.prior),
+                                   ("appearance", args.appearance)) if v is not None}
     return load_config(TrackConfig, args.config, overrides)
 
 
@@ -95,10 +99,10 @@ def cmd_train_prior(args) -> None:
 
 def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool) -> dict:
     from eetrack.inference.tracker import track
-    from eetrack.io.sequence import Sequence
+    from eetrack.io.sequence import SequenceFolder
     from eetrack.reporting.outputs import write_outputs
 
-    with Sequence.open(seq_path) as seq:
+    with SequenceFolder.open(seq_path) as seq:
         frames = _frame_range(frames_text, seq.n_frames)
         result = track(seq, config, frames, progress=True)
         return write_outputs(out, seq, config, result, figures=figures)
@@ -112,11 +116,11 @@ def cmd_track(args) -> None:
 
 
 def cmd_evaluate(args) -> None:
-    from eetrack.io.sequence import Sequence
+    from eetrack.io.sequence import SequenceFolder
     from eetrack.reporting.outputs import evaluate_result, load_joints
 
     joints, frames = load_joints(Path(args.output))
-    with Sequence.open(args.sequence) as seq:
+    with SequenceFolder.open(args.sequence) as seq:
         if seq.groundtruth is None:
             raise ValueError(f"{args.sequence} has no groundtruth.npz to evaluate against")
         if frames.max() >= seq.n_frames:
@@ -129,8 +133,8 @@ def cmd_evaluate(args) -> None:
 
 
 def cmd_demo(args) -> None:
-    from eetrack.inference.tracker import TrackConfig, body_shape_for
-    from eetrack.io.sequence import Sequence
+    from eetrack.inference.tracker import TrackConfig
+    from eetrack.io.sequence import SequenceFolder, body_shape_for
     from eetrack.motion.prior import save_prior
     from eetrack.synthetic.sequences import synthesize
     from eetrack.training.prior import procedural_prior
@@ -140,7 +144,7 @@ def cmd_demo(args) -> None:
     print(f"synthesising a {args.frames}-frame walk seen by 3 cameras ...")
     seq_path = synthesize(out / "sequence", n_frames=args.frames, n_cameras=3, seed=args.seed,
                           progress=True)
-    with Sequence.open(seq_path) as seq:
+    with SequenceFolder.open(seq_path) as seq:
         shape = body_shape_for(seq, seq.groundtruth.joints[0])
         fps = seq.fps
     print("training a motion prior on procedural gaits (other seeds than the rendered one) ...")
@@ -156,7 +160,7 @@ def cmd_demo(args) -> None:
 
 
 def cmd_train_appearance(args) -> None:
-    from eetrack.observation.appearance import save_eigen_figure, train_appearance
+    from eetrack.training.appearance import save_eigen_figure, train_appearance
 
     frames = None
     if args.frames:
@@ -254,10 +258,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("track", help="track a sequence folder")
     p.add_argument("sequence")
     p.add_argument("--out", required=True)
-    p.add_argument("--method", choices=["pf", "apf"])
-    p.add_argument("--particles", type=int, help="particles (per layer for apf)")
-    p.add_argument("--layers", type=int, help="annealing layers (apf)")
+    p.add_argument("--method", choices=METHODS,
+                   help="pf: SIR; apf: annealed particle filter (default); ee: the paper's "
+                        "end-effector method")
+    p.add_argument("--particles", type=int, help="pose particles (per layer for apf and ee)")
+    p.add_argument("--layers", type=int, help="annealing layers (apf, ee)")
     p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk)")
+    p.add_argument("--appearance",
+                   help="ee's limb eigen-templates: an .npz from train-appearance, initial "
+                        "(learned from the first frame, default) or none (edges only)")
     p.add_argument("--init", choices=["groundtruth"])
     p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
     p.add_argument("--seed", type=int)
@@ -280,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = humaneva.add_parser("benchmark", help="the paper's protocol: every method, equal budget")
     _add_trial_arguments(p)
     p.add_argument("--frames", default="validate", help="validate (default), train or A:B")
-    p.add_argument("--methods", default="pf,apf,ee")
+    p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--particles-budget", type=int,
                    help="particles x layers of every method (default: each method's default)")
     p.add_argument("--seed", type=int, default=0)
@@ -290,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``eetrack`` command; returns the exit status (2 for bad input)."""
     args = build_parser().parse_args(argv)
     try:
         args.func(args)

@@ -1,0 +1,1 @@
+"""Geometry: cameras, the body model, kinematics, projection and the four limbs."""

@@ -26,7 +26,7 @@ carrying angle), hips 3 + 3, knees 2 + 2 (flexion and a small valgus). The neck 
 shoulder/hip axial rotations only change the model through the segments below them (the cones are
 circular), which is why twists are limited to anatomical ranges.
 
-Skeleton (DESIGN.md joint order)::
+Skeleton (docs/conventions.md joint order)::
 
     pelvis -- thorax -- head            pelvis -- l_hip -- l_knee -- l_ankle
     thorax -- l_shoulder -- l_elbow -- l_wrist      (and the same on the right)
@@ -272,8 +272,8 @@ class BodyShape:
         Parameters
         ----------
         joints : ndarray of shape (15, 3) or (T, 15, 3)
-            Joint positions in metres (DESIGN.md order); with several frames the median length
-            over the frames is used.
+            Joint positions in metres (docs/conventions.md order); with several frames the median
+            length over the frames is used.
         stature_m : float, optional
             Subject height; estimated from the lengths when omitted.
         radii : dict, optional
@@ -315,7 +315,7 @@ def forward_kinematics(pose: np.ndarray, shape: BodyShape) -> np.ndarray:
     Returns
     -------
     ndarray of shape (P, 15, 3) or (15, 3)
-        World joint positions (metres) in DESIGN.md order.
+        World joint positions (metres) in docs/conventions.md order.
     """
     pose = np.asarray(pose, dtype=np.float64)
     single = pose.ndim == 1

@@ -11,7 +11,7 @@ distorted with the Brown-Conrady model
 and mapped to pixels with the intrinsic matrix K (which may carry a skew term K[0, 1]).
 Pixel (0, 0) is the centre of the top-left pixel, as in OpenCV.
 
-Readers and writers for calibration files live in :mod:`eetrack.calibration_io`.
+Readers and writers for calibration files live in :mod:`eetrack.io.calibration`.
 """
 
 from __future__ import annotations
@@ -80,10 +80,12 @@ class Camera:
     # ------------------------------------------------------------------ geometry
     @property
     def width(self) -> int:
+        """Image width, pixels."""
         return self.size[0]
 
     @property
     def height(self) -> int:
+        """Image height, pixels."""
         return self.size[1]
 
     @property

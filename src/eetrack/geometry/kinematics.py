@@ -1,12 +1,16 @@
-"""Retargeting 15-joint motion to a subject's body, and the root frame of joint positions.
+"""Kinematics of 15 joint positions: retargeting, the root frame, and inverse kinematics.
+
+Retargeting
+-----------
 
 The paper (section 3.1) learns its motion prior on training motion "retargeted to the body model of
 the subject to be tracked". With 15 joint positions in place of joint angles, retargeting keeps the
 direction of every segment of the training skeleton and imposes the subject's segment lengths,
-walking the skeleton tree from the pelvis (:data:`eetrack.body._LENGTH_JOINTS` names the lengths):
+walking the skeleton tree from the pelvis (:data:`eetrack.geometry.body._LENGTH_JOINTS` names the
+lengths):
 
 - the pelvis keeps its position; the hips go to ``pelvis +- hip_width / 2 * u`` with ``u`` the unit
-  vector of the training hip line (right hip -> left hip), as in :func:`eetrack.body.
+  vector of the training hip line (right hip -> left hip), as in :func:`eetrack.geometry.body.
   forward_kinematics`;
 - every other joint is its parent plus the subject's segment length times the unit direction
   of the training segment: thorax from the pelvis (torso), head and both shoulders from the thorax
@@ -16,19 +20,44 @@ walking the skeleton tree from the pelvis (:data:`eetrack.body._LENGTH_JOINTS` n
 The result is exact (segment lengths equal the body's to rounding) and keeps the joints consistent
 with the cone model, whose parts join these joints.
 
-The root frame is the one of :func:`eetrack.inverse_kinematics.root_from_joints`, vectorised: origin
+The root frame is the one of :func:`root_from_joints`, vectorised: origin
 at the pelvis, y along the hip line (right -> left), z the pelvis -> thorax direction made
 orthogonal to y, x = y x z (forward). Its orientation as angles is ``R_root = Rz(yaw) Ry(pitch)
-Rx(roll)`` (:func:`eetrack.body.root_rotation`), yaw unwrapped over time.
+Rx(roll)`` (:func:`eetrack.geometry.body.root_rotation`), yaw unwrapped over time.
+
+Inverse kinematics
+------------------
+:func:`pose_from_joints` gives the 36-DOF pose whose forward kinematics best matches 15 joints. It
+initialises the tracker from known joints (the ground truth of the HumanEva protocol, or the
+triangulated keypoints of an automatic start) and expresses any 15-joint trajectory as poses:
+bounded non-linear least squares over the joint limits of
+:func:`eetrack.geometry.body.pose_limits`, started from the root frame given by the hips and the
+thorax.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import least_squares
 
-from eetrack.geometry.body import _LENGTH_JOINTS, BodyShape, J
+from eetrack.geometry.body import (
+    _LENGTH_JOINTS,
+    DOF_INDEX,
+    N_DOF,
+    BodyShape,
+    J,
+    forward_kinematics,
+    pose_limits,
+)
 
-__all__ = ["impose_lengths", "retarget", "root_frame", "rpy_from_rotation"]
+__all__ = [
+    "impose_lengths",
+    "pose_from_joints",
+    "retarget",
+    "root_frame",
+    "root_from_joints",
+    "rpy_from_rotation",
+]
 
 #: (joint, parent, length name) in tree order from the pelvis (the hips are placed separately)
 _TREE: tuple[tuple[str, str, str], ...] = (
@@ -85,7 +114,7 @@ def retarget(joints: np.ndarray, shape: BodyShape) -> np.ndarray:
     Parameters
     ----------
     joints : ndarray of shape (T, 15, 3) or (15, 3)
-        Training joint positions, metres, DESIGN.md order.
+        Training joint positions, metres, docs/conventions.md order.
     shape : BodyShape
         The subject's segment lengths.
 
@@ -159,3 +188,70 @@ def _checked(joints) -> np.ndarray:
     if not np.all(np.isfinite(joints)):
         raise ValueError("joints must be finite")
     return joints
+
+
+# --------------------------------------------------------------------- inverse kinematics
+def root_from_joints(joints: np.ndarray) -> np.ndarray:
+    """Root position and orientation ``(r, o)`` from the pelvis, hips and thorax.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (15, 3)
+
+    Returns
+    -------
+    ndarray of shape (6,)
+        ``(x, y, z, roll, pitch, yaw)``.
+    """
+    y = joints[J["l_hip"]] - joints[J["r_hip"]]
+    y /= np.linalg.norm(y)
+    up = joints[J["thorax"]] - joints[J["pelvis"]]
+    z = up - y * (up @ y)
+    z /= np.linalg.norm(z)
+    x = np.cross(y, z)
+    R = np.stack([x, y, z], axis=1)  # columns: body axes in the world
+    pitch = -np.arcsin(np.clip(R[2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[2, 1], R[2, 2])
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    return np.concatenate([joints[J["pelvis"]], [roll, pitch, yaw]])
+
+
+def pose_from_joints(joints: np.ndarray, shape: BodyShape, initial: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, float]:
+    """Fit a pose to 15 joint positions.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (15, 3)
+        Target joint positions, metres.
+    shape : BodyShape
+        Segment lengths of the model; with lengths measured on ``joints`` the fit is exact up to
+        the joint limits.
+    initial : ndarray of shape (36,), optional
+        Starting pose (for example the previous frame's fit).
+
+    Returns
+    -------
+    pose : ndarray of shape (36,)
+    rms_m : float
+        Root-mean-square joint distance of the fit, metres.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.shape != (15, 3) or not np.all(np.isfinite(joints)):
+        raise ValueError(f"joints must be finite with shape (15, 3), got {joints.shape}")
+    lo, hi = pose_limits()
+    if initial is None:
+        initial = np.zeros(N_DOF)
+        initial[:6] = root_from_joints(joints)
+        # slightly bent elbows and knees keep the solver off the joint-limit corner
+        for name in ("l_elbow_flexion", "r_elbow_flexion", "l_knee_flexion", "r_knee_flexion"):
+            initial[DOF_INDEX[name]] = 0.1
+    x0 = np.clip(initial, np.where(np.isfinite(lo), lo + 1e-6, -np.inf),
+                 np.where(np.isfinite(hi), hi - 1e-6, np.inf))
+
+    def residual(x):
+        return (forward_kinematics(x, shape) - joints).ravel()
+
+    fit = least_squares(residual, x0, bounds=(lo, hi), x_scale=1.0, xtol=1e-10, ftol=1e-10)
+    rms = float(np.sqrt(np.mean(np.sum(fit.fun.reshape(15, 3) ** 2, axis=1))))
+    return fit.x, rms

@@ -20,7 +20,7 @@ parts, gives the filled, occlusion-aware label image (:func:`label_image`) used 
 visibility (Fig. 4) and overlays.
 
 The contour template (which part, which side, where along the axis) is fixed for the model, so
-the hot kernels in :mod:`eetrack.likelihoods` generate contour points on the fly from the
+the hot kernels in :mod:`eetrack.observation.chamfer` generate contour points on the fly from the
 projected parts, with no per-particle Python loop.
 """
 
@@ -77,6 +77,7 @@ class ContourTemplate:
 
     @property
     def n_points(self) -> int:
+        """Number of contour samples N."""
         return int(self.part.shape[0])
 
     @property
@@ -167,7 +168,7 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
     joints : ndarray of shape (P, 15, 3)
         World joint positions.
     radius_m : ndarray of shape (S, 2)
-        Cone radii (proximal, distal), see :meth:`eetrack.body.BodyShape.radii_array`.
+        Cone radii (proximal, distal), see :meth:`eetrack.geometry.body.BodyShape.radii_array`.
     cameras : list of Camera
 
     Returns

@@ -1,8 +1,9 @@
 r"""The end-effector trackers of the paper (section 3.2) and their coupling to the pose, eq. (5).
 
-Four particle filters, one per limb of :data:`eetrack.limbs.LIMB_NAMES`, track the limb states
-``g_i = (p_i, alpha_i, beta_i)`` (:mod:`eetrack.limbs` defines the state, the dynamics of eq. (9),
-the visibility of Fig. 4 and the energies of eqs. (4), (10) and (11)). One frame of
+Four particle filters, one per limb of :data:`eetrack.geometry.limbs.LIMB_NAMES`, track the limb
+states ``g_i = (p_i, alpha_i, beta_i)`` (:mod:`eetrack.geometry.limbs` defines the state and the
+visibility of Fig. 4, :mod:`eetrack.motion.limb_dynamics` the dynamics of eq. (9) and
+:mod:`eetrack.observation.limb_energy` the energies of eqs. (4), (10) and (11)). One frame of
 :meth:`EndEffectorTracker.step`, for each limb:
 
 1. resample and propagate the particles with eq. (9), the covariances turned into the heading of
@@ -11,7 +12,7 @@ the visibility of Fig. 4 and the energies of eqs. (4), (10) and (11)). One frame
    cannot diffuse away (eetrack's addition);
 2. weight them by eq. (10), ``log P(z | g_i) = -E_i / T`` with ``E_i = alpha_a d_a + (1 - alpha_a)
    d_c`` summed over the cameras with the visibilities ``v_ik`` (eq. 11). The temperature ``T`` is
-   not a fixed constant: as in the annealed particle filter (:func:`eetrack.filters.
+   not a fixed constant: as in the annealed particle filter (:func:`eetrack.inference.filters.
    annealed_step`) each layer's exponent ``1 / T`` is chosen so that the effective sample size is
    ``survival`` times the number of particles, which keeps the filter from degenerating whatever
    the scale of the energies (the number of cameras that see the limb, the image resolution).
@@ -20,8 +21,8 @@ the visibility of Fig. 4 and the energies of eqs. (4), (10) and (11)). One frame
 3. the estimate is the weighted mean position and the normalised weighted mean direction.
 
 The image edges each limb's chamfer term measures are those nearest to that limb's outline in the
-predicted pose (:func:`eetrack.limbs.limb_edge_points`); the predicted pose is the pose tracker's
-prediction with the four limbs placed at their own previous estimates.
+predicted pose (:func:`eetrack.observation.limb_energy.limb_edge_points`); the predicted pose is
+the pose tracker's prediction with the four limbs placed at their own previous estimates.
 
 Left/right confusion. The two shins (and, less often, the forearms) look alike, and the paper notes
 that the trackers get confused when the shins cross. After every step each pair is tested against
@@ -30,12 +31,8 @@ limb and vice versa) is nearer than the direct one by more than ``swap_margin_m`
 the proximal and distal joints), the two particle sets are exchanged and the swap is counted
 (:attr:`EndEffectorTracker.swap_counts`).
 
-Coupling to the pose, eq. (5). :func:`kinematic_log_likelihood` is ``log P(g | x)`` with
-``P(g | x) = N(f(x), Sigma_g)``, ``f(x)`` the limb states of the pose's joints
-(:func:`eetrack.limbs.limb_states_from_joints`) and ``Sigma_g`` isotropic: ``sigma_p`` on the
-proximal joint and ``sigma_dir`` on the direction, whose residual is the angle between the two
-limb directions (equal to the difference of the tilt coordinates to first order, and defined for
-every direction).
+The coupling of the limb estimates to the pose, eq. (5), is
+:mod:`eetrack.inference.limb_constraint`.
 """
 
 from __future__ import annotations
@@ -48,43 +45,26 @@ from eetrack.geometry.body import BodyShape
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.limbs import (
     LIMB_JOINTS,
-    LIMB_KINDS,
     LIMB_NAMES,
     LIMB_PART_INDEX,
-    appearance_energies,
+    LIMB_TYPE_OF,
     direction_from_tilt,
     heading_yaw,
-    limb_covariances,
-    limb_edge_points,
-    limb_energy,
     limb_joints,
     limb_projection,
     limb_states_from_joints,
     limb_template,
-    limb_visibility,
-    propagate_limb,
-    psd_sqrt,
     tilt_from_direction,
 )
-from eetrack.geometry.projection import project_parts
 from eetrack.inference import filters
-from eetrack.observation.appearance import (
-    AppearanceModel,
-    fit_eigen_template,
-    grey_image,
-    limb_patches,
-)
+from eetrack.linalg import psd_sqrt
+from eetrack.motion.limb_dynamics import limb_covariances, propagate_limb
+from eetrack.observation.appearance import AppearanceModel, grey_image
 from eetrack.observation.chamfer import chamfer_errors
 from eetrack.observation.features import FrameFeatures
+from eetrack.observation.limb_energy import appearance_energies, limb_edge_points, limb_energy
 
-__all__ = [
-    "EndEffectorConfig",
-    "EndEffectorTracker",
-    "LimbEstimate",
-    "appearance_from_frame",
-    "kinematic_log_likelihood",
-    "limb_weights",
-]
+__all__ = ["EndEffectorConfig", "EndEffectorTracker", "LimbEstimate", "trust_region"]
 
 #: the left/right pairs tested for swaps: (name, left limb index, right limb index)
 PAIRS: tuple[tuple[str, int, int], ...] = (("forearm", 0, 1), ("shin", 2, 3))
@@ -105,7 +85,7 @@ class EndEffectorConfig:
         Target survival rate ``ESS / P`` of every layer, which sets the temperature of eq. (10)
         (0.5).
     resample : str
-        Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
+        Resampling scheme (:data:`eetrack.inference.filters.RESAMPLERS`).
     noise_scale : float
         Multiplies the standard deviations of the dynamics of eq. (9) (1.0).
     alpha_a : float
@@ -117,7 +97,7 @@ class EndEffectorConfig:
         for a limb at its place, tens to hundreds for background with a model trained on few
         patches).
     contour_density : float
-        Outline samples of the limb relative to :func:`eetrack.render.default_template`
+        Outline samples of the limb relative to :func:`eetrack.geometry.projection.default_template`
         (2.0: 24 samples on a forearm, 32 on a shin).
     max_distance_px : float
         Truncation of the first term of eq. (4), model outline to image edges (15).
@@ -147,8 +127,8 @@ class EndEffectorConfig:
         many standard deviations, so that a limb filter that lost its limb cannot push the pose
         particles away from what the image shows (4.0).
     fuse : bool
-        Return the pose filter's joints fused with the end-effectors (:mod:`eetrack.fusion`)
-        rather than the pose filter's estimate alone (True).
+        Return the pose filter's joints fused with the end-effectors
+        (:mod:`eetrack.inference.fusion`) rather than the pose filter's estimate alone (True).
     fusion_sigma_pose_m : float
         The pose model's own error per joint in the fusion (0.08 m: the order of a K = 6 PCA
         prior's representation error at the elbows and wrists of a subject it has not seen).
@@ -213,7 +193,7 @@ class LimbEstimate:
     Attributes
     ----------
     states : ndarray of shape (4, 5)
-        ``(p, alpha, beta)`` of the limbs :data:`eetrack.limbs.LIMB_NAMES`.
+        ``(p, alpha, beta)`` of the limbs :data:`eetrack.geometry.limbs.LIMB_NAMES`.
     proximal, distal : ndarray of shape (4, 3)
         Elbows/knees and wrists/ankles of the estimate, metres.
     position_cov : ndarray of shape (4, 3, 3)
@@ -288,8 +268,9 @@ class EndEffectorTracker:
         The source of randomness (the tracker's seeded generator).
     config : EndEffectorConfig, optional
     dynamics : dict, optional
-        Covariances of eq. (9) (:func:`eetrack.limbs.fit_limb_dynamics`, e.g. the
-        ``limb_dynamics`` of a motion prior); default :func:`eetrack.limbs.default_limb_dynamics`.
+        Covariances of eq. (9) (:func:`eetrack.motion.limb_dynamics.fit_limb_dynamics`, e.g. the
+        ``limb_dynamics`` of a motion prior); default
+        :func:`eetrack.motion.limb_dynamics.default_limb_dynamics`.
     appearance : AppearanceModel, optional
         Eigen-templates for ``forearm`` and ``shin``; without them ``d_a`` is left out of eq. (10).
 
@@ -311,7 +292,7 @@ class EndEffectorTracker:
         self.rng = rng
         self.config = config or EndEffectorConfig()
         if appearance is not None:
-            missing = sorted(set(LIMB_KINDS) - set(appearance))
+            missing = sorted(set(LIMB_TYPE_OF) - set(appearance))
             if missing:
                 raise ValueError(f"the appearance model lacks eigen-templates for {missing}")
         self.appearance = appearance
@@ -370,7 +351,8 @@ class EndEffectorTracker:
         images : list of C ndarrays of shape (H, W, 3) uint8 BGR
             The frame (read only with an appearance model).
         visibility : ndarray of shape (4, C)
-            ``v_ik`` from the previous frame's pose (:func:`eetrack.limbs.limb_visibility`).
+            ``v_ik`` from the previous frame's pose
+            (:func:`eetrack.geometry.limbs.limb_visibility`).
         predicted_joints : ndarray of shape (15, 3)
             The pose tracker's prediction for this frame: gives the heading of the dynamics, the
             body around the limbs for the edge attribution and the reference of the swap test.
@@ -423,11 +405,12 @@ class EndEffectorTracker:
             evaluations=evaluations, swapped=swapped)
 
     def _reseed(self, predicted_states: np.ndarray) -> None:
-        """Interleave with the pose tracker (Fig. 1): the ``reseed_fraction`` lightest particles
-        of every limb filter restart at the limb of the pose tracker's prediction.
+        """Interleave with the pose tracker (Fig. 1).
 
-        A limb filter that has lost its limb cannot find it again on its own; the pose, which
-        sees the whole body, gives it a way back. Weights are reset to uniform.
+        The ``reseed_fraction`` lightest particles of every limb filter restart at the limb of the
+        pose tracker's prediction. A limb filter that has lost its limb cannot find it again on
+        its own; the pose, which sees the whole body, gives it a way back. Weights are reset to
+        uniform.
 
         Parameters
         ----------
@@ -450,7 +433,7 @@ class EndEffectorTracker:
         Parameters
         ----------
         limb : int
-            Index in :data:`eetrack.limbs.LIMB_NAMES`.
+            Index in :data:`eetrack.geometry.limbs.LIMB_NAMES`.
         states : ndarray of shape (N, 5)
         features : FrameFeatures
         greys : list of C ndarrays of shape (H, W) float32, or None
@@ -458,7 +441,7 @@ class EndEffectorTracker:
         visibility : ndarray of shape (C,)
             ``v_ik`` of the limb.
         edge_points : list of C ndarrays of shape (M_k, 2)
-            The limb's image edges (:func:`eetrack.limbs.limb_edge_points`).
+            The limb's image edges (:func:`eetrack.observation.limb_energy.limb_edge_points`).
 
         Returns
         -------
@@ -473,7 +456,7 @@ class EndEffectorTracker:
                              cfg.max_distance_px, cfg.edge_max_distance_px)  # eq. (4)
         if greys is None:
             return limb_energy(d_c, visibility)
-        d_a = appearance_energies(proj, greys, self.appearance[LIMB_KINDS[limb]],
+        d_a = appearance_energies(proj, greys, self.appearance[LIMB_TYPE_OF[limb]],
                                   cfg.appearance_max)
         return limb_energy(d_c, visibility, d_a, cfg.alpha_a)
 
@@ -558,116 +541,3 @@ def _orthogonal(d: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def limb_weights(visibility: np.ndarray, full_views: float = 2.0) -> np.ndarray:
-    """Weights of the four limbs in eq. (5) from their visibility.
-
-    Parameters
-    ----------
-    visibility : ndarray of shape (4, C)
-    full_views : float
-        Visibility summed over the cameras at which a limb weighs fully.
-
-    Returns
-    -------
-    ndarray of shape (4,)
-        ``min(1, sum_k v_ik / full_views)``.
-    """
-    return np.minimum(1.0, np.asarray(visibility).sum(axis=1) / full_views)
-
-
-def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p_m: float,
-                             sigma_dir_rad: float, weights: np.ndarray | None = None,
-                             gate: float = np.inf) -> np.ndarray:
-    """``log P(g | x)`` of eq. (5) for P poses, summed over the four limbs.
-
-    Per limb, ``log N(f(x); g, Sigma_g)`` with ``Sigma_g = diag(s_p^2 I_3, s_d^2 I_2)``,
-    ``s_p^2 = sigma_p^2 + tr(position_cov) / 3`` and ``s_d^2 = sigma_dir^2 +
-    direction_std^2`` (the limb filter's own spread widens its constraint):
-
-    ``-min(m^2, gate^2) / 2 - 5/2 log(2 pi) - 3 log s_p - 2 log s_d``,
-    ``m^2 = |p(x) - p|^2 / s_p^2 + angle(d(x), d)^2 / s_d^2``
-
-    with ``p`` the proximal joint and ``d`` the unit direction of the limb. The truncation at
-    ``gate`` (infinite: the plain Gaussian) makes the constraint robust: poses far from a wrong
-    ``g`` all get the same penalty, so the image decides between them.
-
-    Parameters
-    ----------
-    joints : ndarray of shape (P, 15, 3)
-        Joint positions of the pose particles.
-    estimate : LimbEstimate
-        The end-effector estimate ``g``.
-    sigma_p_m, sigma_dir_rad : float
-        Standard deviations of ``Sigma_g``.
-    weights : ndarray of shape (4,), optional
-        Per-limb exponents (e.g. :func:`limb_weights` of the estimate's visibility); default 1.
-    gate : float
-        Truncation of the Mahalanobis distance, standard deviations.
-
-    Returns
-    -------
-    ndarray of shape (P,)
-    """
-    joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 3 or joints.shape[1:] != (15, 3):
-        raise ValueError(f"joints must have shape (P, 15, 3), got {joints.shape}")
-    if not (sigma_p_m > 0 and sigma_dir_rad > 0):
-        raise ValueError("sigma_p_m and sigma_dir_rad must be positive")
-    proximal = joints[:, LIMB_JOINTS[:, 0]]  # (P, 4, 3), f(x) of eq. (5)
-    axis = joints[:, LIMB_JOINTS[:, 1]] - proximal
-    d = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
-    g = estimate.directions  # (4, 3)
-    angle = np.arctan2(np.linalg.norm(np.cross(d, g), axis=-1), np.sum(d * g, axis=-1))
-    dp2 = np.sum((proximal - estimate.proximal) ** 2, axis=-1)
-    var_p, var_d = estimate.constraint_variances(sigma_p_m, sigma_dir_rad)  # Sigma_g
-    m2 = np.minimum(dp2 / var_p + angle**2 / var_d, gate**2)
-    log_n = -0.5 * m2 - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d)
-    w = np.ones(len(LIMB_NAMES)) if weights is None else np.asarray(weights, dtype=np.float64)
-    if w.shape != (len(LIMB_NAMES),):
-        raise ValueError(f"weights must have shape (4,), got {w.shape}")
-    return log_n @ w  # eq. (5), summed over the limbs
-
-
-def appearance_from_frame(images: list[np.ndarray], joints: np.ndarray, shape: BodyShape,
-                          cameras: list[Camera], rng: np.random.Generator, copies: int = 12,
-                          jitter_px: float = 1.5, visibility_min: float = 0.5,
-                          components: int = 8) -> AppearanceModel:
-    """Eigen-templates learned from one frame of known pose (the initial frame of ``ee``).
-
-    eetrack replaces the paper's hand-labelled patches by patches cut at a known pose. When no
-    trained model is given, the initial frame (ground truth, the HumanEva protocol) is the only
-    one: every limb seen with visibility ``>= visibility_min`` gives ``copies`` patches whose
-    projected ends are jittered by ``jitter_px`` (and radius by 5 %), so that the PCA learns the
-    small misplacements a tracked limb will show.
-
-    Parameters
-    ----------
-    images : list of C ndarrays of shape (H, W, 3)
-    joints : ndarray of shape (15, 3)
-        The known pose.
-
-    Returns
-    -------
-    AppearanceModel
-    """
-    proj = project_parts(joints[None], shape.radii_array(), cameras)
-    visibility = limb_visibility(joints, shape, cameras)
-    patches: dict[str, list[np.ndarray]] = {kind: [] for kind in LIMB_KINDS}
-    for c, image in enumerate(images):
-        grey = grey_image(image)
-        for i, s in enumerate(LIMB_PART_INDEX):
-            if visibility[i, c] < visibility_min:
-                continue
-            ends = proj.centres[0, c, s] + rng.normal(0.0, jitter_px, (copies, 2, 2))
-            rho = proj.radius_px[0, c, s].max() * (1.0 + rng.normal(0.0, 0.05, copies))
-            patches[LIMB_KINDS[i]].append(limb_patches(grey, ends[:, 0], ends[:, 1], rho))
-    missing = [kind for kind, found in patches.items() if not found]
-    if missing:
-        raise ValueError(f"no camera sees a {' or '.join(missing)} well enough (visibility >= "
-                         f"{visibility_min}) in the initial frame to learn its appearance")
-    templates = {}
-    for kind, found in patches.items():
-        stack = np.concatenate(found)
-        templates[kind] = fit_eigen_template(stack, kind,
-                                             components=min(components, len(stack) - 2))
-    return AppearanceModel(templates)

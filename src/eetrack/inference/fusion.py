@@ -13,12 +13,12 @@ two Gaussian estimates of each of the eight limb joints (elbows, wrists, knees, 
   spread of the particles' joint (per axis) and ``sigma_pose`` the model's own error;
 * the limb filter's joint with the variances of eq. (5)'s ``Sigma_g``: ``var_p`` at the proximal
   end and ``var_p + L^2 var_d`` at the distal end (``L`` the limb length), its precision scaled
-  by the limb's visibility weight (:func:`eetrack.endeffectors.limb_weights`).
+  by the limb's visibility weight (:func:`eetrack.inference.limb_constraint.limb_weights`).
 
 A limb filter that has lost its limb must not drag the output away: a limb whose proximal or
 distal joint lies more than ``gate`` combined standard deviations from the pose filter's is left
 out (the pose filter's joints are kept). Segment lengths are restored afterwards
-(:func:`eetrack.retarget.impose_lengths`, which keeps the segment directions).
+(:func:`eetrack.geometry.kinematics.impose_lengths`, which keeps the segment directions).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def fuse_end_effectors(pose_joints: np.ndarray, pose_var: np.ndarray, estimate,
         The pose filter's estimate.
     pose_var : ndarray of shape (15,)
         Its particles' spread per joint (:func:`joint_spread`), m^2.
-    estimate : eetrack.endeffectors.LimbEstimate
+    estimate : eetrack.inference.endeffectors.LimbEstimate
         The end-effector estimate ``g`` of the frame.
     shape : BodyShape
     sigma_p_m, sigma_dir_rad : float

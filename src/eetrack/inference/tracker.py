@@ -2,15 +2,15 @@
 
 One frame (eq. 2 without the end-effector term): resample the previous particle set, propagate it
 with the random-walk dynamics (:mod:`eetrack.motion`), weight it by the chamfer observation model
-of eqs. (3)-(4) (:mod:`eetrack.likelihoods`) and take the weighted mean as the estimate. ``pf`` is
-sequential importance resampling with one weighting per frame; ``apf`` is the annealed particle
-filter (L layers). Every likelihood call is counted per particle and camera, so that methods can be
-compared at an equal budget.
+of eqs. (3)-(4) (:mod:`eetrack.observation.chamfer`) and take the weighted mean as the estimate.
+``pf`` is sequential importance resampling with one weighting per frame; ``apf`` is the annealed
+particle filter (L layers). Every likelihood call is counted per particle and camera, so that
+methods can be compared at an equal budget.
 
 With ``ee`` the limb filters run first in every frame, the pose particles are weighted by
 ``P(z|x) P(g|x)`` (eq. 2), and the frame's output joints are the pose filter's estimate fused with
-the limb estimates (:mod:`eetrack.fusion`; ``endeffectors.fuse = false`` returns the pose
-filter's estimate alone, as the paper does).
+the limb estimates (:mod:`eetrack.inference.limb_constraint`; ``endeffectors.fuse = false``
+returns the pose filter's estimate alone, as the paper does).
 
 The tracker is initialised from the ground truth of its first frame (the HumanEva protocol): the
 body's segment lengths are measured on that frame, the pose is fitted to it by inverse
@@ -27,30 +27,22 @@ from tqdm.auto import tqdm
 
 from eetrack.geometry.body import BodyShape
 from eetrack.geometry.kinematics import impose_lengths
-from eetrack.geometry.limbs import LIMB_JOINTS, limb_visibility
 from eetrack.geometry.projection import default_template, label_image, project_parts
 from eetrack.inference import filters
-from eetrack.inference.endeffectors import (
-    EndEffectorConfig,
-    EndEffectorTracker,
-    appearance_from_frame,
-    kinematic_log_likelihood,
-    limb_weights,
-)
-from eetrack.inference.fusion import fuse_end_effectors, joint_spread
+from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker
+from eetrack.inference.limb_constraint import EndEffectorLoop
+from eetrack.inference.methods import ANNEALED, DEFAULT_PARTICLES, METHODS
+from eetrack.io.sequence import body_shape_for
+from eetrack.motion.prior import MotionPrior, load_prior
 from eetrack.motion.random_walk import RandomWalk, RandomWalkConfig
-from eetrack.observation.appearance import load_appearance
+from eetrack.observation.appearance import appearance_from_frame, load_appearance
 from eetrack.observation.chamfer import ChamferConfig
-from eetrack.observation.features import FeatureConfig, FeatureExtractor, FrameFeatures
+from eetrack.observation.features import FeatureConfig, FeatureExtractor
 from eetrack.observation.image_model import ImageObservation
 from eetrack.observation.silhouette import SilhouetteConfig, interior_template
 
-__all__ = ["TrackConfig", "TrackResult", "body_shape_for", "track"]
+__all__ = ["TrackConfig", "TrackResult", "state_model", "track"]
 
-METHODS = ("pf", "apf", "ee")
-#: default pose particles: every method spends 8000 particle weightings per frame (x cameras);
-#: ``ee`` leaves 2400 of them to its limb filters (4 limbs x 100 particles x 6 layers)
-DEFAULT_PARTICLES = {"pf": 8000, "apf": 800, "ee": 560}
 
 
 @dataclass(frozen=True)
@@ -79,10 +71,10 @@ class TrackConfig:
     appearance : str
         Eigen-templates of the limb filters of ``ee``: the path of a model
         (``eetrack train-appearance``), "initial" (learned from the initialisation frame,
-        :func:`eetrack.endeffectors.appearance_from_frame`) or "none" (edges alone, which lets
-        the limbs drift).
+        :func:`eetrack.observation.appearance.appearance_from_frame`) or "none" (edges alone, which
+        lets the limbs drift).
     resample : str
-        Resampling scheme (:data:`eetrack.filters.RESAMPLERS`).
+        Resampling scheme (:data:`eetrack.inference.filters.RESAMPLERS`).
     features, chamfer, silhouette, dynamics, endeffectors
         Image features, the observation model (eq. 4 and the silhouette term), the random-walk
         motion model and the limb filters of ``ee``.
@@ -113,6 +105,7 @@ class TrackConfig:
 
     @property
     def n_particles(self) -> int:
+        """Pose particles per layer: ``particles``, or the method's default."""
         return self.particles or DEFAULT_PARTICLES[self.method]
 
     @property
@@ -145,7 +138,7 @@ class TrackResult:
         Estimated states of the pose model (the 36-DOF pose for the random walk).
     joints : ndarray of shape (T, 15, 3)
         The output joints: the pose model's joints of ``poses``, or for ``ee`` with
-        ``endeffectors.fuse`` those fused with the end-effectors (:mod:`eetrack.fusion`).
+        ``endeffectors.fuse`` those fused with the end-effectors (:mod:`eetrack.inference.fusion`).
     seconds_per_frame : ndarray of shape (T - 1,)
     evaluations_per_frame : ndarray of shape (T - 1,) int
         Image likelihood evaluations (particle x camera) per tracked frame, pose and limb
@@ -162,8 +155,8 @@ class TrackResult:
         ``ee``: left/right swaps resolved per limb pair.
     limbs_fused : ndarray of shape (T - 1, 4) bool or None
         ``ee`` with ``endeffectors.fuse``: the frames in which each limb's estimate entered the
-        output (:func:`eetrack.fusion.fuse_end_effectors`; False where it was too far from the
-        pose or unseen).
+        output (:func:`eetrack.inference.fusion.fuse_end_effectors`; False where it was too far
+        from the pose or unseen).
     """
 
     frames: np.ndarray
@@ -179,36 +172,17 @@ class TrackResult:
     limbs_fused: np.ndarray | None = None
 
 
-def body_shape_for(sequence, joints: np.ndarray) -> BodyShape:
-    """The subject's body: lengths measured on ``joints``, radii from ``sequence.toml [body]``.
-
-    ``[body]`` may give ``stature_m`` (scales the anthropometric radii), a ``radii`` table of
-    ``part = [proximal, distal]`` (metres) and a ``lengths`` table overriding measured lengths.
-
-    Parameters
-    ----------
-    joints : ndarray of shape (15, 3)
-    """
-    body = dict(getattr(sequence, "body", {}) or {})
-    radii = {k: tuple(v) for k, v in body.get("radii", {}).items()}
-    shape = BodyShape.from_joints(joints, stature_m=body.get("stature_m"), radii=radii)
-    if body.get("lengths"):
-        shape = BodyShape(lengths={**shape.lengths, **body["lengths"]}, radii=shape.radii)
-    return shape
-
-
-def state_model(config: TrackConfig, shape: BodyShape, fps: float):
+def state_model(config: TrackConfig, shape: BodyShape, fps: float,
+                prior: MotionPrior | None = None):
     """The pose state model.
 
-    ``prior = "none"``: the random walk over the 36-DOF pose (:class:`RandomWalk`); otherwise
-    the path of a motion prior file (``eetrack train-prior``), tracked in ``(r, o, y~)``
-    (:mod:`eetrack.prior`, eqs. 6-8).
+    Without a prior: the random walk over the 36-DOF pose (:class:`RandomWalk`); with one (read
+    from ``config.prior`` by :func:`load_prior`), tracked in ``(r, o, y~)``
+    (:mod:`eetrack.motion.prior`, eqs. 6-8).
     """
-    if config.prior == "none":
+    if prior is None:
         return RandomWalk(config.dynamics, shape, fps)
-    from eetrack.motion.prior import load_prior
-
-    return load_prior(config.prior).state_model(shape, fps)
+    return prior.state_model(shape, fps)
 
 
 def _model_masks(joints: np.ndarray, shape: BodyShape, cameras) -> list[np.ndarray]:
@@ -222,7 +196,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
 
     Parameters
     ----------
-    sequence : eetrack.datasets.sequence.Sequence
+    sequence : eetrack.io.sequence.SequenceFolder
         Needs ground truth at the first frame of ``frames``.
     config : TrackConfig
     frames : range, optional
@@ -244,7 +218,8 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                          f"frame {t0}")
     cameras = sequence.cameras
     shape = body_shape_for(sequence, gt.joints[t0])
-    model = state_model(config, shape, sequence.fps)
+    prior = None if config.prior == "none" else load_prior(config.prior)
+    model = state_model(config, shape, sequence.fps, prior)
     x0 = model.initial_state(gt.joints[t0])
 
     extractor = FeatureExtractor(sequence, config.features)
@@ -264,9 +239,8 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     seconds, evaluations, limb_evaluations = [], [], []
     # the limb filters and their templates start at the measured pose, not at its projection
     # onto the pose model (a prior's subspace misses the limbs by centimetres)
-    limbs = _limb_trackers(config, shape, cameras, sequence.fps, rng,
-                           impose_lengths(gt.joints[t0], shape),
-                           extractor.images(t0))
+    limbs = _end_effector_loop(config, prior, shape, cameras, sequence.fps, rng,
+                               impose_lengths(gt.joints[t0], shape), extractor.images(t0))
     for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
                   unit="frame"):
         start = time.perf_counter()
@@ -274,17 +248,16 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
                                            joints[-1], config.chamfer, config.silhouette,
                                            config.features.max_distance_px)
+        # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
+        frame = (limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
+                 if limbs is not None else None)
 
-        constraint = None
-        if limbs is not None:  # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
-            constraint = limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
-
-        def observe(particles, image=image, constraint=constraint):
+        def observe(particles, image=image, frame=frame):
             pose_joints = model.joints(particles)
             loglik = image(pose_joints)
-            return loglik if constraint is None else loglik + constraint(pose_joints)
+            return loglik if frame is None else loglik + frame.log_likelihood(pose_joints)
 
-        if config.method in ("apf", "ee"):
+        if config.method in ANNEALED:
             step = filters.annealed_step(particles, logw, model.propagate, observe, rng,
                                          layers=config.layers, survival=config.survival,
                                          resample=config.resample)
@@ -294,87 +267,34 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         particles, logw = step.particles, step.logw
         poses.append(step.estimate)
         pose_joints = model.joints(step.estimate[None])[0]
-        joints.append(pose_joints if limbs is None else
-                      limbs.fuse(pose_joints, model.joints, particles, logw))
+        limb_cost = 0
+        if frame is not None:
+            joints.append(limbs.output(frame, pose_joints, model.joints, particles, logw))
+            limb_cost = frame.estimate.evaluations
+        else:
+            joints.append(pose_joints)
         seconds.append(time.perf_counter() - start)
-        limb_evaluations.append(0 if limbs is None else limbs.last_evaluations)
-        evaluations.append(image.evaluations + limb_evaluations[-1])
+        limb_evaluations.append(limb_cost)
+        evaluations.append(image.evaluations + limb_cost)
     return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
                        joints=np.array(joints), seconds_per_frame=np.array(seconds),
                        evaluations_per_frame=np.array(evaluations),
                        limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
                        foreground=extractor.use_foreground,
-                       limbs=None if limbs is None else np.array(limbs.history),
-                       swaps={} if limbs is None else dict(limbs.tracker.swap_counts),
-                       limbs_fused=(np.array(limbs.fused) if limbs is not None and limbs.fused
-                                    else None))
+                       **(limbs.result_fields() if limbs is not None else {}))
 
 
-class _LimbConstraint:
-    """The four limb filters of ``ee`` and the kinematic constraint P(g|x) they give (eq. 5)."""
+def _end_effector_loop(config: TrackConfig, prior: MotionPrior | None, shape: BodyShape,
+                       cameras, fps: float, rng: np.random.Generator,
+                       initial_joints: np.ndarray, initial_images) -> EndEffectorLoop | None:
+    """The limb filters of ``ee`` (None for the other methods).
 
-    def __init__(self, tracker: EndEffectorTracker, shape: BodyShape, cameras,
-                 config: EndEffectorConfig, initial_joints: np.ndarray):
-        self.tracker, self.shape, self.cameras, self.config = tracker, shape, cameras, config
-        tracker.initialise(initial_joints)
-        self.history = [np.stack([initial_joints[LIMB_JOINTS[:, 0]],
-                                  initial_joints[LIMB_JOINTS[:, 1]]], axis=1)]
-        self.last_evaluations = 0
-        self.fused: list[np.ndarray] = []
-
-    def step(self, features: FrameFeatures, images, previous_joints: np.ndarray,
-             predicted_joints: np.ndarray):
-        """Track the limbs into the frame; return ``joints (P, 15, 3) -> log P(g|x) (P,)``.
-
-        ``previous_joints`` (the last output) gives the visibilities of Fig. 4;
-        ``predicted_joints`` (the pose filter's own last estimate, not fused with the limbs) is
-        the prediction the limb filters are reseeded from and bounded by, so that a drifting limb
-        filter cannot move its own trust region.
-        """
-        visibility = limb_visibility(previous_joints, self.shape, self.cameras)  # Fig. 4
-        estimate = self.tracker.step(features, images, visibility, predicted_joints)
-        self.last_evaluations = estimate.evaluations
-        self.history.append(np.stack([estimate.proximal, estimate.distal], axis=1))
-        weights = limb_weights(visibility, self.config.full_views)
-        self._last = estimate, weights
-        cfg = self.config
-
-        def constraint(joints):
-            return kinematic_log_likelihood(joints, estimate, cfg.kinematic_sigma_p_m,
-                                            cfg.kinematic_sigma_dir_rad, weights,
-                                            cfg.kinematic_gate)
-        return constraint
-
-    def fuse(self, pose_joints: np.ndarray, joints_of, particles: np.ndarray, logw: np.ndarray
-             ) -> np.ndarray:
-        """The frame's output joints (15, 3): the pose fused with the last ``g``, if enabled.
-
-        The spread of the pose particles (P, D) under ``logw`` (P,) enters the fusion; their
-        joints ``joints_of(particles)`` (P, 15, 3) are computed only when fusing.
-        """
-        cfg = self.config
-        if not cfg.fuse:
-            return pose_joints
-        estimate, weights = self._last
-        pose_var = joint_spread(joints_of(particles), logw)
-        fused, used = fuse_end_effectors(pose_joints, pose_var, estimate, self.shape,
-                                         cfg.kinematic_sigma_p_m, cfg.kinematic_sigma_dir_rad,
-                                         weights, cfg.fusion_sigma_pose_m, cfg.fusion_gate)
-        self.fused.append(used)
-        return fused
-
-
-def _limb_trackers(config: TrackConfig, shape: BodyShape, cameras, fps: float,
-                   rng: np.random.Generator, initial_joints: np.ndarray, initial_images
-                   ) -> _LimbConstraint | None:
-    """The limb filters of ``ee`` (None for the other methods)."""
+    Their dynamics (eq. 9) come from the motion prior where it has them; their eigen-templates
+    from ``config.appearance``.
+    """
     if config.method != "ee":
         return None
-    dynamics = None
-    if config.prior != "none":
-        from eetrack.motion.prior import load_prior
-
-        dynamics = load_prior(config.prior).limb_dynamics or None
+    dynamics = (prior.limb_dynamics or None) if prior is not None else None
     if config.appearance == "initial":
         appearance = appearance_from_frame(initial_images, initial_joints, shape, cameras, rng)
     else:
@@ -382,4 +302,4 @@ def _limb_trackers(config: TrackConfig, shape: BodyShape, cameras, fps: float,
                       else load_appearance(config.appearance))
     tracker = EndEffectorTracker(cameras, shape, fps, rng, config.endeffectors, dynamics,
                                  appearance)
-    return _LimbConstraint(tracker, shape, cameras, config.endeffectors, initial_joints)
+    return EndEffectorLoop(tracker, shape, cameras, initial_joints)

@@ -1,0 +1,1 @@
+"""Reading and writing: sequence folders, calibrations, configuration, models, mocap, HumanEva."""

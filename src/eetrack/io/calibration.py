@@ -1,7 +1,7 @@
 """Readers and writers of camera calibration files.
 
-Every reader returns :class:`~eetrack.cameras.Camera` objects in eetrack's convention
-(``x_cam = R @ X_world + t``, metres, OpenCV distortion, see :mod:`eetrack.cameras`).
+Every reader returns :class:`~eetrack.geometry.cameras.Camera` objects in eetrack's convention
+(``x_cam = R @ X_world + t``, metres, OpenCV distortion, see :mod:`eetrack.geometry.cameras`).
 
 Formats
 -------

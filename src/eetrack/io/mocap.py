@@ -1,7 +1,7 @@
 """Motion capture to the 15 joints of eetrack: joint-name maps, units, axes and frame rate.
 
-A BVH skeleton (:mod:`eetrack.datasets.bvh`) is reduced to the 15 joints of DESIGN.md, with the
-HumanEva-I definitions, in metres, world Z up:
+A BVH skeleton (:mod:`eetrack.io.bvh`) is reduced to the 15 joints of docs/conventions.md, with
+the HumanEva-I definitions, in metres, world Z up:
 
 - the 12 limb joints (shoulders, elbows, wrists, hips, knees, ankles) are skeleton joints, named by
   a joint map;
@@ -298,7 +298,7 @@ def resample(joints: np.ndarray, src_fps: float, dst_fps: float) -> np.ndarray:
 # ---------------------------------------------------------------------------- clips
 @dataclass(frozen=True, eq=False)
 class MocapClip:
-    """Motion capture as the 15 joints of DESIGN.md.
+    """Motion capture as the 15 joints of docs/conventions.md.
 
     Attributes
     ----------
@@ -309,7 +309,7 @@ class MocapClip:
     source : Path or None
         The file it was read from.
     joint_names : tuple of str
-        :data:`eetrack.body.JOINT_NAMES`.
+        :data:`eetrack.geometry.body.JOINT_NAMES`.
     mapping : dict of str to str
         How each of the 15 joints was obtained from the skeleton, e.g. ``"CC_Base_L_Thigh"``,
         ``"midpoint(LeftUpLeg, RightUpLeg)"``.

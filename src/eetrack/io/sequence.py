@@ -1,14 +1,14 @@
 """The sequence folder: calibrated multi-view frames and optional ground truth.
 
-Layout (DESIGN.md)::
+Layout (docs/conventions.md)::
 
-    calibration.toml   anipose / Pose2Sim cameras (see eetrack.calibration_io)
+    calibration.toml   anipose / Pose2Sim cameras (see eetrack.io.calibration)
     images/<camera name>/000000.png ...   or   videos/<camera name>.<mp4|avi|mov|mkv>
     sequence.toml      optional: fps, up_axis = "z", units = "m", [body] measurements
     groundtruth.npz    optional: joints (T, 15, 3), valid (T,) bool, joint_names (15,)
 
 When both ``images/`` and ``videos/`` exist the images are used. Image files of a camera are
-ordered by the numbers in their names. :meth:`Sequence.open` checks everything it can without
+ordered by the numbers in their names. :meth:`SequenceFolder.open` checks everything it can without
 decoding every frame: the calibration, one folder or video per camera and no extra ones, equal
 frame counts, the first frame of every camera (readable, of the calibrated size) and the ground
 truth; a frame that later turns out unreadable raises :class:`SequenceError` naming its file.
@@ -22,8 +22,8 @@ so that everything inside eetrack is in metres with Z up:
 i.e. ``(x, y, z)_zup = (x, -z, y)_yup``, a rotation by +90 degrees about x (OpenSim's
 x forward, y up, z right becomes x forward, z up, y left), and ``s`` the unit in metres. A camera
 ``x_cam = R X_file + t`` (file units) becomes ``R' = R A^T``, ``t' = s t`` (metres).
-:attr:`Sequence.world_from_file` holds ``s A`` as a 4x4 matrix;
-:meth:`Sequence.file_from_world` maps results back to the file's frame.
+:attr:`SequenceFolder.world_from_file` holds ``s A`` as a 4x4 matrix;
+:meth:`SequenceFolder.file_from_world` maps results back to the file's frame.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from eetrack.geometry.body import JOINT_NAMES
+from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import (
     CalibrationError,
@@ -47,7 +47,7 @@ from eetrack.io.calibration import (
 )
 from eetrack.io.tomlfile import format_toml
 
-__all__ = ["GroundTruth", "Sequence", "SequenceError", "write_sequence"]
+__all__ = ["GroundTruth", "SequenceError", "SequenceFolder", "body_shape_for", "write_sequence"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv")
@@ -78,8 +78,9 @@ class GroundTruth:
         Frames with usable ground truth (default: all). A frame with a non-finite joint is
         made invalid.
     joint_names : tuple of str
-        The 15 names of :data:`eetrack.body.JOINT_NAMES` in any order; the joints are reordered
-        to that order, so ``joint_names`` always equals ``JOINT_NAMES`` after construction.
+        The 15 names of :data:`eetrack.geometry.body.JOINT_NAMES` in any order; the joints are
+        reordered to that order, so ``joint_names`` always equals ``JOINT_NAMES`` after
+        construction.
     """
 
     joints: np.ndarray
@@ -112,6 +113,7 @@ class GroundTruth:
 
     @property
     def n_frames(self) -> int:
+        """Number of frames T."""
         return self.joints.shape[0]
 
     @classmethod
@@ -310,8 +312,8 @@ def _sources(path: Path, cameras: list[Camera]) -> list[_ImageFolder | _Video]:
 
 
 # ----------------------------------------------------------------------------------- sequence
-class Sequence:
-    """A calibrated multi-view sequence folder, opened with :meth:`Sequence.open`.
+class SequenceFolder:
+    """A calibrated multi-view sequence folder, opened with :meth:`SequenceFolder.open`.
 
     Attributes
     ----------
@@ -337,7 +339,7 @@ class Sequence:
         self._world_from_file = world_from_file
 
     @classmethod
-    def open(cls, path) -> Sequence:
+    def open(cls, path) -> SequenceFolder:
         """Open and validate a sequence folder.
 
         Parameters
@@ -346,7 +348,7 @@ class Sequence:
 
         Returns
         -------
-        Sequence
+        SequenceFolder
 
         Raises
         ------
@@ -389,10 +391,12 @@ class Sequence:
     # ------------------------------------------------------------------------------ properties
     @property
     def camera_names(self) -> list[str]:
+        """The cameras' names, in calibration order."""
         return [c.name for c in self.cameras]
 
     @property
     def n_frames(self) -> int:
+        """Number of frames T (every camera has them all)."""
         return self._sources[0].n_frames
 
     @property
@@ -406,7 +410,7 @@ class Sequence:
 
     @property
     def world_from_file(self) -> np.ndarray:
-        """ndarray of shape (4, 4): eetrack world (metres, Z up) from the file's frame."""
+        """Ndarray of shape (4, 4): eetrack world (metres, Z up) from the file's frame."""
         return self._world_from_file.copy()
 
     def file_from_world(self, points: np.ndarray) -> np.ndarray:
@@ -473,14 +477,14 @@ class Sequence:
         for source in self._sources:
             source.close()
 
-    def __enter__(self) -> Sequence:
+    def __enter__(self) -> SequenceFolder:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
     def __repr__(self) -> str:
-        return (f"Sequence({str(self.path)!r}, cameras={self.camera_names}, "
+        return (f"SequenceFolder({str(self.path)!r}, cameras={self.camera_names}, "
                 f"n_frames={self.n_frames}, fps={self.fps}, "
                 f"groundtruth={self.groundtruth is not None})")
 
@@ -561,3 +565,21 @@ def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray
                              f"images {n_frames}")
         groundtruth.save(path / "groundtruth.npz")
     return path
+
+
+def body_shape_for(sequence: SequenceFolder, joints: np.ndarray) -> BodyShape:
+    """The subject's body: lengths measured on ``joints``, radii from ``sequence.toml [body]``.
+
+    ``[body]`` may give ``stature_m`` (scales the anthropometric radii), a ``radii`` table of
+    ``part = [proximal, distal]`` (metres) and a ``lengths`` table overriding measured lengths.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (15, 3)
+    """
+    body = dict(getattr(sequence, "body", {}) or {})
+    radii = {k: tuple(v) for k, v in body.get("radii", {}).items()}
+    shape = BodyShape.from_joints(joints, stature_m=body.get("stature_m"), radii=radii)
+    if body.get("lengths"):
+        shape = BodyShape(lengths={**shape.lengths, **body["lengths"]}, radii=shape.radii)
+    return shape

@@ -2,7 +2,8 @@
 
 The pose is tracked as ``x = (r, o, y~)``: the root position ``r`` (the pelvis, metres), the root
 orientation ``o = (roll, pitch, yaw)`` (radians, ``R_root = Rz(yaw) Ry(pitch) Rx(roll)``) and ``K``
-PCA coordinates ``y~`` of the joint positions in the root's frame (:mod:`eetrack.retarget`)::
+PCA coordinates ``y~`` of the joint positions in the root's frame
+(:mod:`eetrack.geometry.kinematics`)::
 
     y = R_root^T (joints - r),  flattened to 45 numbers;     y = y_mean + W y~      (section 3.1)
 
@@ -45,9 +46,10 @@ from scipy.linalg import block_diag
 
 from eetrack.geometry.body import JOINT_NAMES, BodyShape, root_rotation
 from eetrack.geometry.kinematics import impose_lengths, retarget, root_frame, rpy_from_rotation
-from eetrack.geometry.limbs import fit_limb_dynamics
 from eetrack.io.mocap import resample
 from eetrack.io.npzfile import read_npz, write_npz
+from eetrack.linalg import floor_std, principal_components, psd_sqrt
+from eetrack.motion.limb_dynamics import fit_limb_dynamics
 
 __all__ = [
     "CLIP_SIGMA",
@@ -105,7 +107,7 @@ class MotionPrior:
     fps : float
         Frame rate the covariances were learned at.
     joint_names : tuple of str
-        :data:`eetrack.body.JOINT_NAMES`.
+        :data:`eetrack.geometry.body.JOINT_NAMES`.
     sources : tuple of str
         The training files.
     body_lengths : dict of str to float
@@ -284,7 +286,7 @@ def fit_prior(clips, shape: BodyShape, components: int = 6, fps: float | None = 
               sources=()) -> MotionPrior:
     """Learn the PCA prior and the dynamics of eq. (8) from training clips.
 
-    Every clip is resampled to ``fps``, retargeted to ``shape`` (:func:`eetrack.retarget.
+    Every clip is resampled to ``fps``, retargeted to ``shape`` (:func:`eetrack.geometry.kinematics.
     retarget`) and expressed as ``(r, o, y)``; the PCA runs on all frames together and the
     covariances on the differences of consecutive frames within each clip.
 
@@ -313,13 +315,10 @@ def fit_prior(clips, shape: BodyShape, components: int = 6, fps: float | None = 
     if not 1 <= components <= min(N_Y, n - 1):
         raise ValueError(f"components must be in 1..{min(N_Y, n - 1)} for {n} training frames, "
                          f"got {components}")
-    mean = Y.mean(axis=0)
-    _, s, Vt = np.linalg.svd(Y - mean, full_matrices=False)
-    variance = s**2 / (n - 1)
+    mean, W, variance = principal_components(Y)  # eq. (6)
     if variance.sum() <= 0:
         raise ValueError("the training frames are all identical: no variance to model")
-    W = Vt[:components].T
-    W = W * np.sign(W[np.argmax(np.abs(W), axis=0), np.arange(components)])  # deterministic signs
+    W = W[:, :components]
     coefficients = [(local.reshape(-1, N_Y) - mean) @ W for _, _, local in parts]
     return MotionPrior(
         mean=mean,
@@ -338,30 +337,18 @@ def fit_prior(clips, shape: BodyShape, components: int = 6, fps: float | None = 
 
 
 # ------------------------------------------------------------------------------ state model
-def _floored(sigma: np.ndarray, minimum: float, fraction: float) -> np.ndarray:
-    """A covariance whose standard deviations are raised to a floor, correlations kept.
-
-    The floor is ``max(minimum, fraction * RMS standard deviation of the block)``.
-    """
-    std = np.sqrt(np.clip(np.diag(sigma), 0.0, None))
-    floor = max(minimum, fraction * float(np.sqrt(np.mean(std**2))))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        corr = np.where(np.outer(std, std) > 0, sigma / np.outer(std, std), 0.0)
-    np.fill_diagonal(corr, 1.0)
-    new = np.maximum(std, floor)
-    return corr * np.outer(new, new)
+def _std_floor(sigma: np.ndarray, minimum: float) -> float:
+    """The least standard deviation of a block: ``max(minimum, STD_FLOOR_FRACTION * RMS std)``."""
+    return max(minimum, STD_FLOOR_FRACTION * float(np.sqrt(np.mean(np.clip(np.diag(sigma), 0.0,
+                                                                            None)))))
 
 
-def _psd_sqrt(sigma: np.ndarray) -> np.ndarray:
-    """Symmetric square root ``S`` with ``S S^T = sigma`` of a positive semi-definite matrix."""
-    w, V = np.linalg.eigh(sigma)
-    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
 
 
 class PCAPoseModel:
     """Pose state model in ``x = (r, o, y~)``, ``D = 6 + K`` (module docstring).
 
-    Offers the methods of every pose state model (:class:`eetrack.motion.RandomWalk`):
+    Offers the methods of every pose state model (:class:`eetrack.motion.random_walk.RandomWalk`):
     :meth:`initial_state`, :meth:`joints`, :meth:`propagate`.
 
     Parameters
@@ -385,9 +372,9 @@ class PCAPoseModel:
         self.prior = prior
         self.shape = shape
         blocks = prior.covariances(fps)
-        self.sigma = block_diag(*(_floored(S, MIN_STD_PER_S[key] / fps, STD_FLOOR_FRACTION)
+        self.sigma = block_diag(*(floor_std(S, _std_floor(S, MIN_STD_PER_S[key] / fps))
                                   for S, key in zip(blocks, "roy", strict=True)))
-        self._sqrt = _psd_sqrt(self.sigma)
+        self._sqrt = psd_sqrt(self.sigma)
         self.upper = CLIP_SIGMA * prior.coefficient_std
         self.lower = -self.upper
 

@@ -5,7 +5,7 @@ pose entry independently, ``x_t ~ N(x_{t-1}, diag(sigma^2))``, the first-order G
 auto-regression of eq. (8) written in joint angles instead of PCA coordinates. Standard deviations
 are given per frame at a reference rate of 60 Hz and scaled linearly with the frame interval
 (the displacement of a body moving at a given speed is proportional to the interval). Samples
-are clipped to the joint limits of :func:`eetrack.body.pose_limits`.
+are clipped to the joint limits of :func:`eetrack.geometry.body.pose_limits`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eetrack.geometry.body import DOF_NAMES, N_DOF, BodyShape, forward_kinematics, pose_limits
-from eetrack.geometry.inverse_kinematics import pose_from_joints
+from eetrack.geometry.kinematics import pose_from_joints
 
 __all__ = ["RandomWalk", "RandomWalkConfig"]
 
@@ -103,7 +103,7 @@ class RandomWalk:
     """Gaussian random-walk dynamics over the 36-DOF pose, with joint limits.
 
     A pose state model: the tracker's particles are poses ``x = (r, o, theta)``
-    (:mod:`eetrack.body`); any state model offers the same three methods
+    (:mod:`eetrack.geometry.body`); any state model offers the same three methods
     (:meth:`initial_state`, :meth:`joints`, :meth:`propagate`).
 
     Parameters

@@ -4,8 +4,9 @@ The paper represents the look of the lower limbs with eigen-templates (Moghaddam
 "Probabilistic visual learning for object representation", PAMI 1997): image patches of a limb,
 cut along its projection, rotated to one orientation and rescaled to one size, are reduced by PCA;
 a new patch is scored by how far it is from the training patches in and from the principal
-subspace. Left and right limbs share a model, so there are two limb types (:data:`LIMB_PARTS`):
-``forearm`` (``l_forearm``, ``r_forearm``) and ``shin`` (``l_shin``, ``r_shin``).
+subspace. Left and right limbs share a model, so there are two limb types
+(:data:`eetrack.geometry.limbs.LIMB_TYPES`): ``forearm`` (``l_forearm``, ``r_forearm``) and
+``shin`` (``l_shin``, ``r_shin``).
 
 Patches (:func:`limb_patches`). A limb projects to the pixel segment from its proximal end ``c0``
 (elbow, knee) to its distal end ``c1`` (wrist, ankle) with a pixel radius ``rho``. With the unit
@@ -43,58 +44,41 @@ Gaussian model scores 1 on average (DIFS ~ K, DFFS ~ D - K), a correctly placed 
 image a few units, background and misplaced limbs more. That is the scale eq. (10) combines with
 the edge energy (pixels).
 
-Training data (:func:`collect_patches`, :func:`train_appearance`). The paper labels about 30
-patches per limb type by hand; eetrack cuts them from frames whose pose is known (ground truth),
-in the cameras where the limb is mostly unoccluded: visibility ``v = A_ik / A_i0 >= 0.8`` (the
-ratio of Fig. 4: the limb's pixels in the occlusion-aware label image of the whole body, inside
-the image, over its pixels rendered alone). :func:`save_eigen_figure` draws the paper's Fig. 3.
+Training data. The paper labels about 30 patches per limb type by hand; eetrack cuts them from
+frames whose pose is known: :func:`appearance_from_frame` from the initial frame of a run, and
+:mod:`eetrack.training.appearance` from sequences with ground truth.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
-from eetrack.geometry.body import PART_NAMES, BodyShape
-from eetrack.geometry.projection import project_parts, visible_fraction
+from eetrack.geometry.body import BodyShape
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.limbs import LIMB_PART_INDEX, LIMB_TYPE_OF, LIMB_TYPES, limb_visibility
+from eetrack.geometry.projection import project_parts
 from eetrack.io.npzfile import read_npz, write_npz
-from eetrack.io.sequence import Sequence
+from eetrack.linalg import principal_components
 
 __all__ = [
-    "LIMB_PARTS",
-    "LIMB_TYPES",
-    "PART_LIMB_TYPE",
     "PATCH_MARGIN",
     "PATCH_SIZE",
     "AppearanceError",
     "AppearanceModel",
     "EigenTemplate",
-    "collect_patches",
+    "appearance_from_frame",
     "fit_eigen_template",
     "grey_image",
     "limb_patches",
     "load_appearance",
     "save_appearance",
-    "save_eigen_figure",
-    "train_appearance",
 ]
 
-#: The parts of each limb type; left and right share one eigen-template (paper, section 3.2).
-LIMB_PARTS: dict[str, tuple[str, str]] = {"forearm": ("l_forearm", "r_forearm"),
-                                          "shin": ("l_shin", "r_shin")}
-LIMB_TYPES: tuple[str, ...] = tuple(LIMB_PARTS)
-#: limb type of every end-effector part
-PART_LIMB_TYPE: dict[str, str] = {p: t for t, parts in LIMB_PARTS.items() for p in parts}
-#: part index -> index of the part it hangs from (upper arm of a forearm, thigh of a shin)
-_PARENT = {PART_NAMES.index(p): PART_NAMES.index(p.replace("forearm", "upperarm")
-                                                  .replace("shin", "thigh"))
-           for p in PART_LIMB_TYPE}
 #: default patch ``(height, width)`` in pixels: height along the limb axis
 PATCH_SIZE: tuple[int, int] = (32, 16)
 #: default patch width over the limb's diameter (its larger pixel radius, times 2)
@@ -142,7 +126,7 @@ def grey_image(image: np.ndarray) -> np.ndarray:
                      f"{image.shape}")
 
 
-def _check_size(size) -> tuple[int, int]:
+def check_patch_size(size) -> tuple[int, int]:
     h, w = (int(v) for v in size)
     if h < 2 or w < 2 or (h, w) != tuple(size):
         raise ValueError(f"patch size must be two integers (height, width) >= 2, got {size}")
@@ -183,7 +167,7 @@ def limb_patches(image: np.ndarray, proximal: np.ndarray, distal: np.ndarray,
     """
     grey = grey_image(image)
     H, W = grey.shape
-    h, w = _check_size(size)
+    h, w = check_patch_size(size)
     proximal = np.asarray(proximal, dtype=np.float64)
     distal = np.asarray(distal, dtype=np.float64)
     radius_px = np.asarray(radius_px, dtype=np.float64)
@@ -268,7 +252,7 @@ class EigenTemplate:
     def __post_init__(self):
         if self.limb_type not in LIMB_TYPES:
             raise ValueError(f"unknown limb type {self.limb_type!r}; known: {LIMB_TYPES}")
-        size = _check_size(self.size)
+        size = check_patch_size(self.size)
         D = size[0] * size[1]
         mean = np.asarray(self.mean, dtype=np.float32)
         components = np.asarray(self.components, dtype=np.float32)
@@ -384,7 +368,7 @@ def fit_eigen_template(patches: np.ndarray, limb_type: str,
     -------
     EigenTemplate
     """
-    h, w = _check_size(size)
+    h, w = check_patch_size(size)
     x = np.asarray(patches, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != h * w:
         raise ValueError(f"patches must have shape (N, {h * w}) for size {size}, got {x.shape}")
@@ -396,14 +380,10 @@ def fit_eigen_template(patches: np.ndarray, limb_type: str,
     if components < 1:
         raise ValueError(f"components must be at least 1, got {components}")
     K = min(int(components), N - 2, D - 1)
-    mean = x.mean(axis=0)
-    _, s, vt = np.linalg.svd(x - mean, full_matrices=False)
-    variance = s**2 / (N - 1)  # eigenvalues of the sample covariance
+    mean, phi, variance = principal_components(x)  # variance: the sample covariance's eigenvalues
+    phi = phi[:, :K]
     total = variance.sum()
     floor = 1e-12 * max(total, np.finfo(np.float64).tiny)
-    phi = vt[:K].T
-    peak = np.abs(phi).argmax(axis=0)
-    phi = phi * np.sign(phi[peak, np.arange(K)])  # deterministic signs: largest entry positive
     rho = (total - variance[:K].sum()) / (D - K)  # mean of the D - K discarded eigenvalues
     return EigenTemplate(limb_type, (h, w), mean, phi, np.maximum(variance[:K], floor),
                          max(rho, floor), N, margin)
@@ -421,7 +401,8 @@ class AppearanceModel(Mapping):
         The training sequence folders.
     sources : dict of str to ndarray of shape (N, 4) int
         Per limb type, where every training patch came from: sequence index (into
-        ``sequences``), frame, camera index and part index (:data:`eetrack.body.PART_NAMES`).
+        ``sequences``), frame, camera index and part index
+        (:data:`eetrack.geometry.body.PART_NAMES`).
     """
 
     templates: dict[str, EigenTemplate]
@@ -507,221 +488,47 @@ def load_appearance(path) -> AppearanceModel:
         raise AppearanceError(f"{path}: malformed appearance model: {err}") from None
 
 
-# ------------------------------------------------------------------------------- training data
-def collect_patches(sequence: Sequence, frames: Iterable[int], shape: BodyShape,
-                    visibility_min: float = VISIBILITY_MIN, size: tuple[int, int] = PATCH_SIZE,
-                    margin: float = PATCH_MARGIN, max_patches: int | None = None,
-                    return_sources: bool = False):
-    """Training patches of the limb types, cut at the ground-truth pose.
+# --------------------------------------------------------------------- the initial frame
+def appearance_from_frame(images: list[np.ndarray], joints: np.ndarray, shape: BodyShape,
+                          cameras: list[Camera], rng: np.random.Generator, copies: int = 12,
+                          jitter_px: float = 1.5, visibility_min: float = 0.5,
+                          components: int = 8) -> AppearanceModel:
+    """Eigen-templates learned from one frame of known pose (the initial frame of ``ee``).
 
-    For every frame (in the given order) with valid ground truth, the ground-truth cones are
-    projected into every camera; every end-effector limb with visibility ``A_ik / A_i0 >=
-    visibility_min`` (module docstring) gives one patch.
+    eetrack replaces the paper's hand-labelled patches by patches cut at a known pose. When no
+    trained model is given, the initial frame (ground truth, the HumanEva protocol) is the only
+    one: every limb seen with visibility ``>= visibility_min`` gives ``copies`` patches whose
+    projected ends are jittered by ``jitter_px`` (and radius by 5 %), so that the PCA learns the
+    small misplacements a tracked limb will show.
 
     Parameters
     ----------
-    sequence : Sequence
-        With ground truth.
-    frames : iterable of int
-        Frame indices; frames without valid ground truth are skipped.
-    shape : BodyShape
-        The subject's cone radii (e.g. :func:`eetrack.tracking.body_shape_for`).
-    visibility_min : float
-    size : (int, int)
-        Patch ``(height, width)``.
-    margin : float
-    max_patches : int, optional
-        Stop once every limb type has this many patches, and keep the first ``max_patches``.
-    return_sources : bool
-        Also return where every patch came from.
+    images : list of C ndarrays of shape (H, W, 3)
+    joints : ndarray of shape (15, 3)
+        The known pose.
 
     Returns
     -------
-    patches : dict of str to ndarray of shape (N, height * width)
-        Per limb type of :data:`LIMB_TYPES`.
-    sources : dict of str to ndarray of shape (N, 3) int, only with ``return_sources``
-        Frame, camera index and part index of every patch.
+    AppearanceModel
     """
-    gt = sequence.groundtruth
-    if gt is None:
-        raise AppearanceError(f"{sequence.path}: no ground truth (groundtruth.npz) to cut "
-                              f"training patches at")
-    h, w = _check_size(size)
-    radius_m = shape.radii_array()
-    parts = [(PART_NAMES.index(p), t) for p, t in PART_LIMB_TYPE.items()]
-    patches: dict[str, list] = {t: [] for t in LIMB_TYPES}
-    sources: dict[str, list] = {t: [] for t in LIMB_TYPES}
-    for t in frames:
-        t = int(t)
-        if not 0 <= t < sequence.n_frames:
-            raise IndexError(f"{sequence.path}: frame {t} out of range 0..{sequence.n_frames - 1}")
-        if max_patches is not None and all(len(v) >= max_patches for v in patches.values()):
-            break
-        if not gt.valid[t]:
-            continue
-        proj = project_parts(gt.joints[t][None], radius_m, sequence.cameras)
-        for c, cam in enumerate(sequence.cameras):
-            seen = [(s, kind) for s, kind in parts
-                    if visible_fraction(proj, c, s, _PARENT[s], cam.size) >= visibility_min]
-            if not seen:
+    proj = project_parts(joints[None], shape.radii_array(), cameras)
+    visibility = limb_visibility(joints, shape, cameras)
+    patches: dict[str, list[np.ndarray]] = {kind: [] for kind in LIMB_TYPE_OF}
+    for c, image in enumerate(images):
+        grey = grey_image(image)
+        for i, s in enumerate(LIMB_PART_INDEX):
+            if visibility[i, c] < visibility_min:
                 continue
-            grey = grey_image(sequence.image(t, c))
-            idx = [s for s, _ in seen]
-            cut = limb_patches(grey, proj.centres[0, c, idx, 0], proj.centres[0, c, idx, 1],
-                               proj.radius_px[0, c, idx].max(axis=1), (h, w), margin)
-            for (s, kind), patch in zip(seen, cut, strict=True):
-                patches[kind].append(patch)
-                sources[kind].append((t, c, s))
-    out = {k: np.array(v[:max_patches], dtype=np.float32).reshape(-1, h * w)
-           for k, v in patches.items()}
-    if return_sources:
-        return out, {k: np.array(v[:max_patches], dtype=np.int64).reshape(-1, 3)
-                     for k, v in sources.items()}
-    return out
-
-
-def _spread_order(n: int) -> np.ndarray:
-    """A permutation of ``range(n)`` whose every prefix is spread evenly (van der Corput)."""
-    bits = max(1, (n - 1).bit_length())
-    keys = [int(f"{i:0{bits}b}"[::-1], 2) for i in range(n)]
-    return np.argsort(keys, kind="stable")
-
-
-def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None = None,
-                     n_patches: int | None = N_PATCHES, components: int = N_COMPONENTS,
-                     size: tuple[int, int] = PATCH_SIZE, margin: float = PATCH_MARGIN,
-                     visibility_min: float = VISIBILITY_MIN) -> tuple[AppearanceModel, str]:
-    """Learn the eigen-templates from sequences with ground truth and save them.
-
-    The candidate frames of every sequence (``frames``, default all with valid ground truth)
-    are visited in an evenly spread order (first, middle, quarters, ...) until every limb type
-    has its share of ``n_patches`` (split evenly between the sequences), so that the patches
-    cover the motion.
-
-    Parameters
-    ----------
-    sequence_paths : iterable of str or Path
-        Sequence folders with ``groundtruth.npz``.
-    out : str or Path
-        The ``.npz`` to write (:func:`save_appearance`).
-    frames : iterable of int, optional
-        Candidate frames, the same for every sequence.
-    n_patches : int or None
-        Training patches per limb type; None: every visible limb of every candidate frame.
-    components : int
-        Principal components per limb type (:func:`fit_eigen_template`).
-    size : (int, int)
-        Patch ``(height, width)``.
-    margin : float
-    visibility_min : float
-
-    Returns
-    -------
-    model : AppearanceModel
-    report : str
-        A few lines: patches, components and explained variance per limb type.
-    """
-    from eetrack.inference.tracker import (
-        body_shape_for,  # tracking uses this module: import at call time
-    )
-
-    paths = [Path(p) for p in sequence_paths]
-    if not paths:
-        raise ValueError("train_appearance: no sequences given")
-    if n_patches is not None and n_patches < 3:
-        raise ValueError(f"n_patches must be at least 3, got {n_patches}")
-    quotas = ([len(q) for q in np.array_split(np.arange(n_patches), len(paths))]
-              if n_patches is not None else [None] * len(paths))
-    frames = None if frames is None else [int(t) for t in frames]
-    patches: dict[str, list] = {t: [] for t in LIMB_TYPES}
-    sources: dict[str, list] = {t: [] for t in LIMB_TYPES}
-    for i, (path, quota) in enumerate(zip(paths, quotas, strict=True)):
-        with Sequence.open(path) as seq:
-            gt = seq.groundtruth
-            if gt is None or not gt.valid.any():
-                raise AppearanceError(f"{path}: no valid ground truth to train appearance on")
-            candidates = np.arange(seq.n_frames) if frames is None else np.asarray(
-                frames, dtype=np.int64)
-            bad = candidates[(candidates < 0) | (candidates >= seq.n_frames)]
-            if bad.size:
-                raise AppearanceError(f"{path}: frames {bad.tolist()} out of range "
-                                      f"0..{seq.n_frames - 1}")
-            candidates = candidates[gt.valid[candidates]]
-            cut, where = collect_patches(
-                seq, candidates[_spread_order(len(candidates))],
-                body_shape_for(seq, gt.joints[gt.valid]), visibility_min, size, margin,
-                max_patches=quota, return_sources=True)
-        for t in LIMB_TYPES:
-            patches[t].append(cut[t])
-            sources[t].append(np.column_stack([np.full(len(where[t]), i), where[t]]))
+            ends = proj.centres[0, c, s] + rng.normal(0.0, jitter_px, (copies, 2, 2))
+            rho = proj.radius_px[0, c, s].max() * (1.0 + rng.normal(0.0, 0.05, copies))
+            patches[LIMB_TYPE_OF[i]].append(limb_patches(grey, ends[:, 0], ends[:, 1], rho))
+    missing = [kind for kind, found in patches.items() if not found]
+    if missing:
+        raise ValueError(f"no camera sees a {' or '.join(missing)} well enough (visibility >= "
+                         f"{visibility_min}) in the initial frame to learn its appearance")
     templates = {}
-    for t in LIMB_TYPES:
-        x = np.concatenate(patches[t])
-        if len(x) < 3:
-            raise AppearanceError(
-                f"{t}: only {len(x)} patches with visibility >= {visibility_min} in "
-                f"{', '.join(map(str, paths))}; give more frames or lower visibility_min")
-        templates[t] = fit_eigen_template(x, t, size, components, margin)
-    model = AppearanceModel(templates, tuple(str(p) for p in paths),
-                            {t: np.concatenate(sources[t]) for t in LIMB_TYPES})
-    save_appearance(model, out)
-    lines = [f"appearance model from {len(paths)} sequence(s), patches {size[0]}x{size[1]} px, "
-             f"margin {margin}, visibility >= {visibility_min}"]
-    for t, m in model.items():
-        src = model.sources[t]
-        explained = m.eigenvalues.sum() / (m.eigenvalues.sum() + (m.D - m.K) * m.rho)
-        lines.append(f"  {t}: {m.n_training} patches from {len(np.unique(src[:, :2], axis=0))} "
-                     f"frames (frames {src[:, 1].min()}-{src[:, 1].max()}), K = {m.K} components "
-                     f"explain {100 * explained:.1f}% of the variance, rho = {m.rho:.3g}")
-    lines.append(f"saved to {out}")
-    return model, "\n".join(lines)
-
-
-# ------------------------------------------------------------------------------------- figure
-def save_eigen_figure(model: AppearanceModel, path, n_components: int = N_COMPONENTS,
-                      dpi: int = 100) -> Path:
-    """The paper's Fig. 3: per limb type the mean patch and the first principal components.
-
-    One row per limb type; components are shown on a grey scale symmetric about zero.
-
-    Parameters
-    ----------
-    model : AppearanceModel
-    path : str or Path
-        PNG to write (parent folders are created).
-    n_components : int
-        At most this many components per limb type.
-    dpi : int
-
-    Returns
-    -------
-    Path
-    """
-    n_cols = 1 + max(min(n_components, m.K) for m in model.values())
-    aspect = max(m.size[0] / m.size[1] for m in model.values())
-    fig = Figure(figsize=(0.6 * n_cols + 0.6, len(model) * (0.6 * aspect + 0.45) + 0.3),
-                 dpi=dpi, layout="constrained")
-    axes = fig.subplots(len(model), n_cols, squeeze=False)
-    for row, (t, m) in zip(axes, model.items(), strict=True):
-        k = min(n_components, m.K)
-        images = [m.mean] + [m.components[:, i] for i in range(k)]
-        for j, ax in enumerate(row):
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if j > k:
-                ax.set_axis_off()
-                continue
-            img = images[j].reshape(m.size)
-            if j == 0:
-                ax.imshow(img, cmap="gray", interpolation="nearest")
-                ax.set_title("mean", fontsize=8)
-                ax.set_ylabel(f"{t}\n(N = {m.n_training})", fontsize=8)
-            else:
-                lim = float(np.abs(img).max()) or 1.0
-                ax.imshow(img, cmap="gray", vmin=-lim, vmax=lim, interpolation="nearest")
-                ax.set_title(str(j), fontsize=8)
-    fig.suptitle("Eigen-templates: mean patch and principal components", fontsize=9)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig).print_png(str(path))
-    return path
+    for kind, found in patches.items():
+        stack = np.concatenate(found)
+        templates[kind] = fit_eigen_template(stack, kind,
+                                             components=min(components, len(stack) - 2))
+    return AppearanceModel(templates)

@@ -6,10 +6,10 @@ in both directions:
     eps_k(x) = mean_{u in E^M(x), visible} D^I(u)  +  mean_{q in Q_k} min_{u in E^M(x)} |q - u|
 
 The first term reads the image distance transform at the visible model contour samples (see
-:mod:`eetrack.render`); the second is the mean distance from a fixed set ``Q_k`` of image edge
-points near the predicted body (:func:`select_edge_points`) to the visible model outline (the
-polyline through consecutive visible samples of a part's side), i.e. ``D^M(x)`` evaluated at the
-image edges. The distances are truncated (``max_distance_px`` and the smaller
+:mod:`eetrack.geometry.projection`); the second is the mean distance from a fixed set ``Q_k`` of
+image edge points near the predicted body (:func:`select_edge_points`) to the visible model outline
+(the polyline through consecutive visible samples of a part's side), i.e. ``D^M(x)`` evaluated at
+the image edges. The distances are truncated (``max_distance_px`` and the smaller
 ``edge_max_distance_px``, which limits the pull of edges of body parts the cone model lacks:
 feet, hands, hair). The observation model of eq. (3) sums over cameras:
 

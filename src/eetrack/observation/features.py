@@ -129,7 +129,7 @@ class FeatureExtractor:
 
     Parameters
     ----------
-    sequence : eetrack.datasets.sequence.Sequence
+    sequence : eetrack.io.sequence.SequenceFolder
         Any object with ``cameras``, ``n_frames`` and ``image(t, c)``.
     config : FeatureConfig
     """
@@ -203,6 +203,7 @@ class FeatureExtractor:
         return self._images[t]
 
     def image(self, t: int, c: int) -> np.ndarray:
+        """Frame ``t`` of camera ``c`` (H, W, 3) uint8 BGR."""
         return self.images(t)[c]
 
     def __call__(self, t: int) -> FrameFeatures:

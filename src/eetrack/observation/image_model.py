@@ -81,7 +81,7 @@ class ImageObservation:
                    max_distance_px, sil)
 
     def errors(self, joints: np.ndarray) -> np.ndarray:
-        """eps of every pose in every camera (eq. 4 plus the weighted silhouette term).
+        """Eps of every pose in every camera (eq. 4 plus the weighted silhouette term).
 
         Parameters
         ----------
@@ -102,5 +102,5 @@ class ImageObservation:
         return eps
 
     def __call__(self, joints: np.ndarray) -> np.ndarray:
-        """log P(z | x) of eq. (3) for joints of shape (P, 15, 3) -> (P,)."""
+        """Log P(z | x) of eq. (3) for joints of shape (P, 15, 3) -> (P,)."""
         return log_likelihood(self.errors(joints), self.chamfer.sigma_z_px)

@@ -3,8 +3,8 @@
 Edges alone are weak where the subject's clothing has strong texture or where two limbs of the
 same colour overlap: the chamfer error of a limb drawn across the textured torso, or of a shin
 swung into empty floor next to the other leg, can stay small. When a foreground mask ``F`` of the
-subject is available (:mod:`eetrack.features`), the bidirectional silhouette mismatch used by the
-HumanEva baseline trackers (Sigal, Balan and Black) adds the missing evidence:
+subject is available (:mod:`eetrack.observation.features`), the bidirectional silhouette mismatch
+used by the HumanEva baseline trackers (Sigal, Balan and Black) adds the missing evidence:
 
     s_k(x) = 1/2 [ mean_{u in I(x)} (1 - F(u))  +  mean_{q in Q^F_k} (1 - S_x(q)) ]
 
@@ -47,7 +47,7 @@ class SilhouetteConfig:
         Foreground pixels per camera in ``Q^F``.
     band_px : float
         Foreground pixels within this distance of the predicted model (its contour and interior
-        samples) form ``Q^F`` (:func:`eetrack.likelihoods.select_edge_points` selects them).
+        samples) form ``Q^F`` (:func:`eetrack.observation.chamfer.select_edge_points` selects them).
     """
 
     weight_px: float = 30.0
@@ -178,7 +178,8 @@ def silhouette_error_reference(labels: np.ndarray, interior_xy: np.ndarray,
     Parameters
     ----------
     labels : ndarray of shape (H, W) int
-        The pose's part label image (:func:`eetrack.render.label_image`), -1 off the body.
+        The pose's part label image (:func:`eetrack.geometry.projection.label_image`), -1 off the
+        body.
     interior_xy : ndarray of shape (N, 2)
         The interior samples of the pose in pixels.
     foreground : ndarray of shape (H, W) bool

@@ -1,0 +1,1 @@
+"""Reporting: errors, the output folder, figures, overlays and the HumanEva benchmark."""

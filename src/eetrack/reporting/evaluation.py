@@ -1,7 +1,7 @@
 """HumanEva-style 3D pose error: per-joint distances, summaries and left/right leg swaps.
 
-The error of a frame is the mean over the 15 joints (:data:`eetrack.body.JOINT_NAMES`) of the
-Euclidean distance between estimated and true joint positions, in millimetres (MPJPE on the
+The error of a frame is the mean over the 15 joints (:data:`eetrack.geometry.body.JOINT_NAMES`) of
+the Euclidean distance between estimated and true joint positions, in millimetres (MPJPE on the
 15-joint HumanEva skeleton). The sequence error is its mean over the valid frames. The
 pelvis-relative error first subtracts each pose's own pelvis from all its joints, removing the
 global position; as in HumanEva's ``error_rel`` its frame mean is over the 14 joints other than
@@ -48,7 +48,7 @@ def joint_errors_mm(estimate, truth, valid=None, relative_to_pelvis: bool = Fals
     Parameters
     ----------
     estimate, truth : ndarray of shape (T, 15, 3)
-        Joint positions, metres, in :data:`~eetrack.body.JOINT_NAMES` order.
+        Joint positions, metres, in :data:`~eetrack.geometry.body.JOINT_NAMES` order.
     valid : ndarray of shape (T,) of bool, optional
         Frames to evaluate (default: all); frames whose truth is not finite are never valid.
     relative_to_pelvis : bool

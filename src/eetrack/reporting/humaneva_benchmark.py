@@ -1,4 +1,4 @@
-"""The paper's HumanEva-I benchmark protocol in one call (:func:`run_benchmark`).
+r"""The paper's HumanEva-I benchmark protocol in one call (:func:`run_benchmark`).
 
 The experiment of section 4: HumanEva-I subject S1, Walking, cameras C1-C3; the motion model
 learned "from the other 3D motion data of S1"; every tracker initialised from the ground truth of
@@ -12,7 +12,7 @@ research licence), download HumanEva-I (the ``S1`` ... ``S4`` folders with ``Cal
 from the same page: it replaces the ``Sync_Data/*.ofs`` files with corrected ones (unzip it over
 the tree). Then, with ``HumanEva`` the folder holding ``S1``::
 
-    eetrack humaneva benchmark HumanEva --subject S1 --action Walking --trial 1 \\
+    eetrack humaneva benchmark HumanEva --subject S1 --action Walking --trial 1 \
         --cameras C1,C2,C3 --frames validate --out humaneva_s1_walking
 
 writes ``humaneva_s1_walking/benchmark.md`` (the table), ``benchmark.json``, the figures and one
@@ -20,12 +20,12 @@ tracking output folder per method.
 
 Protocol
 --------
-1. The trial is converted into ``OUT/sequence`` (:func:`eetrack.datasets.humaneva_convert.
-   convert`; reused when it is already there and holds the same trial, cameras and frames).
+1. The trial is converted into ``OUT/sequence`` (:func:`eetrack.io.humaneva.convert.convert`;
+   reused when it is already there and holds the same trial, cameras and frames).
 2. The motion prior (eqs. 6-8, K = 6) and the end-effector dynamics (eq. 9) are trained on every
    *other* mocap file of the subject in ``Mocap_Data`` (``<Action>_<trial>.mat`` of the other
    trials and actions; never the tracked file, whose frames include the tracked ones): the
-   official 15 joints of every mocap row (:func:`eetrack.datasets.humaneva.pose_endpoints`),
+   official 15 joints of every mocap row (:func:`eetrack.io.humaneva.pose.pose_endpoints`),
    invalid rows cut out, each valid run resampled from 120 Hz to 60 Hz and retargeted to the body
    measured on the sequence's first valid frame. Without other mocap the random walk is used and
    the report says so.
@@ -35,8 +35,8 @@ Protocol
 4. Each method tracks from the first valid frame of the sequence, initialised from its ground
    truth. With ``particles_budget`` every method gets ``particles x layers = particles_budget``
    (``pf`` one layer, ``apf`` its annealing layers); otherwise each keeps its default, which
-   :data:`eetrack.tracking.DEFAULT_PARTICLES` makes equal.
-5. Errors are HumanEva's official ones (:func:`eetrack.datasets.humaneva.official_error_mm`),
+   :data:`eetrack.inference.methods.DEFAULT_PARTICLES` makes equal.
+5. Errors are HumanEva's official ones (:func:`eetrack.io.humaneva.joints.official_error_mm`),
    absolute and pelvis-relative, in millimetres, on the 20 official end points of the mocap, over
    the tracked frames with valid ground truth (the initialisation frame excluded). The per-joint
    error is the official per-joint term: the distance from the estimated joint to the joint's
@@ -55,32 +55,31 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
-from eetrack.inference.tracker import TrackConfig, body_shape_for, track
+from eetrack.inference.methods import METHODS
+from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.humaneva.convert import convert, parse_frames
-from eetrack.io.humaneva.dataset import (
-    ACTIONS,
+from eetrack.io.humaneva.joints import (
     ENDPOINT_NAMES,
     JOINT_ENDPOINTS,
-    TRIALS,
-    HumanEvaError,
-    HumanEvaTrial,
     endpoints_from_joints,
-    frame_range,
     joints_from_endpoints,
     official_error_mm,
-    pose_endpoints,
-    read_mocap,
 )
+from eetrack.io.humaneva.layout import ACTIONS, TRIALS, HumanEvaError, frame_range
+from eetrack.io.humaneva.mocap import read_mocap
+from eetrack.io.humaneva.pose import pose_endpoints
+from eetrack.io.humaneva.trial import HumanEvaTrial
 from eetrack.io.mocap import resample, split_at_jumps
-from eetrack.io.sequence import Sequence as EetrackSequence
+from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.motion.prior import fit_prior, save_prior
+from eetrack.observation.appearance import AppearanceError
 from eetrack.reporting import plots
 from eetrack.reporting.outputs import write_outputs
+from eetrack.training.appearance import train_appearance
 
-__all__ = ["APPEARANCE_FRAMES", "METHODS", "prior_training_clips", "run_benchmark"]
+__all__ = ["APPEARANCE_FRAMES", "prior_training_clips", "run_benchmark"]
 
 #: the methods of the comparison, in report order
-METHODS = ("pf", "apf", "ee")
 MOCAP_FPS = 120.0
 PRIOR_FPS = 60.0
 PRIOR_COMPONENTS = 6
@@ -128,7 +127,7 @@ def prior_training_clips(trial: HumanEvaTrial) -> tuple[list[np.ndarray], list[d
     Every ``<Action>_<trial>.mat`` in the trial's ``Mocap_Data`` folder except the trial's own
     (and ``Static.mat``) is read; the joints of every mocap row are built with the subject's
     torso radius and shoulder offsets, the rows are cut at invalid rows and at discontinuities
-    (:func:`eetrack.datasets.mocap.split_at_jumps`), and every piece of 3 rows or more is
+    (:func:`eetrack.io.mocap.split_at_jumps`), and every piece of 3 rows or more is
     resampled from 120 Hz to 60 Hz.
 
     Parameters
@@ -193,11 +192,6 @@ def _train_prior(trial: HumanEvaTrial, shape, out: Path) -> dict:
 def _train_appearance(trial: HumanEvaTrial, root, tracked: tuple[int, int], out: Path,
                       progress: bool) -> dict:
     """Eigen-templates from the action's training partition (trial 1); the report's entry."""
-    try:
-        from eetrack.observation.appearance import AppearanceError, train_appearance
-    except ImportError:
-        return {"path": None, "note": "eetrack.appearance.train_appearance is not available: "
-                                      "no appearance templates"}
     files = trial.files
     try:
         first, last = frame_range(files.subject, files.action, 1, "train")
@@ -346,7 +340,7 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
     cameras : sequence of str
     frames : str or None
         ``validate``, ``train``, ``test``, ``A:B`` (synced frames, inclusive) or None (all), as
-        :func:`eetrack.datasets.humaneva_convert.convert`.
+        :func:`eetrack.io.humaneva.convert.convert`.
     out : str or Path
         Output folder: ``sequence/`` (the converted trial), ``prior.npz``, ``appearance.npz``,
         one tracking output folder per method, ``benchmark.json``, ``benchmark.md``,
@@ -391,7 +385,7 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
     with np.load(seq_path / "humaneva.npz") as extra:
         synced, endpoints = extra["frames"], extra["endpoints"]
     notes: list[str] = []
-    with EetrackSequence.open(seq_path) as seq:
+    with SequenceFolder.open(seq_path) as seq:
         gt = seq.groundtruth
         if not gt.valid.any():
             raise HumanEvaError(f"{seq_path}: no frame with valid ground truth to start from")

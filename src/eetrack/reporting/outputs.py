@@ -1,4 +1,4 @@
-"""The tracking output folder (DESIGN.md): joints.npz, report.json, config.toml and figures."""
+"""The tracking output folder (docs/conventions.md): joints.npz, report.json, config.toml, plots."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.inference.tracker import TrackConfig, TrackResult
 from eetrack.io.configfile import save_config, to_dict
-from eetrack.reporting import plots
+from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
 
 __all__ = ["evaluate_result", "load_joints", "write_outputs"]
@@ -30,7 +30,7 @@ def evaluate_result(joints: np.ndarray, frames: np.ndarray, groundtruth) -> dict
     Returns
     -------
     dict
-        :meth:`eetrack.evaluation.ErrorSummary.to_dict` plus the evaluated frames.
+        :meth:`eetrack.reporting.evaluation.ErrorSummary.to_dict` plus the evaluated frames.
     """
     tracked = frames[1:]
     summary = summarise(joints[1:], groundtruth.joints[tracked], groundtruth.valid[tracked])
@@ -45,7 +45,7 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     ----------
     out : Path
         Output folder (created).
-    sequence : Sequence
+    sequence : SequenceFolder
     config : TrackConfig
     result : TrackResult
     figures : bool
@@ -92,8 +92,8 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
                                   for v in report["per_frame_error_mm"]])
             plots.error_over_time(result.frames[1:], {config.method: per_frame},
                                   out / "error_over_time.png", threshold_mm=150.0)
-        plots.save_overlays(sequence, result.joints, result.frames, result.shape,
-                            out / "overlays", groundtruth=gt)
+        overlays.save_overlays(sequence, result.joints, result.frames, result.shape,
+                               out / "overlays", groundtruth=gt)
     return report
 
 

@@ -1,4 +1,4 @@
-"""A procedural walking gait on a circle, as 36-DOF poses of :mod:`eetrack.body`.
+"""A procedural walking gait on a circle, as 36-DOF poses of :mod:`eetrack.geometry.body`.
 
 The gait cycle of the right leg has phase ``phi`` in cycles (0 = right heel strike); the left leg
 runs half a cycle later. The joint angle curves follow the textbook sagittal patterns:
@@ -288,7 +288,8 @@ def walking_poses(params: GaitParameters, n_frames: int, fps: float, rng: np.ran
     Returns
     -------
     poses : ndarray of shape (T, 36)
-        Poses of :mod:`eetrack.body`; ``forward_kinematics(poses, shape)`` gives the 15 joints.
+        Poses of :mod:`eetrack.geometry.body`; ``forward_kinematics(poses, shape)`` gives the 15
+        joints.
     shape : BodyShape
         The subject's segment lengths (:meth:`GaitParameters.body_shape`).
     """

@@ -1,0 +1,1 @@
+"""Training the models from data: the motion prior and the eigen-templates."""

@@ -1,21 +1,22 @@
 """Training motion priors: the library side of ``eetrack train-prior`` and the demo's prior.
 
-``train-prior`` reads mocap files (:func:`eetrack.datasets.mocap.load_mocap`), cuts each clip at
-discontinuities (:func:`eetrack.datasets.mocap.split_at_jumps`, such as the T-pose frame some
+``train-prior`` reads mocap files (:func:`eetrack.io.mocap.load_mocap`), cuts each clip at
+discontinuities (:func:`eetrack.io.mocap.split_at_jumps`, such as the T-pose frame some
 converters put before the motion: the differences across a cut would corrupt the learned
 dynamics), chooses the body to retarget to and fits the prior of
-:mod:`eetrack.prior`.
+:mod:`eetrack.motion.prior`.
 
 A body file is TOML::
 
     [body]
     stature_m = 1.78                 # optional: scales the reference lengths and the radii
-    [body.lengths]                   # optional, metres: any of eetrack.body.LENGTH_NAMES
+    [body.lengths]                   # optional, metres: any of eetrack.geometry.body.LENGTH_NAMES
     torso = 0.52
     [body.radii]                     # optional, metres: part = [proximal, distal]
     torso = [0.14, 0.15]
 
-Lengths it does not give are the reference lengths of :mod:`eetrack.body` scaled to the stature.
+Lengths it does not give are the reference lengths of :mod:`eetrack.geometry.body` scaled to the
+stature.
 """
 
 from __future__ import annotations
@@ -73,10 +74,9 @@ def read_body_file(path) -> BodyShape:
 
 
 def _body_from_sequence(path: Path) -> BodyShape:
-    from eetrack.inference.tracker import body_shape_for
-    from eetrack.io.sequence import Sequence
+    from eetrack.io.sequence import SequenceFolder, body_shape_for
 
-    with Sequence.open(path) as seq:
+    with SequenceFolder.open(path) as seq:
         gt = seq.groundtruth
         if gt is None or not gt.valid.any():
             raise ValueError(f"{path}: no valid ground truth (groundtruth.npz) to measure the "
@@ -146,7 +146,7 @@ def train_prior(mocap_paths, out, components: int = 6, fps: float | None = None,
         A sequence folder (the body is measured on its first valid ground-truth frame, with its
         ``sequence.toml [body]``) or a body TOML file; by default the first clip's own body.
     joint_map : str or Path, optional
-        A joint map TOML file (:mod:`eetrack.datasets.mocap`).
+        A joint map TOML file (:mod:`eetrack.io.mocap`).
 
     Returns
     -------
@@ -179,7 +179,7 @@ def train_prior(mocap_paths, out, components: int = 6, fps: float | None = None,
 
 def procedural_prior(shape: BodyShape, fps: float, components: int = 6,
                      seeds=range(100, 108), n_frames: int = 600) -> MotionPrior:
-    """A prior trained on procedural gaits (:mod:`eetrack.datasets.gait`), no data files needed.
+    """A prior trained on procedural gaits (:mod:`eetrack.synthetic.gait`), no data files needed.
 
     Parameters
     ----------

@@ -10,14 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.body import BodyShape
-from eetrack.io.humaneva.dataset import (
-    ENDPOINT_NAMES,
-    VIDEO_FPS,
-    HumanEvaError,
-    HumanEvaTrial,
-    first_frame,
-    frame_range,
-)
+from eetrack.io.humaneva.joints import ENDPOINT_NAMES
+from eetrack.io.humaneva.layout import VIDEO_FPS, HumanEvaError, first_frame, frame_range
+from eetrack.io.humaneva.trial import HumanEvaTrial
 from eetrack.io.sequence import GroundTruth, write_sequence
 
 __all__ = ["convert", "parse_frames"]

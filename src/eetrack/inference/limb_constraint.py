@@ -1,0 +1,209 @@
+r"""The end-effector loop of ``ee``: the limb filters' estimate ``g`` constrains the pose, eq. (5).
+
+Coupling to the pose. :func:`kinematic_log_likelihood` is ``log P(g | x)`` with
+``P(g | x) = N(f(x), Sigma_g)``, ``f(x)`` the limb states of the pose's joints
+(:func:`eetrack.geometry.limbs.limb_states_from_joints`) and ``Sigma_g`` isotropic: ``sigma_p`` on
+the proximal joint and ``sigma_dir`` on the direction, whose residual is the angle between the two
+limb directions (equal to the difference of the tilt coordinates to first order, and defined for
+every direction). Each limb's term is weighted by how many views see it (:func:`limb_weights`).
+
+One frame of the loop (:class:`EndEffectorLoop`, the interleaving of the paper's Fig. 1):
+
+1. :meth:`EndEffectorLoop.step` computes the visibilities of Fig. 4 from the last output pose,
+   runs the four limb filters (:class:`eetrack.inference.endeffectors.EndEffectorTracker`) and
+   returns the frame's :class:`LimbFrame`: the estimate ``g`` and its weights, which give the
+   pose filter's extra factor ``P(g | x)`` of eq. (2) (:meth:`LimbFrame.log_likelihood`);
+2. the pose filter weights its particles by ``P(z | x) P(g | x)``;
+3. :meth:`EndEffectorLoop.output` fuses the pose filter's estimate with that frame's ``g``
+   (:mod:`eetrack.inference.fusion`), when ``fuse`` is on.
+
+The loop owns everything that lasts across frames (the limb filters, the history of estimates,
+which frames' limbs entered the output); a frame's state is the :class:`LimbFrame` passed on
+explicitly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from eetrack.geometry.body import BodyShape
+from eetrack.geometry.limbs import LIMB_JOINTS, LIMB_NAMES, limb_visibility
+from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker, LimbEstimate
+from eetrack.inference.fusion import fuse_end_effectors, joint_spread
+from eetrack.observation.features import FrameFeatures
+
+__all__ = ["EndEffectorLoop", "LimbFrame", "kinematic_log_likelihood", "limb_weights"]
+
+
+def limb_weights(visibility: np.ndarray, full_views: float = 2.0) -> np.ndarray:
+    """Weights of the four limbs in eq. (5) from their visibility.
+
+    Parameters
+    ----------
+    visibility : ndarray of shape (4, C)
+    full_views : float
+        Visibility summed over the cameras at which a limb weighs fully.
+
+    Returns
+    -------
+    ndarray of shape (4,)
+        ``min(1, sum_k v_ik / full_views)``.
+    """
+    return np.minimum(1.0, np.asarray(visibility).sum(axis=1) / full_views)
+
+
+def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p_m: float,
+                             sigma_dir_rad: float, weights: np.ndarray | None = None,
+                             gate: float = np.inf) -> np.ndarray:
+    """``log P(g | x)`` of eq. (5) for P poses, summed over the four limbs.
+
+    Per limb, ``log N(f(x); g, Sigma_g)`` with ``Sigma_g = diag(s_p^2 I_3, s_d^2 I_2)``,
+    ``s_p^2 = sigma_p^2 + tr(position_cov) / 3`` and ``s_d^2 = sigma_dir^2 +
+    direction_std^2`` (the limb filter's own spread widens its constraint):
+
+    ``-min(m^2, gate^2) / 2 - 5/2 log(2 pi) - 3 log s_p - 2 log s_d``,
+    ``m^2 = |p(x) - p|^2 / s_p^2 + angle(d(x), d)^2 / s_d^2``
+
+    with ``p`` the proximal joint and ``d`` the unit direction of the limb. The truncation at
+    ``gate`` (infinite: the plain Gaussian) makes the constraint robust: poses far from a wrong
+    ``g`` all get the same penalty, so the image decides between them.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (P, 15, 3)
+        Joint positions of the pose particles.
+    estimate : LimbEstimate
+        The end-effector estimate ``g``.
+    sigma_p_m, sigma_dir_rad : float
+        Standard deviations of ``Sigma_g``.
+    weights : ndarray of shape (4,), optional
+        Per-limb exponents (e.g. :func:`limb_weights` of the estimate's visibility); default 1.
+    gate : float
+        Truncation of the Mahalanobis distance, standard deviations.
+
+    Returns
+    -------
+    ndarray of shape (P,)
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (15, 3):
+        raise ValueError(f"joints must have shape (P, 15, 3), got {joints.shape}")
+    if not (sigma_p_m > 0 and sigma_dir_rad > 0):
+        raise ValueError("sigma_p_m and sigma_dir_rad must be positive")
+    proximal = joints[:, LIMB_JOINTS[:, 0]]  # (P, 4, 3), f(x) of eq. (5)
+    axis = joints[:, LIMB_JOINTS[:, 1]] - proximal
+    d = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
+    g = estimate.directions  # (4, 3)
+    angle = np.arctan2(np.linalg.norm(np.cross(d, g), axis=-1), np.sum(d * g, axis=-1))
+    dp2 = np.sum((proximal - estimate.proximal) ** 2, axis=-1)
+    var_p, var_d = estimate.constraint_variances(sigma_p_m, sigma_dir_rad)  # Sigma_g
+    m2 = np.minimum(dp2 / var_p + angle**2 / var_d, gate**2)
+    log_n = -0.5 * m2 - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d)
+    w = np.ones(len(LIMB_NAMES)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (len(LIMB_NAMES),):
+        raise ValueError(f"weights must have shape (4,), got {w.shape}")
+    return log_n @ w  # eq. (5), summed over the limbs
+
+
+@dataclass(frozen=True, eq=False)
+class LimbFrame:
+    """The end-effectors of one frame: the estimate ``g`` and the weight of every limb in eq. (5).
+
+    Attributes
+    ----------
+    estimate : LimbEstimate
+    weights : ndarray of shape (4,)
+        :func:`limb_weights` of the visibilities the estimate was made with.
+    config : EndEffectorConfig
+        Gives ``Sigma_g`` and the truncation of eq. (5).
+    """
+
+    estimate: LimbEstimate
+    weights: np.ndarray
+    config: EndEffectorConfig
+
+    def log_likelihood(self, joints: np.ndarray) -> np.ndarray:
+        """``log P(g | x)`` (eq. 5) of P poses' joints (P, 15, 3); returns (P,)."""
+        cfg = self.config
+        return kinematic_log_likelihood(joints, self.estimate, cfg.kinematic_sigma_p_m,
+                                        cfg.kinematic_sigma_dir_rad, self.weights,
+                                        cfg.kinematic_gate)
+
+
+class EndEffectorLoop:
+    """The four limb filters of ``ee`` across a sequence (module docstring).
+
+    Parameters
+    ----------
+    tracker : EndEffectorTracker
+        The limb filters; they are started here at ``initial_joints``.
+    shape : BodyShape
+    cameras : list of Camera
+    initial_joints : ndarray of shape (15, 3)
+        The known pose of the initialisation frame.
+
+    Attributes
+    ----------
+    history : list of ndarray of shape (4, 2, 3)
+        The limb estimates (proximal and distal joint) per frame, the initial pose's first.
+    fused : list of ndarray of shape (4,) bool
+        Per fused frame, which limbs entered the output.
+    """
+
+    def __init__(self, tracker: EndEffectorTracker, shape: BodyShape, cameras,
+                 initial_joints: np.ndarray):
+        self.tracker, self.shape, self.cameras = tracker, shape, cameras
+        self.config = tracker.config
+        tracker.initialise(initial_joints)
+        self.history = [np.stack([initial_joints[LIMB_JOINTS[:, 0]],
+                                  initial_joints[LIMB_JOINTS[:, 1]]], axis=1)]
+        self.fused: list[np.ndarray] = []
+
+    def step(self, features: FrameFeatures, images, previous_joints: np.ndarray,
+             predicted_joints: np.ndarray) -> LimbFrame:
+        """Track the limbs into the frame.
+
+        Parameters
+        ----------
+        features : FrameFeatures
+        images : list of C ndarrays of shape (H, W, 3)
+        previous_joints : ndarray of shape (15, 3)
+            The last output; gives the visibilities of Fig. 4.
+        predicted_joints : ndarray of shape (15, 3)
+            The pose filter's own last estimate, not fused with the limbs: the prediction the
+            limb filters are reseeded from and bounded by, so that a drifting limb filter cannot
+            move its own trust region.
+
+        Returns
+        -------
+        LimbFrame
+        """
+        visibility = limb_visibility(previous_joints, self.shape, self.cameras)  # Fig. 4
+        estimate = self.tracker.step(features, images, visibility, predicted_joints)
+        self.history.append(np.stack([estimate.proximal, estimate.distal], axis=1))
+        return LimbFrame(estimate, limb_weights(visibility, self.config.full_views), self.config)
+
+    def output(self, frame: LimbFrame, pose_joints: np.ndarray, joints_of,
+               particles: np.ndarray, logw: np.ndarray) -> np.ndarray:
+        """The frame's output joints (15, 3): the pose fused with the frame's ``g``, if enabled.
+
+        The spread of the pose particles (P, D) under ``logw`` (P,) enters the fusion; their
+        joints ``joints_of(particles)`` (P, 15, 3) are computed only when fusing.
+        """
+        cfg = self.config
+        if not cfg.fuse:
+            return pose_joints
+        pose_var = joint_spread(joints_of(particles), logw)
+        fused, used = fuse_end_effectors(pose_joints, pose_var, frame.estimate, self.shape,
+                                         cfg.kinematic_sigma_p_m, cfg.kinematic_sigma_dir_rad,
+                                         frame.weights, cfg.fusion_sigma_pose_m,
+                                         cfg.fusion_gate)
+        self.fused.append(used)
+        return fused
+
+    def result_fields(self) -> dict:
+        """The ``ee`` fields of :class:`eetrack.inference.tracker.TrackResult`."""
+        return {"limbs": np.array(self.history), "swaps": dict(self.tracker.swap_counts),
+                "limbs_fused": np.array(self.fused) if self.fused else None}

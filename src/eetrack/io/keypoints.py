@@ -1,0 +1,489 @@
+"""2D keypoint detections of a sequence: OpenPose / Pose2Sim JSON folders and ``keypoints2d.npz``.
+
+:class:`Keypoints2D` holds every camera's detections of one sequence in one layout (the keypoint
+lists and their mapping to the 15 joints are in :mod:`eetrack.io.keypoint_layouts`, with the known
+offsets of detected points from the HumanEva joints). A keypoint is absent exactly where its
+confidence is 0; its ``xy`` is then NaN. :func:`to_joints15` maps any layout to the 15 joints.
+
+Files:
+
+- OpenPose JSON (:func:`read_openpose_folder`): one folder per camera, one file per frame,
+  ``{"people": [{"pose_keypoints_2d": [x0, y0, c0, x1, y1, c1, ...]}, ...]}``; Pose2Sim writes the
+  same format for every detector it runs (``pose/cam01_json/cam01.0000.json``).
+- ``keypoints2d.npz`` (:func:`save_keypoints`, :func:`load_keypoints`): arrays ``xy``
+  (T, C, M, K, 2) and ``confidence`` (T, C, M, K), and ``metadata``, a JSON object with
+  ``layout``, ``names``, ``camera_names`` and ``detector``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import uuid
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.io.keypoint_layouts import LAYOUTS, joint_sources
+
+__all__ = [
+    "KEYPOINTS_FILE",
+    "KeypointError",
+    "Keypoints2D",
+    "detect_layout",
+    "load_keypoints",
+    "read_openpose_folder",
+    "save_keypoints",
+    "to_joints15",
+]
+
+#: The file name of a sequence's detections.
+KEYPOINTS_FILE = "keypoints2d.npz"
+#: Layouts told apart by their keypoint count alone (25 is BODY_25 or BODY_25B).
+LAYOUT_BY_COUNT = {17: "coco_17", 26: "halpe_26", 33: "blazepose_33"}
+#: Per BODY_25 variant, (neck, left shoulder, right shoulder) keypoint indices.
+NECK_TESTS = {"body_25": (1, 5, 2), "body_25b": (17, 5, 6)}
+#: Keypoints at or above this confidence take part in the BODY_25 / BODY_25B test.
+LAYOUT_MIN_CONFIDENCE = 0.3
+_LAYOUT_COUNTS = {len(names) for names in LAYOUTS.values()}
+_METADATA_KEYS = ("layout", "names", "camera_names", "detector")
+
+
+class KeypointError(ValueError):
+    """Keypoint detections that cannot be used; the message names the file and the problem."""
+
+
+# ------------------------------------------------------------------------------ detections
+@dataclass(frozen=True, eq=False)
+class Keypoints2D:
+    """The 2D keypoint detections of one sequence, every camera, every person.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (T, C, M, K, 2)
+        Pixel positions, float64; NaN where a keypoint is absent. M is the most people detected
+        in any frame and camera; the others are padded with absent keypoints.
+    confidence : ndarray of shape (T, C, M, K)
+        Detection confidences in [0, 1], float64; 0 exactly where ``xy`` is NaN.
+    layout : str
+        A key of :data:`eetrack.io.keypoint_layouts.LAYOUTS`.
+    names : tuple of str of length K
+        The keypoint names; they must be the layout's.
+    camera_names : tuple of str of length C
+    detector : str
+        What produced the detections (``"openpose"``, ``"mediapipe"``, ...).
+
+    Raises
+    ------
+    KeypointError
+        On shapes, names or confidences that do not fit together.
+    """
+
+    xy: np.ndarray
+    confidence: np.ndarray
+    layout: str
+    names: tuple[str, ...]
+    camera_names: tuple[str, ...]
+    detector: str
+
+    def __post_init__(self):
+        xy = np.array(self.xy, dtype=np.float64)
+        confidence = np.array(self.confidence, dtype=np.float64)
+        if xy.ndim != 5 or xy.shape[-1] != 2:
+            raise KeypointError(f"keypoint xy must have shape (T, C, M, K, 2), got {xy.shape}")
+        if confidence.shape != xy.shape[:-1]:
+            raise KeypointError(
+                f"keypoint confidence must have shape {xy.shape[:-1]}, got {confidence.shape}")
+        self._check_names(xy.shape)
+        if not ((confidence >= 0) & (confidence <= 1)).all():
+            raise KeypointError("keypoint confidences must lie in [0, 1]")
+        if ((confidence > 0) != np.isfinite(xy).all(axis=-1)).any():
+            raise KeypointError("keypoint confidence must be 0 exactly where xy is not finite")
+        for name, array in (("xy", xy), ("confidence", confidence)):
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+        object.__setattr__(self, "names", tuple(self.names))
+        object.__setattr__(self, "camera_names", tuple(self.camera_names))
+
+    def _check_names(self, shape: tuple[int, ...]) -> None:
+        if self.layout not in LAYOUTS:
+            raise KeypointError(f"unknown keypoint layout {self.layout!r} (known: {list(LAYOUTS)})")
+        if tuple(self.names) != LAYOUTS[self.layout]:
+            raise KeypointError(f"keypoint names are not those of layout {self.layout!r}")
+        if shape[-2] != len(self.names):
+            raise KeypointError(f"{shape[-2]} keypoints in xy but {len(self.names)} names")
+        if shape[1] != len(self.camera_names):
+            raise KeypointError(f"{shape[1]} cameras in xy but {len(self.camera_names)} names")
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames T."""
+        return self.xy.shape[0]
+
+    @property
+    def n_cameras(self) -> int:
+        """Number of cameras C."""
+        return self.xy.shape[1]
+
+    @property
+    def n_people(self) -> int:
+        """Number of person slots M."""
+        return self.xy.shape[2]
+
+    def most_confident_person(self) -> Keypoints2D:
+        """Per frame and camera, the person of the highest mean keypoint confidence.
+
+        Returns
+        -------
+        Keypoints2D
+            With M = 1 (M = 0 stays 0): ``xy`` of shape (T, C, 1, K, 2).
+        """
+        if self.n_people == 0:
+            return self
+        best = self.confidence.mean(axis=-1).argmax(axis=-1)[:, :, None, None]  # (T, C, 1, 1)
+        return Keypoints2D(np.take_along_axis(self.xy, best[..., None], axis=2),
+                           np.take_along_axis(self.confidence, best, axis=2),
+                           self.layout, self.names, self.camera_names, self.detector)
+
+
+def to_joints15(keypoints: Keypoints2D) -> tuple[np.ndarray, np.ndarray]:
+    """The 15 joints of docs/conventions.md from detections of any layout.
+
+    Each joint is one keypoint or the mean of several (see :mod:`eetrack.io.keypoint_layouts`);
+    the known offsets of detected points from the HumanEva joints are left uncorrected.
+
+    Parameters
+    ----------
+    keypoints : Keypoints2D
+
+    Returns
+    -------
+    xy : ndarray of shape (T, C, M, 15, 2)
+        Pixels; NaN where a joint is missing or one of its keypoints is absent.
+    confidence : ndarray of shape (T, C, M, 15)
+        The minimum of the joint's keypoint confidences; 0 where ``xy`` is NaN (always for the
+        head of a layout without a head top).
+    """
+    lead = keypoints.confidence.shape[:-1]
+    xy = np.full((*lead, len(JOINT_NAMES), 2), np.nan)
+    confidence = np.zeros((*lead, len(JOINT_NAMES)))
+    for j, parts in enumerate(joint_sources(keypoints.layout)):
+        if parts:
+            xy[..., j, :] = keypoints.xy[..., parts, :].mean(axis=-2)
+            confidence[..., j] = keypoints.confidence[..., parts].min(axis=-1)
+    return xy, confidence
+
+
+def detect_layout(xy: np.ndarray, confidence: np.ndarray, source="keypoints") -> str:
+    """The layout of detections, from their keypoint count and, for 25, their geometry.
+
+    17, 26 and 33 keypoints are COCO, HALPE and BlazePose. 25 are BODY_25 or BODY_25B, told apart
+    by where the neck lies: BODY_25's keypoint 1 (Neck) near the midpoint of 2 and 5 (the
+    shoulders), BODY_25B's 17 (Neck) near the midpoint of 5 and 6. For each hypothesis the
+    distance of its neck from its shoulders' midpoint, over the shoulder width, is taken at every
+    detection with the three keypoints at confidence >= :data:`LAYOUT_MIN_CONFIDENCE`; the
+    hypothesis of the smaller median wins.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (..., K, 2)
+    confidence : ndarray of shape (..., K)
+    source : str or Path
+        What the detections come from, for the messages.
+
+    Returns
+    -------
+    str
+        A key of :data:`eetrack.io.keypoint_layouts.LAYOUTS`.
+
+    Raises
+    ------
+    KeypointError
+        For a count of no layout, or 25 keypoints without a confident neck and shoulders under
+        both hypotheses.
+    """
+    count = xy.shape[-2]
+    if count in LAYOUT_BY_COUNT:
+        return LAYOUT_BY_COUNT[count]
+    if count != 25:
+        raise _unknown_count(source, count)
+    offsets = {name: _neck_offset(xy, confidence, *tip) for name, tip in NECK_TESTS.items()}
+    if np.isnan(list(offsets.values())).any():
+        raise KeypointError(f"{source}: too few confident necks and shoulders to tell BODY_25 "
+                            "from BODY_25B; pass layout='body_25' or 'body_25b'")
+    return min(offsets, key=offsets.get)
+
+
+def _unknown_count(source, count: int) -> KeypointError:
+    return KeypointError(f"{source}: {count} keypoints per person fit no layout "
+                         f"(known counts: {sorted(_LAYOUT_COUNTS)})")
+
+
+def _neck_offset(xy: np.ndarray, confidence: np.ndarray, neck: int, left: int,
+                 right: int) -> float:
+    """Median distance of ``neck`` from the midpoint of ``left`` and ``right``, in their spans."""
+    confident = (confidence[..., [neck, left, right]] >= LAYOUT_MIN_CONFIDENCE).all(axis=-1)
+    n, a, b = (xy[..., i, :][confident] for i in (neck, left, right))  # (N, 2) each
+    if not len(n):
+        return np.nan
+    width = np.maximum(np.linalg.norm(a - b, axis=-1), 1.0)
+    return float(np.median(np.linalg.norm(n - (a + b) / 2, axis=-1) / width))
+
+
+# ----------------------------------------------------------------------------------- npz file
+def save_keypoints(path, keypoints: Keypoints2D) -> Path:
+    """Write ``keypoints2d.npz`` atomically (a temporary file in the same folder, then a rename).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write (conventionally :data:`KEYPOINTS_FILE`).
+    keypoints : Keypoints2D
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    metadata = {key: getattr(keypoints, key) for key in _METADATA_KEYS}
+    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        with open(temporary, "wb") as f:
+            np.savez(f, xy=keypoints.xy, confidence=keypoints.confidence,
+                     metadata=np.array(json.dumps(metadata)))
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+    return path
+
+
+def load_keypoints(path) -> Keypoints2D:
+    """Read a file of :func:`save_keypoints`.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    Keypoints2D
+
+    Raises
+    ------
+    KeypointError
+        Naming the file, when it is missing, not a readable (or a truncated) ``.npz``, lacks an
+        array or metadata, or holds detections that do not fit together.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise KeypointError(f"{path}: no such keypoint file")
+    arrays = None
+    try:
+        with open(path, "rb") as f:  # np.load(path) leaks the file of a truncated .npz
+            data = np.load(f, allow_pickle=False)
+            if isinstance(data, np.lib.npyio.NpzFile):
+                with data:
+                    arrays = dict(data.items())
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise KeypointError(f"{path}: not a readable .npz file: {err}") from None
+    if arrays is None:
+        raise KeypointError(f"{path}: a single .npy array, not an .npz file")
+    missing = [k for k in ("xy", "confidence", "metadata") if k not in arrays]
+    if missing:
+        raise KeypointError(f"{path}: missing array(s) {missing} (found {sorted(arrays)})")
+    try:
+        metadata = json.loads(str(arrays["metadata"]))
+        fields = {key: metadata[key] for key in _METADATA_KEYS}
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise KeypointError(f"{path}: malformed metadata: {err!r}") from None
+    try:
+        return Keypoints2D(arrays["xy"], arrays["confidence"], **fields)
+    except (KeypointError, TypeError) as err:
+        raise KeypointError(f"{path}: {err}") from None
+
+
+# ------------------------------------------------------------------------------ OpenPose JSON
+def read_openpose_folder(root, camera_names: Sequence[str], layout: str = "auto",
+                         n_frames: int | None = None, *,
+                         detector: str = "openpose") -> Keypoints2D:
+    """Read OpenPose / Pose2Sim JSON keypoint files, one sub-folder of ``root`` per camera.
+
+    Camera folders. Each camera's folder is the sub-folder named exactly like the camera, else
+    the one named ``<camera>_json`` (Pose2Sim's ``pose/cam01_json/``). When no camera has a folder
+    of its name and ``root`` has as many sub-folders as there are cameras, the sub-folders sorted
+    by name are the cameras in the order of ``camera_names`` (the calibration's order: Pose2Sim
+    pairs them the same way). Any other case is an error.
+
+    Frames. The ``.json`` files of a folder are ordered by the frame number in their names, the
+    last run of digits (``cam01.0012.json``, ``cam01_000000000012_keypoints.json``); a file's frame
+    index is its rank in that order, so the first file is frame 0. Every camera must have the same
+    number of files or, with ``n_frames``, at least ``n_frames`` (the first ``n_frames`` are read).
+
+    Detections. A file's ``people`` are its detections (an empty list: nobody in that frame);
+    a keypoint of confidence 0 is absent (``xy`` NaN). Confidences are clipped to [0, 1].
+
+    Parameters
+    ----------
+    root : str or Path
+        The folder holding the camera folders.
+    camera_names : sequence of str
+        The C cameras, in calibration order.
+    layout : str
+        A key of :data:`eetrack.io.keypoint_layouts.LAYOUTS`, or ``"auto"`` to decide from the
+        keypoint count and geometry (:func:`detect_layout`).
+    n_frames : int, optional
+        The number of frames T to read.
+    detector : str
+        Recorded in the result.
+
+    Returns
+    -------
+    Keypoints2D
+        M is the most people in any file.
+
+    Raises
+    ------
+    KeypointError
+        Naming the folder or file: a missing camera folder, too few files, an unreadable or
+        malformed JSON file, a keypoint count of no layout (or not the given layout's).
+    """
+    root = Path(root)
+    camera_names = tuple(camera_names)
+    if layout != "auto" and layout not in LAYOUTS:
+        raise KeypointError(f"unknown keypoint layout {layout!r} (known: {list(LAYOUTS)})")
+    folders = _camera_folders(root, camera_names)
+    files = _frames_of_every_camera(root, folders, n_frames)
+    people = [[_read_people(path) for path in camera] for camera in files]  # C x T
+    if layout == "auto":
+        count = _keypoint_count(files, people, None, "")
+        if count is None:
+            raise KeypointError(f"{root}: nobody detected in any file, so no layout to detect; "
+                                "pass layout=")
+    else:
+        count = len(LAYOUTS[layout])
+        _keypoint_count(files, people, count, f"layout {layout!r}")
+    xy, confidence = _stack(people, count)
+    if layout == "auto":
+        layout = detect_layout(xy, confidence, source=root)
+    return Keypoints2D(xy, confidence, layout, LAYOUTS[layout], camera_names, detector)
+
+
+def _camera_folders(root: Path, camera_names: tuple[str, ...]) -> list[Path]:
+    """The folder of each camera, in ``camera_names`` order (see :func:`read_openpose_folder`)."""
+    if not root.is_dir():
+        raise KeypointError(f"{root}: no such keypoint folder")
+    if not camera_names or len(set(camera_names)) != len(camera_names):
+        raise KeypointError(f"{root}: camera names must be distinct and at least one, "
+                            f"got {list(camera_names)}")
+    subfolders = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+    by_name = {p.name: p for p in subfolders}
+    found = [by_name.get(c, by_name.get(f"{c}_json")) for c in camera_names]
+    if all(found):
+        return found
+    if any(found):
+        missing = [c for c, f in zip(camera_names, found, strict=True) if f is None]
+        raise KeypointError(f"{root}: no folder <camera> or <camera>_json for cameras {missing}")
+    if len(subfolders) == len(camera_names):
+        return subfolders
+    raise KeypointError(
+        f"{root}: no folder named after the cameras {list(camera_names)}, and "
+        f"{len(subfolders)} sub-folders for {len(camera_names)} cameras")
+
+
+def _frame_files(folder: Path) -> list[Path]:
+    """The ``.json`` files of ``folder`` ordered by the last number in their names."""
+    numbered = []
+    for path in folder.iterdir():
+        if path.is_file() and path.suffix.lower() == ".json":
+            digits = re.findall(r"\d+", path.stem)
+            if not digits:
+                raise KeypointError(f"{path}: no frame number in the file name")
+            numbered.append((int(digits[-1]), path))
+    numbered.sort()
+    for (a, first), (b, second) in pairwise(numbered):
+        if a == b:
+            raise KeypointError(f"{second}: frame number {b} also in {first.name}")
+    return [path for _, path in numbered]
+
+
+def _frames_of_every_camera(root: Path, folders: list[Path],
+                            n_frames: int | None) -> list[list[Path]]:
+    """Per camera, the T files to read (all cameras the same number)."""
+    if n_frames is not None and n_frames < 1:
+        raise KeypointError(f"{root}: n_frames must be at least 1, got {n_frames}")
+    files = [_frame_files(folder) for folder in folders]
+    counts = [len(f) for f in files]
+    expected = max(counts) if n_frames is None else n_frames
+    if expected == 0:
+        raise KeypointError(f"{root}: no .json keypoint files in the camera folders")
+    why = "n_frames" if n_frames is not None else f"as in {folders[counts.index(expected)]}"
+    for folder, count in zip(folders, counts, strict=True):
+        if count < expected:
+            raise KeypointError(f"{folder}: {count} .json files, expected {expected} ({why})")
+    return [f[:expected] for f in files]
+
+
+def _read_people(path: Path) -> list[np.ndarray]:
+    """The people of one OpenPose JSON file, each an array of shape (K, 3) of x, y, confidence."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise KeypointError(f"{path}: not a readable JSON file: {err}") from None
+    people = data.get("people") if isinstance(data, dict) else None
+    if not isinstance(people, list):
+        raise KeypointError(f"{path}: no 'people' list (not an OpenPose keypoint file)")
+    found = []
+    for person in people:
+        values = person.get("pose_keypoints_2d", []) if isinstance(person, dict) else None
+        try:
+            values = np.asarray(values, dtype=np.float64)
+        except (TypeError, ValueError):
+            values = None
+        if values is None or values.ndim != 1 or len(values) % 3:
+            raise KeypointError(f"{path}: 'pose_keypoints_2d' is not a list of x, y, confidence "
+                                "triplets")
+        if len(values):
+            found.append(values.reshape(-1, 3))
+    return found
+
+
+def _keypoint_count(files: list[list[Path]], people: list[list[list[np.ndarray]]],
+                    expected: int | None, why: str) -> int | None:
+    """The one keypoint count K of every detection (None: nobody detected).
+
+    ``expected`` (explained by ``why``) is the count required; None takes the first file's, which
+    must be a layout's.
+    """
+    for camera_files, camera_people in zip(files, people, strict=True):
+        for path, persons in zip(camera_files, camera_people, strict=True):
+            for person in persons:
+                if expected is None:
+                    expected, why = len(person), f"as in {path}"
+                    if expected not in _LAYOUT_COUNTS:
+                        raise _unknown_count(path, expected)
+                elif len(person) != expected:
+                    raise KeypointError(f"{path}: {len(person)} keypoints per person, expected "
+                                        f"{expected} ({why})")
+    return expected
+
+
+def _stack(people: list[list[list[np.ndarray]]], count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``xy`` (T, C, M, K, 2) and ``confidence`` (T, C, M, K) from per-camera, per-frame people."""
+    n_people = max(len(persons) for camera in people for persons in camera)
+    values = np.full((len(people[0]), len(people), n_people, count, 3), np.nan)
+    for c, camera in enumerate(people):
+        for t, persons in enumerate(camera):
+            if persons:
+                values[t, c, : len(persons)] = np.stack(persons)
+    confidence = np.nan_to_num(np.clip(values[..., 2], 0.0, 1.0), nan=0.0)
+    absent = (confidence == 0) | ~np.isfinite(values[..., :2]).all(axis=-1)
+    confidence[absent] = 0.0
+    xy = np.where(absent[..., None], np.nan, values[..., :2])
+    return xy, confidence
