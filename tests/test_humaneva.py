@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import scipy.io
-from scipy.optimize import least_squares
+from scipy.optimize import minimize
 
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.humaneva.convert import convert
@@ -18,6 +18,8 @@ from eetrack.io.humaneva.joints import (
     endpoints_from_joints,
     joints_from_endpoints,
     official_error_mm,
+    official_terms_mm,
+    torso_offset,
 )
 from eetrack.io.humaneva.layout import HumanEvaError, frame_range, locate, read_calibration
 from eetrack.io.humaneva.measurements import read_measurements
@@ -26,6 +28,7 @@ from eetrack.io.humaneva.pose import PHYSICAL_MARKERS, SEGMENTS
 from eetrack.io.humaneva.sync import SyncOffsets, read_ofs, synchronise
 from eetrack.io.humaneva.trial import HumanEvaTrial
 from eetrack.io.sequence import SequenceFolder
+from eetrack.reporting.evaluation import joint_errors_mm
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 # S1 C1 (FORMAT.md section 9); C2, C3: VideoPose3D's extrinsics with C1's intrinsics
@@ -104,27 +107,22 @@ def segment(origin, z, x, p_dist=100.0):
     return [origin, origin + np.reshape(p_dist, (-1, 1)) * z, origin + 100 * x, origin + 100 * y]
 
 
-def torso_solution(P, Th, Hd, r):
-    """w with |Th + w - PELO(w)| = |Th - P - w| and |Hd - Th - w| = 316.103, per row (N, 3)."""
-
-    def residual(w, n):
-        v = Th[n] - P[n]
-        u, L1 = unit(v - w), np.linalg.norm(v - w)
-        theta = np.arctan2(r / 2, L1)
-        x = -np.sin(theta) * u + np.cos(theta) * perp(FORWARD, u[None])[0]
-        return [np.linalg.norm(Th[n] + w - P[n] - 50 * x) - L1,
-                np.linalg.norm(Hd[n] - Th[n] - w) - 316.103]
-
-    w = np.array([least_squares(residual, np.zeros(3), args=(n,), xtol=1e-15, ftol=1e-15,
-                                gtol=1e-15).x for n in range(len(P))])
-    assert max(np.abs(residual(w[n], n)).max() for n in range(len(P))) < 1e-7
-    return w
+def torso_residuals_mm(w, P, Th, Hd, r):
+    """(N, 2) residuals of FORMAT.md section 12's two torso equations for TRXO = Th + w (mm)."""
+    v = Th - P
+    u, L1 = unit(v - w), np.linalg.norm(v - w, axis=-1)
+    theta = np.arctan2(r / 2, L1)[:, None]
+    pelo = P + 50 * (-np.sin(theta) * u + np.cos(theta) * perp(FORWARD, u))
+    return np.stack([np.linalg.norm(Th + w - pelo, axis=-1) - L1,
+                     np.linalg.norm(Hd - Th - w, axis=-1) - 316.103], axis=-1)
 
 
 def markers_from_joints(joints, r=SHOULDER_MARKERS_MM / 2 - 7):
     """Labels and (N, P, 3) markers (mm) whose official end points give ``joints``."""
     P, Th, Hd = joints[:, J["pelvis"]], joints[:, J["thorax"]], joints[:, J["head"]]
-    w = torso_solution(P, Th, Hd, r)
+    w, solved = torso_offset(P / 1000, Th / 1000, Hd / 1000, r / 1000, FORWARD)
+    assert solved.all()
+    w = 1000 * w
     v = Th - P
     u, L1 = unit(v - w), np.linalg.norm(v - w, axis=-1)
     theta = np.arctan2(r / 2, L1)[:, None]

@@ -11,6 +11,7 @@ eetrack track SEQ --out OUT [--method pf|apf|ee] [--particles N] [--layers L]
 [--prior FILE|none] [--appearance FILE|initial|none] [--init groundtruth]
 [--frames A:B] [--seed S]
 [--config FILE]
+eetrack detect SEQ [--detector mediapipe] [--out FILE] [--scale S]
 eetrack evaluate OUT SEQ
 eetrack humaneva convert ROOT --subject S1 --action Walking --trial 1 --cameras C1,C2,C3
 [--frames validate|train|A:B] --out SEQ
@@ -97,22 +98,69 @@ def cmd_train_prior(args) -> None:
     print(report)
 
 
-def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool) -> dict:
+def _keypoints(path: str | None, seq):
+    """2D keypoints given on the command line: a keypoints2d.npz or an OpenPose JSON folder."""
+    from eetrack.io.keypoints import load_keypoints, read_openpose_folder
+
+    if path is None:
+        return None
+    path = Path(path)
+    keypoints = (read_openpose_folder(path, seq.camera_names) if path.is_dir()
+                 else load_keypoints(path))
+    return keypoints.scaled(seq.image_scale) if seq.image_scale != 1.0 else keypoints
+
+
+def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
+               keypoints: str | None = None) -> dict:
     from eetrack.inference.tracker import track
     from eetrack.io.sequence import SequenceFolder
     from eetrack.reporting.outputs import write_outputs
 
     with SequenceFolder.open(seq_path) as seq:
         frames = _frame_range(frames_text, seq.n_frames)
-        result = track(seq, config, frames, progress=True)
+        result = track(seq, config, frames, progress=True, keypoints=_keypoints(keypoints, seq))
         return write_outputs(out, seq, config, result, figures=figures)
 
 
 def cmd_track(args) -> None:
+    from eetrack.reporting.outputs import check_output_folder
+
     config = _track_config(args)
+    check_output_folder(Path(args.out), args.overwrite)
     report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
-                        not args.no_figures)
+                        not args.no_figures, args.keypoints)
     _print_report(report, Path(args.out))
+
+
+def cmd_import_pose2sim(args) -> None:
+    from eetrack.io.pose2sim import import_pose2sim
+
+    out = import_pose2sim(args.project, args.out, calibration=args.calibration,
+                          as_groundtruth=args.reference_as_groundtruth, link=args.link,
+                          image_scale=args.image_scale, stature_m=args.stature)
+    print(f"sequence folder written to {out}")
+
+
+def cmd_detect(args) -> None:
+    from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.observation.detectors import DetectorUnavailable, detect_sequence
+
+    out = Path(args.out) if args.out else Path(args.sequence) / KEYPOINTS_FILE
+    with SequenceFolder.open(args.sequence) as seq:
+        if not out.parent.is_dir():
+            raise ValueError(f"--out {out}: no such folder {out.parent}")
+        start = time.perf_counter()
+        try:
+            keypoints = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
+        except DetectorUnavailable as err:  # a missing optional package: exit 2, one line
+            raise ValueError(str(err)) from None
+        seconds = time.perf_counter() - start
+    save_keypoints(out, keypoints)
+    found = (keypoints.confidence > 0).any(axis=-1).mean()
+    print(f"{keypoints.n_frames} frames x {keypoints.n_cameras} cameras: a person in "
+          f"{found:.1%} of the images, {seconds / keypoints.n_frames:.3f} s/frame; "
+          f"keypoints in {out}")
 
 
 def cmd_evaluate(args) -> None:
@@ -267,17 +315,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--appearance",
                    help="ee's limb eigen-templates: an .npz from train-appearance, initial "
                         "(learned from the first frame, default) or none (edges only)")
-    p.add_argument("--init", choices=["groundtruth"])
+    p.add_argument("--init", choices=["groundtruth", "auto"],
+                   help="start from the first frame's ground truth, or automatically from the "
+                        "2D keypoints (default: ground truth when the sequence has it)")
+    p.add_argument("--keypoints",
+                   help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim JSON folder "
+                        "(default: the sequence's keypoints2d.npz)")
     p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
     p.add_argument("--seed", type=int)
     p.add_argument("--config", help="TOML configuration file (see README)")
     p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output folder (default: refuse a used one)")
     p.set_defaults(func=cmd_track)
+
+    p = sub.add_parser("detect", help="2D keypoints of every frame (MediaPipe BlazePose)")
+    p.add_argument("sequence")
+    p.add_argument("--detector", default="mediapipe",
+                   help="the 2D detector: mediapipe (default, the only one so far)")
+    p.add_argument("--out", help="keypoint file to write (default: SEQ/keypoints2d.npz)")
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="downscale the images by S in (0, 1] before detection (default 1)")
+    p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("evaluate", help="HumanEva errors of an output folder")
     p.add_argument("output")
     p.add_argument("sequence")
     p.set_defaults(func=cmd_evaluate)
+
+    importer = sub.add_parser("import", help="make a sequence folder from another tool's project"
+                              ).add_subparsers(dest="import_command", required=True)
+    p = importer.add_parser("pose2sim", help="a Pose2Sim trial folder (calibration, videos, "
+                                             "pose JSON, pose-3d TRC)")
+    p.add_argument("project", help="the trial folder")
+    p.add_argument("--out", required=True, help="sequence folder to create")
+    p.add_argument("--calibration", help="calibration file, if calibration/ holds several")
+    p.add_argument("--reference-as-groundtruth", action="store_true",
+                   help="write Pose2Sim's 3D result as groundtruth.npz (it is not mocap)")
+    p.add_argument("--link", action="store_true", help="symlink the videos instead of copying")
+    p.add_argument("--image-scale", type=float, default=1.0,
+                   help="track at this fraction of the video resolution (e.g. 0.5)")
+    p.add_argument("--stature", type=float, help="the subject's height, metres")
+    p.set_defaults(func=cmd_import_pose2sim)
 
     humaneva = sub.add_parser("humaneva", help="HumanEva-I: convert a trial to a sequence folder"
                               ).add_subparsers(dest="humaneva_command", required=True)

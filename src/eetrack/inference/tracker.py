@@ -32,6 +32,9 @@ from eetrack.inference import filters
 from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker
 from eetrack.inference.limb_constraint import EndEffectorLoop
 from eetrack.inference.methods import ANNEALED, DEFAULT_PARTICLES, METHODS
+from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
+from eetrack.inference.start import INIT_MODES, Start, complete_joints, measure_body
+from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import body_shape_for
 from eetrack.motion.prior import MotionPrior, load_prior
 from eetrack.motion.random_walk import RandomWalk, RandomWalkConfig
@@ -39,6 +42,7 @@ from eetrack.observation.appearance import appearance_from_frame, load_appearanc
 from eetrack.observation.chamfer import ChamferConfig
 from eetrack.observation.features import FeatureConfig, FeatureExtractor
 from eetrack.observation.image_model import ImageObservation
+from eetrack.observation.keypoint_term import KeypointConfig, SubjectKeypoints, subject_keypoints
 from eetrack.observation.silhouette import SilhouetteConfig, interior_template
 
 __all__ = ["TrackConfig", "TrackResult", "state_model", "track"]
@@ -63,8 +67,12 @@ class TrackConfig:
         Target survival rate of every annealing layer.
     seed : int
         Seed of the tracker's random generator.
-    init : {"groundtruth"}
-        Initialisation of the first frame.
+    init : {"default", "groundtruth", "auto"}
+        Initialisation of the first frame (:mod:`eetrack.inference.start`): ``groundtruth``
+        (the HumanEva protocol), ``auto`` (triangulated 2D keypoints) or ``default``: ground
+        truth when the sequence has it at the first frame, else ``auto``.
+    start_frames : int
+        Frames whose triangulated keypoints measure the body for ``auto``.
     prior : str
         "none" (random walk over the 36-DOF pose) or the path of a motion prior ``.npz``; its
         limb dynamics (eq. 9) drive the limb filters of ``ee``.
@@ -75,9 +83,9 @@ class TrackConfig:
         lets the limbs drift).
     resample : str
         Resampling scheme (:data:`eetrack.inference.filters.RESAMPLERS`).
-    features, chamfer, silhouette, dynamics, endeffectors
-        Image features, the observation model (eq. 4 and the silhouette term), the random-walk
-        motion model and the limb filters of ``ee``.
+    features, chamfer, silhouette, keypoints, dynamics, endeffectors, recovery
+        Image features, the observation model (eq. 4, the silhouette and the keypoint terms),
+        the random-walk motion model, the limb filters of ``ee`` and the loss detection.
     """
 
     method: str = "apf"
@@ -85,21 +93,27 @@ class TrackConfig:
     layers: int = 10
     survival: float = 0.5
     seed: int = 0
-    init: str = "groundtruth"
+    init: str = "default"
+    start_frames: int = 30
     prior: str = "none"
     appearance: str = "initial"
     resample: str = "systematic"
     features: FeatureConfig = field(default_factory=FeatureConfig)
     chamfer: ChamferConfig = field(default_factory=ChamferConfig)
     silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
+    keypoints: KeypointConfig = field(default_factory=KeypointConfig)
     dynamics: RandomWalkConfig = field(default_factory=RandomWalkConfig)
     endeffectors: EndEffectorConfig = field(default_factory=EndEffectorConfig)
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if self.init != "groundtruth":
-            raise ValueError(f"init must be 'groundtruth', got {self.init!r}")
+        if self.init not in ("default", *INIT_MODES):
+            raise ValueError(f"init must be one of {('default', *INIT_MODES)}, got "
+                             f"{self.init!r}")
+        if self.start_frames < 1:
+            raise ValueError(f"start_frames must be >= 1, got {self.start_frames}")
         if self.particles < 0 or self.layers < 1:
             raise ValueError("particles must be >= 0 and layers >= 1")
 
@@ -170,6 +184,10 @@ class TrackResult:
     limbs: np.ndarray | None = None
     swaps: dict = field(default_factory=dict)
     limbs_fused: np.ndarray | None = None
+    start: dict = field(default_factory=dict)
+    keypoints: dict | None = None
+    health_mm: np.ndarray | None = None
+    recovered_frames: list = field(default_factory=list)
 
 
 def state_model(config: TrackConfig, shape: BodyShape, fps: float,
@@ -190,19 +208,48 @@ def _model_masks(joints: np.ndarray, shape: BodyShape, cameras) -> list[np.ndarr
     return [label_image(proj, 0, c, cam.size) >= 0 for c, cam in enumerate(cameras)]
 
 
-def track(sequence, config: TrackConfig, frames: range | None = None, progress: bool = False
-          ) -> TrackResult:
+def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | None
+           ) -> Start:
+    """The initialisation of the run (:mod:`eetrack.inference.start`)."""
+    t0 = frames[0]
+    gt = sequence.groundtruth
+    has_truth = gt is not None and bool(gt.valid[t0])
+    mode = config.init if config.init != "default" else ("groundtruth" if has_truth else "auto")
+    if mode == "groundtruth":
+        if not has_truth:
+            raise ValueError(f"{sequence.path}: --init groundtruth needs valid ground truth at "
+                             f"frame {t0}")
+        shape = body_shape_for(sequence, gt.joints[t0])
+        return Start("groundtruth", t0, shape, impose_lengths(gt.joints[t0], shape))
+    if keypoints is None:
+        raise ValueError(f"{sequence.path}: --init auto needs 2D keypoints (keypoints2d.npz in "
+                         f"the sequence, written by `eetrack detect`, or --keypoints DIR)")
+    body = dict(getattr(sequence, "body", {}) or {})
+    window = keypoints.joints[:config.start_frames]
+    shape, measured = measure_body(window, body.get("stature_m"),
+                                   {k: tuple(v) for k, v in body.get("radii", {}).items()})
+    joints, completed = complete_joints(keypoints.joints, 0, shape)
+    return Start("auto", t0, shape, joints, measured, completed)
+
+
+def track(sequence, config: TrackConfig, frames: range | None = None, progress: bool = False,
+          keypoints: Keypoints2D | None = None) -> TrackResult:
     """Track the pose through a sequence.
 
     Parameters
     ----------
     sequence : eetrack.io.sequence.SequenceFolder
-        Needs ground truth at the first frame of ``frames``.
+        With ground truth at the first frame of ``frames`` for ``init = "groundtruth"``.
     config : TrackConfig
     frames : range, optional
         Frames to track (default: all); the first is the initialisation frame.
     progress : bool
         Show a progress bar.
+    keypoints : Keypoints2D, optional
+        2D keypoints of the sequence's cameras; default: the sequence's ``keypoints2d.npz`` when
+        it has one. They start the run (``init = "auto"``), weight the particles
+        (``[keypoints]``) and let the tracker notice and recover a lost subject
+        (``[recovery]``).
 
     Returns
     -------
@@ -211,16 +258,15 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     frames = range(sequence.n_frames) if frames is None else frames
     if len(frames) < 2:
         raise ValueError(f"need at least two frames to track, got {len(frames)}")
-    gt = sequence.groundtruth
-    t0 = frames[0]
-    if gt is None or not gt.valid[t0]:
-        raise ValueError(f"{sequence.path}: --init groundtruth needs valid ground truth at "
-                         f"frame {t0}")
     cameras = sequence.cameras
-    shape = body_shape_for(sequence, gt.joints[t0])
+    keypoints = keypoints if keypoints is not None else sequence.keypoints
+    subject = (None if keypoints is None else
+               subject_keypoints(keypoints, cameras, frames, config.keypoints.min_confidence))
+    start = _start(sequence, config, frames, subject)
+    t0, shape = start.frame, start.shape
     prior = None if config.prior == "none" else load_prior(config.prior)
     model = state_model(config, shape, sequence.fps, prior)
-    x0 = model.initial_state(gt.joints[t0])
+    x0 = model.initial_state(start.joints)
 
     extractor = FeatureExtractor(sequence, config.features)
     if config.features.foreground == "auto" and extractor.background is not None:
@@ -236,34 +282,51 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     poses = [x0]
     joints = [model.joints(x0[None])[0]]
     pose_joints = joints[-1]  # the pose filter's own estimate (joints[-1] may be fused)
-    seconds, evaluations, limb_evaluations = [], [], []
+    seconds, evaluations, limb_evaluations, health, recovered = [], [], [], [], []
     # the limb filters and their templates start at the measured pose, not at its projection
     # onto the pose model (a prior's subspace misses the limbs by centimetres)
-    limbs = _end_effector_loop(config, prior, shape, cameras, sequence.fps, rng,
-                               impose_lengths(gt.joints[t0], shape), extractor.images(t0))
+    limbs = _end_effector_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
+                               extractor.images(t0))
+    use_keypoints = subject is not None and config.keypoints.weight > 0
+    recover = subject is not None and config.recovery.enabled
     for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
                   unit="frame"):
-        start = time.perf_counter()
+        start_time = time.perf_counter()
         feats = extractor(t)
         image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
                                            joints[-1], config.chamfer, config.silhouette,
                                            config.features.max_distance_px)
+        seen = subject.observation(t, cameras, config.keypoints) if use_keypoints else None
         # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
         frame = (limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
                  if limbs is not None else None)
 
-        def observe(particles, image=image, frame=frame):
+        def observe(particles, image=image, frame=frame, seen=seen):
             pose_joints = model.joints(particles)
             loglik = image(pose_joints)
+            if seen is not None and seen.active:
+                loglik = loglik + seen(pose_joints)
             return loglik if frame is None else loglik + frame.log_likelihood(pose_joints)
 
-        if config.method in ANNEALED:
-            step = filters.annealed_step(particles, logw, model.propagate, observe, rng,
-                                         layers=config.layers, survival=config.survival,
-                                         resample=config.resample)
-        else:
-            step = filters.sir_step(particles, logw, model.propagate, observe, rng,
+        def run(particles, logw, observe=observe):
+            if config.method in ANNEALED:
+                return filters.annealed_step(particles, logw, model.propagate, observe, rng,
+                                             layers=config.layers, survival=config.survival,
+                                             resample=config.resample)
+            return filters.sir_step(particles, logw, model.propagate, observe, rng,
                                     resample=config.resample)
+
+        step = run(particles, logw)
+        if recover:
+            triangulated = subject.joints[subject.row(t)]
+            estimate = model.joints(step.estimate[None])[0]
+            h = disagreement_mm(estimate, triangulated, config.recovery.min_joints)
+            if h > config.recovery.lost_mm:  # lost: restart part of the filter, eq. (2) again
+                target, _ = complete_joints(subject.joints, subject.row(t), shape, estimate)
+                step = run(*reseed(particles, logw, model.initial_state(target),
+                                   config.recovery.reseed_fraction))
+                recovered.append(t)
+            health.append(h)
         particles, logw = step.particles, step.logw
         poses.append(step.estimate)
         pose_joints = model.joints(step.estimate[None])[0]
@@ -273,14 +336,17 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
             limb_cost = frame.estimate.evaluations
         else:
             joints.append(pose_joints)
-        seconds.append(time.perf_counter() - start)
+        seconds.append(time.perf_counter() - start_time)
         limb_evaluations.append(limb_cost)
         evaluations.append(image.evaluations + limb_cost)
     return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
                        joints=np.array(joints), seconds_per_frame=np.array(seconds),
                        evaluations_per_frame=np.array(evaluations),
                        limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
-                       foreground=extractor.use_foreground,
+                       foreground=extractor.use_foreground, start=start.report(),
+                       keypoints=None if subject is None else subject.report(),
+                       health_mm=np.array(health) if recover else None,
+                       recovered_frames=recovered,
                        **(limbs.result_fields() if limbs is not None else {}))
 
 

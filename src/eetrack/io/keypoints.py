@@ -136,6 +136,14 @@ class Keypoints2D:
         """Number of person slots M."""
         return self.xy.shape[2]
 
+    def scaled(self, factor: float) -> Keypoints2D:
+        """The detections in images resized by ``factor`` (as :meth:`Camera.scaled`).
+
+        Pixel centres stay consistent: ``x' = (x + 0.5) factor - 0.5``.
+        """
+        return Keypoints2D((self.xy + 0.5) * factor - 0.5, self.confidence, self.layout,
+                           self.names, self.camera_names, self.detector)
+
     def most_confident_person(self) -> Keypoints2D:
         """Per frame and camera, the person of the highest mean keypoint confidence.
 

@@ -45,24 +45,16 @@ from eetrack.io.calibration import (
     read_calibration_toml,
     write_calibration_toml,
 )
+from eetrack.io.frame_sources import IMAGE_SUFFIXES, Resized, SequenceError, frame_sources
+from eetrack.io.keypoints import KEYPOINTS_FILE, KeypointError, Keypoints2D, load_keypoints
 from eetrack.io.tomlfile import format_toml
 
 __all__ = ["GroundTruth", "SequenceError", "SequenceFolder", "body_shape_for", "write_sequence"]
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv")
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: rotation taking a Y-up file world to eetrack's Z-up world, (x, y, z)_zup = (x, -z, y)_yup
 ZUP_FROM_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-SEQUENCE_KEYS = ("fps", "up_axis", "units", "body")
-#: videos are counted by decoding (grabbing) every frame when they report at most this many
-VERIFY_FRAME_COUNT_UP_TO = 5000
-#: a decoded video this many pixels narrower/shorter than calibrated is padded (with a warning)
-MAX_PAD_PX = 16
-
-
-class SequenceError(ValueError):
-    """A sequence folder that cannot be used; the message names the file and the problem."""
+SEQUENCE_KEYS = ("fps", "up_axis", "units", "body", "image_scale")
 
 
 # ------------------------------------------------------------------------------- ground truth
@@ -138,119 +130,12 @@ class GroundTruth:
         np.savez(path, joints=self.joints, valid=self.valid, joint_names=np.array(JOINT_NAMES))
 
 
-# ------------------------------------------------------------------------------------ sources
-def _natural_key(path: Path):
-    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.name)]
-
-
-def _fit(image: np.ndarray, camera: Camera, where: str, pad: bool = True) -> np.ndarray:
-    """Check an image against the calibrated size; pad a slightly smaller one right/bottom."""
-    h, w = image.shape[:2]
-    W, H = camera.size
-    if (w, h) == (W, H):
-        return image
-    if pad and 0 <= W - w <= MAX_PAD_PX and 0 <= H - h <= MAX_PAD_PX:
-        return cv2.copyMakeBorder(image, 0, H - h, 0, W - w, cv2.BORDER_REPLICATE)
-    raise SequenceError(f"{where}: image is {w}x{h} but camera {camera.name!r} is calibrated "
-                        f"for {W}x{H}")
-
-
-class _ImageFolder:
-    """Frames of one camera as numbered image files."""
-
-    def __init__(self, camera: Camera, folder: Path):
-        self.camera = camera
-        self.files = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
-                            key=_natural_key)
-        self.n_frames = len(self.files)
-        if self.files:
-            self.read(0)
-
-    def read(self, t: int) -> np.ndarray:
-        path = self.files[t]
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is None:
-            raise SequenceError(f"{path}: unreadable image")
-        return _fit(image, self.camera, str(path), pad=False)
-
-    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
-        for t in range(start, stop):
-            yield self.read(t)
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-
-class _Video:
-    """Frames of one camera in a video file, read sequentially where possible."""
-
-    def __init__(self, camera: Camera, path: Path):
-        self.camera = camera
-        self.path = path
-        cap = self._open()
-        ok, first = cap.read()
-        if not ok:
-            cap.release()
-            raise SequenceError(f"{path}: no frame could be decoded")
-        shape = first.shape
-        if (shape[1], shape[0]) != camera.size:
-            _fit(first, camera, str(path))  # raises unless a few pixels are missing
-            warnings.warn(f"{path}: decodes as {shape[1]}x{shape[0]} but camera {camera.name!r} "
-                          f"is calibrated for {camera.width}x{camera.height}; padding the right/"
-                          "bottom edge (pixel coordinates unchanged)", stacklevel=3)
-        reported = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        if reported <= VERIFY_FRAME_COUNT_UP_TO:
-            count = 1
-            while cap.grab():
-                count += 1
-            reported = count
-        cap.release()
-        self.n_frames = reported
-        self._cap: cv2.VideoCapture | None = None
-        self._next = 0
-
-    def _open(self) -> cv2.VideoCapture:
-        cap = cv2.VideoCapture(str(self.path))
-        if not cap.isOpened():
-            raise SequenceError(f"{self.path}: unreadable video (OpenCV cannot open it)")
-        return cap
-
-    def _decode(self, cap: cv2.VideoCapture, t: int) -> np.ndarray:
-        ok, frame = cap.read()
-        if not ok:
-            raise SequenceError(f"{self.path}: frame {t} could not be decoded "
-                                f"({self.n_frames} frames expected)")
-        return _fit(frame, self.camera, f"{self.path} frame {t}")
-
-    def read(self, t: int) -> np.ndarray:
-        if self._cap is None:
-            self._cap, self._next = self._open(), 0
-        if t != self._next:
-            self._cap.set(cv2.CAP_PROP_POS_FRAMES, t)
-        frame = self._decode(self._cap, t)
-        self._next = t + 1
-        return frame
-
-    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
-        cap = self._open()
-        try:
-            if start:
-                cap.set(cv2.CAP_PROP_POS_FRAMES, start)
-            for t in range(start, stop):
-                yield self._decode(cap, t)
-        finally:
-            cap.release()
-
-    def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
 
 
 # ----------------------------------------------------------------------------------- settings
 def _read_settings(path: Path) -> dict:
     """``sequence.toml`` with defaults; unknown keys give a warning."""
-    settings = {"fps": 60.0, "up_axis": "z", "units": "m", "body": {}}
+    settings = {"fps": 60.0, "up_axis": "z", "units": "m", "body": {}, "image_scale": 1.0}
     if not path.exists():
         return settings
     try:
@@ -273,42 +158,11 @@ def _read_settings(path: Path) -> dict:
             f"{path}: units must be one of {list(UNITS_M)}, got {settings['units']!r}")
     if not isinstance(settings["body"], dict):
         raise SequenceError(f"{path}: body must be a table ([body]), got {settings['body']!r}")
+    s = settings["image_scale"]
+    if isinstance(s, bool) or not isinstance(s, int | float) or not 0 < s <= 1:
+        raise SequenceError(f"{path}: image_scale must be a number in (0, 1], got {s!r}")
+    settings["image_scale"] = float(s)
     return settings
-
-
-def _sources(path: Path, cameras: list[Camera]) -> list[_ImageFolder | _Video]:
-    """One frame source per camera, from ``images/`` (preferred) or ``videos/``."""
-    names = [c.name for c in cameras]
-    images, videos = path / "images", path / "videos"
-    if images.is_dir():
-        found = {d.name: d for d in images.iterdir() if d.is_dir()}
-        kind, folder = "image folder", images
-    elif videos.is_dir():
-        found = {}
-        for file in sorted(videos.iterdir()):
-            if file.suffix.lower() in VIDEO_SUFFIXES:
-                if file.stem in found:
-                    raise SequenceError(f"{videos}: several videos for camera {file.stem!r}: "
-                                        f"{found[file.stem].name}, {file.name}")
-                found[file.stem] = file
-        kind, folder = "video", videos
-    else:
-        raise SequenceError(f"{path}: no images/ or videos/ folder")
-    missing = [n for n in names if n not in found]
-    if missing:
-        raise SequenceError(f"{folder}: no {kind} for calibrated camera(s) {missing} "
-                            f"(found {sorted(found)})")
-    extra = sorted(set(found) - set(names))
-    if extra:
-        raise SequenceError(f"{folder}: {kind}(s) {extra} are not cameras of calibration.toml "
-                            f"(cameras: {names})")
-    if kind == "video":
-        return [_Video(cam, found[cam.name]) for cam in cameras]
-    sources = [_ImageFolder(cam, found[cam.name]) for cam in cameras]
-    for source, cam in zip(sources, cameras, strict=True):
-        if source.n_frames == 0:
-            raise SequenceError(f"{found[cam.name]}: no images ({', '.join(IMAGE_SUFFIXES)})")
-    return sources
 
 
 # ----------------------------------------------------------------------------------- sequence
@@ -326,11 +180,16 @@ class SequenceFolder:
         Frame rate (60 when sequence.toml does not say).
     body : dict
         The ``[body]`` table of sequence.toml, or ``{}``.
+    image_scale : float
+        ``sequence.toml image_scale``: frames, cameras and keypoints are scaled by it (1: the
+        recorded resolution).
     """
 
     def __init__(self, path: Path, cameras: list[Camera], sources: list, fps: float,
-                 groundtruth: GroundTruth | None, body: dict, world_from_file: np.ndarray):
+                 groundtruth: GroundTruth | None, body: dict, world_from_file: np.ndarray,
+                 image_scale: float = 1.0):
         self.path = path
+        self.image_scale = image_scale
         self.cameras = cameras
         self._sources = sources
         self.fps = fps
@@ -369,7 +228,11 @@ class SequenceFolder:
                        for c in read_calibration_toml(calibration)]
         except CalibrationError as err:
             raise SequenceError(str(err)) from None
-        sources = _sources(path, cameras)
+        sources = frame_sources(path, cameras)
+        factor = settings["image_scale"]
+        if factor != 1.0:  # track at a lower resolution: cameras and frames scaled alike
+            cameras = [c.scaled(factor) for c in cameras]
+            sources = [Resized(s, c) for s, c in zip(sources, cameras, strict=True)]
         counts = {cam.name: s.n_frames for cam, s in zip(cameras, sources, strict=True)}
         if len(set(counts.values())) > 1:
             listing = ", ".join(f"{name} {n}" for name, n in counts.items())
@@ -386,7 +249,7 @@ class SequenceFolder:
         world_from_file = np.eye(4)
         world_from_file[:3, :3] = scale * A
         return cls(path, cameras, sources, settings["fps"], groundtruth, settings["body"],
-                   world_from_file)
+                   world_from_file, factor)
 
     # ------------------------------------------------------------------------------ properties
     @property
@@ -398,6 +261,27 @@ class SequenceFolder:
     def n_frames(self) -> int:
         """Number of frames T (every camera has them all)."""
         return self._sources[0].n_frames
+
+    @property
+    def keypoints(self) -> Keypoints2D | None:
+        """The 2D keypoints of ``keypoints2d.npz`` (``eetrack detect`` or an import), if any.
+
+        Raises
+        ------
+        KeypointError
+            If the file is unreadable or is not of this sequence's cameras and frames.
+        """
+        path = self.path / KEYPOINTS_FILE
+        if not path.exists():
+            return None
+        keypoints = load_keypoints(path)
+        if list(keypoints.camera_names) != self.camera_names:
+            raise KeypointError(f"{path}: keypoints of cameras {list(keypoints.camera_names)}, "
+                                f"but the calibration has {self.camera_names}")
+        if keypoints.n_frames != self.n_frames:
+            raise KeypointError(f"{path}: keypoints of {keypoints.n_frames} frames, but the "
+                                f"sequence has {self.n_frames}")
+        return keypoints.scaled(self.image_scale) if self.image_scale != 1.0 else keypoints
 
     @property
     def image_size(self) -> tuple[int, int]:

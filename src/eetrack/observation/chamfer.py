@@ -69,6 +69,9 @@ class ChamferConfig:
         Contour samples per part, relative to the default template (about 150 points).
     edge_max_distance_px : float
         Truncation of the second term of eq. (4) (see :func:`chamfer_errors`).
+    weight : float
+        Multiplies the chamfer error of every camera (1: the paper's eq. 4; 0 switches the edges
+        off, for ablations).
     """
 
     sigma_z_px: float = 3.0
@@ -76,6 +79,7 @@ class ChamferConfig:
     band_px: float = 15.0
     contour_density: float = 1.0
     edge_max_distance_px: float = 10.0
+    weight: float = 1.0
 
 
 def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float, n: int

@@ -92,8 +92,12 @@ class ImageObservation:
         ndarray of shape (P, C)
         """
         proj = project_parts(joints, self.shape.radii_array(), self.cameras)
-        eps = chamfer_errors(proj, self.template, self.features.distance, self.edge_points,
-                             self.max_distance_px, self.chamfer.edge_max_distance_px)
+        if self.chamfer.weight > 0:
+            eps = self.chamfer.weight * chamfer_errors(
+                proj, self.template, self.features.distance, self.edge_points,
+                self.max_distance_px, self.chamfer.edge_max_distance_px)
+        else:
+            eps = np.zeros(proj.centres.shape[:2])
         if self.silhouette is not None:
             weight, interior, fg_points = self.silhouette
             eps += weight * silhouette_errors(proj, interior, self.features.foreground,

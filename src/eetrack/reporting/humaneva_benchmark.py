@@ -38,9 +38,19 @@ Protocol
    :data:`eetrack.inference.methods.DEFAULT_PARTICLES` makes equal.
 5. Errors are HumanEva's official ones (:func:`eetrack.io.humaneva.joints.official_error_mm`),
    absolute and pelvis-relative, in millimetres, on the 20 official end points of the mocap, over
-   the tracked frames with valid ground truth (the initialisation frame excluded). The per-joint
-   error is the official per-joint term: the distance from the estimated joint to the joint's
-   end point, or for the thorax, elbows and knees the mean distance to its two end points.
+   the tracked frames with valid ground truth (the initialisation frame excluded). A method's 15
+   joints are turned into 20 end points as the official construction makes them
+   (:func:`eetrack.io.humaneva.joints.endpoints_from_joints`: every end point at its joint except
+   the thorax's two, placed on either side of it as the construction does for that pelvis,
+   thorax and head top and the subject's torso radius). Per term the report gives the official
+   term (:data:`TERM_POINTS` names the ground-truth point(s) it measures), the 15-joint error of
+   the same joint (as ``eetrack evaluate``) and the official term of the ground truth's own 15
+   joints (what the mapping to 20 end points alone costs: 0 where the ground truth follows the
+   construction). The two errors name the same point wherever the term has one end point, and
+   for the elbows and knees where their two ground-truth end points meet; the thorax term
+   averages the distances to two points of the ground truth that lie on either side of the
+   thorax joint, and differs from the thorax joint's error by at most the distance between the
+   estimate's and the ground truth's offset of those points from the thorax.
 """
 
 from __future__ import annotations
@@ -59,11 +69,11 @@ from eetrack.inference.methods import METHODS
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.humaneva.convert import convert, parse_frames
 from eetrack.io.humaneva.joints import (
-    ENDPOINT_NAMES,
     JOINT_ENDPOINTS,
     endpoints_from_joints,
     joints_from_endpoints,
     official_error_mm,
+    official_terms_mm,
 )
 from eetrack.io.humaneva.layout import ACTIONS, TRIALS, HumanEvaError, frame_range
 from eetrack.io.humaneva.mocap import read_mocap
@@ -74,10 +84,12 @@ from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.motion.prior import fit_prior, save_prior
 from eetrack.observation.appearance import AppearanceError
 from eetrack.reporting import plots
+from eetrack.reporting.evaluation import joint_errors_mm
 from eetrack.reporting.outputs import write_outputs
 from eetrack.training.appearance import train_appearance
 
-__all__ = ["APPEARANCE_FRAMES", "prior_training_clips", "run_benchmark"]
+__all__ = ["APPEARANCE_FRAMES", "TERM_POINTS", "evaluate", "prior_training_clips",
+           "run_benchmark"]
 
 #: the methods of the comparison, in report order
 MOCAP_FPS = 120.0
@@ -86,7 +98,30 @@ PRIOR_COMPONENTS = 6
 #: training-partition frames converted for the appearance templates (one second is a gait cycle)
 APPEARANCE_FRAMES = 120
 _MAT_NAME = re.compile(r"(?P<action>[A-Za-z]+)_(?P<trial>\d)\.mat")
-_ENDPOINT_INDEX = [[ENDPOINT_NAMES.index(e) for e in ends] for ends in JOINT_ENDPOINTS.values()]
+_ELBOW = ("upper{S}ArmDistal and lower{S}ArmProximal, the mean of the two distances; one point, "
+          "the joint, when the humerus z axis runs from {S}HUO to {S}CLO")
+_KNEE = ("upper{S}LegDistal and lower{S}LegProximal ({S}FEO), the mean of the two distances; one "
+         "point, the joint, when the femur z axis runs from {S}FEO to {S}FEP")
+#: the ground-truth point(s) each official term measures (FORMAT.md sections 5.4 and 7)
+TERM_POINTS: dict[str, str] = {
+    "pelvis": "torsoDistal (PELO - 50 mm x_pel) = the pelvis joint",
+    "thorax": "torsoProximal and headProximal (TRXO), the mean of the two distances; the thorax "
+              "joint is their midpoint",
+    "l_shoulder": "upperLArmProximal (LCLO) = the joint",
+    "l_elbow": _ELBOW.format(S="L"),
+    "l_wrist": "lowerLArmDistal = the joint",
+    "r_shoulder": "upperRArmProximal (RCLO) = the joint",
+    "r_elbow": _ELBOW.format(S="R"),
+    "r_wrist": "lowerRArmDistal = the joint",
+    "l_hip": "upperLLegProximal (LFEP) = the joint",
+    "l_knee": _KNEE.format(S="L"),
+    "l_ankle": "lowerLLegDistal = the joint",
+    "r_hip": "upperRLegProximal (RFEP) = the joint",
+    "r_knee": _KNEE.format(S="R"),
+    "r_ankle": "lowerRLegDistal = the joint",
+    "head": "headDistal (TRXO + 316.103 mm z_head) = the head joint",
+}
+assert tuple(TERM_POINTS) == tuple(JOINT_ENDPOINTS)
 
 
 def _say(progress: bool, message: str) -> None:
@@ -266,29 +301,55 @@ def _with_budget(configs: dict[str, TrackConfig], particles_budget: int | None,
 
 
 # ------------------------------------------------------------------------------- errors
-def _joint_errors_mm(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """The official per-joint terms, (T, 20, 3) x 2 -> (T, 15) mm (see the module docstring)."""
-    distance = 1000.0 * np.linalg.norm(estimate - truth, axis=-1)
-    return np.stack([distance[:, idx].mean(axis=1) for idx in _ENDPOINT_INDEX], axis=1)
+def _term_means(terms: np.ndarray) -> dict[str, float]:
+    """Mean of each term (T, 15) over the frames that have it, by joint name (NaN if none)."""
+    kept = np.isfinite(terms)
+    total = np.where(kept, terms, 0.0).sum(axis=0)
+    means = np.where(kept.any(axis=0), total / np.maximum(kept.sum(axis=0), 1), np.nan)
+    return dict(zip(JOINT_NAMES, means.tolist(), strict=True))
 
 
 def _nan_list(values: np.ndarray) -> list:
     return [float(v) if np.isfinite(v) else None for v in values]
 
 
-def _evaluate(joints: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> dict:
-    """Official errors of tracked joints (T, 15, 3) against end points (T, 20, 3)."""
-    estimate = endpoints_from_joints(joints)
+def evaluate(joints: np.ndarray, truth: np.ndarray, valid: np.ndarray, torso_radius: float
+             ) -> dict:
+    """The benchmark's errors of estimated joints against the ground truth's end points.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3)
+        The estimate, metres; turned into end points by
+        :func:`eetrack.io.humaneva.joints.endpoints_from_joints`.
+    truth : ndarray of shape (T, 20, 3)
+        The ground truth's official end points, metres.
+    valid : ndarray of shape (T,) of bool
+        Frames to evaluate (valid ground truth); at least one.
+    torso_radius : float
+        The subject's ``r``, metres.
+
+    Returns
+    -------
+    dict
+        ``official_error_mm`` and ``official_relative_error_mm`` (means over the valid frames,
+        with ``*_std_mm``); ``per_joint_error_mm``, the mean official term per joint
+        (:data:`TERM_POINTS`; a term the official code drops in a frame is left out of that
+        joint's mean); ``joint_error_mm``, the mean 15-joint error per joint against the ground
+        truth's 15 joints (as ``eetrack evaluate``); ``per_frame_error_mm`` and
+        ``per_frame_relative_error_mm`` (None where ``valid`` is False).
+    """
+    estimate = endpoints_from_joints(joints, torso_radius)
     absolute = np.where(valid, official_error_mm(estimate, truth), np.nan)
     relative = np.where(valid, official_error_mm(estimate, truth, relative=True), np.nan)
-    per_joint = _joint_errors_mm(estimate, truth)[valid]
+    joint_error = joint_errors_mm(joints[valid], joints_from_endpoints(truth[valid]))
     return {
         "official_error_mm": float(absolute[valid].mean()),
         "official_error_std_mm": float(absolute[valid].std()),
         "official_relative_error_mm": float(relative[valid].mean()),
         "official_relative_error_std_mm": float(relative[valid].std()),
-        "per_joint_error_mm": dict(zip(JOINT_NAMES, per_joint.mean(axis=0).tolist(),
-                                       strict=True)),
+        "per_joint_error_mm": _term_means(official_terms_mm(estimate[valid], truth[valid])),
+        "joint_error_mm": dict(zip(JOINT_NAMES, joint_error.mean(axis=0).tolist(), strict=True)),
         "per_frame_error_mm": _nan_list(absolute),
         "per_frame_relative_error_mm": _nan_list(relative),
     }
@@ -313,11 +374,21 @@ def _markdown(report: dict) -> str:
                      f"{m['official_relative_error_mm']:.1f} ± "
                      f"{m['official_relative_error_std_mm']:.1f} | {m['seconds_per_frame']:.2f} "
                      f"| {m['likelihood_evaluations_per_frame']:.0f} |")
-    lines += ["", "Mean error per joint (mm, the official per-joint terms):", "",
-              "| joint | " + " | ".join(methods) + " |", "|---" * (len(methods) + 1) + "|"]
+    exact = report["exact_joints"]["per_joint_error_mm"]
+    lines += ["", "Mean error per term (mm): for each method the official term / the 15-joint "
+              "error of the same joint (`eetrack evaluate`); *exact 15 joints*: the official "
+              "terms of the ground truth's own 15 joints, what turning 15 joints into the 20 "
+              "official end points alone costs. The thorax term averages the distances to two "
+              "ground-truth points on either side of the thorax joint, so it differs from the "
+              "thorax joint's error; every other term measures the joint itself where its "
+              "ground-truth end points meet.", "",
+              "| term | ground-truth point(s) measured | exact 15 joints | "
+              + " | ".join(methods) + " |", "|---" * (len(methods) + 3) + "|"]
     for joint in JOINT_NAMES:
-        lines.append(f"| {joint} | " + " | ".join(f"{m['per_joint_error_mm'][joint]:.1f}"
-                                                for m in methods.values()) + " |")
+        lines.append(f"| {joint} | {TERM_POINTS[joint]} | {exact[joint]:.1f} | "
+                     + " | ".join(f"{m['per_joint_error_mm'][joint]:.1f} / "
+                                  f"{m['joint_error_mm'][joint]:.1f}"
+                                  for m in methods.values()) + " |")
     lines += ["", "Figures: `per_joint_error.png` (Fig. 5), `error_over_time.png`."]
     if report["notes"]:
         lines += ["", "Notes:", "", *[f"- {n}" for n in report["notes"]]]
@@ -358,13 +429,14 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
     -------
     dict
         The content of ``benchmark.json``: ``methods`` maps each method run to its
-        ``official_error_mm``, ``official_relative_error_mm`` (means over the evaluated frames,
-        with ``*_std_mm``), ``per_joint_error_mm``, ``per_frame_error_mm``,
-        ``per_frame_relative_error_mm`` (None where the ground truth is invalid),
-        ``seconds_per_frame``, ``likelihood_evaluations_per_frame``, ``particles``, ``layers``,
-        ``likelihood_budget`` and ``output``; plus the trial, ``frames`` (synced, inclusive),
-        ``initial_frame``, ``tracked_frames`` (synced frames after it), ``evaluated_frames``
-        (how many of them have valid ground truth), ``prior``, ``appearance`` and ``notes``.
+        the errors of :func:`evaluate` (``official_error_mm``, ``official_relative_error_mm``,
+        ``per_joint_error_mm``: the official terms, ``joint_error_mm``: the 15-joint errors,
+        ...), ``seconds_per_frame``, ``likelihood_evaluations_per_frame``, ``particles``,
+        ``layers``, ``likelihood_budget`` and ``output``; plus the trial, ``frames`` (synced,
+        inclusive), ``initial_frame``, ``tracked_frames`` (synced frames after it),
+        ``evaluated_frames`` (how many of them have valid ground truth), ``term_points``
+        (:data:`TERM_POINTS`), ``exact_joints`` (the errors of :func:`evaluate` for the ground
+        truth's own 15 joints), ``prior``, ``appearance`` and ``notes``.
 
     Raises
     ------
@@ -419,7 +491,7 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
             result = track(seq, config, tracked, progress=progress)
             write_outputs(out / method, seq, config, result)
             results[method] = {
-                **_evaluate(result.joints[1:], truth, evaluated),
+                **evaluate(result.joints[1:], truth, evaluated, trial_data.torso_radius),
                 "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
                 "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
                 "particles": config.n_particles, "layers": config.n_layers,
@@ -433,6 +505,9 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
         "cameras": list(files.cameras), "frames": [int(synced[0]), int(synced[-1])],
         "initial_frame": int(synced[t0]), "evaluated_frames": int(evaluated.sum()),
         "tracked_frames": [int(k) for k in synced[tracked.start + 1:]],
+        "term_points": TERM_POINTS,
+        "exact_joints": evaluate(joints_from_endpoints(truth), truth, evaluated,
+                                 trial_data.torso_radius),
         "sequence": str(seq_path), "prior": prior, "appearance": appearance,
         "methods": results, "notes": notes,
     }

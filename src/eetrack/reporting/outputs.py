@@ -1,8 +1,18 @@
-"""The tracking output folder (docs/conventions.md): joints.npz, report.json, config.toml, plots."""
+"""The tracking output folder (docs/conventions.md): joints.npz, report.json, config.toml, plots.
+
+A user's results are never half-written or mixed with an older run's: :func:`check_output_folder`
+refuses an unusable ``--out`` before any tracking, and :func:`write_outputs` writes everything
+into a hidden temporary folder beside the target, marks ``report.json`` ``"status": "complete"``
+as the last step, and only then puts the folder in place (replacing an older run as a whole, when
+``--overwrite`` allowed it). An interrupted run leaves no folder that looks complete.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +24,34 @@ from eetrack.io.configfile import save_config, to_dict
 from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
 
-__all__ = ["evaluate_result", "load_joints", "write_outputs"]
+__all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints",
+           "write_outputs"]
+
+
+class OutputError(ValueError):
+    """An output location that cannot be used; the message names it."""
+
+
+def check_output_folder(out: Path, overwrite: bool = False) -> Path:
+    """Check, before any work, that ``out`` can receive an output folder.
+
+    Raises
+    ------
+    OutputError
+        If ``out`` is a file, lies below a file, is a used folder and ``overwrite`` is not set,
+        or its parent cannot be written.
+    """
+    out = Path(out)
+    for parent in [out, *out.parents]:
+        if parent.exists() and not parent.is_dir():
+            raise OutputError(f"{out}: {parent} is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise OutputError(f"{out}: the folder is not empty (an earlier run?); choose another "
+                          f"--out or pass --overwrite to replace it")
+    existing = next(p for p in [out, *out.parents] if p.exists())
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputError(f"{out}: {existing} is not writable")
+    return out
 
 
 def evaluate_result(joints: np.ndarray, frames: np.ndarray, groundtruth) -> dict:
@@ -50,9 +87,32 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     result : TrackResult
     figures : bool
         Also draw the per-joint error bars, the error over time and the overlays.
+
+    Returns
+    -------
+    dict
+        The report (``report.json``).
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    work.chmod(0o777 & ~umask)  # mkdtemp's folder is private; the result is not
+    try:
+        report = _write_into(work, sequence, config, result, figures)
+        if out.exists():
+            shutil.rmtree(out) if out.is_dir() else out.unlink()
+        work.rename(out)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return report
+
+
+def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
+                figures: bool) -> dict:
+    """Every file of the output folder, ``report.json`` (status complete) last."""
     extra = {} if result.limbs is None else {"end_effectors": result.limbs}
     np.savez(out / "joints.npz", joints=result.joints, frames=result.frames,
              joint_names=np.array(JOINT_NAMES), poses=result.poses, **extra)
@@ -78,11 +138,16 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
                                       strict=True))),
         "body_lengths_m": result.shape.lengths,
         "body_radii_m": {k: list(v) for k, v in result.shape.radii.items()},
+        "start": result.start,
+        "keypoints": result.keypoints,
+        "lost_frames": [int(f) for f in result.recovered_frames],
     }
+    if result.health_mm is not None:
+        report["keypoint_disagreement_mm"] = [None if not np.isfinite(h) else float(h)
+                                              for h in result.health_mm]
     gt = sequence.groundtruth
     if gt is not None:
         report.update(evaluate_result(result.joints, result.frames, gt))
-    (out / "report.json").write_text(json.dumps(report, indent=2))
     if figures:
         if gt is not None:
             plots.per_joint_error_bars({config.method: report["per_joint_error_mm"]},
@@ -94,6 +159,8 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
                                   out / "error_over_time.png", threshold_mm=150.0)
         overlays.save_overlays(sequence, result.joints, result.frames, result.shape,
                                out / "overlays", groundtruth=gt)
+    report["status"] = "complete"
+    (out / "report.json").write_text(json.dumps(report, indent=2))
     return report
 
 

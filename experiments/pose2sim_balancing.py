@@ -1,0 +1,115 @@
+"""The real-video example: Pose2Sim's balancing trial tracked with no ground truth.
+
+Assembles a Pose2Sim project folder from ``../shared/data/pose2sim-balancing`` (symlinks:
+calibration/Calib.qca.txt, videos/, pose/ = the OpenPose BODY_25B JSON, pose-3d/ = Pose2Sim's
+own 3D result), imports it with ``eetrack import pose2sim`` at half resolution, tracks it with
+``--init auto`` (no ground truth anywhere: the run starts from the triangulated keypoints) and
+scores the result against Pose2Sim's filtered 3D result (a markerless reference with 1-3 cm noise
+of its own, not motion capture). With ``--ablation`` it repeats the run with each cue switched
+off in turn (edges, silhouette, keypoints).
+
+    python experiments/pose2sim_balancing.py [--out runs/pose2sim] [--method apf] [--ablation]
+
+Prints a table (mean and worst-frame joint error, per joint) and writes per-joint and
+error-over-time figures and overlays into OUT/<variant>/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.pose2sim import import_pose2sim, joints_from_trc
+from eetrack.io.sequence import GroundTruth, SequenceFolder
+from eetrack.reporting import plots
+from eetrack.reporting.outputs import evaluate_result, write_outputs
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "pose2sim-balancing"
+STATURE_M = 1.72  # PROVENANCE.md: the participant's height
+VARIANTS = {
+    "all cues": {},
+    "no edges (eq. 4 off)": {"chamfer": {"weight": 0.0}},
+    "no silhouette": {"silhouette": {"weight_px": 0.0}},
+    "no keypoint term": {"keypoints": {"weight": 0.0}},
+    "no keypoint term, no recovery (the paper's cues)": {"keypoints": {"weight": 0.0},
+                                                         "recovery": {"enabled": False}},
+}
+
+
+def assemble_project(data: Path, project: Path) -> Path:
+    """A Pose2Sim trial folder of symlinks to the shared data."""
+    if project.exists():
+        shutil.rmtree(project)
+    for sub in ("calibration", "videos", "pose", "pose-3d"):
+        (project / sub).mkdir(parents=True)
+    (project / "calibration" / "Calib.qca.txt").symlink_to(
+        data / "calibration" / "Calib.qca.txt")
+    for video in sorted((data / "videos").glob("*.mp4")):
+        (project / "videos" / video.name).symlink_to(video)
+    for folder in sorted((data / "reference" / "openpose-2d").iterdir()):
+        (project / "pose" / folder.name).symlink_to(folder)
+    for trc in sorted((data / "reference").glob("*.trc")):
+        (project / "pose-3d" / trc.name).symlink_to(trc)
+    return project
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/pose2sim")
+    parser.add_argument("--method", default="apf")
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ablation", action="store_true")
+    args = parser.parse_args()
+    out = Path(args.out)
+    project = assemble_project(DATA.resolve(), out / "project")
+    seq_path = out / "sequence"
+    if seq_path.exists():
+        shutil.rmtree(seq_path)
+    import_pose2sim(project, seq_path, link=True, image_scale=0.5, stature_m=STATURE_M)
+    reference, _ = joints_from_trc(next((project / "pose-3d").glob("*filt*.trc")))
+    truth = GroundTruth(reference, np.isfinite(reference).all(axis=(1, 2)))
+    variants = VARIANTS if args.ablation else {"all cues": {}}
+    rows = {}
+    with SequenceFolder.open(seq_path) as seq:
+        assert seq.groundtruth is None  # the run sees no ground truth
+        for name, overrides in variants.items():
+            config = TrackConfig(method=args.method, seed=args.seed, init="auto")
+            if overrides:
+                from eetrack.io.configfile import load_config
+
+                config = load_config(TrackConfig, None, {"method": args.method,
+                                                         "seed": args.seed, "init": "auto",
+                                                         **overrides})
+            result = track(seq, config, range(args.frames), progress=True)
+            folder = out / name.split(" (")[0].replace(" ", "_").replace(",", "")
+            report = write_outputs(folder, seq, config, result, figures=False)
+            scores = evaluate_result(result.joints, result.frames, truth)
+            (folder / "reference_errors.json").write_text(json.dumps(scores, indent=2))
+            plots.per_joint_error_bars({name: scores["per_joint_error_mm"]},
+                                       folder / "per_joint_error.png",
+                                       title="Joint error against Pose2Sim's 3D result")
+            per_frame = np.array([np.nan if v is None else v
+                                  for v in scores["per_frame_error_mm"]])
+            plots.error_over_time(result.frames[1:], {name: per_frame},
+                                  folder / "error_over_time.png", threshold_mm=150.0)
+            rows[name] = (scores, report)
+    print(f"\n{args.method}, {args.frames} frames, 4 cameras at half resolution, --init auto")
+    print("| variant | mean (mm) | worst frame (mm) | frames lost | s/frame |")
+    print("|---|---|---|---|---|")
+    for name, (scores, report) in rows.items():
+        print(f"| {name} | {scores['mean_error_mm']:.1f} | {scores['max_frame_error_mm']:.1f} |"
+              f" {len(report['lost_frames'])} | {report['seconds_per_frame']:.2f} |")
+    scores = rows["all cues"][0]
+    print("\nper joint (mm): " + ", ".join(f"{j} {scores['per_joint_error_mm'][j]:.0f}"
+                                           for j in JOINT_NAMES))
+
+
+if __name__ == "__main__":
+    main()

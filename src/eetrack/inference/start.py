@@ -1,0 +1,171 @@
+"""How a run starts: from ground truth (benchmarks) or automatically from triangulated keypoints.
+
+``init = "groundtruth"`` (the HumanEva protocol) measures the body on the ground truth of the first
+tracked frame and starts the pose there. ``init = "auto"`` needs no ground truth: the 2D keypoints
+of every camera are triangulated (:mod:`eetrack.observation.triangulation`), then
+
+1. the segment lengths are the medians over the first ``start_frames`` frames of the
+   triangulated joints (:func:`measure_body`), the cone radii anthropometric values scaled by the
+   stature (``sequence.toml [body] stature_m``, else estimated from the lengths);
+2. joints the detector does not give (no head top in BlazePose, BODY_25 or COCO) or that were not
+   triangulated in the start frame are completed (:func:`complete_joints`): the head top on the
+   line pelvis -> thorax at the head's length, any other joint from the nearest frame that has it,
+   moved with the pelvis;
+3. the pose is fitted to those joints by inverse kinematics of the cone model (the state model's
+   ``initial_state``) and the tracker takes over.
+
+:class:`Start` records how it was done, for ``report.json``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from eetrack.geometry.body import JOINT_NAMES, REFERENCE_LENGTHS_M, BodyShape, J
+from eetrack.geometry.kinematics import impose_lengths
+
+__all__ = ["INIT_MODES", "Start", "complete_joints", "measure_body"]
+
+#: the ways a run can start
+INIT_MODES = ("groundtruth", "auto")
+#: joints that must be triangulated in a frame for it to measure the body or start the run
+MIN_START_JOINTS = 12
+
+
+@dataclass(frozen=True, eq=False)
+class Start:
+    """How a run started.
+
+    Attributes
+    ----------
+    mode : {"groundtruth", "auto"}
+    frame : int
+        The initialisation frame.
+    shape : BodyShape
+        The subject's body.
+    joints : ndarray of shape (15, 3)
+        The joints the pose was fitted to (with the body's segment lengths).
+    measured_frames : int
+        Frames whose joints gave the segment lengths.
+    completed : tuple of str
+        Joints that were not measured in the start frame and were completed.
+    """
+
+    mode: str
+    frame: int
+    shape: BodyShape
+    joints: np.ndarray
+    measured_frames: int = 1
+    completed: tuple[str, ...] = ()
+
+    def report(self) -> dict:
+        """The ``start`` entry of ``report.json``."""
+        return {"mode": self.mode, "frame": int(self.frame),
+                "measured_frames": int(self.measured_frames),
+                "completed_joints": list(self.completed),
+                "stature_m": float(self.shape.stature_m)}
+
+
+def _head_length(joints: np.ndarray) -> float:
+    """The reference head length scaled by the leg and torso lengths of (T, 15, 3) joints."""
+    def median(a, b):
+        d = np.linalg.norm(joints[:, J[a]] - joints[:, J[b]], axis=-1)
+        return float(np.nanmedian(d)) if np.isfinite(d).any() else np.nan
+
+    ref = REFERENCE_LENGTHS_M
+    measured = median("pelvis", "thorax") + np.nanmean([median("l_hip", "l_knee"),
+                                                        median("r_hip", "r_knee")])
+    expected = ref["torso"] + ref["l_thigh"]
+    scale = measured / expected if np.isfinite(measured) else 1.0
+    return ref["head"] * scale
+
+
+def _with_head(joints: np.ndarray, head_m: float) -> np.ndarray:
+    """Joints (..., 15, 3) with a missing head top put on the line pelvis -> thorax."""
+    out = np.array(joints, dtype=np.float64)
+    axis = out[..., J["thorax"], :] - out[..., J["pelvis"], :]
+    axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-9)
+    missing = ~np.all(np.isfinite(out[..., J["head"], :]), axis=-1)
+    out[..., J["head"], :] = np.where(missing[..., None],
+                                      out[..., J["thorax"], :] + head_m * axis,
+                                      out[..., J["head"], :])
+    return out
+
+
+def measure_body(joints: np.ndarray, stature_m: float | None = None,
+                 radii: dict | None = None) -> tuple[BodyShape, int]:
+    """The subject's body from triangulated joints of several frames.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3)
+        NaN where a joint was not triangulated.
+    stature_m : float, optional
+        Scales the cone radii (else estimated from the lengths).
+    radii : dict, optional
+        Radii overriding the anthropometric ones.
+
+    Returns
+    -------
+    shape : BodyShape
+        Every length the median over the frames that have both its joints (the head, where no
+        frame has it, the reference head length scaled by the body).
+    frames : int
+        Frames with at least :data:`MIN_START_JOINTS` joints, which gave the lengths.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    good = np.all(np.isfinite(joints), axis=-1).sum(axis=-1) >= MIN_START_JOINTS
+    if not good.any():
+        raise ValueError(f"no frame has {MIN_START_JOINTS} or more triangulated joints: the "
+                         f"subject cannot be measured (are the keypoints and the calibration of "
+                         f"the same cameras?)")
+    used = _with_head(joints[good], _head_length(joints[good]))
+    return BodyShape.from_joints(used, stature_m=stature_m, radii=radii), int(good.sum())
+
+
+def complete_joints(joints: np.ndarray, t: int, shape: BodyShape,
+                    reference: np.ndarray | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Frame ``t``'s joints with the missing ones completed, at the body's segment lengths.
+
+    Parameters
+    ----------
+    joints : ndarray of shape (T, 15, 3)
+        Triangulated joints, NaN where missing.
+    t : int
+        The frame to complete (at least the pelvis, hips and thorax must be there).
+    shape : BodyShape
+    reference : ndarray of shape (15, 3), optional
+        Joints to take missing ones from (moved with the pelvis), e.g. the current estimate;
+        without it, the nearest frame that has the joint.
+
+    Returns
+    -------
+    joints : ndarray of shape (15, 3)
+    completed : tuple of str
+        The names of the joints that were completed.
+    """
+    frame = np.array(joints[t], dtype=np.float64)
+    root = [J["pelvis"], J["l_hip"], J["r_hip"], J["thorax"]]
+    if not np.all(np.isfinite(frame[root])):
+        raise ValueError(f"frame {t}: the pelvis, hips and thorax were not triangulated")
+    missing = ~np.all(np.isfinite(frame), axis=-1)
+    completed = tuple(JOINT_NAMES[j] for j in np.flatnonzero(missing))
+    order = np.argsort(np.abs(np.arange(len(joints)) - t), kind="stable")
+    for j in np.flatnonzero(missing):
+        if j == J["head"]:
+            continue
+        if reference is not None and np.all(np.isfinite(reference[j])):
+            frame[j] = reference[j] - reference[J["pelvis"]] + frame[J["pelvis"]]
+            continue
+        for s in order:
+            if np.all(np.isfinite(joints[s, j])) and np.all(np.isfinite(joints[s, J["pelvis"]])):
+                frame[j] = joints[s, j] - joints[s, J["pelvis"]] + frame[J["pelvis"]]
+                break
+    frame = _with_head(frame, shape.lengths["head"])
+    if not np.all(np.isfinite(frame)):
+        bad = [JOINT_NAMES[j] for j in np.flatnonzero(~np.all(np.isfinite(frame), axis=-1))]
+        raise ValueError(f"frame {t}: joints {bad} were never triangulated")
+    return impose_lengths(frame, shape), completed
+

@@ -1,0 +1,220 @@
+"""Where a sequence's frames come from: one image folder or one video file per camera.
+
+Frames are read on demand and never all loaded: a video is decoded sequentially (a seek only
+when frames are skipped), so memory does not grow with the sequence's length. A frame that
+decodes a few pixels smaller than calibrated (some codecs drop the last columns) is padded at the
+right/bottom edge, which keeps pixel coordinates unchanged.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from eetrack.geometry.cameras import Camera
+
+__all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "ImageFolder", "Resized", "SequenceError",
+           "VideoFile", "fit_image", "frame_sources"]
+
+
+class SequenceError(ValueError):
+    """A sequence folder that cannot be used; the message names the file and the problem."""
+
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv")
+
+
+#: videos are counted by decoding (grabbing) every frame when they report at most this many
+VERIFY_FRAME_COUNT_UP_TO = 5000
+
+
+#: a decoded video this many pixels narrower/shorter than calibrated is padded (with a warning)
+MAX_PAD_PX = 16
+
+
+def natural_key(path: Path):
+    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.name)]
+
+
+def fit_image(image: np.ndarray, camera: Camera, where: str, pad: bool = True) -> np.ndarray:
+    """Check an image against the calibrated size; pad a slightly smaller one right/bottom."""
+    h, w = image.shape[:2]
+    W, H = camera.size
+    if (w, h) == (W, H):
+        return image
+    if pad and 0 <= W - w <= MAX_PAD_PX and 0 <= H - h <= MAX_PAD_PX:
+        return cv2.copyMakeBorder(image, 0, H - h, 0, W - w, cv2.BORDER_REPLICATE)
+    raise SequenceError(f"{where}: image is {w}x{h} but camera {camera.name!r} is calibrated "
+                        f"for {W}x{H}")
+
+
+class ImageFolder:
+    """Frames of one camera as numbered image files."""
+
+    def __init__(self, camera: Camera, folder: Path):
+        self.camera = camera
+        self.files = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                            key=natural_key)
+        self.n_frames = len(self.files)
+        if self.files:
+            self.read(0)
+
+    def read(self, t: int) -> np.ndarray:
+        """Frame ``t`` (H, W, 3) uint8 BGR."""
+        path = self.files[t]
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise SequenceError(f"{path}: unreadable image")
+        return fit_image(image, self.camera, str(path), pad=False)
+
+    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
+        """Frames ``start`` to ``stop - 1`` in order."""
+        for t in range(start, stop):
+            yield self.read(t)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class VideoFile:
+    """Frames of one camera in a video file, read sequentially where possible."""
+
+    def __init__(self, camera: Camera, path: Path):
+        self.camera = camera
+        self.path = path
+        cap = self._open()
+        ok, first = cap.read()
+        if not ok:
+            cap.release()
+            raise SequenceError(f"{path}: no frame could be decoded")
+        shape = first.shape
+        if (shape[1], shape[0]) != camera.size:
+            fit_image(first, camera, str(path))  # raises unless a few pixels are missing
+            warnings.warn(f"{path}: decodes as {shape[1]}x{shape[0]} but camera {camera.name!r} "
+                          f"is calibrated for {camera.width}x{camera.height}; padding the right/"
+                          "bottom edge (pixel coordinates unchanged)", stacklevel=3)
+        reported = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        if reported <= VERIFY_FRAME_COUNT_UP_TO:
+            count = 1
+            while cap.grab():
+                count += 1
+            reported = count
+        cap.release()
+        self.n_frames = reported
+        self._cap: cv2.VideoCapture | None = None
+        self._next = 0
+
+    def _open(self) -> cv2.VideoCapture:
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            raise SequenceError(f"{self.path}: unreadable video (OpenCV cannot open it)")
+        return cap
+
+    def _decode(self, cap: cv2.VideoCapture, t: int) -> np.ndarray:
+        ok, frame = cap.read()
+        if not ok:
+            raise SequenceError(f"{self.path}: frame {t} could not be decoded "
+                                f"({self.n_frames} frames expected)")
+        return fit_image(frame, self.camera, f"{self.path} frame {t}")
+
+    def read(self, t: int) -> np.ndarray:
+        """Frame ``t`` (H, W, 3) uint8 BGR; sequential reads decode without seeking."""
+        if self._cap is None:
+            self._cap, self._next = self._open(), 0
+        if t != self._next:
+            self._cap.set(cv2.CAP_PROP_POS_FRAMES, t)
+        frame = self._decode(self._cap, t)
+        self._next = t + 1
+        return frame
+
+    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
+        """Frames ``start`` to ``stop - 1`` in order, from a capture of their own."""
+        cap = self._open()
+        try:
+            if start:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+            for t in range(start, stop):
+                yield self._decode(cap, t)
+        finally:
+            cap.release()
+
+    def close(self) -> None:
+        """Release the video."""
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+def frame_sources(path: Path, cameras: list[Camera]) -> list[ImageFolder | VideoFile]:
+    """One frame source per camera, from ``images/`` (preferred) or ``videos/``."""
+    names = [c.name for c in cameras]
+    images, videos = path / "images", path / "videos"
+    if images.is_dir():
+        found = {d.name: d for d in images.iterdir() if d.is_dir()}
+        kind, folder = "image folder", images
+    elif videos.is_dir():
+        found = {}
+        for file in sorted(videos.iterdir()):
+            if file.suffix.lower() in VIDEO_SUFFIXES:
+                if file.stem in found:
+                    raise SequenceError(f"{videos}: several videos for camera {file.stem!r}: "
+                                        f"{found[file.stem].name}, {file.name}")
+                found[file.stem] = file
+        kind, folder = "video", videos
+    else:
+        raise SequenceError(f"{path}: no images/ or videos/ folder")
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise SequenceError(f"{folder}: no {kind} for calibrated camera(s) {missing} "
+                            f"(found {sorted(found)})")
+    extra = sorted(set(found) - set(names))
+    if extra:
+        raise SequenceError(f"{folder}: {kind}(s) {extra} are not cameras of calibration.toml "
+                            f"(cameras: {names})")
+    if kind == "video":
+        return [VideoFile(cam, found[cam.name]) for cam in cameras]
+    sources = [ImageFolder(cam, found[cam.name]) for cam in cameras]
+    for source, cam in zip(sources, cameras, strict=True):
+        if source.n_frames == 0:
+            raise SequenceError(f"{found[cam.name]}: no images ({', '.join(IMAGE_SUFFIXES)})")
+    return sources
+
+
+class Resized:
+    """Frames of another source resized to a scaled camera (``sequence.toml image_scale``).
+
+    Parameters
+    ----------
+    source : ImageFolder or VideoFile
+    camera : Camera
+        The scaled camera (:meth:`eetrack.geometry.cameras.Camera.scaled`): its size is the
+        size the frames are resized to (area interpolation).
+    """
+
+    def __init__(self, source: ImageFolder | VideoFile, camera: Camera):
+        self.source, self.camera = source, camera
+        self.n_frames = source.n_frames
+
+    def _resize(self, image: np.ndarray) -> np.ndarray:
+        return cv2.resize(image, self.camera.size, interpolation=cv2.INTER_AREA)
+
+    def read(self, t: int) -> np.ndarray:
+        """Frame ``t`` at the scaled size."""
+        return self._resize(self.source.read(t))
+
+    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
+        """Frames ``start`` to ``stop - 1`` at the scaled size."""
+        for image in self.source.iterate(start, stop):
+            yield self._resize(image)
+
+    def close(self) -> None:
+        """Release the underlying source."""
+        self.source.close()

@@ -1,0 +1,215 @@
+r"""The keypoint term of the likelihood: the model's joints against each camera's 2D detections.
+
+eetrack's addition to the paper's image evidence (eq. 4 and the silhouette term): a 2D keypoint
+detector (OpenPose, MediaPipe BlazePose, ...) gives, per camera, pixel positions ``u_kj`` of the
+15 joints with confidences ``c_kj``. For a pose with joints ``X_j`` projected to ``pi_k(X_j)``,
+
+.. math::
+
+    \log P(u | x) = -w \sum_k \frac{\sum_j c_{kj} \rho(|\pi_k(X_j) - u_{kj}| / \sigma)}
+                                   {\sum_j c_{kj}},
+    \qquad \rho(r) = \log(1 + r^2),
+
+a Cauchy (Lorentzian) residual: quadratic near the detection, logarithmic far from it, so a
+wrong detection (a swapped limb, a bystander's hand) costs a bounded amount and cannot drag the
+pose away while the other joints and the edges disagree with it. Each camera's term is the
+confidence-weighted mean over its joints, so a camera counts as much as one camera of eq. (3)
+whatever the number of joints it detected; joints under ``min_confidence`` and joints behind the
+camera are left out. The detector's confidence already falls for joints it cannot see well
+(occluded, blurred), which is the visibility weighting.
+
+Systematic offsets between a detector's keypoints and the model's joints (detected hips sit
+lateral and low of the joint centres, :mod:`eetrack.io.keypoints`) do not bias the tracker when
+the body's segment lengths are measured on the same detections (the automatic start does), since
+the model's joints are then defined as the detector defines them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from eetrack.geometry.cameras import Camera
+from eetrack.io.keypoints import KeypointError, Keypoints2D, to_joints15
+from eetrack.observation.people import triangulate_sequence
+
+__all__ = ["KeypointConfig", "KeypointObservation", "SubjectKeypoints", "subject_keypoints"]
+
+
+@dataclass(frozen=True)
+class KeypointConfig:
+    """Parameters of the keypoint term.
+
+    Attributes
+    ----------
+    weight : float
+        ``w`` (0 switches the term off).
+    sigma_px : float
+        ``sigma``: the scale of the robust residual, pixels.
+    min_confidence : float
+        Detections below it are ignored.
+    """
+
+    weight: float = 2.0
+    sigma_px: float = 10.0
+    min_confidence: float = 0.3
+
+    def __post_init__(self):
+        for name in ("weight", "sigma_px", "min_confidence"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"keypoints.{name} must be a finite number >= 0, got {value}")
+        if self.sigma_px == 0:
+            raise ValueError("keypoints.sigma_px must be positive")
+        if self.min_confidence > 1:
+            raise ValueError(f"keypoints.min_confidence must be in [0, 1], got "
+                             f"{self.min_confidence}")
+
+
+@dataclass(frozen=True, eq=False)
+class KeypointObservation:
+    """The keypoint term of one frame; call it with joints (P, 15, 3) to get (P,) log-likelihoods.
+
+    Attributes
+    ----------
+    cameras : list of Camera
+        C cameras.
+    xy : ndarray of shape (C, 15, 2)
+        Detected joint positions, pixels (NaN where none).
+    confidence : ndarray of shape (C, 15)
+        Their confidences (0 where none).
+    config : KeypointConfig
+    """
+
+    cameras: list[Camera]
+    xy: np.ndarray
+    confidence: np.ndarray
+    config: KeypointConfig
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(C, 15) the confidences kept (0 below ``min_confidence`` or without a detection)."""
+        keep = (self.confidence >= self.config.min_confidence) & np.all(np.isfinite(self.xy), -1)
+        return np.where(keep, self.confidence, 0.0)
+
+    @property
+    def active(self) -> bool:
+        """Whether the term has any effect in this frame."""
+        return self.config.weight > 0 and bool(self.weights.any())
+
+    def residuals(self, joints: np.ndarray) -> np.ndarray:
+        """Pixel distances between the projected joints and the detections.
+
+        Parameters
+        ----------
+        joints : ndarray of shape (P, 15, 3)
+
+        Returns
+        -------
+        ndarray of shape (P, C, 15)
+            NaN where there is no detection or the joint is behind the camera.
+        """
+        joints = np.asarray(joints, dtype=np.float64)
+        out = np.empty((joints.shape[0], len(self.cameras), joints.shape[1]))
+        for c, cam in enumerate(self.cameras):
+            pixels, depth = cam.project(joints, return_depth=True)
+            r = np.linalg.norm(pixels - self.xy[c], axis=-1)
+            out[:, c] = np.where(depth > 0, r, np.nan)
+        return out
+
+    def __call__(self, joints: np.ndarray) -> np.ndarray:
+        """``log P(u | x)`` of P poses (module docstring).
+
+        Parameters
+        ----------
+        joints : ndarray of shape (P, 15, 3)
+
+        Returns
+        -------
+        ndarray of shape (P,)
+        """
+        w = self.weights  # (C, 15)
+        r = self.residuals(joints)
+        w = np.where(np.isfinite(r), w, 0.0)  # (P, C, 15)
+        rho = np.log1p(np.square(np.nan_to_num(r) / self.config.sigma_px))
+        total = w.sum(axis=-1)
+        per_camera = np.divide((w * rho).sum(axis=-1), total, out=np.zeros_like(total),
+                               where=total > 0)
+        return -self.config.weight * per_camera.sum(axis=-1)
+
+
+@dataclass(frozen=True, eq=False)
+class SubjectKeypoints:
+    """The tracked subject's keypoints over the tracked frames: per camera, and triangulated.
+
+    Attributes
+    ----------
+    frames : ndarray of shape (T,) int
+        Sequence frame of every row.
+    xy : ndarray of shape (T, C, 15, 2)
+        The subject's 15 joints in every camera (the person chosen in each view, left/right
+        swaps corrected), pixels; NaN where not detected.
+    confidence : ndarray of shape (T, C, 15)
+        0 where not detected.
+    joints : ndarray of shape (T, 15, 3)
+        Triangulated joints, metres; NaN where not triangulated.
+    detector : str
+    """
+
+    frames: np.ndarray
+    xy: np.ndarray
+    confidence: np.ndarray
+    joints: np.ndarray
+    detector: str
+
+    def row(self, t: int) -> int:
+        """The row of sequence frame ``t``."""
+        rows = np.flatnonzero(self.frames == t)
+        if rows.size == 0:
+            raise KeyError(f"frame {t} has no keypoints")
+        return int(rows[0])
+
+    def observation(self, t: int, cameras: list[Camera], config: KeypointConfig
+                    ) -> KeypointObservation:
+        """The keypoint term of sequence frame ``t``."""
+        r = self.row(t)
+        return KeypointObservation(list(cameras), self.xy[r], self.confidence[r], config)
+
+    def report(self) -> dict:
+        """Coverage figures for ``report.json``."""
+        triangulated = np.all(np.isfinite(self.joints), axis=-1)  # (T, 15)
+        return {"detector": self.detector,
+                "frames_with_keypoints": int((self.confidence > 0).any(axis=(1, 2)).sum()),
+                "mean_triangulated_joints": float(triangulated.sum(axis=1).mean())}
+
+
+def subject_keypoints(keypoints: Keypoints2D, cameras: list[Camera], frames,
+                      min_confidence: float = 0.3) -> SubjectKeypoints:
+    """Choose the subject in every view and triangulate its joints, for the given frames.
+
+    Parameters
+    ----------
+    keypoints : Keypoints2D
+        Detections of the whole sequence, cameras in the order of ``cameras``.
+    cameras : list of Camera
+    frames : sequence of int
+        The frames to track.
+    min_confidence : float
+        Detections below it take no part in the triangulation.
+
+    Returns
+    -------
+    SubjectKeypoints
+    """
+    names = [cam.name for cam in cameras]
+    if list(keypoints.camera_names) != names:
+        raise KeypointError(f"the keypoints are of cameras {list(keypoints.camera_names)} but "
+                            f"the calibration has {names}")
+    frames = np.asarray(list(frames), dtype=np.int64)
+    if frames.max() >= keypoints.n_frames:
+        raise KeypointError(f"the keypoints cover {keypoints.n_frames} frames; frame "
+                            f"{int(frames.max())} was asked for")
+    xy, conf = to_joints15(keypoints)
+    tri = triangulate_sequence(xy[frames], conf[frames], cameras, min_confidence=min_confidence)
+    return SubjectKeypoints(frames, tri.xy, tri.confidence, tri.joints, keypoints.detector)

@@ -1,0 +1,137 @@
+"""eetrack detect: MediaPipe BlazePose keypoints of a sequence, and a clear message without it.
+
+The tests of the missing package hide ``mediapipe`` and run everywhere; the others need it
+(``pip install "eetrack[detect]"``) and are skipped without it.
+"""
+
+import shutil
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from eetrack.cli import main
+from eetrack.geometry.body import J
+from eetrack.io.keypoint_layouts import LAYOUTS
+from eetrack.io.keypoints import KEYPOINTS_FILE, load_keypoints, to_joints15
+from eetrack.io.sequence import SequenceFolder
+from eetrack.observation.detectors import (
+    BlazePoseDetector,
+    DetectorUnavailable,
+    detect_sequence,
+)
+
+#: the joints checked against the projected ground truth, and their mirror images
+CHECKED = ("l_shoulder", "r_shoulder", "l_hip", "r_hip", "l_knee", "r_knee")
+MIRRORED = ("r_shoulder", "l_shoulder", "r_hip", "l_hip", "r_knee", "l_knee")
+TOLERANCE_PX = 15.0
+
+
+def _mediapipe():
+    return pytest.importorskip("mediapipe")
+
+
+@pytest.fixture
+def no_mediapipe(monkeypatch):
+    """Make ``import mediapipe`` (and its submodules) fail, whether it is installed or not."""
+    for name in ["mediapipe", *(m for m in sys.modules if m.startswith("mediapipe."))]:
+        monkeypatch.setitem(sys.modules, name, None)
+
+
+def test_detect_without_mediapipe_exits_2_with_the_hint(no_mediapipe, small_sequence, capsys):
+    before = sorted(small_sequence.rglob("*"))
+    code = main(["detect", str(small_sequence)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert 'pip install "eetrack[detect]"' in err and "numpy<2" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert sorted(small_sequence.rglob("*")) == before
+    assert not (small_sequence / KEYPOINTS_FILE).exists()
+
+
+def test_the_detector_says_how_to_install_mediapipe(no_mediapipe):
+    with pytest.raises(DetectorUnavailable, match=r"eetrack\[detect\]"):
+        BlazePoseDetector()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--detector", "openpose"], "unknown detector 'openpose'"),
+    (["--scale", "0"], "scale must lie in (0, 1]"),
+    (["--scale", "1.5"], "scale must lie in (0, 1]"),
+    (["--out", "{tmp}/missing/kp.npz"], "no such folder"),
+])
+def test_bad_detect_options_get_one_message(args, message, small_sequence, tmp_path, capsys):
+    code = main(["detect", str(small_sequence), *(a.format(tmp=tmp_path) for a in args)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------------- with mediapipe
+@pytest.fixture(scope="module")
+def detections(small_sequence):
+    _mediapipe()
+    with SequenceFolder.open(small_sequence) as seq:
+        keypoints = detect_sequence(seq)
+        truth = np.stack([cam.project(seq.groundtruth.joints) for cam in seq.cameras], axis=1)
+    return keypoints, truth  # truth: (T, C, 15, 2)
+
+
+def test_detections_are_one_blazepose_person_per_image(detections, small_sequence):
+    keypoints, truth = detections
+    assert keypoints.xy.shape == (*truth.shape[:2], 1, 33, 2)
+    assert keypoints.layout == "blazepose_33" and keypoints.names == LAYOUTS["blazepose_33"]
+    assert keypoints.detector == "mediapipe"
+    with SequenceFolder.open(small_sequence) as seq:
+        assert list(keypoints.camera_names) == seq.camera_names
+    assert (keypoints.confidence.max(axis=-1) > 0).mean() > 0.9
+
+
+def test_limb_joints_lie_on_the_projected_ground_truth(detections):
+    keypoints, truth = detections
+    xy = to_joints15(keypoints)[0][:, :, 0]  # (T, C, 15, 2)
+    checked = [J[n] for n in CHECKED]
+    error = np.linalg.norm(xy[:, :, checked] - truth[:, :, checked], axis=-1)  # (T, C, 6)
+    # BlazePose now and then takes the back for the front and swaps left and right for the whole
+    # body (the triangulation undoes that against the other views), so each camera-frame may
+    # match the ground truth with its labels as given or mirrored
+    mirrored = np.linalg.norm(xy[:, :, [J[n] for n in MIRRORED]] - truth[:, :, checked], axis=-1)
+    worst = np.minimum(error.max(axis=-1), mirrored.max(axis=-1))  # (T, C); NaN: not detected
+    assert (worst < TOLERANCE_PX).mean() >= 0.9, np.round(worst, 1)
+
+
+def test_cli_writes_recorded_pixels_of_a_scaled_sequence(detections, small_sequence, tmp_path,
+                                                          capsys):
+    # the same sequence opened at half resolution (sequence.toml image_scale)
+    scaled = shutil.copytree(small_sequence, tmp_path / "half")
+    settings = scaled / "sequence.toml"
+    settings.write_text("image_scale = 0.5\n" + settings.read_text())
+    assert main(["detect", str(scaled)]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()
+    out = scaled / KEYPOINTS_FILE
+    assert len(printed) == 1 and "s/frame" in printed[0] and str(out) in printed[0]
+    half, full = load_keypoints(out), detections[0]
+    assert half.xy.shape == full.xy.shape
+    # the file holds the recorded resolution's pixels, up to the coarser input
+    shift = np.linalg.norm(half.xy[..., 11:, :] - full.xy[..., 11:, :], axis=-1)
+    assert np.nanmedian(shift) < 3.0
+    with SequenceFolder.open(scaled) as seq:  # and the sequence reads them at its own scale
+        np.testing.assert_allclose(seq.keypoints.xy, (half.xy + 0.5) * 0.5 - 0.5)
+
+
+def test_a_real_video_is_detected_confidently_at_any_scale(shared_data):
+    _mediapipe()
+    video = cv2.VideoCapture(str(shared_data / "pose2sim-balancing" / "videos" / "cam03.mp4"))
+    try:
+        images = [video.read()[1] for _ in range(5)]
+    finally:
+        video.release()
+    found = {}
+    for scale in (1.0, 0.5):
+        with BlazePoseDetector(scale) as detector:
+            found[scale] = [detector.detect(image) for image in images]
+    for (xy, confidence), (half_xy, _) in zip(found[1.0], found[0.5], strict=True):
+        assert np.isfinite(xy).all() and confidence.mean() > 0.5
+        # full-resolution pixels at either scale (1088x1920: 1-2 px apart)
+        assert np.median(np.linalg.norm(half_xy[11:] - xy[11:], axis=-1)) < 5.0

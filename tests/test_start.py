@@ -1,0 +1,67 @@
+"""The automatic start: the body measured on triangulated joints, missing joints completed."""
+
+import numpy as np
+import pytest
+
+from eetrack.geometry.body import JOINT_NAMES, BodyShape, J, forward_kinematics
+from eetrack.inference.start import complete_joints, measure_body
+from poses import make_pose
+
+
+def _walk(shape, n=20, rng=None, jitter_rad=0.05):
+    poses = np.repeat(make_pose()[None], n, axis=0)
+    poses[:, 0] = np.linspace(0, 1, n)
+    poses[:, 6:] += (rng or np.random.default_rng(0)).normal(0, jitter_rad, (n, 30))
+    return forward_kinematics(poses, shape)
+
+
+def test_measured_lengths_are_the_medians_of_noisy_joints():
+    rng = np.random.default_rng(1)
+    truth = BodyShape(lengths={**BodyShape().lengths, "l_forearm": 0.27, "torso": 0.52})
+    joints = _walk(truth, rng=rng) + rng.normal(0, 0.01, (20, 15, 3))
+    joints[3, J["l_wrist"]] = np.nan  # a joint not triangulated in one frame
+    joints[5] = np.nan  # a frame without any
+    shape, frames = measure_body(joints)
+    assert frames == 19
+    for name, length in truth.lengths.items():
+        assert shape.lengths[name] == pytest.approx(length, abs=0.01), name
+
+
+def test_a_missing_head_top_gets_a_scaled_reference_length():
+    truth = BodyShape()
+    joints = _walk(truth)
+    joints[:, J["head"]] = np.nan  # BlazePose, BODY_25, COCO: no head top
+    shape, _ = measure_body(joints)
+    assert shape.lengths["head"] == pytest.approx(truth.lengths["head"], rel=0.1)
+    completed, names = complete_joints(joints, 4, shape)
+    assert names == ("head",)
+    up = completed[J["head"]] - completed[J["thorax"]]
+    assert np.linalg.norm(up) == pytest.approx(shape.lengths["head"])
+    assert up[2] > 0.9 * np.linalg.norm(up)  # above the thorax for an upright subject
+
+
+def test_completion_takes_a_joint_from_the_nearest_frame_or_the_reference():
+    shape = BodyShape()
+    joints = _walk(shape, jitter_rad=0.005)  # a smooth walk: neighbours are alike
+    partial = joints.copy()
+    partial[6:9, J["r_ankle"]] = np.nan
+    completed, names = complete_joints(partial, 7, shape)
+    assert names == ("r_ankle",)
+    assert np.linalg.norm(completed[J["r_ankle"]] - joints[7, J["r_ankle"]]) < 0.03
+    with_ref, _ = complete_joints(partial, 7, shape, joints[7])
+    assert np.linalg.norm(with_ref[J["r_ankle"]] - joints[7, J["r_ankle"]]) < 0.01
+    # the segment lengths of the body are imposed
+    assert np.linalg.norm(with_ref[J["r_ankle"]] - with_ref[J["r_knee"]]) == pytest.approx(
+        shape.lengths["r_shin"])
+
+
+def test_an_unusable_start_is_reported():
+    joints = np.full((5, 15, 3), np.nan)
+    with pytest.raises(ValueError, match="cannot be measured"):
+        measure_body(joints)
+    shape = BodyShape()
+    partial = _walk(shape)
+    partial[:, J["thorax"]] = np.nan
+    with pytest.raises(ValueError, match="thorax"):
+        complete_joints(partial, 0, shape)
+    assert len(JOINT_NAMES) == 15
