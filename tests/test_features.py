@@ -93,6 +93,9 @@ class FakeSequence:
         img[self.square_mask(t)] = 255
         return img
 
+    def sample(self, frames, c):
+        return [self.image(int(t), c) for t in frames]
+
 
 def test_median_background_recovers_the_static_scene():
     seq = FakeSequence()
@@ -100,8 +103,9 @@ def test_median_background_recovers_the_static_scene():
     cover = np.sum([seq.square_mask(t) for t in range(seq.n_frames)], axis=0)
     assert 0 < cover.max() <= 2 < seq.n_frames / 2
     ex = FeatureExtractor(seq, FeatureConfig(foreground="median", background_frames=40))
-    assert ex.background.shape == (2, 64, 160, 3) and ex.background.dtype == np.uint8
-    np.testing.assert_array_equal(ex.background, seq.background)
+    assert len(ex.background) == 2
+    assert all(b.shape == (64, 160, 3) and b.dtype == np.uint8 for b in ex.background)
+    np.testing.assert_array_equal(np.stack(ex.background), seq.background)
     assert ex.use_foreground
 
 

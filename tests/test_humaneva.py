@@ -48,6 +48,7 @@ MEASUREMENTS = {"Bodymass": 70.0, "Height": 1780.0, "InterAsisDistance": 250.0,
                 "LElbowWidth": 74.0, "RElbowWidth": 72.0, "LWristWidth": 54.0,
                 "RWristWidth": 52.0, "HeadOffset": 0.0}
 SHOULDER_MARKERS_MM = 380.0  # |LSHO - RSHO|, so r = 380 / 2 - 7 = 183 mm
+R_M = (SHOULDER_MARKERS_MM / 2 - 7) / 1000
 N_GT = 24  # ground-truth frames j = 0..23 at 60 Hz
 PREROLL = 10  # mocap rows before GT frame 0
 DELAYS = {"C1": 2, "C2": 1, "C3": 3}  # leading video frames per camera
@@ -359,8 +360,126 @@ def test_official_error_by_hand():
     expected = (15 + 7 + np.sqrt(65) + 11 * 10) / 14
     assert official_error_mm(estimate, truth, relative=True)[0] == pytest.approx(expected)
     joints = joints_from_endpoints(truth)
-    np.testing.assert_allclose(joints_from_endpoints(endpoints_from_joints(joints)), joints)
-    assert official_error_mm(endpoints_from_joints(joints), endpoints_from_joints(joints)) == 0
+    np.testing.assert_allclose(joints_from_endpoints(endpoints_from_joints(joints, R_M)), joints)
+
+
+def _smallest_solution_mm(P, Th, Hd, r):
+    """scipy's SLSQP: the smallest w solving the torso equations for one pose (3,) mm."""
+    def residuals(w):
+        return torso_residuals_mm(w[None], P[None], Th[None], Hd[None], r)[0]
+
+    return minimize(lambda w: w @ w, np.zeros(3), method="SLSQP",
+                    options={"ftol": 1e-16, "maxiter": 1000},
+                    constraints=[{"type": "eq", "fun": residuals}]).x
+
+
+def test_torso_offset_is_the_smallest_solution_of_the_torso_equations():
+    joints = known_joints(np.linspace(0, 2, 300))
+    P, Th, Hd = joints[:, J["pelvis"]], joints[:, J["thorax"]], joints[:, J["head"]]
+    r = SHOULDER_MARKERS_MM / 2 - 7
+    # the walk, and head tops tilted from 23 degrees back to 23 forward at 200 mm, which passes
+    # the torso's normal (where the circle of solutions is nearly equidistant from the origin)
+    tilt = np.linspace(-0.4, 0.4, 81)
+    scan = Th[0] + 200 * np.stack([np.sin(tilt), 0.01 * np.cos(7 * tilt), np.cos(tilt)], -1)
+    cases = [(P, Th, Hd), (np.broadcast_to(P[0], scan.shape), np.broadcast_to(Th[0], scan.shape),
+                           scan)]
+    for pelvis, thorax, head in cases:
+        w, solved = torso_offset(pelvis / 1000, thorax / 1000, head / 1000, r / 1000, FORWARD)
+        assert solved.all()
+        w = 1000 * w
+        assert np.abs(torso_residuals_mm(w, pelvis, thorax, head, r)).max() < 1e-6
+        for n in range(0, len(w), 10):
+            other = _smallest_solution_mm(pelvis[n], thorax[n], head[n], r)
+            assert np.abs(torso_residuals_mm(other[None], pelvis[n:n + 1], thorax[n:n + 1],
+                                             head[n:n + 1], r)).max() < 1e-5
+            assert np.linalg.norm(w[n]) <= np.linalg.norm(other) + 1e-4
+    # a head top 320 mm from the thorax: no solution; the thorax is kept exact
+    far = joints.copy()
+    far[:, J["head"]] = Th + 320 * unit(Hd - Th)
+    w, solved = torso_offset(P / 1000, Th / 1000, far[:, J["head"]] / 1000, r / 1000, FORWARD)
+    assert not solved.any() and not w.any()
+    endpoints = endpoints_from_joints(far / 1000, r / 1000)
+    for name in ("torsoProximal", "headProximal"):
+        np.testing.assert_array_equal(endpoints[:, ENDPOINT_NAMES.index(name)], Th / 1000)
+
+
+#: the terms with two end points, and their end points (FORMAT.md section 7)
+PAIRED = {"thorax": ("torsoProximal", "headProximal"),
+          "l_elbow": ("upperLArmDistal", "lowerLArmProximal"),
+          "r_elbow": ("upperRArmDistal", "lowerRArmProximal"),
+          "l_knee": ("upperLLegDistal", "lowerLLegProximal"),
+          "r_knee": ("upperRLegDistal", "lowerRLegProximal")}
+
+
+def fixture_truth(tree):
+    """The fixture's valid ground truth: end points (T, 20, 3), joints (T, 15, 3) m, and r."""
+    trial = HumanEvaTrial.open(tree, "S1", "Walking", 1, cameras=())
+    endpoints, joints, valid = trial.groundtruth(np.arange(6, trial.last_frame() + 1))
+    return endpoints[valid], joints[valid], trial.torso_radius
+
+
+def separation_mm(endpoints, a, b):
+    """(T,) distance between two named end points, mm."""
+    return 1000 * np.linalg.norm(endpoints[:, ENDPOINT_NAMES.index(a)]
+                                 - endpoints[:, ENDPOINT_NAMES.index(b)], axis=-1)
+
+
+def test_official_error_of_the_ground_truth_against_itself_is_zero(tree):
+    truth, joints, r = fixture_truth(tree)
+    np.testing.assert_array_equal(official_error_mm(truth, truth), 0.0)
+    np.testing.assert_array_equal(official_error_mm(truth, truth, relative=True), 0.0)
+    terms = official_terms_mm(truth, truth)
+    paired = [J[n] for n in PAIRED]
+    assert np.isnan(terms[:, paired]).all()  # both distances exactly 0: dropped, as officially
+    np.testing.assert_array_equal(np.delete(terms, paired, axis=1), 0.0)
+    # the ground truth's 15 joints, turned into end points, are its end points again
+    assert (separation_mm(truth, *PAIRED["thorax"]) > 100).all()  # the fixture's 2|w|
+    np.testing.assert_allclose(endpoints_from_joints(joints, r), truth, rtol=0, atol=1e-9)
+    assert np.nanmax(official_terms_mm(endpoints_from_joints(joints, r), truth)) < 1e-6
+
+
+def test_ground_truth_moved_by_an_offset_gives_that_offset_on_every_term(tree):
+    truth, joints, r = fixture_truth(tree)
+    offset = np.array([0.030, -0.040, 0.012])  # metres; |offset| = 52 mm
+    norm_mm = 1000 * np.linalg.norm(offset)
+    np.testing.assert_allclose(official_terms_mm(truth + offset, truth), norm_mm, atol=1e-9)
+    np.testing.assert_allclose(official_error_mm(truth + offset, truth), norm_mm, atol=1e-9)
+    assert official_error_mm(truth + offset, truth, relative=True).max() < 1e-9
+    np.testing.assert_allclose(joint_errors_mm(joints + offset, joints), norm_mm, atol=1e-9)
+    # the same offset on the 15 joints: their end points move with them
+    moved = official_terms_mm(endpoints_from_joints(joints + offset, r), truth)
+    np.testing.assert_allclose(moved, norm_mm, atol=1e-6)
+
+
+def test_official_terms_and_joint_errors_agree_where_they_name_the_same_point(tree):
+    truth, joints, r = fixture_truth(tree)
+    estimate = joints + np.random.default_rng(4).normal(scale=0.02, size=joints.shape)
+    official = official_terms_mm(endpoints_from_joints(estimate, r), truth)
+    per_joint = joint_errors_mm(estimate, joints)
+    # one end point, or two that are one point of the fixture (FORMAT.md section 12): the
+    # official term is the distance to the joint
+    for name in ("l_elbow", "r_elbow", "l_knee", "r_knee"):
+        assert separation_mm(truth, *PAIRED[name]).max() < 1e-6
+    same = [J[n] for n in JOINT_NAMES if n != "thorax"]
+    np.testing.assert_allclose(official[:, same], per_joint[:, same], atol=1e-6)
+    # the thorax term averages the distances to torsoProximal = Th - w and headProximal = Th + w:
+    # at least the thorax joint's error, at most that plus |w_estimate - w_truth|
+    tp, hp = (ENDPOINT_NAMES.index(n) for n in PAIRED["thorax"])
+    estimate_w = (endpoints_from_joints(estimate, r)[:, hp] - estimate[:, J["thorax"]])
+    change = 1000 * np.linalg.norm(estimate_w - (truth[:, hp] - truth[:, tp]) / 2, axis=-1)
+    thorax, own = official[:, J["thorax"]], per_joint[:, J["thorax"]]
+    assert (thorax >= own - 1e-9).all() and (thorax <= own + change + 1e-9).all()
+    assert change.max() > 1  # the estimate's own w: this noise turns it
+    # a pose moved and turned about the vertical: its end points are the ground truth's, moved
+    # and turned alike (the mapping follows the pose's own forward direction); the thorax term
+    # then measures how far the turn carries torsoProximal and TRXO, not the thorax joint
+    c, s = np.cos(0.2), np.sin(0.2)
+    turn = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    pelvis = joints[:, J["pelvis"]][:, None]
+    shift = np.array([0.01, 0.02, -0.01])
+    rigid = (joints - pelvis) @ turn.T + pelvis + shift
+    np.testing.assert_allclose(endpoints_from_joints(rigid, r),
+                               (truth - pelvis) @ turn.T + pelvis + shift, atol=1e-9)
 
 
 def test_partitions_and_measurements(tree):

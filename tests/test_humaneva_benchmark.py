@@ -11,13 +11,20 @@ import shutil
 import numpy as np
 import pytest
 
+from eetrack.geometry.body import JOINT_NAMES
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.humaneva.joints import endpoints_from_joints, official_error_mm
+from eetrack.io.humaneva.joints import (
+    endpoints_from_joints,
+    joints_from_endpoints,
+    official_error_mm,
+    official_terms_mm,
+)
 from eetrack.io.humaneva.layout import HumanEvaError
 from eetrack.io.humaneva.trial import HumanEvaTrial
 from eetrack.motion.prior import load_prior
-from eetrack.reporting.humaneva_benchmark import prior_training_clips, run_benchmark
-from test_humaneva import known_joints, markers_from_joints, write_mat, write_walking_trial
+from eetrack.reporting.evaluation import joint_errors_mm
+from eetrack.reporting.humaneva_benchmark import TERM_POINTS, prior_training_clips, run_benchmark
+from test_humaneva import R_M, known_joints, markers_from_joints, write_mat, write_walking_trial
 
 FRAMES = "6:13"  # 8 synced frames; frame 11 (GT frame 9 of test_humaneva) is made invalid
 OTHER_ROWS = 160  # mocap rows of the training trial (120 Hz)
@@ -93,7 +100,7 @@ def test_report_lists_every_method_with_official_errors(tree, benchmark):
                             *m["per_joint_error_mm"].values()]).all()
         with np.load(out / name / "joints.npz") as saved:
             np.testing.assert_array_equal(saved["frames"], np.arange(8))
-            estimate = endpoints_from_joints(saved["joints"][1:][valid])
+            estimate = endpoints_from_joints(saved["joints"][1:][valid], R_M)
         assert m["official_error_mm"] == pytest.approx(
             official_error_mm(estimate, truth[1:][valid]).mean(), rel=1e-12)
         assert m["official_relative_error_mm"] == pytest.approx(
@@ -104,8 +111,33 @@ def test_report_lists_every_method_with_official_errors(tree, benchmark):
         # the official error is the mean of the 15 per-joint terms
         assert np.mean(list(m["per_joint_error_mm"].values())) == pytest.approx(
             m["official_error_mm"])
+        terms = official_terms_mm(estimate, truth[1:][valid]).mean(axis=0)
+        np.testing.assert_allclose(list(m["per_joint_error_mm"].values()), terms, rtol=1e-12)
         assert m["seconds_per_frame"] > 0
     assert json.loads((out / "benchmark.json").read_text())["methods"].keys() == methods.keys()
+
+
+def test_thorax_term_follows_the_thorax_joint(benchmark):
+    out, report = benchmark
+    with np.load(out / "sequence" / "humaneva.npz") as extra:
+        synced, truth = extra["frames"], extra["endpoints"]
+    valid = synced[1:] != 11
+    truth_joints = joints_from_endpoints(truth[1:][valid])
+    for name, m in report["methods"].items():
+        with np.load(out / name / "joints.npz") as saved:
+            joints = saved["joints"][1:][valid]
+        np.testing.assert_allclose(list(m["joint_error_mm"].values()),
+                                   joint_errors_mm(joints, truth_joints).mean(axis=0))
+        # the same tracked joints, scored both ways: the estimate's torsoProximal and TRXO are
+        # placed as the official construction places them, so the thorax term follows the joint
+        assert abs(m["per_joint_error_mm"]["thorax"] - m["joint_error_mm"]["thorax"]) < 10, name
+        for joint in set(JOINT_NAMES) - {"thorax"}:  # the fixture's other terms: the joint itself
+            assert m["per_joint_error_mm"][joint] == pytest.approx(m["joint_error_mm"][joint],
+                                                                   abs=1e-6), (name, joint)
+    exact = report["exact_joints"]
+    assert max(exact["per_joint_error_mm"].values()) < 1 and exact["official_error_mm"] < 1
+    assert max(exact["joint_error_mm"].values()) < 1e-9
+    assert report["term_points"] == TERM_POINTS
 
 
 def test_budgets_are_equal(benchmark):
@@ -127,6 +159,11 @@ def test_markdown_and_figures(benchmark):
         assert f"| {name} |" in text
         assert (out / name / "report.json").is_file()
     assert "| l_knee |" in text and "PCA prior, K = 6" in text
+    thorax = report["methods"]["pf"]
+    assert (f"| thorax | {TERM_POINTS['thorax']} | "
+            f"{report['exact_joints']['per_joint_error_mm']['thorax']:.1f} | "
+            f"{thorax['per_joint_error_mm']['thorax']:.1f} / "
+            f"{thorax['joint_error_mm']['thorax']:.1f} |") in text
     for figure in ("per_joint_error.png", "error_over_time.png"):
         assert (out / figure).stat().st_size > 0
     if "ee" not in report["methods"]:

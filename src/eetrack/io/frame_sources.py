@@ -75,6 +75,10 @@ class ImageFolder:
             raise SequenceError(f"{path}: unreadable image")
         return fit_image(image, self.camera, str(path), pad=False)
 
+    def sample(self, frames) -> list[np.ndarray]:
+        """The given frames (increasing indices)."""
+        return [self.read(int(t)) for t in frames]
+
     def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
         """Frames ``start`` to ``stop - 1`` in order."""
         for t in range(start, stop):
@@ -134,6 +138,29 @@ class VideoFile:
         frame = self._decode(self._cap, t)
         self._next = t + 1
         return frame
+
+    def sample(self, frames) -> list[np.ndarray]:
+        """The given frames (increasing indices), decoded in one sequential pass.
+
+        Seeking a compressed video decodes from the last key frame every time (over a second
+        per seek for a 1080p H.264 or VP9 file); grabbing the frames in between is far cheaper.
+        """
+        wanted = sorted({int(t) for t in frames})
+        cap = self._open()
+        out = []
+        try:
+            for t in range(wanted[-1] + 1 if wanted else 0):
+                if not cap.grab():
+                    raise SequenceError(f"{self.path}: frame {t} could not be decoded "
+                                        f"({self.n_frames} frames expected)")
+                if t in wanted:
+                    ok, frame = cap.retrieve()
+                    if not ok:
+                        raise SequenceError(f"{self.path}: frame {t} could not be decoded")
+                    out.append(fit_image(frame, self.camera, f"{self.path} frame {t}"))
+        finally:
+            cap.release()
+        return out
 
     def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
         """Frames ``start`` to ``stop - 1`` in order, from a capture of their own."""
@@ -209,6 +236,10 @@ class Resized:
     def read(self, t: int) -> np.ndarray:
         """Frame ``t`` at the scaled size."""
         return self._resize(self.source.read(t))
+
+    def sample(self, frames) -> list[np.ndarray]:
+        """The given frames at the scaled size."""
+        return [self._resize(image) for image in self.source.sample(frames)]
 
     def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
         """Frames ``start`` to ``stop - 1`` at the scaled size."""

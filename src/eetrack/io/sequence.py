@@ -339,6 +339,24 @@ class SequenceFolder:
             raise IndexError(f"{self.path}: frame {t} out of range 0..{self.n_frames - 1}")
         return self._sources[self._camera_index(camera)].read(t)
 
+    def sample(self, frames, camera: int | str) -> list[np.ndarray]:
+        """Several frames of one camera, read in one pass (no seeking in videos).
+
+        Parameters
+        ----------
+        frames : sequence of int
+            Increasing frame indices.
+        camera : int or str
+
+        Returns
+        -------
+        list of ndarray of shape (H, W, 3), uint8, BGR
+        """
+        frames = [int(t) for t in frames]
+        if frames and not 0 <= min(frames) <= max(frames) < self.n_frames:
+            raise IndexError(f"{self.path}: frames {frames} out of range 0..{self.n_frames - 1}")
+        return self._sources[self._camera_index(camera)].sample(frames)
+
     def frames(self, start: int = 0, stop: int | None = None
                ) -> Iterator[tuple[int, list[np.ndarray]]]:
         """Iterate over frames ``start <= t < stop``, reading videos sequentially.

@@ -139,20 +139,22 @@ class FeatureExtractor:
         self.config = config or FeatureConfig()
         self._cache: OrderedDict[int, FrameFeatures] = OrderedDict()
         self._images: OrderedDict[int, list[np.ndarray]] = OrderedDict()
-        self.background: np.ndarray | None = None
+        self.background: list[np.ndarray] | None = None
         self.use_foreground = False
         if self.config.foreground != "none":
             self.background = self._median_background()
             self.use_foreground = True
 
     # ------------------------------------------------------------------ background
-    def _median_background(self) -> np.ndarray:
-        """Per-camera temporal median of frames spread over the sequence, (C, H, W, 3) uint8."""
+    def _median_background(self) -> list[np.ndarray]:
+        """Per-camera temporal median of frames spread over the sequence: C arrays (H, W, 3).
+
+        One camera at a time (memory: ``background_frames`` images), each read in one pass.
+        """
         n = self.sequence.n_frames
         picks = np.unique(np.linspace(0, n - 1, min(n, self.config.background_frames)).round())
-        C = len(self.sequence.cameras)
-        stacks = [[self.sequence.image(int(t), c) for t in picks] for c in range(C)]
-        return np.stack([np.median(np.stack(s), axis=0).astype(np.uint8) for s in stacks])
+        return [np.median(np.stack(self.sequence.sample(picks, c)), axis=0).astype(np.uint8)
+                for c in range(len(self.sequence.cameras))]
 
     def foreground_mask(self, image: np.ndarray, c: int) -> np.ndarray:
         """Foreground of camera ``c``: colour distance from the median background.
