@@ -72,7 +72,8 @@ def test_a_wrong_detection_costs_a_bounded_amount():
             cameras, xy, seen.confidence, seen.config)(joints[None])[0])
     # Cauchy: log growth, one joint of 15 in one camera of 3
     assert costs[0] > 0 and costs[2] < 3 * costs[0]
-    assert costs[2] < seen.config.weight * np.log1p((1e4 / seen.config.sigma_px) ** 2) / 14
+    sigma = seen.config.sigma_height_fraction * 480
+    assert costs[2] < seen.config.weight * np.log1p((1e4 / sigma) ** 2) / 14
 
 
 def test_off_and_bad_configurations():
@@ -80,7 +81,7 @@ def test_off_and_bad_configurations():
     _, joints = _truth()
     off = _observation(joints, cameras, np.random.default_rng(3), config=KeypointConfig(weight=0))
     assert not off.active and off(joints[None])[0] == 0.0
-    for bad in ({"sigma_px": 0.0}, {"weight": -1.0}, {"min_confidence": 2.0},
+    for bad in ({"sigma_height_fraction": 0.0}, {"weight": -1.0}, {"min_confidence": 2.0},
                 {"weight": float("nan")}):
         with pytest.raises(ValueError, match=r"keypoints\."):
             KeypointConfig(**bad)

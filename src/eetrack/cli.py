@@ -1,5 +1,8 @@
 """The ``eetrack`` command: a thin layer over the library.
 
+Every error is one line ``eetrack <command>: error: <file or option>: <problem>`` and exit status
+2; ``eetrack --debug <command> ...`` shows the traceback instead. Ctrl-C exits with status 130.
+
 eetrack demo [--out DIR]
 eetrack synth --out SEQ [--frames N] [--cameras N] [--seed S] [--fps F] [--distortion]
 [--motion FILE.bvh [--joint-map FILE]]
@@ -24,13 +27,61 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from eetrack.inference.methods import METHODS
 
 __all__ = ["main"]
+
+
+class _UsageError(Exception):
+    """A command line that the parser refused (reported by :func:`main`, exit status 2)."""
+
+    def __init__(self, prog: str, message: str):
+        super().__init__(message)
+        self.prog = prog
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors reach :func:`main` instead of exiting with a usage text."""
+
+    def error(self, message):
+        """Raise the error for :func:`main` to report on one line."""
+        raise _UsageError(self.prog, message)
+
+
+def _number(text: str, kind, ok, wanted: str):
+    try:
+        value = kind(text)
+    except ValueError:
+        value = None
+    if value is None or not math.isfinite(value) or not ok(value):
+        raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}")
+    return value
+
+
+def _count(text: str) -> int:
+    """A whole number >= 1 (an argparse type)."""
+    return _number(text, int, lambda v: v >= 1, "a whole number >= 1")
+
+
+def _seed(text: str) -> int:
+    """A whole number >= 0 (an argparse type)."""
+    return _number(text, int, lambda v: v >= 0, "a whole number >= 0")
+
+
+def _positive(text: str) -> float:
+    """A finite number > 0 (an argparse type)."""
+    return _number(text, float, lambda v: v > 0, "a number > 0")
+
+
+def _fraction(text: str) -> float:
+    """A number in (0, 1] (an argparse type)."""
+    return _number(text, float, lambda v: 0 < v <= 1, "a number in (0, 1]")
 
 
 def _frame_range(text: str | None, n_frames: int) -> range:
@@ -80,6 +131,8 @@ def cmd_synth(args) -> None:
         w, h = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
         raise ValueError(f"--size must look like 640x480, got {args.size!r}") from None
+    if min(w, h) < 16:
+        raise ValueError(f"--size must be at least 16x16 pixels, got {args.size!r}")
     common = dict(n_cameras=args.cameras, seed=args.seed, fps=args.fps,
                   distortion=args.distortion, size=(w, h), progress=True)
     if args.motion:
@@ -180,6 +233,25 @@ def cmd_evaluate(args) -> None:
                       if k in summary}, indent=2))
 
 
+def cmd_export(args) -> None:
+    if args.format == "video":
+        from eetrack.reporting.video import export_video
+
+        result = export_video(args.output, args.out, args.sequence, args.fps,
+                              groundtruth=not args.no_groundtruth)
+        print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps, "
+              f"codec {result['codec']}")
+        return
+    from eetrack.io.exports import export
+
+    result = export(args.output, args.format, args.out, args.sequence, args.fps)
+    print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps "
+          f"(from {result['fps_source']})")
+    if "max_error_mm" in result:
+        print(f"the BVH skeleton reproduces the tracked joints within "
+              f"{result['max_error_mm']:.2g} mm")
+
+
 def cmd_demo(args) -> None:
     from eetrack.inference.tracker import TrackConfig
     from eetrack.io.sequence import SequenceFolder, body_shape_for
@@ -257,28 +329,30 @@ def _add_trial_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("root", help="the HumanEva folder holding S1, S2, ...")
     p.add_argument("--subject", default="S1")
     p.add_argument("--action", default="Walking")
-    p.add_argument("--trial", type=int, default=1)
+    p.add_argument("--trial", type=_count, default=1)
     p.add_argument("--cameras", default="C1,C2,C3")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="eetrack", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _Parser(prog="eetrack", description=__doc__,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error instead of one line")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("demo", help="synthesise a walk, track it, evaluate and plot")
     p.add_argument("--out", default="demo_output", help="output folder (default demo_output)")
-    p.add_argument("--frames", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=_count, default=100)
+    p.add_argument("--seed", type=_seed, default=0)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("synth", help="render a synthetic walking sequence folder")
     p.add_argument("--out", required=True)
-    p.add_argument("--frames", type=int,
+    p.add_argument("--frames", type=_count,
                    help="frames (default 100; with --motion all that stay in view)")
-    p.add_argument("--cameras", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--fps", type=float, default=60.0)
+    p.add_argument("--cameras", type=_count, default=3)
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--fps", type=_positive, default=60.0)
     p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
     p.add_argument("--distortion", action="store_true", help="HumanEva-like lens distortion")
     p.add_argument("--motion", help="drive the subject with a BVH mocap file")
@@ -288,8 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train-prior", help="learn the PCA motion prior (eqs. 6-8) from mocap")
     p.add_argument("mocap", nargs="+", help="BVH files")
     p.add_argument("--out", required=True, help="prior file to write (.npz)")
-    p.add_argument("--components", type=int, default=6, help="PCA components K (default 6)")
-    p.add_argument("--fps", type=float, help="frame rate of the prior (default: the mocap's)")
+    p.add_argument("--components", type=_count, default=6, help="PCA components K (default 6)")
+    p.add_argument("--fps", type=_positive,
+                   help="frame rate of the prior (default: the mocap's)")
     p.add_argument("--body", help="retarget to this subject: a sequence folder or body TOML")
     p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
     p.set_defaults(func=cmd_train_prior)
@@ -299,8 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sequences", nargs="+", help="sequence folders with groundtruth.npz")
     p.add_argument("--out", required=True, help="appearance model to write (.npz)")
     p.add_argument("--frames", help="candidate frames A:B (default: all valid)")
-    p.add_argument("--patches", type=int, default=40, help="patches per limb type (default 40)")
-    p.add_argument("--components", type=int, default=15)
+    p.add_argument("--patches", type=_count, default=40,
+                   help="patches per limb type (default 40)")
+    p.add_argument("--components", type=_count, default=15)
     p.set_defaults(func=cmd_train_appearance)
 
     p = sub.add_parser("track", help="track a sequence folder")
@@ -309,8 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=METHODS,
                    help="pf: SIR; apf: annealed particle filter (default); ee: the paper's "
                         "end-effector method")
-    p.add_argument("--particles", type=int, help="pose particles (per layer for apf and ee)")
-    p.add_argument("--layers", type=int, help="annealing layers (apf, ee)")
+    p.add_argument("--particles", type=_count,
+                   help="pose particles (per layer for apf and ee)")
+    p.add_argument("--layers", type=_count, help="annealing layers (apf, ee)")
     p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk)")
     p.add_argument("--appearance",
                    help="ee's limb eigen-templates: an .npz from train-appearance, initial "
@@ -322,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim JSON folder "
                         "(default: the sequence's keypoints2d.npz)")
     p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
-    p.add_argument("--seed", type=int)
+    p.add_argument("--seed", type=_seed)
     p.add_argument("--config", help="TOML configuration file (see README)")
     p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
     p.add_argument("--overwrite", action="store_true",
@@ -334,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector", default="mediapipe",
                    help="the 2D detector: mediapipe (default, the only one so far)")
     p.add_argument("--out", help="keypoint file to write (default: SEQ/keypoints2d.npz)")
-    p.add_argument("--scale", type=float, default=1.0,
+    p.add_argument("--scale", type=_fraction, default=1.0,
                    help="downscale the images by S in (0, 1] before detection (default 1)")
     p.set_defaults(func=cmd_detect)
 
@@ -342,6 +419,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("output")
     p.add_argument("sequence")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("export", help="write an output folder as TRC, C3D, BVH, CSV or an overlay "
+                                      "video")
+    p.add_argument("output", help="the output folder of eetrack track")
+    p.add_argument("--format", required=True, choices=("trc", "c3d", "bvh", "csv", "video"))
+    p.add_argument("--out", help="file to write (default: joints.<format>, or overlay.mp4, in "
+                                 "the output folder)")
+    p.add_argument("--sequence", help="the sequence folder: its fps and, for video, its images "
+                                      "(default: report.json's)")
+    p.add_argument("--fps", type=float,
+                   help="frame rate (default: the sequence's, or 60 if it is not reachable)")
+    p.add_argument("--no-groundtruth", action="store_true",
+                   help="video: leave out the ground truth skeleton")
+    p.set_defaults(func=cmd_export)
 
     importer = sub.add_parser("import", help="make a sequence folder from another tool's project"
                               ).add_subparsers(dest="import_command", required=True)
@@ -353,9 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference-as-groundtruth", action="store_true",
                    help="write Pose2Sim's 3D result as groundtruth.npz (it is not mocap)")
     p.add_argument("--link", action="store_true", help="symlink the videos instead of copying")
-    p.add_argument("--image-scale", type=float, default=1.0,
+    p.add_argument("--image-scale", type=_fraction, default=1.0,
                    help="track at this fraction of the video resolution (e.g. 0.5)")
-    p.add_argument("--stature", type=float, help="the subject's height, metres")
+    p.add_argument("--stature", type=_positive, help="the subject's height, metres")
     p.set_defaults(func=cmd_import_pose2sim)
 
     humaneva = sub.add_parser("humaneva", help="HumanEva-I: convert a trial to a sequence folder"
@@ -369,22 +460,75 @@ def build_parser() -> argparse.ArgumentParser:
     _add_trial_arguments(p)
     p.add_argument("--frames", default="validate", help="validate (default), train or A:B")
     p.add_argument("--methods", default=",".join(METHODS))
-    p.add_argument("--particles-budget", type=int,
+    p.add_argument("--particles-budget", type=_count,
                    help="particles x layers of every method (default: each method's default)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_humaneva_benchmark)
     return parser
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _error_message(err: BaseException) -> str:
+    """What :func:`main` prints for an error: eetrack's own messages name the file and problem."""
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        files = " -> ".join(str(f) for f in (err.filename, err.filename2) if f is not None)
+        return _one_line(f"{files}: {err.strerror}")
+    if isinstance(err, OSError) or (isinstance(err, ValueError) and _raised_in_eetrack(err)):
+        return _one_line(err)
+    return _one_line(f"internal error: {type(err).__name__}: {err} "
+                     "(run with --debug for the traceback)")
+
+
+def _raised_in_eetrack(err: BaseException) -> bool:
+    """Whether eetrack raised ``err`` (its messages are for users), not a library under it."""
+    tb = err.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return tb is not None and Path(tb.tb_frame.f_code.co_filename).is_relative_to(
+        Path(__file__).parent)
+
+
+def _show_warning(prog: str):
+    def show(message, category, filename, lineno, file=None, line=None):
+        kind = "" if category is UserWarning else f"{category.__name__}: "
+        print(f"{prog}: warning: {kind}{_one_line(message)}", file=file or sys.stderr)
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the ``eetrack`` command; returns the exit status (2 for bad input)."""
-    args = build_parser().parse_args(argv)
+    """Run the ``eetrack`` command.
+
+    Returns
+    -------
+    int
+        The exit status: 0, 2 for any error (one line on stderr naming the file or option and
+        the problem; ``--debug`` raises it instead) or 130 when interrupted (Ctrl-C).
+    """
     try:
-        args.func(args)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"eetrack {args.command}: error: {err}", file=sys.stderr)
+        args = build_parser().parse_args(argv)
+    except _UsageError as err:
+        print(f"{err.prog}: error: {_one_line(err)} (see {err.prog} --help)", file=sys.stderr)
         return 2
+    prog = " ".join(["eetrack", args.command,
+                     *filter(None, [getattr(args, f"{args.command}_command", None)])])
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning(prog)
+        try:
+            args.func(args)
+        except KeyboardInterrupt:
+            if args.debug:
+                raise
+            print("eetrack: interrupted", file=sys.stderr)
+            return 130
+        except Exception as err:
+            if args.debug:
+                raise
+            print(f"{prog}: error: {_error_message(err)}", file=sys.stderr)
+            return 2
     return 0
 
 

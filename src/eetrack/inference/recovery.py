@@ -43,7 +43,7 @@ class RecoveryConfig:
     """
 
     enabled: bool = True
-    lost_mm: float = 120.0
+    lost_mm: float = 60.0
     min_joints: int = 8
     reseed_fraction: float = 0.5
 

@@ -34,6 +34,7 @@ from eetrack.inference.limb_constraint import EndEffectorLoop
 from eetrack.inference.methods import ANNEALED, DEFAULT_PARTICLES, METHODS
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.start import INIT_MODES, Start, complete_joints, measure_body
+from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import body_shape_for
 from eetrack.motion.prior import MotionPrior, load_prior
@@ -112,10 +113,12 @@ class TrackConfig:
         if self.init not in ("default", *INIT_MODES):
             raise ValueError(f"init must be one of {('default', *INIT_MODES)}, got "
                              f"{self.init!r}")
-        if self.start_frames < 1:
-            raise ValueError(f"start_frames must be >= 1, got {self.start_frames}")
-        if self.particles < 0 or self.layers < 1:
-            raise ValueError("particles must be >= 0 and layers >= 1")
+        check_fields(self, counts=("layers", "start_frames"), nonnegative=("particles", "seed"))
+        if not 0.0 < self.survival <= 1.0:
+            raise ValueError(f"survival must be in (0, 1], got {self.survival}")
+        if self.resample not in filters.RESAMPLERS:
+            raise ValueError(f"resample must be one of {sorted(filters.RESAMPLERS)}, got "
+                             f"{self.resample!r}")
 
     @property
     def n_particles(self) -> int:

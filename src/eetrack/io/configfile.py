@@ -2,12 +2,16 @@
 
 A TOML file and command-line overrides fill them (:func:`from_dict`, :func:`load_config`);
 unknown keys are an error naming the key and the section; the resolved configuration is written
-next to every output (:func:`to_dict`, :func:`save_config`).
+next to every output (:func:`to_dict`, :func:`save_config`). Numbers must be finite (TOML's
+``nan`` and ``inf`` are refused naming the key); the dataclasses check their ranges with
+:func:`check_fields`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import tomllib
 import types
 import typing
@@ -15,7 +19,7 @@ from pathlib import Path
 
 from eetrack.io.tomlfile import format_toml
 
-__all__ = ["ConfigError", "from_dict", "load_config", "save_config", "to_dict"]
+__all__ = ["ConfigError", "check_fields", "from_dict", "load_config", "save_config", "to_dict"]
 
 
 class ConfigError(ValueError):
@@ -66,6 +70,9 @@ def from_dict(cls, values: dict, section: str = ""):
 
 
 def _coerce(value, hint, name, where):
+    values = value if isinstance(value, list | tuple) else [value]
+    if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+        raise ConfigError(f"{name} in {where} must be a finite number, got {value!r}")
     base = typing.get_origin(hint) or hint
     if base is float and isinstance(value, int | float) and not isinstance(value, bool):
         return float(value)
@@ -81,15 +88,53 @@ def _coerce(value, hint, name, where):
                       f"got {value!r}")
 
 
+def check_fields(config, *, positive=(), nonnegative=(), counts=(), probabilities=()) -> None:
+    """Check the ranges of a configuration dataclass's fields (call it in ``__post_init__``).
+
+    Parameters
+    ----------
+    config : dataclass instance
+    positive, nonnegative : iterable of str
+        Fields that must be finite numbers > 0, respectively >= 0.
+    counts : iterable of str
+        Fields that must be whole numbers >= 1.
+    probabilities : iterable of str
+        Fields that must be numbers in [0, 1].
+
+    Raises
+    ------
+    ValueError
+        Naming the first field out of its range and its value (:func:`from_dict` adds the
+        section).
+    """
+    rules = [(positive, lambda v: math.isfinite(v) and v > 0, "a finite number > 0"),
+             (nonnegative, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0"),
+             (counts, lambda v: isinstance(v, numbers.Integral) and v >= 1,
+              "a whole number >= 1"),
+             (probabilities, lambda v: 0 <= v <= 1, "a number in [0, 1]")]
+    for names, ok, wanted in rules:
+        for name in names:
+            value = getattr(config, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not ok(value):
+                raise ValueError(f"{name} must be {wanted}, got {value!r}")
+
+
 def load_config(cls, path: str | Path | None = None, overrides: dict | None = None):
     """Defaults of ``cls``, updated by a TOML file, then by overrides (nested dicts)."""
     values: dict = {}
     if path is not None:
         path = Path(path)
+        if path.is_dir():
+            raise ConfigError(f"configuration file {path} is a folder, not a TOML file")
         try:
-            values = tomllib.loads(path.read_text())
+            values = tomllib.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError as err:
             raise ConfigError(f"configuration file {path} does not exist") from err
+        except OSError as err:
+            raise ConfigError(f"configuration file {path} cannot be read: {err.strerror}"
+                              ) from err
+        except UnicodeDecodeError as err:
+            raise ConfigError(f"configuration file {path} is not a text (UTF-8) file") from err
         except tomllib.TOMLDecodeError as err:
             raise ConfigError(f"configuration file {path} is not valid TOML: {err}") from err
     for key, value in (overrides or {}).items():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import re
 import warnings
 from collections.abc import Iterator
+from itertools import pairwise
 from pathlib import Path
 
 import cv2
@@ -19,7 +20,7 @@ import numpy as np
 from eetrack.geometry.cameras import Camera
 
 __all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "ImageFolder", "Resized", "SequenceError",
-           "VideoFile", "fit_image", "frame_sources"]
+           "VideoFile", "check_numbering", "fit_image", "frame_sources"]
 
 
 class SequenceError(ValueError):
@@ -56,13 +57,55 @@ def fit_image(image: np.ndarray, camera: Camera, where: str, pad: bool = True) -
                         f"for {W}x{H}")
 
 
+def check_numbering(folder: Path, files: list[Path]) -> None:
+    """Check that the frame numbers of image files count up by one, without gaps or repeats.
+
+    The frame number is the last number in a file's name (``000042.png``, ``cam1_42.jpg``). A
+    missing or repeated image would silently put the camera out of step with the others.
+
+    Parameters
+    ----------
+    folder : Path
+        The camera's image folder, for the messages.
+    files : list of Path
+        Its images, in :func:`natural_key` order.
+
+    Raises
+    ------
+    SequenceError
+        Naming the folder and the missing or repeated number, or a file without a number when
+        the others have one.
+    """
+    numbers = {f: re.findall(r"\d+", f.stem) for f in files}
+    unnumbered = [f.name for f, digits in numbers.items() if not digits]
+    if len(unnumbered) == len(files):
+        return  # names without numbers: ordered by name, nothing to check
+    if unnumbered:
+        raise SequenceError(f"{folder}: image(s) {unnumbered[:3]} have no frame number in their "
+                            "name (the others do): move them out of the camera's folder")
+    seen: dict[int, str] = {}
+    for f, digits in numbers.items():
+        n = int(digits[-1])
+        if n in seen:
+            raise SequenceError(f"{folder}: frame number {n} appears twice ({seen[n]}, {f.name})")
+        seen[n] = f.name
+    ordered = sorted(seen)
+    for previous, n in pairwise(ordered):
+        if n != previous + 1:
+            gap = f"{previous + 1}" if n == previous + 2 else f"{previous + 1} to {n - 1}"
+            raise SequenceError(f"{folder}: no image for frame number {gap} (between "
+                                f"{seen[previous]} and {seen[n]}): the camera would be out of "
+                                "step with the others")
+
+
 class ImageFolder:
-    """Frames of one camera as numbered image files."""
+    """Frames of one camera as numbered image files (see :func:`check_numbering`)."""
 
     def __init__(self, camera: Camera, folder: Path):
         self.camera = camera
         self.files = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
                             key=natural_key)
+        check_numbering(folder, self.files)
         self.n_frames = len(self.files)
         if self.files:
             self.read(0)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_npz", "write_npz"]
+__all__ = ["read_arrays", "read_npz", "write_npz"]
 
 
 def write_npz(path, metadata: dict, arrays: dict[str, np.ndarray]) -> Path:
@@ -38,11 +40,7 @@ def read_npz(path, error: type[Exception], what: str) -> tuple[dict, dict[str, n
     path = Path(path)
     if not path.is_file():
         raise error(f"{path}: no such {what} file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as err:
-        raise error(f"{path}: not a readable .npz file: {err}") from None
+    arrays = read_arrays(path, error)
     if "metadata" not in arrays:
         raise error(f"{path}: not a {what}: no metadata")
     try:
@@ -52,3 +50,37 @@ def read_npz(path, error: type[Exception], what: str) -> tuple[dict, dict[str, n
     if not isinstance(metadata, dict):
         raise error(f"{path}: malformed {what}: the metadata is not a JSON object")
     return metadata, arrays
+
+
+def read_arrays(path, error: type[Exception]) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` file, read without unpickling.
+
+    Parameters
+    ----------
+    path : str or Path
+    error : type of Exception
+        Raised with one line naming the file when it cannot be read as an ``.npz`` archive of
+        plain arrays (empty, truncated, another format, or holding pickled Python objects).
+
+    Returns
+    -------
+    dict of str to ndarray
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:  # np.load(path) leaks the file of a truncated .npz
+            data = np.load(f, allow_pickle=False)
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise error(f"{path}: not a readable .npz file (a single .npy array)")
+            with data:
+                return {k: data[k] for k in data.files}
+    except OSError as err:
+        raise error(f"{path}: cannot be read: {err.strerror or err}") from None
+    except (ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        if isinstance(err, error):
+            raise
+        pickled = "Object arrays cannot be loaded" in str(err)
+        reason = ("the file is empty" if path.stat().st_size == 0 else
+                  "it holds pickled Python objects, which eetrack does not load" if pickled else
+                  "truncated, or not a NumPy .npz archive")
+        raise error(f"{path}: not a readable .npz file ({reason})") from None

@@ -10,8 +10,11 @@ Layout (docs/conventions.md)::
 When both ``images/`` and ``videos/`` exist the images are used. Image files of a camera are
 ordered by the numbers in their names. :meth:`SequenceFolder.open` checks everything it can without
 decoding every frame: the calibration, one folder or video per camera and no extra ones, equal
-frame counts, the first frame of every camera (readable, of the calibrated size) and the ground
-truth; a frame that later turns out unreadable raises :class:`SequenceError` naming its file.
+frame counts, image files numbered without gaps or duplicates, the first frame of every camera
+(readable, of the calibrated size), the ground truth and the plausibility of it all
+(:mod:`eetrack.io.plausibility`: a person of human size in the joint order of docs/conventions.md,
+seen by the cameras); a frame that later turns out unreadable raises :class:`SequenceError` naming
+its file.
 
 Units and axes. ``units`` (m, cm or mm) applies to the calibration translations and the ground
 truth joints; ``up_axis = "y"`` marks a Y-up world. Both are converted when the sequence is opened
@@ -47,11 +50,12 @@ from eetrack.io.calibration import (
 )
 from eetrack.io.frame_sources import IMAGE_SUFFIXES, Resized, SequenceError, frame_sources
 from eetrack.io.keypoints import KEYPOINTS_FILE, KeypointError, Keypoints2D, load_keypoints
+from eetrack.io.npzfile import read_arrays
+from eetrack.io.plausibility import UNITS_M, check_body, check_groundtruth
 from eetrack.io.tomlfile import format_toml
 
 __all__ = ["GroundTruth", "SequenceError", "SequenceFolder", "body_shape_for", "write_sequence"]
 
-UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: rotation taking a Y-up file world to eetrack's Z-up world, (x, y, z)_zup = (x, -z, y)_yup
 ZUP_FROM_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 SEQUENCE_KEYS = ("fps", "up_axis", "units", "body", "image_scale")
@@ -112,11 +116,7 @@ class GroundTruth:
     def load(cls, path) -> GroundTruth:
         """Read ``groundtruth.npz`` (joints; valid and joint_names optional)."""
         path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as err:
-            raise SequenceError(f"{path}: not a readable .npz file: {err}") from None
+        arrays = read_arrays(path, SequenceError)
         if "joints" not in arrays:
             raise SequenceError(f"{path}: missing array 'joints' (found {sorted(arrays)})")
         try:
@@ -158,6 +158,7 @@ def _read_settings(path: Path) -> dict:
             f"{path}: units must be one of {list(UNITS_M)}, got {settings['units']!r}")
     if not isinstance(settings["body"], dict):
         raise SequenceError(f"{path}: body must be a table ([body]), got {settings['body']!r}")
+    check_body(settings["body"], path)
     s = settings["image_scale"]
     if isinstance(s, bool) or not isinstance(s, int | float) or not 0 < s <= 1:
         raise SequenceError(f"{path}: image_scale must be a number in (0, 1], got {s!r}")
@@ -246,6 +247,7 @@ class SequenceFolder:
                 raise SequenceError(f"{gt_path}: {gt.n_frames} frames of ground truth but "
                                     f"{n_frames} frames of images")
             groundtruth = GroundTruth(scale * gt.joints @ A.T, gt.valid)
+            check_groundtruth(groundtruth, cameras, path, settings["units"], settings["body"])
         world_from_file = np.eye(4)
         world_from_file[:3, :3] = scale * A
         return cls(path, cameras, sources, settings["fps"], groundtruth, settings["body"],

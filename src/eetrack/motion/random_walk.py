@@ -10,12 +10,13 @@ are clipped to the joint limits of :func:`eetrack.geometry.body.pose_limits`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from eetrack.geometry.body import DOF_NAMES, N_DOF, BodyShape, forward_kinematics, pose_limits
 from eetrack.geometry.kinematics import pose_from_joints
+from eetrack.io.configfile import check_fields
 
 __all__ = ["RandomWalk", "RandomWalkConfig"]
 
@@ -65,6 +66,9 @@ class RandomWalkConfig:
     hip_minor_rad: float = 0.025
     knee_rad: float = 0.08
     hinge_minor_rad: float = 0.01
+
+    def __post_init__(self):
+        check_fields(self, nonnegative=[f.name for f in fields(self)])
 
     def std(self) -> np.ndarray:
         """Standard deviations of the 36 pose entries at 60 Hz, ndarray of shape (36,)."""

@@ -39,6 +39,7 @@ from eetrack.geometry.projection import (
     part_geometry,
     point_hidden,
 )
+from eetrack.io.configfile import check_fields
 
 __all__ = [
     "ChamferConfig",
@@ -80,6 +81,11 @@ class ChamferConfig:
     contour_density: float = 1.0
     edge_max_distance_px: float = 10.0
     weight: float = 1.0
+
+    def __post_init__(self):
+        check_fields(self, positive=("sigma_z_px", "band_px", "contour_density",
+                                     "edge_max_distance_px"),
+                     nonnegative=("edge_points", "weight"))
 
 
 def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float, n: int

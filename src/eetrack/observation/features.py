@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from eetrack.io.configfile import check_fields
+
 __all__ = ["FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map", "edge_map"]
 
 
@@ -59,6 +61,10 @@ class FeatureConfig:
     def __post_init__(self):
         if self.foreground not in ("auto", "median", "none"):
             raise ValueError(f"foreground must be auto, median or none, got {self.foreground!r}")
+        check_fields(self, positive=("max_distance_px",), counts=("background_frames",
+                                                                  "cache_frames"),
+                     nonnegative=("blur_sigma_px", "canny_low", "canny_high",
+                                  "foreground_threshold", "foreground_margin_px"))
 
 
 @dataclass(frozen=True)
@@ -76,6 +82,12 @@ class FrameFeatures:
         the outline of the foreground (texture inside the body is not a model edge); without it,
         all edges.
     foreground : ndarray of shape (C, H, W) bool or None
+
+    Notes
+    -----
+    ``H, W`` are the largest image size of the cameras. A smaller camera's maps are padded at the
+    right and bottom with what lies beyond its image: no edges, no foreground, the truncated
+    distance ``max_distance_px``, so that a model point projected there costs the most.
     """
 
     edges: np.ndarray
@@ -229,9 +241,25 @@ class FeatureExtractor:
             edges.append(e)
             outlines.append(outline)
             dists.append(distance_map(e, cfg.max_distance_px))
-        feats = FrameFeatures(np.stack(edges), np.stack(dists), np.stack(outlines),
-                              np.stack(fgs) if fgs else None)
+        feats = FrameFeatures(_stack_padded(edges, False),
+                              _stack_padded(dists, cfg.max_distance_px),
+                              _stack_padded(outlines, False),
+                              _stack_padded(fgs, False) if fgs else None)
         self._cache[t] = feats
         while len(self._cache) > cfg.cache_frames:
             self._cache.popitem(last=False)
         return feats
+
+
+def _stack_padded(maps: list[np.ndarray], fill) -> np.ndarray:
+    """Per-camera maps of shape (H_c, W_c) as one array (C, max H_c, max W_c), padded with ``fill``.
+
+    Cameras of different image sizes share :class:`FrameFeatures`; the padding lies right of and
+    below each smaller image.
+    """
+    H = max(m.shape[0] for m in maps)
+    W = max(m.shape[1] for m in maps)
+    out = np.full((len(maps), H, W), fill, dtype=maps[0].dtype)
+    for c, m in enumerate(maps):
+        out[c, :m.shape[0], :m.shape[1]] = m
+    return out

@@ -6,11 +6,12 @@ detector (OpenPose, MediaPipe BlazePose, ...) gives, per camera, pixel positions
 
 .. math::
 
-    \log P(u | x) = -w \sum_k \frac{\sum_j c_{kj} \rho(|\pi_k(X_j) - u_{kj}| / \sigma)}
+    \log P(u | x) = -w \sum_k \frac{\sum_j c_{kj} \rho(|\pi_k(X_j) - u_{kj}| / \sigma_k)}
                                    {\sum_j c_{kj}},
     \qquad \rho(r) = \log(1 + r^2),
 
-a Cauchy (Lorentzian) residual: quadratic near the detection, logarithmic far from it, so a
+with ``sigma_k`` a fixed fraction of camera k's image height, a Cauchy (Lorentzian) residual:
+quadratic near the detection, logarithmic far from it, so a
 wrong detection (a swapped limb, a bystander's hand) costs a bounded amount and cannot drag the
 pose away while the other joints and the edges disagree with it. Each camera's term is the
 confidence-weighted mean over its joints, so a camera counts as much as one camera of eq. (3)
@@ -45,23 +46,24 @@ class KeypointConfig:
     ----------
     weight : float
         ``w`` (0 switches the term off).
-    sigma_px : float
-        ``sigma``: the scale of the robust residual, pixels.
+    sigma_height_fraction : float
+        ``sigma``, the scale of the robust residual, as a fraction of each camera's image height
+        (0.01: 10 px in a 1000-px-high image): a detector's errors grow with the resolution.
     min_confidence : float
         Detections below it are ignored.
     """
 
-    weight: float = 2.0
-    sigma_px: float = 10.0
+    weight: float = 10.0
+    sigma_height_fraction: float = 0.01
     min_confidence: float = 0.3
 
     def __post_init__(self):
-        for name in ("weight", "sigma_px", "min_confidence"):
+        for name in ("weight", "sigma_height_fraction", "min_confidence"):
             value = getattr(self, name)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"keypoints.{name} must be a finite number >= 0, got {value}")
-        if self.sigma_px == 0:
-            raise ValueError("keypoints.sigma_px must be positive")
+        if self.sigma_height_fraction == 0:
+            raise ValueError("keypoints.sigma_height_fraction must be positive")
         if self.min_confidence > 1:
             raise ValueError(f"keypoints.min_confidence must be in [0, 1], got "
                              f"{self.min_confidence}")
@@ -132,7 +134,8 @@ class KeypointObservation:
         w = self.weights  # (C, 15)
         r = self.residuals(joints)
         w = np.where(np.isfinite(r), w, 0.0)  # (P, C, 15)
-        rho = np.log1p(np.square(np.nan_to_num(r) / self.config.sigma_px))
+        sigma = self.config.sigma_height_fraction * np.array([c.height for c in self.cameras])
+        rho = np.log1p(np.square(np.nan_to_num(r) / sigma[:, None]))
         total = w.sum(axis=-1)
         per_camera = np.divide((w * rho).sum(axis=-1), total, out=np.zeros_like(total),
                                where=total > 0)

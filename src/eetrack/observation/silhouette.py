@@ -22,6 +22,7 @@ from numba import njit, prange
 
 from eetrack.geometry.body import PART_NAMES
 from eetrack.geometry.projection import GEOMETRY_SIZE, ProjectedParts, front_depth_at, part_geometry
+from eetrack.io.configfile import check_fields
 from eetrack.observation.chamfer import pack_points
 
 __all__ = [
@@ -53,6 +54,9 @@ class SilhouetteConfig:
     weight_px: float = 30.0
     foreground_points: int = 120
     band_px: float = 20.0
+
+    def __post_init__(self):
+        check_fields(self, positive=("band_px",), nonnegative=("weight_px", "foreground_points"))
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.inference.tracker import TrackConfig, TrackResult
 from eetrack.io.configfile import save_config, to_dict
+from eetrack.io.npzfile import read_arrays
 from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
 
@@ -69,6 +70,14 @@ def evaluate_result(joints: np.ndarray, frames: np.ndarray, groundtruth) -> dict
     dict
         :meth:`eetrack.reporting.evaluation.ErrorSummary.to_dict` plus the evaluated frames.
     """
+    joints, frames = np.asarray(joints), np.asarray(frames)
+    T = len(frames)
+    if frames.shape != (T,) or T < 2 or joints.shape != (T, len(JOINT_NAMES), 3):
+        raise OutputError(f"evaluate: joints of shape {joints.shape} and frames of shape "
+                          f"{frames.shape} do not fit: expected (T, 15, 3) and (T,), T >= 2")
+    if frames.min() < 0 or frames.max() >= groundtruth.n_frames:
+        raise OutputError(f"evaluate: frames {frames.min()}..{frames.max()} lie outside the "
+                          f"{groundtruth.n_frames} frames of the ground truth")
     tracked = frames[1:]
     summary = summarise(joints[1:], groundtruth.joints[tracked], groundtruth.valid[tracked])
     return {**summary.to_dict(), "evaluated_frames": [int(t) for t in tracked]}
@@ -165,9 +174,40 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
 
 
 def load_joints(out: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Joints and frames of an output folder: (T, 15, 3), (T,)."""
+    """Joints and frames of an output folder.
+
+    Returns
+    -------
+    joints : ndarray of shape (T, 15, 3)
+    frames : ndarray of shape (T,) int
+        Increasing sequence frames, T >= 2 (the first is the initialisation frame).
+
+    Raises
+    ------
+    OutputError
+        Naming ``joints.npz`` when it is missing, unreadable or not of a tracking run.
+    """
     path = Path(out) / "joints.npz"
-    if not path.exists():
-        raise FileNotFoundError(f"{path} does not exist: is {out} an eetrack output folder?")
-    with np.load(path) as data:
-        return data["joints"], data["frames"]
+    if not path.is_file():
+        raise OutputError(f"{path} does not exist: is {out} an eetrack output folder?")
+    arrays = read_arrays(path, OutputError)
+    missing = [k for k in ("joints", "frames") if k not in arrays]
+    if missing:
+        raise OutputError(f"{path}: missing array(s) {missing} (found {sorted(arrays)}): not "
+                          "the joints.npz of `eetrack track`")
+    joints, frames = arrays["joints"], arrays["frames"]
+    names = arrays.get("joint_names")
+    if names is not None and tuple(str(n) for n in names) != JOINT_NAMES:
+        raise OutputError(f"{path}: joint_names {names.tolist()} are not the 15 joints of "
+                          "docs/conventions.md in their order")
+    T = len(frames)
+    if (frames.shape != (T,) or T < 2 or not np.issubdtype(frames.dtype, np.integer)
+            or joints.shape != (T, len(JOINT_NAMES), 3)
+            or not np.issubdtype(joints.dtype, np.floating)):
+        raise OutputError(f"{path}: joints {joints.dtype} {joints.shape} and frames "
+                          f"{frames.dtype} {frames.shape}: expected floats (T, 15, 3) and "
+                          "integers (T,), T >= 2")
+    if frames.min() < 0 or np.any(np.diff(frames) <= 0):
+        raise OutputError(f"{path}: frames must be increasing and >= 0, got "
+                          f"{frames[:10].tolist()}{' ...' if T > 10 else ''}")
+    return joints, frames

@@ -1,0 +1,362 @@
+"""Exports of a tracking output folder: TRC, C3D, BVH and CSV (``eetrack export``).
+
+The tracking output folder (docs/conventions.md, README "File formats") holds ``joints.npz``
+(joints (T, 15, 3) metres, Z-up world, frames (T,), joint_names, for ``ee`` end_effectors
+(T, 4, 2, 3)) and ``report.json``. :func:`load_output` reads and checks it; a folder whose
+``report.json`` is not ``"status": "complete"`` (a partial or interrupted run) is refused.
+
+Markers: the 15 joints in docs/conventions.md order, then, where ``joints.npz`` has the limb
+filters' end-effectors, ``<limb>_proximal`` and ``<limb>_distal`` for every limb of
+:data:`eetrack.geometry.limbs.LIMB_NAMES` (``l_forearm_proximal`` is the left elbow of the left
+forearm's filter). One row per frame from the first to the last tracked frame, at the sequence's
+frame rate; the time of sequence frame ``t`` is ``t / fps``. A joint that was not tracked (NaN) is
+a missing value in every format, never a zero:
+
+=======  ==========================================================================  =========
+format   axes                                                                        missing
+=======  ==========================================================================  =========
+TRC      OpenSim / Pose2Sim Y up, ``(X, Y, Z)_trc = (y, z, x)_world``, metres        empty cell
+C3D      the Z-up world as is, millimetres (:mod:`eetrack.io.c3d`)                   residual -1
+CSV      the Z-up world as is, metres; header ``frame, time_s, pelvis_x, ...``       empty cell
+BVH      Y up, ``(X, Y, Z)_bvh = (x, z, -y)_world``, centimetres                     last pose
+         (:mod:`eetrack.io.export_bvh`)                                              held
+=======  ==========================================================================  =========
+
+The overlay video is :func:`eetrack.reporting.video.export_video`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from eetrack.geometry.body import JOINT_NAMES, BodyShape
+from eetrack.geometry.limbs import LIMB_NAMES
+from eetrack.io.c3d import write_c3d
+from eetrack.io.export_bvh import write_skeleton_bvh
+from eetrack.io.sequence import SequenceError, SequenceFolder
+from eetrack.io.trc import write_trc
+
+__all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "export",
+           "export_bvh", "export_c3d", "export_csv", "export_trc", "load_output"]
+
+#: frames per second when neither the sequence nor the caller gives a rate
+DEFAULT_FPS = 60.0
+#: the formats :func:`export` writes, and the file each is written to by default
+FILE_FORMATS = {"trc": "joints.trc", "c3d": "joints.c3d", "bvh": "joints.bvh",
+                "csv": "joints.csv"}
+#: (X, Y, Z)_trc = (y, z, x)_world, as Pose2Sim writes (eetrack.io.pose2sim.joints_from_trc)
+TRC_FROM_WORLD = [1, 2, 0]
+
+
+class ExportError(ValueError):
+    """An output folder or export target that cannot be used; the message names the file."""
+
+
+@dataclass(frozen=True, eq=False)
+class TrackedOutput:
+    """A complete tracking output folder, on a grid of consecutive frames.
+
+    Attributes
+    ----------
+    path : Path
+        The output folder.
+    frames : ndarray of shape (T,) int
+        Consecutive sequence frame numbers, from the first to the last tracked frame.
+    joints : ndarray of shape (T, 15, 3)
+        Metres, Z-up world; NaN where a joint (or a whole frame absent from ``joints.npz``) was
+        not tracked.
+    end_effectors : ndarray of shape (T, 4, 2, 3) or None
+        The limb filters' proximal and distal joints of :data:`LIMB_NAMES`, if the run had them.
+    fps : float
+        Frames per second.
+    fps_source : str
+        Where ``fps`` came from (the sequence's ``sequence.toml``, the caller, or the default).
+    sequence : Path or None
+        The sequence folder (the caller's, else ``report.json``'s ``"sequence"``).
+    report : dict
+        ``report.json``.
+    """
+
+    path: Path
+    frames: np.ndarray
+    joints: np.ndarray
+    end_effectors: np.ndarray | None
+    fps: float
+    fps_source: str
+    sequence: Path | None
+    report: dict
+
+    @property
+    def times(self) -> np.ndarray:
+        """Seconds of every frame, ``frames / fps``, shape (T,)."""
+        return self.frames / self.fps
+
+    @property
+    def marker_names(self) -> list[str]:
+        """The M marker names: the joints, then the end-effectors' (module docstring)."""
+        ends = [] if self.end_effectors is None else [
+            f"{limb}_{end}" for limb in LIMB_NAMES for end in ("proximal", "distal")]
+        return [*JOINT_NAMES, *ends]
+
+    @property
+    def markers(self) -> np.ndarray:
+        """Positions of the markers of :attr:`marker_names`, metres, shape (T, M, 3)."""
+        if self.end_effectors is None:
+            return self.joints
+        T = self.joints.shape[0]
+        return np.concatenate([self.joints, self.end_effectors.reshape(T, -1, 3)], axis=1)
+
+    def body_lengths(self) -> dict[str, float]:
+        """Segment lengths (metres): ``report.json``'s ``body_lengths_m``, else measured."""
+        lengths = self.report.get("body_lengths_m")
+        if lengths:
+            try:
+                return BodyShape(lengths=dict(lengths)).lengths
+            except (TypeError, ValueError) as err:
+                raise ExportError(f"{self.path / 'report.json'}: body_lengths_m: {err}") from None
+        try:
+            return BodyShape.from_joints(self.joints).lengths
+        except ValueError as err:
+            raise ExportError(f"{self.path / 'joints.npz'}: {err}") from None
+
+
+def _read_report(path: Path) -> dict:
+    if not path.is_file():
+        raise ExportError(f"{path}: no such file: is {path.parent} an eetrack output folder?")
+    try:
+        report = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ExportError(f"{path}: not a JSON file: {err}") from None
+    if not isinstance(report, dict):
+        raise ExportError(f"{path}: not a report (the JSON is not an object)")
+    if report.get("status") != "complete":
+        raise ExportError(f"{path}: status is {report.get('status')!r}, not 'complete': a partial "
+                          "or interrupted run; track the sequence again before exporting")
+    return report
+
+
+def _read_joints(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise ExportError(f"{path}: no such file: is {path.parent} an eetrack output folder?")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError) as err:
+        raise ExportError(f"{path}: not a readable .npz file: {err}") from None
+    missing = sorted({"joints", "frames"} - set(arrays))
+    if missing:
+        raise ExportError(f"{path}: missing arrays {missing} (found {sorted(arrays)})")
+    joints, frames = np.asarray(arrays["joints"], dtype=np.float64), arrays["frames"]
+    T = joints.shape[0] if joints.ndim == 3 else -1
+    if joints.shape != (T, len(JOINT_NAMES), 3) or T < 1:
+        raise ExportError(f"{path}: joints must have shape (T >= 1, 15, 3), got {joints.shape}")
+    if frames.shape != (T,) or not np.issubdtype(frames.dtype, np.integer):
+        raise ExportError(f"{path}: frames must be {T} integer frame numbers, got {frames.dtype} "
+                          f"{frames.shape}")
+    if np.any(np.diff(frames) <= 0) or frames[0] < 0:
+        raise ExportError(f"{path}: frames must be increasing and non-negative")
+    names = tuple(str(n) for n in arrays.get("joint_names", JOINT_NAMES))
+    if sorted(names) != sorted(JOINT_NAMES):
+        raise ExportError(f"{path}: joint_names must be the 15 joints {list(JOINT_NAMES)} in "
+                          f"any order, got {list(names)}")
+    out = {"frames": frames.astype(np.int64),
+           "joints": joints[:, [names.index(n) for n in JOINT_NAMES]]}
+    if "end_effectors" in arrays:
+        ends = np.asarray(arrays["end_effectors"], dtype=np.float64)
+        if ends.shape != (T, len(LIMB_NAMES), 2, 3):
+            raise ExportError(f"{path}: end_effectors must have shape ({T}, 4, 2, 3), got "
+                              f"{ends.shape}")
+        out["end_effectors"] = ends
+    return out
+
+
+def _on_grid(frames: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Rows of ``values`` (T, ...) for frames ``frames[0] .. frames[-1]``, NaN for absent ones."""
+    grid = np.full((frames[-1] - frames[0] + 1, *values.shape[1:]), np.nan)
+    grid[frames - frames[0]] = values
+    return grid
+
+
+def _frame_rate(sequence: Path | None, fps: float | None) -> tuple[float, str]:
+    if fps is not None:
+        if not 0 < fps < np.inf:
+            raise ExportError(f"--fps must be a positive number of frames per second, got {fps}")
+        return float(fps), "--fps"
+    if sequence is not None and sequence.is_dir():
+        try:
+            with SequenceFolder.open(sequence) as seq:
+                return seq.fps, f"{sequence / 'sequence.toml'}"
+        except SequenceError as err:
+            raise ExportError(f"{err} (pass --fps to export without the sequence)") from None
+    where = "no sequence is known" if sequence is None else f"{sequence} is not reachable"
+    return DEFAULT_FPS, f"the default {DEFAULT_FPS:g} ({where}; pass --fps)"
+
+
+def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutput:
+    """Read and check a complete tracking output folder.
+
+    Parameters
+    ----------
+    output : str or Path
+        The folder ``eetrack track --out`` wrote.
+    sequence : str or Path, optional
+        The sequence folder; default ``report.json``'s ``"sequence"``.
+    fps : float, optional
+        Frames per second; default the sequence's (``sequence.toml``), where the sequence is
+        reachable, else :data:`DEFAULT_FPS`.
+
+    Returns
+    -------
+    TrackedOutput
+
+    Raises
+    ------
+    ExportError
+        If ``joints.npz`` or ``report.json`` is missing or malformed, or the run is not complete.
+    """
+    path = Path(output)
+    if not path.is_dir():
+        raise ExportError(f"{path}: no such output folder")
+    report = _read_report(path / "report.json")
+    arrays = _read_joints(path / "joints.npz")
+    if sequence is None and report.get("sequence"):
+        sequence = report["sequence"]
+    sequence = None if sequence is None else Path(sequence)
+    rate, source = _frame_rate(sequence, fps)
+    frames = arrays["frames"]
+    ends = arrays.get("end_effectors")
+    return TrackedOutput(path, np.arange(frames[0], frames[-1] + 1), _on_grid(frames,
+                         arrays["joints"]), None if ends is None else _on_grid(frames, ends),
+                         rate, source, sequence, report)
+
+
+def _target(tracked: TrackedOutput, fmt: str, path) -> Path:
+    target = tracked.path / FILE_FORMATS[fmt] if path is None else Path(path)
+    if not target.parent.is_dir():
+        raise ExportError(f"{target}: no such folder {target.parent}")
+    if target.is_dir():
+        raise ExportError(f"{target}: is a folder, not a file")
+    return target
+
+
+def export_trc(tracked: TrackedOutput, path=None) -> Path:
+    """Write the markers as a TRC file (Pose2Sim/OpenSim, Y up, metres; module docstring).
+
+    Parameters
+    ----------
+    tracked : TrackedOutput
+    path : str or Path, optional
+        Default ``joints.trc`` in the output folder.
+
+    Returns
+    -------
+    Path
+    """
+    target = _target(tracked, "trc", path)
+    write_trc(target, tracked.marker_names, tracked.times, tracked.markers[..., TRC_FROM_WORLD],
+              units="m", rate_hz=tracked.fps)
+    return target
+
+
+def export_csv(tracked: TrackedOutput, path=None) -> Path:
+    """Write the markers as CSV: ``frame, time_s, <marker>_x, _y, _z ...`` (metres, Z up).
+
+    Parameters
+    ----------
+    tracked : TrackedOutput
+    path : str or Path, optional
+        Default ``joints.csv`` in the output folder.
+
+    Returns
+    -------
+    Path
+    """
+    target = _target(tracked, "csv", path)
+    header = ["frame", "time_s"] + [f"{m}_{a}" for m in tracked.marker_names for a in "xyz"]
+    T = tracked.frames.size
+    with open(target, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        for frame, time, row in zip(tracked.frames.tolist(), tracked.times.tolist(),
+                                    tracked.markers.reshape(T, -1).tolist(), strict=True):
+            writer.writerow([frame, repr(time)] + ["" if np.isnan(v) else repr(v) for v in row])
+    return target
+
+
+def export_c3d(tracked: TrackedOutput, path=None) -> Path:
+    """Write the markers as a C3D file (Z-up world, millimetres; :mod:`eetrack.io.c3d`).
+
+    Parameters
+    ----------
+    tracked : TrackedOutput
+    path : str or Path, optional
+        Default ``joints.c3d`` in the output folder.
+
+    Returns
+    -------
+    Path
+    """
+    target = _target(tracked, "c3d", path)
+    write_c3d(target, tracked.marker_names, tracked.markers, tracked.fps,
+              first_frame=int(tracked.frames[0]) + 1)
+    return target
+
+
+def export_bvh(tracked: TrackedOutput, path=None) -> tuple[Path, float]:
+    """Write the tracked skeleton as BVH (:mod:`eetrack.io.export_bvh`).
+
+    Parameters
+    ----------
+    tracked : TrackedOutput
+    path : str or Path, optional
+        Default ``joints.bvh`` in the output folder.
+
+    Returns
+    -------
+    path : Path
+    max_error_m : float
+        The largest distance between a joint of the file's forward kinematics and the tracked
+        joint, over the tracked frames (non-zero where the tracked bones change length).
+    """
+    target = _target(tracked, "bvh", path)
+    return target, write_skeleton_bvh(target, tracked.joints, tracked.fps,
+                                      tracked.body_lengths())
+
+
+def export(output, fmt: str, path=None, sequence=None, fps: float | None = None) -> dict:
+    """Export an output folder to one of :data:`FILE_FORMATS` (module docstring).
+
+    Parameters
+    ----------
+    output : str or Path
+        The tracking output folder.
+    fmt : {"trc", "c3d", "bvh", "csv"}
+    path : str or Path, optional
+        The file to write; default ``FILE_FORMATS[fmt]`` in the output folder.
+    sequence : str or Path, optional
+        The sequence folder giving the frame rate; default ``report.json``'s.
+    fps : float, optional
+        Frames per second, overriding the sequence's.
+
+    Returns
+    -------
+    dict
+        ``path``, ``frames`` (rows written), ``fps``, ``fps_source`` and, for BVH,
+        ``max_error_mm`` (:func:`export_bvh`).
+    """
+    if fmt not in FILE_FORMATS:
+        raise ExportError(f"unknown export format {fmt!r}; choose one of "
+                          f"{', '.join(FILE_FORMATS)} (or video)")
+    tracked = load_output(output, sequence, fps)
+    summary = {"frames": int(tracked.frames.size), "fps": tracked.fps,
+               "fps_source": tracked.fps_source}
+    if fmt == "bvh":
+        target, error_m = export_bvh(tracked, path)
+        return {"path": target, **summary, "max_error_mm": 1000.0 * error_m}
+    writer = {"trc": export_trc, "c3d": export_c3d, "csv": export_csv}[fmt]
+    return {"path": writer(tracked, path), **summary}

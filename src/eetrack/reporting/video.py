@@ -1,0 +1,188 @@
+"""The overlay video of a tracking output folder (``eetrack export OUT --format video``).
+
+One video frame per frame of the output (:func:`eetrack.io.exports.load_output`: from the first
+to the last tracked frame): every camera's image of the sequence, tiled
+(:func:`eetrack.reporting.overlays.tile_images`), with the estimated cone model
+(:func:`eetrack.reporting.overlays.draw_cones`, the part colours' legend in the first view), the
+tracked joints as a white skeleton and, optionally, the ground truth as a green one under it
+(:func:`eetrack.reporting.overlays.draw_skeleton`). A frame that was not tracked shows the images
+and "not tracked".
+
+Codec. OpenCV's ``VideoWriter`` is tried with H.264 (FourCC ``avc1``, the most widely playable
+MP4), then MPEG-4 part 2 (``mp4v``, which every OpenCV build with FFmpeg writes, e.g.
+``opencv-python-headless`` from PyPI, whose FFmpeg has no H.264 encoder), then Motion JPEG in an
+AVI file (``MJPG``, OpenCV's built-in writer; the file's suffix becomes ``.avi``). A target named
+``*.avi`` goes to Motion JPEG directly. :func:`export_video` says which was used. The frame size
+is padded to even numbers of pixels, which H.264 needs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm.auto import tqdm
+
+from eetrack.geometry.body import BodyShape
+from eetrack.geometry.projection import NEAR_M, default_template, project_parts
+from eetrack.io.exports import ExportError, TrackedOutput, load_output
+from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
+from eetrack.reporting.overlays import (
+    GROUNDTRUTH_COLOR,
+    OVERLAY_PX_PER_LINE_PX,
+    OVERLAY_TEMPLATE_DENSITY,
+    draw_cones,
+    draw_skeleton,
+    tile_images,
+)
+
+__all__ = ["CODECS", "TRACKED_COLOR", "export_video"]
+
+#: (FourCC, file suffix) in the order they are tried for an .mp4 target
+CODECS = (("avc1", ".mp4"), ("mp4v", ".mp4"), ("MJPG", ".avi"))
+#: BGR colour of the tracked joints' skeleton
+TRACKED_COLOR: tuple[int, int, int] = (255, 255, 255)
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _open_writer(path: Path, fps: float, size: tuple[int, int]
+                 ) -> tuple[cv2.VideoWriter, Path, str]:
+    """The first codec of :data:`CODECS` that OpenCV opens (only MJPG for an .avi target)."""
+    codecs = CODECS if path.suffix.lower() == ".mp4" else CODECS[-1:]
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # failed tries are normal
+    try:
+        for fourcc, codec_suffix in codecs:
+            target = path.with_suffix(codec_suffix)
+            writer = cv2.VideoWriter(str(target), cv2.VideoWriter_fourcc(*fourcc), fps, size)
+            if writer.isOpened():
+                return writer, target, fourcc
+            writer.release()
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+    raise ExportError(f"{path}: OpenCV could not open a video writer for "
+                      f"{', '.join(c for c, _ in codecs)}")
+
+
+def _pixels(camera, joints: np.ndarray) -> np.ndarray:
+    """Pixels (15, 2) of joints (15, 3); NaN for joints behind the camera or not finite."""
+    px, depth = camera.project(np.nan_to_num(joints), return_depth=True)
+    seen = (depth > NEAR_M) & np.isfinite(joints).all(axis=-1)
+    return np.where(seen[:, None], px, np.nan)
+
+
+def _body(tracked: TrackedOutput, sequence: SequenceFolder) -> BodyShape:
+    """The cone radii's body: ``report.json``'s lengths and radii, else measured."""
+    lengths, radii = (tracked.report.get(k) for k in ("body_lengths_m", "body_radii_m"))
+    if lengths and radii:
+        try:
+            return BodyShape(lengths=dict(lengths), radii={k: tuple(v) for k, v in radii.items()})
+        except (TypeError, ValueError, AttributeError) as err:
+            raise ExportError(f"{tracked.path / 'report.json'}: body: {err}") from None
+    finite = np.flatnonzero(np.isfinite(tracked.joints).all(axis=(1, 2)))
+    if finite.size == 0:
+        raise ExportError(f"{tracked.path / 'joints.npz'}: no frame has all 15 joints")
+    return body_shape_for(sequence, tracked.joints[finite[0]])
+
+
+def _grid(sequence: SequenceFolder, frame: int, joints: np.ndarray, radius_m: np.ndarray,
+          template, groundtruth: np.ndarray | None, max_width: int) -> np.ndarray:
+    """The tiled views of one frame with the overlays drawn, padded to even dimensions."""
+    tracked = bool(np.isfinite(joints).all())
+    proj = project_parts(joints[None], radius_m, sequence.cameras) if tracked else None
+    views = []
+    for c, camera in enumerate(sequence.cameras):
+        thickness = max(1, round(min(camera.size) / OVERLAY_PX_PER_LINE_PX))
+        view = sequence.image(frame, c)
+        if tracked:
+            view = draw_cones(view, proj, 0, c, template, thickness=thickness, legend=c == 0)
+        else:
+            cv2.putText(view, "not tracked", (10, view.shape[0] // 2), _FONT, 0.8, (0, 0, 255), 2,
+                        cv2.LINE_AA)
+        if groundtruth is not None:  # under the tracked joints, in larger circles
+            view = draw_skeleton(view, _pixels(camera, groundtruth), GROUNDTRUTH_COLOR,
+                                 radius=2 + thickness, thickness=thickness)
+        if tracked:
+            view = draw_skeleton(view, _pixels(camera, joints), TRACKED_COLOR,
+                                 radius=1 + thickness, thickness=thickness)
+        views.append(view)
+    grid = tile_images(views, [f"{name}  frame {frame}" for name in sequence.camera_names],
+                       max_width)
+    legend = [("tracked", TRACKED_COLOR)] + ([("ground truth", GROUNDTRUTH_COLOR)]
+                                             if groundtruth is not None else [])
+    for k, (text, color) in enumerate(legend):
+        cv2.putText(grid, text, (grid.shape[1] - 120, 20 + 18 * k), _FONT, 0.5, color, 1,
+                    cv2.LINE_AA)
+    return np.pad(grid, ((0, grid.shape[0] % 2), (0, grid.shape[1] % 2), (0, 0)))
+
+
+def export_video(output, path=None, sequence=None, fps: float | None = None,
+                 groundtruth: bool = True, max_width: int = 1600, progress: bool = True) -> dict:
+    """Write the overlay video of an output folder (module docstring).
+
+    Parameters
+    ----------
+    output : str or Path
+        The tracking output folder.
+    path : str or Path, optional
+        The video to write, ``.mp4`` or ``.avi``; default ``overlay.mp4`` in the output folder.
+        Where no MP4 codec opens, the video is written beside it as ``.avi`` (Motion JPEG).
+    sequence : str or Path, optional
+        The sequence folder whose images are drawn on; default ``report.json``'s ``"sequence"``.
+    fps : float, optional
+        The video's frame rate; default the sequence's.
+    groundtruth : bool
+        Draw the sequence's ground truth, where it has one.
+    max_width : int
+        The tiled frame is shrunk to at most this many pixels wide.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    dict
+        ``path`` (the file written), ``codec`` (its FourCC), ``frames`` (video frames) and
+        ``fps``.
+
+    Raises
+    ------
+    ExportError
+        If the output folder cannot be exported (:func:`eetrack.io.exports.load_output`), the
+        sequence is not reachable, or no codec opens.
+    """
+    tracked = load_output(output, sequence, fps)
+    if tracked.sequence is None or not tracked.sequence.is_dir():
+        raise ExportError(f"{tracked.path / 'report.json'}: the sequence {tracked.sequence} is not "
+                          "reachable; the video needs its images: pass --sequence SEQ")
+    target = tracked.path / "overlay.mp4" if path is None else Path(path)
+    if target.suffix.lower() not in (".mp4", ".avi"):
+        raise ExportError(f"{target}: the overlay video is written as .mp4 (or .avi)")
+    if not target.parent.is_dir():
+        raise ExportError(f"{target}: no such folder {target.parent}")
+    try:
+        seq = SequenceFolder.open(tracked.sequence)
+    except SequenceError as err:
+        raise ExportError(str(err)) from None
+    with seq:
+        if tracked.frames[-1] >= seq.n_frames:
+            raise ExportError(f"{tracked.path / 'joints.npz'}: frames up to {tracked.frames[-1]} "
+                              f"but {seq.path} has {seq.n_frames}")
+        radius_m = _body(tracked, seq).radii_array()
+        template = default_template(OVERLAY_TEMPLATE_DENSITY)
+        gt = seq.groundtruth if groundtruth else None
+        writer, written, codec = None, target, ""
+        try:
+            for row, frame in enumerate(tqdm(tracked.frames.tolist(), desc="overlay video",
+                                             unit="frame", disable=not progress)):
+                truth = gt.joints[frame] if gt is not None and gt.valid[frame] else None
+                grid = _grid(seq, frame, tracked.joints[row], radius_m, template, truth,
+                             max_width)
+                if writer is None:
+                    writer, written, codec = _open_writer(target, tracked.fps, grid.shape[1::-1])
+                writer.write(grid)
+        finally:
+            if writer is not None:
+                writer.release()
+    return {"path": written, "codec": codec, "frames": int(tracked.frames.size),
+            "fps": tracked.fps}

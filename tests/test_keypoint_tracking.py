@@ -1,0 +1,138 @@
+"""Tracking with 2D keypoints: the automatic start, the keypoint term, loss and recovery.
+
+The keypoints are simulated (ground truth projected with pixel noise, tests/simulated_keypoints.py)
+so that the tests measure the tracker, not a detector.
+"""
+
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from eetrack.geometry.body import JOINT_NAMES, BodyShape
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.configfile import load_config
+from eetrack.io.keypoint_layouts import JOINT_SOURCES, LAYOUTS
+from eetrack.io.keypoints import Keypoints2D
+from eetrack.io.sequence import SequenceFolder
+from eetrack.reporting.evaluation import joint_errors_mm
+from simulated_keypoints import simulated_keypoints
+
+QUICK = {"particles": 150, "layers": 4, "chamfer": {"edge_points": 40}, "seed": 1}
+
+
+def _config(**values):
+    return load_config(TrackConfig, None, {**QUICK, **values})
+
+
+def _errors(result, gt):
+    return joint_errors_mm(result.joints, gt.joints[result.frames]).mean(axis=1)
+
+
+@pytest.fixture(scope="module")
+def keypoints(small_sequence):
+    with SequenceFolder.open(small_sequence) as seq:
+        return simulated_keypoints(seq.cameras, seq.groundtruth.joints,
+                                   np.random.default_rng(0), head=False)
+
+
+def test_auto_start_lands_near_the_truth(small_sequence, keypoints):
+    with SequenceFolder.open(small_sequence) as seq:
+        result = track(seq, _config(init="auto"), range(0, 4), keypoints=keypoints)
+        gt = seq.groundtruth
+    assert result.start["mode"] == "auto" and result.start["completed_joints"] == ["head"]
+    first = joint_errors_mm(result.joints[:1], gt.joints[:1]).mean()
+    assert first < 30.0  # the issue's bound for the first frame
+    assert result.start["measured_frames"] == 4
+    assert 0.9 * gt_stature(gt) < result.start["stature_m"] < 1.1 * gt_stature(gt)
+
+
+def gt_stature(gt):
+    return BodyShape.from_joints(gt.joints[0]).stature_m
+
+
+def test_default_start_uses_ground_truth_when_present(small_sequence, keypoints):
+    with SequenceFolder.open(small_sequence) as seq:
+        result = track(seq, _config(), range(0, 3), keypoints=keypoints)
+    assert result.start["mode"] == "groundtruth"
+
+
+def test_auto_start_without_keypoints_is_refused(small_sequence):
+    with SequenceFolder.open(small_sequence) as seq, pytest.raises(ValueError,
+                                                                   match="keypoints"):
+        track(seq, _config(init="auto"), range(0, 3))
+
+
+def test_keypoints_improve_a_starved_tracker(small_sequence, keypoints):
+    """With few particles the edges alone drift; the keypoint term holds the pose."""
+    with SequenceFolder.open(small_sequence) as seq:
+        gt = seq.groundtruth
+        frames = range(0, 16)
+        edges = track(seq, _config(particles=60, layers=2, recovery={"enabled": False}),
+                      frames)
+        both = track(seq, _config(particles=60, layers=2, recovery={"enabled": False}),
+                     frames, keypoints=keypoints)
+    assert _errors(both, gt)[1:].mean() < 0.8 * _errors(edges, gt)[1:].mean()
+
+
+def _blackout(keypoints: Keypoints2D, frames, cameras=None) -> Keypoints2D:
+    xy, conf = keypoints.xy.copy(), keypoints.confidence.copy()
+    cams = slice(None) if cameras is None else cameras
+    for t in frames:
+        xy[t, cams], conf[t, cams] = np.nan, 0.0
+    return Keypoints2D(xy, conf, keypoints.layout, keypoints.names, keypoints.camera_names,
+                       keypoints.detector)
+
+
+def test_black_frames_are_survived(small_sequence, keypoints, tmp_path):
+    """Ten black frames in every camera: the error returns to its level within 10 frames."""
+    copy = shutil.copytree(small_sequence, tmp_path / "seq")
+    dark = range(6, 12)  # 6 of the 24 frames (the issue's 10 of a longer sequence)
+    with SequenceFolder.open(copy) as seq:
+        for folder in sorted((copy / "images").iterdir()):
+            files = sorted(folder.iterdir())
+            for t in dark:
+                cv2.imwrite(str(files[t]), np.zeros((240, 320, 3), np.uint8))
+    with SequenceFolder.open(copy) as seq:
+        gt = seq.groundtruth
+        result = track(seq, _config(init="auto"), range(0, 24),
+                       keypoints=_blackout(keypoints, dark))
+    errors = _errors(result, gt)
+    before, after = errors[1:6].mean(), errors[18:].mean()
+    assert after < before + 15.0, (before, after)
+    assert np.isnan(result.health_mm[[t - 1 for t in dark]]).all()  # no measure while dark
+
+
+def test_a_lost_subject_is_noticed_and_recovered(small_sequence, keypoints):
+    """A filter forced off the subject (its start moved by 40 cm) comes back via the keypoints."""
+    with SequenceFolder.open(small_sequence) as seq:
+        gt = seq.groundtruth
+        moved = track(seq, _config(init="auto", start_frames=1), range(0, 8),
+                      keypoints=_shift_first_frame(keypoints, seq.cameras, gt))
+    assert moved.recovered_frames, "the loss was not noticed"
+    assert _errors(moved, gt)[-3:].mean() < 80.0
+
+
+def _shift_first_frame(keypoints, cameras, gt):
+    """Keypoints whose frame 0 shows the subject 40 cm to the side (a wrong start)."""
+    xy = keypoints.xy.copy()
+    names = LAYOUTS[keypoints.layout]
+    for j, joint in enumerate(JOINT_NAMES):
+        sources = JOINT_SOURCES[keypoints.layout][joint]
+        if len(sources) != 1 or joint == "head":
+            continue
+        k = names.index(sources[0])
+        for c, cam in enumerate(cameras):
+            xy[0, c, 0, k] = cam.project(gt.joints[0, j] + np.array([0.4, 0.0, 0.0]))
+    return Keypoints2D(xy, keypoints.confidence, keypoints.layout, keypoints.names,
+                       keypoints.camera_names, keypoints.detector)
+
+
+def test_one_dead_camera_is_survived(small_sequence, keypoints):
+    with SequenceFolder.open(small_sequence) as seq:
+        gt = seq.groundtruth
+        full = track(seq, _config(init="auto"), range(0, 14), keypoints=keypoints)
+        dead = track(seq, _config(init="auto"), range(0, 14),
+                     keypoints=_blackout(keypoints, range(5, 24), cameras=2))
+    assert _errors(dead, gt)[1:].mean() < _errors(full, gt)[1:].mean() + 20.0
