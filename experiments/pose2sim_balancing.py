@@ -35,9 +35,7 @@ STATURE_M = 1.72  # PROVENANCE.md: the participant's height
 VARIANTS = {
     "all cues": {},
     "no edges (eq. 4 off)": {"chamfer": {"weight": 0.0}},
-    "no silhouette": {"silhouette": {"weight_px": 0.0}},
-    "no keypoint term": {"keypoints": {"weight": 0.0}},
-    "no keypoint term, no recovery (the paper's cues)": {"keypoints": {"weight": 0.0},
+    "the paper's cues (no keypoint term, no recovery)": {"keypoints": {"weight": 0.0},
                                                          "recovery": {"enabled": False}},
 }
 

@@ -1,0 +1,113 @@
+"""The Pose2Sim project import and a short automatic run on the real balancing trial."""
+
+import json
+import shutil
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from eetrack.cli import main
+from eetrack.io.keypoints import to_joints15
+from eetrack.io.pose2sim import Pose2SimError, import_pose2sim, joints_from_trc
+from eetrack.io.sequence import SequenceFolder
+
+#: cam01 and cam02 decode 8 columns narrower than calibrated (PROVENANCE.md): padded, with a warning
+pytestmark = pytest.mark.filterwarnings("ignore:.*decodes as 1080x1920:UserWarning")
+
+
+def _project(data, root):
+    """A Pose2Sim trial folder of symlinks to the shared data."""
+    for sub in ("calibration", "videos", "pose", "pose-3d"):
+        (root / sub).mkdir(parents=True)
+    (root / "calibration" / "Calib.qca.txt").symlink_to(data / "calibration" / "Calib.qca.txt")
+    for video in sorted((data / "videos").glob("*.mp4")):
+        (root / "videos" / video.name).symlink_to(video)
+    for folder in sorted((data / "reference" / "openpose-2d").iterdir()):
+        (root / "pose" / folder.name).symlink_to(folder)
+    for trc in sorted((data / "reference").glob("*.trc")):
+        (root / "pose-3d" / trc.name).symlink_to(trc)
+    return root
+
+
+@pytest.fixture
+def project(shared_data, tmp_path):
+    return _project(shared_data / "pose2sim-balancing", tmp_path / "project")
+
+
+def _independent_projection(qca, points):
+    """Pixels of world points (N, 3) per camera, from the XML by PROVENANCE.md's formulas."""
+    out = {}
+    for cam in ET.parse(qca).getroot().iter("camera"):
+        tr, intr = cam.find("transform").attrib, cam.find("intrinsic").attrib
+        fov = cam.find("fov_video").attrib
+        M = np.array([[float(tr[f"r{i}{j}"]) for j in (1, 2, 3)] for i in (1, 2, 3)])
+        C = np.array([float(tr[k]) for k in "xyz"]) / 1000.0
+        R = np.diag([1.0, -1.0, -1.0]) @ M  # Rx(pi) @ M
+        t = -R @ C
+        x = points @ R.T + t
+        xn, yn = x[:, 0] / x[:, 2], x[:, 1] / x[:, 2]
+        k1, k2 = float(intr["radialDistortion1"]), float(intr["radialDistortion2"])
+        p1, p2 = float(intr["tangentalDistortion1"]), float(intr["tangentalDistortion2"])
+        r2 = xn**2 + yn**2
+        radial = 1 + k1 * r2 + k2 * r2**2
+        xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn**2)
+        yd = yn * radial + p1 * (r2 + 2 * yn**2) + 2 * p2 * xn * yn
+        fx, fy = float(intr["focalLengthU"]) / 64, float(intr["focalLengthV"]) / 64
+        cx = float(intr["centerPointU"]) / 64 - float(fov["left"])
+        cy = float(intr["centerPointV"]) / 64 - float(fov["top"])
+        out[cam.attrib["serial"]] = np.stack([fx * xd + cx, fy * yd + cy], axis=1)
+    return out
+
+
+def test_import_matches_an_independent_conversion(project, tmp_path):
+    seq_path = import_pose2sim(project, tmp_path / "seq", link=True)
+    reference, _ = joints_from_trc(next((project / "pose-3d").glob("*filt*.trc")))
+    points = reference[::10].reshape(-1, 3)
+    expected = _independent_projection(project / "calibration" / "Calib.qca.txt", points)
+    with SequenceFolder.open(seq_path) as seq:
+        assert seq.camera_names == ["cam01", "cam02", "cam03", "cam04"]
+        assert seq.groundtruth is None  # the reference is not made ground truth unasked
+        assert seq.keypoints.layout == "body_25b" and seq.keypoints.n_frames == seq.n_frames
+        for cam in seq.cameras:
+            px = cam.project(points)
+            assert np.abs(px - expected[cam.name]).max() < 1.0, cam.name
+    assert (seq_path / "reference").is_dir()
+
+
+def test_the_reference_projects_onto_the_detections(project, tmp_path):
+    """Axes of the TRC reference: its joints project onto OpenPose's 2D keypoints."""
+    seq_path = import_pose2sim(project, tmp_path / "seq", link=True, as_groundtruth=True,
+                               image_scale=0.5)
+    with SequenceFolder.open(seq_path) as seq:
+        xy, conf = to_joints15(seq.keypoints)
+        gt = seq.groundtruth
+        for c, cam in enumerate(seq.cameras):
+            best = conf[50, c].mean(axis=-1).argmax()
+            d = np.linalg.norm(cam.project(gt.joints[50]) - xy[50, c, best], axis=-1)
+            assert np.nanmedian(d) < 15.0, cam.name  # pixels at half resolution
+
+
+def test_bad_projects_are_refused(project, tmp_path):
+    (project / "videos" / "cam04.mp4").unlink()
+    with pytest.raises(Pose2SimError, match="3 videos for the 4 cameras"):
+        import_pose2sim(project, tmp_path / "seq", link=True)
+    shutil.rmtree(project / "calibration")
+    (project / "calibration").mkdir()
+    code = main(["import", "pose2sim", str(project), "--out", str(tmp_path / "seq2")])
+    assert code == 2
+
+
+def test_automatic_run_on_the_real_video(project, tmp_path):
+    """Five frames tracked with no ground truth, scored against Pose2Sim's 3D result."""
+    seq_path = import_pose2sim(project, tmp_path / "seq", link=True, as_groundtruth=True,
+                               image_scale=0.5, stature_m=1.72)
+    out = tmp_path / "run"
+    config = tmp_path / "quick.toml"
+    config.write_text('init = "auto"\nparticles = 200\nlayers = 5\n')
+    assert main(["track", str(seq_path), "--out", str(out), "--frames", "0:5", "--config",
+                 str(config), "--no-figures"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "complete" and report["start"]["mode"] == "auto"
+    assert report["mean_error_mm"] < 60.0
+    assert report["per_joint_error_mm"]["thorax"] < 60.0
