@@ -7,12 +7,19 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import JOINT_NAMES
+from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import read_calibration_toml, write_calibration_toml
 from eetrack.io.sequence import GroundTruth, SequenceError, SequenceFolder, write_sequence
+from poses import make_pose
 
 W, H = 32, 24
+
+
+def standing(rng, n_frames: int) -> np.ndarray:
+    """A standing subject's joints (Z up, metres) with a little noise, (n_frames, 15, 3)."""
+    joints = forward_kinematics(make_pose(), BodyShape())
+    return joints + rng.normal(scale=0.01, size=(n_frames, 15, 3))
 
 
 def make_cameras():
@@ -28,11 +35,11 @@ def tiny(tmp_path):
     cameras = make_cameras()
     frames = [[rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in cameras]
               for _ in range(3)]
-    joints = rng.normal(size=(3, 15, 3))
+    joints = standing(rng, 3)
     joints[1, 4] = np.nan  # frame 1 becomes invalid
     truth = GroundTruth(joints, valid=np.array([True, True, False]))
     path = write_sequence(tmp_path / "seq", cameras, iter(frames), truth, fps=50.0,
-                          body={"height_m": 1.72})
+                          body={"stature_m": 1.72})
     return path, cameras, frames, truth
 
 
@@ -41,7 +48,7 @@ def test_write_then_open_round_trip(tiny):
     with SequenceFolder.open(path) as seq:
         assert seq.path == path and seq.camera_names == ["c0", "c1"]
         assert seq.n_frames == 3 and seq.fps == 50.0 and seq.image_size == (W, H)
-        assert seq.body == {"height_m": 1.72}
+        assert seq.body == {"stature_m": 1.72}
         for a, b in zip(seq.cameras, cameras, strict=True):
             for attr in ("K", "dist", "R", "t"):
                 np.testing.assert_allclose(getattr(a, attr), getattr(b, attr), atol=1e-12)
@@ -210,7 +217,7 @@ def test_y_up_millimetre_sequence_converted_to_z_up_metres(tmp_path):
     rng = np.random.default_rng(4)
     file_cams = [Camera.look_at(f"c{i}", (W, H), 30.0, e, [0, 900, 0], up=[0, 1, 0])
                  for i, e in enumerate([[3000, 1500, 0], [0, 1500, 3000]])]
-    file_joints = rng.normal(scale=200, size=(2, 15, 3)) + np.array([0, 900, 0])
+    file_joints = 1000 * standing(rng, 2)[..., [0, 2, 1]] * [1, 1, -1]  # Y up, millimetres
     frames = [[np.zeros((H, W, 3), np.uint8)] * 2] * 2
     path = write_sequence(tmp_path / "y", file_cams, frames, GroundTruth(file_joints))
     (path / "sequence.toml").write_text('up_axis = "y"\nunits = "mm"\n')

@@ -411,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector", default="mediapipe",
                    help="the 2D detector: mediapipe (default, the only one so far)")
     p.add_argument("--out", help="keypoint file to write (default: SEQ/keypoints2d.npz)")
-    p.add_argument("--scale", type=_fraction, default=1.0,
+    p.add_argument("--scale", type=float, default=1.0,
                    help="downscale the images by S in (0, 1] before detection (default 1)")
     p.set_defaults(func=cmd_detect)
 
@@ -465,7 +465,51 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_humaneva_benchmark)
+
+    p = sub.add_parser("batch", help="track many sequences and/or configurations on a Dask "
+                                     "cluster (exit status 1 if a trial failed)",
+                       description="Every sequence under every --configs file, each as "
+                                   "`eetrack track` runs it (the options below override the "
+                                   "files); exit status 1 if a trial failed.")
+    p.add_argument("sequences", nargs="+", help="sequence folders")
+    p.add_argument("--out", required=True,
+                   help="folder of the output folders <sequence>[__<config>] and of batch.md "
+                        "and batch.json; complete trials in it are skipped")
+    cluster = p.add_mutually_exclusive_group()
+    cluster.add_argument("--scheduler", help="address of a running Dask scheduler "
+                                             "(default: a local cluster)")
+    cluster.add_argument("--workers", type=_count,
+                         help="processes of the local cluster (default: one per core)")
+    p.add_argument("--configs", nargs="+",
+                   help="TOML configuration files; every sequence runs under each")
+    p.add_argument("--method", choices=METHODS)
+    p.add_argument("--particles", type=_count)
+    p.add_argument("--layers", type=_count)
+    p.add_argument("--prior")
+    p.add_argument("--appearance")
+    p.add_argument("--init", choices=["groundtruth", "auto"])
+    p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
+    p.add_argument("--seed", type=_seed)
+    p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
+    p.set_defaults(func=cmd_batch)
     return parser
+
+
+def cmd_batch(args) -> None:
+    from functools import partial
+
+    from eetrack.reporting.batch import plan_trials, row_text, run_batch
+
+    configs = [(c and Path(c).stem, _track_config(argparse.Namespace(**vars(args), config=c)))
+               for c in args.configs or [None]]
+    rows = run_batch(plan_trials(args.sequences, configs), Path(args.out),
+                     frames=partial(_frame_range, args.frames), figures=not args.no_figures,
+                     scheduler=args.scheduler, workers=args.workers, progress=True)
+    print("\n".join(map(row_text, rows)), f"summary in {Path(args.out) / 'batch.md'}", sep="\n")
+    failed = sum(r["status"] == "failed" for r in rows)
+    if failed:  # exit status 1; 2 is for errors that stop the whole batch
+        print(f"eetrack batch: {failed} of {len(rows)} trials failed", file=sys.stderr)
+        raise SystemExit(1)
 
 
 def _one_line(text: str) -> str:
@@ -492,11 +536,12 @@ def _raised_in_eetrack(err: BaseException) -> bool:
         Path(__file__).parent)
 
 
-def _show_warning(prog: str):
-    def show(message, category, filename, lineno, file=None, line=None):
+def _warning_format(prog: str):
+    """A :func:`warnings.formatwarning` writing one line ``<prog>: warning: <message>``."""
+    def format_warning(message, category, filename, lineno, line=None):
         kind = "" if category is UserWarning else f"{category.__name__}: "
-        print(f"{prog}: warning: {kind}{_one_line(message)}", file=file or sys.stderr)
-    return show
+        return f"{prog}: warning: {kind}{_one_line(message)}\n"
+    return format_warning
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -515,20 +560,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     prog = " ".join(["eetrack", args.command,
                      *filter(None, [getattr(args, f"{args.command}_command", None)])])
-    with warnings.catch_warnings():
-        warnings.showwarning = _show_warning(prog)
-        try:
-            args.func(args)
-        except KeyboardInterrupt:
-            if args.debug:
-                raise
-            print("eetrack: interrupted", file=sys.stderr)
-            return 130
-        except Exception as err:
-            if args.debug:
-                raise
-            print(f"{prog}: error: {_error_message(err)}", file=sys.stderr)
-            return 2
+    format_warning, warnings.formatwarning = warnings.formatwarning, _warning_format(prog)
+    try:
+        args.func(args)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("eetrack: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:
+        if args.debug:
+            raise
+        print(f"{prog}: error: {_error_message(err)}", file=sys.stderr)
+        return 2
+    finally:
+        warnings.formatwarning = format_warning
     return 0
 
 

@@ -21,7 +21,6 @@ import json
 import os
 import re
 import uuid
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -31,6 +30,7 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.keypoint_layouts import LAYOUTS, joint_sources
+from eetrack.io.npzfile import read_arrays
 
 __all__ = [
     "KEYPOINTS_FILE",
@@ -292,17 +292,7 @@ def load_keypoints(path) -> Keypoints2D:
     path = Path(path)
     if not path.is_file():
         raise KeypointError(f"{path}: no such keypoint file")
-    arrays = None
-    try:
-        with open(path, "rb") as f:  # np.load(path) leaks the file of a truncated .npz
-            data = np.load(f, allow_pickle=False)
-            if isinstance(data, np.lib.npyio.NpzFile):
-                with data:
-                    arrays = dict(data.items())
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        raise KeypointError(f"{path}: not a readable .npz file: {err}") from None
-    if arrays is None:
-        raise KeypointError(f"{path}: a single .npy array, not an .npz file")
+    arrays = read_arrays(path, KeypointError)
     missing = [k for k in ("xy", "confidence", "metadata") if k not in arrays]
     if missing:
         raise KeypointError(f"{path}: missing array(s) {missing} (found {sorted(arrays)})")

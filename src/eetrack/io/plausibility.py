@@ -14,9 +14,9 @@ stops every command with one message naming the file, instead of a run that trac
   extrinsics inverted (camera to world instead of world to camera, the most common calibration
   mistake) is named as such.
 
-Errors are for input that cannot be right; warnings where the user may be right (a subject lying
-down, a camera that does not see the subject at the start, a ``[body] stature_m`` far from the
-measured one).
+Errors are for input that cannot be right (a subject lying horizontally is the Y-up world of a
+wrong ``up_axis``); warnings where the user may be right (a subject leaning far, a camera that
+does not see the subject at the start, a ``[body] stature_m`` far from the measured one).
 """
 
 from __future__ import annotations
@@ -41,8 +41,10 @@ UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 STATURE_RANGE_M = (0.5, 2.5)
 #: keys of ``sequence.toml [body]`` (``measurements_mm``: HumanEva's, kept for reference)
 BODY_KEYS = ("stature_m", "radii", "lengths", "measurements_mm")
-#: a head-to-ankles axis further than this from the vertical is a subject lying down
-LYING_DEG = 60.0
+#: a head-to-ankles axis further than this from the vertical (degrees) leans: a warning
+LEANING_DEG = 45.0
+#: further than this it lies horizontally: the Y-up world of a wrong up_axis, an error
+LYING_DEG = 80.0
 #: the pelvis lies between the hips: further from their midpoint than this part of the stature
 #: is another joint order
 PELVIS_OFFSET = 0.1
@@ -96,9 +98,10 @@ def check_body(body: dict, path: Path) -> dict:
                                     f"{list(known)}")
             values = value if isinstance(value, list) else [value]
             if len(values) != size or not all(_positive(v) and v < 2 for v in values):
-                wanted = "[proximal, distal], two" if size == 2 else "a"
-                raise SequenceError(f"{path}: [body.{key}] {name} must be {wanted} positive "
-                                    f"number(s) of metres (< 2), got {value!r}")
+                wanted = ("[proximal, distal], two positive numbers" if size == 2 else
+                          "a positive number")
+                raise SequenceError(f"{path}: [body.{key}] {name} must be {wanted} of metres "
+                                    f"(< 2), got {value!r}")
     return body
 
 
@@ -155,10 +158,14 @@ def _check_anatomy(joints: np.ndarray, stature: float, where: str) -> None:
                             "order than docs/conventions.md, or sequence.toml's up_axis is wrong")
     axis = head - ankles.mean(axis=0)
     tilt = np.degrees(np.arccos(np.clip(axis[2] / max(np.linalg.norm(axis), 1e-12), -1, 1)))
+    up_axis = 'sequence.toml\'s up_axis is wrong (up_axis = "y" for a Y-up world)'
     if tilt > LYING_DEG:
-        warnings.warn(f"{where}: the subject lies down (head-to-ankles {tilt:.0f} degrees from "
-                      "the vertical); if they stand, sequence.toml's up_axis is wrong "
-                      '(up_axis = "y" for a Y-up world)', stacklevel=4)
+        raise SequenceError(f"{where}: the subject lies horizontally (head-to-ankles {tilt:.0f} "
+                            f"degrees from the vertical, Z up): {up_axis}, or the joints are not "
+                            "in the order of docs/conventions.md")
+    if tilt > LEANING_DEG:
+        warnings.warn(f"{where}: the subject leans {tilt:.0f} degrees from the vertical "
+                      f"(head-to-ankles, Z up); if they stand upright, {up_axis}", stacklevel=4)
 
 
 def _check_stature(stature: float, units: str, body: dict, where: str) -> None:
@@ -167,12 +174,11 @@ def _check_stature(stature: float, units: str, body: dict, where: str) -> None:
     if not lo <= stature <= hi:
         in_file = stature / UNITS_M[units]
         fits = [u for u, s in UNITS_M.items() if u != units and lo <= in_file * s <= hi]
-        hint = (f'; with units = "{fits[0]}" it would be {in_file * UNITS_M[fits[0]]:.2f} m'
-                if fits else "")
+        hint = (f'with units = "{fits[0]}" in sequence.toml (not "{units}") it would be '
+                f"{in_file * UNITS_M[fits[0]]:.2f} m" if fits else
+                f'check sequence.toml\'s units (units = "{units}") and the joint order')
         raise SequenceError(f"{where}: the subject is {stature:.3g} m tall (from the segment "
-                            f"lengths; a person is {lo}-{hi} m): are sequence.toml's units "
-                            f'(units = "{units}") those of the ground truth and calibration?'
-                            + hint)
+                            f"lengths; a person is {lo}-{hi} m): {hint}")
     given = body.get("stature_m")
     if given is not None and not 1 / STATURE_MISMATCH <= given / stature <= STATURE_MISMATCH:
         warnings.warn(f"{where}: the ground truth measures {stature:.2f} m but sequence.toml "

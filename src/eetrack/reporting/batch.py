@@ -1,0 +1,295 @@
+"""Many tracking runs on a Dask cluster (``eetrack batch``).
+
+A batch is a list of :class:`Trial` (every sequence under every configuration, see
+:func:`plan_trials`). :func:`run_batch` sends each one, as a task, to the workers of a Dask
+cluster: a local one by default (one process per worker, one thread each), or an existing one
+by its scheduler address. Each task is one tracking run exactly as ``eetrack track`` does it
+(:func:`run_trial`: :func:`eetrack.inference.tracker.track`, then
+:func:`eetrack.reporting.outputs.write_outputs`), so its output folder
+``OUT/<sequence name>[__<config name>]/`` holds what ``eetrack track`` writes, and with the same
+seed the same ``joints.npz``.
+
+A failed trial is recorded with its one-line error and does not stop the others. A trial whose
+folder already holds a complete run (``report.json`` ``"status": "complete"``) is skipped, so an
+interrupted batch can be started again. ``OUT/batch.json`` and ``OUT/batch.md`` summarise every
+trial (sequence, configuration, status, mean error, seconds per frame, error) and are rewritten
+after each finished trial.
+
+The workers must see the sequence folders and ``OUT`` at the same paths as the caller (paths are
+made absolute; a configuration's ``prior`` and ``appearance`` are read as written) and should run
+one thread each (``dask worker ADDRESS --nthreads 1``): a tracking run keeps a core busy. The
+local cluster starts its workers as new Python processes, so a script that calls
+:func:`run_batch` needs the ``if __name__ == "__main__":`` guard of :mod:`multiprocessing`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from distributed import Client, LocalCluster, as_completed
+from tqdm import tqdm
+
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import SequenceFolder
+from eetrack.reporting.outputs import check_output_folder, write_outputs
+
+__all__ = ["BatchError", "Trial", "plan_trials", "row_text", "run_batch", "run_trial"]
+
+#: environment of the local cluster's workers: one core each (dask already sets OMP, MKL and
+#: OpenBLAS to one thread); numba's parallel loops and OpenCV would otherwise use every core
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OPENCV_FOR_THREADS_NUM": "1"}
+
+class BatchError(ValueError):
+    """A batch that cannot run as asked (the message names the trial or folder)."""
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One tracking run of a batch.
+
+    Attributes
+    ----------
+    sequence : Path
+        The sequence folder.
+    config : TrackConfig
+    config_name : str or None
+        Name of the configuration (a TOML file's stem), or None for a batch of one
+        configuration.
+    """
+
+    sequence: Path
+    config: TrackConfig
+    config_name: str | None = None
+
+    @property
+    def name(self) -> str:
+        """Name of the trial's output folder: ``<sequence name>[__<config name>]``."""
+        stem = Path(os.path.abspath(self.sequence)).name
+        return stem if self.config_name is None else f"{stem}__{self.config_name}"
+
+
+def plan_trials(sequences: Iterable, configs: Iterable[tuple[str | None, TrackConfig]]
+                ) -> list[Trial]:
+    """Every sequence under every configuration.
+
+    Parameters
+    ----------
+    sequences : iterable of str or Path
+        Sequence folders (they are opened by the tasks, not here).
+    configs : iterable of (str or None, TrackConfig)
+        Named configurations; a single one may be unnamed (None).
+
+    Returns
+    -------
+    list of Trial
+        Sequence-major order.
+
+    Raises
+    ------
+    BatchError
+        If two trials would write the same output folder.
+    """
+    configs = list(configs)
+    trials = [Trial(Path(s), config, name) for s in sequences for name, config in configs]
+    seen: dict[str, Trial] = {}
+    for trial in trials:
+        other = seen.setdefault(trial.name, trial)
+        if other is not trial:
+            raise BatchError(f"{other.sequence} ({other.config_name}) and {trial.sequence} "
+                             f"({trial.config_name}) would both write {trial.name}: sequence "
+                             "folders and configuration files need different names")
+    return trials
+
+
+def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None = None,
+              figures: bool = True) -> dict:
+    """Run one trial as ``eetrack track`` does and return its summary (the task of a batch).
+
+    Parameters
+    ----------
+    trial : Trial
+    folder : Path
+        Its output folder; it must not exist or be empty.
+    frames : callable, optional
+        Given the sequence's frame count, the frames to track (``eetrack batch`` passes its
+        ``--frames`` parser); default all.
+    figures : bool
+        Also draw the figures of the output folder.
+
+    Returns
+    -------
+    dict
+        The trial's row of the summary: ``sequence``, ``config`` (its name), ``folder`` (the
+        output folder's name), ``status`` (``complete``, or ``failed``), ``mean_error_mm``
+        (None without ground truth), ``seconds_per_frame`` and ``error`` (the one-line error of
+        a failed trial, else None).
+    """
+    try:
+        folder = Path(folder)
+        if folder.is_dir() and any(folder.iterdir()):
+            raise BatchError(f"{folder}: holds no complete run (report.json); remove it to run "
+                             "the trial again")
+        check_output_folder(folder)
+        with SequenceFolder.open(trial.sequence) as seq:
+            selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
+            result = track(seq, trial.config, selected)
+            report = write_outputs(folder, seq, trial.config, result, figures=figures)
+    except Exception as err:  # a failed trial is reported, the batch goes on
+        return _record(trial, "failed", error=_error_line(err))
+    return _record(trial, "complete", report)
+
+
+def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] | None = None,
+              figures: bool = True, scheduler: str | None = None, workers: int | None = None,
+              progress: bool = False) -> list[dict]:
+    """Run every trial not yet complete on a Dask cluster and summarise the batch.
+
+    Parameters
+    ----------
+    trials : list of Trial
+        From :func:`plan_trials`.
+    out : Path
+        Folder of the trials' output folders and of ``batch.json`` and ``batch.md``.
+    frames : callable, optional
+        Given a sequence's frame count, the frames to track; default all.
+    figures : bool
+        Also draw every output folder's figures.
+    scheduler : str, optional
+        Address of an existing cluster's scheduler (``tcp://host:8786``); default: a local
+        cluster of ``workers`` processes, one thread each.
+    workers : int, optional
+        Workers of the local cluster (default: one per core, at most one per trial to run).
+    progress : bool
+        Show a progress bar over the trials.
+
+    Returns
+    -------
+    list of dict
+        One row per trial, in the order of ``trials``, as :func:`run_trial` returns them
+        (sequence paths made absolute), with status ``complete``, ``failed`` or ``skipped``
+        (complete before this call).
+
+    Raises
+    ------
+    BatchError
+        If ``out`` is a file, or both ``scheduler`` and ``workers`` are given.
+    """
+    out = Path(os.path.abspath(out))
+    if out.exists() and not out.is_dir():
+        raise BatchError(f"{out} is a file, not a folder")
+    if scheduler is not None and workers is not None:
+        raise BatchError("give a scheduler address or a number of local workers, not both")
+    out.mkdir(parents=True, exist_ok=True)
+    trials = [_absolute(trial) for trial in trials]
+    records: list[dict | None] = []
+    for trial in trials:
+        report = _complete_report(out / trial.name)
+        records.append(None if report is None else _record(trial, "skipped", report))
+    pending = [i for i, record in enumerate(records) if record is None]
+    _write_summary(out, trials, records)
+    if pending:
+        local = workers or min(len(pending), os.cpu_count() or 1)
+        with _client(scheduler, local) as client, tqdm(total=len(pending), disable=not progress,
+                                                        desc="trials", unit="trial") as bar:
+            futures = {client.submit(run_trial, trials[i], out / trials[i].name,
+                                     frames, figures, pure=False): i for i in pending}
+            for future in as_completed(futures):
+                i = futures[future]
+                try:
+                    records[i] = future.result()
+                except Exception as err:  # the task itself was lost (a worker died)
+                    records[i] = _record(trials[i], "failed", error=_error_line(err))
+                _write_summary(out, trials, records)
+                bar.update()
+    return records
+
+
+def row_text(row: dict) -> str:
+    """One line of a trial's summary row: folder, status, speed, error (mm) or what failed."""
+    parts = [row["status"]]
+    if row["seconds_per_frame"] is not None:
+        parts.append(f"{row['seconds_per_frame']:.3f} s/frame")
+    if row["mean_error_mm"] is not None:
+        parts.append(f"mean joint error {row['mean_error_mm']:.1f} mm")
+    if row["error"]:
+        parts.append(row["error"])
+    return f"{row['folder']}: {', '.join(parts)}"
+
+
+@contextlib.contextmanager
+def _client(scheduler: str | None, workers: int):
+    """A client of the cluster at ``scheduler``, or of a new local one of ``workers`` processes."""
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            yield client
+        return
+    with (LocalCluster(n_workers=workers, threads_per_worker=1, host="127.0.0.1",
+                       dashboard_address=None, env=WORKER_ENV) as cluster,
+          Client(cluster) as client):
+        yield client
+
+
+def _absolute(trial: Trial) -> Trial:
+    """The trial with an absolute sequence path (workers may run elsewhere)."""
+    return Trial(Path(os.path.abspath(trial.sequence)), trial.config, trial.config_name)
+
+
+def _complete_report(folder: Path) -> dict | None:
+    """The report of a complete run in ``folder``, else None."""
+    try:
+        report = json.loads((folder / "report.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return report if isinstance(report, dict) and report.get("status") == "complete" else None
+
+
+def _record(trial: Trial, status: str, report: dict | None = None, error: str | None = None
+            ) -> dict:
+    """A trial's row of the summary."""
+    report = report or {}
+    return {"sequence": str(trial.sequence), "config": trial.config_name, "folder": trial.name,
+            "status": status, "mean_error_mm": report.get("mean_error_mm"),
+            "seconds_per_frame": report.get("seconds_per_frame"), "error": error}
+
+
+def _error_line(err: BaseException) -> str:
+    """One line naming what went wrong (eetrack's own errors name the file or option)."""
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        text = f"{err.filename}: {err.strerror}"
+    elif isinstance(err, ValueError | OSError):
+        text = str(err)
+    else:
+        text = f"{type(err).__name__}: {err}"
+    return " ".join(text.split())
+
+
+def _write_summary(out: Path, trials: list[Trial], records: list[dict | None]) -> None:
+    """``batch.json`` and ``batch.md``; trials still running or queued are ``pending``."""
+    rows = [record or _record(trial, "pending")
+            for trial, record in zip(trials, records, strict=True)]
+    counts = {s: sum(r["status"] == s for r in rows)
+              for s in ("complete", "failed", "skipped", "pending")}
+    _replace(out / "batch.json", json.dumps({**counts, "trials": rows}, indent=2) + "\n")
+    tally = ", ".join(f"{n} {s}" for s, n in counts.items() if n or s != "pending")
+    lines = ["# eetrack batch", "", f"{len(rows)} trial{'s' * (len(rows) != 1)}: {tally}.", "",
+             "| sequence | config | status | mean error (mm) | s/frame | error |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        cells = [r["sequence"], r["config"] or "", r["status"],
+                 "" if r["mean_error_mm"] is None else f"{r['mean_error_mm']:.1f}",
+                 "" if r["seconds_per_frame"] is None else f"{r['seconds_per_frame']:.3f}",
+                 r["error"] or ""]
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    _replace(out / "batch.md", "\n".join(lines) + "\n")
+
+
+def _replace(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file, so a reader never sees half of it."""
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(text)
+    partial.replace(path)

@@ -1,0 +1,124 @@
+"""eetrack batch: many tracking runs on a Dask cluster, each the same as one `eetrack track`."""
+
+import json
+
+import numpy as np
+import pytest
+from distributed import LocalCluster
+
+from eetrack.cli import main
+from eetrack.inference.tracker import TrackConfig
+from eetrack.reporting.batch import BatchError, plan_trials
+
+QUICK = "particles = 60\nlayers = 2\n[chamfer]\nedge_points = 30\n"
+CONFIGS = {"apf": QUICK, "pf": 'method = "pf"\n' + QUICK}
+RUN = ["--frames", "2:5", "--seed", "3", "--no-figures"]
+
+
+def joints(folder):
+    with np.load(folder / "joints.npz") as data:
+        return data["joints"]
+
+
+def trials(out):
+    return [(r["folder"], r["status"]) for r in json.loads((out / "batch.json").read_text())
+            ["trials"]]
+
+
+@pytest.fixture(scope="module")
+def configs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("configs")
+    for name, text in CONFIGS.items():
+        (folder / f"{name}.toml").write_text(text)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def single(small_sequence, configs, tmp_path_factory):
+    """The joints of one `eetrack track` run under each configuration."""
+    out = tmp_path_factory.mktemp("single")
+    for name in CONFIGS:
+        assert main(["track", str(small_sequence), "--out", str(out / name),
+                     "--config", str(configs / f"{name}.toml"), *RUN]) == 0
+    return {name: joints(out / name) for name in CONFIGS}
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """The address of a scheduler and one worker running in this process, on 127.0.0.1."""
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                      host="127.0.0.1", dashboard_address=None) as cluster:
+        yield cluster.scheduler_address
+
+
+def test_local_workers_give_the_joints_of_a_single_run(small_sequence, configs, single,
+                                                       tmp_path, capsys):
+    out = tmp_path / "batch"
+    assert main(["batch", str(small_sequence), "--out", str(out), "--workers", "1",
+                 "--configs", str(configs / "apf.toml"), *RUN]) == 0
+    assert trials(out) == [("walk__apf", "complete")]
+    assert np.array_equal(joints(out / "walk__apf"), single["apf"])
+    report = json.loads((out / "walk__apf" / "report.json").read_text())
+    assert report["status"] == "complete" and report["configuration"]["particles"] == 60
+    summary = json.loads((out / "batch.json").read_text())
+    assert (summary["complete"], summary["failed"], summary["skipped"]) == (1, 0, 0)
+    row = summary["trials"][0]
+    assert row["sequence"] == str(small_sequence) and row["config"] == "apf"
+    assert row["error"] is None and 0 < row["mean_error_mm"] < 200
+    assert row["seconds_per_frame"] > 0
+    table = (out / "batch.md").read_text()
+    assert "1 trial: 1 complete, 0 failed, 0 skipped." in table
+    assert f"| {small_sequence} | apf | complete | {row['mean_error_mm']:.1f} |" in table
+    assert "walk__apf: complete" in capsys.readouterr().out
+
+
+def test_two_configs_a_failed_trial_and_a_restart_on_a_running_scheduler(
+        small_sequence, single, scheduler, tmp_path, capsys):
+    (tmp_path / "apf.toml").write_text(CONFIGS["apf"])
+    (tmp_path / "pf.toml").write_text('prior = "no_such_prior.npz"\n' + CONFIGS["pf"])
+    out = tmp_path / "batch"
+    args = ["batch", str(small_sequence), "--out", str(out), "--scheduler", scheduler,
+            "--configs", str(tmp_path / "apf.toml"), str(tmp_path / "pf.toml"), *RUN]
+    with pytest.raises(SystemExit) as exit_:
+        main([*args[:2], str(tmp_path / "missing"), *args[2:]])
+    assert exit_.value.code == 1
+    assert "3 of 4 trials failed" in capsys.readouterr().err
+    assert trials(out) == [("walk__apf", "complete"), ("walk__pf", "failed"),
+                           ("missing__apf", "failed"), ("missing__pf", "failed")]
+    rows = json.loads((out / "batch.json").read_text())["trials"]
+    assert "no_such_prior.npz" in rows[1]["error"]
+    assert "no such directory" in rows[2]["error"] and "\n" not in rows[2]["error"]
+    assert np.array_equal(joints(out / "walk__apf"), single["apf"])
+    assert sorted(p.name for p in out.iterdir()) == ["batch.json", "batch.md", "walk__apf"]
+
+    # the configuration mended, the batch again: the complete trial is skipped, not rerun
+    (tmp_path / "pf.toml").write_text(CONFIGS["pf"])
+    written = (out / "walk__apf" / "joints.npz").stat().st_mtime_ns
+    assert main(args) == 0
+    assert trials(out) == [("walk__apf", "skipped"), ("walk__pf", "complete")]
+    assert (out / "walk__apf" / "joints.npz").stat().st_mtime_ns == written
+    for name in CONFIGS:  # two configurations, two folders, the joints of single runs
+        assert np.array_equal(joints(out / f"walk__{name}"), single[name])
+    assert "walk__apf: skipped" in capsys.readouterr().out
+
+
+def test_trials_that_would_share_a_folder_are_refused(tmp_path):
+    config = TrackConfig()
+    with pytest.raises(BatchError, match="would both write walk__a"):
+        plan_trials([tmp_path / "x" / "walk", tmp_path / "y" / "walk"], [("a", config)])
+    assert [t.name for t in plan_trials(["a/walk"], [("b", config), ("c", config)])] == [
+        "walk__b", "walk__c"]
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--configs", "{bad}"], "unknown configuration"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not allowed with"),
+])
+def test_bad_batch_input_stops_before_any_trial(extra, message, small_sequence, tmp_path,
+                                                 capsys):
+    (tmp_path / "bad.toml").write_text("partcles = 10\n")
+    code = main(["batch", str(small_sequence), "--out", str(tmp_path / "out"),
+                 *[a.format(bad=tmp_path / "bad.toml") for a in extra]])
+    assert code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
