@@ -42,12 +42,13 @@ def random_cameras(rng, n=3, skew=0.0):
     return cams
 
 
-def assert_same_cameras(a, b, atol=1e-12):
+def assert_same_cameras(a, b, atol=1e-11, rtol=1e-11):
+    """Equal cameras; written files keep 12 significant digits (rtol)."""
     assert [c.name for c in a] == [c.name for c in b]
     for x, y in zip(a, b, strict=True):
         assert x.size == y.size
         for attr in ("K", "dist", "R", "t"):
-            np.testing.assert_allclose(getattr(x, attr), getattr(y, attr), rtol=0, atol=atol)
+            np.testing.assert_allclose(getattr(x, attr), getattr(y, attr), rtol=rtol, atol=atol)
 
 
 # ------------------------------------------------------------------------------------ TOML
@@ -60,7 +61,7 @@ def test_toml_round_trip(tmp_path, skew):
     table = tomllib.loads(path.read_text())["cam_1"]
     assert table["fisheye"] is False
     assert table["size"] == [640, 480]
-    np.testing.assert_array_equal(table["rotation"], cams[1].rvec)
+    np.testing.assert_allclose(table["rotation"], cams[1].rvec, rtol=1e-11, atol=1e-12)
 
 
 def test_format_toml_round_trips_nested_values():

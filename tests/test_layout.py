@@ -12,8 +12,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "eetrack"
 
 #: lowest first: a module may import its own layer and those before it, never those after
-LAYERS = ("linalg", "geometry", "io", "synthetic", "observation", "motion", "inference",
-          "training", "reporting", "config", "cli")
+LAYERS = ("fixed_order", "linalg", "geometry", "io", "synthetic", "observation", "motion",
+          "inference", "training", "reporting", "config", "cli")
 MAX_LINES = 600
 
 

@@ -51,7 +51,9 @@ def test_write_then_open_round_trip(tiny):
         assert seq.body == {"stature_m": 1.72}
         for a, b in zip(seq.cameras, cameras, strict=True):
             for attr in ("K", "dist", "R", "t"):
-                np.testing.assert_allclose(getattr(a, attr), getattr(b, attr), atol=1e-12)
+                # calibration.toml keeps 12 significant digits
+                np.testing.assert_allclose(getattr(a, attr), getattr(b, attr), rtol=1e-11,
+                                           atol=1e-11)
         for t in range(3):
             for c in range(2):
                 np.testing.assert_array_equal(seq.image(t, c), frames[t][c])
@@ -59,7 +61,8 @@ def test_write_then_open_round_trip(tiny):
         ts, views = zip(*seq.frames(1, 3), strict=True)
         assert ts == (1, 2)
         np.testing.assert_array_equal(views[1][0], frames[2][0])
-        np.testing.assert_array_equal(seq.groundtruth.joints, truth.joints)
+        # write_sequence keeps the ground truth to the nanometre
+        np.testing.assert_allclose(seq.groundtruth.joints, truth.joints, rtol=0, atol=5e-10)
         np.testing.assert_array_equal(seq.groundtruth.valid, [True, False, False])
         np.testing.assert_array_equal(seq.world_from_file, np.eye(4))
         with pytest.raises(IndexError, match="frame 3 out of range"):
@@ -229,7 +232,7 @@ def test_y_up_millimetre_sequence_converted_to_z_up_metres(tmp_path):
     for cam, file_cam in zip(seq.cameras, file_cams, strict=True):
         np.testing.assert_allclose(cam.project(joints), file_cam.project(file_joints), atol=1e-9)
         np.testing.assert_allclose(cam.centre, 0.001 * file_cam.centre[[0, 2, 1]] * [1, -1, 1],
-                                   atol=1e-12)
+                                   atol=1e-11)
     np.testing.assert_allclose(seq.file_from_world(joints), file_joints, atol=1e-9)
     np.testing.assert_allclose(seq.world_from_file[:3, :3] @ file_joints[0, 3], joints[0, 3])
 

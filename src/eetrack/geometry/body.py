@@ -40,6 +40,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from eetrack.fixed_order import matmul3, matvec3
+
 __all__ = [
     "DOFS",
     "JOINT_NAMES",
@@ -170,14 +172,15 @@ def _joint_rotations(pose: np.ndarray) -> dict[str, np.ndarray]:
         R = np.broadcast_to(np.eye(3), (P, 3, 3))
         for axis in _ORDER:
             if axis in angles:
-                R = R @ _ROT[axis](angles[axis])
+                R = matmul3(R, _ROT[axis](angles[axis]))
         out[rot] = R
     return out
 
 
 def root_rotation(orientation: np.ndarray) -> np.ndarray:
     """``Rz(yaw) Ry(pitch) Rx(roll)`` for root orientations of shape (P, 3) -> (P, 3, 3)."""
-    return rot_z(orientation[:, 2]) @ rot_y(orientation[:, 1]) @ rot_x(orientation[:, 0])
+    return matmul3(matmul3(rot_z(orientation[:, 2]), rot_y(orientation[:, 1])),
+                   rot_x(orientation[:, 0]))
 
 
 # ---------------------------------------------------------------------------- body shape
@@ -326,28 +329,28 @@ def forward_kinematics(pose: np.ndarray, shape: BodyShape) -> np.ndarray:
     L = shape.lengths
     rot = _joint_rotations(pose)
     R_root = root_rotation(pose[:, 3:6])
-    R_torso = R_root @ rot["waist"]
+    R_torso = matmul3(R_root, rot["waist"])
     root = pose[:, :3]
     P = pose.shape[0]
     out = np.empty((P, 15, 3))
 
-    def along(R, vec):  # R (P,3,3) @ constant vector (3,)
-        return R @ np.asarray(vec, dtype=np.float64)
+    def along(R, vec):  # R (P,3,3) @ constant vector (3,), without BLAS (issue #15)
+        return matvec3(R, vec)
 
     out[:, J["pelvis"]] = root
     thorax = root + along(R_torso, (0, 0, L["torso"]))
     out[:, J["thorax"]] = thorax
-    out[:, J["head"]] = thorax + along(R_torso @ rot["neck"], (0, 0, L["head"]))
+    out[:, J["head"]] = thorax + along(matmul3(R_torso, rot["neck"]), (0, 0, L["head"]))
     for side, lat in (("l", 1.0), ("r", -1.0)):
-        shoulder = thorax + along(R_torso @ rot[f"{side}_clavicle"],
+        shoulder = thorax + along(matmul3(R_torso, rot[f"{side}_clavicle"]),
                                   (0, lat * L[f"{side}_clavicle"], 0))
-        R_ua = R_torso @ rot[f"{side}_shoulder"]
+        R_ua = matmul3(R_torso, rot[f"{side}_shoulder"])
         elbow = shoulder + along(R_ua, (0, 0, -L[f"{side}_upperarm"]))
-        wrist = elbow + along(R_ua @ rot[f"{side}_elbow"], (0, 0, -L[f"{side}_forearm"]))
+        wrist = elbow + along(matmul3(R_ua, rot[f"{side}_elbow"]), (0, 0, -L[f"{side}_forearm"]))
         hip = root + along(R_root, (0, lat * 0.5 * L["hip_width"], 0))
-        R_th = R_root @ rot[f"{side}_hip"]
+        R_th = matmul3(R_root, rot[f"{side}_hip"])
         knee = hip + along(R_th, (0, 0, -L[f"{side}_thigh"]))
-        ankle = knee + along(R_th @ rot[f"{side}_knee"], (0, 0, -L[f"{side}_shin"]))
+        ankle = knee + along(matmul3(R_th, rot[f"{side}_knee"]), (0, 0, -L[f"{side}_shin"]))
         for name, value in (("shoulder", shoulder), ("elbow", elbow), ("wrist", wrist),
                             ("hip", hip), ("knee", knee), ("ankle", ankle)):
             out[:, J[f"{side}_{name}"]] = value

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from eetrack.fixed_order import transform_points
+
 __all__ = ["Camera"]
 
 
@@ -66,7 +68,11 @@ class Camera:
         if len(size) != 2 or min(size) <= 0:
             raise ValueError(f"camera {self.name!r}: size must be (width, height) > 0, got {size}")
         object.__setattr__(self, "size", size)
-        object.__setattr__(self, "K", _frozen_array(self.K, (3, 3), f"{self.name!r} matrix K"))
+        K = _frozen_array(self.K, (3, 3), f"{self.name!r} matrix K")
+        if K[0, 0] <= 0 or K[1, 1] <= 0 or K[1, 0] != 0 or not np.array_equal(K[2], [0, 0, 1]):
+            raise ValueError(f"camera {self.name!r}: matrix K must be [[fx, s, cx], [0, fy, cy], "
+                             f"[0, 0, 1]] with fx, fy > 0, got {K.tolist()}")
+        object.__setattr__(self, "K", K)
         dist = np.asarray(self.dist, dtype=np.float64).ravel()
         if dist.shape[0] == 4:
             dist = np.concatenate([dist, [0.0]])
@@ -143,7 +149,7 @@ class Camera:
         -------
         ndarray of shape (..., 3)
         """
-        return np.asarray(points) @ self.R.T + self.t
+        return transform_points(points, self.R, self.t)  # not @: BLAS (issue #15)
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
         """Apply the distortion model to normalised image points, shape (..., 2) -> (..., 2)."""

@@ -31,14 +31,22 @@ Inverse kinematics
 initialises the tracker from known joints (the ground truth of the HumanEva protocol, or the
 triangulated keypoints of an automatic start) and expresses any 15-joint trajectory as poses:
 bounded non-linear least squares over the joint limits of
-:func:`eetrack.geometry.body.pose_limits`, started from the root frame given by the hips and the
-thorax.
+:func:`eetrack.geometry.body.pose_limits` (Levenberg-Marquardt with the joints at a limit held
+there), started from the root frame given by the hips and the thorax.
+
+The fit gives the same bits on every machine (issue #15): the tracker's particles all start at it,
+and a one-ulp difference there becomes a different trajectory. So it uses no BLAS or LAPACK (scipy's
+``least_squares`` does, in a CPU-dependent order): the Jacobian comes from forward kinematics, the
+damped normal equations are formed and solved by Cholesky in a fixed order (:func:`_damped_step`).
+Directions that no joint sees (the neck's twist) keep their start value.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.optimize import least_squares
+from numba import njit
 
 from eetrack.geometry.body import (
     _LENGTH_JOINTS,
@@ -58,6 +66,9 @@ __all__ = [
     "root_from_joints",
     "rpy_from_rotation",
 ]
+
+_MAX_ITERATIONS = 500
+_FD_STEP = 1e-6  # central differences of the forward kinematics, radians or metres
 
 #: (joint, parent, length name) in tree order from the pelvis (the hips are placed separately)
 _TREE: tuple[tuple[str, str, str], ...] = (
@@ -203,16 +214,18 @@ def root_from_joints(joints: np.ndarray) -> np.ndarray:
     ndarray of shape (6,)
         ``(x, y, z, roll, pitch, yaw)``.
     """
+    # scalar math (C library), not np.linalg.norm / np.arcsin: BLAS and NumPy's SIMD loops
+    # differ between CPUs in the last bit (issue #15)
     y = joints[J["l_hip"]] - joints[J["r_hip"]]
-    y /= np.linalg.norm(y)
+    y = y / math.sqrt(float(np.sum(y * y)))
     up = joints[J["thorax"]] - joints[J["pelvis"]]
-    z = up - y * (up @ y)
-    z /= np.linalg.norm(z)
+    z = up - y * float(np.sum(up * y))
+    z = z / math.sqrt(float(np.sum(z * z)))
     x = np.cross(y, z)
     R = np.stack([x, y, z], axis=1)  # columns: body axes in the world
-    pitch = -np.arcsin(np.clip(R[2, 0], -1.0, 1.0))
-    roll = np.arctan2(R[2, 1], R[2, 2])
-    yaw = np.arctan2(R[1, 0], R[0, 0])
+    pitch = -math.asin(min(max(float(R[2, 0]), -1.0), 1.0))
+    roll = math.atan2(float(R[2, 1]), float(R[2, 2]))
+    yaw = math.atan2(float(R[1, 0]), float(R[0, 0]))
     return np.concatenate([joints[J["pelvis"]], [roll, pitch, yaw]])
 
 
@@ -252,6 +265,97 @@ def pose_from_joints(joints: np.ndarray, shape: BodyShape, initial: np.ndarray |
     def residual(x):
         return (forward_kinematics(x, shape) - joints).ravel()
 
-    fit = least_squares(residual, x0, bounds=(lo, hi), x_scale=1.0, xtol=1e-10, ftol=1e-10)
-    rms = float(np.sqrt(np.mean(np.sum(fit.fun.reshape(15, 3) ** 2, axis=1))))
-    return fit.x, rms
+    x = _levenberg_marquardt(residual, x0, lo, hi, shape)
+    fun = residual(x)
+    rms = math.sqrt(float(np.sum(fun * fun)) / 15)
+    return x, rms
+
+
+def _jacobian(x: np.ndarray, shape: BodyShape) -> np.ndarray:
+    """d(joints)/d(pose) (45, 36) by central differences of one batched forward kinematics."""
+    n = x.shape[0]
+    poses = np.repeat(x[None], 2 * n, axis=0)
+    i = np.arange(n)
+    poses[i, i] += _FD_STEP
+    poses[n + i, i] -= _FD_STEP
+    f = forward_kinematics(poses, shape).reshape(2 * n, -1)
+    return np.ascontiguousarray(((f[:n] - f[n:]) / (2.0 * _FD_STEP)).T)
+
+
+@njit(cache=True)
+def _damped_step(jac, r, free, lam):
+    """The step d of ``(A + lam (diag A + 1e-12)) d = -g``, ``A = Jf^T Jf``, ``g = Jf^T r``.
+
+    ``jac`` (m, n) is the Jacobian, ``r`` (m,) the residual, ``free`` (n,) bool the entries that
+    may move and ``lam`` the damping. ``Jf`` is ``jac`` with the columns of the held entries
+    (``free`` False) zeroed; their steps are 0. Sums run in a fixed order and the system is
+    solved by Cholesky (no BLAS). Returns d, shape (n,).
+    """
+    m, n = jac.shape
+    a = np.zeros((n, n))
+    g = np.zeros(n)
+    for k in range(m):
+        for i in range(n):
+            if not free[i]:
+                continue
+            g[i] += jac[k, i] * r[k]
+            for j in range(n):
+                if free[j]:
+                    a[i, j] += jac[k, i] * jac[k, j]
+    for i in range(n):
+        a[i, i] += lam * (a[i, i] + 1e-12)
+    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            if i == j:
+                low[i, i] = math.sqrt(max(s, 1e-300))
+            else:
+                low[i, j] = s / low[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = -g[i]
+        for k in range(i):
+            s -= low[i, k] * y[k]
+        y[i] = s / low[i, i]
+    d = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * d[k]
+        d[i] = s / low[i, i]
+    return d
+
+
+def _levenberg_marquardt(residual, x, lo, hi, shape: BodyShape) -> np.ndarray:
+    """Minimise ``|residual(x)|^2`` over poses x (36,) within ``[lo, hi]``.
+
+    Entries at a limit that the gradient pushes outwards are held there for the step. Returns the
+    pose (36,) at which no damped step reduces the cost any more, or at which the step or the
+    relative gain falls below 1e-10.
+    """
+    r = residual(x)
+    cost = float(np.sum(r * r))
+    lam = 1e-3
+    for _ in range(_MAX_ITERATIONS):
+        jac = _jacobian(x, shape)
+        g = np.sum(jac * r[:, None], axis=0)
+        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        while True:
+            trial = np.clip(x + _damped_step(jac, r, free, lam), lo, hi)
+            r_trial = residual(trial)
+            cost_trial = float(np.sum(r_trial * r_trial))
+            if cost_trial < cost or lam > 1e10:
+                break
+            lam *= 10.0
+        if not cost_trial < cost:  # no step reduces the cost any more
+            return x
+        moved = float(np.max(np.abs(trial - x)))
+        gain = cost - cost_trial
+        x, r, cost = trial, r_trial, cost_trial
+        lam = max(lam * 0.1, 1e-12)
+        if moved <= 1e-10 or gain <= 1e-10 * cost or cost <= 1e-24:
+            break
+    return x

@@ -83,12 +83,14 @@ Monte Carlo", Springer 2020 (chapter 9, resampling).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
+
+from eetrack.fixed_order import exp, logsumexp
 
 __all__ = [
     "RESAMPLERS",
@@ -170,12 +172,12 @@ def effective_sample_size(logw: NDArray) -> float:
     float
         Between 1 (one particle carries all the weight) and P (uniform weights).
     """
-    return float(np.exp(-logsumexp(2.0 * normalise_log_weights(logw))))
+    return math.exp(-logsumexp(2.0 * normalise_log_weights(logw)))
 
 
 def _indices_from_uniforms(logw: NDArray, uniforms: NDArray[np.float64]) -> NDArray[np.intp]:
     """Inverse-CDF lookup: the index i with ``cdf[i - 1] <= u < cdf[i]`` for each uniform u."""
-    cdf = np.cumsum(np.exp(normalise_log_weights(logw)))
+    cdf = np.cumsum(exp(normalise_log_weights(logw)))
     cdf /= cdf[-1]  # zero-weight particles keep a flat CDF and are never drawn
     return np.searchsorted(cdf, uniforms, side="right")
 
@@ -266,10 +268,11 @@ def weighted_mean(particles: NDArray, logw: NDArray) -> NDArray[np.float64]:
     Returns
     -------
     ndarray of shape (D,)
-        ``sum_i w[i] * particles[i]`` with the normalised weights.
+        ``sum_i w[i] * particles[i]`` with the normalised weights, summed over i in order (not
+        by BLAS, whose order depends on the CPU: issue #15).
     """
     particles, logw = _check_particles(particles, logw)
-    return np.exp(normalise_log_weights(logw)) @ particles
+    return np.sum(exp(normalise_log_weights(logw))[:, None] * particles, axis=0)
 
 
 def _survival_rate(shifted: NDArray[np.float64], n: int, beta: float) -> float:
@@ -278,8 +281,8 @@ def _survival_rate(shifted: NDArray[np.float64], n: int, beta: float) -> float:
     ``shifted`` holds the finite log-likelihoods minus their maximum (the others have zero
     weight), ``n`` the number of particles; ``ESS = (sum w)^2 / sum w^2``.
     """
-    w = np.exp(beta * shifted)
-    return float(w.sum() ** 2 / (w @ w)) / n
+    w = exp(beta * shifted)
+    return float(w.sum() ** 2 / np.sum(w * w)) / n  # not w @ w: BLAS (issue #15)
 
 
 def annealing_exponent(loglik: NDArray, survival: float = 0.5, tol: float = 1e-6) -> float:

@@ -150,6 +150,16 @@ def read_calibration_toml(path) -> list[Camera]:
     return cameras
 
 
+def _significant(values: np.ndarray, digits: int = 12) -> list:
+    """Numbers rounded to ``digits`` significant digits (nested lists).
+
+    A calibration computed on two CPUs can differ in the last bit (BLAS and SIMD maths sum in
+    different orders); written to 12 digits (sub-nanometre, sub-nanoradian) the files are the
+    same, and so is every run that reads them (issue #15).
+    """
+    return np.vectorize(lambda v: float(f"{v:.{digits}g}"))(np.asarray(values, float)).tolist()
+
+
 def write_calibration_toml(path, cameras: Sequence[Camera]) -> None:
     """Write cameras to an anipose / Pose2Sim calibration TOML file, one table per camera.
 
@@ -167,10 +177,10 @@ def write_calibration_toml(path, cameras: Sequence[Camera]) -> None:
         cam.name: {
             "name": cam.name,
             "size": list(cam.size),
-            "matrix": cam.K,
-            "distortions": cam.dist,
-            "rotation": cam.rvec,
-            "translation": cam.t,
+            "matrix": _significant(cam.K),
+            "distortions": _significant(cam.dist),
+            "rotation": _significant(cam.rvec),
+            "translation": _significant(cam.t),
             "fisheye": False,
         }
         for cam in cameras

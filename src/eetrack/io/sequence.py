@@ -467,7 +467,10 @@ def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray
         if groundtruth.n_frames != n_frames:
             raise ValueError(f"write_sequence: ground truth has {groundtruth.n_frames} frames, "
                              f"images {n_frames}")
-        groundtruth.save(path / "groundtruth.npz")
+        # to the nanometre: a rendering computed on another CPU differs only in the last bits,
+        # which then do not reach the file (issue #15)
+        GroundTruth(np.round(groundtruth.joints, 9), groundtruth.valid).save(
+            path / "groundtruth.npz")
     return path
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 from eetrack.io.configfile import check_fields
 
@@ -132,7 +133,9 @@ def distance_map(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
     """
     if not edges.any():
         return np.full(edges.shape, max_distance_px, dtype=np.float32)
-    d = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    # scipy's exact EDT, not cv2.distanceTransform(DIST_MASK_PRECISE), whose last bits depend on
+    # OpenCV's thread count (1 thread differs from 2 or more; issue #15)
+    d = ndimage.distance_transform_edt(~edges)
     return np.minimum(d, max_distance_px).astype(np.float32)
 
 

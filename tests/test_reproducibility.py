@@ -1,0 +1,91 @@
+"""Same seed, same bits on any CPU and thread count (issue #15).
+
+The annealed filter turns a one-ulp difference into a different trajectory within a few frames,
+so the arithmetic of the tracking path must not depend on OpenBLAS's kernel (chosen per CPU),
+NumPy's SIMD dispatch (AVX-512 or AVX2) or the thread counts. Each emulated machine runs the
+path's building blocks in a subprocess; their results must agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import sys
+
+import pytest
+
+SCRIPT = r"""
+import hashlib, sys
+import numpy as np
+from eetrack.inference import filters
+from eetrack.geometry.body import BodyShape, N_DOF, forward_kinematics, pose_limits
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.kinematics import pose_from_joints
+from eetrack.observation.features import distance_map
+
+rng = np.random.default_rng(1)
+shape = BodyShape()
+lo, hi = pose_limits()
+poses = np.clip(rng.normal(scale=0.3, size=(800, N_DOF)), lo + 1e-3, hi - 1e-3)
+poses[:, :3] = rng.uniform(-1, 1, size=(800, 3))
+joints = forward_kinematics(poses, shape)
+# a calibrated camera as read from a file (Camera.look_at computes t with BLAS)
+K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
+R = np.array([[0.0, 1, 0], [0, 0, -1], [-1, 0, 0]])
+cam = Camera(name="c", size=(640, 480), K=K, dist=np.array([-0.1, 0.01, 0.0, 0.0, 0.0]), R=R,
+             t=np.array([0.1, 0.9, 4.0]))
+pix = cam.project(joints)
+fit, _ = pose_from_joints(joints[0], shape)
+
+def loglik(x):
+    return -np.sum(x[:, :6] ** 2 * (1.0 + 0.1 * x[:, :6] ** 2), axis=1) * 50.0  # no np.exp
+
+def propagate(x, scale, rng):
+    return x + rng.standard_normal(x.shape) * 0.05 * scale
+
+step = filters.annealed_step(poses, np.zeros(800), propagate, loglik, np.random.default_rng(2),
+                             layers=5)
+edges = rng.random((120, 160)) < 0.01
+h = hashlib.sha256()
+for a in (joints, pix, fit, step.particles, step.logw, step.estimate,
+          np.array(step.betas), distance_map(edges, 25.0)):
+    h.update(np.ascontiguousarray(a).tobytes())
+print(h.hexdigest())
+"""
+
+
+def _avx512_features() -> list[str]:
+    """NumPy's dispatched targets above AVX2 (their names changed with NumPy 2.4)."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__ as dispatch
+
+    return [f for f in dispatch if f.startswith(("AVX512", "X86_V4"))]
+
+
+def _run(env: dict[str, str]) -> str:
+    full = {**os.environ, **env}
+    out = subprocess.run([sys.executable, "-c", SCRIPT], env=full, capture_output=True,
+                         text=True, check=True, timeout=300)
+    return out.stdout.strip()
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
+                    reason="the OpenBLAS core types emulated are x86's")
+def test_tracking_arithmetic_is_the_same_on_every_machine():
+    machines = {
+        "this machine": {},
+        "no FMA (OpenBLAS Prescott kernels), 1 thread": {"OPENBLAS_CORETYPE": "Prescott",
+                                                          "OPENBLAS_NUM_THREADS": "1",
+                                                          "NUMBA_NUM_THREADS": "1"},
+    }
+    from numpy._core._multiarray_umath import __cpu_features__ as cpu
+
+    if cpu.get("AVX2") and cpu.get("FMA3"):
+        machines["AVX2 (OpenBLAS Haswell kernels)"] = {"OPENBLAS_CORETYPE": "Haswell"}
+    if _avx512_features() and cpu.get("AVX2") and cpu.get("FMA3"):
+        machines["AVX2 NumPy, Zen kernels"] = {
+            "OPENBLAS_CORETYPE": "Zen",
+            "NPY_DISABLE_CPU_FEATURES": " ".join(_avx512_features())}
+    digests = {name: _run(env) for name, env in machines.items()}
+    assert all(len(d) == 64 for d in digests.values()), digests
+    assert len(set(digests.values())) == 1, digests
