@@ -50,6 +50,17 @@ def test_detect_without_mediapipe_exits_2_with_the_hint(no_mediapipe, small_sequ
     assert not (small_sequence / KEYPOINTS_FILE).exists()
 
 
+def test_track_without_truth_or_keypoints_says_what_to_do(no_mediapipe, small_sequence,
+                                                           tmp_path, capsys):
+    seq = shutil.copytree(small_sequence, tmp_path / "seq")
+    (seq / "groundtruth.npz").unlink()
+    code = main(["track", str(seq), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "no ground truth and no 2D keypoints" in err and "--keypoints" in err
+    assert not (tmp_path / "out").exists() and not (seq / KEYPOINTS_FILE).exists()
+
+
 def test_the_detector_says_how_to_install_mediapipe(no_mediapipe):
     with pytest.raises(DetectorUnavailable, match=r"eetrack\[detect\]"):
         BlazePoseDetector()

@@ -167,11 +167,17 @@ def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
                keypoints: str | None = None) -> dict:
     from eetrack.inference.tracker import track
     from eetrack.io.sequence import SequenceFolder
+    from eetrack.observation.detectors import detected_keypoints
     from eetrack.reporting.outputs import write_outputs
 
     with SequenceFolder.open(seq_path) as seq:
         frames = _frame_range(frames_text, seq.n_frames)
-        result = track(seq, config, frames, progress=True, keypoints=_keypoints(keypoints, seq))
+        given, gt = _keypoints(keypoints, seq), seq.groundtruth
+        no_truth = gt is None or not gt.valid[frames[0]]
+        if given is None and seq.keypoints is None and (
+                config.init == "auto" or (config.init == "default" and no_truth)):
+            given = detected_keypoints(seq)  # MediaPipe, if installed; else one line
+        result = track(seq, config, frames, progress=True, keypoints=given)
         return write_outputs(out, seq, config, result, figures=figures)
 
 

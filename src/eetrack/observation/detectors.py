@@ -39,10 +39,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from eetrack.io.keypoint_layouts import LAYOUTS
-from eetrack.io.keypoints import Keypoints2D
+from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, save_keypoints
 from eetrack.io.sequence import SequenceFolder
 
-__all__ = ["DETECTORS", "BlazePoseDetector", "DetectorUnavailable", "detect_sequence"]
+__all__ = ["DETECTORS", "BlazePoseDetector", "DetectorUnavailable", "detect_sequence",
+           "detected_keypoints"]
 
 #: The detectors :func:`detect_sequence` can run.
 DETECTORS = ("mediapipe",)
@@ -188,3 +189,25 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
                             detector)
     factor = sequence.image_scale
     return keypoints.scaled(1 / factor) if factor != 1.0 else keypoints
+
+
+def detected_keypoints(sequence: SequenceFolder, progress: bool = True) -> Keypoints2D:
+    """Keypoints for a run that must start automatically but whose sequence has none.
+
+    Runs :func:`detect_sequence` (MediaPipe), saves the result as the sequence's
+    ``keypoints2d.npz`` (as ``eetrack detect`` would) and returns it at the sequence's
+    ``image_scale``, as :attr:`SequenceFolder.keypoints` would.
+
+    Raises
+    ------
+    ValueError
+        With the install hint, when MediaPipe is not installed.
+    """
+    try:
+        keypoints = detect_sequence(sequence, progress=progress)
+    except DetectorUnavailable as err:
+        raise ValueError(f"{sequence.path} has no ground truth and no 2D keypoints to start "
+                         f"from, and {err}; or give --keypoints (OpenPose/Pose2Sim JSON)") from None
+    save_keypoints(sequence.path / KEYPOINTS_FILE, keypoints)
+    factor = sequence.image_scale
+    return keypoints.scaled(factor) if factor != 1.0 else keypoints
