@@ -164,8 +164,10 @@ def _keypoints(path: str | None, seq):
 
 
 def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
-               keypoints: str | None = None) -> dict:
+               keypoints: str | None = None, resume: bool = False) -> dict:
+    from eetrack.inference.checkpoint import checkpoint_beside
     from eetrack.inference.tracker import track
+    from eetrack.io.configfile import to_dict
     from eetrack.io.sequence import SequenceFolder
     from eetrack.observation.detectors import detected_keypoints
     from eetrack.reporting.outputs import write_outputs
@@ -177,8 +179,12 @@ def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
         if given is None and seq.keypoints is None and (
                 config.init == "auto" or (config.init == "default" and no_truth)):
             given = detected_keypoints(seq)  # MediaPipe, if installed; else one line
-        result = track(seq, config, frames, progress=True, keypoints=given)
-        return write_outputs(out, seq, config, result, figures=figures)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        saving = checkpoint_beside(out, to_dict(config), seq.path, frames, resume)
+        result = track(seq, config, frames, progress=True, keypoints=given, checkpoint=saving)
+        report = write_outputs(out, seq, config, result, figures=figures)
+    saving.remove()
+    return report
 
 
 def cmd_track(args) -> None:
@@ -187,7 +193,7 @@ def cmd_track(args) -> None:
     config = _track_config(args)
     check_output_folder(Path(args.out), args.overwrite)
     report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
-                        not args.no_figures, args.keypoints)
+                        not args.no_figures, args.keypoints, args.resume)
     _print_report(report, Path(args.out))
 
 
@@ -410,6 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing output folder (default: refuse a used one)")
+    p.add_argument("--resume", action="store_true",
+                   help="go on from the checkpoint of an interrupted run (saved every 25 frames)")
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("detect", help="2D keypoints of every frame (MediaPipe BlazePose)")

@@ -29,6 +29,7 @@ from eetrack.geometry.body import BodyShape
 from eetrack.geometry.kinematics import impose_lengths
 from eetrack.geometry.projection import default_template, label_image, project_parts
 from eetrack.inference import filters
+from eetrack.inference.checkpoint import Checkpoint
 from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker
 from eetrack.inference.limb_constraint import EndEffectorLoop
 from eetrack.inference.methods import ANNEALED, DEFAULT_PARTICLES, METHODS
@@ -236,7 +237,8 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
 
 
 def track(sequence, config: TrackConfig, frames: range | None = None, progress: bool = False,
-          keypoints: Keypoints2D | None = None) -> TrackResult:
+          keypoints: Keypoints2D | None = None, checkpoint: Checkpoint | None = None
+          ) -> TrackResult:
     """Track the pose through a sequence.
 
     Parameters
@@ -253,6 +255,9 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         it has one. They start the run (``init = "auto"``), weight the particles
         (``[keypoints]``) and let the tracker notice and recover a lost subject
         (``[recovery]``).
+    checkpoint : Checkpoint, optional
+        Save the state every ``checkpoint.every`` frames; with ``checkpoint.resume``, go on
+        from a saved state (:mod:`eetrack.inference.checkpoint`).
 
     Returns
     -------
@@ -292,8 +297,14 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
                                extractor.images(t0))
     use_keypoints = subject is not None and config.keypoints.weight > 0
     recover = subject is not None and config.recovery.enabled
-    for t in tqdm(frames[1:], disable=not progress, desc=f"tracking ({config.method})",
-                  unit="frame"):
+    names = ("particles", "logw", "poses", "joints", "pose_joints", "seconds", "evaluations",
+             "limb_evaluations", "health", "recovered", "rng", "limbs")
+    saved = checkpoint.load() if checkpoint is not None else None
+    if saved is not None:  # resume: the state after the last saved frame
+        (particles, logw, poses, joints, pose_joints, seconds, evaluations, limb_evaluations,
+         health, recovered, rng, limbs) = (saved[k] for k in names)
+    for t in tqdm(frames[len(poses):], disable=not progress, initial=len(poses) - 1,
+                  total=len(frames) - 1, desc=f"tracking ({config.method})", unit="frame"):
         start_time = time.perf_counter()
         feats = extractor(t)
         image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
@@ -342,6 +353,10 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         seconds.append(time.perf_counter() - start_time)
         limb_evaluations.append(limb_cost)
         evaluations.append(image.evaluations + limb_cost)
+        if checkpoint is not None and checkpoint.due(len(poses) - 1):
+            values = (particles, logw, poses, joints, pose_joints, seconds, evaluations,
+                      limb_evaluations, health, recovered, rng, limbs)
+            checkpoint.save(dict(zip(names, values, strict=True)))
     return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
                        joints=np.array(joints), seconds_per_frame=np.array(seconds),
                        evaluations_per_frame=np.array(evaluations),
