@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/eetrack demo --out demo_output
+	$(BIN)/eetrack demo --out demo_output --overwrite
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments

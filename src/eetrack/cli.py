@@ -3,24 +3,8 @@
 Every error is one line ``eetrack <command>: error: <file or option>: <problem>`` and exit status
 2; ``eetrack --debug <command> ...`` shows the traceback instead. Ctrl-C exits with status 130.
 
-eetrack demo [--out DIR]
-eetrack synth --out SEQ [--frames N] [--cameras N] [--seed S] [--fps F] [--distortion]
-[--motion FILE.bvh [--joint-map FILE]]
-eetrack train-prior MOCAP... --out prior.npz [--components K] [--fps F]
-[--body SEQ_OR_BODYFILE] [--joint-map FILE]
-eetrack train-appearance SEQ... --out appearance.npz [--frames A:B] [--patches N]
-[--components K]
-eetrack track SEQ --out OUT [--method pf|apf|ee] [--particles N] [--layers L]
-[--prior FILE|none] [--appearance FILE|initial|none] [--init groundtruth]
-[--frames A:B] [--seed S]
-[--config FILE]
-eetrack detect SEQ [--detector mediapipe] [--out FILE] [--scale S]
-eetrack evaluate OUT SEQ
-eetrack humaneva convert ROOT --subject S1 --action Walking --trial 1 --cameras C1,C2,C3
-[--frames validate|train|A:B] --out SEQ
-eetrack humaneva benchmark ROOT [--subject S1 --action Walking --trial 1
---cameras C1,C2,C3] [--frames validate|A:B] [--methods pf,apf,ee]
-[--particles-budget N] [--seed S] --out DIR
+The commands and their options: ``eetrack --help``, ``eetrack <command> --help`` and README
+(Commands).
 """
 
 from __future__ import annotations
@@ -28,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import sys
 import time
 import warnings
@@ -268,10 +253,12 @@ def cmd_demo(args) -> None:
     from eetrack.inference.tracker import TrackConfig
     from eetrack.io.sequence import SequenceFolder, body_shape_for
     from eetrack.motion.prior import save_prior
+    from eetrack.reporting.outputs import check_output_folder
     from eetrack.synthetic.sequences import synthesize
     from eetrack.training.prior import procedural_prior
 
-    out = Path(args.out)
+    out = check_output_folder(Path(args.out), args.overwrite)
+    shutil.rmtree(out, ignore_errors=True)  # with --overwrite nothing of an older demo remains
     start = time.perf_counter()
     print(f"synthesising a {args.frames}-frame walk seen by 3 cameras ...")
     seq_path = synthesize(out / "sequence", n_frames=args.frames, n_cameras=3, seed=args.seed,
@@ -356,6 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="demo_output", help="output folder (default demo_output)")
     p.add_argument("--frames", type=_count, default=100)
     p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier demo folder")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("synth", help="render a synthetic walking sequence folder")
