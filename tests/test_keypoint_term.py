@@ -5,6 +5,8 @@ import pytest
 
 from eetrack.geometry.body import BodyShape, J, forward_kinematics
 from eetrack.geometry.cameras import Camera
+from eetrack.inference.tracker import TrackConfig
+from eetrack.io.configfile import load_config
 from eetrack.observation.keypoint_term import KeypointConfig, KeypointObservation
 from poses import make_pose
 
@@ -83,5 +85,8 @@ def test_off_and_bad_configurations():
     assert not off.active and off(joints[None])[0] == 0.0
     for bad in ({"sigma_height_fraction": 0.0}, {"weight": -1.0}, {"min_confidence": 2.0},
                 {"weight": float("nan")}):
-        with pytest.raises(ValueError, match=r"keypoints\."):
+        (key,) = bad
+        with pytest.raises(ValueError, match=key):
             KeypointConfig(**bad)
+        with pytest.raises(ValueError, match=rf"(?=.*\[keypoints\])(?=.*{key})"):
+            load_config(TrackConfig, None, {"keypoints": bad})

@@ -1,5 +1,7 @@
 """The automatic start: the body measured on triangulated joints, missing joints completed."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,13 @@ def test_an_unusable_start_is_reported():
     with pytest.raises(ValueError, match="thorax"):
         complete_joints(partial, 0, shape)
     assert len(JOINT_NAMES) == 15
+
+
+def test_the_sequence_body_table_applies_as_for_a_ground_truth_start():
+    folder = SimpleNamespace(  # what body_shape_for reads of a sequence folder
+        body={"stature_m": 1.6, "lengths": {"l_forearm": 0.3}, "radii": {"head": [0.1, 0.1]}})
+    shape, _ = measure_body(_walk(BodyShape()), folder)
+    assert shape.lengths["l_forearm"] == 0.3
+    assert shape.radii["head"] == (0.1, 0.1)
+    unscaled = BodyShape.from_joints(_walk(BodyShape())[0])  # a 1.75 m reference body
+    assert shape.radii["torso"][0] < unscaled.radii["torso"][0]  # radii scaled to 1.6 m

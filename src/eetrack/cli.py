@@ -145,7 +145,7 @@ def _keypoints(path: str | None, seq):
     path = Path(path)
     keypoints = (read_openpose_folder(path, seq.camera_names) if path.is_dir()
                  else load_keypoints(path))
-    return keypoints.scaled(seq.image_scale) if seq.image_scale != 1.0 else keypoints
+    return seq.at_image_scale(keypoints)
 
 
 def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from eetrack.io.configfile import check_fields
+
 __all__ = ["RecoveryConfig", "disagreement_mm", "reseed"]
 
 
@@ -48,13 +50,11 @@ class RecoveryConfig:
     reseed_fraction: float = 0.5
 
     def __post_init__(self):
-        if not (np.isfinite(self.lost_mm) and self.lost_mm > 0):
-            raise ValueError(f"recovery.lost_mm must be positive, got {self.lost_mm}")
-        if not 1 <= self.min_joints <= 15:
-            raise ValueError(f"recovery.min_joints must be in 1..15, got {self.min_joints}")
-        if not 0 < self.reseed_fraction <= 1:
-            raise ValueError(f"recovery.reseed_fraction must be in (0, 1], got "
-                             f"{self.reseed_fraction}")
+        check_fields(self, positive=("lost_mm", "reseed_fraction"), counts=("min_joints",))
+        if self.min_joints > 15:
+            raise ValueError(f"min_joints must be in 1..15, got {self.min_joints}")
+        if self.reseed_fraction > 1:
+            raise ValueError(f"reseed_fraction must be in (0, 1], got {self.reseed_fraction}")
 
 
 def disagreement_mm(joints: np.ndarray, triangulated: np.ndarray, min_joints: int) -> float:

@@ -25,6 +25,7 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES, REFERENCE_LENGTHS_M, BodyShape, J
 from eetrack.geometry.kinematics import impose_lengths
+from eetrack.io.sequence import SequenceFolder, body_shape_for
 
 __all__ = ["INIT_MODES", "Start", "complete_joints", "measure_body"]
 
@@ -94,18 +95,17 @@ def _with_head(joints: np.ndarray, head_m: float) -> np.ndarray:
     return out
 
 
-def measure_body(joints: np.ndarray, stature_m: float | None = None,
-                 radii: dict | None = None) -> tuple[BodyShape, int]:
+def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None
+                 ) -> tuple[BodyShape, int]:
     """The subject's body from triangulated joints of several frames.
 
     Parameters
     ----------
     joints : ndarray of shape (T, 15, 3)
         NaN where a joint was not triangulated.
-    stature_m : float, optional
-        Scales the cone radii (else estimated from the lengths).
-    radii : dict, optional
-        Radii overriding the anthropometric ones.
+    sequence : SequenceFolder, optional
+        Its ``sequence.toml [body]`` (stature, radii, lengths) applies as for a start from
+        ground truth (:func:`eetrack.io.sequence.body_shape_for`).
 
     Returns
     -------
@@ -122,7 +122,7 @@ def measure_body(joints: np.ndarray, stature_m: float | None = None,
                          f"subject cannot be measured (are the keypoints and the calibration of "
                          f"the same cameras?)")
     used = _with_head(joints[good], _head_length(joints[good]))
-    return BodyShape.from_joints(used, stature_m=stature_m, radii=radii), int(good.sum())
+    return body_shape_for(sequence, used), int(good.sum())
 
 
 def complete_joints(joints: np.ndarray, t: int, shape: BodyShape,

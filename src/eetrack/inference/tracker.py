@@ -228,10 +228,7 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
     if keypoints is None:
         raise ValueError(f"{sequence.path}: --init auto needs 2D keypoints (keypoints2d.npz in "
                          f"the sequence, written by `eetrack detect`, or --keypoints DIR)")
-    body = dict(getattr(sequence, "body", {}) or {})
-    window = keypoints.joints[:config.start_frames]
-    shape, measured = measure_body(window, body.get("stature_m"),
-                                   {k: tuple(v) for k, v in body.get("radii", {}).items()})
+    shape, measured = measure_body(keypoints.joints[:config.start_frames], sequence)
     joints, completed = complete_joints(keypoints.joints, 0, shape)
     return Start("auto", t0, shape, joints, measured, completed)
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.cameras import Camera
-from eetrack.io.calibration import read_calibration_toml, read_qualisys_qca, write_calibration_toml
+from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import VIDEO_SUFFIXES, natural_key
 from eetrack.io.keypoint_layouts import JOINT_SOURCES
 from eetrack.io.keypoints import KEYPOINTS_FILE, read_openpose_folder, save_keypoints
@@ -54,9 +54,7 @@ def _calibration(project: Path, calibration: Path | None):
         calibration = found[0]
     if not calibration.is_file():
         raise Pose2SimError(f"{calibration}: no such calibration file")
-    if calibration.name.endswith(".qca.txt"):
-        return calibration, read_qualisys_qca(calibration)
-    return calibration, read_calibration_toml(calibration)
+    return calibration, read_calibration(calibration)
 
 
 def joints_from_trc(path, layout: str = "body_25b") -> tuple[np.ndarray, float]:

@@ -283,6 +283,10 @@ class SequenceFolder:
         if keypoints.n_frames != self.n_frames:
             raise KeypointError(f"{path}: keypoints of {keypoints.n_frames} frames, but the "
                                 f"sequence has {self.n_frames}")
+        return self.at_image_scale(keypoints)
+
+    def at_image_scale(self, keypoints: Keypoints2D) -> Keypoints2D:
+        """Keypoints in recorded-resolution pixels, moved to this sequence's ``image_scale``."""
         return keypoints.scaled(self.image_scale) if self.image_scale != 1.0 else keypoints
 
     @property

@@ -209,5 +209,4 @@ def detected_keypoints(sequence: SequenceFolder, progress: bool = True) -> Keypo
         raise ValueError(f"{sequence.path} has no ground truth and no 2D keypoints to start "
                          f"from, and {err}; or give --keypoints (OpenPose/Pose2Sim JSON)") from None
     save_keypoints(sequence.path / KEYPOINTS_FILE, keypoints)
-    factor = sequence.image_scale
-    return keypoints.scaled(factor) if factor != 1.0 else keypoints
+    return sequence.at_image_scale(keypoints)

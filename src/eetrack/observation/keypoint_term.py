@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eetrack.geometry.cameras import Camera
+from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import KeypointError, Keypoints2D, to_joints15
 from eetrack.observation.people import triangulate_sequence
 
@@ -58,15 +59,8 @@ class KeypointConfig:
     min_confidence: float = 0.3
 
     def __post_init__(self):
-        for name in ("weight", "sigma_height_fraction", "min_confidence"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"keypoints.{name} must be a finite number >= 0, got {value}")
-        if self.sigma_height_fraction == 0:
-            raise ValueError("keypoints.sigma_height_fraction must be positive")
-        if self.min_confidence > 1:
-            raise ValueError(f"keypoints.min_confidence must be in [0, 1], got "
-                             f"{self.min_confidence}")
+        check_fields(self, nonnegative=("weight",), positive=("sigma_height_fraction",),
+                     probabilities=("min_confidence",))
 
 
 @dataclass(frozen=True, eq=False)
