@@ -15,7 +15,6 @@ from eetrack.geometry.body import (
     rot_y,
     rot_z,
 )
-from eetrack.geometry.body import _joint_rotations as joint_rotations
 from eetrack.geometry.body import root_rotation as root_rotation_matrix
 from eetrack.geometry.kinematics import pose_from_joints, root_from_joints
 
@@ -34,6 +33,14 @@ LENGTHS = {
     "l_upperarm": 0.31, "r_upperarm": 0.3, "l_forearm": 0.25, "r_forearm": 0.27,
     "l_thigh": 0.45, "r_thigh": 0.44, "l_shin": 0.41, "r_shin": 0.43,
 }
+
+
+def neck_rotation(pose):
+    """Ry Rx Rz of the neck's angles (module docstring of eetrack.geometry.body), written out."""
+    angle = {axis: sign * pose[DOF_INDEX[name]] for name, rot, axis, sign, _, _ in DOFS
+             if rot == "neck"}
+    return (rot_y(np.array(angle["y"])) @ rot_x(np.array(angle["x"]))
+            @ rot_z(np.array(angle["z"])))
 
 
 def random_poses(rng, n, tilt=np.pi / 2, margin=0.0):
@@ -171,7 +178,7 @@ def test_sign_conventions(dof):
     moved[i] += angle
     world_from_body = root_rotation_matrix(base[None, 3:6])[0]
     if joint is None:  # neck twist: the forward axis of the head turns to the subject's left
-        R = joint_rotations(moved[None])["neck"][0]
+        R = neck_rotation(moved)
         delta = R @ FORWARD - FORWARD
     else:
         delta_world = forward_kinematics(moved, shape)[J[joint]] - forward_kinematics(

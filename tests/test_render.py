@@ -5,17 +5,14 @@ import pytest
 
 from eetrack.geometry.body import N_DOF, PART_JOINTS, PART_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
+from eetrack.geometry.part_table import TABLE_SIZE, front_depth_at, part_table, point_hidden
 from eetrack.geometry.projection import (
-    GEOMETRY_SIZE,
     NEAR_M,
     ContourTemplate,
     contour_points,
     default_template,
-    front_depth_at,
     label_image,
     part_ends,
-    part_geometry,
-    point_hidden,
     project_parts,
 )
 from poses import make_pose
@@ -133,18 +130,15 @@ def test_forearm_behind_torso_is_hidden_and_in_front_is_visible():
     pair = [torso, s]
     checked = 0
     for c, expect_hidden in ((0, True), (1, False)):
-        geom = np.empty((2, GEOMETRY_SIZE))
-        part_geometry(proj.centres[0, c, pair], proj.radius_px[0, c, pair],
-                      proj.depth[0, c, pair], proj.radius_m[pair], geom)
+        table = np.empty((2, TABLE_SIZE))
+        part_table(proj.centres[0, c, pair], proj.radius_px[0, c, pair],
+                   proj.depth[0, c, pair], proj.radius_m[pair], table)
         for k in np.nonzero(mine)[0]:
-            inside = np.isfinite(front_depth_at(
-                proj.centres[0, c, torso], proj.radius_px[0, c, torso], proj.depth[0, c, torso],
-                proj.radius_m[torso], geom[0], xy[0, c, k, 0], xy[0, c, k, 1]))
+            inside = np.isfinite(front_depth_at(table, 0, xy[0, c, k, 0], xy[0, c, k, 1]))
             if not inside:
                 continue
             z = np.interp(tpl.param[k], [0, 1], proj.depth[0, c, s])
-            hidden = point_hidden(proj.centres[0, c, pair], proj.radius_px[0, c, pair],
-                                  proj.depth[0, c, pair], proj.radius_m[pair], geom, 1,
+            hidden = point_hidden(table, np.array([[1], [0]]), np.array([1, 1]), 1,
                                   xy[0, c, k, 0], xy[0, c, k, 1], z)
             assert hidden == expect_hidden, (cams[c].name, k)
             checked += 1

@@ -39,8 +39,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 
-from eetrack.fixed_order import matmul3, matvec3
+from eetrack.fixed_order import matmul3
 
 __all__ = [
     "DOFS",
@@ -155,26 +156,6 @@ def rot_z(a: np.ndarray) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     o, z = np.ones_like(a), np.zeros_like(a)
     return np.stack([c, -s, z, s, c, z, z, z, o], axis=-1).reshape(*np.shape(a), 3, 3)
-
-
-_ROT = {"x": rot_x, "y": rot_y, "z": rot_z}
-_ORDER = ("y", "x", "z")  # R = Ry Rx Rz, long-axis rotation innermost
-
-
-def _joint_rotations(pose: np.ndarray) -> dict[str, np.ndarray]:
-    """Rotation matrix of every named joint rotation, each of shape (P, 3, 3)."""
-    P = pose.shape[0]
-    axes: dict[str, dict[str, np.ndarray]] = {}
-    for i, (_, rot, axis, sign, _, _) in enumerate(DOFS):
-        axes.setdefault(rot, {})[axis] = sign * pose[:, N_ROOT + i]
-    out = {}
-    for rot, angles in axes.items():
-        R = np.broadcast_to(np.eye(3), (P, 3, 3))
-        for axis in _ORDER:
-            if axis in angles:
-                R = matmul3(R, _ROT[axis](angles[axis]))
-        out[rot] = R
-    return out
 
 
 def root_rotation(orientation: np.ndarray) -> np.ndarray:
@@ -306,8 +287,108 @@ def _scaled_radius(part: str, scale: float) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------------------- kinematics
+#: the joint rotations, in the order of the kernel's table
+_ROTATIONS = ("waist", "neck", "l_clavicle", "r_clavicle", "l_shoulder", "r_shoulder",
+              "l_elbow", "r_elbow", "l_hip", "r_hip", "l_knee", "r_knee")
+_AXES = "yxz"  # R = Ry Rx Rz, long-axis rotation innermost
+#: segment lengths in the order the kernel reads them
+_LENGTH_ORDER = ("torso", "head", "l_clavicle", "r_clavicle", "l_upperarm", "r_upperarm",
+                 "l_forearm", "r_forearm", "hip_width", "l_thigh", "r_thigh", "l_shin", "r_shin")
+
+
+def _rotation_table() -> tuple[np.ndarray, np.ndarray]:
+    """(12, 3) pose column (-1: none) and sign of every rotation's y, x and z angle."""
+    column = np.full((len(_ROTATIONS), 3), -1, dtype=np.int64)
+    sign = np.zeros((len(_ROTATIONS), 3))
+    for i, (_, rot, axis, sgn, _, _) in enumerate(DOFS):
+        r, a = _ROTATIONS.index(rot), _AXES.index(axis)
+        column[r, a], sign[r, a] = N_ROOT + i, sgn
+    return column, sign
+
+
+_ROTATION_COLUMN, _ROTATION_SIGN = _rotation_table()
+
+
+@njit(cache=True)
+def _mul3(a, b, out):
+    """``out = a @ b`` of 3x3 matrices, summed in the order of :func:`matmul3`."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+
+
+@njit(cache=True)
+def _axis_rotation(axis, angle, out):
+    """Rotation about y (0), x (1) or z (2): the matrices of :func:`rot_y`, ``rot_x``, ``rot_z``."""
+    c, s = np.cos(angle), np.sin(angle)
+    out[:] = 0.0
+    if axis == 0:
+        out[0, 0], out[0, 2], out[1, 1], out[2, 0], out[2, 2] = c, s, 1.0, -s, c
+    elif axis == 1:
+        out[0, 0], out[1, 1], out[1, 2], out[2, 1], out[2, 2] = 1.0, c, -s, s, c
+    else:
+        out[0, 0], out[0, 1], out[1, 0], out[1, 1], out[2, 2] = c, -s, s, c, 1.0
+
+
+@njit(cache=True)
+def _offset(base, R, vx, vy, vz, out, joint):
+    """``out[joint] = base + R @ (vx, vy, vz)``, summed in the order of :func:`matvec3`."""
+    for i in range(3):
+        out[joint, i] = base[i] + (R[i, 0] * vx + R[i, 1] * vy + R[i, 2] * vz)
+
+
+@njit(cache=True)
+def _fk_kernel(pose, column, sign, L, out):
+    P = pose.shape[0]
+    n_rot = column.shape[0]
+    rot = np.empty((n_rot, 3, 3))
+    R, A, T = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    R_root, R_torso, R_limb = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    eye = np.eye(3)
+    for p in range(P):
+        for r in range(n_rot):  # R = I Ry Rx Rz with the angles the joint has
+            R[:] = eye
+            for a in range(3):
+                if column[r, a] >= 0:
+                    _axis_rotation(a, sign[r, a] * pose[p, column[r, a]], A)
+                    _mul3(R, A, T)
+                    R[:] = T
+            rot[r] = R
+        _axis_rotation(2, pose[p, 5], A)  # root: Rz(yaw) Ry(pitch) Rx(roll)
+        _axis_rotation(0, pose[p, 4], T)
+        _mul3(A, T, R)
+        _axis_rotation(1, pose[p, 3], A)
+        _mul3(R, A, R_root)
+        _mul3(R_root, rot[0], R_torso)
+        o = out[p]
+        for i in range(3):
+            o[0, i] = pose[p, i]  # pelvis
+        _offset(o[0], R_torso, 0.0, 0.0, L[0], o, 1)  # thorax
+        _mul3(R_torso, rot[1], R_limb)
+        _offset(o[1], R_limb, 0.0, 0.0, L[1], o, 14)  # head
+        for side in range(2):  # left, right
+            lat = 1.0 - 2.0 * side
+            shoulder, elbow, wrist = 2 + 3 * side, 3 + 3 * side, 4 + 3 * side
+            hip, knee, ankle = 8 + 3 * side, 9 + 3 * side, 10 + 3 * side
+            _mul3(R_torso, rot[2 + side], R_limb)
+            _offset(o[1], R_limb, 0.0, lat * L[2 + side], 0.0, o, shoulder)
+            _mul3(R_torso, rot[4 + side], R)
+            _offset(o[shoulder], R, 0.0, 0.0, -L[4 + side], o, elbow)
+            _mul3(R, rot[6 + side], R_limb)
+            _offset(o[elbow], R_limb, 0.0, 0.0, -L[6 + side], o, wrist)
+            _offset(o[0], R_root, 0.0, lat * 0.5 * L[8], 0.0, o, hip)
+            _mul3(R_root, rot[8 + side], R)
+            _offset(o[hip], R, 0.0, 0.0, -L[9 + side], o, knee)
+            _mul3(R, rot[10 + side], R_limb)
+            _offset(o[knee], R_limb, 0.0, 0.0, -L[11 + side], o, ankle)
+
+
 def forward_kinematics(pose: np.ndarray, shape: BodyShape) -> np.ndarray:
     """Joint positions of poses.
+
+    Compiled (one loop over the poses); the products are summed in the order of
+    :func:`eetrack.fixed_order.matmul3`, without BLAS, so the bits are the same on every
+    machine (issue #15).
 
     Parameters
     ----------
@@ -320,38 +401,13 @@ def forward_kinematics(pose: np.ndarray, shape: BodyShape) -> np.ndarray:
     ndarray of shape (P, 15, 3) or (15, 3)
         World joint positions (metres) in docs/conventions.md order.
     """
-    pose = np.asarray(pose, dtype=np.float64)
+    pose = np.ascontiguousarray(pose, dtype=np.float64)
     single = pose.ndim == 1
     if single:
         pose = pose[None]
     if pose.shape[-1] != N_DOF:
         raise ValueError(f"pose must have {N_DOF} entries, got shape {pose.shape}")
-    L = shape.lengths
-    rot = _joint_rotations(pose)
-    R_root = root_rotation(pose[:, 3:6])
-    R_torso = matmul3(R_root, rot["waist"])
-    root = pose[:, :3]
-    P = pose.shape[0]
-    out = np.empty((P, 15, 3))
-
-    def along(R, vec):  # R (P,3,3) @ constant vector (3,), without BLAS (issue #15)
-        return matvec3(R, vec)
-
-    out[:, J["pelvis"]] = root
-    thorax = root + along(R_torso, (0, 0, L["torso"]))
-    out[:, J["thorax"]] = thorax
-    out[:, J["head"]] = thorax + along(matmul3(R_torso, rot["neck"]), (0, 0, L["head"]))
-    for side, lat in (("l", 1.0), ("r", -1.0)):
-        shoulder = thorax + along(matmul3(R_torso, rot[f"{side}_clavicle"]),
-                                  (0, lat * L[f"{side}_clavicle"], 0))
-        R_ua = matmul3(R_torso, rot[f"{side}_shoulder"])
-        elbow = shoulder + along(R_ua, (0, 0, -L[f"{side}_upperarm"]))
-        wrist = elbow + along(matmul3(R_ua, rot[f"{side}_elbow"]), (0, 0, -L[f"{side}_forearm"]))
-        hip = root + along(R_root, (0, lat * 0.5 * L["hip_width"], 0))
-        R_th = matmul3(R_root, rot[f"{side}_hip"])
-        knee = hip + along(R_th, (0, 0, -L[f"{side}_thigh"]))
-        ankle = knee + along(matmul3(R_th, rot[f"{side}_knee"]), (0, 0, -L[f"{side}_shin"]))
-        for name, value in (("shoulder", shoulder), ("elbow", elbow), ("wrist", wrist),
-                            ("hip", hip), ("knee", knee), ("ankle", ankle)):
-            out[:, J[f"{side}_{name}"]] = value
+    lengths = np.array([shape.lengths[name] for name in _LENGTH_ORDER], dtype=np.float64)
+    out = np.empty((pose.shape[0], len(JOINT_NAMES), 3))
+    _fk_kernel(pose, _ROTATION_COLUMN, _ROTATION_SIGN, lengths, out)
     return out[0] if single else out

@@ -33,6 +33,18 @@ from numba import njit
 
 from eetrack.geometry.body import PART_JOINTS, PART_NAMES
 from eetrack.geometry.cameras import Camera
+from eetrack.geometry.part_table import (
+    TABLE_SIZE,
+    XMAX,
+    XMIN,
+    YMAX,
+    YMIN,
+    contour_point,
+    front_depth_at,
+    occluder_lists,
+    part_table,
+    point_hidden,
+)
 
 __all__ = [
     "ContourTemplate",
@@ -85,6 +97,24 @@ class ContourTemplate:
         """(N,) bool: sample k continues the outline of sample k - 1 (same part and kind)."""
         same = (self.part[1:] == self.part[:-1]) & (self.kind[1:] == self.kind[:-1])
         return np.concatenate([[False], same])
+
+    @property
+    def even_sides(self) -> bool:
+        """Whether the side-line samples of every part are evenly spaced in increasing ``t``.
+
+        The samples of a side line are then equally spaced along a straight line, which lets
+        :func:`eetrack.observation.chamfer.chamfer_errors` find the nearest outline segment
+        without visiting all of them.
+        """
+        for s in np.unique(self.part):
+            for side in (0, 1):
+                t = self.param[(self.part == s) & (self.kind == side)]
+                if t.size > 2 and not np.allclose(np.diff(t), t[1] - t[0], rtol=1e-9,
+                                                  atol=0.0):
+                    return False
+                if t.size > 1 and t[1] <= t[0]:
+                    return False
+        return True
 
 
 def default_template(density: float = 1.0) -> ContourTemplate:
@@ -151,17 +181,17 @@ def part_ends(joints: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
     ndarray of shape (P, S, 2, 3)
         Proximal and distal axis end of every part.
     """
-    ends = np.asarray(joints, dtype=np.float64)[:, PART_JOINTS]  # (P, S, 2, 3)
-    axis = ends[:, :, 1] - ends[:, :, 0]
-    axis /= np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-9)
-    inset = _END_INSET * np.asarray(radius_m)  # (S, 2)
-    return ends + np.stack([inset[None, :, 0, None] * axis, -inset[None, :, 1, None] * axis],
-                           axis=2)
+    joints = np.ascontiguousarray(joints, dtype=np.float64)
+    ends = np.empty((joints.shape[0], PART_JOINTS.shape[0], 2, 3))
+    _ends_kernel(joints, PART_JOINTS, _END_INSET * np.asarray(radius_m), ends)
+    return ends
 
 
 def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
                   ) -> ProjectedParts:
     """Project the cones of P poses into C cameras.
+
+    Compiled; the same arithmetic, in the same order, as :meth:`Camera.project`.
 
     Parameters
     ----------
@@ -175,146 +205,85 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
     -------
     ProjectedParts
     """
+    radius_m = np.ascontiguousarray(radius_m, dtype=np.float64)
     ends = part_ends(joints, radius_m)
     P, S = ends.shape[:2]
     C = len(cameras)
     centres = np.empty((P, C, S, 2, 2))
     depth = np.empty((P, C, S, 2))
-    for c, cam in enumerate(cameras):
-        centres[:, c], depth[:, c] = cam.project(ends, return_depth=True)
-    focal = np.array([cam.focal_px for cam in cameras])[None, :, None, None]
-    radius_px = focal * radius_m[None, None] / np.maximum(depth, NEAR_M)
-    return ProjectedParts(centres, radius_px, depth, np.asarray(radius_m, dtype=np.float64))
+    radius_px = np.empty((P, C, S, 2))
+    lens = np.array([[*cam.dist, cam.K[0, 0], cam.K[0, 1], cam.K[0, 2], cam.K[1, 1],
+                      cam.K[1, 2], cam.focal_px] for cam in cameras], dtype=np.float64)
+    _project_kernel(ends, np.array([cam.R for cam in cameras], dtype=np.float64),
+                    np.array([cam.t for cam in cameras], dtype=np.float64), lens, radius_m,
+                    centres, depth, radius_px)
+    return ProjectedParts(centres, radius_px, depth, radius_m)
+
+
+@njit(cache=True)
+def _ends_kernel(joints, part_joints, inset, out):
+    P, S = out.shape[:2]
+    for p in range(P):
+        for s in range(S):
+            a, b = part_joints[s, 0], part_joints[s, 1]
+            ax = joints[p, b, 0] - joints[p, a, 0]
+            ay = joints[p, b, 1] - joints[p, a, 1]
+            az = joints[p, b, 2] - joints[p, a, 2]
+            norm = max(np.sqrt(ax * ax + ay * ay + az * az), 1e-9)
+            ax, ay, az = ax / norm, ay / norm, az / norm
+            out[p, s, 0, 0] = joints[p, a, 0] + inset[s, 0] * ax
+            out[p, s, 0, 1] = joints[p, a, 1] + inset[s, 0] * ay
+            out[p, s, 0, 2] = joints[p, a, 2] + inset[s, 0] * az
+            out[p, s, 1, 0] = joints[p, b, 0] + -inset[s, 1] * ax
+            out[p, s, 1, 1] = joints[p, b, 1] + -inset[s, 1] * ay
+            out[p, s, 1, 2] = joints[p, b, 2] + -inset[s, 1] * az
+
+
+@njit(cache=True)
+def _project_kernel(ends, R, t, lens, radius_m, centres, depth, radius_px):
+    P, S = ends.shape[:2]
+    for c in range(R.shape[0]):
+        k1, k2, p1, p2, k3 = lens[c, 0], lens[c, 1], lens[c, 2], lens[c, 3], lens[c, 4]
+        fx, skew, cx, fy, cy, focal = (lens[c, 5], lens[c, 6], lens[c, 7], lens[c, 8],
+                                       lens[c, 9], lens[c, 10])
+        for p in range(P):
+            for s in range(S):
+                for e in range(2):
+                    wx, wy, wz = ends[p, s, e, 0], ends[p, s, e, 1], ends[p, s, e, 2]
+                    xc = wx * R[c, 0, 0] + wy * R[c, 0, 1] + wz * R[c, 0, 2] + t[c, 0]
+                    yc = wx * R[c, 1, 0] + wy * R[c, 1, 1] + wz * R[c, 1, 2] + t[c, 1]
+                    z = wx * R[c, 2, 0] + wy * R[c, 2, 1] + wz * R[c, 2, 2] + t[c, 2]
+                    zsafe = 1e-9 if abs(z) < 1e-9 else z
+                    x, y = xc / zsafe, yc / zsafe
+                    r2 = x * x + y * y  # the distortion model of Camera.distort
+                    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+                    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+                    centres[p, c, s, e, 0] = fx * xd + skew * yd + cx
+                    centres[p, c, s, e, 1] = fy * yd + cy
+                    depth[p, c, s, e] = z
+                    radius_px[p, c, s, e] = focal * radius_m[s, e] / max(z, NEAR_M)
 
 
 # ---------------------------------------------------------------------------- kernels
-#: columns of the per-part geometry rows written by :func:`part_geometry`
-GEOMETRY_SIZE = 8
-
-
-@njit(cache=True)
-def part_geometry(centres, rho, depth, r_m, out):
-    """Per-part quantities shared by every sample of one pose in one camera.
-
-    Parameters
-    ----------
-    centres : ndarray of shape (S, 2, 2); rho, depth, r_m : ndarray of shape (S, 2)
-    out : ndarray of shape (S, 8)
-        Filled with ``(x_min, x_max, y_min, y_max, z_min, ux, uy, length)``: the screen box
-        outside which no pixel is inside the part, the nearest depth of the part, the unit
-        direction of the projected axis and its length in pixels.
-    """
-    for j in range(centres.shape[0]):
-        r = max(rho[j, 0], rho[j, 1])
-        x0, y0, x1, y1 = centres[j, 0, 0], centres[j, 0, 1], centres[j, 1, 0], centres[j, 1, 1]
-        out[j, 0] = min(x0, x1) - r
-        out[j, 1] = max(x0, x1) + r
-        out[j, 2] = min(y0, y1) - r
-        out[j, 3] = max(y0, y1) + r
-        out[j, 4] = min(depth[j, 0], depth[j, 1]) - max(r_m[j, 0], r_m[j, 1])
-        dx, dy = x1 - x0, y1 - y0
-        length = np.sqrt(dx * dx + dy * dy)
-        if length < 1e-9:  # axis along the viewing ray: any direction will do
-            out[j, 5], out[j, 6] = 0.0, 1.0
-        else:
-            out[j, 5], out[j, 6] = dx / length, dy / length
-        out[j, 7] = length
-
-
-@njit(cache=True)
-def contour_point(c, rho, z, geom, kind, param):
-    """One contour sample of a projected part.
-
-    Parameters
-    ----------
-    c : ndarray of shape (2, 2)
-        Pixel end points. rho, z : ndarray of shape (2,): pixel radii and depths of the ends.
-    geom : ndarray of shape (8,)
-        The part's row of :func:`part_geometry`.
-    kind, param : int, float
-        Template entry (see :class:`ContourTemplate`).
-
-    Returns
-    -------
-    x, y, depth, t : float
-        Pixel position, depth (metres) and axis fraction of the sample.
-    """
-    ux, uy = geom[5], geom[6]
-    nx, ny = -uy, ux
-    if kind == 2:  # outer half circle of the distal end
-        ca, sa = np.cos(param), np.sin(param)
-        x = c[1, 0] + rho[1] * (ca * nx + sa * ux)
-        y = c[1, 1] + rho[1] * (ca * ny + sa * uy)
-        return x, y, z[1], 1.0
-    t = param
-    side = 1.0 if kind == 0 else -1.0
-    r = rho[0] + t * (rho[1] - rho[0])
-    x = c[0, 0] + t * (c[1, 0] - c[0, 0]) + side * r * nx
-    y = c[0, 1] + t * (c[1, 1] - c[0, 1]) + side * r * ny
-    return x, y, z[0] + t * (z[1] - z[0]), t
-
-
-@njit(cache=True)
-def front_depth_at(c, rho, z, r_m, geom, x, y):
-    """Front-surface depth of a projected part at pixel (x, y), or +inf if outside it.
-
-    Parameters
-    ----------
-    c : ndarray of shape (2, 2); rho, z, r_m : ndarray of shape (2,)
-        Pixel ends, pixel radii, end depths and metric radii of the part.
-    geom : ndarray of shape (8,)
-        The part's row of :func:`part_geometry`.
-    """
-    ux, uy, length = geom[5], geom[6], geom[7]
-    qx, qy = x - c[0, 0], y - c[0, 1]
-    s = qx * ux + qy * uy
-    t = 0.0 if length < 1e-9 else min(max(s / length, 0.0), 1.0)
-    px, py = qx - t * length * ux, qy - t * length * uy
-    r = rho[0] + t * (rho[1] - rho[0])
-    d2 = px * px + py * py
-    if d2 >= r * r:
-        return np.inf
-    bulge = np.sqrt(1.0 - d2 / (r * r))  # round cross-section: nearest at the axis
-    return z[0] + t * (z[1] - z[0]) - bulge * (r_m[0] + t * (r_m[1] - r_m[0]))
-
-
-@njit(cache=True)
-def point_hidden(centres, rho, depth, r_m, geom, own, x, y, z):
-    """Whether a point of part ``own`` at pixel (x, y), depth z is behind another part.
-
-    Parameters
-    ----------
-    centres : ndarray of shape (S, 2, 2); rho, depth : ndarray of shape (S, 2)
-        One pose in one camera. r_m : ndarray of shape (S, 2).
-    geom : ndarray of shape (S, 8)
-        From :func:`part_geometry` (its boxes give a cheap rejection before the exact test).
-    """
-    for j in range(centres.shape[0]):
-        if (j == own or z <= geom[j, 4] or x < geom[j, 0] or x > geom[j, 1]
-                or y < geom[j, 2] or y > geom[j, 3]):
-            continue
-        if front_depth_at(centres[j], rho[j], depth[j], r_m[j], geom[j], x, y) < z:
-            return True
-    return False
-
-
 @njit(cache=True)
 def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_visible):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
-    geom = np.empty((S, GEOMETRY_SIZE))
+    table = np.empty((S, TABLE_SIZE))
+    occluders = np.empty((S, S), dtype=np.int64)
+    counts = np.empty(S, dtype=np.int64)
     for p in range(P):
         for c in range(C):
-            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
+            part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
+            occluder_lists(table, occluders, counts)
             for k in range(N):
                 s = part[k]
-                x, y, z, _ = contour_point(centres[p, c, s], rho[p, c, s], depth[p, c, s],
-                                           geom[s], kind[k], param[k])
+                x, y, z, _ = contour_point(table, s, kind[k], param[k])
                 out_xy[p, c, k, 0] = x
                 out_xy[p, c, k, 1] = y
                 out_visible[p, c, k] = (depth[p, c, s, 0] > NEAR_M and depth[p, c, s, 1] > NEAR_M
-                                        and not point_hidden(centres[p, c], rho[p, c],
-                                                             depth[p, c], r_m, geom, s, x, y,
+                                        and not point_hidden(table, occluders, counts, s, x, y,
                                                              z))
 
 
@@ -348,17 +317,17 @@ def contour_points(proj: ProjectedParts, template: ContourTemplate
 def _label_kernel(centres, rho, depth, r_m, x0, y0, only, out):
     H, W = out.shape
     S = centres.shape[0]
-    geom = np.empty((S, GEOMETRY_SIZE))
-    part_geometry(centres, rho, depth, r_m, geom)
+    table = np.empty((S, TABLE_SIZE))
+    part_table(centres, rho, depth, r_m, table)
     for iy in range(H):
         for ix in range(W):
             best, label = np.inf, -1
             x, y = ix + x0, iy + y0
             for j in range(S):
-                if (only >= 0 and j != only) or x < geom[j, 0] or x > geom[j, 1] or (
-                        y < geom[j, 2] or y > geom[j, 3]):
+                if (only >= 0 and j != only) or x < table[j, XMIN] or x > table[j, XMAX] or (
+                        y < table[j, YMIN] or y > table[j, YMAX]):
                     continue
-                d = front_depth_at(centres[j], rho[j], depth[j], r_m[j], geom[j], x, y)
+                d = front_depth_at(table, j, x, y)
                 if d < best:
                     best, label = d, j
             out[iy, ix] = label

@@ -30,23 +30,22 @@ from numba import njit, prange
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from eetrack.geometry.projection import (
-    GEOMETRY_SIZE,
-    NEAR_M,
-    ContourTemplate,
-    ProjectedParts,
+from eetrack.geometry.part_table import (
+    TABLE_SIZE,
     contour_point,
-    part_geometry,
+    occluder_lists,
+    part_table,
     point_hidden,
 )
+from eetrack.geometry.projection import NEAR_M, ContourTemplate, ProjectedParts
 from eetrack.io.configfile import check_fields
+from eetrack.observation.point_grid import cell_range, point_grid
 
 __all__ = [
     "ChamferConfig",
     "chamfer_error_reference",
     "chamfer_errors",
     "log_likelihood",
-    "pack_points",
     "select_edge_points",
 ]
 
@@ -119,13 +118,14 @@ def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float
 
 
 @njit(cache=True, inline="always")
-def _bilinear(img, x, y):
-    H, W = img.shape
+def _bilinear(images, c, x, y):
+    """Bilinear lookup in ``images[c]`` (no slice: see :mod:`eetrack.geometry.part_table`)."""
+    H, W = images.shape[1:]
     x0 = min(max(int(np.floor(x)), 0), W - 2)
     y0 = min(max(int(np.floor(y)), 0), H - 2)
     fx, fy = x - x0, y - y0
-    return ((1 - fy) * ((1 - fx) * img[y0, x0] + fx * img[y0, x0 + 1])
-            + fy * ((1 - fx) * img[y0 + 1, x0] + fx * img[y0 + 1, x0 + 1]))
+    return ((1 - fy) * ((1 - fx) * images[c, y0, x0] + fx * images[c, y0, x0 + 1])
+            + fy * ((1 - fx) * images[c, y0 + 1, x0] + fx * images[c, y0 + 1, x0 + 1]))
 
 
 @njit(cache=True, inline="always")
@@ -139,18 +139,53 @@ def _segment_distance2(ax, ay, bx, by, qx, qy):
     return dx * dx + dy * dy
 
 
+@njit(cache=True, inline="always")
+def _run_distance2(buf, a, b, line, qx, qy, best):
+    """Smallest squared distance below ``best`` from (qx, qy) to the polyline buf[a..b].
+
+    The old value of ``best`` is returned when no point of the polyline is nearer. For a
+    side line (``line``) the samples are equally spaced on a straight segment: the distance to
+    the whole segment bounds the polyline's from below, and only the pieces around the
+    projection of q can be nearest; both shortcuts give the same value as visiting every piece.
+    """
+    dx, dy = buf[a, 0] - qx, buf[a, 1] - qy
+    best = min(best, dx * dx + dy * dy)
+    lo, hi = a, b - 1  # the pieces buf[k] - buf[k + 1] to visit
+    if line and b > a + 1:
+        ax, ay = buf[a, 0], buf[a, 1]
+        vx, vy = buf[b, 0] - ax, buf[b, 1] - ay
+        bound = _segment_distance2(ax, ay, buf[b, 0], buf[b, 1], qx, qy)
+        if bound > best * (1.0 + 1e-9) + 1e-9:  # slack above the rounding of d2 (px^2)
+            return best
+        vv = vx * vx + vy * vy
+        u = 0.0 if vv < 1e-12 else ((qx - ax) * vx + (qy - ay) * vy) / vv
+        k = a + int(min(max(u, 0.0), 1.0) * (b - a))
+        lo, hi = max(k - 1, a), min(k + 1, b - 1)
+    for k in range(lo, hi + 1):
+        d2 = _segment_distance2(buf[k, 0], buf[k, 1], buf[k + 1, 0], buf[k + 1, 1], qx, qy)
+        if d2 < best:
+            best = d2
+    return best
+
+
 @njit(cache=True, parallel=True)
-def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, edge_xy,
-                    n_edge, max_d, max_d2, part_weight, out):
+def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_sides, dist,
+                    edge_xy, n_edge, origin, cells, cell_px, start, order, max_d, max_d2,
+                    part_weight, out):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
     H, W = dist.shape[1:]
     for p in prange(P):
         buf = np.empty((N, 2))
-        linked = np.empty(N, dtype=np.bool_)
-        geom = np.empty((S, GEOMETRY_SIZE))
-        first = np.zeros(S + 1, dtype=np.int64)  # part s owns buf[first[s]:first[s + 1]]
-        box = np.empty((S, 4))  # their bounding box
+        # runs of consecutive visible samples of one side or cap: buf[run_a[r]..run_b[r]]
+        run_a = np.empty(N, dtype=np.int64)
+        run_b = np.empty(N, dtype=np.int64)
+        run_line = np.empty(N, dtype=np.bool_)
+        run_box = np.empty((N, 4))
+        table = np.empty((S, TABLE_SIZE))
+        occluders = np.empty((S, S), dtype=np.int64)
+        n_occluders = np.empty(S, dtype=np.int64)
+        best = np.empty(edge_xy.shape[1])  # squared distance of every edge point to the outline
         for c in range(C):
             behind = False
             for s in range(S):
@@ -160,84 +195,62 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, dist, 
             if behind:
                 out[p, c] = 2.0 * max_d
                 continue
-            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
+            part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
+            occluder_lists(table, occluders, n_occluders)
             count = 0
+            n_runs = 0
             total = 0.0
             last = -2  # template index of the last visible sample
-            first[:] = 0
-            for s in range(S):
-                box[s, 0] = box[s, 2] = np.inf
-                box[s, 1] = box[s, 3] = -np.inf
             for k in range(N):
                 s = part[k]
                 if part_weight[s] <= 0:
                     continue
-                x, y, z, _ = contour_point(centres[p, c, s], rho[p, c, s], depth[p, c, s],
-                                           geom[s], kind[k], param[k])
+                x, y, z, _ = contour_point(table, s, kind[k], param[k])
                 if x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0:
                     continue
-                if point_hidden(centres[p, c], rho[p, c], depth[p, c], r_m, geom, s, x, y, z):
+                if point_hidden(table, occluders, n_occluders, s, x, y, z):
                     continue
-                total += min(_bilinear(dist[c], x, y), max_d)  # D^I . E^M
+                total += min(_bilinear(dist, c, x, y), max_d)  # D^I . E^M
                 buf[count, 0] = x
                 buf[count, 1] = y
-                linked[count] = follows[k] and last == k - 1
+                if follows[k] and last == k - 1:
+                    r = n_runs - 1
+                    run_b[r] = count
+                    run_box[r, 0], run_box[r, 1] = min(run_box[r, 0], x), max(run_box[r, 1], x)
+                    run_box[r, 2], run_box[r, 3] = min(run_box[r, 2], y), max(run_box[r, 3], y)
+                else:
+                    run_a[n_runs] = run_b[n_runs] = count
+                    run_line[n_runs] = even_sides and kind[k] != 2
+                    run_box[n_runs, 0] = run_box[n_runs, 1] = x
+                    run_box[n_runs, 2] = run_box[n_runs, 3] = y
+                    n_runs += 1
                 last = k
                 count += 1
-                box[s, 0], box[s, 1] = min(box[s, 0], x), max(box[s, 1], x)
-                box[s, 2], box[s, 3] = min(box[s, 2], y), max(box[s, 3], y)
-                first[s + 1] = count
             if count < MIN_VISIBLE:
                 out[p, c] = 2.0 * max_d
                 continue
             e = total / count
             M = n_edge[c]
-            if M > 0:  # D^M . E^I: distance to the visible model outline
+            if M > 0:  # D^M . E^I: distance of the image edge points to the visible outline
+                nx = cells[c, 0]
+                best[:M] = max_d2 * max_d2
+                for r in range(n_runs):  # only the points within max_d2 of a run's box
+                    ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c,
+                                                    run_box[r, 0] - max_d2,
+                                                    run_box[r, 1] + max_d2,
+                                                    run_box[r, 2] - max_d2,
+                                                    run_box[r, 3] + max_d2)
+                    for iy in range(iy0, iy1 + 1):
+                        for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
+                            m = order[c, i]
+                            best[m] = _run_distance2(buf, run_a[r], run_b[r], run_line[r],
+                                                     edge_xy[c, m, 0], edge_xy[c, m, 1],
+                                                     best[m])
                 acc = 0.0
-                for s in range(S):  # parts without visible samples keep an empty range
-                    first[s + 1] = max(first[s + 1], first[s])
                 for m in range(M):
-                    qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
-                    best = max_d2 * max_d2
-                    for s in range(S):
-                        gx = max(box[s, 0] - qx, qx - box[s, 1], 0.0)
-                        gy = max(box[s, 2] - qy, qy - box[s, 3], 0.0)
-                        if gx * gx + gy * gy >= best:  # the whole part is farther
-                            continue
-                        for k in range(first[s], first[s + 1]):
-                            if linked[k]:
-                                d2 = _segment_distance2(buf[k - 1, 0], buf[k - 1, 1],
-                                                        buf[k, 0], buf[k, 1], qx, qy)
-                            else:
-                                dx, dy = buf[k, 0] - qx, buf[k, 1] - qy
-                                d2 = dx * dx + dy * dy
-                            if d2 < best:
-                                best = d2
-                    acc += np.sqrt(best)
+                    acc += np.sqrt(best[m])
                 e += acc / M
             out[p, c] = e
-
-
-def pack_points(edge_points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-camera point sets of different sizes as one padded array and their counts.
-
-    Parameters
-    ----------
-    edge_points : list of C ndarrays of shape (M_k, 2)
-
-    Returns
-    -------
-    packed : ndarray of shape (C, max M_k, 2)
-    counts : ndarray of shape (C,) int
-    """
-    C = len(edge_points)
-    M = max([len(q) for q in edge_points] + [1])
-    packed = np.zeros((C, M, 2))
-    counts = np.zeros(C, dtype=np.int64)
-    for c, q in enumerate(edge_points):
-        packed[c, :len(q)] = q
-        counts[c] = len(q)
-    return packed, counts
 
 
 def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
@@ -273,14 +286,15 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     """
     S = proj.radius_m.shape[0]
     weight = np.ones(S) if parts is None else np.asarray(parts, dtype=np.float64)
-    packed, counts = pack_points(edge_points)
+    edge_max = float(edge_max_distance_px or max_distance_px)
+    grid = point_grid(edge_points, edge_max)
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-                    template.kind, template.param, template.follows,
-                    np.ascontiguousarray(distance, np.float32),
-                    packed, counts, float(max_distance_px),
-                    float(edge_max_distance_px or max_distance_px), weight, out)
+                    template.kind, template.param, template.follows, template.even_sides,
+                    np.ascontiguousarray(distance, np.float32), grid.points, grid.counts,
+                    grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
+                    float(max_distance_px), edge_max, weight, out)
     return out
 
 
@@ -344,14 +358,11 @@ def chamfer_error_reference(proj: ProjectedParts, template: ContourTemplate, p: 
     zbufs = {}
     lookups, model_edges = [], np.zeros((H, W), dtype=np.uint8)
     follows, previous = template.follows, None
-    geom = np.empty((proj.radius_m.shape[0], GEOMETRY_SIZE))
-    part_geometry(proj.centres[p, c], proj.radius_px[p, c], proj.depth[p, c], proj.radius_m,
-                  geom)
+    table = np.empty((proj.radius_m.shape[0], TABLE_SIZE))
+    part_table(proj.centres[p, c], proj.radius_px[p, c], proj.depth[p, c], proj.radius_m, table)
     for k in range(template.n_points):
         s = template.part[k]
-        x, y, z, _ = contour_point(proj.centres[p, c, s], proj.radius_px[p, c, s],
-                                   proj.depth[p, c, s], geom[s], template.kind[k],
-                                   template.param[k])
+        x, y, z, _ = contour_point(table, s, template.kind[k], template.param[k])
         if not (0 <= x <= W - 1 and 0 <= y <= H - 1):
             previous = None
             continue

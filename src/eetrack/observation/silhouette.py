@@ -21,9 +21,25 @@ import numpy as np
 from numba import njit, prange
 
 from eetrack.geometry.body import PART_NAMES
-from eetrack.geometry.projection import GEOMETRY_SIZE, ProjectedParts, front_depth_at, part_geometry
+from eetrack.geometry.part_table import (
+    C0X,
+    C0Y,
+    LENGTH,
+    RHO0,
+    RHO1,
+    TABLE_SIZE,
+    UX,
+    UY,
+    XMAX,
+    XMIN,
+    YMAX,
+    YMIN,
+    front_depth_at,
+    part_table,
+)
+from eetrack.geometry.projection import ProjectedParts
 from eetrack.io.configfile import check_fields
-from eetrack.observation.chamfer import pack_points
+from eetrack.observation.point_grid import pack_points
 
 __all__ = [
     "InteriorTemplate",
@@ -115,17 +131,16 @@ def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_
     N = part.shape[0]
     H, W = fg.shape[1:]
     for p in prange(P):
-        geom = np.empty((S, GEOMETRY_SIZE))
+        table = np.empty((S, TABLE_SIZE))
         for c in range(C):
-            part_geometry(centres[p, c], rho[p, c], depth[p, c], r_m, geom)
+            part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
             miss, count = 0.0, 0
             for k in range(N):  # model interior outside the foreground
                 s = part[k]
-                c0x, c0y = centres[p, c, s, 0, 0], centres[p, c, s, 0, 1]
-                ux, uy, length = geom[s, 5], geom[s, 6], geom[s, 7]
-                r = rho[p, c, s, 0] + t[k] * (rho[p, c, s, 1] - rho[p, c, s, 0])
-                x = c0x + t[k] * length * ux - lateral[k] * r * uy
-                y = c0y + t[k] * length * uy + lateral[k] * r * ux
+                ux, uy, length = table[s, UX], table[s, UY], table[s, LENGTH]
+                r = table[s, RHO0] + t[k] * (table[s, RHO1] - table[s, RHO0])
+                x = table[s, C0X] + t[k] * length * ux - lateral[k] * r * uy
+                y = table[s, C0Y] + t[k] * length * uy + lateral[k] * r * ux
                 ix, iy = int(x + 0.5), int(y + 0.5)
                 if ix < 0 or iy < 0 or ix >= W or iy >= H:
                     continue
@@ -138,10 +153,10 @@ def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_
                 x, y = fg_xy[c, m, 0], fg_xy[c, m, 1]
                 covered = False
                 for j in range(S):
-                    if x < geom[j, 0] or x > geom[j, 1] or y < geom[j, 2] or y > geom[j, 3]:
+                    if (x < table[j, XMIN] or x > table[j, XMAX] or y < table[j, YMIN]
+                            or y > table[j, YMAX]):
                         continue
-                    if np.isfinite(front_depth_at(centres[p, c, j], rho[p, c, j],
-                                                  depth[p, c, j], r_m[j], geom[j], x, y)):
+                    if np.isfinite(front_depth_at(table, j, x, y)):
                         covered = True
                         break
                 if not covered:

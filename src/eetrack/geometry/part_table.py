@@ -1,0 +1,198 @@
+"""Compiled primitives on the projected cones of one pose in one camera.
+
+The likelihood kernels (:mod:`eetrack.observation.chamfer`, :mod:`eetrack.observation.silhouette`)
+and the label images of :mod:`eetrack.geometry.projection` evaluate many points against the same
+ten projected parts. :func:`part_table` gathers everything they need about a part into one row
+of a small ``(S, TABLE_SIZE)`` table, once per pose and camera; the point primitives then read
+scalars from that table by index.
+
+Why a table: in numba, every slice of an array (``centres[p, c, s]``) builds a new array view and
+updates the reference count of its buffer with an atomic operation. Taken per contour sample and
+per part, those views cost more than the arithmetic; reading ``table[s, C0X]`` costs a load.
+
+The geometry (see :mod:`eetrack.geometry.projection`): a part's image is a tapered capsule with
+axis ends ``c0, c1`` (pixels), radii ``rho0, rho1`` (pixels), end depths ``z0, z1`` and metric
+radii ``rm0, rm1``; a sample of part ``i`` at depth ``z`` is hidden when it lies inside another
+part whose front surface is nearer there (section 3.1 of the paper).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "C0X", "C0Y", "C1X", "C1Y", "LENGTH", "RHO0", "RHO1", "RM0", "RM1", "TABLE_SIZE", "UX", "UY",
+    "XMAX", "XMIN", "YMAX", "YMIN", "Z0", "Z1", "ZMIN",
+    "contour_point",
+    "front_depth_at",
+    "occluder_lists",
+    "part_table",
+    "point_hidden",
+]
+
+#: columns of a row of :func:`part_table`
+C0X, C0Y, C1X, C1Y, RHO0, RHO1, Z0, Z1, RM0, RM1 = range(10)
+XMIN, XMAX, YMIN, YMAX, ZMIN, UX, UY, LENGTH = range(10, 18)
+TABLE_SIZE = 18
+
+#: slack (pixels, metres) of the occluder pre-selection: far above rounding, far below a pixel
+_MARGIN = 1e-6
+
+
+@njit(cache=True)
+def part_table(centres, rho, depth, r_m, out):
+    """The per-part table of one pose in one camera.
+
+    Parameters
+    ----------
+    centres : ndarray of shape (S, 2, 2)
+        Pixel positions of the proximal and distal end of every part.
+    rho, depth : ndarray of shape (S, 2)
+        Pixel radii and camera depths (metres) of the ends.
+    r_m : ndarray of shape (S, 2)
+        Metric radii.
+    out : ndarray of shape (S, TABLE_SIZE)
+        Row ``j``: ``c0x, c0y, c1x, c1y, rho0, rho1, z0, z1, rm0, rm1`` (the inputs), then
+        ``x_min, x_max, y_min, y_max`` (the screen box outside which no pixel is inside the
+        part), ``z_min`` (the nearest depth of the part), ``ux, uy`` (the unit direction of the
+        projected axis) and ``length`` (its length in pixels).
+    """
+    for j in range(centres.shape[0]):
+        x0, y0, x1, y1 = centres[j, 0, 0], centres[j, 0, 1], centres[j, 1, 0], centres[j, 1, 1]
+        out[j, C0X], out[j, C0Y], out[j, C1X], out[j, C1Y] = x0, y0, x1, y1
+        out[j, RHO0], out[j, RHO1] = rho[j, 0], rho[j, 1]
+        out[j, Z0], out[j, Z1] = depth[j, 0], depth[j, 1]
+        out[j, RM0], out[j, RM1] = r_m[j, 0], r_m[j, 1]
+        r = max(rho[j, 0], rho[j, 1])
+        out[j, XMIN] = min(x0, x1) - r
+        out[j, XMAX] = max(x0, x1) + r
+        out[j, YMIN] = min(y0, y1) - r
+        out[j, YMAX] = max(y0, y1) + r
+        out[j, ZMIN] = min(depth[j, 0], depth[j, 1]) - max(r_m[j, 0], r_m[j, 1])
+        dx, dy = x1 - x0, y1 - y0
+        length = np.sqrt(dx * dx + dy * dy)
+        if length < 1e-9:  # axis along the viewing ray: any direction will do
+            out[j, UX], out[j, UY] = 0.0, 1.0
+        else:
+            out[j, UX], out[j, UY] = dx / length, dy / length
+        out[j, LENGTH] = length
+
+
+@njit(cache=True)
+def contour_point(table, s, kind, param):
+    """One contour sample of a projected part.
+
+    Parameters
+    ----------
+    table : ndarray of shape (S, TABLE_SIZE)
+        From :func:`part_table`.
+    s : int
+        Part index.
+    kind, param : int, float
+        Template entry (see :class:`eetrack.geometry.projection.ContourTemplate`): 0 / 1 the
+        left / right side line at axis fraction ``param``, 2 the distal cap at angle ``param``.
+
+    Returns
+    -------
+    x, y, depth, t : float
+        Pixel position, depth (metres) and axis fraction of the sample.
+    """
+    ux, uy = table[s, UX], table[s, UY]
+    nx, ny = -uy, ux
+    if kind == 2:  # outer half circle of the distal end
+        ca, sa = np.cos(param), np.sin(param)
+        x = table[s, C1X] + table[s, RHO1] * (ca * nx + sa * ux)
+        y = table[s, C1Y] + table[s, RHO1] * (ca * ny + sa * uy)
+        return x, y, table[s, Z1], 1.0
+    t = param
+    side = 1.0 if kind == 0 else -1.0
+    r = table[s, RHO0] + t * (table[s, RHO1] - table[s, RHO0])
+    x = table[s, C0X] + t * (table[s, C1X] - table[s, C0X]) + side * r * nx
+    y = table[s, C0Y] + t * (table[s, C1Y] - table[s, C0Y]) + side * r * ny
+    return x, y, table[s, Z0] + t * (table[s, Z1] - table[s, Z0]), t
+
+
+@njit(cache=True)
+def front_depth_at(table, j, x, y):
+    """Front-surface depth of projected part ``j`` at pixel (x, y), or +inf if outside it.
+
+    Parameters
+    ----------
+    table : ndarray of shape (S, TABLE_SIZE)
+        From :func:`part_table`.
+    j : int
+        Part index.
+    x, y : float
+        Pixel position.
+    """
+    ux, uy, length = table[j, UX], table[j, UY], table[j, LENGTH]
+    qx, qy = x - table[j, C0X], y - table[j, C0Y]
+    s = qx * ux + qy * uy
+    t = 0.0 if length < 1e-9 else min(max(s / length, 0.0), 1.0)
+    px, py = qx - t * length * ux, qy - t * length * uy
+    r = table[j, RHO0] + t * (table[j, RHO1] - table[j, RHO0])
+    d2 = px * px + py * py
+    if d2 >= r * r:
+        return np.inf
+    bulge = np.sqrt(1.0 - d2 / (r * r))  # round cross-section: nearest at the axis
+    return (table[j, Z0] + t * (table[j, Z1] - table[j, Z0])
+            - bulge * (table[j, RM0] + t * (table[j, RM1] - table[j, RM0])))
+
+
+@njit(cache=True)
+def occluder_lists(table, out, counts):
+    """For every part, the other parts that may hide some of its contour samples.
+
+    A part ``j`` can hide a sample of part ``s`` only if their screen boxes overlap and ``j``'s
+    nearest depth is in front of ``s``'s farthest one. :func:`point_hidden` then tests only
+    those; the exact test is unchanged, this is a pre-selection with a small slack.
+
+    Parameters
+    ----------
+    table : ndarray of shape (S, TABLE_SIZE)
+        From :func:`part_table`.
+    out : ndarray of shape (S, S) int
+        Row ``s`` receives the candidate occluders of part ``s``, in increasing order.
+    counts : ndarray of shape (S,) int
+        Number of candidates of every part.
+    """
+    S = table.shape[0]
+    for s in range(S):
+        z_far = max(table[s, Z0], table[s, Z1]) + _MARGIN
+        n = 0
+        for j in range(S):
+            # written as exclusions, so that NaN keeps j as a candidate
+            if j == s or table[j, ZMIN] >= z_far or table[j, XMIN] > table[s, XMAX] + _MARGIN or (
+                    table[j, XMAX] < table[s, XMIN] - _MARGIN
+                    or table[j, YMIN] > table[s, YMAX] + _MARGIN
+                    or table[j, YMAX] < table[s, YMIN] - _MARGIN):
+                continue
+            out[s, n] = j
+            n += 1
+        counts[s] = n
+
+
+@njit(cache=True)
+def point_hidden(table, occluders, counts, s, x, y, z):
+    """Whether a contour point of part ``s`` at pixel (x, y), depth z is behind another part.
+
+    Parameters
+    ----------
+    table : ndarray of shape (S, TABLE_SIZE)
+        From :func:`part_table` (its boxes give a cheap rejection before the exact test).
+    occluders, counts : ndarray of shape (S, S) and (S,) int
+        From :func:`occluder_lists`.
+    s : int
+        The point's part.
+    x, y, z : float
+        Pixel position and depth (metres) of the point.
+    """
+    for i in range(counts[s]):
+        j = occluders[s, i]
+        if (z <= table[j, ZMIN] or x < table[j, XMIN] or x > table[j, XMAX]
+                or y < table[j, YMIN] or y > table[j, YMAX]):
+            continue
+        if front_depth_at(table, j, x, y) < z:
+            return True
+    return False
