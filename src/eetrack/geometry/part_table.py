@@ -141,7 +141,7 @@ def front_depth_at(table, j, x, y):
 
 
 @njit(cache=True)
-def occluder_lists(table, out, counts):
+def occluder_lists(table, weight, out, counts):
     """For every part, the other parts that may hide some of its contour samples.
 
     A part ``j`` can hide a sample of part ``s`` only if their screen boxes overlap and ``j``'s
@@ -152,6 +152,8 @@ def occluder_lists(table, out, counts):
     ----------
     table : ndarray of shape (S, TABLE_SIZE)
         From :func:`part_table`.
+    weight : ndarray of shape (S,)
+        Parts of weight <= 0 have no samples to hide: their lists are left empty.
     out : ndarray of shape (S, S) int
         Row ``s`` receives the candidate occluders of part ``s``, in increasing order.
     counts : ndarray of shape (S,) int
@@ -159,6 +161,9 @@ def occluder_lists(table, out, counts):
     """
     S = table.shape[0]
     for s in range(S):
+        counts[s] = 0
+        if weight[s] <= 0:
+            continue
         z_far = max(table[s, Z0], table[s, Z1]) + _MARGIN
         n = 0
         for j in range(S):

@@ -27,6 +27,7 @@ projected parts, with no per-particle Python loop.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -98,7 +99,7 @@ class ContourTemplate:
         same = (self.part[1:] == self.part[:-1]) & (self.kind[1:] == self.kind[:-1])
         return np.concatenate([[False], same])
 
-    @property
+    @cached_property
     def even_sides(self) -> bool:
         """Whether the side-line samples of every part are evenly spaced in increasing ``t``.
 
@@ -273,10 +274,11 @@ def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_vi
     table = np.empty((S, TABLE_SIZE))
     occluders = np.empty((S, S), dtype=np.int64)
     counts = np.empty(S, dtype=np.int64)
+    every_part = np.ones(S)
     for p in range(P):
         for c in range(C):
             part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
-            occluder_lists(table, occluders, counts)
+            occluder_lists(table, every_part, occluders, counts)
             for k in range(N):
                 s = part[k]
                 x, y, z, _ = contour_point(table, s, kind[k], param[k])

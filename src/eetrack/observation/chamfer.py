@@ -196,7 +196,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
                 out[p, c] = 2.0 * max_d
                 continue
             part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
-            occluder_lists(table, occluders, n_occluders)
+            occluder_lists(table, part_weight, occluders, n_occluders)
             count = 0
             n_runs = 0
             total = 0.0

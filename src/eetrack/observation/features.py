@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from eetrack.io.configfile import check_fields
+from eetrack.observation.distance_transform import squared_distance_transform
 
 __all__ = ["FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map", "edge_map"]
 
@@ -133,9 +133,9 @@ def distance_map(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
     """
     if not edges.any():
         return np.full(edges.shape, max_distance_px, dtype=np.float32)
-    # scipy's exact EDT, not cv2.distanceTransform(DIST_MASK_PRECISE), whose last bits depend on
-    # OpenCV's thread count (1 thread differs from 2 or more; issue #15)
-    d = ndimage.distance_transform_edt(~edges)
+    # exact integer squared distances, not cv2.distanceTransform(DIST_MASK_PRECISE), whose last
+    # bits depend on OpenCV's thread count (1 thread differs from 2 or more; issue #15)
+    d = np.sqrt(squared_distance_transform(edges).astype(np.float64))
     return np.minimum(d, max_distance_px).astype(np.float32)
 
 

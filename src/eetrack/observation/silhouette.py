@@ -39,7 +39,7 @@ from eetrack.geometry.part_table import (
 )
 from eetrack.geometry.projection import ProjectedParts
 from eetrack.io.configfile import check_fields
-from eetrack.observation.point_grid import pack_points
+from eetrack.observation.point_grid import cell_range, point_grid
 
 __all__ = [
     "InteriorTemplate",
@@ -49,6 +49,9 @@ __all__ = [
     "silhouette_error_reference",
     "silhouette_errors",
 ]
+
+#: cell side (pixels) of the grid that buckets the foreground points Q^F
+GRID_CELL_PX = 16.0
 
 
 @dataclass(frozen=True)
@@ -126,12 +129,14 @@ def interior_points(proj: ProjectedParts, template: InteriorTemplate) -> np.ndar
 
 
 @njit(cache=True, parallel=True)
-def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_fg, out):
+def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_fg, origin,
+                       cells, cell_px, start, order, out):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
     H, W = fg.shape[1:]
     for p in prange(P):
         table = np.empty((S, TABLE_SIZE))
+        covered = np.empty(fg_xy.shape[1], dtype=np.bool_)
         for c in range(C):
             part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
             miss, count = 0.0, 0
@@ -148,19 +153,23 @@ def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_
                 if not fg[c, iy, ix]:
                     miss += 1.0
             a = miss / count if count > 0 else 1.0
-            uncovered = 0.0
-            for m in range(n_fg[c]):  # foreground outside the model
-                x, y = fg_xy[c, m, 0], fg_xy[c, m, 1]
-                covered = False
-                for j in range(S):
-                    if (x < table[j, XMIN] or x > table[j, XMAX] or y < table[j, YMIN]
-                            or y > table[j, YMAX]):
-                        continue
-                    if np.isfinite(front_depth_at(table, j, x, y)):
-                        covered = True
-                        break
-                if not covered:
-                    uncovered += 1.0
+            covered[:] = False  # foreground outside the model: visit the cells of each part
+            n_covered = 0
+            for j in range(S):
+                ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c, table[j, XMIN],
+                                                table[j, XMAX], table[j, YMIN], table[j, YMAX])
+                for iy in range(iy0, iy1 + 1):
+                    row = iy * cells[c, 0]
+                    for i in range(start[c, row + ix0], start[c, row + ix1 + 1]):
+                        m = order[c, i]
+                        x, y = fg_xy[c, m, 0], fg_xy[c, m, 1]
+                        if covered[m] or x < table[j, XMIN] or x > table[j, XMAX] or (
+                                y < table[j, YMIN] or y > table[j, YMAX]):
+                            continue
+                        if np.isfinite(front_depth_at(table, j, x, y)):
+                            covered[m] = True
+                            n_covered += 1
+            uncovered = float(n_fg[c] - n_covered)
             b = uncovered / n_fg[c] if n_fg[c] > 0 else 0.0
             out[p, c] = 0.5 * (a + b)
 
@@ -181,12 +190,13 @@ def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foregrou
     ndarray of shape (P, C)
         In [0, 1].
     """
-    packed, counts = pack_points(foreground_points)
+    grid = point_grid(foreground_points, GRID_CELL_PX)
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     _silhouette_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
                        template.t, template.lateral, np.ascontiguousarray(foreground, np.bool_),
-                       packed, counts, out)
+                       grid.points, grid.counts, grid.origin, grid.cells, grid.cell_px,
+                       grid.start, grid.order, out)
     return out
 
 

@@ -1,0 +1,211 @@
+"""Where a frame's time goes, per method, and the whole tracker's evaluation rate.
+
+    python benchmarks/profile_frame.py [--methods apf4000 ee] [--threads 1 2] [--frames 6]
+                                        [--baseline OLD_CHECKOUT] [--json OUT.json]
+
+Methods: ``apf4000`` is the comparison with PARSEC bodytrack of issue #10 (an annealed particle
+filter of 4000 particles x 5 layers on 4 cameras at 640x480, 80,000 camera-view evaluations per
+frame); ``pf``, ``apf`` and ``ee`` are the tracker's defaults on 3 cameras at 640x480.
+
+For every method and thread count the script runs the tracker twice on a synthetic walk in a
+fresh subprocess (the first tracked frames compile or load numba's cache and are not counted):
+
+1. timed, no profiler: seconds per frame, camera-view evaluations per frame and per second, peak
+   resident memory of the process;
+2. under cProfile: the frame's time split into stages, from the cumulative times of the functions
+   that implement them (a stage nested in another is subtracted from it). "other" is what no stage
+   claims: Python glue, the filters' bookkeeping, the profiler's own overhead.
+
+With ``--baseline DIR`` (a checkout of an older commit, e.g. ``git worktree add /tmp/old
+4fdb7f4``), every row is also run with ``PYTHONPATH=DIR/src`` in the same session, and the
+speed-ups are printed as ratios of runs made side by side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+#: stage -> the calls it is made of: (file suffix, function, caller or None for any caller);
+#: the stages are disjoint (no call counted in one is inside a call counted in another)
+STAGES: dict[str, list[tuple[str, str, tuple[str, str] | None]]] = {
+    "features (decode, Canny, D^I, mask)": [("observation/features.py", "__call__", None)],
+    "point sets near the body": [("observation/image_model.py", "for_frame", None)],
+    "forward kinematics": [("geometry/body.py", "forward_kinematics", None)],
+    "projection (pose)": [("geometry/projection.py", "project_parts",
+                           ("observation/image_model.py", "errors"))],
+    "chamfer eq. 4 (pose)": [("observation/chamfer.py", "chamfer_errors",
+                              ("observation/image_model.py", "errors"))],
+    "silhouette term": [("observation/silhouette.py", "silhouette_errors", None)],
+    "keypoint term": [("observation/keypoint_term.py", "__call__", None)],
+    "motion model (pose)": [("motion/random_walk.py", "propagate", None),
+                            ("motion/prior.py", "propagate", None)],
+    "annealing exponent + resampling": [("inference/filters.py", "annealing_exponent", None),
+                                        ("inference/filters.py", "_indices_from_uniforms",
+                                         None)],
+    "limbs: visibility (Fig. 4)": [("geometry/limbs.py", "limb_visibility", None)],
+    "limbs: edge attribution": [("observation/limb_energy.py", "limb_edge_points", None)],
+    "limbs: projection": [("geometry/limbs.py", "limb_projection", None)],
+    "limbs: chamfer d_c": [("observation/chamfer.py", "chamfer_errors",
+                            ("inference/endeffectors.py", "energy"))],
+    "limbs: patches + eigen-template d_a": [("observation/limb_energy.py",
+                                             "appearance_energies", None)],
+    "limbs: dynamics eq. 9": [("motion/limb_dynamics.py", "propagate_limb", None)],
+    "fusion": [("inference/fusion.py", "joint_spread", None),
+               ("inference/fusion.py", "fuse_end_effectors", None)],
+}
+
+METHODS = {  # name -> (TrackConfig keywords, cameras)
+    "apf4000": ({"method": "apf", "particles": 4000, "layers": 5}, 4),
+    "pf": ({"method": "pf"}, 3),
+    "apf": ({"method": "apf"}, 3),
+    "ee": ({"method": "ee"}, 3),
+}
+
+CHILD = r"""
+import cProfile, json, pstats, resource, sys
+import numba
+import numpy as np
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import SequenceFolder
+args = json.loads(sys.argv[1])
+numba.set_num_threads(args["threads"])
+seq = SequenceFolder.open(args["sequence"])
+config = TrackConfig(**args["config"])
+track(seq, config, range(args["warm"]))  # compile / load numba's cache
+frames = range(args["frames"])
+result = track(seq, config, frames)
+err = float(np.linalg.norm(result.joints[1:] - seq.groundtruth.joints[1:args["frames"]],
+                           axis=-1).mean() * 1000)
+out = {"seconds_per_frame": float(result.seconds_per_frame.mean()),
+       "evaluations_per_frame": float(result.evaluations_per_frame.mean()),
+       "error_mm": err}
+profile = cProfile.Profile()
+profile.enable()
+profiled = track(seq, config, frames)
+profile.disable()
+out["profiled_seconds"] = float(profiled.seconds_per_frame.sum())  # the frames, not the start
+out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+stats = pstats.Stats(profile).stats
+out["functions"] = {
+    f"{f}:{name}": [ct, {f"{cf}:{cn}": e[3] for (cf, _, cn), e in callers.items()}]
+    for (f, _, name), (_, _, _, ct, callers) in stats.items()}
+print("RESULT " + json.dumps(out))
+"""
+
+
+def _matches(key: str, suffix: str, name: str) -> bool:
+    path, _, fn = key.rpartition(":")
+    return fn == name and path.endswith(suffix)
+
+
+def stage_split(run: dict, n_frames: int) -> dict[str, float]:
+    """Seconds per tracked frame of every stage, and ``other`` (the rest of the frame)."""
+    per_frame = {}
+    for stage, calls in STAGES.items():
+        total = 0.0
+        for suffix, name, caller in calls:
+            for key, (ct, callers) in run["functions"].items():
+                if not _matches(key, suffix, name):
+                    continue
+                if caller is None:
+                    total += ct
+                else:
+                    total += sum(c for k, c in callers.items() if _matches(k, *caller))
+        per_frame[stage] = total / n_frames
+    per_frame["other (glue, bookkeeping, profiler)"] = max(
+        run["profiled_seconds"] / n_frames - sum(per_frame.values()), 0.0)
+    return per_frame
+
+
+def run_child(src: str | None, sequence: Path, config: dict, threads: int, frames: int) -> dict:
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+           "NUMBA_NUM_THREADS": str(max(threads, 1))}
+    if src is not None:
+        env["PYTHONPATH"] = str(Path(src) / "src")
+    args = {"sequence": str(sequence), "config": config, "threads": threads, "frames": frames,
+            "warm": 2}
+    done = subprocess.run([sys.executable, "-c", CHILD, json.dumps(args)], env=env,
+                          capture_output=True, text=True, check=False)
+    lines = [ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")]
+    if done.returncode != 0 or not lines:
+        raise RuntimeError(f"profile run failed:\n{done.stderr[-3000:]}")
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+def _sequence(root: Path, cameras: int, frames: int) -> Path:
+    from eetrack.synthetic.sequences import synthesize
+
+    path = root / f"walk_{cameras}cams_{frames}"
+    if not path.exists():
+        synthesize(path, n_frames=frames, n_cameras=cameras, seed=7)
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--methods", nargs="+", default=["apf4000", "ee"], choices=METHODS)
+    parser.add_argument("--threads", nargs="+", type=int, default=[1])
+    parser.add_argument("--frames", type=int, default=6, help="tracked frames per run (>= 3)")
+    parser.add_argument("--baseline", help="an older checkout to compare with, side by side")
+    parser.add_argument("--data", help="keep the synthetic sequences here")
+    parser.add_argument("--json", help="write every measurement here")
+    args = parser.parse_args()
+    trees = [("before", args.baseline), ("now", None)] if args.baseline else [("now", None)]
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.data or tmp)
+        root.mkdir(parents=True, exist_ok=True)
+        for method in args.methods:
+            config, cameras = METHODS[method]
+            sequence = _sequence(root, cameras, args.frames + 1)
+            for threads in args.threads:
+                for label, src in trees:
+                    run = run_child(src, sequence, config, threads, args.frames)
+                    run.update(method=method, threads=threads, tree=label, cameras=cameras,
+                               stages=stage_split(run, args.frames - 1))
+                    del run["functions"]
+                    results.append(run)
+                    print(f"{method} {threads} thread(s) {label}: "
+                          f"{run['seconds_per_frame']:.3f} s/frame", file=sys.stderr)
+    _print(results)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+
+
+def _print(results: list[dict]) -> None:
+    print("\nWhole tracker (640x480; s/frame without the profiler, numba threads as given)")
+    print("| method | cameras | threads | tree | s/frame | evaluations/frame | evaluations/s "
+          "| peak RSS MiB | error mm |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        rate = r["evaluations_per_frame"] / r["seconds_per_frame"]
+        print(f"| {r['method']} | {r['cameras']} | {r['threads']} | {r['tree']} | "
+              f"{r['seconds_per_frame']:.3f} | {r['evaluations_per_frame']:,.0f} | {rate:,.0f} | "
+              f"{r['peak_rss_mib']:.0f} | {r['error_mm']:.1f} |")
+    keyed = {(r["method"], r["threads"], r["tree"]): r for r in results}
+    for (method, threads, tree), r in keyed.items():
+        before = keyed.get((method, threads, "before"))
+        if tree == "now" and before is not None:
+            print(f"speed-up {method}, {threads} thread(s): "
+                  f"{before['seconds_per_frame'] / r['seconds_per_frame']:.2f}x")
+    columns = [(r["method"], r["threads"], r["tree"]) for r in results]
+    print("\nWhere a frame's time goes (ms per frame, under cProfile)")
+    print("| stage | " + " | ".join(f"{m} {t}T {tree}" for m, t, tree in columns) + " |")
+    print("|---|" + "---|" * len(columns))
+    for stage in results[0]["stages"]:
+        cells = [f"{1000 * r['stages'][stage]:.0f}" for r in results]
+        if any(c != "0" for c in cells):
+            print(f"| {stage} | " + " | ".join(cells) + " |")
+    print("| total | " + " | ".join(f"{1000 * sum(r['stages'].values()):.0f}"
+                                    for r in results) + " |")
+
+
+if __name__ == "__main__":
+    main()
