@@ -26,6 +26,7 @@ __all__ = [
     "XMAX", "XMIN", "YMAX", "YMIN", "Z0", "Z1", "ZMIN",
     "contour_point",
     "front_depth_at",
+    "hide_samples",
     "occluder_lists",
     "part_table",
     "point_hidden",
@@ -178,6 +179,15 @@ def occluder_lists(table, weight, out, counts):
         counts[s] = n
 
 
+@njit(cache=True, inline="always")
+def _hides(table, j, x, y, z):
+    """Whether part ``j`` hides a point at pixel (x, y), depth z (box and depth first)."""
+    if (z <= table[j, ZMIN] or x < table[j, XMIN] or x > table[j, XMAX]
+            or y < table[j, YMIN] or y > table[j, YMAX]):
+        return False
+    return front_depth_at(table, j, x, y) < z
+
+
 @njit(cache=True)
 def point_hidden(table, occluders, counts, s, x, y, z):
     """Whether a contour point of part ``s`` at pixel (x, y), depth z is behind another part.
@@ -194,10 +204,82 @@ def point_hidden(table, occluders, counts, s, x, y, z):
         Pixel position and depth (metres) of the point.
     """
     for i in range(counts[s]):
-        j = occluders[s, i]
-        if (z <= table[j, ZMIN] or x < table[j, XMIN] or x > table[j, XMAX]
-                or y < table[j, YMIN] or y > table[j, YMAX]):
-            continue
-        if front_depth_at(table, j, x, y) < z:
+        if _hides(table, occluders[s, i], x, y, z):
             return True
     return False
+
+
+@njit(cache=True, inline="always")
+def _slab(a, b, lo, hi, t0, t1):
+    """The t in [t0, t1] with lo <= a + b t <= hi (empty when t0 > t1 is returned)."""
+    if abs(b) < 1e-12:
+        return (t0, t1) if lo <= a <= hi else (1.0, 0.0)
+    ta, tb = (lo - a) / b, (hi - a) / b
+    if ta > tb:
+        ta, tb = tb, ta
+    return max(t0, ta), min(t1, tb)
+
+
+@njit(cache=True)
+def hide_samples(table, occluders, counts, kind, param, groups, members, xs, ys, zs, keep,
+                 hidden):
+    """:func:`point_hidden` of every kept contour sample, visiting only the likely ones.
+
+    The samples of a part's side line lie on a straight line ``A + B t``; for every candidate
+    occluder, only those whose axis fraction ``t`` falls where that line crosses the occluder's
+    screen box (widened by a slack) get the exact test. The flags are those of
+    :func:`point_hidden`: a sample outside the box is never hidden by that part.
+
+    Parameters
+    ----------
+    table, occluders, counts
+        From :func:`part_table` and :func:`occluder_lists`.
+    kind, param : ndarray of shape (N,)
+        The contour template.
+    groups : ndarray of shape (S, 3, 2) int
+        ``(first, count)`` in ``members`` of every part's side 0, side 1 and cap samples.
+    members : ndarray of shape (N,) int
+        Template indices grouped by part and kind.
+    xs, ys, zs : ndarray of shape (N,)
+        Sample positions (pixels) and depths (metres).
+    keep : ndarray of shape (N,) bool
+        The samples to test (scored and inside the image).
+    hidden : ndarray of shape (N,) bool
+        Receives the flags of the kept samples (others are left False).
+    """
+    for i in range(members.shape[0]):
+        hidden[members[i]] = False
+    for s in range(table.shape[0]):
+        if counts[s] == 0:
+            continue
+        nx, ny = -table[s, UY], table[s, UX]
+        for g in range(3):
+            first, n = groups[s, g, 0], groups[s, g, 1]
+            if g == 2:  # cap samples: every candidate
+                for i in range(first, first + n):
+                    k = members[i]
+                    if keep[k]:
+                        hidden[k] = point_hidden(table, occluders, counts, s, xs[k], ys[k],
+                                                 zs[k])
+                continue
+            side = 1.0 if g == 0 else -1.0  # the line of contour_point, written as A + B t
+            ax = table[s, C0X] + side * table[s, RHO0] * nx
+            ay = table[s, C0Y] + side * table[s, RHO0] * ny
+            bx = (table[s, C1X] - table[s, C0X]) + side * (table[s, RHO1] - table[s, RHO0]) * nx
+            by = (table[s, C1Y] - table[s, C0Y]) + side * (table[s, RHO1] - table[s, RHO0]) * ny
+            finite = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(bx) and np.isfinite(by)
+            slack = _MARGIN * (1.0 + abs(ax) + abs(ay) + abs(bx) + abs(by))
+            for c in range(counts[s]):
+                j = occluders[s, c]
+                t0, t1 = -np.inf, np.inf
+                if finite:
+                    t0, t1 = _slab(ax, bx, table[j, XMIN] - slack, table[j, XMAX] + slack,
+                                   t0, t1)
+                    t0, t1 = _slab(ay, by, table[j, YMIN] - slack, table[j, YMAX] + slack,
+                                   t0, t1)
+                if not t0 <= t1:
+                    continue
+                for i in range(first, first + n):
+                    k = members[i]
+                    if keep[k] and not hidden[k] and t0 <= param[k] <= t1:
+                        hidden[k] = _hides(table, j, xs[k], ys[k], zs[k])

@@ -100,6 +100,25 @@ class ContourTemplate:
         return np.concatenate([[False], same])
 
     @cached_property
+    def groups(self) -> tuple[np.ndarray, np.ndarray]:
+        """The samples grouped by part and kind, for :func:`part_table.hide_samples`.
+
+        Returns
+        -------
+        groups : ndarray of shape (S, 3, 2) int
+            ``(first, count)`` in ``members`` of the side 0, side 1 and cap samples of every part
+            (S = the largest part index + 1).
+        members : ndarray of shape (N,) int
+            Template indices sorted by (part, kind), in template order within a group.
+        """
+        key = self.part * 3 + self.kind
+        members = np.argsort(key, kind="stable")
+        S = int(self.part.max()) + 1 if self.n_points else 0
+        counts = np.bincount(key, minlength=3 * S).reshape(S, 3)
+        first = (np.cumsum(counts.ravel()) - counts.ravel()).reshape(S, 3)
+        return np.stack([first, counts], axis=-1).astype(np.int64), members.astype(np.int64)
+
+    @cached_property
     def even_sides(self) -> bool:
         """Whether the side-line samples of every part are evenly spaced in increasing ``t``.
 

@@ -33,9 +33,9 @@ from scipy.spatial import cKDTree
 from eetrack.geometry.part_table import (
     TABLE_SIZE,
     contour_point,
+    hide_samples,
     occluder_lists,
     part_table,
-    point_hidden,
 )
 from eetrack.geometry.projection import NEAR_M, ContourTemplate, ProjectedParts
 from eetrack.io.configfile import check_fields
@@ -139,28 +139,46 @@ def _segment_distance2(ax, ay, bx, by, qx, qy):
     return dx * dx + dy * dy
 
 
+#: slack above the rounding of a squared distance (px^2) in the pruning tests below
+_SLACK_REL, _SLACK_ABS = 1e-9, 1e-9
+#: fraction of a piece within which a point projecting near a piece's end also tries the next
+#: piece: a farther piece is then at least 1e-3 pieces farther, far above rounding
+_NEAR_END = 1e-3
+
+
 @njit(cache=True, inline="always")
-def _run_distance2(buf, a, b, line, qx, qy, best):
+def _run_distance2(buf, box, r, a, b, line, qx, qy, best):
     """Smallest squared distance below ``best`` from (qx, qy) to the polyline buf[a..b].
 
-    The old value of ``best`` is returned when no point of the polyline is nearer. For a
-    side line (``line``) the samples are equally spaced on a straight segment: the distance to
-    the whole segment bounds the polyline's from below, and only the pieces around the
-    projection of q can be nearest; both shortcuts give the same value as visiting every piece.
+    ``best`` is returned unchanged when no point of the polyline is nearer. Three shortcuts,
+    each with the value of a visit of every piece (the point ``buf[a]`` and the segments
+    ``buf[k] - buf[k + 1]``): a point farther than ``best`` from the run's box ``box[r]`` is
+    rejected; for a side line (``line``) the samples are equally spaced on a straight segment,
+    whose distance bounds the polyline's from below; and only the pieces around the
+    projection of q onto it can be nearest.
     """
-    dx, dy = buf[a, 0] - qx, buf[a, 1] - qy
-    best = min(best, dx * dx + dy * dy)
+    gx = max(box[r, 0] - qx, qx - box[r, 1], 0.0)
+    gy = max(box[r, 2] - qy, qy - box[r, 3], 0.0)
+    if gx * gx + gy * gy > best * (1.0 + _SLACK_REL) + _SLACK_ABS:
+        return best
     lo, hi = a, b - 1  # the pieces buf[k] - buf[k + 1] to visit
     if line and b > a + 1:
         ax, ay = buf[a, 0], buf[a, 1]
         vx, vy = buf[b, 0] - ax, buf[b, 1] - ay
-        bound = _segment_distance2(ax, ay, buf[b, 0], buf[b, 1], qx, qy)
-        if bound > best * (1.0 + 1e-9) + 1e-9:  # slack above the rounding of d2 (px^2)
-            return best
         vv = vx * vx + vy * vy
-        u = 0.0 if vv < 1e-12 else ((qx - ax) * vx + (qy - ay) * vy) / vv
-        k = a + int(min(max(u, 0.0), 1.0) * (b - a))
-        lo, hi = max(k - 1, a), min(k + 1, b - 1)
+        u = 0.0 if vv < 1e-12 else min(max(((qx - ax) * vx + (qy - ay) * vy) / vv, 0.0), 1.0)
+        dx, dy = qx - ax - u * vx, qy - ay - u * vy  # to the nearest point of the whole segment
+        if dx * dx + dy * dy > best * (1.0 + _SLACK_REL) + _SLACK_ABS:
+            return best
+        along = u * (b - a)  # in pieces from buf[a]
+        k = min(a + int(along), b - 1)
+        frac = along - (k - a)
+        # the neighbouring piece only where q projects near the end they share
+        lo = k - 1 if frac < _NEAR_END and k > a else k
+        hi = k + 1 if frac > 1.0 - _NEAR_END and k < b - 1 else k
+    if lo == a:  # elsewhere buf[a] is farther than the pieces visited
+        dx, dy = buf[a, 0] - qx, buf[a, 1] - qy
+        best = min(best, dx * dx + dy * dy)
     for k in range(lo, hi + 1):
         d2 = _segment_distance2(buf[k, 0], buf[k, 1], buf[k + 1, 0], buf[k + 1, 1], qx, qy)
         if d2 < best:
@@ -169,9 +187,9 @@ def _run_distance2(buf, a, b, line, qx, qy, best):
 
 
 @njit(cache=True, parallel=True)
-def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_sides, dist,
-                    edge_xy, n_edge, origin, cells, cell_px, start, order, max_d, max_d2,
-                    part_weight, out):
+def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_sides, groups,
+                    members, dist, edge_xy, n_edge, origin, cells, cell_px, start, order, max_d,
+                    max_d2, part_weight, out):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
     H, W = dist.shape[1:]
@@ -186,6 +204,9 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
         occluders = np.empty((S, S), dtype=np.int64)
         n_occluders = np.empty(S, dtype=np.int64)
         best = np.empty(edge_xy.shape[1])  # squared distance of every edge point to the outline
+        xs, ys, zs = np.empty(N), np.empty(N), np.empty(N)
+        keep = np.empty(N, dtype=np.bool_)  # scored and inside the image
+        hidden = np.empty(N, dtype=np.bool_)
         for c in range(C):
             behind = False
             for s in range(S):
@@ -203,13 +224,18 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
             last = -2  # template index of the last visible sample
             for k in range(N):
                 s = part[k]
+                keep[k] = False
                 if part_weight[s] <= 0:
                     continue
                 x, y, z, _ = contour_point(table, s, kind[k], param[k])
-                if x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0:
+                xs[k], ys[k], zs[k] = x, y, z
+                keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
+            hide_samples(table, occluders, n_occluders, kind, param, groups, members, xs, ys, zs,
+                         keep, hidden)
+            for k in range(N):
+                if not keep[k] or hidden[k]:
                     continue
-                if point_hidden(table, occluders, n_occluders, s, x, y, z):
-                    continue
+                x, y = xs[k], ys[k]
                 total += min(_bilinear(dist, c, x, y), max_d)  # D^I . E^M
                 buf[count, 0] = x
                 buf[count, 1] = y
@@ -243,9 +269,9 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
                     for iy in range(iy0, iy1 + 1):
                         for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
                             m = order[c, i]
-                            best[m] = _run_distance2(buf, run_a[r], run_b[r], run_line[r],
-                                                     edge_xy[c, m, 0], edge_xy[c, m, 1],
-                                                     best[m])
+                            best[m] = _run_distance2(buf, run_box, r, run_a[r], run_b[r],
+                                                     run_line[r], edge_xy[c, m, 0],
+                                                     edge_xy[c, m, 1], best[m])
                 acc = 0.0
                 for m in range(M):
                     acc += np.sqrt(best[m])
@@ -290,8 +316,12 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     grid = point_grid(edge_points, edge_max)
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
+    groups, members = template.groups
+    if groups.shape[0] < S:  # parts without samples
+        groups = np.concatenate([groups, np.zeros((S - groups.shape[0], 3, 2), np.int64)])
     _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
                     template.kind, template.param, template.follows, template.even_sides,
+                    groups, members,
                     np.ascontiguousarray(distance, np.float32), grid.points, grid.counts,
                     grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
                     float(max_distance_px), edge_max, weight, out)
