@@ -106,10 +106,16 @@ def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float
     ndarray of shape (M, 2) float64, M <= n
         Pixel (x, y) positions.
     """
-    ys, xs = np.nonzero(edges)
-    if xs.size == 0 or len(contour_xy) == 0:
+    if len(contour_xy) == 0:
         return np.empty((0, 2))
-    pts = np.stack([xs, ys], axis=1).astype(np.float64)
+    # only pixels within band_px of the contour's box can be within band_px of the contour
+    H, W = edges.shape
+    lo = np.clip(np.floor(contour_xy.min(axis=0) - band_px), 0, [W, H]).astype(np.int64)
+    hi = np.clip(np.ceil(contour_xy.max(axis=0) + band_px) + 1, 0, [W, H]).astype(np.int64)
+    ys, xs = np.nonzero(edges[lo[1]:hi[1], lo[0]:hi[0]])
+    if xs.size == 0:
+        return np.empty((0, 2))
+    pts = np.stack([xs + lo[0], ys + lo[1]], axis=1).astype(np.float64)
     d, _ = cKDTree(contour_xy).query(pts, distance_upper_bound=band_px)
     near = pts[np.isfinite(d)]
     if len(near) > n:

@@ -16,7 +16,7 @@ from numba import njit
 __all__ = ["squared_distance_transform"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _columns(edges, out):
     """Squared vertical distance to the nearest edge pixel of the same column (or a big value)."""
     H, W = edges.shape
@@ -39,7 +39,7 @@ def _columns(edges, out):
                 out[y, x] = d * d
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rows(f, out):
     """Lower envelope of the parabolas ``(x - q)^2 + f[y, q]`` along every row."""
     H, W = f.shape

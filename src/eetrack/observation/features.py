@@ -13,9 +13,11 @@ pose and limb filters evaluate many particles against the same frame.
 from __future__ import annotations
 
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from eetrack.io.configfile import check_fields
@@ -213,8 +215,8 @@ class FeatureExtractor:
     def images(self, t: int) -> list[np.ndarray]:
         """The frame ``t`` of every camera (cached with the features)."""
         if t not in self._images:
-            self._images[t] = [self.sequence.image(t, c)
-                               for c in range(len(self.sequence.cameras))]
+            self._images[t] = _per_camera(lambda c: self.sequence.image(t, c),
+                                          len(self.sequence.cameras))
             while len(self._images) > self.config.cache_frames:
                 self._images.popitem(last=False)
         return self._images[t]
@@ -223,35 +225,51 @@ class FeatureExtractor:
         """Frame ``t`` of camera ``c`` (H, W, 3) uint8 BGR."""
         return self.images(t)[c]
 
+    def _camera_features(self, c: int, image: np.ndarray):
+        """(edges, distance, outline, foreground or None) of one camera's image."""
+        cfg = self.config
+        e = edge_map(image, cfg)
+        outline, fg = e, None
+        if self.use_foreground:
+            margin = cv2.getStructuringElement(
+                cv2.MORPH_ELLIPSE, (2 * cfg.foreground_margin_px + 1,) * 2)
+            mask = self.foreground_mask(image, c).astype(np.uint8)
+            grown, shrunk = cv2.dilate(mask, margin) > 0, cv2.erode(mask, margin) > 0
+            e &= grown
+            outline = e & ~shrunk
+            fg = mask > 0
+        return e, distance_map(e, cfg.max_distance_px), outline, fg
+
     def __call__(self, t: int) -> FrameFeatures:
-        """Features of frame ``t``."""
+        """Features of frame ``t`` (the cameras in parallel threads when numba has several)."""
         if t in self._cache:
             self._cache.move_to_end(t)
             return self._cache[t]
         cfg = self.config
-        edges, dists, outlines, fgs = [], [], [], []
-        margin = cv2.getStructuringElement(
-            cv2.MORPH_ELLIPSE, (2 * cfg.foreground_margin_px + 1,) * 2)
-        for c, image in enumerate(self.images(t)):
-            e = edge_map(image, cfg)
-            outline = e
-            if self.use_foreground:
-                fg = self.foreground_mask(image, c).astype(np.uint8)
-                grown, shrunk = cv2.dilate(fg, margin) > 0, cv2.erode(fg, margin) > 0
-                e &= grown
-                outline = e & ~shrunk
-                fgs.append(fg > 0)
-            edges.append(e)
-            outlines.append(outline)
-            dists.append(distance_map(e, cfg.max_distance_px))
+        images = self.images(t)
+        edges, dists, outlines, fgs = zip(*_per_camera(
+            lambda c: self._camera_features(c, images[c]), len(images)), strict=True)
         feats = FrameFeatures(_stack_padded(edges, False),
                               _stack_padded(dists, cfg.max_distance_px),
                               _stack_padded(outlines, False),
-                              _stack_padded(fgs, False) if fgs else None)
+                              _stack_padded(fgs, False) if self.use_foreground else None)
         self._cache[t] = feats
         while len(self._cache) > cfg.cache_frames:
             self._cache.popitem(last=False)
         return feats
+
+
+def _per_camera(work, n_cameras: int) -> list:
+    """``[work(c) for c in range(n_cameras)]``, in threads when numba may use several.
+
+    Decoding (OpenCV), Canny and the compiled distance transform release the GIL; the results
+    do not depend on the number of threads.
+    """
+    threads = min(numba.get_num_threads(), n_cameras)
+    if threads <= 1:
+        return [work(c) for c in range(n_cameras)]
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        return list(pool.map(work, range(n_cameras)))
 
 
 def _stack_padded(maps: list[np.ndarray], fill) -> np.ndarray:
