@@ -14,7 +14,7 @@ from eetrack.geometry.limbs import (
 )
 from eetrack.geometry.projection import project_parts, visible_fraction
 from eetrack.io.sequence import SequenceFolder, body_shape_for
-from eetrack.observation import appearance
+from eetrack.observation import patches as patches_module
 from eetrack.observation.appearance import (
     AppearanceError,
     AppearanceModel,
@@ -107,7 +107,7 @@ def test_batched_patches_equal_one_at_a_time(texture, monkeypatch):
     distal = proximal + rng.normal(0, 25, (N, 2))
     radius = rng.uniform(1, 8, N)
     distal[4] = proximal[4]  # a limb seen end-on: any orientation, but a patch
-    monkeypatch.setattr(appearance, "_REMAP_MAX_ROWS", 7)  # several remap chunks
+    monkeypatch.setattr(patches_module, "_REMAP_MAX_ROWS", 7)  # several remap chunks
     batched, inside = limb_patches(texture, proximal, distal, radius, return_inside=True)
     assert batched.shape == (N, SIZE[0] * SIZE[1]) and batched.dtype == np.float32
     single = np.concatenate([limb_patches(texture, proximal[i:i + 1], distal[i:i + 1],

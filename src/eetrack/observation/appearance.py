@@ -8,23 +8,8 @@ subspace. Left and right limbs share a model, so there are two limb types
 (:data:`eetrack.geometry.limbs.LIMB_TYPES`): ``forearm`` (``l_forearm``, ``r_forearm``) and
 ``shin`` (``l_shin``, ``r_shin``).
 
-Patches (:func:`limb_patches`). A limb projects to the pixel segment from its proximal end ``c0``
-(elbow, knee) to its distal end ``c1`` (wrist, ankle) with a pixel radius ``rho``. With the unit
-axis ``u = (c1 - c0) / |c1 - c0|`` and the normal ``n = (u_y, -u_x)``, patch pixel (row i,
-column j) of an ``h x w`` patch samples the image at::
-
-    c0 + a_i (c1 - c0) + b_j m rho n,   a_i = (i + 1/2) / h,   b_j = 2 (j + 1/2) / w - 1
-
-so the patch covers the limb's length and ``2 m rho`` across (``m`` the margin, 1.2 by default:
-a strip of background on both sides carries the limb's outline), with the axis vertical and the
-proximal end at the top. ``(c0, c1) -> (top, bottom)`` is a rotation, not a reflection: a limb
-drawn downwards in the image gives the image's own pixels. The grey levels (OpenCV's BGR -> grey
-weights) are read by one bilinear :func:`cv2.remap` of all patches at once; samples outside the
-image read the nearest edge pixel, and :func:`limb_patches` can return the fraction of samples
-inside the image. Every patch is then shifted to zero mean and scaled to unit Euclidean norm,
-which removes the brightness and contrast of the illumination (an affine change of grey levels
-``g -> alpha g + beta``, ``alpha > 0``, leaves the patch unchanged); a patch without contrast stays
-all zeros.
+Patches: :mod:`eetrack.observation.patches` cuts them along the projected limb, rotated to the
+limb's axis, zero mean and unit norm.
 
 Eigen-templates (:class:`EigenTemplate`, :func:`fit_eigen_template`). From N training patches
 ``x`` (D = h w values each): the mean ``mu``, the eigenvalues ``lambda_1 >= ... >= lambda_K`` and
@@ -55,7 +40,6 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from eetrack.geometry.body import BodyShape
@@ -64,6 +48,13 @@ from eetrack.geometry.limbs import LIMB_PART_INDEX, LIMB_TYPE_OF, LIMB_TYPES, li
 from eetrack.geometry.projection import project_parts
 from eetrack.io.npzfile import read_npz, write_npz
 from eetrack.linalg import principal_components
+from eetrack.observation.patches import (
+    PATCH_MARGIN,
+    PATCH_SIZE,
+    check_patch_size,
+    grey_image,
+    limb_patches,
+)
 
 __all__ = [
     "PATCH_MARGIN",
@@ -79,10 +70,6 @@ __all__ = [
     "save_appearance",
 ]
 
-#: default patch ``(height, width)`` in pixels: height along the limb axis
-PATCH_SIZE: tuple[int, int] = (32, 16)
-#: default patch width over the limb's diameter (its larger pixel radius, times 2)
-PATCH_MARGIN = 1.2
 #: default minimum visibility ``A_ik / A_i0`` of a limb for a training patch
 VISIBILITY_MIN = 0.8
 #: default number of principal components (the paper's Fig. 3 shows 15)
@@ -92,127 +79,11 @@ N_PATCHES = 40
 
 FORMAT = "eetrack-appearance"
 FORMAT_VERSION = 1
-#: cv2.remap takes maps of fewer than SHRT_MAX rows
-_REMAP_MAX_ROWS = 32766
-#: patches whose grey-level norm after mean removal is below this stay zero (no contrast)
-_MIN_CONTRAST = 1e-3
 _TEMPLATE_ARRAYS = ("mean", "components", "eigenvalues", "sources")
 
 
 class AppearanceError(ValueError):
     """Unusable appearance data or files; the message names the file and the problem."""
-
-
-# ------------------------------------------------------------------------------------- patches
-def grey_image(image: np.ndarray) -> np.ndarray:
-    """Grey levels of an image as float32.
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W, 3) uint8 BGR, or (H, W)
-        A colour frame (converted with OpenCV's grey weights) or grey levels of any real dtype.
-
-    Returns
-    -------
-    ndarray of shape (H, W), float32
-    """
-    image = np.asarray(image)
-    if image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    if image.ndim == 2 and (np.issubdtype(image.dtype, np.floating)
-                            or np.issubdtype(image.dtype, np.integer)):
-        return np.ascontiguousarray(image, dtype=np.float32)
-    raise ValueError(f"image must be (H, W, 3) uint8 BGR or (H, W) grey, got {image.dtype} "
-                     f"{image.shape}")
-
-
-def check_patch_size(size) -> tuple[int, int]:
-    h, w = (int(v) for v in size)
-    if h < 2 or w < 2 or (h, w) != tuple(size):
-        raise ValueError(f"patch size must be two integers (height, width) >= 2, got {size}")
-    return h, w
-
-
-def limb_patches(image: np.ndarray, proximal: np.ndarray, distal: np.ndarray,
-                 radius_px: np.ndarray, size: tuple[int, int] = PATCH_SIZE,
-                 margin: float = PATCH_MARGIN, return_inside: bool = False
-                 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """Cut limb patches in canonical orientation, grey, zero mean and unit norm.
-
-    See the module docstring for the sampling grid. All patches come from one bilinear
-    :func:`cv2.remap` of a stacked map (2400 patches of 32 x 16 in about 10 ms).
-
-    Parameters
-    ----------
-    image : ndarray of shape (H, W, 3) uint8 BGR, or (H, W)
-        The frame; pass :func:`grey_image` of it when cutting several batches from one frame.
-    proximal, distal : ndarray of shape (N, 2)
-        Pixel positions of the limb's proximal (top of the patch) and distal end.
-    radius_px : ndarray of shape (N,)
-        The limb's pixel radius (the larger of its two ends).
-    size : (int, int)
-        Patch ``(height, width)``.
-    margin : float
-        Patch width over the limb's diameter ``2 radius_px``.
-    return_inside : bool
-        Also return the fraction of samples inside the image.
-
-    Returns
-    -------
-    patches : ndarray of shape (N, height * width), float32
-        Row-major patches; zero for limbs with non-finite ends or radius.
-    inside : ndarray of shape (N,), only with ``return_inside``
-        Fraction of each patch's samples inside the image (0 for non-finite limbs); samples
-        outside read the nearest edge pixel.
-    """
-    grey = grey_image(image)
-    H, W = grey.shape
-    h, w = check_patch_size(size)
-    proximal = np.asarray(proximal, dtype=np.float64)
-    distal = np.asarray(distal, dtype=np.float64)
-    radius_px = np.asarray(radius_px, dtype=np.float64)
-    if proximal.ndim != 2 or proximal.shape[1] != 2 or distal.shape != proximal.shape:
-        raise ValueError(f"proximal and distal must both have shape (N, 2), got "
-                         f"{proximal.shape} and {distal.shape}")
-    if radius_px.shape != proximal.shape[:1]:
-        raise ValueError(f"radius_px must have shape ({proximal.shape[0]},), got "
-                         f"{radius_px.shape}")
-    if not margin > 0:
-        raise ValueError(f"margin must be positive, got {margin}")
-    ok = np.isfinite(proximal).all(axis=1) & np.isfinite(distal).all(axis=1) & np.isfinite(
-        radius_px)
-    p0 = np.where(ok[:, None], proximal, 0.0)
-    axis = np.where(ok[:, None], distal, 0.0) - p0
-    length = np.linalg.norm(axis, axis=1, keepdims=True)
-    u = np.where(length > 1e-9, axis / np.maximum(length, 1e-9), [0.0, 1.0])
-    across = np.where(ok, radius_px, 0.0)[:, None] * margin * np.stack([u[:, 1], -u[:, 0]], 1)
-    a = ((np.arange(h) + 0.5) / h).astype(np.float32)[None, :, None]  # along the axis
-    b = (2 * (np.arange(w) + 0.5) / w - 1).astype(np.float32)[None, None, :]  # across it
-    p0, axis, across = (v.astype(np.float32)[:, :, None, None] for v in (p0, axis, across))
-    xs = (p0[:, 0] + a * axis[:, 0] + b * across[:, 0]).reshape(-1, h * w)
-    ys = (p0[:, 1] + a * axis[:, 1] + b * across[:, 1]).reshape(-1, h * w)
-    if return_inside:
-        inside = ((xs >= -0.5) & (xs <= W - 0.5) & (ys >= -0.5) & (ys <= H - 0.5)).mean(axis=1)
-    # far-away samples read the edge anyway; clipping keeps cv2's fixed-point maps in range
-    np.clip(xs, -1, W, out=xs)
-    np.clip(ys, -1, H, out=ys)
-    patches = np.empty_like(xs)
-    for start in range(0, xs.shape[0], _REMAP_MAX_ROWS):
-        rows = slice(start, start + _REMAP_MAX_ROWS)
-        patches[rows] = cv2.remap(grey, xs[rows], ys[rows], cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_REPLICATE)
-    patches[~ok] = 0.0
-    _normalise(patches)
-    if return_inside:
-        return patches, np.where(ok, inside, 0.0)
-    return patches
-
-
-def _normalise(patches: np.ndarray) -> None:
-    """Zero mean and unit norm per row, in place (rows without contrast become 0)."""
-    patches -= patches.mean(axis=1, keepdims=True)
-    norm = np.sqrt(np.einsum("nd,nd->n", patches, patches))
-    patches *= np.where(norm >= _MIN_CONTRAST, 1 / np.maximum(norm, _MIN_CONTRAST), 0)[:, None]
 
 
 # ------------------------------------------------------------------------------ eigen-templates
@@ -323,11 +194,28 @@ class EigenTemplate:
         dffs : ndarray of shape (N,)
             ``eps^2(x) / rho`` (residual energy outside it over the residual variance).
         """
-        xc = self._centred(patches)
+        return self._distances(self._centred(patches))
+
+    def _distances(self, xc: np.ndarray, scratch: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`distances` of centred patches, overwritten by their residuals.
+
+        Parameters
+        ----------
+        xc : ndarray of shape (N, D) float32, C-contiguous
+            ``x - mu``; holds the residual ``x - mu - Phi y`` afterwards.
+        scratch : ndarray of shape (N, D) float32, C-contiguous, optional
+            Receives ``Phi y`` (allocated when not given).
+
+        Returns
+        -------
+        difs, dffs : ndarray of shape (N,)
+        """
         y = xc @ self.components
-        residual = xc - y @ self.components.T
+        residual = np.matmul(y, self.components.T, out=scratch)
+        np.subtract(xc, residual, out=xc)
         difs = (y.astype(np.float64) ** 2 / self.eigenvalues).sum(axis=1)
-        dffs = np.einsum("nd,nd->n", residual, residual).astype(np.float64) / self.rho
+        dffs = np.einsum("nd,nd->n", xc, xc).astype(np.float64) / self.rho
         return difs, dffs
 
     def energy(self, patches: np.ndarray) -> np.ndarray:

@@ -14,7 +14,10 @@ eq. (10) mixes them (:func:`limb_energy`).
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from eetrack.geometry.body import BodyShape
@@ -27,7 +30,8 @@ from eetrack.geometry.projection import (
     default_template,
     project_parts,
 )
-from eetrack.observation.appearance import EigenTemplate, limb_patches
+from eetrack.observation.appearance import EigenTemplate
+from eetrack.observation.patches import cut_patches
 
 __all__ = ["appearance_energies", "limb_edge_points", "limb_energy"]
 
@@ -60,25 +64,133 @@ def limb_edge_points(outline: np.ndarray, joints: np.ndarray, shape: BodyShape,
     proj = project_parts(np.asarray(joints, dtype=np.float64)[None], shape.radii_array(),
                          cameras)
     xy, visible = contour_points(proj, template)
+    # A pixel farther than the band from the bounding box of limb i's samples, axis-aligned or
+    # along the limb, is not within the band of any of them: only the edge pixels in both boxes
+    # (one pixel wider, against rounding) of some limb are queried, in row-major order.
+    reach = abs(float(band_px)) + 1.0
     out: list[list[np.ndarray]] = [[] for _ in LIMB_NAMES]
     for c in range(len(cameras)):
-        ys, xs = np.nonzero(outline[c])
         model, part = xy[0, c][visible[0, c]], template.part[visible[0, c]]
-        if xs.size == 0 or model.shape[0] == 0:
-            for points in out:
-                points.append(np.empty((0, 2)))
-            continue
-        pts = np.stack([xs, ys], axis=1).astype(np.float64)
-        dist, nearest = cKDTree(model).query(pts, distance_upper_bound=band_px)
-        near = np.isfinite(dist)
-        owner = np.full(pts.shape[0], -1)
-        owner[near] = part[nearest[near]]
+        pts = _band_candidates(np.ascontiguousarray(outline[c], dtype=np.bool_),
+                               np.ascontiguousarray(model), part, LIMB_PART_INDEX,
+                               proj.centres[0, c, LIMB_PART_INDEX], reach)
+        owner = None
+        if len(pts):
+            dist, nearest = cKDTree(model).query(pts, distance_upper_bound=band_px)
+            near = np.isfinite(dist)
+            owner = np.full(pts.shape[0], -1)
+            owner[near] = part[nearest[near]]
         for i, s in enumerate(LIMB_PART_INDEX):
+            if owner is None:
+                out[i].append(np.empty((0, 2)))
+                continue
             mine = pts[owner == s]
             if len(mine) > n:
                 mine = mine[np.linspace(0, len(mine) - 1, n).round().astype(np.int64)]
             out[i].append(mine)
     return out
+
+
+@njit(cache=True)
+def _band_candidates(edges, model, part, limbs, ends, reach):
+    """Edge pixels within ``reach`` of the bounding boxes of some limb's outline samples.
+
+    Per limb, a pixel is a candidate when it lies within ``reach`` of both the axis-aligned
+    bounding box and the bounding box along the limb's axis of the limb's samples (the whole
+    image when these are not finite).
+
+    Parameters
+    ----------
+    edges : ndarray of shape (H, W) bool
+    model : ndarray of shape (M, 2) float64
+        Outline samples, pixels.
+    part : ndarray of shape (M,) int64
+        Part index of every sample.
+    limbs : ndarray of shape (L,) int64
+        The limbs' part indices.
+    ends : ndarray of shape (L, 2, 2) float64
+        Every limb's projected end centres (the axis of its second box).
+    reach : float
+
+    Returns
+    -------
+    ndarray of shape (K, 2) float64
+        Pixel (x, y) positions of the candidates, in row-major order.
+    """
+    H, W = edges.shape
+    L = limbs.shape[0]
+    box = np.zeros((L, 4), dtype=np.int64)  # x0, x1, y0, y1 (half-open); empty: x0 >= x1
+    frame = np.zeros((L, 6))  # ux, uy, lo and hi along, lo and hi across
+    oriented = np.zeros(L, dtype=np.bool_)
+    X0, X1, Y0, Y1 = W, 0, H, 0
+    for k in range(L):
+        ax, ay = ends[k, 1, 0] - ends[k, 0, 0], ends[k, 1, 1] - ends[k, 0, 1]
+        length = np.sqrt(ax * ax + ay * ay)
+        ux, uy = 1.0, 0.0
+        if np.isfinite(length) and length > 1e-6:
+            ux, uy = ax / length, ay / length
+        xmin = ymin = amin = bmin = np.inf
+        xmax = ymax = amax = bmax = -np.inf
+        found = False
+        finite = True
+        for m in range(model.shape[0]):
+            if part[m] != limbs[k]:
+                continue
+            x, y = model[m, 0], model[m, 1]
+            if not (np.isfinite(x) and np.isfinite(y)):
+                finite = False
+            found = True
+            a, b = x * ux + y * uy, y * ux - x * uy
+            xmin, xmax = min(xmin, x), max(xmax, x)
+            ymin, ymax = min(ymin, y), max(ymax, y)
+            amin, amax = min(amin, a), max(amax, a)
+            bmin, bmax = min(bmin, b), max(bmax, b)
+        if not found:
+            continue
+        lo_x, hi_x = np.floor(xmin - reach), np.ceil(xmax + reach) + 1.0
+        lo_y, hi_y = np.floor(ymin - reach), np.ceil(ymax + reach) + 1.0
+        finite = finite and np.isfinite(lo_x + hi_x + lo_y + hi_y)
+        finite = finite and np.isfinite(amin + amax + bmin + bmax - reach)
+        if finite:
+            box[k, 0] = int(min(max(lo_x, 0.0), W))
+            box[k, 1] = int(min(max(hi_x, 0.0), W))
+            box[k, 2] = int(min(max(lo_y, 0.0), H))
+            box[k, 3] = int(min(max(hi_y, 0.0), H))
+            frame[k, 0], frame[k, 1] = ux, uy
+            frame[k, 2], frame[k, 3] = amin - reach, amax + reach
+            frame[k, 4], frame[k, 5] = bmin - reach, bmax + reach
+            oriented[k] = True
+        else:
+            box[k, 0], box[k, 1], box[k, 2], box[k, 3] = 0, W, 0, H
+        if box[k, 0] < box[k, 1] and box[k, 2] < box[k, 3]:
+            X0, X1 = min(X0, box[k, 0]), max(X1, box[k, 1])
+            Y0, Y1 = min(Y0, box[k, 2]), max(Y1, box[k, 3])
+    keep = np.zeros(max(X1 - X0, 0) * max(Y1 - Y0, 0), dtype=np.bool_)
+    count = 0
+    for iy in range(Y0, Y1):
+        for ix in range(X0, X1):
+            if not edges[iy, ix]:
+                continue
+            x, y = float(ix), float(iy)
+            for k in range(L):
+                if not (box[k, 0] <= ix < box[k, 1] and box[k, 2] <= iy < box[k, 3]):
+                    continue
+                if oriented[k]:
+                    a = x * frame[k, 0] + y * frame[k, 1]
+                    b = y * frame[k, 0] - x * frame[k, 1]
+                    if not (frame[k, 2] <= a <= frame[k, 3] and frame[k, 4] <= b <= frame[k, 5]):
+                        continue
+                keep[(iy - Y0) * (X1 - X0) + (ix - X0)] = True
+                count += 1
+                break
+    pts = np.empty((count, 2))
+    j = 0
+    for q in range(keep.shape[0]):
+        if keep[q]:
+            pts[j, 0] = X0 + q % (X1 - X0)
+            pts[j, 1] = Y0 + q // (X1 - X0)
+            j += 1
+    return pts
 
 
 def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template: EigenTemplate,
@@ -107,19 +219,62 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
     N, C = proj.centres.shape[:2]
     out = np.full((N, C), float(max_energy))
     front = np.all(proj.depth[:, :, 0] > NEAR_M, axis=2)  # (N, C)
-    cut, kept = [], []
+    counts = [int(np.count_nonzero(front[:, c])) for c in range(len(greys))]
+    if not any(counts):
+        return out
+    # all cameras' patches in one buffer, for one energy call (camera-major)
+    patches, scratch, maps = _workspace(sum(counts), max(counts), template.D)
+    kept = np.empty(patches.shape[0], dtype=np.bool_)
+    start = 0
     for c, grey in enumerate(greys):
-        if front[:, c].any():
+        if counts[c]:
+            rows = slice(start, start + counts[c])
             ends = proj.centres[front[:, c], c, 0]  # (n, 2, 2)
-            patches, inside = limb_patches(grey, ends[:, 0], ends[:, 1],
-                                           proj.radius_px[front[:, c], c, 0].max(axis=1),
-                                           template.size, template.margin, return_inside=True)
-            cut.append(patches)
-            kept.append(inside >= min_inside)
-    if cut:  # one energy call for all cameras
-        energy = np.minimum(template.energy(np.concatenate(cut)), max_energy)
-        out.T[front.T] = np.where(np.concatenate(kept), energy, max_energy)  # camera-major
+            inside = cut_patches(grey, ends[:, 0], ends[:, 1],
+                                  proj.radius_px[front[:, c], c, 0].max(axis=1), template.size,
+                                  template.margin, patches[rows], maps)
+            kept[rows] = inside >= min_inside
+            start = rows.stop
+    np.subtract(patches, template.mean, out=patches)  # EigenTemplate.energy, in the buffers
+    difs, dffs = template._distances(patches, scratch)
+    energy = np.minimum((difs + dffs) / template.D, max_energy)
+    out.T[front.T] = np.where(kept, energy, max_energy)  # camera-major
     return out
+
+
+_WORKSPACE = threading.local()
+
+
+def _workspace(rows: int, map_rows: int, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Float32 buffers of :func:`appearance_energies`, kept between calls (one set per thread).
+
+    Fresh buffers of this size (hundreds of kB a call, 24 calls a frame) come from new memory
+    pages often enough that faulting them in costs more than the computation on them.
+
+    Parameters
+    ----------
+    rows : int
+        Patches of all cameras.
+    map_rows : int
+        Patches of one camera, at most.
+    d : int
+        Patch dimension.
+
+    Returns
+    -------
+    patches, scratch : ndarray of shape (rows, d) float32
+    maps : ndarray of shape (2, map_rows, d) float32
+    """
+    buffers = getattr(_WORKSPACE, "buffers", None)
+    if buffers is None:
+        buffers = _WORKSPACE.buffers = {}
+    sizes = {"patches": rows * d, "scratch": rows * d, "maps": 2 * map_rows * d}
+    for name, size in sizes.items():
+        if name not in buffers or buffers[name].size < size:
+            buffers[name] = np.empty(size, dtype=np.float32)
+    return (buffers["patches"][:rows * d].reshape(rows, d),
+            buffers["scratch"][:rows * d].reshape(rows, d),
+            buffers["maps"][:2 * map_rows * d].reshape(2, map_rows, d))
 
 
 def limb_energy(d_c: np.ndarray, visibility: np.ndarray, d_a: np.ndarray | None = None,
