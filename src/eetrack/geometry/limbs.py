@@ -47,10 +47,10 @@ import numpy as np
 from eetrack.geometry.body import PART_JOINTS, PART_NAMES, BodyShape
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import (
-    NEAR_M,
     ContourTemplate,
     ProjectedParts,
     default_template,
+    project_ends,
     project_parts,
     visible_fraction,
 )
@@ -255,15 +255,7 @@ def limb_projection(proximal: np.ndarray, distal: np.ndarray, radius_m: np.ndarr
         ``S = 1``: centres (N, C, 1, 2, 2), radius_px and depth (N, C, 1, 2), radius_m (1, 2).
     """
     ends = np.stack([proximal, distal], axis=1)[:, None]  # (N, 1, 2, 3)
-    N, C = ends.shape[0], len(cameras)
-    centres = np.empty((N, C, 1, 2, 2))
-    depth = np.empty((N, C, 1, 2))
-    for c, cam in enumerate(cameras):
-        centres[:, c], depth[:, c] = cam.project(ends, return_depth=True)
-    radius_m = np.asarray(radius_m, dtype=np.float64).reshape(1, 2)
-    focal = np.array([cam.focal_px for cam in cameras])[None, :, None, None]
-    radius_px = focal * radius_m[None, None] / np.maximum(depth, NEAR_M)
-    return ProjectedParts(centres, radius_px, depth, radius_m)
+    return project_ends(ends, np.asarray(radius_m, dtype=np.float64).reshape(1, 2), cameras)
 
 
 def limb_template(limb: int, density: float = 1.0) -> ContourTemplate:

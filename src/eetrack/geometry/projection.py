@@ -54,6 +54,7 @@ __all__ = [
     "default_template",
     "label_image",
     "part_ends",
+    "project_ends",
     "project_parts",
     "visible_fraction",
 ]
@@ -226,7 +227,26 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
     ProjectedParts
     """
     radius_m = np.ascontiguousarray(radius_m, dtype=np.float64)
-    ends = part_ends(joints, radius_m)
+    return project_ends(part_ends(joints, radius_m), radius_m, cameras)
+
+
+def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
+                 ) -> ProjectedParts:
+    """Project given cone axis ends into C cameras (compiled, the arithmetic of Camera.project).
+
+    Parameters
+    ----------
+    ends : ndarray of shape (P, S, 2, 3)
+        Proximal and distal axis end of every part (:func:`part_ends`), world metres.
+    radius_m : ndarray of shape (S, 2)
+    cameras : list of Camera
+
+    Returns
+    -------
+    ProjectedParts
+    """
+    ends = np.ascontiguousarray(ends, dtype=np.float64)
+    radius_m = np.ascontiguousarray(radius_m, dtype=np.float64)
     P, S = ends.shape[:2]
     C = len(cameras)
     centres = np.empty((P, C, S, 2, 2))

@@ -63,6 +63,7 @@ from eetrack.observation.appearance import AppearanceModel, grey_image
 from eetrack.observation.chamfer import chamfer_errors
 from eetrack.observation.features import FrameFeatures
 from eetrack.observation.limb_energy import appearance_energies, limb_edge_points, limb_energy
+from eetrack.observation.point_grid import PointGrid, point_grid
 
 __all__ = ["EndEffectorConfig", "EndEffectorTracker", "LimbEstimate", "trust_region"]
 
@@ -367,8 +368,9 @@ class EndEffectorTracker:
         around = predicted.copy()  # the limbs at their own previous estimates
         proximal, distal = limb_joints(self._estimate, self.shape)
         around[LIMB_JOINTS[:, 0]], around[LIMB_JOINTS[:, 1]] = proximal, distal
-        edges = limb_edge_points(features.edges, around, self.shape, self.cameras,
-                                 cfg.band_px, cfg.edge_points)
+        edges = [point_grid(limb, cfg.edge_max_distance_px)  # bucketed once for all layers
+                 for limb in limb_edge_points(features.edges, around, self.shape, self.cameras,
+                                              cfg.band_px, cfg.edge_points)]
         greys = ([grey_image(image) for image in images] if self.appearance is not None
                  and cfg.alpha_a > 0 else None)
         prediction = limb_states_from_joints(predicted)  # (4, 5)
@@ -427,7 +429,7 @@ class EndEffectorTracker:
 
     def energy(self, limb: int, states: np.ndarray, features: FrameFeatures,
                greys: list[np.ndarray] | None, visibility: np.ndarray,
-               edge_points: list[np.ndarray]) -> np.ndarray:
+               edge_points: list[np.ndarray] | PointGrid) -> np.ndarray:
         """The energy of eqs. (10)-(11) of one limb's particles.
 
         Parameters
@@ -440,8 +442,9 @@ class EndEffectorTracker:
             Grey frames for the appearance term (None: edges only).
         visibility : ndarray of shape (C,)
             ``v_ik`` of the limb.
-        edge_points : list of C ndarrays of shape (M_k, 2)
-            The limb's image edges (:func:`eetrack.observation.limb_energy.limb_edge_points`).
+        edge_points : list of C ndarrays of shape (M_k, 2), or PointGrid
+            The limb's image edges (:func:`eetrack.observation.limb_energy.limb_edge_points`),
+            or a grid of them (:func:`eetrack.observation.point_grid.point_grid`).
 
         Returns
         -------

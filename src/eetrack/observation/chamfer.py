@@ -39,7 +39,7 @@ from eetrack.geometry.part_table import (
 )
 from eetrack.geometry.projection import NEAR_M, ContourTemplate, ProjectedParts
 from eetrack.io.configfile import check_fields
-from eetrack.observation.point_grid import cell_range, point_grid
+from eetrack.observation.point_grid import PointGrid, cell_range, point_grid
 
 __all__ = [
     "ChamferConfig",
@@ -298,8 +298,10 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     template : ContourTemplate
     distance : ndarray of shape (C, H, W) float32
         Image distance transforms D^I.
-    edge_points : list of C ndarrays of shape (M_k, 2)
-        Image edge points near the predicted body (second term).
+    edge_points : list of C ndarrays of shape (M_k, 2), or PointGrid
+        Image edge points near the predicted body (second term); a :class:`PointGrid` of
+        them (:func:`eetrack.observation.point_grid.point_grid`) saves bucketing them again
+        when the same points score many particle sets.
     max_distance_px : float
         Truncation of the first term (model contour to image edges).
     edge_max_distance_px : float, optional
@@ -319,7 +321,8 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     S = proj.radius_m.shape[0]
     weight = np.ones(S) if parts is None else np.asarray(parts, dtype=np.float64)
     edge_max = float(edge_max_distance_px or max_distance_px)
-    grid = point_grid(edge_points, edge_max)
+    grid = edge_points if isinstance(edge_points, PointGrid) else point_grid(edge_points,
+                                                                             edge_max)
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     groups, members = template.groups

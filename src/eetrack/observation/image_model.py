@@ -20,7 +20,9 @@ from eetrack.observation.chamfer import (
     select_edge_points,
 )
 from eetrack.observation.features import FrameFeatures
+from eetrack.observation.point_grid import PointGrid, point_grid
 from eetrack.observation.silhouette import (
+    GRID_CELL_PX,
     InteriorTemplate,
     SilhouetteConfig,
     interior_points,
@@ -49,8 +51,9 @@ class ImageObservation:
     edge_points: list
     chamfer: ChamferConfig
     max_distance_px: float
-    silhouette: tuple | None = None  # (weight_px, InteriorTemplate, foreground points per camera)
+    silhouette: tuple | None = None  # (weight_px, InteriorTemplate, PointGrid of foreground points)
     evaluations: int = field(default=0)
+    edge_grid: PointGrid | None = None  # edge_points bucketed once for all particle sets
 
     @classmethod
     def for_frame(cls, cameras, shape: BodyShape, template: ContourTemplate,
@@ -74,11 +77,13 @@ class ImageObservation:
         sil = None
         if features.foreground is not None and silhouette.weight_px > 0:
             inner = interior_points(predicted, interior)
-            sil = (silhouette.weight_px, interior, [select_edge_points(
+            sil = (silhouette.weight_px, interior, point_grid([select_edge_points(
                 features.foreground[c], np.concatenate([contour[c], inner[0, c]]),
-                silhouette.band_px, silhouette.foreground_points) for c in range(len(cameras))])
+                silhouette.band_px, silhouette.foreground_points) for c in range(len(cameras))],
+                GRID_CELL_PX))
+        edge_grid = point_grid(edge_points, chamfer.edge_max_distance_px)
         return cls(list(cameras), shape, template, features, edge_points, chamfer,
-                   max_distance_px, sil)
+                   max_distance_px, sil, edge_grid=edge_grid)
 
     def errors(self, joints: np.ndarray) -> np.ndarray:
         """Eps of every pose in every camera (eq. 4 plus the weighted silhouette term).
@@ -94,7 +99,7 @@ class ImageObservation:
         proj = project_parts(joints, self.shape.radii_array(), self.cameras)
         if self.chamfer.weight > 0:
             eps = self.chamfer.weight * chamfer_errors(
-                proj, self.template, self.features.distance, self.edge_points,
+                proj, self.template, self.features.distance, self.edge_grid or self.edge_points,
                 self.max_distance_px, self.chamfer.edge_max_distance_px)
         else:
             eps = np.zeros(proj.centres.shape[:2])

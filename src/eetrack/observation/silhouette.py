@@ -39,7 +39,7 @@ from eetrack.geometry.part_table import (
 )
 from eetrack.geometry.projection import ProjectedParts
 from eetrack.io.configfile import check_fields
-from eetrack.observation.point_grid import cell_range, point_grid
+from eetrack.observation.point_grid import PointGrid, cell_range, point_grid
 
 __all__ = [
     "InteriorTemplate",
@@ -183,14 +183,16 @@ def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foregrou
     proj : ProjectedParts
     template : InteriorTemplate
     foreground : ndarray of shape (C, H, W) bool
-    foreground_points : list of C ndarrays of shape (M_k, 2)
+    foreground_points : list of C ndarrays of shape (M_k, 2), or PointGrid
+        ``Q^F`` per camera (a :class:`PointGrid` of them is used as it is).
 
     Returns
     -------
     ndarray of shape (P, C)
         In [0, 1].
     """
-    grid = point_grid(foreground_points, GRID_CELL_PX)
+    grid = (foreground_points if isinstance(foreground_points, PointGrid)
+            else point_grid(foreground_points, GRID_CELL_PX))
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     _silhouette_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
