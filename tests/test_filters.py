@@ -1,8 +1,11 @@
 """Tests of the particle-filter core: weights, resampling, annealing exponent, SIR and annealing."""
 
+import math
+
 import numpy as np
 import pytest
 
+from eetrack.inference import filters
 from eetrack.inference.filters import (
     RESAMPLERS,
     StepResult,
@@ -356,3 +359,49 @@ def test_same_seed_same_result(step):
     assert a.betas == b.betas
     assert a.ess == b.ess
     assert not np.array_equal(a.particles, c.particles)
+
+
+def test_pairwise_sum_has_numpy_bits():
+    """The compiled sum adds in NumPy's pairwise order: the same bits as np.sum."""
+    from eetrack.fixed_order import pairwise_sum
+
+    rng = np.random.default_rng(3)
+    for n in [*range(0, 300, 7), 560, 4000, 4097, 12345]:
+        a = rng.random(n) * rng.choice([1e-6, 1.0, 1e9])
+        assert 0.0 + pairwise_sum(a, 0, n) == np.sum(a)
+        if n > 20:
+            assert 0.0 + pairwise_sum(a, 5, n - 9) == np.sum(a[5:n - 4])
+
+
+def _numpy_annealing_exponent(loglik, survival, tol=1e-6):
+    """The bisection of annealing_exponent written with NumPy (its pre-compiled form)."""
+    n = loglik.shape[0]
+    finite = loglik[np.isfinite(loglik)]
+    spread = float(finite.max() - finite.min())
+    shifted = finite - finite.max()
+
+    def rate(beta):
+        w = np.array([math.exp(v) for v in beta * shifted])
+        return float(w.sum() ** 2 / np.sum(w * w)) / n
+
+    lo, hi = 0.0, 1.0 / spread
+    while rate(hi) >= survival:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(200):
+        beta = 0.5 * (lo + hi)
+        alpha = rate(beta)
+        if abs(alpha - survival) <= tol:
+            return beta
+        lo, hi = (beta, hi) if alpha > survival else (lo, beta)
+    return 0.5 * (lo + hi)
+
+
+def test_annealing_exponent_has_the_bits_of_the_numpy_bisection():
+    rng = np.random.default_rng(4)
+    for n in (9, 100, 560, 3000):
+        for scale in (0.5, 30.0, 4e4):
+            loglik = -rng.gamma(2.0, scale, n)
+            loglik[rng.permutation(n)[:n // 5]] = -np.inf  # 80 % possible particles
+            for survival in (0.3, 0.5, 0.7):
+                assert (filters.annealing_exponent(loglik, survival)
+                        == _numpy_annealing_exponent(loglik, survival))

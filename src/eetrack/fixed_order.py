@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["exp", "logsumexp", "matmul3", "matvec3", "transform_points"]
+__all__ = ["exp", "logsumexp", "matmul3", "matvec3", "pairwise_sum", "transform_points"]
 
 
 @njit(cache=True)
@@ -51,6 +51,67 @@ def exp(x: np.ndarray) -> np.ndarray:
     out = np.empty_like(flat)
     _exp(flat, out)
     return out.reshape(x.shape)
+
+
+@njit(cache=True)
+def _block_sum(a, start, n):
+    """NumPy's sum of a run of at most 128 values: eight interleaved partial sums."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[start + i]
+        return res
+    r = np.empty(8)
+    for j in range(8):
+        r[j] = a[start + j]
+    i = 8
+    while i < n - (n % 8):
+        for j in range(8):
+            r[j] += a[start + i + j]
+        i += 8
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    while i < n:
+        res += a[start + i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def pairwise_sum(a, start, n):
+    """``np.sum(a[start:start + n])`` of a float64 vector, in NumPy's summation order.
+
+    NumPy adds a contiguous vector pairwise: runs below 8 one by one, runs up to 128 in eight
+    interleaved partial sums, longer runs as the sum of two halves (the first a multiple of 8
+    long). The same tree, walked with an explicit stack (numba cannot cache recursion), gives
+    the same bits in compiled code; ``np.sum`` is ``0.0 +`` this.
+    """
+    if n <= 128:
+        return _block_sum(a, start, n)
+    depth = 64
+    first, size, stage = (np.empty(depth, np.int64), np.empty(depth, np.int64),
+                          np.zeros(depth, np.int64))
+    values = np.empty(depth)
+    top, n_values = 0, 0
+    first[0], size[0] = start, n
+    while top >= 0:
+        if size[top] <= 128:  # a leaf
+            values[n_values] = _block_sum(a, first[top], size[top])
+            n_values += 1
+            top -= 1
+            continue
+        half = size[top] // 2
+        half -= half % 8
+        if stage[top] < 2:  # visit the left, then the right half
+            child_first = first[top] + (half if stage[top] == 1 else 0)
+            child_size = half if stage[top] == 0 else size[top] - half
+            stage[top] += 1
+            top += 1
+            first[top], size[top], stage[top] = child_first, child_size, 0
+            continue
+        n_values -= 1  # both halves done: left + right
+        values[n_values - 1] = values[n_values - 1] + values[n_values]
+        top -= 1
+    return values[0]
 
 
 def logsumexp(x: np.ndarray) -> float:

@@ -88,9 +88,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from eetrack.fixed_order import exp, logsumexp
+from eetrack.fixed_order import exp, logsumexp, pairwise_sum
 
 __all__ = [
     "RESAMPLERS",
@@ -275,14 +276,43 @@ def weighted_mean(particles: NDArray, logw: NDArray) -> NDArray[np.float64]:
     return np.sum(exp(normalise_log_weights(logw))[:, None] * particles, axis=0)
 
 
-def _survival_rate(shifted: NDArray[np.float64], n: int, beta: float) -> float:
+@njit(cache=True)
+def _survival_rate(shifted, n, beta, w, ww):
     """``ESS(beta * loglik) / P`` for ``beta > 0``.
 
     ``shifted`` holds the finite log-likelihoods minus their maximum (the others have zero
-    weight), ``n`` the number of particles; ``ESS = (sum w)^2 / sum w^2``.
+    weight), ``n`` the number of particles; ``ESS = (sum w)^2 / sum w^2``. ``w`` and ``ww`` are
+    scratch vectors of ``shifted``'s size. Compiled with the C library's exp and NumPy's
+    summation order (:func:`eetrack.fixed_order.pairwise_sum`): the bits of the NumPy
+    expression ``w.sum() ** 2 / np.sum(w * w) / n``, which no BLAS touches (issue #15).
     """
-    w = exp(beta * shifted)
-    return float(w.sum() ** 2 / np.sum(w * w)) / n  # not w @ w: BLAS (issue #15)
+    m = shifted.shape[0]
+    for i in range(m):
+        w[i] = math.exp(beta * shifted[i])
+        ww[i] = w[i] * w[i]
+    total = 0.0 + pairwise_sum(w, 0, m)
+    return math.pow(total, 2.0) / (0.0 + pairwise_sum(ww, 0, m)) / n
+
+
+@njit(cache=True)
+def _bisect_exponent(shifted, n, survival, tol, spread):
+    """The search of :func:`annealing_exponent` once its edge cases are handled."""
+    w, ww = np.empty(shifted.shape[0]), np.empty(shifted.shape[0])
+    lo, hi = 0.0, 1.0 / spread
+    while _survival_rate(shifted, n, hi, w, ww) >= survival:
+        lo, hi = hi, 2.0 * hi
+        if hi >= _BETA_MAX:
+            return _BETA_MAX
+    for _ in range(_MAX_BISECTIONS):
+        beta = 0.5 * (lo + hi)
+        alpha = _survival_rate(shifted, n, beta, w, ww)
+        if abs(alpha - survival) <= tol:
+            return beta
+        if alpha > survival:
+            lo = beta
+        else:
+            hi = beta
+    return 0.5 * (lo + hi)
 
 
 def annealing_exponent(loglik: NDArray, survival: float = 0.5, tol: float = 1e-6) -> float:
@@ -330,21 +360,7 @@ def annealing_exponent(loglik: NDArray, survival: float = 0.5, tol: float = 1e-6
     if np.count_nonzero(finite == finite.max()) / n >= survival:
         return _BETA_MAX
     shifted = finite - finite.max()
-    lo, hi = 0.0, 1.0 / spread
-    while _survival_rate(shifted, n, hi) >= survival:
-        lo, hi = hi, 2.0 * hi
-        if hi >= _BETA_MAX:
-            return _BETA_MAX
-    for _ in range(_MAX_BISECTIONS):
-        beta = 0.5 * (lo + hi)
-        alpha = _survival_rate(shifted, n, beta)
-        if abs(alpha - survival) <= tol:
-            return beta
-        if alpha > survival:
-            lo = beta
-        else:
-            hi = beta
-    return 0.5 * (lo + hi)
+    return float(_bisect_exponent(shifted, n, float(survival), float(tol), spread))
 
 
 @dataclass(frozen=True, eq=False)
