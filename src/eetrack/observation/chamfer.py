@@ -18,6 +18,14 @@ feet, hands, hair). The observation model of eq. (3) sums over cameras:
 :func:`chamfer_errors` evaluates P particles x C cameras in one compiled call, parallel over
 particles; :func:`chamfer_error_reference` is a slow, independent implementation (per-pixel
 depth buffer, rasterised model edge map, exact Euclidean distance transform) used by the tests.
+
+The kernel skips only work that cannot change a value, so its result has the bits of a visit
+of everything: samples are tested for occlusion only against the parts that can hide them
+(:func:`eetrack.geometry.part_table.hide_samples`); the image edge points are bucketed on a
+grid (:mod:`eetrack.observation.point_grid`) and each run of visible samples visits only the
+cells within the truncation distance of its box; on a side line, whose samples are evenly
+spaced on a straight segment, a lower bound and the projection onto the run select the piece
+that can be nearest (:func:`_run_distance2`).
 """
 
 from __future__ import annotations
