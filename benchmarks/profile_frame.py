@@ -56,6 +56,8 @@ STAGES: dict[str, list[tuple[str, str, tuple[str, str] | None]]] = {
     "limbs: patches + eigen-template d_a": [("observation/limb_energy.py",
                                              "appearance_energies", None)],
     "limbs: dynamics eq. 9": [("motion/limb_dynamics.py", "propagate_limb", None)],
+    "end-effector term P(g|x), eq. 5": [("inference/limb_constraint.py",
+                                          "kinematic_log_likelihood", None)],
     "fusion": [("inference/fusion.py", "joint_spread", None),
                ("inference/fusion.py", "fuse_end_effectors", None)],
 }
