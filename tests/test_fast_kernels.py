@@ -245,6 +245,22 @@ def test_even_sides():
 
 
 # ---------------------------------------------------------------------------- projection
+def numpy_project(cam, points):
+    """The lens model of eetrack.geometry.cameras in NumPy, in the order its docstring writes."""
+    xc = (points[..., 0, None] * cam.R[:, 0] + points[..., 1, None] * cam.R[:, 1]
+          + points[..., 2, None] * cam.R[:, 2]) + cam.t
+    z = xc[..., 2]
+    zsafe = np.where(np.abs(z) < 1e-9, 1e-9, z)
+    x, y = xc[..., 0] / zsafe, xc[..., 1] / zsafe
+    k1, k2, p1, p2, k3 = cam.dist
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    K = cam.K
+    return np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], -1), z
+
+
 def test_project_parts_equals_camera_project():
     rng = np.random.default_rng(7)
     K = np.array([[310.0, 2.5, 121.0], [0.0, 305.0, 88.0], [0.0, 0.0, 1.0]])
@@ -260,6 +276,8 @@ def test_project_parts_equals_camera_project():
     assert np.any(proj.depth[:, 1] < 0) and np.any(proj.depth[:, 1] > NEAR_M)  # both sides
     for c, cam in enumerate(cams):
         pix, z = cam.project(ends, return_depth=True)
+        ref_pix, ref_z = numpy_project(cam, ends)  # the compiled camera, bit for bit
+        assert np.array_equal(pix, ref_pix) and np.array_equal(z, ref_z)
         assert np.array_equal(proj.centres[:, c], pix)
         assert np.array_equal(proj.depth[:, c], z)
         assert np.array_equal(proj.radius_px[:, c],

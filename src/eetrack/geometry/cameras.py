@@ -20,10 +20,34 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numba import njit
 
 from eetrack.fixed_order import transform_points
 
 __all__ = ["Camera"]
+
+
+@njit(cache=True)
+def _project_points(points, R, t, dist, K, pix, depth):
+    """Pixels (N, 2) and depths (N,) of world points (N, 3), the model of the module docstring.
+
+    ``x_cam = R X + t``, the distortion, then K; a depth within 1e-9 m of 0 is divided as 1e-9.
+    """
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    for i in range(points.shape[0]):
+        wx, wy, wz = points[i, 0], points[i, 1], points[i, 2]
+        xc = wx * R[0, 0] + wy * R[0, 1] + wz * R[0, 2] + t[0]
+        yc = wx * R[1, 0] + wy * R[1, 1] + wz * R[1, 2] + t[1]
+        z = wx * R[2, 0] + wy * R[2, 1] + wz * R[2, 2] + t[2]
+        zsafe = 1e-9 if abs(z) < 1e-9 else z
+        x, y = xc / zsafe, yc / zsafe
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        pix[i, 0] = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
+        pix[i, 1] = K[1, 1] * yd + K[1, 2]
+        depth[i] = z
 
 
 def _frozen_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -151,18 +175,11 @@ class Camera:
         """
         return transform_points(points, self.R, self.t)  # not @: BLAS (issue #15)
 
-    def distort(self, xy: np.ndarray) -> np.ndarray:
-        """Apply the distortion model to normalised image points, shape (..., 2) -> (..., 2)."""
-        k1, k2, p1, p2, k3 = self.dist
-        x, y = xy[..., 0], xy[..., 1]
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.stack([xd, yd], axis=-1)
-
     def project(self, points: np.ndarray, return_depth: bool = False):
         """Project world points to pixels with lens distortion.
+
+        Compiled (:func:`_project_points`), the model of the module docstring evaluated in the
+        order written there, without BLAS (issue #15).
 
         Parameters
         ----------
@@ -177,16 +194,13 @@ class Camera:
         depth : ndarray of shape (...,), only with ``return_depth``
             Points behind the camera have depth <= 0; their pixels are meaningless.
         """
-        xc = self.world_to_camera(points)
-        z = xc[..., 2]
-        zsafe = np.where(np.abs(z) < 1e-9, 1e-9, z)
-        xy = xc[..., :2] / zsafe[..., None]
-        xd = self.distort(xy)
-        K = self.K
-        u = K[0, 0] * xd[..., 0] + K[0, 1] * xd[..., 1] + K[0, 2]
-        v = K[1, 1] * xd[..., 1] + K[1, 2]
-        pix = np.stack([u, v], axis=-1)
-        return (pix, z) if return_depth else pix
+        points = np.asarray(points, dtype=np.float64)
+        flat = np.ascontiguousarray(points.reshape(-1, 3))
+        pix = np.empty((flat.shape[0], 2))
+        z = np.empty(flat.shape[0])
+        _project_points(flat, self.R, self.t, self.dist, self.K, pix, z)
+        pix = pix.reshape(*points.shape[:-1], 2)
+        return (pix, z.reshape(points.shape[:-1])) if return_depth else pix
 
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Normalised, undistorted image coordinates of pixels, shape (..., 2) -> (..., 2)."""

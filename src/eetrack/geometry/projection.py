@@ -212,8 +212,6 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
                   ) -> ProjectedParts:
     """Project the cones of P poses into C cameras.
 
-    Compiled; the same arithmetic, in the same order, as :meth:`Camera.project`.
-
     Parameters
     ----------
     joints : ndarray of shape (P, 15, 3)
@@ -232,7 +230,7 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
 
 def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
                  ) -> ProjectedParts:
-    """Project given cone axis ends into C cameras (compiled, the arithmetic of Camera.project).
+    """Project given cone axis ends into C cameras.
 
     Parameters
     ----------
@@ -245,21 +243,19 @@ def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
     -------
     ProjectedParts
     """
-    ends = np.ascontiguousarray(ends, dtype=np.float64)
     radius_m = np.ascontiguousarray(radius_m, dtype=np.float64)
     P, S = ends.shape[:2]
     C = len(cameras)
     centres = np.empty((P, C, S, 2, 2))
     depth = np.empty((P, C, S, 2))
-    radius_px = np.empty((P, C, S, 2))
-    lens = np.array([[*cam.dist, cam.K[0, 0], cam.K[0, 1], cam.K[0, 2], cam.K[1, 1],
-                      cam.K[1, 2], cam.focal_px] for cam in cameras], dtype=np.float64)
-    _project_kernel(ends, np.array([cam.R for cam in cameras], dtype=np.float64),
-                    np.array([cam.t for cam in cameras], dtype=np.float64), lens, radius_m,
-                    centres, depth, radius_px)
+    for c, cam in enumerate(cameras):
+        centres[:, c], depth[:, c] = cam.project(ends, return_depth=True)
+    focal = np.array([cam.focal_px for cam in cameras])[None, :, None, None]
+    radius_px = focal * radius_m[None, None] / np.maximum(depth, NEAR_M)
     return ProjectedParts(centres, radius_px, depth, radius_m)
 
 
+# ---------------------------------------------------------------------------- kernels
 @njit(cache=True)
 def _ends_kernel(joints, part_joints, inset, out):
     P, S = out.shape[:2]
@@ -279,33 +275,6 @@ def _ends_kernel(joints, part_joints, inset, out):
             out[p, s, 1, 2] = joints[p, b, 2] + -inset[s, 1] * az
 
 
-@njit(cache=True)
-def _project_kernel(ends, R, t, lens, radius_m, centres, depth, radius_px):
-    P, S = ends.shape[:2]
-    for c in range(R.shape[0]):
-        k1, k2, p1, p2, k3 = lens[c, 0], lens[c, 1], lens[c, 2], lens[c, 3], lens[c, 4]
-        fx, skew, cx, fy, cy, focal = (lens[c, 5], lens[c, 6], lens[c, 7], lens[c, 8],
-                                       lens[c, 9], lens[c, 10])
-        for p in range(P):
-            for s in range(S):
-                for e in range(2):
-                    wx, wy, wz = ends[p, s, e, 0], ends[p, s, e, 1], ends[p, s, e, 2]
-                    xc = wx * R[c, 0, 0] + wy * R[c, 0, 1] + wz * R[c, 0, 2] + t[c, 0]
-                    yc = wx * R[c, 1, 0] + wy * R[c, 1, 1] + wz * R[c, 1, 2] + t[c, 1]
-                    z = wx * R[c, 2, 0] + wy * R[c, 2, 1] + wz * R[c, 2, 2] + t[c, 2]
-                    zsafe = 1e-9 if abs(z) < 1e-9 else z
-                    x, y = xc / zsafe, yc / zsafe
-                    r2 = x * x + y * y  # the distortion model of Camera.distort
-                    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-                    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-                    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-                    centres[p, c, s, e, 0] = fx * xd + skew * yd + cx
-                    centres[p, c, s, e, 1] = fy * yd + cy
-                    depth[p, c, s, e] = z
-                    radius_px[p, c, s, e] = focal * radius_m[s, e] / max(z, NEAR_M)
-
-
-# ---------------------------------------------------------------------------- kernels
 @njit(cache=True)
 def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_visible):
     P, C, S = centres.shape[:3]
