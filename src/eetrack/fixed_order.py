@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["exp", "logsumexp", "matmul3", "matvec3", "pairwise_sum", "transform_points"]
+__all__ = ["exp", "logsumexp", "matmul3", "pairwise_sum", "transform_points"]
 
 
 @njit(cache=True)
@@ -147,23 +147,6 @@ def matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     return (a[..., :, 0, None] * b[..., None, 0, :] + a[..., :, 1, None] * b[..., None, 1, :]
             + a[..., :, 2, None] * b[..., None, 2, :])
-
-
-def matvec3(a: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``a @ v`` for stacks of 3x3 matrices and vectors, without BLAS.
-
-    Parameters
-    ----------
-    a : ndarray of shape (..., 3, 3)
-    v : array_like of shape (..., 3)
-        Broadcast against ``a``'s stack, for example one constant vector (3,).
-
-    Returns
-    -------
-    ndarray of shape (..., 3)
-    """
-    v = np.asarray(v, dtype=np.float64)
-    return a[..., 0] * v[..., 0, None] + a[..., 1] * v[..., 1, None] + a[..., 2] * v[..., 2, None]
 
 
 def transform_points(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -332,7 +332,7 @@ def _axis_rotation(axis, angle, out):
 
 @njit(cache=True)
 def _offset(base, R, vx, vy, vz, out, joint):
-    """``out[joint] = base + R @ (vx, vy, vz)``, summed in the order of :func:`matvec3`."""
+    """``out[joint] = base + R @ (vx, vy, vz)``, the product summed left to right."""
     for i in range(3):
         out[joint, i] = base[i] + (R[i, 0] * vx + R[i, 1] * vy + R[i, 2] * vz)
 

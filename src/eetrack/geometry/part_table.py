@@ -221,8 +221,7 @@ def _slab(a, b, lo, hi, t0, t1):
 
 
 @njit(cache=True)
-def hide_samples(table, occluders, counts, kind, param, groups, members, xs, ys, zs, keep,
-                 hidden):
+def hide_samples(table, occluders, counts, param, groups, members, xs, ys, zs, keep, hidden):
     """:func:`point_hidden` of every kept contour sample, visiting only the likely ones.
 
     The samples of a part's side line lie on a straight line ``A + B t``; for every candidate
@@ -234,10 +233,12 @@ def hide_samples(table, occluders, counts, kind, param, groups, members, xs, ys,
     ----------
     table, occluders, counts
         From :func:`part_table` and :func:`occluder_lists`.
-    kind, param : ndarray of shape (N,)
-        The contour template.
-    groups : ndarray of shape (S, 3, 2) int
-        ``(first, count)`` in ``members`` of every part's side 0, side 1 and cap samples.
+    param : ndarray of shape (N,)
+        The contour template's axis fractions (side lines) and angles (caps).
+    groups : ndarray of shape (S', 3, 2) int
+        ``(first, count)`` in ``members`` of every part's side 0, side 1 and cap samples, for
+        the parts up to the template's last (:attr:`ContourTemplate.groups`); the other parts
+        have no samples to hide.
     members : ndarray of shape (N,) int
         Template indices grouped by part and kind.
     xs, ys, zs : ndarray of shape (N,)
@@ -249,7 +250,7 @@ def hide_samples(table, occluders, counts, kind, param, groups, members, xs, ys,
     """
     for i in range(members.shape[0]):
         hidden[members[i]] = False
-    for s in range(table.shape[0]):
+    for s in range(groups.shape[0]):
         if counts[s] == 0:
             continue
         nx, ny = -table[s, UY], table[s, UX]

@@ -244,8 +244,8 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
                 x, y, z, _ = contour_point(table, s, kind[k], param[k])
                 xs[k], ys[k], zs[k] = x, y, z
                 keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
-            hide_samples(table, occluders, n_occluders, kind, param, groups, members, xs, ys, zs,
-                         keep, hidden)
+            hide_samples(table, occluders, n_occluders, param, groups, members, xs, ys, zs, keep,
+                         hidden)
             for k in range(N):
                 if not keep[k] or hidden[k]:
                     continue
@@ -294,7 +294,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
 
 
 def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
-                   edge_points: list[np.ndarray], max_distance_px: float,
+                   edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
                    edge_max_distance_px: float | None = None,
                    parts: np.ndarray | None = None) -> np.ndarray:
     """Bidirectional chamfer error eps of eq. (4) for P particles in C cameras.
@@ -334,8 +334,6 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     groups, members = template.groups
-    if groups.shape[0] < S:  # parts without samples
-        groups = np.concatenate([groups, np.zeros((S - groups.shape[0], 3, 2), np.int64)])
     _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
                     template.kind, template.param, template.follows, template.even_sides,
                     groups, members,

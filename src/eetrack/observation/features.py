@@ -156,6 +156,8 @@ class FeatureExtractor:
         self.config = config or FeatureConfig()
         self._cache: OrderedDict[int, FrameFeatures] = OrderedDict()
         self._images: OrderedDict[int, list[np.ndarray]] = OrderedDict()
+        self._margin = cv2.getStructuringElement(  # grows and shrinks the foreground mask
+            cv2.MORPH_ELLIPSE, (2 * self.config.foreground_margin_px + 1,) * 2)
         self.background: list[np.ndarray] | None = None
         self.use_foreground = False
         if self.config.foreground != "none":
@@ -231,10 +233,9 @@ class FeatureExtractor:
         e = edge_map(image, cfg)
         outline, fg = e, None
         if self.use_foreground:
-            margin = cv2.getStructuringElement(
-                cv2.MORPH_ELLIPSE, (2 * cfg.foreground_margin_px + 1,) * 2)
             mask = self.foreground_mask(image, c).astype(np.uint8)
-            grown, shrunk = cv2.dilate(mask, margin) > 0, cv2.erode(mask, margin) > 0
+            grown = cv2.dilate(mask, self._margin) > 0
+            shrunk = cv2.erode(mask, self._margin) > 0
             e &= grown
             outline = e & ~shrunk
             fg = mask > 0

@@ -8,6 +8,7 @@ evaluates any number of poses given as joint positions, counting particle x came
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -53,7 +54,6 @@ class ImageObservation:
     max_distance_px: float
     silhouette: tuple | None = None  # (weight_px, InteriorTemplate, PointGrid of foreground points)
     evaluations: int = field(default=0)
-    edge_grid: PointGrid | None = None  # edge_points bucketed once for all particle sets
 
     @classmethod
     def for_frame(cls, cameras, shape: BodyShape, template: ContourTemplate,
@@ -81,9 +81,13 @@ class ImageObservation:
                 features.foreground[c], np.concatenate([contour[c], inner[0, c]]),
                 silhouette.band_px, silhouette.foreground_points) for c in range(len(cameras))],
                 GRID_CELL_PX))
-        edge_grid = point_grid(edge_points, chamfer.edge_max_distance_px)
         return cls(list(cameras), shape, template, features, edge_points, chamfer,
-                   max_distance_px, sil, edge_grid=edge_grid)
+                   max_distance_px, sil)
+
+    @cached_property
+    def edge_grid(self) -> PointGrid:
+        """:attr:`edge_points` bucketed once for all the particle sets of the frame."""
+        return point_grid(self.edge_points, self.chamfer.edge_max_distance_px)
 
     def errors(self, joints: np.ndarray) -> np.ndarray:
         """Eps of every pose in every camera (eq. 4 plus the weighted silhouette term).
@@ -99,7 +103,7 @@ class ImageObservation:
         proj = project_parts(joints, self.shape.radii_array(), self.cameras)
         if self.chamfer.weight > 0:
             eps = self.chamfer.weight * chamfer_errors(
-                proj, self.template, self.features.distance, self.edge_grid or self.edge_points,
+                proj, self.template, self.features.distance, self.edge_grid,
                 self.max_distance_px, self.chamfer.edge_max_distance_px)
         else:
             eps = np.zeros(proj.centres.shape[:2])
