@@ -16,6 +16,15 @@ from eetrack.geometry.body import (
     rot_z,
 )
 from eetrack.geometry.cameras import Camera
+from eetrack.geometry.part_table import (
+    TABLE_SIZE,
+    contour_point,
+    front_depth_at,
+    hide_samples,
+    occluder_lists,
+    part_table,
+    point_hidden,
+)
 from eetrack.geometry.projection import (
     NEAR_M,
     ContourTemplate,
@@ -231,6 +240,43 @@ def test_chamfer_errors_equal_a_brute_force_reference(case):
         out = (xy[:, 2, :, 0] < 0) | (xy[:, 2, :, 0] > W - 1) | (xy[:, 2, :, 1] < 0) | (
             xy[:, 2, :, 1] > H - 1)
         assert out.any(axis=1).all()
+
+
+@pytest.mark.parametrize("case", ["default", "uneven"])
+def test_occlusion_preselection_equals_every_part_tested(case):
+    """occluder_lists + point_hidden and hide_samples skip only parts that cannot hide."""
+    rng = np.random.default_rng(11)
+    template = jittered_template(rng) if case == "uneven" else default_template()
+    groups, members = template.groups
+    cams = cameras()
+    P = 60  # big perturbations: limbs crossing the torso and each other
+    joints = forward_kinematics(WALK, SHAPE)[None] + rng.normal(scale=0.12, size=(P, 15, 3))
+    proj = project_parts(joints, RADII, cams)
+    S, N = len(PART_NAMES), template.n_points
+    table = np.empty((S, TABLE_SIZE))
+    occluders, counts = np.empty((S, S), dtype=np.int64), np.empty(S, dtype=np.int64)
+    xyz = np.empty((3, N))
+    hidden = np.empty(N, dtype=bool)
+    keep = rng.random(N) < 0.9  # samples not kept are never tested
+    n_hidden = 0
+    for p in range(P):
+        for c in range(len(cams)):
+            part_table(proj.centres[p, c], proj.radius_px[p, c], proj.depth[p, c], RADII, table)
+            occluder_lists(table, np.ones(S), occluders, counts)
+            for k in range(N):
+                xyz[:, k] = contour_point(table, template.part[k], template.kind[k],
+                                          template.param[k])[:3]
+            every = np.array([any(front_depth_at(table, j, *xyz[:2, k]) < xyz[2, k]
+                                  for j in range(S) if j != template.part[k])
+                              for k in range(N)])
+            listed = np.array([point_hidden(table, occluders, counts, template.part[k],
+                                            *xyz[:, k]) for k in range(N)])
+            hide_samples(table, occluders, counts, template.param, groups, members,
+                         template.even_sides, *xyz, keep, hidden)
+            np.testing.assert_array_equal(listed, every)
+            np.testing.assert_array_equal(hidden, every & keep)
+            n_hidden += every.sum()
+    assert n_hidden > 0.1 * P * len(cams) * N  # much is hidden: the test can fail
 
 
 def test_even_sides():

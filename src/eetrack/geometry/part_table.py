@@ -141,13 +141,34 @@ def front_depth_at(table, j, x, y):
             - bulge * (table[j, RM0] + t * (table[j, RM1] - table[j, RM0])))
 
 
+@njit(cache=True, inline="always")
+def _apart_along(table, s, j, ax, ay, slack):
+    """Whether the oriented boxes of parts s and j are separated along the unit axis (ax, ay).
+
+    A part's oriented box is ``[-r, L + r] x [-r, r]`` in its axis frame (``r`` its larger
+    pixel radius, ``L`` its axis length): it holds the part's pixels and contour samples.
+    Written so that NaN gives False (not separated).
+    """
+    gap = 0.0
+    extent = 0.0
+    for i, sign in ((s, -1.0), (j, 1.0)):
+        ux, uy, length = table[i, UX], table[i, UY], table[i, LENGTH]
+        r = max(table[i, RHO0], table[i, RHO1])
+        half = 0.5 * length
+        gap += sign * ((table[i, C0X] + half * ux) * ax + (table[i, C0Y] + half * uy) * ay)
+        extent += (half + r) * abs(ux * ax + uy * ay) + r * abs(uy * ax - ux * ay)
+    return abs(gap) > extent + slack
+
+
 @njit(cache=True)
 def occluder_lists(table, weight, out, counts):
     """For every part, the other parts that may hide some of its contour samples.
 
-    A part ``j`` can hide a sample of part ``s`` only if their screen boxes overlap and ``j``'s
-    nearest depth is in front of ``s``'s farthest one. :func:`point_hidden` then tests only
-    those; the exact test is unchanged, this is a pre-selection with a small slack.
+    A part ``j`` can hide a sample of part ``s`` only if their screen boxes overlap, their
+    oriented boxes overlap (tested on the four axes of the two boxes, see
+    :func:`_apart_along`) and ``j``'s nearest depth is in front of ``s``'s farthest one.
+    :func:`point_hidden` then tests only those; the exact test is unchanged, this is a
+    pre-selection with a small slack.
 
     Parameters
     ----------
@@ -173,6 +194,13 @@ def occluder_lists(table, weight, out, counts):
                     table[j, XMAX] < table[s, XMIN] - _MARGIN
                     or table[j, YMIN] > table[s, YMAX] + _MARGIN
                     or table[j, YMAX] < table[s, YMIN] - _MARGIN):
+                continue
+            slack = _MARGIN * (1.0 + abs(table[s, C0X]) + abs(table[s, C0Y]) + abs(table[j, C0X])
+                               + abs(table[j, C0Y]) + table[s, LENGTH] + table[j, LENGTH])
+            if (_apart_along(table, s, j, table[s, UX], table[s, UY], slack)
+                    or _apart_along(table, s, j, -table[s, UY], table[s, UX], slack)
+                    or _apart_along(table, s, j, table[j, UX], table[j, UY], slack)
+                    or _apart_along(table, s, j, -table[j, UY], table[j, UX], slack)):
                 continue
             out[s, n] = j
             n += 1
@@ -211,23 +239,51 @@ def point_hidden(table, occluders, counts, s, x, y, z):
 
 @njit(cache=True, inline="always")
 def _slab(a, b, lo, hi, t0, t1):
-    """The t in [t0, t1] with lo <= a + b t <= hi (empty when t0 > t1 is returned)."""
+    """The t in [t0, t1] with lo <= a + b t <= hi (empty when t0 > t1 is returned).
+
+    A pre-selection only: the bounds are computed with ``1 / b`` (one division instead of
+    two) and are widened by the callers' slack, which is far above that rounding.
+    """
     if abs(b) < 1e-12:
         return (t0, t1) if lo <= a <= hi else (1.0, 0.0)
-    ta, tb = (lo - a) / b, (hi - a) / b
+    inv = 1.0 / b
+    ta, tb = (lo - a) * inv, (hi - a) * inv
     if ta > tb:
         ta, tb = tb, ta
     return max(t0, ta), min(t1, tb)
 
 
+@njit(cache=True, inline="always")
+def _capsule_slabs(table, j, ax, ay, bx, by, reach, slack, t0, t1):
+    """Narrow [t0, t1] to where ``A + B t`` is within ``reach`` of part j's oriented box.
+
+    In part j's axis frame (origin ``c0``, unit axis ``u``, normal ``n``) its capsule lies in
+    ``[-r, L + r] x [-r, r]`` with ``r`` its larger pixel radius; a point farther than ``reach``
+    from that box is farther than ``reach`` from every pixel inside the part. Returns [t0, t1]
+    unchanged where part j's row is not finite (the exact test then decides alone).
+    """
+    ux, uy = table[j, UX], table[j, UY]
+    r = max(table[j, RHO0], table[j, RHO1]) + reach
+    length = table[j, LENGTH]
+    ox, oy = ax - table[j, C0X], ay - table[j, C0Y]
+    if not (np.isfinite(r) and np.isfinite(length) and np.isfinite(ox) and np.isfinite(oy)):
+        return t0, t1
+    t0, t1 = _slab(ox * ux + oy * uy, bx * ux + by * uy, -r - slack, length + r + slack, t0, t1)
+    return _slab(oy * ux - ox * uy, by * ux - bx * uy, -r - slack, r + slack, t0, t1)
+
+
 @njit(cache=True)
-def hide_samples(table, occluders, counts, param, groups, members, xs, ys, zs, keep, hidden):
+def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys, zs, keep,
+                 hidden):
     """:func:`point_hidden` of every kept contour sample, visiting only the likely ones.
 
-    The samples of a part's side line lie on a straight line ``A + B t``; for every candidate
-    occluder, only those whose axis fraction ``t`` falls where that line crosses the occluder's
-    screen box (widened by a slack) get the exact test. The flags are those of
-    :func:`point_hidden`: a sample outside the box is never hidden by that part.
+    The samples of a part's side line lie on a straight line ``A + B t`` (pixels) with depth
+    ``z0 + (z1 - z0) t``; for every candidate occluder, only those whose axis fraction ``t``
+    falls where that line crosses the occluder's screen box, its oriented box and the depths
+    behind its nearest point (all widened by a slack) get the exact test. A cap's samples lie
+    on a circle of radius ``rho1`` around ``c1`` at depth ``z1``; they are tested only against
+    the occluders whose boxes that circle meets. The flags are those of :func:`point_hidden`:
+    a sample outside these regions is never hidden by that part.
 
     Parameters
     ----------
@@ -241,6 +297,10 @@ def hide_samples(table, occluders, counts, param, groups, members, xs, ys, zs, k
         have no samples to hide.
     members : ndarray of shape (N,) int
         Template indices grouped by part and kind.
+    even : bool
+        The side samples of every part are evenly spaced in increasing ``t``
+        (:attr:`ContourTemplate.even_sides`): the samples within a ``t`` interval are then
+        found by index instead of by a visit of the side.
     xs, ys, zs : ndarray of shape (N,)
         Sample positions (pixels) and depths (metres).
     keep : ndarray of shape (N,) bool
@@ -254,22 +314,21 @@ def hide_samples(table, occluders, counts, param, groups, members, xs, ys, zs, k
         if counts[s] == 0:
             continue
         nx, ny = -table[s, UY], table[s, UX]
-        for g in range(3):
+        for g in range(2):  # side lines
             first, n = groups[s, g, 0], groups[s, g, 1]
-            if g == 2:  # cap samples: every candidate
-                for i in range(first, first + n):
-                    k = members[i]
-                    if keep[k]:
-                        hidden[k] = point_hidden(table, occluders, counts, s, xs[k], ys[k],
-                                                 zs[k])
+            if n == 0:
                 continue
             side = 1.0 if g == 0 else -1.0  # the line of contour_point, written as A + B t
             ax = table[s, C0X] + side * table[s, RHO0] * nx
             ay = table[s, C0Y] + side * table[s, RHO0] * ny
             bx = (table[s, C1X] - table[s, C0X]) + side * (table[s, RHO1] - table[s, RHO0]) * nx
             by = (table[s, C1Y] - table[s, C0Y]) + side * (table[s, RHO1] - table[s, RHO0]) * ny
-            finite = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(bx) and np.isfinite(by)
+            az, bz = table[s, Z0], table[s, Z1] - table[s, Z0]
+            finite = (np.isfinite(ax) and np.isfinite(ay) and np.isfinite(bx) and np.isfinite(by)
+                      and np.isfinite(az) and np.isfinite(bz))
             slack = _MARGIN * (1.0 + abs(ax) + abs(ay) + abs(bx) + abs(by))
+            t_first = param[members[first]]
+            step = param[members[first + 1]] - t_first if n > 1 else 1.0
             for c in range(counts[s]):
                 j = occluders[s, c]
                 t0, t1 = -np.inf, np.inf
@@ -278,9 +337,34 @@ def hide_samples(table, occluders, counts, param, groups, members, xs, ys, zs, k
                                    t0, t1)
                     t0, t1 = _slab(ay, by, table[j, YMIN] - slack, table[j, YMAX] + slack,
                                    t0, t1)
+                    t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
+                    if np.isfinite(table[j, ZMIN]):  # hidden only behind j's nearest point
+                        zslack = _MARGIN * (1.0 + abs(az) + abs(bz))
+                        t0, t1 = _slab(az, bz, table[j, ZMIN] - zslack, np.inf, t0, t1)
                 if not t0 <= t1:
                     continue
-                for i in range(first, first + n):
+                lo, hi = 0, n - 1
+                if even and n > 1 and step > 0:  # the indices whose t may lie in [t0, t1]
+                    lo = int(max((t0 - t_first) / step - 1.0, 0.0))
+                    hi = int(min((t1 - t_first) / step + 1.0, n - 1.0))
+                for i in range(first + lo, first + hi + 1):
                     k = members[i]
                     if keep[k] and not hidden[k] and t0 <= param[k] <= t1:
                         hidden[k] = _hides(table, j, xs[k], ys[k], zs[k])
+        first, n = groups[s, 2, 0], groups[s, 2, 1]  # cap samples: on a circle around c1
+        if n == 0:
+            continue
+        cx, cy, rho, z = table[s, C1X], table[s, C1Y], table[s, RHO1], table[s, Z1]
+        reach = rho * (1.0 + _MARGIN) + _MARGIN * (1.0 + abs(cx) + abs(cy))
+        for c in range(counts[s]):
+            j = occluders[s, c]
+            if (z <= table[j, ZMIN] or cx + reach < table[j, XMIN] or cx - reach > table[j, XMAX]
+                    or cy + reach < table[j, YMIN] or cy - reach > table[j, YMAX]):
+                continue  # written as exclusions, so that NaN keeps j as a candidate
+            t0, t1 = _capsule_slabs(table, j, cx, cy, 0.0, 0.0, reach, 0.0, 0.0, 0.0)
+            if not t0 <= t1:
+                continue
+            for i in range(first, first + n):
+                k = members[i]
+                if keep[k] and not hidden[k]:
+                    hidden[k] = _hides(table, j, xs[k], ys[k], zs[k])

@@ -244,8 +244,8 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
                 x, y, z, _ = contour_point(table, s, kind[k], param[k])
                 xs[k], ys[k], zs[k] = x, y, z
                 keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
-            hide_samples(table, occluders, n_occluders, param, groups, members, xs, ys, zs, keep,
-                         hidden)
+            hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs,
+                         ys, zs, keep, hidden)
             for k in range(N):
                 if not keep[k] or hidden[k]:
                     continue
