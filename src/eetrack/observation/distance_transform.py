@@ -1,11 +1,18 @@
-"""Exact Euclidean distance transform of an edge map, compiled.
+"""Exact Euclidean distance transform of an edge map, truncated, compiled.
 
 The image distance transform ``D^I`` of eq. (4) is needed in every camera of every frame. This is
 the linear-time algorithm of Felzenszwalb and Huttenlocher ("Distance transforms of sampled
 functions", Theory of Computing 8, 2012): a 1D transform down every column, then the lower
-envelope of parabolas along every row. Squared distances are integers and are computed exactly
-(in int64), so ``sqrt`` gives the same bits as scipy's ``distance_transform_edt`` (which takes the
-square root of the same integers) on every machine and thread count, at a fraction of its cost.
+envelope of parabolas along every row. Squared distances are integers and are computed exactly,
+so the square root has the bits of scipy's ``distance_transform_edt`` (which takes the square
+root of the same integers) on every machine and thread count.
+
+Only distances below the truncation ``max_distance_px`` matter to the likelihood, which saves
+work without changing a value: the column pass runs along rows (contiguous memory) and stops
+counting at a cap ``K > max_distance_px``; the row pass builds the envelope of the parabolas of
+the columns that have an edge pixel within ``K`` only. A capped parabola is at least ``K^2``
+everywhere, above the truncation, so every pixel nearer than ``max_distance_px`` to an edge gets
+its exact distance and every other pixel the truncation.
 """
 
 from __future__ import annotations
@@ -13,78 +20,81 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["squared_distance_transform"]
+__all__ = ["truncated_distance"]
 
 
 @njit(cache=True, nogil=True)
-def _columns(edges, out):
-    """Squared vertical distance to the nearest edge pixel of the same column (or a big value)."""
+def _columns(edges, cap, out):
+    """Vertical distance to the nearest edge pixel of the same column, at most ``cap``."""
     H, W = edges.shape
-    big = (H + W) * (H + W)
     for x in range(W):
-        d = -1  # distance to the last edge above, -1 when none
-        for y in range(H):
-            if edges[y, x]:
-                d = 0
-            elif d >= 0:
-                d += 1
-            out[y, x] = d * d if d >= 0 else big
-        d = -1
-        for y in range(H - 1, -1, -1):
-            if edges[y, x]:
-                d = 0
-            elif d >= 0:
-                d += 1
-            if d >= 0 and d * d < out[y, x]:
-                out[y, x] = d * d
+        out[0, x] = 0 if edges[0, x] else cap
+    for y in range(1, H):  # down, then up: along rows, so that the inner loops are contiguous
+        for x in range(W):
+            out[y, x] = 0 if edges[y, x] else min(out[y - 1, x] + 1, cap)
+    for y in range(H - 2, -1, -1):
+        for x in range(W):
+            out[y, x] = min(out[y, x], out[y + 1, x] + 1)
 
 
 @njit(cache=True, nogil=True)
-def _rows(f, out):
-    """Lower envelope of the parabolas ``(x - q)^2 + f[y, q]`` along every row."""
-    H, W = f.shape
+def _rows(g, cap, max_distance, out):
+    """Lower envelope of the parabolas ``(x - q)^2 + g[y, q]^2`` along every row, truncated."""
+    H, W = g.shape
     v = np.empty(W, dtype=np.int64)  # parabola apexes of the envelope
     z = np.empty(W + 1)  # boundaries between them
+    limit = np.float32(max_distance)
     for y in range(H):
-        k = 0
-        v[0] = 0
-        z[0], z[1] = -np.inf, np.inf
-        for q in range(1, W):
-            while True:  # drop the parabolas that the new one hides (z[0] = -inf stops at k = 0)
+        k = -1
+        for q in range(W):
+            if g[y, q] >= cap:  # no edge pixel within cap in this column: above the truncation
+                continue
+            fq = g[y, q] * g[y, q] + q * q
+            s = -np.inf
+            while k >= 0:  # drop the parabolas that the new one hides
                 p = v[k]
-                s = ((f[y, q] + q * q) - (f[y, p] + p * p)) / (2.0 * (q - p))
+                s = (fq - (g[y, p] * g[y, p] + p * p)) / (2.0 * (q - p))
                 if s > z[k]:
                     break
                 k -= 1
             k += 1
             v[k] = q
-            z[k], z[k + 1] = s, np.inf
+            z[k], z[k + 1] = (-np.inf if k == 0 else s), np.inf
+        if k < 0:
+            out[y, :] = limit
+            continue
         k = 0
         for x in range(W):
             while z[k + 1] < x:
                 k += 1
             p = v[k]
-            out[y, x] = (x - p) * (x - p) + f[y, p]
+            d2 = (x - p) * (x - p) + g[y, p] * g[y, p]
+            out[y, x] = np.float32(min(np.sqrt(np.float64(d2)), max_distance))
 
 
-def squared_distance_transform(edges: np.ndarray) -> np.ndarray:
-    """Exact squared Euclidean distance (pixels^2) of every pixel to the nearest edge pixel.
+def truncated_distance(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
+    """Euclidean distance (pixels) of every pixel to the nearest edge pixel, truncated.
 
     Parameters
     ----------
     edges : ndarray of shape (H, W) bool
-        At least one pixel set.
+    max_distance_px : float
+        Truncation (> 0).
 
     Returns
     -------
-    ndarray of shape (H, W) int64
-        0 on the edges; ``dx^2 + dy^2`` to the nearest edge pixel elsewhere.
+    ndarray of shape (H, W) float32
+        ``min(sqrt(dx^2 + dy^2), max_distance_px)`` to the nearest edge pixel (exact: the bits
+        of scipy's ``distance_transform_edt`` below the truncation); ``max_distance_px``
+        everywhere when there is no edge pixel.
     """
+    if not max_distance_px > 0:
+        raise ValueError(f"max_distance_px must be positive, got {max_distance_px}")
     edges = np.ascontiguousarray(edges, dtype=np.bool_)
-    if not edges.any():
-        raise ValueError("the edge map has no edge pixel")
+    cap = int(np.floor(min(max_distance_px, sum(edges.shape)))) + 1  # cap^2 > max_distance^2
     columns = np.empty(edges.shape, dtype=np.int64)
-    _columns(edges, columns)
-    out = np.empty(edges.shape, dtype=np.int64)
-    _rows(columns, out)
+    out = np.empty(edges.shape, dtype=np.float32)
+    if edges.size:
+        _columns(edges, cap, columns)
+        _rows(columns, cap, float(max_distance_px), out)
     return out

@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from eetrack.io.configfile import check_fields
-from eetrack.observation.distance_transform import squared_distance_transform
+from eetrack.observation.distance_transform import truncated_distance
 
 __all__ = ["FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map", "edge_map"]
 
@@ -133,12 +133,9 @@ def distance_map(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
     -------
     ndarray of shape (H, W) float32
     """
-    if not edges.any():
-        return np.full(edges.shape, max_distance_px, dtype=np.float32)
     # exact integer squared distances, not cv2.distanceTransform(DIST_MASK_PRECISE), whose last
     # bits depend on OpenCV's thread count (1 thread differs from 2 or more; issue #15)
-    d = np.sqrt(squared_distance_transform(edges).astype(np.float64))
-    return np.minimum(d, max_distance_px).astype(np.float32)
+    return truncated_distance(edges, max_distance_px)
 
 
 class FeatureExtractor:
