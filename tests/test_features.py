@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from eetrack.observation.features import FeatureConfig, FeatureExtractor, distance_map, edge_map
+from eetrack.observation.features import (
+    FeatureConfig,
+    FeatureExtractor,
+    _colour_change,
+    distance_map,
+    edge_map,
+)
 
 
 @pytest.mark.parametrize("density", [0.001, 0.02, 0.2])
@@ -107,6 +113,23 @@ def test_median_background_recovers_the_static_scene():
     assert all(b.shape == (64, 160, 3) and b.dtype == np.uint8 for b in ex.background)
     np.testing.assert_array_equal(np.stack(ex.background), seq.background)
     assert ex.use_foreground
+
+
+@pytest.mark.parametrize("threshold", [30.0, 29.99999, 30.000001, 17.3, 0.0])
+def test_colour_change_equals_the_numpy_formula(threshold):
+    """The compiled colour distance test has the bits of the NumPy one, near the threshold."""
+    rng = np.random.default_rng(int(threshold * 10))
+    image = rng.integers(40, 216, (60, 80, 3)).astype(np.uint8)
+    step = np.round(rng.normal(scale=threshold / 1.7 + 0.5, size=image.shape))
+    background = (image + step).clip(0, 255).astype(np.uint8)
+    diff = image.astype(np.int16) - background.astype(np.int16)
+    dist = np.sqrt(np.sum(diff.astype(np.float32) ** 2, axis=-1))
+    expected = dist > threshold
+    got = _colour_change(image, background, np.float32(threshold))
+    assert got.dtype == np.uint8
+    np.testing.assert_array_equal(got > 0, expected)
+    if threshold > 0:
+        assert 0.1 < expected.mean() < 0.9 and np.any(np.abs(dist - threshold) < 1.0)
 
 
 def test_foreground_mask_marks_the_square():

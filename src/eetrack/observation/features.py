@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numba
 import numpy as np
+from numba import njit
 
 from eetrack.io.configfile import check_fields
 from eetrack.observation.distance_transform import truncated_distance
@@ -179,9 +180,8 @@ class FeatureExtractor:
         -------
         ndarray of shape (H, W) bool
         """
-        diff = image.astype(np.int16) - self.background[c].astype(np.int16)
-        dist = np.sqrt(np.sum(diff.astype(np.float32) ** 2, axis=-1))
-        mask = (dist > self.config.foreground_threshold).astype(np.uint8)
+        mask = _colour_change(np.ascontiguousarray(image), self.background[c],
+                              np.float32(self.config.foreground_threshold))
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
@@ -255,6 +255,25 @@ class FeatureExtractor:
         while len(self._cache) > cfg.cache_frames:
             self._cache.popitem(last=False)
         return feats
+
+
+@njit(cache=True, nogil=True)
+def _colour_change(image, background, threshold):
+    """(H, W) uint8: 1 where the colour distance to the background exceeds ``threshold``.
+
+    The distance is ``sqrt`` of the integer sum of squared channel differences, in float32,
+    compared with a float32 threshold (what NumPy does with these dtypes), one pass per pixel.
+    """
+    H, W = image.shape[:2]
+    out = np.empty((H, W), dtype=np.uint8)
+    for y in range(H):
+        for x in range(W):
+            s = 0
+            for k in range(image.shape[2]):
+                d = np.int32(image[y, x, k]) - np.int32(background[y, x, k])
+                s += d * d
+            out[y, x] = np.sqrt(np.float32(s)) > threshold
+    return out
 
 
 def _per_camera(work, n_cameras: int) -> list:
