@@ -265,7 +265,7 @@ def test_occlusion_preselection_equals_every_part_tested(case):
             occluder_lists(table, np.ones(S), occluders, counts)
             for k in range(N):
                 xyz[:, k] = contour_point(table, template.part[k], template.kind[k],
-                                          template.param[k])[:3]
+                                          template.param[k], *template.trig[:, k])[:3]
             every = np.array([any(front_depth_at(table, j, *xyz[:2, k]) < xyz[2, k]
                                   for j in range(S) if j != template.part[k])
                               for k in range(N)])

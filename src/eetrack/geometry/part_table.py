@@ -24,6 +24,7 @@ from numba import njit
 __all__ = [
     "C0X", "C0Y", "C1X", "C1Y", "LENGTH", "RHO0", "RHO1", "RM0", "RM1", "TABLE_SIZE", "UX", "UY",
     "XMAX", "XMIN", "YMAX", "YMIN", "Z0", "Z1", "ZMIN",
+    "angle_cos_sin",
     "contour_point",
     "front_depth_at",
     "hide_samples",
@@ -81,7 +82,28 @@ def part_table(centres, rho, depth, r_m, out):
 
 
 @njit(cache=True)
-def contour_point(table, s, kind, param):
+def angle_cos_sin(param):
+    """``cos`` and ``sin`` of every template parameter, for :func:`contour_point`'s caps.
+
+    Computed once per template (compiled, so with the same ``cos``/``sin`` as a call inside the
+    kernels) instead of once per sample, pose and camera.
+
+    Parameters
+    ----------
+    param : ndarray of shape (N,)
+
+    Returns
+    -------
+    ndarray of shape (2, N)
+    """
+    out = np.empty((2, param.shape[0]))
+    for k in range(param.shape[0]):
+        out[0, k], out[1, k] = np.cos(param[k]), np.sin(param[k])
+    return out
+
+
+@njit(cache=True)
+def contour_point(table, s, kind, param, ca, sa):
     """One contour sample of a projected part.
 
     Parameters
@@ -93,6 +115,8 @@ def contour_point(table, s, kind, param):
     kind, param : int, float
         Template entry (see :class:`eetrack.geometry.projection.ContourTemplate`): 0 / 1 the
         left / right side line at axis fraction ``param``, 2 the distal cap at angle ``param``.
+    ca, sa : float
+        ``cos(param)`` and ``sin(param)`` (:func:`angle_cos_sin`; read for caps only).
 
     Returns
     -------
@@ -102,7 +126,6 @@ def contour_point(table, s, kind, param):
     ux, uy = table[s, UX], table[s, UY]
     nx, ny = -uy, ux
     if kind == 2:  # outer half circle of the distal end
-        ca, sa = np.cos(param), np.sin(param)
         x = table[s, C1X] + table[s, RHO1] * (ca * nx + sa * ux)
         y = table[s, C1Y] + table[s, RHO1] * (ca * ny + sa * uy)
         return x, y, table[s, Z1], 1.0

@@ -40,6 +40,7 @@ from eetrack.geometry.part_table import (
     XMIN,
     YMAX,
     YMIN,
+    angle_cos_sin,
     contour_point,
     front_depth_at,
     occluder_lists,
@@ -118,6 +119,11 @@ class ContourTemplate:
         counts = np.bincount(key, minlength=3 * S).reshape(S, 3)
         first = (np.cumsum(counts.ravel()) - counts.ravel()).reshape(S, 3)
         return np.stack([first, counts], axis=-1).astype(np.int64), members.astype(np.int64)
+
+    @cached_property
+    def trig(self) -> np.ndarray:
+        """(2, N): ``cos`` and ``sin`` of :attr:`param` (the caps' sample directions)."""
+        return angle_cos_sin(self.param)
 
     @cached_property
     def even_sides(self) -> bool:
@@ -276,7 +282,7 @@ def _ends_kernel(joints, part_joints, inset, out):
 
 
 @njit(cache=True)
-def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_visible):
+def _contours_kernel(centres, rho, depth, r_m, part, kind, param, trig, out_xy, out_visible):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
     table = np.empty((S, TABLE_SIZE))
@@ -289,7 +295,8 @@ def _contours_kernel(centres, rho, depth, r_m, part, kind, param, out_xy, out_vi
             occluder_lists(table, every_part, occluders, counts)
             for k in range(N):
                 s = part[k]
-                x, y, z, _ = contour_point(table, s, kind[k], param[k])
+                x, y, z, _ = contour_point(table, s, kind[k], param[k], trig[0, k],
+                                           trig[1, k])
                 out_xy[p, c, k, 0] = x
                 out_xy[p, c, k, 1] = y
                 out_visible[p, c, k] = (depth[p, c, s, 0] > NEAR_M and depth[p, c, s, 1] > NEAR_M
@@ -319,7 +326,7 @@ def contour_points(proj: ProjectedParts, template: ContourTemplate
     xy = np.empty((P, C, template.n_points, 2))
     visible = np.empty((P, C, template.n_points), dtype=np.bool_)
     _contours_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-                     template.kind, template.param, xy, visible)
+                     template.kind, template.param, template.trig, xy, visible)
     return xy, visible
 
 

@@ -201,9 +201,9 @@ def _run_distance2(buf, box, r, a, b, line, qx, qy, best):
 
 
 @njit(cache=True, parallel=True)
-def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_sides, groups,
-                    members, dist, edge_xy, n_edge, origin, cells, cell_px, start, order, max_d,
-                    max_d2, part_weight, out):
+def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, even_sides,
+                    groups, members, dist, edge_xy, n_edge, origin, cells, cell_px, start, order,
+                    max_d, max_d2, part_weight, out):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
     H, W = dist.shape[1:]
@@ -241,7 +241,8 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, follows, even_s
                 keep[k] = False
                 if part_weight[s] <= 0:
                     continue
-                x, y, z, _ = contour_point(table, s, kind[k], param[k])
+                x, y, z, _ = contour_point(table, s, kind[k], param[k], trig[0, k],
+                                           trig[1, k])
                 xs[k], ys[k], zs[k] = x, y, z
                 keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
             hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs,
@@ -335,8 +336,8 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     out = np.empty((P, C))
     groups, members = template.groups
     _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-                    template.kind, template.param, template.follows, template.even_sides,
-                    groups, members,
+                    template.kind, template.param, template.trig, template.follows,
+                    template.even_sides, groups, members,
                     np.ascontiguousarray(distance, np.float32), grid.points, grid.counts,
                     grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
                     float(max_distance_px), edge_max, weight, out)
@@ -407,7 +408,8 @@ def chamfer_error_reference(proj: ProjectedParts, template: ContourTemplate, p: 
     part_table(proj.centres[p, c], proj.radius_px[p, c], proj.depth[p, c], proj.radius_m, table)
     for k in range(template.n_points):
         s = template.part[k]
-        x, y, z, _ = contour_point(table, s, template.kind[k], template.param[k])
+        x, y, z, _ = contour_point(table, s, template.kind[k], template.param[k],
+                                   *template.trig[:, k])
         if not (0 <= x <= W - 1 and 0 <= y <= H - 1):
             previous = None
             continue
