@@ -130,3 +130,17 @@ def test_load_config_errors_name_the_file(tmp_path):
     unknown.write_text("[features]\nsigma = 1.0\n")
     with pytest.raises(ConfigError, match=r"unknown\.toml.*sigma.*\[features\]"):
         load_config(TrackConfig, unknown)
+
+
+def test_contour_density_is_the_methods_unless_set():
+    from eetrack.geometry.projection import default_template
+    from eetrack.inference.methods import DEFAULT_CONTOUR_DENSITY
+
+    assert TrackConfig(method="ee").contour_density == DEFAULT_CONTOUR_DENSITY["ee"] == 0.5
+    assert TrackConfig(method="apf").contour_density == TrackConfig(method="pf").contour_density
+    assert TrackConfig(method="apf").contour_density == 1.0
+    own = ChamferConfig(contour_density=1.5)
+    assert TrackConfig(method="ee", chamfer=own).contour_density == 1.5
+    assert default_template(0.5).n_points < 0.6 * default_template(1.0).n_points
+    with pytest.raises(ValueError, match="contour_density"):
+        ChamferConfig(contour_density=-1.0)

@@ -6,7 +6,7 @@
   end-effector estimate ``g`` of four limb filters (eq. 2).
 """
 
-__all__ = ["ANNEALED", "DEFAULT_PARTICLES", "METHODS"]
+__all__ = ["ANNEALED", "DEFAULT_CONTOUR_DENSITY", "DEFAULT_PARTICLES", "METHODS"]
 
 METHODS: tuple[str, ...] = ("pf", "apf", "ee")
 #: the methods whose pose filter anneals
@@ -14,3 +14,10 @@ ANNEALED: tuple[str, ...] = ("apf", "ee")
 #: default pose particles: every method spends 8000 particle weightings per frame (x cameras);
 #: ``ee`` leaves 2400 of them to its limb filters (4 limbs x 100 particles x 6 layers)
 DEFAULT_PARTICLES: dict[str, int] = {"pf": 8000, "apf": 800, "ee": 560}
+#: default density of the pose filter's contour template (1: about 150 samples, 0.5: 74).
+#: ``ee``'s pose filter is also guided by its limb filters (the end-effector term of eq. 2);
+#: with half the samples it tracked the three CMU walks of the paper's experiment as well
+#: (21.7 / 23.2 / 24.3 mm against 22.6 / 24.1 / 25.1 mm) in about two thirds of the time of
+#: its chamfer term (README, Speed). ``pf`` and ``apf`` keep the full template: nothing
+#: measured them with fewer samples.
+DEFAULT_CONTOUR_DENSITY: dict[str, float] = {"pf": 1.0, "apf": 1.0, "ee": 0.5}

@@ -32,7 +32,12 @@ from eetrack.inference import filters
 from eetrack.inference.checkpoint import Checkpoint
 from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker
 from eetrack.inference.limb_constraint import EndEffectorLoop
-from eetrack.inference.methods import ANNEALED, DEFAULT_PARTICLES, METHODS
+from eetrack.inference.methods import (
+    ANNEALED,
+    DEFAULT_CONTOUR_DENSITY,
+    DEFAULT_PARTICLES,
+    METHODS,
+)
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.start import INIT_MODES, Start, complete_joints, measure_body
 from eetrack.io.configfile import check_fields
@@ -125,6 +130,14 @@ class TrackConfig:
     def n_particles(self) -> int:
         """Pose particles per layer: ``particles``, or the method's default."""
         return self.particles or DEFAULT_PARTICLES[self.method]
+
+    @property
+    def contour_density(self) -> float:
+        """Density of the pose filter's contour template.
+
+        ``chamfer.contour_density``, or the method's default (:data:`DEFAULT_CONTOUR_DENSITY`).
+        """
+        return self.chamfer.contour_density or DEFAULT_CONTOUR_DENSITY[self.method]
 
     @property
     def n_layers(self) -> int:
@@ -277,7 +290,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     if config.features.foreground == "auto" and extractor.background is not None:
         extractor.set_foreground(extractor.foreground_usable(
             t0, _model_masks(model.joints(x0[None]), shape, cameras)))
-    template = default_template(config.chamfer.contour_density)
+    template = default_template(config.contour_density)
     interior = interior_template()
     rng = np.random.default_rng(config.seed)
     P = config.n_particles

@@ -74,7 +74,9 @@ class ChamferConfig:
     band_px : float
         Image edges within this distance of the predicted model contour count as "near the body".
     contour_density : float
-        Contour samples per part, relative to the default template (about 150 points).
+        Contour samples per part, relative to the default template (about 150 points); 0
+        takes the tracking method's default
+        (:data:`eetrack.inference.methods.DEFAULT_CONTOUR_DENSITY`).
     edge_max_distance_px : float
         Truncation of the second term of eq. (4) (see :func:`chamfer_errors`).
     weight : float
@@ -85,14 +87,13 @@ class ChamferConfig:
     sigma_z_px: float = 3.0
     edge_points: int = 80
     band_px: float = 15.0
-    contour_density: float = 1.0
+    contour_density: float = 0.0
     edge_max_distance_px: float = 10.0
     weight: float = 1.0
 
     def __post_init__(self):
-        check_fields(self, positive=("sigma_z_px", "band_px", "contour_density",
-                                     "edge_max_distance_px"),
-                     nonnegative=("edge_points", "weight"))
+        check_fields(self, positive=("sigma_z_px", "band_px", "edge_max_distance_px"),
+                     nonnegative=("edge_points", "weight", "contour_density"))
 
 
 def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float, n: int
