@@ -164,32 +164,13 @@ def front_depth_at(table, j, x, y):
             - bulge * (table[j, RM0] + t * (table[j, RM1] - table[j, RM0])))
 
 
-@njit(cache=True, inline="always")
-def _apart_along(table, s, j, ax, ay, slack):
-    """Whether the oriented boxes of parts s and j are separated along the unit axis (ax, ay).
-
-    A part's oriented box is ``[-r, L + r] x [-r, r]`` in its axis frame (``r`` its larger
-    pixel radius, ``L`` its axis length): it holds the part's pixels and contour samples.
-    Written so that NaN gives False (not separated).
-    """
-    gap = 0.0
-    extent = 0.0
-    for i, sign in ((s, -1.0), (j, 1.0)):
-        ux, uy, length = table[i, UX], table[i, UY], table[i, LENGTH]
-        r = max(table[i, RHO0], table[i, RHO1])
-        half = 0.5 * length
-        gap += sign * ((table[i, C0X] + half * ux) * ax + (table[i, C0Y] + half * uy) * ay)
-        extent += (half + r) * abs(ux * ax + uy * ay) + r * abs(uy * ax - ux * ay)
-    return abs(gap) > extent + slack
-
-
 @njit(cache=True)
 def occluder_lists(table, weight, out, counts):
     """For every part, the other parts that may hide some of its contour samples.
 
-    A part ``j`` can hide a sample of part ``s`` only if their screen boxes overlap, their
-    oriented boxes overlap (tested on the four axes of the two boxes, see
-    :func:`_apart_along`) and ``j``'s nearest depth is in front of ``s``'s farthest one.
+    A part ``j`` can hide a sample of part ``s`` only if their screen boxes overlap and ``j``'s
+    nearest depth is in front of ``s``'s farthest one (a test of their oriented boxes was
+    tried: it removed a tenth of the candidates and cost more than it saved).
     :func:`point_hidden` then tests only those; the exact test is unchanged, this is a
     pre-selection with a small slack.
 
@@ -217,13 +198,6 @@ def occluder_lists(table, weight, out, counts):
                     table[j, XMAX] < table[s, XMIN] - _MARGIN
                     or table[j, YMIN] > table[s, YMAX] + _MARGIN
                     or table[j, YMAX] < table[s, YMIN] - _MARGIN):
-                continue
-            slack = _MARGIN * (1.0 + abs(table[s, C0X]) + abs(table[s, C0Y]) + abs(table[j, C0X])
-                               + abs(table[j, C0Y]) + table[s, LENGTH] + table[j, LENGTH])
-            if (_apart_along(table, s, j, table[s, UX], table[s, UY], slack)
-                    or _apart_along(table, s, j, -table[s, UY], table[s, UX], slack)
-                    or _apart_along(table, s, j, table[j, UX], table[j, UY], slack)
-                    or _apart_along(table, s, j, -table[j, UY], table[j, UX], slack)):
                 continue
             out[s, n] = j
             n += 1
