@@ -324,6 +324,7 @@ def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys,
             finite = (np.isfinite(ax) and np.isfinite(ay) and np.isfinite(bx) and np.isfinite(by)
                       and np.isfinite(az) and np.isfinite(bz))
             slack = _MARGIN * (1.0 + abs(ax) + abs(ay) + abs(bx) + abs(by))
+            zslack = _MARGIN * (1.0 + abs(az) + abs(bz))
             t_first = param[members[first]]
             step = param[members[first + 1]] - t_first if n > 1 else 1.0
             for c in range(counts[s]):
@@ -336,7 +337,6 @@ def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys,
                                    t0, t1)
                     t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
                     if np.isfinite(table[j, ZMIN]):  # hidden only behind j's nearest point
-                        zslack = _MARGIN * (1.0 + abs(az) + abs(bz))
                         t0, t1 = _slab(az, bz, table[j, ZMIN] - zslack, np.inf, t0, t1)
                 if not t0 <= t1:
                     continue

@@ -230,7 +230,22 @@ class EigenTemplate:
         -------
         ndarray of shape (N,)
         """
-        difs, dffs = self.distances(patches)
+        return self.centred_energy(self._centred(patches))
+
+    def centred_energy(self, xc: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`energy` of centred patches, in the caller's buffers.
+
+        Parameters
+        ----------
+        xc : ndarray of shape (N, D) float32, C-contiguous
+            ``x - mu``; overwritten by the residuals (see :meth:`_distances`).
+        scratch : ndarray of shape (N, D) float32, C-contiguous, optional
+
+        Returns
+        -------
+        ndarray of shape (N,)
+        """
+        difs, dffs = self._distances(xc, scratch)
         return (difs + dffs) / self.D
 
 

@@ -156,6 +156,7 @@ class FeatureExtractor:
         self._images: OrderedDict[int, list[np.ndarray]] = OrderedDict()
         self._margin = cv2.getStructuringElement(  # grows and shrinks the foreground mask
             cv2.MORPH_ELLIPSE, (2 * self.config.foreground_margin_px + 1,) * 2)
+        self._clean = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # opens and closes it
         self.background: list[np.ndarray] | None = None
         self.use_foreground = False
         if self.config.foreground != "none":
@@ -182,9 +183,8 @@ class FeatureExtractor:
         """
         mask = _colour_change(np.ascontiguousarray(image), self.background[c],
                               np.float32(self.config.foreground_threshold))
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._clean)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._clean)
         return mask > 0
 
     def foreground_usable(self, t: int, model_masks: list[np.ndarray]) -> bool:

@@ -236,8 +236,7 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
             kept[rows] = inside >= min_inside
             start = rows.stop
     np.subtract(patches, template.mean, out=patches)  # EigenTemplate.energy, in the buffers
-    difs, dffs = template._distances(patches, scratch)
-    energy = np.minimum((difs + dffs) / template.D, max_energy)
+    energy = np.minimum(template.centred_energy(patches, scratch), max_energy)
     out.T[front.T] = np.where(kept, energy, max_energy)  # camera-major
     return out
 
