@@ -8,7 +8,10 @@ filter of 4000 particles x 5 layers on 4 cameras at 640x480, 80,000 camera-view 
 frame); ``pf``, ``apf`` and ``ee`` are the tracker's defaults on 3 cameras at 640x480.
 
 For every method and thread count the script runs the tracker twice on a synthetic walk in a
-fresh subprocess (the first tracked frames compile or load numba's cache and are not counted):
+fresh subprocess (the first tracked frames compile or load numba's cache and are not counted).
+The subprocess is bound to as many cores as it has numba threads (on Linux), before any thread
+pool starts, so that "1 thread" is one core also for OpenCV's and OpenBLAS's own pools (an
+older tree that does not size them still gets one core):
 
 1. timed, no profiler: seconds per frame, camera-view evaluations per frame and per second, peak
    resident memory of the process;
@@ -70,12 +73,15 @@ METHODS = {  # name -> (TrackConfig keywords, cameras)
 }
 
 CHILD = r"""
-import cProfile, json, pstats, resource, sys
+import json, os, sys
+args = json.loads(sys.argv[1])
+if hasattr(os, "sched_setaffinity"):  # as many cores as threads, before any thread pool starts
+    os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:args["threads"]])
+import cProfile, pstats, resource
 import numba
 import numpy as np
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.sequence import SequenceFolder
-args = json.loads(sys.argv[1])
 numba.set_num_threads(args["threads"])
 seq = SequenceFolder.open(args["sequence"])
 config = TrackConfig(**args["config"])

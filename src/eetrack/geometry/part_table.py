@@ -327,17 +327,22 @@ def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys,
             zslack = _MARGIN * (1.0 + abs(az) + abs(bz))
             t_first = param[members[first]]
             step = param[members[first + 1]] - t_first if n > 1 else 1.0
+            t_lo, t_hi = t_first, t_first  # the samples' range of t: no slab starts wider
+            for i in range(first + 1, first + n):
+                t_lo, t_hi = min(t_lo, param[members[i]]), max(t_hi, param[members[i]])
             for c in range(counts[s]):
                 j = occluders[s, c]
-                t0, t1 = -np.inf, np.inf
-                if finite:
+                t0, t1 = t_lo, t_hi
+                if finite:  # each slab only where the ones before left some t
                     t0, t1 = _slab(ax, bx, table[j, XMIN] - slack, table[j, XMAX] + slack,
                                    t0, t1)
-                    t0, t1 = _slab(ay, by, table[j, YMIN] - slack, table[j, YMAX] + slack,
-                                   t0, t1)
-                    t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
-                    if np.isfinite(table[j, ZMIN]):  # hidden only behind j's nearest point
+                    if t0 <= t1:
+                        t0, t1 = _slab(ay, by, table[j, YMIN] - slack, table[j, YMAX] + slack,
+                                       t0, t1)
+                    if t0 <= t1 and np.isfinite(table[j, ZMIN]):  # only behind j's nearest point
                         t0, t1 = _slab(az, bz, table[j, ZMIN] - zslack, np.inf, t0, t1)
+                    if t0 <= t1:
+                        t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
                 if not t0 <= t1:
                     continue
                 lo, hi = 0, n - 1

@@ -40,6 +40,7 @@ from eetrack.inference.methods import (
 )
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.start import INIT_MODES, Start, complete_joints, measure_body
+from eetrack.inference.threads import tracking_threads
 from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import body_shape_for
@@ -272,10 +273,22 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     Returns
     -------
     TrackResult
+
+    Notes
+    -----
+    A run uses numba's threads (``NUMBA_NUM_THREADS``) and no others: BLAS and OpenCV run on
+    one thread meanwhile (:func:`eetrack.inference.threads.tracking_threads`).
     """
     frames = range(sequence.n_frames) if frames is None else frames
     if len(frames) < 2:
         raise ValueError(f"need at least two frames to track, got {len(frames)}")
+    with tracking_threads():
+        return _track(sequence, config, frames, progress, keypoints, checkpoint)
+
+
+def _track(sequence, config: TrackConfig, frames: range, progress: bool,
+           keypoints: Keypoints2D | None, checkpoint: Checkpoint | None) -> TrackResult:
+    """:func:`track` of at least two frames."""
     cameras = sequence.cameras
     keypoints = keypoints if keypoints is not None else sequence.keypoints
     subject = (None if keypoints is None else

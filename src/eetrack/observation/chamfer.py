@@ -19,13 +19,13 @@ feet, hands, hair). The observation model of eq. (3) sums over cameras:
 particles; :func:`chamfer_error_reference` is a slow, independent implementation (per-pixel
 depth buffer, rasterised model edge map, exact Euclidean distance transform) used by the tests.
 
-The kernel skips only work that cannot change a value, so its result has the bits of a visit
-of everything: samples are tested for occlusion only against the parts that can hide them
+The kernel skips only work that cannot change a value, so its result is that of a visit of
+everything: samples are tested for occlusion only against the parts that can hide them
 (:func:`eetrack.geometry.part_table.hide_samples`); the image edge points are bucketed on a
 grid (:mod:`eetrack.observation.point_grid`) and each run of visible samples visits only the
-cells within the truncation distance of its box; on a side line, whose samples are evenly
-spaced on a straight segment, a lower bound and the projection onto the run select the piece
-that can be nearest (:func:`_run_distance2`).
+cells within the truncation distance of its box; the visible samples of a side line lie on one
+straight segment, so the distance to their polyline is one point-segment distance
+(:func:`_run_distance2`; equal to a visit of the pieces up to rounding).
 """
 
 from __future__ import annotations
@@ -154,47 +154,30 @@ def _segment_distance2(ax, ay, bx, by, qx, qy):
     return dx * dx + dy * dy
 
 
-#: slack above the rounding of a squared distance (px^2) in the pruning tests below
+#: slack above the rounding of a squared distance (px^2) in the box test below
 _SLACK_REL, _SLACK_ABS = 1e-9, 1e-9
-#: fraction of a piece within which a point projecting near a piece's end also tries the next
-#: piece: a farther piece is then at least 1e-3 pieces farther, far above rounding
-_NEAR_END = 1e-3
 
 
 @njit(cache=True, inline="always")
 def _run_distance2(buf, box, r, a, b, line, qx, qy, best):
     """Smallest squared distance below ``best`` from (qx, qy) to the polyline buf[a..b].
 
-    ``best`` is returned unchanged when no point of the polyline is nearer. Three shortcuts,
-    each with the value of a visit of every piece (the point ``buf[a]`` and the segments
-    ``buf[k] - buf[k + 1]``): a point farther than ``best`` from the run's box ``box[r]`` is
-    rejected; for a side line (``line``) the samples are equally spaced on a straight segment,
-    whose distance bounds the polyline's from below; and only the pieces around the
-    projection of q onto it can be nearest.
+    ``best`` is returned unchanged when no point of the polyline is nearer. The samples of a
+    side line (``line``) lie on one straight line (:func:`contour_point`: the axis plus a
+    radius linear in ``t``), so the polyline through consecutive ones is the segment
+    ``buf[a] - buf[b]``: one distance, whatever the spacing of the samples (equal to a visit
+    of the pieces up to rounding, about 1e-13 px). A cap's run is an arc: a point farther than
+    ``best`` from the run's box ``box[r]`` is rejected, and the others visit its pieces.
     """
+    if line:
+        return min(best, _segment_distance2(buf[a, 0], buf[a, 1], buf[b, 0], buf[b, 1], qx, qy))
     gx = max(box[r, 0] - qx, qx - box[r, 1], 0.0)
     gy = max(box[r, 2] - qy, qy - box[r, 3], 0.0)
     if gx * gx + gy * gy > best * (1.0 + _SLACK_REL) + _SLACK_ABS:
         return best
-    lo, hi = a, b - 1  # the pieces buf[k] - buf[k + 1] to visit
-    if line and b > a + 1:
-        ax, ay = buf[a, 0], buf[a, 1]
-        vx, vy = buf[b, 0] - ax, buf[b, 1] - ay
-        vv = vx * vx + vy * vy
-        u = 0.0 if vv < 1e-12 else min(max(((qx - ax) * vx + (qy - ay) * vy) / vv, 0.0), 1.0)
-        dx, dy = qx - ax - u * vx, qy - ay - u * vy  # to the nearest point of the whole segment
-        if dx * dx + dy * dy > best * (1.0 + _SLACK_REL) + _SLACK_ABS:
-            return best
-        along = u * (b - a)  # in pieces from buf[a]
-        k = min(a + int(along), b - 1)
-        frac = along - (k - a)
-        # the neighbouring piece only where q projects near the end they share
-        lo = k - 1 if frac < _NEAR_END and k > a else k
-        hi = k + 1 if frac > 1.0 - _NEAR_END and k < b - 1 else k
-    if lo == a:  # elsewhere buf[a] is farther than the pieces visited
-        dx, dy = buf[a, 0] - qx, buf[a, 1] - qy
-        best = min(best, dx * dx + dy * dy)
-    for k in range(lo, hi + 1):
+    dx, dy = buf[a, 0] - qx, buf[a, 1] - qy
+    best = min(best, dx * dx + dy * dy)
+    for k in range(a, b):
         d2 = _segment_distance2(buf[k, 0], buf[k, 1], buf[k + 1, 0], buf[k + 1, 1], qx, qy)
         if d2 < best:
             best = d2
@@ -262,7 +245,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, 
                     run_box[r, 2], run_box[r, 3] = min(run_box[r, 2], y), max(run_box[r, 3], y)
                 else:
                     run_a[n_runs] = run_b[n_runs] = count
-                    run_line[n_runs] = even_sides and kind[k] != 2
+                    run_line[n_runs] = kind[k] != 2
                     run_box[n_runs, 0] = run_box[n_runs, 1] = x
                     run_box[n_runs, 2] = run_box[n_runs, 3] = y
                     n_runs += 1
