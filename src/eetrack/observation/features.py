@@ -117,10 +117,11 @@ def edge_map(image: np.ndarray, config: FeatureConfig) -> np.ndarray:
     if config.blur_sigma_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), config.blur_sigma_px)
     channels = [image] if image.ndim == 2 else cv2.split(image)
-    edges = np.zeros(image.shape[:2], dtype=bool)
+    edges = None  # the union of the channels' Canny maps (0 or 255 each)
     for channel in channels:
-        edges |= cv2.Canny(channel, config.canny_low, config.canny_high, L2gradient=True) > 0
-    return edges
+        found = cv2.Canny(channel, config.canny_low, config.canny_high, L2gradient=True)
+        edges = found if edges is None else cv2.bitwise_or(edges, found, dst=edges)
+    return edges > 0
 
 
 def distance_map(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
@@ -297,6 +298,8 @@ def _stack_padded(maps: list[np.ndarray], fill) -> np.ndarray:
     """
     H = max(m.shape[0] for m in maps)
     W = max(m.shape[1] for m in maps)
+    if all(m.shape == (H, W) for m in maps):  # nothing to pad
+        return np.stack(maps)
     out = np.full((len(maps), H, W), fill, dtype=maps[0].dtype)
     for c, m in enumerate(maps):
         out[c, :m.shape[0], :m.shape[1]] = m
