@@ -1,0 +1,57 @@
+"""A tracking run uses numba's threads only: BLAS and OpenCV on one thread meanwhile."""
+
+import cv2
+import numpy as np
+import pytest
+from threadpoolctl import threadpool_info
+
+from eetrack.inference import tracker as tracker_module
+from eetrack.inference.threads import tracking_threads
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import SequenceFolder
+
+
+def _blas_threads() -> list[int]:
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+@pytest.fixture
+def two_thread_pools():
+    """OpenCV and BLAS at 2 threads (as on a 2-core machine), whatever the test machine has."""
+    from threadpoolctl import threadpool_limits
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)
+    with threadpool_limits(limits=2, user_api="blas"):
+        yield
+    cv2.setNumThreads(before)
+
+
+def test_pools_are_one_thread_inside_and_restored_after(two_thread_pools):
+    np.ones((4, 4)) @ np.ones((4, 4))  # BLAS loaded
+    assert cv2.getNumThreads() == 2 and _blas_threads() and set(_blas_threads()) == {2}
+    with tracking_threads():
+        assert cv2.getNumThreads() == 1
+        assert set(_blas_threads()) == {1}
+    assert cv2.getNumThreads() == 2 and set(_blas_threads()) == {2}
+
+
+def test_pools_restored_after_an_error(two_thread_pools):
+    with pytest.raises(RuntimeError), tracking_threads():
+        raise RuntimeError("inside the run")
+    assert cv2.getNumThreads() == 2 and set(_blas_threads()) == {2}
+
+
+def test_track_runs_with_one_thread_pools(two_thread_pools, small_sequence, monkeypatch):
+    seen = []
+    original = tracker_module.FeatureExtractor.__call__
+
+    def features(self, t):  # called for every tracked frame
+        seen.append((cv2.getNumThreads(), tuple(_blas_threads())))
+        return original(self, t)
+
+    monkeypatch.setattr(tracker_module.FeatureExtractor, "__call__", features)
+    with SequenceFolder.open(small_sequence) as seq:
+        track(seq, TrackConfig(method="apf", particles=20, layers=2), range(3))
+    assert len(seen) >= 2 and all(cv == 1 and set(blas) == {1} for cv, blas in seen)
+    assert cv2.getNumThreads() == 2
