@@ -148,23 +148,12 @@ def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps) -> 
                          f"{radius_px.shape}")
     if not margin > 0:
         raise ValueError(f"margin must be positive, got {margin}")
-    ok = np.isfinite(proximal).all(axis=1) & np.isfinite(distal).all(axis=1) & np.isfinite(
-        radius_px)
-    if ok.all():  # np.where(ok, v, 0.0) is v
-        p0 = proximal
-        axis = distal - p0
-    else:
-        p0 = np.where(ok[:, None], proximal, 0.0)
-        axis = np.where(ok[:, None], distal, 0.0) - p0
-        radius_px = np.where(ok, radius_px, 0.0)
-    length = np.linalg.norm(axis, axis=1, keepdims=True)
-    u = np.where(length > 1e-9, axis / np.maximum(length, 1e-9), [0.0, 1.0])
-    across = radius_px[:, None] * margin * np.stack([u[:, 1], -u[:, 0]], 1)
     N = proximal.shape[0]
     xs, ys = maps[0, :N], maps[1, :N]
     inside = np.empty(N)
-    _patch_maps(*(v.astype(np.float32, order="C") for v in (p0, axis, across)), ok, h, w, H, W,
-                xs, ys, inside)
+    ok = np.empty(N, dtype=np.bool_)
+    _patch_maps(np.ascontiguousarray(proximal), np.ascontiguousarray(distal),
+                np.ascontiguousarray(radius_px), float(margin), h, w, H, W, xs, ys, inside, ok)
     for start in range(0, N, _REMAP_MAX_ROWS):
         rows = slice(start, start + _REMAP_MAX_ROWS)
         dst = out[rows]
@@ -178,22 +167,26 @@ def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps) -> 
 
 
 @njit(cache=True)
-def _patch_maps(p0, axis, across, ok, h, w, H, W, xs, ys, inside):
+def _patch_maps(proximal, distal, radius_px, margin, h, w, H, W, xs, ys, inside, ok):
     """The :func:`cv2.remap` maps of :func:`limb_patches`, clipped, with the inside fractions.
 
-    The same bits as NumPy's float32 broadcasting of ``xs = p0_x + a * axis_x + b * across_x``
-    (``a``, ``b`` the grid of the module docstring, rounded to float32): every sample is
-    ``(p0 + a_i axis) + b_j across``, two float32 products and sums in that order; the inside
-    test compares with the float32 bounds ``-0.5``, ``W - 0.5``, ``H - 0.5`` before the positions
-    are clipped to ``[-1, W] x [-1, H]`` (NaN stays NaN, like :func:`numpy.clip`).
+    The same bits as the NumPy expressions it replaces. Per limb, in float64: ``ok`` when its
+    ends and radius are finite (else its ends and radius count as 0); the axis
+    ``distal - proximal``, its length ``sqrt(ax^2 + ay^2)``, the unit axis ``u`` (``(0, 1)``
+    for a length up to 1e-9) and the half-width vector ``(radius * margin) * (u_y, -u_x)``;
+    then, rounded to float32, every sample ``(p0 + a_i axis) + b_j across`` (``a``, ``b`` the
+    grid of the module docstring, rounded to float32), two float32 products and sums in that
+    order. The inside test compares with the float32 bounds ``-0.5``, ``W - 0.5``,
+    ``H - 0.5`` before the positions are clipped to ``[-1, W] x [-1, H]`` (NaN stays NaN, like
+    :func:`numpy.clip`). Only the sign bit of a NaN position may differ from NumPy's (LLVM does
+    not keep NaN signs); :func:`cv2.remap` reads the same pixel for either.
 
     Parameters
     ----------
-    p0, axis, across : ndarray of shape (N, 2) float32
-        Per limb: the proximal end, the vector to the distal end and the half-width vector
-        ``margin radius_px n`` (zero for non-finite limbs).
-    ok : ndarray of shape (N,) bool
-        Whether the limb's ends and radius are finite.
+    proximal, distal : ndarray of shape (N, 2) float64
+        The limbs' ends, pixels.
+    radius_px : ndarray of shape (N,) float64
+    margin : float
     h, w : int
         Patch height and width.
     H, W : int
@@ -202,6 +195,8 @@ def _patch_maps(p0, axis, across, ok, h, w, H, W, xs, ys, inside):
         Output: the clipped sample positions (x and y) of every patch pixel, row-major.
     inside : ndarray of shape (N,) float64
         Output: fraction of the samples inside the image, 0 where not ``ok``.
+    ok : ndarray of shape (N,) bool
+        Output: whether the limb's ends and radius are finite.
     """
     a = np.empty(h, dtype=np.float32)
     b = np.empty(w, dtype=np.float32)
@@ -213,9 +208,22 @@ def _patch_maps(p0, axis, across, ok, h, w, H, W, xs, ys, inside):
     lo, x_in, y_in = np.float32(-0.5), np.float32(W - 0.5), np.float32(H - 0.5)
     x_lo, x_hi, y_lo, y_hi = np.float32(-1), np.float32(W), np.float32(-1), np.float32(H)
     hw = h * w
-    for n in range(p0.shape[0]):
-        p0x, p0y, axx, axy = p0[n, 0], p0[n, 1], axis[n, 0], axis[n, 1]
-        acx, acy = across[n, 0], across[n, 1]
+    for n in range(proximal.shape[0]):
+        px, py, dx, dy, r = proximal[n, 0], proximal[n, 1], distal[n, 0], distal[n, 1], \
+            radius_px[n]
+        ok[n] = (np.isfinite(px) and np.isfinite(py) and np.isfinite(dx) and np.isfinite(dy)
+                 and np.isfinite(r))
+        if not ok[n]:
+            px = py = dx = dy = r = 0.0
+        ax, ay = dx - px, dy - py
+        length = np.sqrt(ax * ax + ay * ay)
+        ux, uy = 0.0, 1.0
+        if length > 1e-9:
+            ux, uy = ax / length, ay / length
+        half = r * margin
+        p0x, p0y = np.float32(px), np.float32(py)
+        axx, axy = np.float32(ax), np.float32(ay)
+        acx, acy = np.float32(half * uy), np.float32(half * -ux)
         count = 0
         for i in range(h):
             base_x = p0x + a[i] * axx
