@@ -44,6 +44,7 @@ def _rows(g, cap, max_distance, out):
     v = np.empty(W, dtype=np.int64)  # parabola apexes of the envelope
     z = np.empty(W + 1)  # boundaries between them
     limit = np.float32(max_distance)
+    cap2 = cap * cap
     for y in range(H):
         k = -1
         for q in range(W):
@@ -69,7 +70,9 @@ def _rows(g, cap, max_distance, out):
                 k += 1
             p = v[k]
             d2 = (x - p) * (x - p) + g[y, p] * g[y, p]
-            out[y, x] = np.float32(min(np.sqrt(np.float64(d2)), max_distance))
+            # sqrt(d2) >= cap > max_distance: the truncation, without the square root
+            out[y, x] = limit if d2 >= cap2 else np.float32(min(np.sqrt(np.float64(d2)),
+                                                                  max_distance))
 
 
 def truncated_distance(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
