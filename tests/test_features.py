@@ -11,6 +11,7 @@ from eetrack.observation.features import (
     _colour_change,
     distance_map,
     edge_map,
+    median_uint8,
 )
 
 
@@ -113,6 +114,30 @@ def test_median_background_recovers_the_static_scene():
     assert all(b.shape == (64, 160, 3) and b.dtype == np.uint8 for b in ex.background)
     np.testing.assert_array_equal(np.stack(ex.background), seq.background)
     assert ex.use_foreground
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 8, 40, 41])
+def test_median_uint8_equals_numpy_median(n):
+    """Odd and even frame counts, ties, the extremes 0 and 255, a two-valued split."""
+    rng = np.random.default_rng(n)
+    stack = rng.integers(0, 256, (n, 23, 19, 3), dtype=np.uint8)
+    stack[:, 0] = 255
+    stack[:, 1] = 0
+    stack[: n // 2, 2], stack[n // 2:, 2] = 0, 255  # even n: the mean of 0 and 255, floored
+    stack[:, 3] = rng.integers(100, 103, (n, 19, 3))  # many ties
+    expected = np.median(stack, axis=0).astype(np.uint8)
+    got = median_uint8(stack)
+    assert got.dtype == np.uint8 and got.shape == (23, 19, 3)
+    np.testing.assert_array_equal(got, expected)
+    if n % 2 == 0:
+        assert got[2, 0, 0] == 127
+
+
+def test_median_uint8_rejects_other_stacks():
+    with pytest.raises(ValueError, match="uint8 stack"):
+        median_uint8(np.zeros((3, 4, 4, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match="uint8 stack"):
+        median_uint8(np.zeros((0, 4, 4, 3), dtype=np.uint8))
 
 
 @pytest.mark.parametrize("threshold", [30.0, 29.99999, 30.000001, 17.3, 0.0])
