@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_info
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from eetrack.inference import tracker as tracker_module
 from eetrack.inference.threads import tracking_threads
@@ -18,18 +18,22 @@ def _blas_threads() -> list[int]:
 @pytest.fixture
 def two_thread_pools():
     """OpenCV and BLAS at 2 threads (as on a 2-core machine), whatever the test machine has."""
-    from threadpoolctl import threadpool_limits
-
-    before = cv2.getNumThreads()
-    cv2.setNumThreads(2)
+    np.ones((4, 4)) @ np.ones((4, 4))  # BLAS loaded
+    if not _blas_threads():
+        pytest.skip("threadpoolctl finds no BLAS thread pool in this NumPy build")
     with threadpool_limits(limits=2, user_api="blas"):
-        yield
-    cv2.setNumThreads(before)
+        if set(_blas_threads()) != {2}:
+            pytest.skip("this BLAS does not take a thread count of 2")
+        before = cv2.getNumThreads()
+        cv2.setNumThreads(2)
+        try:
+            yield
+        finally:
+            cv2.setNumThreads(before)
 
 
 def test_pools_are_one_thread_inside_and_restored_after(two_thread_pools):
-    np.ones((4, 4)) @ np.ones((4, 4))  # BLAS loaded
-    assert cv2.getNumThreads() == 2 and _blas_threads() and set(_blas_threads()) == {2}
+    assert cv2.getNumThreads() == 2 and set(_blas_threads()) == {2}
     with tracking_threads():
         assert cv2.getNumThreads() == 1
         assert set(_blas_threads()) == {1}
