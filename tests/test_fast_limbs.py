@@ -170,7 +170,7 @@ def test_maps_bit_identical(monkeypatch, shape, size, margin):
         got = new_maps(monkeypatch, shape, proximal[rows], distal[rows], radius[rows], size,
                        margin)
         for ref, new in zip((xs, ys, inside), got, strict=True):
-            assert same_map_bits(ref, new)
+            assert same_bits(ref, new)
         assert 0 < inside.mean() < 1  # some limbs inside, some across, some off the image
 
 
