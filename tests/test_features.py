@@ -1,6 +1,9 @@
 """Tests of image features: edges, distance transforms, median background, gating, cache."""
 
+import threading
+
 import cv2
+import numba
 import numpy as np
 import pytest
 from scipy import ndimage
@@ -219,6 +222,86 @@ def test_feature_cache():
     off = ex(7)
     assert off is not seven and off.foreground is None
     assert off.edges.sum() > seven.edges.sum()
+
+
+@pytest.fixture
+def two_threads():
+    """Run with two numba threads (prefetching is off with one), restored afterwards."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has fewer than 2 threads here")
+    before = numba.get_num_threads()
+    numba.set_num_threads(2)
+    yield
+    numba.set_num_threads(before)
+
+
+def _same_features(a, b):
+    for name in ("edges", "distance", "outline", "foreground"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_prefetched_features_equal_computed_ones(two_threads):
+    seq = FakeSequence()
+    cfg = FeatureConfig(foreground="median")
+    reference = FeatureExtractor(seq, cfg)
+    with FeatureExtractor(seq, cfg) as ex:
+        ex.prefetch(6)
+        assert 6 in ex._pending
+        main = threading.get_ident()
+        readers = set()
+        image = seq.image
+        seq.image = lambda t, c: (readers.add(threading.get_ident()), image(t, c))[1]
+        ex.prefetch(7)  # read in the background thread
+        feats = ex(7)
+        assert readers and main not in readers
+        seq.image = image
+        _same_features(feats, reference(7))
+        _same_features(ex(6), reference(6))
+        np.testing.assert_array_equal(ex.image(7, 1), reference.image(7, 1))
+        assert not ex._pending
+    assert ex._background is None  # the thread ended with the block
+
+
+def test_prefetch_errors_reach_the_frame_that_needs_them(two_threads):
+    seq = FakeSequence()
+    image = seq.image
+
+    def broken(t, c):
+        if t == 4:
+            raise OSError("frame 4 of cam1 is corrupt")
+        return image(t, c)
+
+    seq.image = broken
+    with FeatureExtractor(seq, FeatureConfig(foreground="none")) as ex:
+        ex.prefetch(4)
+        ex.prefetch(5)
+        assert ex(3).edges.shape == (2, 64, 160)  # other frames are not affected
+        with pytest.raises(OSError, match="frame 4"):
+            ex(4)
+        ex(5)
+        ex.prefetch(4)  # an unused failed prefetch is dropped at close
+    assert ex._background is None and not ex._pending
+
+
+def test_no_prefetch_with_one_thread_or_outside_the_sequence():
+    seq = FakeSequence(n_frames=5)
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        with FeatureExtractor(seq, FeatureConfig(foreground="none")) as ex:
+            ex.prefetch(2)
+            assert not ex._pending and ex._background is None
+    finally:
+        numba.set_num_threads(before)
+    if numba.config.NUMBA_NUM_THREADS >= 2:
+        numba.set_num_threads(2)
+        try:
+            with FeatureExtractor(seq, FeatureConfig(foreground="none")) as ex:
+                ex.prefetch(5)
+                ex.prefetch(-1)
+                assert not ex._pending
+        finally:
+            numba.set_num_threads(before)
 
 
 def test_foreground_usable():

@@ -299,96 +299,98 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
     model = state_model(config, shape, sequence.fps, prior)
     x0 = model.initial_state(start.joints)
 
-    extractor = FeatureExtractor(sequence, config.features)
-    if config.features.foreground == "auto" and extractor.background is not None:
-        extractor.set_foreground(extractor.foreground_usable(
-            t0, _model_masks(model.joints(x0[None]), shape, cameras)))
-    template = default_template(config.contour_density)
-    interior = interior_template()
-    rng = np.random.default_rng(config.seed)
-    P = config.n_particles
-    particles = np.repeat(x0[None], P, axis=0)
-    logw = np.full(P, -np.log(P))
+    with FeatureExtractor(sequence, config.features) as extractor:
+        if config.features.foreground == "auto" and extractor.background is not None:
+            extractor.set_foreground(extractor.foreground_usable(
+                t0, _model_masks(model.joints(x0[None]), shape, cameras)))
+        template = default_template(config.contour_density)
+        interior = interior_template()
+        rng = np.random.default_rng(config.seed)
+        P = config.n_particles
+        particles = np.repeat(x0[None], P, axis=0)
+        logw = np.full(P, -np.log(P))
 
-    poses = [x0]
-    joints = [model.joints(x0[None])[0]]
-    pose_joints = joints[-1]  # the pose filter's own estimate (joints[-1] may be fused)
-    seconds, evaluations, limb_evaluations, health, recovered = [], [], [], [], []
-    # the limb filters and their templates start at the measured pose, not at its projection
-    # onto the pose model (a prior's subspace misses the limbs by centimetres)
-    limbs = _end_effector_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
-                               extractor.images(t0))
-    use_keypoints = subject is not None and config.keypoints.weight > 0
-    recover = subject is not None and config.recovery.enabled
-    names = ("particles", "logw", "poses", "joints", "pose_joints", "seconds", "evaluations",
-             "limb_evaluations", "health", "recovered", "rng", "limbs")
-    saved = checkpoint.load() if checkpoint is not None else None
-    if saved is not None:  # resume: the state after the last saved frame
-        (particles, logw, poses, joints, pose_joints, seconds, evaluations, limb_evaluations,
-         health, recovered, rng, limbs) = (saved[k] for k in names)
-    for t in tqdm(frames[len(poses):], disable=not progress, initial=len(poses) - 1,
-                  total=len(frames) - 1, desc=f"tracking ({config.method})", unit="frame"):
-        start_time = time.perf_counter()
-        feats = extractor(t)
-        image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
-                                           joints[-1], config.chamfer, config.silhouette,
-                                           config.features.max_distance_px)
-        seen = subject.observation(t, cameras, config.keypoints) if use_keypoints else None
-        # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
-        frame = (limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
-                 if limbs is not None else None)
+        poses = [x0]
+        joints = [model.joints(x0[None])[0]]
+        pose_joints = joints[-1]  # the pose filter's own estimate (joints[-1] may be fused)
+        seconds, evaluations, limb_evaluations, health, recovered = [], [], [], [], []
+        # the limb filters and their templates start at the measured pose, not at its projection
+        # onto the pose model (a prior's subspace misses the limbs by centimetres)
+        limbs = _end_effector_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
+                                   extractor.images(t0))
+        use_keypoints = subject is not None and config.keypoints.weight > 0
+        recover = subject is not None and config.recovery.enabled
+        names = ("particles", "logw", "poses", "joints", "pose_joints", "seconds", "evaluations",
+                 "limb_evaluations", "health", "recovered", "rng", "limbs")
+        saved = checkpoint.load() if checkpoint is not None else None
+        if saved is not None:  # resume: the state after the last saved frame
+            (particles, logw, poses, joints, pose_joints, seconds, evaluations, limb_evaluations,
+             health, recovered, rng, limbs) = (saved[k] for k in names)
+        for t in tqdm(frames[len(poses):], disable=not progress, initial=len(poses) - 1,
+                      total=len(frames) - 1, desc=f"tracking ({config.method})", unit="frame"):
+            start_time = time.perf_counter()
+            feats = extractor(t)
+            if t + frames.step in frames:  # decoded and filtered while this frame is tracked
+                extractor.prefetch(t + frames.step)
+            image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
+                                               joints[-1], config.chamfer, config.silhouette,
+                                               config.features.max_distance_px)
+            seen = subject.observation(t, cameras, config.keypoints) if use_keypoints else None
+            # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
+            frame = (limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
+                     if limbs is not None else None)
 
-        def observe(particles, image=image, frame=frame, seen=seen):
-            pose_joints = model.joints(particles)
-            loglik = image(pose_joints)
-            if seen is not None and seen.active:
-                loglik = loglik + seen(pose_joints)
-            return loglik if frame is None else loglik + frame.log_likelihood(pose_joints)
+            def observe(particles, image=image, frame=frame, seen=seen):
+                pose_joints = model.joints(particles)
+                loglik = image(pose_joints)
+                if seen is not None and seen.active:
+                    loglik = loglik + seen(pose_joints)
+                return loglik if frame is None else loglik + frame.log_likelihood(pose_joints)
 
-        def run(particles, logw, observe=observe):
-            if config.method in ANNEALED:
-                return filters.annealed_step(particles, logw, model.propagate, observe, rng,
-                                             layers=config.layers, survival=config.survival,
-                                             resample=config.resample)
-            return filters.sir_step(particles, logw, model.propagate, observe, rng,
-                                    resample=config.resample)
+            def run(particles, logw, observe=observe):
+                if config.method in ANNEALED:
+                    return filters.annealed_step(particles, logw, model.propagate, observe, rng,
+                                                 layers=config.layers, survival=config.survival,
+                                                 resample=config.resample)
+                return filters.sir_step(particles, logw, model.propagate, observe, rng,
+                                        resample=config.resample)
 
-        step = run(particles, logw)
-        if recover:
-            triangulated = subject.joints[subject.row(t)]
-            estimate = model.joints(step.estimate[None])[0]
-            h = disagreement_mm(estimate, triangulated, config.recovery.min_joints)
-            if h > config.recovery.lost_mm:  # lost: restart part of the filter, eq. (2) again
-                target, _ = complete_joints(subject.joints, subject.row(t), shape, estimate)
-                step = run(*reseed(particles, logw, model.initial_state(target),
-                                   config.recovery.reseed_fraction))
-                recovered.append(t)
-            health.append(h)
-        particles, logw = step.particles, step.logw
-        poses.append(step.estimate)
-        pose_joints = model.joints(step.estimate[None])[0]
-        limb_cost = 0
-        if frame is not None:
-            joints.append(limbs.output(frame, pose_joints, model.joints, particles, logw))
-            limb_cost = frame.estimate.evaluations
-        else:
-            joints.append(pose_joints)
-        seconds.append(time.perf_counter() - start_time)
-        limb_evaluations.append(limb_cost)
-        evaluations.append(image.evaluations + limb_cost)
-        if checkpoint is not None and checkpoint.due(len(poses) - 1):
-            values = (particles, logw, poses, joints, pose_joints, seconds, evaluations,
-                      limb_evaluations, health, recovered, rng, limbs)
-            checkpoint.save(dict(zip(names, values, strict=True)))
-    return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
-                       joints=np.array(joints), seconds_per_frame=np.array(seconds),
-                       evaluations_per_frame=np.array(evaluations),
-                       limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
-                       foreground=extractor.use_foreground, start=start.report(),
-                       keypoints=None if subject is None else subject.report(),
-                       health_mm=np.array(health) if recover else None,
-                       recovered_frames=recovered,
-                       **(limbs.result_fields() if limbs is not None else {}))
+            step = run(particles, logw)
+            if recover:
+                triangulated = subject.joints[subject.row(t)]
+                estimate = model.joints(step.estimate[None])[0]
+                h = disagreement_mm(estimate, triangulated, config.recovery.min_joints)
+                if h > config.recovery.lost_mm:  # lost: restart part of the filter, eq. (2) again
+                    target, _ = complete_joints(subject.joints, subject.row(t), shape, estimate)
+                    step = run(*reseed(particles, logw, model.initial_state(target),
+                                       config.recovery.reseed_fraction))
+                    recovered.append(t)
+                health.append(h)
+            particles, logw = step.particles, step.logw
+            poses.append(step.estimate)
+            pose_joints = model.joints(step.estimate[None])[0]
+            limb_cost = 0
+            if frame is not None:
+                joints.append(limbs.output(frame, pose_joints, model.joints, particles, logw))
+                limb_cost = frame.estimate.evaluations
+            else:
+                joints.append(pose_joints)
+            seconds.append(time.perf_counter() - start_time)
+            limb_evaluations.append(limb_cost)
+            evaluations.append(image.evaluations + limb_cost)
+            if checkpoint is not None and checkpoint.due(len(poses) - 1):
+                values = (particles, logw, poses, joints, pose_joints, seconds, evaluations,
+                          limb_evaluations, health, recovered, rng, limbs)
+                checkpoint.save(dict(zip(names, values, strict=True)))
+        return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
+                           joints=np.array(joints), seconds_per_frame=np.array(seconds),
+                           evaluations_per_frame=np.array(evaluations),
+                           limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
+                           foreground=extractor.use_foreground, start=start.report(),
+                           keypoints=None if subject is None else subject.report(),
+                           health_mm=np.array(health) if recover else None,
+                           recovered_frames=recovered,
+                           **(limbs.result_fields() if limbs is not None else {}))
 
 
 def _end_effector_loop(config: TrackConfig, prior: MotionPrior | None, shape: BodyShape,

@@ -25,7 +25,7 @@ everything: samples are tested for occlusion only against the parts that can hid
 grid (:mod:`eetrack.observation.point_grid`) and each run of visible samples visits only the
 cells within the truncation distance of its box; the visible samples of a side line lie on one
 straight segment, so the distance to their polyline is one point-segment distance
-(:func:`_run_distance2`; equal to a visit of the pieces up to rounding).
+(:func:`_line_segments`; equal to a visit of the pieces up to rounding).
 """
 
 from __future__ import annotations
@@ -154,23 +154,46 @@ def _segment_distance2(ax, ay, bx, by, qx, qy):
     return dx * dx + dy * dy
 
 
+@njit(cache=True, inline="always")
+def _line_segments(buf, run_a, run_b, run_line, n_runs, seg):
+    """Per side-line run, its segment ``buf[a] + t v`` as ``(a_x, a_y, v_x, v_y, 1 / |v|^2)``.
+
+    The samples of a side line lie on one straight line (:func:`contour_point`: the axis plus
+    a radius linear in ``t``), so the polyline through a run of consecutive ones is the segment
+    from its first to its last sample, whatever their spacing. The reciprocal is 0 for a
+    segment shorter than 1e-6 px (the distance is then to its first point). Cap runs (arcs)
+    are left out: :func:`_arc_distance2` visits their pieces.
+    """
+    for r in range(n_runs):
+        if not run_line[r]:
+            continue
+        a, b = run_a[r], run_b[r]
+        vx, vy = buf[b, 0] - buf[a, 0], buf[b, 1] - buf[a, 1]
+        vv = vx * vx + vy * vy
+        seg[r, 0], seg[r, 1], seg[r, 2], seg[r, 3] = buf[a, 0], buf[a, 1], vx, vy
+        seg[r, 4] = 0.0 if vv < 1e-12 else 1.0 / vv
+
+
+@njit(cache=True, inline="always")
+def _line_distance2(seg, r, qx, qy):
+    """Squared distance from (qx, qy) to the segment ``seg[r]`` of :func:`_line_segments`."""
+    wx, wy = qx - seg[r, 0], qy - seg[r, 1]
+    t = min(max((wx * seg[r, 2] + wy * seg[r, 3]) * seg[r, 4], 0.0), 1.0)
+    dx, dy = wx - t * seg[r, 2], wy - t * seg[r, 3]
+    return dx * dx + dy * dy
+
+
 #: slack above the rounding of a squared distance (px^2) in the box test below
 _SLACK_REL, _SLACK_ABS = 1e-9, 1e-9
 
 
 @njit(cache=True, inline="always")
-def _run_distance2(buf, box, r, a, b, line, qx, qy, best):
-    """Smallest squared distance below ``best`` from (qx, qy) to the polyline buf[a..b].
+def _arc_distance2(buf, box, r, a, b, qx, qy, best):
+    """Smallest squared distance below ``best`` from (qx, qy) to the cap's polyline buf[a..b].
 
-    ``best`` is returned unchanged when no point of the polyline is nearer. The samples of a
-    side line (``line``) lie on one straight line (:func:`contour_point`: the axis plus a
-    radius linear in ``t``), so the polyline through consecutive ones is the segment
-    ``buf[a] - buf[b]``: one distance, whatever the spacing of the samples (equal to a visit
-    of the pieces up to rounding, about 1e-13 px). A cap's run is an arc: a point farther than
-    ``best`` from the run's box ``box[r]`` is rejected, and the others visit its pieces.
+    ``best`` is returned unchanged when no point of the polyline is nearer: a point farther
+    than ``best`` from the run's box ``box[r]`` is rejected, and the others visit its pieces.
     """
-    if line:
-        return min(best, _segment_distance2(buf[a, 0], buf[a, 1], buf[b, 0], buf[b, 1], qx, qy))
     gx = max(box[r, 0] - qx, qx - box[r, 1], 0.0)
     gy = max(box[r, 2] - qy, qy - box[r, 3], 0.0)
     if gx * gx + gy * gy > best * (1.0 + _SLACK_REL) + _SLACK_ABS:
@@ -184,7 +207,7 @@ def _run_distance2(buf, box, r, a, b, line, qx, qy, best):
     return best
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, even_sides,
                     groups, members, dist, edge_xy, n_edge, origin, cells, cell_px, start, order,
                     max_d, max_d2, part_weight, n_chunks, out):
@@ -200,6 +223,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, 
         run_b = np.empty(N, dtype=np.int64)
         run_line = np.empty(N, dtype=np.bool_)
         run_box = np.empty((N, 4))
+        seg = np.empty((N, 5))  # the side-line runs' segments
         table = np.empty((S, TABLE_SIZE))
         occluders = np.empty((S, S), dtype=np.int64)
         n_occluders = np.empty(S, dtype=np.int64)
@@ -262,6 +286,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, 
                 if M > 0:  # D^M . E^I: distance of the image edge points to the visible outline
                     nx = cells[c, 0]
                     best[:M] = max_d2 * max_d2
+                    _line_segments(buf, run_a, run_b, run_line, n_runs, seg)
                     for r in range(n_runs):  # only the points within max_d2 of a run's box
                         ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c,
                                                         run_box[r, 0] - max_d2,
@@ -271,9 +296,12 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, 
                         for iy in range(iy0, iy1 + 1):
                             for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
                                 m = order[c, i]
-                                best[m] = _run_distance2(buf, run_box, r, run_a[r], run_b[r],
-                                                         run_line[r], edge_xy[c, m, 0],
-                                                         edge_xy[c, m, 1], best[m])
+                                qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
+                                if run_line[r]:
+                                    best[m] = min(best[m], _line_distance2(seg, r, qx, qy))
+                                else:
+                                    best[m] = _arc_distance2(buf, run_box, r, run_a[r],
+                                                             run_b[r], qx, qy, best[m])
                     acc = 0.0
                     for m in range(M):
                         acc += np.sqrt(best[m])

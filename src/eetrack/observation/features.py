@@ -7,13 +7,17 @@ attracted to. ``D^I`` is the Euclidean distance (pixels) to the nearest edge, tr
 ``max_distance_px`` so that a single missing edge cannot dominate the error.
 
 Features of a frame are computed once and kept in a small least-recently-used cache, because the
-pose and limb filters evaluate many particles against the same frame.
+pose and limb filters evaluate many particles against the same frame. With two or more threads,
+:meth:`FeatureExtractor.prefetch` computes the next frame's features in a background thread
+while the filters work on the current one (the same values: features depend on the images
+alone).
 """
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -144,6 +148,9 @@ def distance_map(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
 class FeatureExtractor:
     """Per-frame features of a sequence, computed once and cached.
 
+    Use it as a context manager (or call :meth:`close`) when frames are prefetched, so that
+    the background thread ends with it.
+
     Parameters
     ----------
     sequence : eetrack.io.sequence.SequenceFolder
@@ -156,6 +163,11 @@ class FeatureExtractor:
         self.config = config or FeatureConfig()
         self._cache: OrderedDict[int, FrameFeatures] = OrderedDict()
         self._images: OrderedDict[int, list[np.ndarray]] = OrderedDict()
+        # frames being computed in the background: t -> Future of (images, features)
+        self._pending: dict[int, Future] = {}
+        self._background: ThreadPoolExecutor | None = None
+        # one reader at a time per camera: a video file has one decoding position
+        self._readers = [threading.Lock() for _ in sequence.cameras]
         self._margin = cv2.getStructuringElement(  # grows and shrinks the foreground mask
             cv2.MORPH_ELLIPSE, (2 * self.config.foreground_margin_px + 1,) * 2)
         self._clean = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # opens and closes it
@@ -173,8 +185,12 @@ class FeatureExtractor:
         """
         n = self.sequence.n_frames
         picks = np.unique(np.linspace(0, n - 1, min(n, self.config.background_frames)).round())
-        return [median_uint8(np.stack(self.sequence.sample(picks, c)))
-                for c in range(len(self.sequence.cameras))]
+        backgrounds = []
+        for c in range(len(self.sequence.cameras)):
+            with self._readers[c]:
+                frames = self.sequence.sample(picks, c)
+            backgrounds.append(median_uint8(np.stack(frames)))
+        return backgrounds
 
     def foreground_mask(self, image: np.ndarray, c: int) -> np.ndarray:
         """Foreground of camera ``c``: colour distance from the median background.
@@ -209,22 +225,33 @@ class FeatureExtractor:
 
     def set_foreground(self, enabled: bool) -> None:
         """Switch foreground gating on or off (clears the cache)."""
+        self._collect_all()  # computed in the old mode
         self.use_foreground = enabled and self.background is not None
         self._cache.clear()
 
     # ------------------------------------------------------------------ frames
     def images(self, t: int) -> list[np.ndarray]:
         """The frame ``t`` of every camera (cached with the features)."""
+        self._collect(t)
         if t not in self._images:
-            self._images[t] = _per_camera(lambda c: self.sequence.image(t, c),
-                                          len(self.sequence.cameras))
-            while len(self._images) > self.config.cache_frames:
-                self._images.popitem(last=False)
+            self._keep(self._images, t, self._read(t, parallel=True))
         return self._images[t]
 
     def image(self, t: int, c: int) -> np.ndarray:
         """Frame ``t`` of camera ``c`` (H, W, 3) uint8 BGR."""
         return self.images(t)[c]
+
+    def _read(self, t: int, parallel: bool) -> list[np.ndarray]:
+        def read(c):
+            with self._readers[c]:
+                return self.sequence.image(t, c)
+        return _per_camera(read, len(self.sequence.cameras), parallel)
+
+    def _keep(self, cache: OrderedDict, t: int, value) -> None:
+        cache[t] = value
+        cache.move_to_end(t)
+        while len(cache) > self.config.cache_frames:
+            cache.popitem(last=False)
 
     def _camera_features(self, c: int, image: np.ndarray):
         """(edges, distance, outline, foreground or None) of one camera's image."""
@@ -240,23 +267,68 @@ class FeatureExtractor:
             fg = mask > 0
         return e, distance_map(e, cfg.max_distance_px), outline, fg
 
+    def _compute(self, t: int, images: list[np.ndarray] | None, parallel: bool
+                 ) -> tuple[list[np.ndarray], FrameFeatures]:
+        """The images (read unless given) and features of frame ``t``; no cache is touched."""
+        images = self._read(t, parallel) if images is None else images
+        edges, dists, outlines, fgs = zip(*_per_camera(
+            lambda c: self._camera_features(c, images[c]), len(images), parallel), strict=True)
+        fill = self.config.max_distance_px
+        return images, FrameFeatures(_stack_padded(edges, False), _stack_padded(dists, fill),
+                                     _stack_padded(outlines, False),
+                                     _stack_padded(fgs, False) if self.use_foreground else None)
+
     def __call__(self, t: int) -> FrameFeatures:
         """Features of frame ``t`` (the cameras in parallel threads when numba has several)."""
-        if t in self._cache:
-            self._cache.move_to_end(t)
-            return self._cache[t]
-        cfg = self.config
-        images = self.images(t)
-        edges, dists, outlines, fgs = zip(*_per_camera(
-            lambda c: self._camera_features(c, images[c]), len(images)), strict=True)
-        feats = FrameFeatures(_stack_padded(edges, False),
-                              _stack_padded(dists, cfg.max_distance_px),
-                              _stack_padded(outlines, False),
-                              _stack_padded(fgs, False) if self.use_foreground else None)
-        self._cache[t] = feats
-        while len(self._cache) > cfg.cache_frames:
-            self._cache.popitem(last=False)
-        return feats
+        self._collect(t)
+        if t not in self._cache:
+            images, feats = self._compute(t, self._images.get(t), parallel=True)
+            self._keep(self._images, t, images)
+            self._keep(self._cache, t, feats)
+        self._cache.move_to_end(t)
+        return self._cache[t]
+
+    def prefetch(self, t: int) -> None:
+        """Start computing frame ``t``'s features in a background thread.
+
+        Only when numba may use two or more threads: the background thread then uses a core
+        that the filters' serial parts leave idle. The next :meth:`__call__` or :meth:`images`
+        of frame ``t`` waits for it and raises what it raised. One frame is computed at a time.
+        """
+        if (numba.get_num_threads() < 2 or t in self._cache or t in self._pending
+                or not 0 <= t < self.sequence.n_frames):
+            return
+        if self._background is None:
+            self._background = ThreadPoolExecutor(max_workers=1,
+                                                  thread_name_prefix="eetrack-features")
+        self._pending[t] = self._background.submit(self._compute, t, None, False)
+
+    def _collect(self, t: int) -> None:
+        """Move frame ``t``'s background result, if any, into the caches."""
+        future = self._pending.pop(t, None)
+        if future is not None:
+            images, feats = future.result()
+            self._keep(self._images, t, images)
+            self._keep(self._cache, t, feats)
+
+    def _collect_all(self) -> None:
+        """Wait for every background frame and drop it."""
+        for future in self._pending.values():
+            future.exception()  # waits; an error of an unused frame is not the caller's
+        self._pending.clear()
+
+    def close(self) -> None:
+        """Wait for the background thread and end it (the caches stay)."""
+        self._collect_all()
+        if self._background is not None:
+            self._background.shutdown(wait=True)
+            self._background = None
+
+    def __enter__(self) -> FeatureExtractor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 @njit(cache=True, nogil=True)
@@ -328,13 +400,13 @@ def _median_counts(stack):
     return out
 
 
-def _per_camera(work, n_cameras: int) -> list:
+def _per_camera(work, n_cameras: int, parallel: bool = True) -> list:
     """``[work(c) for c in range(n_cameras)]``, in threads when numba may use several.
 
     Decoding (OpenCV), Canny and the compiled distance transform release the GIL; the results
-    do not depend on the number of threads.
+    do not depend on the number of threads. ``parallel=False``: one camera after the other.
     """
-    threads = min(numba.get_num_threads(), n_cameras)
+    threads = min(numba.get_num_threads(), n_cameras) if parallel else 1
     if threads <= 1:
         return [work(c) for c in range(n_cameras)]
     with ThreadPoolExecutor(max_workers=threads) as pool:

@@ -128,7 +128,7 @@ def interior_points(proj: ProjectedParts, template: InteriorTemplate) -> np.ndar
             + (template.lateral * r)[..., None] * normal)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_fg, origin,
                        cells, cell_px, start, order, out):
     P, C, S = centres.shape[:3]
