@@ -1,5 +1,7 @@
 """Tests of image features: edges, distance transforms, median background, gating, cache."""
 
+import os
+import sys
 import threading
 
 import cv2
@@ -248,12 +250,21 @@ def test_prefetched_features_equal_computed_ones(two_threads):
         ex.prefetch(6)
         assert 6 in ex._pending
         main = threading.get_ident()
-        readers = set()
+        readers, nice = set(), set()
         image = seq.image
-        seq.image = lambda t, c: (readers.add(threading.get_ident()), image(t, c))[1]
-        ex.prefetch(7)  # read in the background thread
+
+        def read(t, c):
+            readers.add(threading.get_ident())
+            if hasattr(os, "getpriority"):
+                nice.add(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+            return image(t, c)
+
+        seq.image = read
+        ex.prefetch(7)  # read in the background thread, at the lowest priority (Linux)
         feats = ex(7)
         assert readers and main not in readers
+        if sys.platform == "linux":
+            assert nice == {19}
         seq.image = image
         _same_features(feats, reference(7))
         _same_features(ex(6), reference(6))

@@ -15,6 +15,7 @@ alone).
 
 from __future__ import annotations
 
+import os
 import threading
 from collections import OrderedDict
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -292,14 +293,16 @@ class FeatureExtractor:
         """Start computing frame ``t``'s features in a background thread.
 
         Only when numba may use two or more threads: the background thread then uses a core
-        that the filters' serial parts leave idle. The next :meth:`__call__` or :meth:`images`
-        of frame ``t`` waits for it and raises what it raised. One frame is computed at a time.
+        that the filters' serial parts leave idle, at the lowest priority (Linux), so that it
+        does not take a core from the parallel likelihood kernels. The next
+        :meth:`__call__` or :meth:`images` of frame ``t`` waits for it and raises what it
+        raised. One frame is computed at a time.
         """
         if (numba.get_num_threads() < 2 or t in self._cache or t in self._pending
                 or not 0 <= t < self.sequence.n_frames):
             return
         if self._background is None:
-            self._background = ThreadPoolExecutor(max_workers=1,
+            self._background = ThreadPoolExecutor(max_workers=1, initializer=_idle_priority,
                                                   thread_name_prefix="eetrack-features")
         self._pending[t] = self._background.submit(self._compute, t, None, False)
 
@@ -398,6 +401,18 @@ def _median_counts(stack):
                     counts[stack[f, y, x, k]] = 0
                 out[y, x, k] = (a + b) // 2
     return out
+
+
+def _idle_priority() -> None:
+    """Give the calling thread the lowest CPU priority (nice 19), where the system allows it.
+
+    On Linux a thread has its own nice value: the prefetching thread then runs on the cores
+    that the tracker leaves idle, and at full speed when the tracker waits for it.
+    """
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):  # not Linux, or not allowed: the default priority
+        pass
 
 
 def _per_camera(work, n_cameras: int, parallel: bool = True) -> list:
