@@ -2,7 +2,8 @@
 
 The references below are the NumPy implementations that :func:`limb_patches` and
 :func:`limb_edge_points` had before their map building and their edge queries were made cheaper;
-the new code must give the same bits.
+the new code must give the same bits. The appearance energy of raw patches
+(:func:`raw_patch_energies`) is the one exception: the same up to float32 rounding.
 """
 
 from types import SimpleNamespace
@@ -19,6 +20,7 @@ from eetrack.geometry.projection import contour_points, default_template, projec
 from eetrack.observation import patches as patches_module
 from eetrack.observation.appearance import EigenTemplate, fit_eigen_template
 from eetrack.observation.limb_energy import appearance_energies, limb_edge_points
+from eetrack.observation.patch_energy import raw_patch_energies
 from eetrack.observation.patches import (
     _REMAP_MAX_ROWS,
     grey_image,
@@ -270,6 +272,12 @@ def reference_appearance(proj, greys, template, max_energy, min_inside=0.5):
     return out
 
 
+def same_energies(ref, new, max_energy):
+    """Equal up to float32 rounding (raw_patch_energies), the truncated ones exactly."""
+    return (np.allclose(new, ref, rtol=1e-5, atol=0)
+            and np.array_equal(new == max_energy, ref == max_energy))
+
+
 def scene(n_cameras=3):
     return [Camera.look_at(f"C{k}", (640, 480), 700.0,
                            (4.5 * np.cos(a), 4.5 * np.sin(a), 1.4), (0, 0, 0.9))
@@ -305,8 +313,33 @@ def test_appearance_energies_and_distances():
                                                other.distances(x), strict=True))
     ref = reference_appearance(proj, greys, template, 100.0)
     new = appearance_energies(proj, greys, template, 100.0)
-    assert same_bits(ref, new)
+    assert same_energies(ref, new, 100.0)
     assert (new < 100.0).any() and (new == 100.0).any()
+
+
+def test_raw_patch_energies_equal_energy_of_normalised_patches():
+    rng = np.random.default_rng(8)
+    train = rng.normal(size=(40, 512)).astype(np.float32)
+    normalise_patches(train)
+    template = fit_eigen_template(train, "shin")
+    raw = rng.uniform(0, 255, (60, 512)).astype(np.float32)
+    raw[:10] = 0.3 * raw[:10] + 180.0  # bright, low contrast
+    raw[10:20] = train[:10] * 500.0 + 120.0 + rng.normal(0, 0.5, (10, 512))  # training patches
+    raw[20] = 0.0  # no contrast
+    raw[21] = 77.0
+    raw[22] = 0.0
+    raw[22, :256] = 1e-5  # contrast below MIN_CONTRAST
+    ref = raw.copy()
+    normalise_patches(ref)
+    expected = template.energy(ref)
+    got = raw_patch_energies(raw, template)
+    np.testing.assert_allclose(got, expected, rtol=2e-5, atol=1e-9)
+    assert got[10:20].max() < got[30:].min()  # the model's patches score best
+    np.testing.assert_allclose(got[20:23], float(template.mean @ template.mean) / 512 * (
+        1.0 / template.rho) + (((template.components.T @ template.mean) ** 2) * (
+        1 / template.eigenvalues - 1 / template.rho)).sum() / 512, rtol=1e-5)
+    with pytest.raises(ValueError, match=r"shape \(N, 512\)"):
+        raw_patch_energies(raw[:, :100], template)
 
 
 # ----------------------------------------------------------------------- old limb_edge_points
@@ -410,7 +443,7 @@ def test_appearance_energies_reuse_buffers():
         proj = limb_projection(proximal, distal, SHAPE.radii_array()[LIMB_PART_INDEX[i]], cams)
         ref = reference_appearance(proj, greys, templates[size], 50.0, 0.7)
         new = appearance_energies(proj, greys, templates[size], 50.0, 0.7)
-        assert same_bits(ref, new)
+        assert same_energies(ref, new, 50.0)
 
 
 def test_edge_points_integer_outline():

@@ -28,7 +28,7 @@ from numba import njit
 __all__ = ["exp", "logsumexp", "matmul3", "pairwise_sum", "transform_points"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _exp(x, out):
     for i in range(x.shape[0]):
         out[i] = math.exp(x[i])
@@ -53,7 +53,7 @@ def exp(x: np.ndarray) -> np.ndarray:
     return out.reshape(x.shape)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _block_sum(a, start, n):
     """NumPy's sum of a run of at most 128 values: eight interleaved partial sums."""
     if n < 8:
@@ -76,7 +76,7 @@ def _block_sum(a, start, n):
     return res
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pairwise_sum(a, start, n):
     """``np.sum(a[start:start + n])`` of a float64 vector, in NumPy's summation order.
 

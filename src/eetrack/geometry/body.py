@@ -309,7 +309,7 @@ def _rotation_table() -> tuple[np.ndarray, np.ndarray]:
 _ROTATION_COLUMN, _ROTATION_SIGN = _rotation_table()
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _mul3(a, b, out):
     """``out = a @ b`` of 3x3 matrices, summed in the order of :func:`matmul3`."""
     for i in range(3):
@@ -317,7 +317,7 @@ def _mul3(a, b, out):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _axis_rotation(axis, angle, out):
     """Rotation about y (0), x (1) or z (2): the matrices of :func:`rot_y`, ``rot_x``, ``rot_z``."""
     c, s = np.cos(angle), np.sin(angle)
@@ -330,14 +330,14 @@ def _axis_rotation(axis, angle, out):
         out[0, 0], out[0, 1], out[1, 0], out[1, 1], out[2, 2] = c, -s, s, c, 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _offset(base, R, vx, vy, vz, out, joint):
     """``out[joint] = base + R @ (vx, vy, vz)``, the product summed left to right."""
     for i in range(3):
         out[joint, i] = base[i] + (R[i, 0] * vx + R[i, 1] * vy + R[i, 2] * vz)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _fk_kernel(pose, column, sign, L, out):
     P = pose.shape[0]
     n_rot = column.shape[0]

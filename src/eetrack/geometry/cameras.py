@@ -27,7 +27,7 @@ from eetrack.fixed_order import transform_points
 __all__ = ["Camera"]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _project_points(points, R, t, dist, K, pix, depth):
     """Pixels (N, 2) and depths (N,) of world points (N, 3), the model of the module docstring.
 

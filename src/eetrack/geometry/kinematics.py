@@ -282,7 +282,7 @@ def _jacobian(x: np.ndarray, shape: BodyShape) -> np.ndarray:
     return np.ascontiguousarray(((f[:n] - f[n:]) / (2.0 * _FD_STEP)).T)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _damped_step(jac, r, free, lam):
     """The step d of ``(A + lam (diag A + 1e-12)) d = -g``, ``A = Jf^T Jf``, ``g = Jf^T r``.
 

@@ -42,7 +42,7 @@ TABLE_SIZE = 18
 _MARGIN = 1e-6
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def part_table(centres, rho, depth, r_m, out):
     """The per-part table of one pose in one camera.
 
@@ -81,7 +81,7 @@ def part_table(centres, rho, depth, r_m, out):
         out[j, LENGTH] = length
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def angle_cos_sin(param):
     """``cos`` and ``sin`` of every template parameter, for :func:`contour_point`'s caps.
 
@@ -102,7 +102,7 @@ def angle_cos_sin(param):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def contour_point(table, s, kind, param, ca, sa):
     """One contour sample of a projected part.
 
@@ -137,7 +137,7 @@ def contour_point(table, s, kind, param, ca, sa):
     return x, y, table[s, Z0] + t * (table[s, Z1] - table[s, Z0]), t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def front_depth_at(table, j, x, y):
     """Front-surface depth of projected part ``j`` at pixel (x, y), or +inf if outside it.
 
@@ -164,7 +164,7 @@ def front_depth_at(table, j, x, y):
             - bulge * (table[j, RM0] + t * (table[j, RM1] - table[j, RM0])))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def occluder_lists(table, weight, out, counts):
     """For every part, the other parts that may hide some of its contour samples.
 
@@ -213,7 +213,7 @@ def _hides(table, j, x, y, z):
     return front_depth_at(table, j, x, y) < z
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def point_hidden(table, occluders, counts, s, x, y, z):
     """Whether a contour point of part ``s`` at pixel (x, y), depth z is behind another part.
 
@@ -269,7 +269,7 @@ def _capsule_slabs(table, j, ax, ay, bx, by, reach, slack, t0, t1):
     return _slab(oy * ux - ox * uy, by * ux - bx * uy, -r - slack, r + slack, t0, t1)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys, zs, keep,
                  hidden):
     """:func:`point_hidden` of every kept contour sample, visiting only the likely ones.

@@ -262,7 +262,7 @@ def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
 
 
 # ---------------------------------------------------------------------------- kernels
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _ends_kernel(joints, part_joints, inset, out):
     P, S = out.shape[:2]
     for p in range(P):
@@ -281,7 +281,7 @@ def _ends_kernel(joints, part_joints, inset, out):
             out[p, s, 1, 2] = joints[p, b, 2] + -inset[s, 1] * az
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _contours_kernel(centres, rho, depth, r_m, part, kind, param, trig, out_xy, out_visible):
     P, C, S = centres.shape[:3]
     N = part.shape[0]
@@ -330,7 +330,7 @@ def contour_points(proj: ProjectedParts, template: ContourTemplate
     return xy, visible
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _label_kernel(centres, rho, depth, r_m, x0, y0, only, out):
     H, W = out.shape
     S = centres.shape[0]

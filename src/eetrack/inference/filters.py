@@ -276,7 +276,7 @@ def weighted_mean(particles: NDArray, logw: NDArray) -> NDArray[np.float64]:
     return np.sum(exp(normalise_log_weights(logw))[:, None] * particles, axis=0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _survival_rate(shifted, n, beta, w, ww):
     """``ESS(beta * loglik) / P`` for ``beta > 0``.
 
@@ -294,7 +294,7 @@ def _survival_rate(shifted, n, beta, w, ww):
     return math.pow(total, 2.0) / (0.0 + pairwise_sum(ww, 0, m)) / n
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bisect_exponent(shifted, n, survival, tol, spread):
     """The search of :func:`annealing_exponent` once its edge cases are handled."""
     w, ww = np.empty(shifted.shape[0]), np.empty(shifted.shape[0])

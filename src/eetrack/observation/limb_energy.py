@@ -31,6 +31,7 @@ from eetrack.geometry.projection import (
     project_parts,
 )
 from eetrack.observation.appearance import EigenTemplate
+from eetrack.observation.patch_energy import raw_patch_energies
 from eetrack.observation.patches import cut_patches
 
 __all__ = ["appearance_energies", "limb_edge_points", "limb_energy"]
@@ -91,7 +92,7 @@ def limb_edge_points(outline: np.ndarray, joints: np.ndarray, shape: BodyShape,
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _band_candidates(edges, model, part, limbs, ends, reach):
     """Edge pixels within ``reach`` of the bounding boxes of some limb's outline samples.
 
@@ -222,8 +223,8 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
     counts = [int(np.count_nonzero(front[:, c])) for c in range(len(greys))]
     if not any(counts):
         return out
-    # all cameras' patches in one buffer, for one energy call (camera-major)
-    patches, scratch, maps = _workspace(sum(counts), max(counts), template.D)
+    # all cameras' raw patches in one buffer, for one energy call (camera-major)
+    patches, maps = _workspace(sum(counts), max(counts), template.D)
     kept = np.empty(patches.shape[0], dtype=np.bool_)
     start = 0
     for c, grey in enumerate(greys):
@@ -231,12 +232,11 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
             rows = slice(start, start + counts[c])
             ends = proj.centres[front[:, c], c, 0]  # (n, 2, 2)
             inside = cut_patches(grey, ends[:, 0], ends[:, 1],
-                                  proj.radius_px[front[:, c], c, 0].max(axis=1), template.size,
-                                  template.margin, patches[rows], maps)
+                                 proj.radius_px[front[:, c], c, 0].max(axis=1), template.size,
+                                 template.margin, patches[rows], maps, normalise=False)
             kept[rows] = inside >= min_inside
             start = rows.stop
-    np.subtract(patches, template.mean, out=patches)  # EigenTemplate.energy, in the buffers
-    energy = np.minimum(template.centred_energy(patches, scratch), max_energy)
+    energy = np.minimum(raw_patch_energies(patches, template), max_energy)
     out.T[front.T] = np.where(kept, energy, max_energy)  # camera-major
     return out
 
@@ -244,7 +244,7 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
 _WORKSPACE = threading.local()
 
 
-def _workspace(rows: int, map_rows: int, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _workspace(rows: int, map_rows: int, d: int) -> tuple[np.ndarray, np.ndarray]:
     """Float32 buffers of :func:`appearance_energies`, kept between calls (one set per thread).
 
     Fresh buffers of this size (hundreds of kB a call, 24 calls a frame) come from new memory
@@ -261,18 +261,17 @@ def _workspace(rows: int, map_rows: int, d: int) -> tuple[np.ndarray, np.ndarray
 
     Returns
     -------
-    patches, scratch : ndarray of shape (rows, d) float32
+    patches : ndarray of shape (rows, d) float32
     maps : ndarray of shape (2, map_rows, d) float32
     """
     buffers = getattr(_WORKSPACE, "buffers", None)
     if buffers is None:
         buffers = _WORKSPACE.buffers = {}
-    sizes = {"patches": rows * d, "scratch": rows * d, "maps": 2 * map_rows * d}
+    sizes = {"patches": rows * d, "maps": 2 * map_rows * d}
     for name, size in sizes.items():
         if name not in buffers or buffers[name].size < size:
             buffers[name] = np.empty(size, dtype=np.float32)
     return (buffers["patches"][:rows * d].reshape(rows, d),
-            buffers["scratch"][:rows * d].reshape(rows, d),
             buffers["maps"][:2 * map_rows * d].reshape(2, map_rows, d))
 
 

@@ -28,8 +28,8 @@ import cv2
 import numpy as np
 from numba import njit
 
-__all__ = ["PATCH_MARGIN", "PATCH_SIZE", "check_patch_size", "cut_patches", "grey_image",
-           "limb_patches", "normalise_patches"]
+__all__ = ["MIN_CONTRAST", "PATCH_MARGIN", "PATCH_SIZE", "check_patch_size", "cut_patches",
+           "grey_image", "limb_patches", "normalise_patches"]
 
 #: default patch ``(height, width)`` in pixels: height along the limb axis
 PATCH_SIZE: tuple[int, int] = (32, 16)
@@ -38,7 +38,7 @@ PATCH_MARGIN = 1.2
 #: cv2.remap takes maps of fewer than SHRT_MAX rows
 _REMAP_MAX_ROWS = 32766
 #: patches whose grey-level norm after mean removal is below this stay zero (no contrast)
-_MIN_CONTRAST = 1e-3
+MIN_CONTRAST = 1e-3
 
 
 def grey_image(image: np.ndarray) -> np.ndarray:
@@ -115,7 +115,8 @@ def limb_patches(image: np.ndarray, proximal: np.ndarray, distal: np.ndarray,
     return patches
 
 
-def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps) -> np.ndarray:
+def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps,
+                normalise: bool = True) -> np.ndarray:
     """:func:`limb_patches` into given arrays.
 
     Parameters
@@ -128,6 +129,10 @@ def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps) -> 
         Receives the patches.
     maps : ndarray of shape (2, M, height * width) float32, M >= N, C-contiguous
         Scratch for the :func:`cv2.remap` maps.
+    normalise : bool
+        Normalise the patches (:func:`normalise_patches`); False leaves the raw grey levels
+        (0 for a limb that is not finite), for :func:`eetrack.observation.patch_energy.
+        raw_patch_energies`.
 
     Returns
     -------
@@ -162,11 +167,12 @@ def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps) -> 
         if got is not dst:  # cv2 wrote elsewhere
             dst[...] = got
     out[~ok] = 0.0
-    normalise_patches(out)
+    if normalise:
+        normalise_patches(out)
     return inside
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _patch_maps(proximal, distal, radius_px, margin, h, w, H, W, xs, ys, inside, ok):
     """The :func:`cv2.remap` maps of :func:`limb_patches`, clipped, with the inside fractions.
 
@@ -242,6 +248,6 @@ def normalise_patches(patches: np.ndarray) -> None:
     """Zero mean and unit norm per row, in place (rows without contrast become 0)."""
     patches -= patches.mean(axis=1, keepdims=True)
     norm = np.sqrt(np.einsum("nd,nd->n", patches, patches))
-    patches *= np.where(norm >= _MIN_CONTRAST, 1 / np.maximum(norm, _MIN_CONTRAST), 0)[:, None]
+    patches *= np.where(norm >= MIN_CONTRAST, 1 / np.maximum(norm, MIN_CONTRAST), 0)[:, None]
 
 

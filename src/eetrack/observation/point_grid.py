@@ -109,7 +109,7 @@ def point_grid(point_sets: list[np.ndarray], cell_px: float) -> PointGrid:
     return PointGrid(points, counts, origin, cells, float(cell_px), start, order)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cell_range(origin, cells, cell_px, c, x0, x1, y0, y1):
     """Cells of camera c's grid that overlap the box [x0, x1] x [y0, y1].
 
