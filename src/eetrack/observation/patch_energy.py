@@ -37,19 +37,18 @@ from eetrack.observation.patches import MIN_CONTRAST
 
 __all__ = ["raw_patch_energies"]
 
-#: per template: (Phi^T and mu as rows (K + 1, D) float32, Phi^T mu (K,), 1 / lambda (K,), |mu|^2)
+#: per template: (Phi^T and mu as rows (K + 1, D) float32, Phi^T mu (K,), |mu|^2)
 _TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _tables(template: EigenTemplate) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def _tables(template: EigenTemplate) -> tuple[np.ndarray, np.ndarray, float]:
     tables = _TABLES.get(template)
     if tables is None:
         phi = template.components.astype(np.float64)
         mu = template.mean.astype(np.float64)
         rows = np.ascontiguousarray(np.vstack([template.components.T, template.mean[None]]),
                                     dtype=np.float32)
-        tables = _TABLES[template] = (rows, phi.T @ mu, 1.0 / template.eigenvalues,
-                                      float(mu @ mu))
+        tables = _TABLES[template] = (rows, phi.T @ mu, float(mu @ mu))
     return tables
 
 
@@ -76,14 +75,19 @@ def raw_patch_energies(raw: np.ndarray, template: EigenTemplate,
                          f"{raw.shape}")
     if out is None:
         out = np.empty(raw.shape[0])
-    rows, phi_mu, inv_lambda, mu2 = _tables(template)
-    _energies(raw, rows, phi_mu, inv_lambda, mu2, 1.0 / template.rho, MIN_CONTRAST, out)
+    rows, phi_mu, mu2 = _tables(template)
+    _energies(raw, rows, phi_mu, template.eigenvalues, mu2, template.rho, MIN_CONTRAST, out)
     return out
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _energies(raw, rows, phi_mu, inv_lambda, mu2, inv_rho, min_norm, out):
-    """The module docstring's formulas, one patch after the other."""
+def _energies(raw, rows, phi_mu, eigenvalues, mu2, rho, min_norm, out):
+    """The module docstring's formulas, one patch after the other.
+
+    Divided by ``lambda_i`` and ``rho``, not multiplied by their inverses, as
+    :meth:`EigenTemplate.energy` does: a degenerate template (blank training patches, denormal
+    eigenvalues) then gives 0, not 0 times infinity.
+    """
     N, D = raw.shape
     K = phi_mu.shape[0]
     z = np.empty(D, dtype=np.float32)
@@ -110,6 +114,6 @@ def _energies(raw, rows, phi_mu, inv_lambda, mu2, inv_rho, min_norm, out):
             for d in range(D):
                 a += z[d] * rows[k, d]
             y = np.float64(a) * inv - phi_mu[k]
-            difs += y * y * inv_lambda[k]
+            difs += y * y / eigenvalues[k]
             y2 += y * y
-        out[i] = (difs + max(xc2 - y2, 0.0) * inv_rho) / D
+        out[i] = (difs + max(xc2 - y2, 0.0) / rho) / D
