@@ -1,7 +1,7 @@
 """Where a frame's time goes, per method, and the whole tracker's evaluation rate.
 
     python benchmarks/profile_frame.py [--methods apf4000 ee] [--threads 1 2] [--frames 6]
-                                        [--baseline OLD_CHECKOUT] [--json OUT.json]
+                                        [--baseline OLD_CHECKOUT] [--repeat N] [--json OUT.json]
 
 Methods: ``apf4000`` is the comparison with PARSEC bodytrack of issue #10 (an annealed particle
 filter of 4000 particles x 5 layers on 4 cameras at 640x480, 80,000 camera-view evaluations per
@@ -22,6 +22,11 @@ older tree that does not size them still gets one core):
 With ``--baseline DIR`` (a checkout of an older commit, e.g. ``git worktree add /tmp/old
 4fdb7f4``), every row is also run with ``PYTHONPATH=DIR/src`` in the same session, and the
 speed-ups are printed as ratios of runs made side by side.
+
+The machine's speed can drift by more than a change's effect between runs (on the shared 2-core
+machine of README by up to 1.6x). ``--repeat N`` runs every row N times, the two trees
+interleaved, and prints the median s/frame, the median and the range of the side-by-side
+speed-ups, and the stage split of the repeat whose speed-up is the median.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from statistics import median
 
 #: stage -> the calls it is made of: (file suffix, function, caller or None for any caller);
 #: the stages are disjoint (no call counted in one is inside a call counted in another)
@@ -163,8 +169,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=6, help="tracked frames per run (>= 3)")
     parser.add_argument("--baseline", help="an older checkout to compare with, side by side")
     parser.add_argument("--data", help="keep the synthetic sequences here")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="run every row this many times, the trees interleaved (>= 1)")
     parser.add_argument("--json", help="write every measurement here")
     args = parser.parse_args()
+    if args.repeat < 1 or args.frames < 3:
+        parser.error("--repeat must be >= 1 and --frames >= 3")
     trees = [("before", args.baseline), ("now", None)] if args.baseline else [("now", None)]
     results = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -174,45 +184,86 @@ def main() -> None:
             config, cameras = METHODS[method]
             sequence = _sequence(root, cameras, args.frames + 1)
             for threads in args.threads:
-                for label, src in trees:
-                    run = run_child(src, sequence, config, threads, args.frames)
-                    run.update(method=method, threads=threads, tree=label, cameras=cameras,
-                               stages=stage_split(run, args.frames - 1))
-                    del run["functions"]
-                    results.append(run)
-                    print(f"{method} {threads} thread(s) {label}: "
-                          f"{run['seconds_per_frame']:.3f} s/frame", file=sys.stderr)
+                for repeat in range(args.repeat):  # the machine drifts: interleave the trees
+                    for label, src in trees:
+                        run = run_child(src, sequence, config, threads, args.frames)
+                        run.update(method=method, threads=threads, tree=label, cameras=cameras,
+                                   repeat=repeat, stages=stage_split(run, args.frames - 1))
+                        del run["functions"]
+                        results.append(run)
+                        print(f"{method} {threads} thread(s) {label} (run {repeat + 1}): "
+                              f"{run['seconds_per_frame']:.3f} s/frame", file=sys.stderr)
     _print(results)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
 
 
-def _print(results: list[dict]) -> None:
-    print("\nWhole tracker (640x480; s/frame without the profiler, numba threads as given)")
-    print("| method | cameras | threads | tree | s/frame | evaluations/frame | evaluations/s "
-          "| peak RSS MiB | error mm |")
-    print("|---|---|---|---|---|---|---|---|---|")
+def _median_runs(results: list[dict]) -> tuple[list[dict], dict]:
+    """Per (method, threads, tree): the run of median s/frame, and the side-by-side speed-ups.
+
+    Returns
+    -------
+    rows : list of dict
+        One run per (method, threads, tree), with ``seconds_per_frame`` the median over its
+        repeats. With a baseline, the runs of both trees are those of the repeat whose speed-up
+        is the median (the lower middle one for an even count), so that their stage splits
+        were measured side by side.
+    speedups : dict
+        (method, threads) -> the speed-ups of the repeats, in run order.
+    """
+    groups: dict[tuple, dict[int, dict]] = {}
     for r in results:
+        groups.setdefault((r["method"], r["threads"]), {}).setdefault(r["repeat"], {})[
+            r["tree"]] = r
+    rows, speedups = [], {}
+    for key, repeats in groups.items():
+        order = sorted(repeats)
+        if all("before" in repeats[i] for i in order):
+            ratios = [repeats[i]["before"]["seconds_per_frame"]
+                      / repeats[i]["now"]["seconds_per_frame"] for i in order]
+            speedups[key] = ratios
+            pick = order[sorted(range(len(order)), key=ratios.__getitem__)[(len(order) - 1) // 2]]
+        else:
+            pick = None
+        for tree in ("before", "now"):
+            runs = [repeats[i][tree] for i in order if tree in repeats[i]]
+            if not runs:
+                continue
+            by_time = sorted(runs, key=lambda run: run["seconds_per_frame"])
+            chosen = repeats[pick][tree] if pick is not None else by_time[(len(runs) - 1) // 2]
+            rows.append({**chosen, "repeats": len(runs),
+                         "seconds_per_frame": median(run["seconds_per_frame"] for run in runs)})
+    return rows, speedups
+
+
+def _print(results: list[dict]) -> None:
+    rows, speedups = _median_runs(results)
+    print("\nWhole tracker (640x480; s/frame without the profiler, numba threads as given; "
+          "the median of the runs)")
+    print("| method | cameras | threads | tree | runs | s/frame | evaluations/frame "
+          "| evaluations/s | peak RSS MiB | error mm |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
         rate = r["evaluations_per_frame"] / r["seconds_per_frame"]
         print(f"| {r['method']} | {r['cameras']} | {r['threads']} | {r['tree']} | "
-              f"{r['seconds_per_frame']:.3f} | {r['evaluations_per_frame']:,.0f} | {rate:,.0f} | "
-              f"{r['peak_rss_mib']:.0f} | {r['error_mm']:.1f} |")
-    keyed = {(r["method"], r["threads"], r["tree"]): r for r in results}
-    for (method, threads, tree), r in keyed.items():
-        before = keyed.get((method, threads, "before"))
-        if tree == "now" and before is not None:
-            print(f"speed-up {method}, {threads} thread(s): "
-                  f"{before['seconds_per_frame'] / r['seconds_per_frame']:.2f}x")
-    columns = [(r["method"], r["threads"], r["tree"]) for r in results]
-    print("\nWhere a frame's time goes (ms per frame, under cProfile)")
+              f"{r['repeats']} | {r['seconds_per_frame']:.3f} | "
+              f"{r['evaluations_per_frame']:,.0f} | {rate:,.0f} | {r['peak_rss_mib']:.0f} | "
+              f"{r['error_mm']:.1f} |")
+    for (method, threads), ratios in speedups.items():
+        runs = ", ".join(f"{x:.2f}x" for x in ratios)
+        print(f"speed-up {method}, {threads} thread(s): median {median(ratios):.2f}x "
+              f"(range {min(ratios):.2f}-{max(ratios):.2f}x; runs side by side: {runs})")
+    columns = [(r["method"], r["threads"], r["tree"]) for r in rows]
+    print("\nWhere a frame's time goes (ms per frame, under cProfile; with a baseline, the "
+          "repeat of median speed-up)")
     print("| stage | " + " | ".join(f"{m} {t}T {tree}" for m, t, tree in columns) + " |")
     print("|---|" + "---|" * len(columns))
-    for stage in results[0]["stages"]:
-        cells = [f"{1000 * r['stages'][stage]:.0f}" for r in results]
+    for stage in rows[0]["stages"]:
+        cells = [f"{1000 * r['stages'][stage]:.0f}" for r in rows]
         if any(c != "0" for c in cells):
             print(f"| {stage} | " + " | ".join(cells) + " |")
     print("| total | " + " | ".join(f"{1000 * sum(r['stages'].values()):.0f}"
-                                    for r in results) + " |")
+                                    for r in rows) + " |")
 
 
 if __name__ == "__main__":
