@@ -385,3 +385,40 @@ def test_forward_kinematics_equals_numpy():
     single = forward_kinematics(pose[7], shape)
     assert single.shape == (15, 3)
     np.testing.assert_array_equal(single, joints[7])
+
+
+@pytest.fixture
+def two_threads():
+    """numba at two threads (skipped where it cannot have two), restored afterwards."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread here: the parallel kernels are not used")
+    previous = numba.get_num_threads()
+    numba.set_num_threads(2)
+    yield
+    numba.set_num_threads(previous)
+
+
+def test_parallel_forward_kinematics_and_projection_same_bits(two_threads):
+    """Many poses or points are computed in chunks in numba's threads: the same bits."""
+    from eetrack.geometry import body, cameras
+
+    rng = np.random.default_rng(19)
+    lo, hi = pose_limits()
+    n = body.PARALLEL_MIN_POSES + 37
+    pose = rng.uniform(np.where(np.isfinite(lo), lo, -np.pi),
+                       np.where(np.isfinite(hi), hi, np.pi), size=(n, N_DOF))
+    joints = forward_kinematics(pose, SHAPE)  # chunked
+    one_by_one = np.array([forward_kinematics(p, SHAPE) for p in pose])  # the serial loop
+    assert np.array_equal(joints, one_by_one)
+    cam = Camera("c", (640, 480), np.array([[600.0, 0, 320], [0, 610.0, 240], [0, 0, 1]]),
+                 np.array([-0.2, 0.05, 1e-3, -2e-3, 0.01]), rot_x(0.1) @ rot_y(-0.2),
+                 np.array([0.1, -0.2, 4.0]))
+    points = rng.normal(0, 1.5, (cameras.PARALLEL_MIN_POINTS + 999, 3))
+    points[:5, 2] = -4.0  # behind the camera, and at depth 0
+    points[5] = -cam.R.T @ cam.t
+    pix, depth = cam.project(points, return_depth=True)  # chunked
+    parts = [cam.project(chunk, return_depth=True) for chunk in np.array_split(points, 8)]
+    assert np.array_equal(pix, np.concatenate([p for p, _ in parts]))
+    assert np.array_equal(depth, np.concatenate([d for _, d in parts]))

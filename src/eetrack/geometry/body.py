@@ -39,7 +39,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numba import njit
+from numba import get_num_threads, njit, prange
 
 from eetrack.fixed_order import matmul3
 
@@ -307,6 +307,8 @@ def _rotation_table() -> tuple[np.ndarray, np.ndarray]:
 
 
 _ROTATION_COLUMN, _ROTATION_SIGN = _rotation_table()
+#: fewer poses than this are computed in the calling thread (a parallel launch costs more)
+PARALLEL_MIN_POSES = 256
 
 
 @njit(cache=True, nogil=True)
@@ -337,15 +339,23 @@ def _offset(base, R, vx, vy, vz, out, joint):
         out[joint, i] = base[i] + (R[i, 0] * vx + R[i, 1] * vy + R[i, 2] * vz)
 
 
-@njit(cache=True, nogil=True)
-def _fk_kernel(pose, column, sign, L, out):
+@njit(cache=True, nogil=True, parallel=True)
+def _fk_parallel(pose, column, sign, L, out, n_chunks):
+    """:func:`_fk_kernel` of ``n_chunks`` chunks of the poses in numba's threads (the same bits)."""
     P = pose.shape[0]
+    for chunk in prange(n_chunks):
+        _fk_kernel(pose, column, sign, L, out, chunk * P // n_chunks, (chunk + 1) * P // n_chunks)
+
+
+@njit(cache=True, nogil=True)
+def _fk_kernel(pose, column, sign, L, out, first, stop):
+    """Joints ``out[p]`` of the poses ``p`` in ``[first, stop)``."""
     n_rot = column.shape[0]
     rot = np.empty((n_rot, 3, 3))
     R, A, T = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     R_root, R_torso, R_limb = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     eye = np.eye(3)
-    for p in range(P):
+    for p in range(first, stop):
         for r in range(n_rot):  # R = I Ry Rx Rz with the angles the joint has
             R[:] = eye
             for a in range(3):
@@ -386,9 +396,10 @@ def _fk_kernel(pose, column, sign, L, out):
 def forward_kinematics(pose: np.ndarray, shape: BodyShape) -> np.ndarray:
     """Joint positions of poses.
 
-    Compiled (one loop over the poses); the products are summed in the order of
+    Compiled (one loop over the poses, in chunks in numba's threads from
+    :data:`PARALLEL_MIN_POSES` poses on); the products are summed in the order of
     :func:`eetrack.fixed_order.matmul3`, without BLAS, so the bits are the same on every
-    machine (issue #15).
+    machine and thread count (issue #15).
 
     Parameters
     ----------
@@ -408,6 +419,11 @@ def forward_kinematics(pose: np.ndarray, shape: BodyShape) -> np.ndarray:
     if pose.shape[-1] != N_DOF:
         raise ValueError(f"pose must have {N_DOF} entries, got shape {pose.shape}")
     lengths = np.array([shape.lengths[name] for name in _LENGTH_ORDER], dtype=np.float64)
-    out = np.empty((pose.shape[0], len(JOINT_NAMES), 3))
-    _fk_kernel(pose, _ROTATION_COLUMN, _ROTATION_SIGN, lengths, out)
+    P = pose.shape[0]
+    out = np.empty((P, len(JOINT_NAMES), 3))
+    threads = get_num_threads()
+    if threads > 1 and P >= PARALLEL_MIN_POSES:
+        _fk_parallel(pose, _ROTATION_COLUMN, _ROTATION_SIGN, lengths, out, threads)
+    else:
+        _fk_kernel(pose, _ROTATION_COLUMN, _ROTATION_SIGN, lengths, out, 0, P)
     return out[0] if single else out

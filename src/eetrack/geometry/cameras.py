@@ -20,21 +20,35 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numba import njit
+from numba import get_num_threads, njit, prange
 
 from eetrack.fixed_order import transform_points
 
 __all__ = ["Camera"]
 
 
+#: fewer points than this are projected in the calling thread (a parallel launch costs more)
+PARALLEL_MIN_POINTS = 4096
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _project_parallel(points, R, t, dist, K, pix, depth, n_chunks):
+    """:func:`_project_points` of ``n_chunks`` chunks of the points in numba's threads."""
+    N = points.shape[0]
+    for chunk in prange(n_chunks):
+        _project_points(points, R, t, dist, K, pix, depth, chunk * N // n_chunks,
+                        (chunk + 1) * N // n_chunks)
+
+
 @njit(cache=True, nogil=True)
-def _project_points(points, R, t, dist, K, pix, depth):
+def _project_points(points, R, t, dist, K, pix, depth, first, stop):
     """Pixels (N, 2) and depths (N,) of world points (N, 3), the model of the module docstring.
 
-    ``x_cam = R X + t``, the distortion, then K; a depth within 1e-9 m of 0 is divided as 1e-9.
+    Points ``first`` to ``stop - 1``: ``x_cam = R X + t``, the distortion, then K; a depth
+    within 1e-9 m of 0 is divided as 1e-9.
     """
     k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
-    for i in range(points.shape[0]):
+    for i in range(first, stop):
         wx, wy, wz = points[i, 0], points[i, 1], points[i, 2]
         xc = wx * R[0, 0] + wy * R[0, 1] + wz * R[0, 2] + t[0]
         yc = wx * R[1, 0] + wy * R[1, 1] + wz * R[1, 2] + t[1]
@@ -179,7 +193,8 @@ class Camera:
         """Project world points to pixels with lens distortion.
 
         Compiled (:func:`_project_points`), the model of the module docstring evaluated in the
-        order written there, without BLAS (issue #15).
+        order written there, without BLAS (issue #15); from :data:`PARALLEL_MIN_POINTS` points
+        on, in chunks in numba's threads (the same bits).
 
         Parameters
         ----------
@@ -197,8 +212,13 @@ class Camera:
         points = np.asarray(points, dtype=np.float64)
         flat = np.ascontiguousarray(points.reshape(-1, 3))
         pix = np.empty((flat.shape[0], 2))
-        z = np.empty(flat.shape[0])
-        _project_points(flat, self.R, self.t, self.dist, self.K, pix, z)
+        N = flat.shape[0]
+        z = np.empty(N)
+        threads = get_num_threads()
+        if threads > 1 and N >= PARALLEL_MIN_POINTS:  # the same bits in chunks
+            _project_parallel(flat, self.R, self.t, self.dist, self.K, pix, z, threads)
+        else:
+            _project_points(flat, self.R, self.t, self.dist, self.K, pix, z, 0, N)
         pix = pix.reshape(*points.shape[:-1], 2)
         return (pix, z.reshape(points.shape[:-1])) if return_depth else pix
 
