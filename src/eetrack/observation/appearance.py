@@ -196,30 +196,29 @@ class EigenTemplate:
         """
         return self._distances(self._centred(patches))
 
-    def _distances(self, xc: np.ndarray, scratch: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def _distances(self, xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`distances` of centred patches, overwritten by their residuals.
 
         Parameters
         ----------
         xc : ndarray of shape (N, D) float32, C-contiguous
             ``x - mu``; holds the residual ``x - mu - Phi y`` afterwards.
-        scratch : ndarray of shape (N, D) float32, C-contiguous, optional
-            Receives ``Phi y`` (allocated when not given).
 
         Returns
         -------
         difs, dffs : ndarray of shape (N,)
         """
         y = xc @ self.components
-        residual = np.matmul(y, self.components.T, out=scratch)
-        np.subtract(xc, residual, out=xc)
+        np.subtract(xc, y @ self.components.T, out=xc)
         difs = (y.astype(np.float64) ** 2 / self.eigenvalues).sum(axis=1)
         dffs = np.einsum("nd,nd->n", xc, xc).astype(np.float64) / self.rho
         return difs, dffs
 
     def energy(self, patches: np.ndarray) -> np.ndarray:
         """Appearance energy ``d_a = (DIFS + DFFS) / D`` (about 1 for patches of the model).
+
+        The reference; the limb filters score raw patches with
+        :func:`eetrack.observation.patch_energy.raw_patch_energies`, the same up to rounding.
 
         Parameters
         ----------
@@ -230,22 +229,7 @@ class EigenTemplate:
         -------
         ndarray of shape (N,)
         """
-        return self.centred_energy(self._centred(patches))
-
-    def centred_energy(self, xc: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`energy` of centred patches, in the caller's buffers.
-
-        Parameters
-        ----------
-        xc : ndarray of shape (N, D) float32, C-contiguous
-            ``x - mu``; overwritten by the residuals (see :meth:`_distances`).
-        scratch : ndarray of shape (N, D) float32, C-contiguous, optional
-
-        Returns
-        -------
-        ndarray of shape (N,)
-        """
-        difs, dffs = self._distances(xc, scratch)
+        difs, dffs = self._distances(self._centred(patches))
         return (difs + dffs) / self.D
 
 
