@@ -22,3 +22,19 @@ def small_sequence(tmp_path_factory) -> Path:
 
     return synthesize(tmp_path_factory.mktemp("seq") / "walk", n_frames=24, n_cameras=3,
                       seed=5, size=(320, 240))
+
+
+@pytest.fixture
+def two_threads():
+    """Run with two numba threads, restored afterwards; skip where numba cannot have two.
+
+    Prefetching and the chunked parallel paths of the kernels are off with one thread.
+    """
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has fewer than 2 threads here")
+    before = numba.get_num_threads()
+    numba.set_num_threads(2)
+    yield
+    numba.set_num_threads(before)

@@ -387,19 +387,6 @@ def test_forward_kinematics_equals_numpy():
     np.testing.assert_array_equal(single, joints[7])
 
 
-@pytest.fixture
-def two_threads():
-    """numba at two threads (skipped where it cannot have two), restored afterwards."""
-    import numba
-
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("numba has one thread here: the parallel kernels are not used")
-    previous = numba.get_num_threads()
-    numba.set_num_threads(2)
-    yield
-    numba.set_num_threads(previous)
-
-
 def test_parallel_forward_kinematics_and_projection_same_bits(two_threads):
     """Many poses or points are computed in chunks in numba's threads: the same bits."""
     from eetrack.geometry import body, cameras

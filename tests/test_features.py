@@ -226,17 +226,6 @@ def test_feature_cache():
     assert off.edges.sum() > seven.edges.sum()
 
 
-@pytest.fixture
-def two_threads():
-    """Run with two numba threads (prefetching is off with one), restored afterwards."""
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("numba has fewer than 2 threads here")
-    before = numba.get_num_threads()
-    numba.set_num_threads(2)
-    yield
-    numba.set_num_threads(before)
-
-
 def _same_features(a, b):
     for name in ("edges", "distance", "outline", "foreground"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
