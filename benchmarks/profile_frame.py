@@ -229,8 +229,11 @@ def _median_runs(results: list[dict]) -> tuple[list[dict], dict]:
             runs = [repeats[i][tree] for i in order if tree in repeats[i]]
             if not runs:
                 continue
-            by_time = sorted(runs, key=lambda run: run["seconds_per_frame"])
-            chosen = repeats[pick][tree] if pick is not None else by_time[(len(runs) - 1) // 2]
+            if pick is not None:
+                chosen = repeats[pick][tree]
+            else:  # no speed-ups: the run of median s/frame
+                by_time = sorted(runs, key=lambda run: run["seconds_per_frame"])
+                chosen = by_time[(len(runs) - 1) // 2]
             rows.append({**chosen, "repeats": len(runs),
                          "seconds_per_frame": median(run["seconds_per_frame"] for run in runs)})
     return rows, speedups
