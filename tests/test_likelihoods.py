@@ -253,6 +253,36 @@ def test_select_edge_points_keeps_band_and_count():
     assert np.ptp(few[:, 1]) > 0.5 * np.ptp(all_pts[d < band][:, 1])
 
 
+def _near_by_kd_tree(edges, contour, band):
+    """The edge pixels closer than ``band`` to a contour sample, by a k-d tree (row-major)."""
+    ys, xs = np.nonzero(edges)
+    pts = np.column_stack([xs, ys]).astype(np.float64)
+    d, _ = cKDTree(contour).query(pts, distance_upper_bound=band)
+    return pts[np.isfinite(d)]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_select_edge_points_equal_kd_tree_selection(seed):
+    # the compiled disc marking against a k-d tree query, also for samples on the pixel grid
+    # (pixels at exactly band_px are then not near) and samples near or outside the border
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(20, 140, 2)
+    edges = rng.random((h, w)) < rng.choice([0.02, 0.3, 0.9])
+    contour = rng.uniform(-10, [w + 10, h + 10], (rng.integers(1, 60), 2))
+    if seed % 2:
+        contour = np.round(contour)
+    for band in (0.5, 3.0, 5.0, 12.5):
+        ref = _near_by_kd_tree(edges, contour, band)
+        got = select_edge_points(edges, contour, band, 10 ** 6)
+        np.testing.assert_array_equal(got, ref)
+        n = max(len(ref) // 3, 1)
+        sub = select_edge_points(edges, contour, band, n)
+        assert len(sub) == min(n, len(ref))
+        if len(ref) > n:
+            np.testing.assert_array_equal(sub, ref[np.linspace(0, len(ref) - 1, n).round()
+                                                   .astype(int)])
+
+
 @pytest.mark.parametrize("empty", ["edges", "contour"])
 def test_select_edge_points_empty(empty):
     edges = np.zeros((20, 20), bool) if empty == "edges" else np.ones((20, 20), bool)

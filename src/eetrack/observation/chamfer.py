@@ -36,7 +36,6 @@ import cv2
 import numpy as np
 from numba import get_num_threads, njit, prange
 from scipy import ndimage
-from scipy.spatial import cKDTree
 
 from eetrack.geometry.part_table import (
     TABLE_SIZE,
@@ -100,10 +99,15 @@ def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float
                        ) -> np.ndarray:
     """Image edge pixels near a predicted model contour, evenly subsampled.
 
+    A pixel is near when it is closer than ``band_px`` to one of the contour samples (the
+    criterion of a k-d tree query with ``distance_upper_bound=band_px``, which
+    ``tests/test_likelihoods.py`` compares it with).
+
     Parameters
     ----------
     edges : ndarray of shape (H, W) bool
-        Image edge map E^I of one camera.
+        Image edge map E^I of one camera (or any mask: the silhouette term passes the
+        foreground).
     contour_xy : ndarray of shape (N, 2)
         Visible contour samples of the predicted pose in that camera.
     band_px : float
@@ -113,7 +117,7 @@ def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float
     Returns
     -------
     ndarray of shape (M, 2) float64, M <= n
-        Pixel (x, y) positions.
+        Pixel (x, y) positions, in row-major order of the image.
     """
     if len(contour_xy) == 0:
         return np.empty((0, 2))
@@ -121,15 +125,54 @@ def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float
     H, W = edges.shape
     lo = np.clip(np.floor(contour_xy.min(axis=0) - band_px), 0, [W, H]).astype(np.int64)
     hi = np.clip(np.ceil(contour_xy.max(axis=0) + band_px) + 1, 0, [W, H]).astype(np.int64)
-    ys, xs = np.nonzero(edges[lo[1]:hi[1], lo[0]:hi[0]])
-    if xs.size == 0:
-        return np.empty((0, 2))
-    pts = np.stack([xs + lo[0], ys + lo[1]], axis=1).astype(np.float64)
-    d, _ = cKDTree(contour_xy).query(pts, distance_upper_bound=band_px)
-    near = pts[np.isfinite(d)]
+    near = _near_pixels(np.ascontiguousarray(edges, dtype=np.bool_),
+                        np.ascontiguousarray(contour_xy, dtype=np.float64), float(band_px),
+                        lo[0], lo[1], hi[0], hi[1])
     if len(near) > n:
         near = near[np.linspace(0, len(near) - 1, n).round().astype(np.int64)]
     return near
+
+
+@njit(cache=True, nogil=True)
+def _near_pixels(mask, points, band, x_lo, y_lo, x_hi, y_hi):
+    """The pixels of ``mask[y_lo:y_hi, x_lo:x_hi]`` closer than ``band`` to one of ``points``.
+
+    Every point marks the pixels of its disc in a map of the box; the marked pixels of the
+    mask are then read row by row. The squared distance ``(x - px)^2 + (y - py)^2 < band^2``
+    is the one a k-d tree compares.
+
+    Returns
+    -------
+    ndarray of shape (M, 2) float64
+        (x, y) of the pixels, in row-major order.
+    """
+    w, h = max(x_hi - x_lo, 0), max(y_hi - y_lo, 0)
+    near = np.zeros((h, w), dtype=np.bool_)
+    band2 = band * band
+    for i in range(points.shape[0]):
+        px, py = points[i, 0], points[i, 1]
+        if not (np.isfinite(px) and np.isfinite(py)):
+            continue
+        x0, x1 = max(int(np.floor(px - band)), x_lo), min(int(np.ceil(px + band)), x_hi - 1)
+        y0, y1 = max(int(np.floor(py - band)), y_lo), min(int(np.ceil(py + band)), y_hi - 1)
+        for y in range(y0, y1 + 1):
+            dy2 = (y - py) * (y - py)
+            for x in range(x0, x1 + 1):
+                if (x - px) * (x - px) + dy2 < band2:
+                    near[y - y_lo, x - x_lo] = True
+    count = 0
+    for y in range(h):
+        for x in range(w):
+            if near[y, x] and mask[y + y_lo, x + x_lo]:
+                count += 1
+    out = np.empty((count, 2))
+    count = 0
+    for y in range(h):
+        for x in range(w):
+            if near[y, x] and mask[y + y_lo, x + x_lo]:
+                out[count, 0], out[count, 1] = x + x_lo, y + y_lo
+                count += 1
+    return out
 
 
 @njit(cache=True, inline="always")
