@@ -4,13 +4,20 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from eetrack.observation import distance_transform
 from eetrack.observation.distance_transform import truncated_distance
 from eetrack.observation.features import distance_map
 
 
 @pytest.mark.parametrize("density", [0.0005, 0.01, 0.2, 0.7])
 @pytest.mark.parametrize("max_distance", [2.5, 7.0, 25.0, 1e6])
-def test_truncated_distances_equal_scipy_edt(density, max_distance):
+@pytest.mark.parametrize("row_pass", ["default", "envelope", "window"])
+def test_truncated_distances_equal_scipy_edt(density, max_distance, row_pass, monkeypatch):
+    # the default takes the windowed row pass up to WINDOW_MAX_CAP and the envelope above it;
+    # each is also forced on every truncation
+    if row_pass != "default":
+        monkeypatch.setattr(distance_transform, "WINDOW_MAX_CAP",
+                            0 if row_pass == "envelope" else 10 ** 9)
     rng = np.random.default_rng(int(density * 1e4))
     for _ in range(15):
         H, W = rng.integers(1, 90, 2)

@@ -13,6 +13,12 @@ counting at a cap ``K > max_distance_px``; the row pass builds the envelope of t
 the columns that have an edge pixel within ``K`` only. A capped parabola is at least ``K^2``
 everywhere, above the truncation, so every pixel nearer than ``max_distance_px`` to an edge gets
 its exact distance and every other pixel the truncation.
+
+For the small caps of the likelihood (``K = 26`` at its default truncation) the row pass is
+instead the minimum over the ``2K - 1`` columns within ``K`` of a pixel, ``min_dx dx^2 +
+g(x + dx)^2``: more arithmetic than the envelope, but in loops that the compiler vectorises and
+without its divisions, so faster (7.2 to 4.8 ms for a 640x480 edge map on one core). Columns
+farther than ``K`` contribute at least ``K^2``, so the two passes give the same integers.
 """
 
 from __future__ import annotations
@@ -35,6 +41,57 @@ def _columns(edges, cap, out):
     for y in range(H - 2, -1, -1):
         for x in range(W):
             out[y, x] = min(out[y, x], out[y + 1, x] + 1)
+
+
+#: caps up to this take the windowed row pass (:func:`_rows_window`), larger ones the envelope
+WINDOW_MAX_CAP = 64
+
+
+@njit(cache=True, inline="always")
+def _truncated(d2, cap2, limit, max_distance):
+    """The distance of an integer squared distance ``d2``, truncated (float32)."""
+    # sqrt(d2) >= cap > max_distance: the truncation, without the square root
+    return limit if d2 >= cap2 else np.float32(min(np.sqrt(np.float64(d2)), max_distance))
+
+
+@njit(cache=True, nogil=True)
+def _window_min(g2, acc, n):
+    """``acc[x] = min(acc[x], g2[x +- dx] + dx^2)`` for ``0 < dx < n``, ``n <= len(g2)``.
+
+    Exact: the values are integers below 2^24 in float32. The indices are unsigned, so that
+    numba adds no wrap-around test and the loops vectorise.
+    """
+    W = np.uint64(g2.shape[0])
+    for dx in range(np.uint64(1), np.uint64(n)):
+        d2 = np.float32(dx * dx)
+        for x in range(np.uint64(0), W - dx):  # the column dx to the right
+            v = g2[x + dx] + d2
+            acc[x] = v if v < acc[x] else acc[x]
+        for x in range(dx, W):  # the column dx to the left
+            v = g2[x - dx] + d2
+            acc[x] = v if v < acc[x] else acc[x]
+
+
+@njit(cache=True, nogil=True)
+def _rows_window(g, cap, max_distance, out):
+    """The row pass as a minimum over the columns within ``cap`` (``cap <= WINDOW_MAX_CAP``)."""
+    H, W = g.shape
+    g2 = np.empty(W, dtype=np.float32)
+    acc = np.empty(W, dtype=np.float32)
+    limit = np.float32(max_distance)
+    cap2 = np.float32(cap * cap)
+    for y in range(H):
+        near = False
+        for x in range(W):
+            g2[x] = np.float32(g[y, x] * g[y, x])
+            near |= g[y, x] < cap
+        if not near:
+            out[y, :] = limit
+            continue
+        acc[:] = g2
+        _window_min(g2, acc, min(cap, W))
+        for x in range(W):
+            out[y, x] = _truncated(acc[x], cap2, limit, max_distance)
 
 
 @njit(cache=True, nogil=True)
@@ -70,9 +127,7 @@ def _rows(g, cap, max_distance, out):
                 k += 1
             p = v[k]
             d2 = (x - p) * (x - p) + g[y, p] * g[y, p]
-            # sqrt(d2) >= cap > max_distance: the truncation, without the square root
-            out[y, x] = limit if d2 >= cap2 else np.float32(min(np.sqrt(np.float64(d2)),
-                                                                  max_distance))
+            out[y, x] = _truncated(d2, cap2, limit, max_distance)
 
 
 def truncated_distance(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
@@ -99,5 +154,6 @@ def truncated_distance(edges: np.ndarray, max_distance_px: float) -> np.ndarray:
     out = np.empty(edges.shape, dtype=np.float32)
     if edges.size:
         _columns(edges, cap, columns)
-        _rows(columns, cap, float(max_distance_px), out)
+        rows = _rows_window if cap <= WINDOW_MAX_CAP else _rows
+        rows(columns, cap, float(max_distance_px), out)
     return out
