@@ -90,3 +90,25 @@ def test_off_and_bad_configurations():
             KeypointConfig(**bad)
         with pytest.raises(ValueError, match=rf"(?=.*\[keypoints\])(?=.*{key})"):
             load_config(TrackConfig, None, {"keypoints": bad})
+
+
+def test_compiled_term_equals_the_numpy_formula():
+    # poses around the truth, one of them partly behind camera 0; missing, unconfident and
+    # wild detections; every camera without a detection in one case
+    rng = np.random.default_rng(4)
+    cameras = _cameras()
+    shape, joints = _truth()
+    seen = _observation(joints, cameras, rng, noise_px=3.0)
+    xy, conf = seen.xy.copy(), rng.uniform(0.0, 1.0, (3, 15))
+    xy[0, :4] = np.nan
+    xy[2, J["r_wrist"]] += 500.0
+    poses = forward_kinematics(make_pose()[None] + rng.normal(0, 0.1, (40, 36)), shape)
+    poses[0] += np.array([4.5, 0.0, 0.0])  # through camera 0 at (4, 0, 1.5)
+    obs = KeypointObservation(cameras, xy, conf, seen.config)
+    got, ref = obs(poses), obs.reference(poses)
+    assert np.all(np.isfinite(got)) and np.all(got <= 0)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+    behind = np.isnan(obs.residuals(poses[:1])[0, 0]) & np.isfinite(xy[0, :, 0])
+    assert behind.sum() > 0  # detected joints of pose 0 behind camera 0
+    none = KeypointObservation(cameras, xy, np.zeros((3, 15)), seen.config)
+    np.testing.assert_array_equal(none(poses), 0.0)

@@ -23,6 +23,7 @@ from eetrack.geometry.body import BodyShape, N_DOF, forward_kinematics, pose_lim
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.kinematics import pose_from_joints
 from eetrack.observation.features import distance_map
+from eetrack.observation.keypoint_term import KeypointConfig, KeypointObservation
 
 rng = np.random.default_rng(1)
 shape = BodyShape()
@@ -37,6 +38,9 @@ cam = Camera(name="c", size=(640, 480), K=K, dist=np.array([-0.1, 0.01, 0.0, 0.0
              t=np.array([0.1, 0.9, 4.0]))
 pix = cam.project(joints)
 fit, _ = pose_from_joints(joints[0], shape)
+detections = KeypointObservation([cam], pix[:1] + rng.normal(0, 4.0, (1, 15, 2)),
+                                 rng.uniform(0.2, 1.0, (1, 15)), KeypointConfig())
+keypoint_term = detections(joints)
 
 def loglik(x):
     return -np.sum(x[:, :6] ** 2 * (1.0 + 0.1 * x[:, :6] ** 2), axis=1) * 50.0  # no np.exp
@@ -48,7 +52,7 @@ step = filters.annealed_step(poses, np.zeros(800), propagate, loglik, np.random.
                              layers=5)
 edges = rng.random((120, 160)) < 0.01
 h = hashlib.sha256()
-for a in (joints, pix, fit, step.particles, step.logw, step.estimate,
+for a in (joints, pix, fit, keypoint_term, step.particles, step.logw, step.estimate,
           np.array(step.betas), distance_map(edges, 25.0)):
     h.update(np.ascontiguousarray(a).tobytes())
 print(h.hexdigest())

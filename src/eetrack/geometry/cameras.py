@@ -24,7 +24,7 @@ from numba import get_num_threads, njit, prange
 
 from eetrack.fixed_order import transform_points
 
-__all__ = ["Camera"]
+__all__ = ["Camera", "project_point"]
 
 
 #: fewer points than this are projected in the calling thread (a parallel launch costs more)
@@ -44,24 +44,35 @@ def _project_parallel(points, R, t, dist, K, pix, depth, n_chunks):
 def _project_points(points, R, t, dist, K, pix, depth, first, stop):
     """Pixels (N, 2) and depths (N,) of world points (N, 3), the model of the module docstring.
 
-    Points ``first`` to ``stop - 1``: ``x_cam = R X + t``, the distortion, then K; a depth
-    within 1e-9 m of 0 is divided as 1e-9.
+    Points ``first`` to ``stop - 1``, each by :func:`project_point`.
     """
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
     for i in range(first, stop):
-        wx, wy, wz = points[i, 0], points[i, 1], points[i, 2]
-        xc = wx * R[0, 0] + wy * R[0, 1] + wz * R[0, 2] + t[0]
-        yc = wx * R[1, 0] + wy * R[1, 1] + wz * R[1, 2] + t[1]
-        z = wx * R[2, 0] + wy * R[2, 1] + wz * R[2, 2] + t[2]
-        zsafe = 1e-9 if abs(z) < 1e-9 else z
-        x, y = xc / zsafe, yc / zsafe
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        pix[i, 0] = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
-        pix[i, 1] = K[1, 1] * yd + K[1, 2]
-        depth[i] = z
+        pix[i, 0], pix[i, 1], depth[i] = project_point(points[i, 0], points[i, 1],
+                                                       points[i, 2], R, t, dist, K)
+
+
+@njit(cache=True, inline="always")
+def project_point(wx, wy, wz, R, t, dist, K):
+    """Pixel ``(u, v)`` and depth of the world point ``(wx, wy, wz)``: the module's model.
+
+    ``x_cam = R X + t``, the distortion, then K; a depth within 1e-9 m of 0 is divided as
+    1e-9. For compiled callers (:meth:`Camera.project` is this for arrays).
+
+    Returns
+    -------
+    u, v, z : float
+    """
+    xc = wx * R[0, 0] + wy * R[0, 1] + wz * R[0, 2] + t[0]
+    yc = wx * R[1, 0] + wy * R[1, 1] + wz * R[1, 2] + t[1]
+    z = wx * R[2, 0] + wy * R[2, 1] + wz * R[2, 2] + t[2]
+    zsafe = 1e-9 if abs(z) < 1e-9 else z
+    x, y = xc / zsafe, yc / zsafe
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2], z
 
 
 def _frozen_array(value, shape: tuple[int, ...], name: str) -> np.ndarray:

@@ -19,6 +19,11 @@ whatever the number of joints it detected; joints under ``min_confidence`` and j
 camera are left out. The detector's confidence already falls for joints it cannot see well
 (occluded, blurred), which is the visibility weighting.
 
+The sums are compiled (:func:`_log_likelihoods`), one pose at a time in a fixed order, with the
+C library's ``log1p``: NumPy's ``log1p`` takes an AVX-512 loop on CPUs that have it, whose last
+bits differ from its AVX2 loop's, and a particle filter amplifies such a difference into another
+trajectory. :meth:`KeypointObservation.reference` is the NumPy formula, for the tests.
+
 Systematic offsets between a detector's keypoints and the model's joints (detected hips sit
 lateral and low of the joint centres, :mod:`eetrack.io.keypoints`) do not bias the tracker when
 the body's segment lengths are measured on the same detections (the automatic start does), since
@@ -30,8 +35,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
-from eetrack.geometry.cameras import Camera
+from eetrack.geometry.cameras import Camera, project_point
 from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import KeypointError, Keypoints2D, to_joints15
 from eetrack.observation.people import triangulate_sequence
@@ -114,6 +120,12 @@ class KeypointObservation:
             out[:, c] = np.where(depth > 0, r, np.nan)
         return out
 
+    @property
+    def sigma_px(self) -> np.ndarray:
+        """(C,) the residual scale ``sigma_k`` of every camera, pixels."""
+        return self.config.sigma_height_fraction * np.array([c.height for c in self.cameras],
+                                                            dtype=np.float64)
+
     def __call__(self, joints: np.ndarray) -> np.ndarray:
         """``log P(u | x)`` of P poses (module docstring).
 
@@ -125,15 +137,66 @@ class KeypointObservation:
         -------
         ndarray of shape (P,)
         """
+        joints = np.ascontiguousarray(joints, dtype=np.float64)
+        cams = self.cameras
+        out = np.zeros(joints.shape[0])
+        _log_likelihoods(joints, np.stack([c.R for c in cams]), np.stack([c.t for c in cams]),
+                         np.stack([c.dist for c in cams]), np.stack([c.K for c in cams]),
+                         np.ascontiguousarray(self.xy, dtype=np.float64),
+                         np.ascontiguousarray(self.weights, dtype=np.float64), self.sigma_px,
+                         float(self.config.weight), out)
+        return out
+
+    def reference(self, joints: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` in NumPy (for the tests; its ``log1p`` depends on the CPU)."""
         w = self.weights  # (C, 15)
         r = self.residuals(joints)
         w = np.where(np.isfinite(r), w, 0.0)  # (P, C, 15)
-        sigma = self.config.sigma_height_fraction * np.array([c.height for c in self.cameras])
-        rho = np.log1p(np.square(np.nan_to_num(r) / sigma[:, None]))
+        rho = np.log1p(np.square(np.nan_to_num(r) / self.sigma_px[:, None]))
         total = w.sum(axis=-1)
         per_camera = np.divide((w * rho).sum(axis=-1), total, out=np.zeros_like(total),
                                where=total > 0)
         return -self.config.weight * per_camera.sum(axis=-1)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _log_likelihoods(joints, R, t, dist, K, xy, weights, sigma, weight, out):
+    """The keypoint term of P poses, each summed in a fixed order (cameras, then joints).
+
+    Parameters
+    ----------
+    joints : ndarray of shape (P, J, 3)
+    R, t, dist, K : ndarray of shape (C, 3, 3), (C, 3), (C, 5), (C, 3, 3)
+        The cameras (:func:`eetrack.geometry.cameras.project_point`).
+    xy : ndarray of shape (C, J, 2)
+        Detections (NaN where none).
+    weights : ndarray of shape (C, J)
+        Confidences kept (:attr:`KeypointObservation.weights`).
+    sigma : ndarray of shape (C,)
+    weight : float
+        ``w``.
+    out : ndarray of shape (P,), zeros
+        Receives ``log P(u | x)``.
+    """
+    P, n_joints = joints.shape[:2]
+    for c in range(xy.shape[0]):
+        Rc, tc, dc, Kc = R[c], t[c], dist[c], K[c]  # views once per camera, not per pose
+        for p in prange(P):
+            seen, acc = 0.0, 0.0
+            for j in range(n_joints):
+                u, v, z = project_point(joints[p, j, 0], joints[p, j, 1], joints[p, j, 2], Rc,
+                                        tc, dc, Kc)
+                dx, dy = u - xy[c, j, 0], v - xy[c, j, 1]
+                r = np.sqrt(dx * dx + dy * dy)
+                if weights[c, j] == 0.0 or not z > 0.0 or not np.isfinite(r):
+                    continue
+                r = r / sigma[c]
+                seen += weights[c, j]
+                acc += weights[c, j] * np.log1p(r * r)
+            if seen > 0.0:
+                out[p] += acc / seen
+    for p in range(P):
+        out[p] *= -weight
 
 
 @dataclass(frozen=True, eq=False)
