@@ -24,6 +24,7 @@ from eetrack.geometry.cameras import Camera
 from eetrack.geometry.kinematics import pose_from_joints
 from eetrack.observation.features import distance_map
 from eetrack.observation.keypoint_term import KeypointConfig, KeypointObservation
+from eetrack.observation.triangulation import triangulate_points
 
 rng = np.random.default_rng(1)
 shape = BodyShape()
@@ -41,6 +42,12 @@ fit, _ = pose_from_joints(joints[0], shape)
 detections = KeypointObservation([cam], pix[:1] + rng.normal(0, 4.0, (1, 15, 2)),
                                  rng.uniform(0.2, 1.0, (1, 15)), KeypointConfig())
 keypoint_term = detections(joints)
+# the automatic start and the recovery triangulate keypoints (undistortion, DLT)
+side = Camera(name="d", size=(640, 480), K=K, dist=np.array([0.05, -0.01, 0.001, 0.0, 0.0]),
+              R=np.array([[-1.0, 0, 0], [0, 0, -1], [0, -1, 0]]), t=np.array([0.2, 0.8, 4.5]))
+points = joints[:20].reshape(-1, 3)
+seen = np.stack([c.project(points) for c in (cam, side)]) + rng.normal(0, 2.0, (2, 300, 2))
+triangulated = triangulate_points(seen, np.full((2, 300), 0.9), [cam, side], min_views=2).points
 
 def loglik(x):
     return -np.sum(x[:, :6] ** 2 * (1.0 + 0.1 * x[:, :6] ** 2), axis=1) * 50.0  # no np.exp
@@ -52,7 +59,7 @@ step = filters.annealed_step(poses, np.zeros(800), propagate, loglik, np.random.
                              layers=5)
 edges = rng.random((120, 160)) < 0.01
 h = hashlib.sha256()
-for a in (joints, pix, fit, keypoint_term, step.particles, step.logw, step.estimate,
+for a in (joints, pix, fit, keypoint_term, triangulated, step.particles, step.logw, step.estimate,
           np.array(step.betas), distance_map(edges, 25.0)):
     h.update(np.ascontiguousarray(a).tobytes())
 print(h.hexdigest())

@@ -327,3 +327,23 @@ def test_sequence_reseeds_after_a_lost_frame():
     for t in (0, 2, 3):
         assert np.all(1000 * np.linalg.norm(seq.joints[t] - truth[t], axis=-1) < 15.0)
     np.testing.assert_array_equal(seq.person[[0, 2, 3]], 0)
+
+
+def test_least_singular_vectors_match_lapack():
+    # the Jacobi least eigenvector against LAPACK's eigh: random, exactly rank-deficient and
+    # badly scaled DLT-like systems
+    from eetrack.fixed_order import least_singular_vectors
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(600, 8, 4))
+    A[:200, :, 3] = A[:200, :, :3] @ rng.normal(size=3)  # a null vector exists
+    A[200:400] *= np.array([1e3, 1.0, 1e-3, 1.0])
+    h = least_singular_vectors(A)
+    ref = np.linalg.eigh(np.swapaxes(A, 1, 2) @ A)[1][:, :, 0]
+    np.testing.assert_allclose(np.linalg.norm(h, axis=1), 1.0, atol=1e-14)
+    np.testing.assert_allclose(np.abs(np.sum(h * ref, axis=1)), 1.0, atol=1e-12)
+    residual = np.linalg.norm(np.einsum("nij,nj->ni", A, h), axis=1)
+    best = np.linalg.norm(np.einsum("nij,nj->ni", A, ref), axis=1)
+    assert np.all(residual <= best + 1e-12) and residual[:200].max() < 1e-12
+    big = np.argmax(np.abs(h), axis=1)
+    assert np.all(h[np.arange(len(h)), big] > 0)  # the documented sign

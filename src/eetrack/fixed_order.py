@@ -9,7 +9,7 @@ bits on every CPU and thread count. Three things in NumPy/SciPy do not:
   kernel-dependent order;
 * NumPy's SIMD-dispatched transcendental loops: ``np.exp``, ``np.log``, ``np.arcsin`` of float64
   give different last bits with AVX-512 (``X86_V4``) than with AVX2;
-* LAPACK (``scipy.optimize.least_squares``), which is BLAS underneath.
+* LAPACK (``scipy.optimize.least_squares``, ``np.linalg.eigh``), which is BLAS underneath.
 
 The helpers here use only element-wise IEEE operations (``+ - * /``, ``sqrt``: correctly
 rounded everywhere), reductions in a fixed order, and the C library's ``exp``/``log`` one
@@ -25,7 +25,8 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["exp", "logsumexp", "matmul3", "pairwise_sum", "transform_points"]
+__all__ = ["exp", "least_singular_vectors", "logsumexp", "matmul3", "pairwise_sum",
+           "transform_points"]
 
 
 @njit(cache=True, nogil=True)
@@ -165,3 +166,91 @@ def transform_points(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.nda
     p = np.asarray(points, dtype=np.float64)
     return (p[..., 0, None] * R[:, 0] + p[..., 1, None] * R[:, 1]
             + p[..., 2, None] * R[:, 2]) + t
+
+
+def least_singular_vectors(A: np.ndarray) -> np.ndarray:
+    """The unit ``h`` minimising ``|A h|`` of every matrix of a stack, without BLAS or LAPACK.
+
+    The eigenvector of the smallest eigenvalue of ``A^T A``, which ``np.linalg.eigh`` gives with
+    LAPACK (OpenBLAS's kernels, chosen per CPU). Here ``A^T A`` is summed in a fixed order and
+    diagonalised by cyclic Jacobi rotations, which converge to full accuracy for symmetric
+    matrices (sweeps until no off-diagonal entry is above 1e-18 of its diagonal neighbours).
+
+    Parameters
+    ----------
+    A : array_like of shape (N, m, n)
+
+    Returns
+    -------
+    ndarray of shape (N, n)
+        Unit vectors, each with the sign that makes its largest entry (by magnitude) positive.
+    """
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    out = np.empty((A.shape[0], A.shape[2]))
+    _least_singular_vectors(A, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _least_singular_vectors(A, out):
+    """:func:`least_singular_vectors` into ``out`` (N, n)."""
+    N, m, n = A.shape
+    M = np.empty((n, n))
+    V = np.empty((n, n))
+    for k in range(N):
+        for i in range(n):
+            for j in range(n):
+                s = 0.0
+                for r in range(m):
+                    s += A[k, r, i] * A[k, r, j]
+                M[i, j] = s
+                V[i, j] = 1.0 if i == j else 0.0
+        _jacobi(M, V)
+        best = 0
+        for i in range(1, n):
+            if M[i, i] < M[best, best]:
+                best = i
+        big = 0
+        for i in range(1, n):
+            if abs(V[i, best]) > abs(V[big, best]):
+                big = i
+        sign = 1.0 if V[big, best] >= 0.0 else -1.0
+        for i in range(n):
+            out[k, i] = sign * V[i, best]
+
+
+@njit(cache=True, nogil=True)
+def _jacobi(M, V, max_sweeps=60):
+    """Diagonalise the symmetric ``M`` in place by cyclic Jacobi rotations; ``V`` collects them.
+
+    Each rotation zeroes ``M[p, q]`` (the textbook formulation: ``t = sign(theta) / (|theta| +
+    sqrt(theta^2 + 1))``); afterwards the columns of ``V`` are the eigenvectors of the input and
+    the diagonal of ``M`` its eigenvalues.
+    """
+    n = M.shape[0]
+    for _ in range(max_sweeps):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = M[p, q]
+                if abs(apq) <= 1e-18 * (abs(M[p, p]) + abs(M[q, q])) or apq == 0.0:
+                    M[p, q] = M[q, p] = 0.0
+                    continue
+                rotated = True
+                theta = (M[q, q] - M[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for r in range(n):  # columns p and q, then rows p and q
+                    mrp, mrq = M[r, p], M[r, q]
+                    M[r, p], M[r, q] = c * mrp - s * mrq, s * mrp + c * mrq
+                for r in range(n):
+                    mpr, mqr = M[p, r], M[q, r]
+                    M[p, r], M[q, r] = c * mpr - s * mqr, s * mpr + c * mqr
+                for r in range(n):
+                    vrp, vrq = V[r, p], V[r, q]
+                    V[r, p], V[r, q] = c * vrp - s * vrq, s * vrp + c * vrq
+        if not rotated:
+            return

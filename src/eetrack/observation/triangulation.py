@@ -42,6 +42,7 @@ from itertools import combinations
 
 import numpy as np
 
+from eetrack.fixed_order import least_singular_vectors
 from eetrack.geometry.body import JOINT_NAMES, J
 from eetrack.geometry.cameras import Camera
 
@@ -171,7 +172,7 @@ def _dlt(norm: np.ndarray, weight: np.ndarray, proj: np.ndarray) -> np.ndarray:
     C, N = weight.shape
     rows = norm[..., None] * proj[:, None, 2:3, :] - proj[:, None, :2, :]  # (C, N, 2, 4)
     A = (rows * weight[..., None, None]).transpose(1, 0, 2, 3).reshape(N, 2 * C, 4)
-    h = np.linalg.eigh(A.transpose(0, 2, 1) @ A)[1][:, :, 0]  # least eigenvector of A^T A
+    h = least_singular_vectors(A)  # least eigenvector of A^T A, the same bits on every CPU
     w = h[:, 3:]
     finite = np.abs(w[:, 0]) > 1e-12
     return np.where(finite[:, None], h[:, :3] / np.where(finite[:, None], w, 1.0), np.nan)
