@@ -2,8 +2,12 @@
 
 The annealed filter turns a one-ulp difference into a different trajectory within a few frames,
 so the arithmetic of the tracking path must not depend on OpenBLAS's kernel (chosen per CPU),
-NumPy's SIMD dispatch (AVX-512 or AVX2) or the thread counts. Each emulated machine runs the
-path's building blocks in a subprocess; their results must agree bit for bit.
+NumPy's SIMD dispatch (AVX-512 or AVX2), OpenCV's or the thread counts. Each emulated machine
+runs the path's building blocks in a subprocess; their results must agree bit for bit.
+
+Not emulated: the C library's own choice of FMA-compiled ``sin``/``cos``/``exp``/``log`` on CPUs
+with AVX2 and FMA. A CPU without them gets other last bits from glibc (README, Reproducibility),
+so the claim is for x86-64 CPUs with AVX2 and FMA.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from eetrack.inference import filters
 from eetrack.geometry.body import BodyShape, N_DOF, forward_kinematics, pose_limits
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.kinematics import pose_from_joints
-from eetrack.observation.features import distance_map
+from eetrack.observation.features import FeatureConfig, distance_map, edge_map
 from eetrack.observation.keypoint_term import KeypointConfig, KeypointObservation
 from eetrack.observation.triangulation import triangulate_points
 
@@ -58,9 +62,10 @@ def propagate(x, scale, rng):
 step = filters.annealed_step(poses, np.zeros(800), propagate, loglik, np.random.default_rng(2),
                              layers=5)
 edges = rng.random((120, 160)) < 0.01
+image = (rng.random((120, 160, 3)) * 255).astype(np.uint8)  # OpenCV's blur and Canny
 h = hashlib.sha256()
 for a in (joints, pix, fit, keypoint_term, triangulated, step.particles, step.logw, step.estimate,
-          np.array(step.betas), distance_map(edges, 25.0)):
+          np.array(step.betas), distance_map(edges, 25.0), edge_map(image, FeatureConfig())):
     h.update(np.ascontiguousarray(a).tobytes())
 print(h.hexdigest())
 """
@@ -85,9 +90,9 @@ def _run(env: dict[str, str]) -> str:
 def test_tracking_arithmetic_is_the_same_on_every_machine():
     machines = {
         "this machine": {},
-        "no FMA (OpenBLAS Prescott kernels), 1 thread": {"OPENBLAS_CORETYPE": "Prescott",
-                                                          "OPENBLAS_NUM_THREADS": "1",
-                                                          "NUMBA_NUM_THREADS": "1"},
+        "no FMA (OpenBLAS Prescott kernels, OpenCV without AVX), 1 thread": {
+            "OPENBLAS_CORETYPE": "Prescott", "OPENBLAS_NUM_THREADS": "1",
+            "NUMBA_NUM_THREADS": "1", "OPENCV_CPU_DISABLE": "AVX2,FMA3,AVX"},
     }
     from numpy._core._multiarray_umath import __cpu_features__ as cpu
 
