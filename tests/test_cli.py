@@ -2,6 +2,7 @@
 
 import json
 
+import numba
 import numpy as np
 import pytest
 
@@ -33,6 +34,7 @@ def test_track_writes_the_output_folder(tracked):
     assert report["configuration"]["particles"] == 100
     assert report["configuration"]["seed"] == 3  # command line over the file's default
     assert report["likelihood_evaluations_per_frame"] == 100 * 3 * 3
+    assert report["threads"] == numba.get_num_threads()
     assert report["pose_likelihood_evaluations_per_frame"] == 100 * 3 * 3
     assert report["limb_likelihood_evaluations_per_frame"] == 0
     assert set(report["per_joint_error_mm"]) == set(JOINT_NAMES)
@@ -70,6 +72,29 @@ def test_bad_input_gets_one_clear_message(args, message, small_sequence, tmp_pat
     assert code == 2
     assert message in err
     assert "Traceback" not in err
+
+
+def test_track_threads_sets_the_cores_and_the_report_says_so(tracked, small_sequence, tmp_path):
+    before = numba.get_num_threads()
+    try:
+        assert main(["track", str(small_sequence), "--out", str(tmp_path / "one"), "--frames",
+                     "2:9", "--config", str(tracked / "config.toml"), "--threads", "1",
+                     "--no-figures"]) == 0
+        assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(before)
+    report = json.loads((tmp_path / "one" / "report.json").read_text())
+    assert report["threads"] == 1
+    with np.load(tmp_path / "one" / "joints.npz") as one, np.load(tracked / "joints.npz") as all_:
+        np.testing.assert_array_equal(one["joints"], all_["joints"])  # same bits on 1 core
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "1.5", "100000"])
+def test_track_refuses_a_bad_thread_count(value, small_sequence, tmp_path, capsys):
+    code = main(["track", str(small_sequence), "--out", str(tmp_path / "o"), "--threads", value])
+    err = capsys.readouterr().err
+    assert code == 2 and "--threads" in err and "NUMBA_NUM_THREADS" in err
+    assert "Traceback" not in err and not (tmp_path / "o").exists()
 
 
 def _subcommands(parser, prefix=()):

@@ -59,6 +59,16 @@ def _seed(text: str) -> int:
     return _number(text, int, lambda v: v >= 0, "a whole number >= 0")
 
 
+def _threads(text: str) -> int:
+    """A thread count from 1 to the cores numba may use (an argparse type)."""
+    import numba
+
+    most = numba.config.NUMBA_NUM_THREADS
+    return _number(text, int, lambda v: 1 <= v <= most,
+                   f"a whole number from 1 to {most} (the cores numba may use here; "
+                   "NUMBA_NUM_THREADS sets that)")
+
+
 def _positive(text: str) -> float:
     """A finite number > 0 (an argparse type)."""
     return _number(text, float, lambda v: v > 0, "a number > 0")
@@ -175,6 +185,10 @@ def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
 def cmd_track(args) -> None:
     from eetrack.reporting.outputs import check_output_folder
 
+    if args.threads is not None:
+        import numba
+
+        numba.set_num_threads(args.threads)
     config = _track_config(args)
     check_output_folder(Path(args.out), args.overwrite)
     report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
@@ -406,6 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace an existing output folder (default: refuse a used one)")
     p.add_argument("--resume", action="store_true",
                    help="go on from the checkpoint of an interrupted run (saved every 25 frames)")
+    p.add_argument("--threads", type=_threads,
+                   help="CPU threads (cores) to use (default: all, or NUMBA_NUM_THREADS); the "
+                        "results do not depend on it")
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("detect", help="2D keypoints of every frame (MediaPipe BlazePose)")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -189,6 +190,8 @@ class TrackResult:
         ``ee`` with ``endeffectors.fuse``: the frames in which each limb's estimate entered the
         output (:func:`eetrack.inference.fusion.fuse_end_effectors`; False where it was too far
         from the pose or unseen).
+    threads : int
+        numba threads the run used (cores, for ``seconds_per_frame``).
     """
 
     frames: np.ndarray
@@ -206,6 +209,7 @@ class TrackResult:
     keypoints: dict | None = None
     health_mm: np.ndarray | None = None
     recovered_frames: list = field(default_factory=list)
+    threads: int = 1
 
 
 def state_model(config: TrackConfig, shape: BodyShape, fps: float,
@@ -389,7 +393,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            foreground=extractor.use_foreground, start=start.report(),
                            keypoints=None if subject is None else subject.report(),
                            health_mm=np.array(health) if recover else None,
-                           recovered_frames=recovered,
+                           recovered_frames=recovered, threads=numba.get_num_threads(),
                            **(limbs.result_fields() if limbs is not None else {}))
 
 

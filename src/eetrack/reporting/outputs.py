@@ -136,6 +136,7 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "cameras": sequence.camera_names,
         "foreground_gating": result.foreground,
         "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
+        "threads": int(result.threads),
         "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
         "pose_likelihood_evaluations_per_frame": float(np.mean(
             result.evaluations_per_frame - result.limb_evaluations_per_frame)),
