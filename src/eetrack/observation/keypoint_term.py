@@ -19,8 +19,8 @@ whatever the number of joints it detected; joints under ``min_confidence`` and j
 camera are left out. The detector's confidence already falls for joints it cannot see well
 (occluded, blurred), which is the visibility weighting.
 
-The sums are compiled (:func:`_log_likelihoods`), one pose at a time in a fixed order, with the
-C library's ``log1p``: NumPy's ``log1p`` takes an AVX-512 loop on CPUs that have it, whose last
+The term is compiled (:func:`_log_likelihoods`): the poses in numba's threads, each summed in a
+fixed order (cameras, then joints), with the C library's ``log1p``: NumPy's ``log1p`` takes an AVX-512 loop on CPUs that have it, whose last
 bits differ from its AVX2 loop's, and a particle filter amplifies such a difference into another
 trajectory. :meth:`KeypointObservation.reference` is the NumPy formula, for the tests.
 
