@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from eetrack.io.configfile import check_fields
 from eetrack.observation.distance_transform import truncated_distance
@@ -371,35 +371,41 @@ def median_uint8(stack: np.ndarray) -> np.ndarray:
     if stack.dtype != np.uint8 or stack.ndim != 4 or stack.shape[0] < 1:
         raise ValueError(f"need an (n >= 1, H, W, K) uint8 stack, got {stack.dtype} "
                          f"{stack.shape}")
-    return _median_counts(stack)
+    return _median_counts(stack, min(stack.shape[1], 4 * numba.get_num_threads()))
 
 
-@njit(cache=True, nogil=True)
-def _median_counts(stack):
-    """:func:`median_uint8`: per pixel, a histogram of its n values scanned from their minimum."""
+@njit(cache=True, nogil=True, parallel=True)
+def _median_counts(stack, n_chunks):
+    """:func:`median_uint8`: per pixel, a histogram of its n values scanned from their minimum.
+
+    The image rows, in ``n_chunks`` chunks, are shared among numba's threads (one histogram per
+    chunk); every pixel's value is computed alone, so the result does not depend on the thread
+    count.
+    """
     n, H, W, K = stack.shape
     out = np.empty((H, W, K), dtype=np.uint8)
-    counts = np.zeros(256, dtype=np.int64)
     low, high = (n - 1) // 2, n // 2  # 0-based ranks of the middle values
-    for y in range(H):
-        for x in range(W):
-            for k in range(K):
-                v_min, v_max = 255, 0
-                for f in range(n):
-                    v = np.int64(stack[f, y, x, k])
-                    counts[v] += 1
-                    v_min, v_max = min(v_min, v), max(v_max, v)
-                seen, a, b = 0, -1, v_max
-                for v in range(v_min, v_max + 1):
-                    seen += counts[v]
-                    if a < 0 and seen > low:
-                        a = v
-                    if seen > high:
-                        b = v
-                        break
-                for f in range(n):  # clear the bins this pixel used
-                    counts[stack[f, y, x, k]] = 0
-                out[y, x, k] = (a + b) // 2
+    for chunk in prange(n_chunks):
+        counts = np.zeros(256, dtype=np.int64)
+        for y in range(chunk * H // n_chunks, (chunk + 1) * H // n_chunks):
+            for x in range(W):
+                for k in range(K):
+                    v_min, v_max = 255, 0
+                    for f in range(n):
+                        v = np.int64(stack[f, y, x, k])
+                        counts[v] += 1
+                        v_min, v_max = min(v_min, v), max(v_max, v)
+                    seen, a, b = 0, -1, v_max
+                    for v in range(v_min, v_max + 1):
+                        seen += counts[v]
+                        if a < 0 and seen > low:
+                            a = v
+                        if seen > high:
+                            b = v
+                            break
+                    for f in range(n):  # clear the bins this pixel used
+                        counts[stack[f, y, x, k]] = 0
+                    out[y, x, k] = (a + b) // 2
     return out
 
 

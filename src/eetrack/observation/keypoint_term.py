@@ -20,9 +20,10 @@ camera are left out. The detector's confidence already falls for joints it canno
 (occluded, blurred), which is the visibility weighting.
 
 The term is compiled (:func:`_log_likelihoods`): the poses in numba's threads, each summed in a
-fixed order (cameras, then joints), with the C library's ``log1p``: NumPy's ``log1p`` takes an AVX-512 loop on CPUs that have it, whose last
-bits differ from its AVX2 loop's, and a particle filter amplifies such a difference into another
-trajectory. :meth:`KeypointObservation.reference` is the NumPy formula, for the tests.
+fixed order (cameras, then joints), with the C library's ``log1p``. NumPy's ``log1p`` takes an
+AVX-512 loop on CPUs that have it, whose last bits differ from its AVX2 loop's, and a particle
+filter amplifies such a difference into another trajectory. :meth:`KeypointObservation.reference`
+is the NumPy formula, for the tests.
 
 Systematic offsets between a detector's keypoints and the model's joints (detected hips sit
 lateral and low of the joint centres, :mod:`eetrack.io.keypoints`) do not bias the tracker when
