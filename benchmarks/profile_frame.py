@@ -1,11 +1,16 @@
 """Where a frame's time goes, per method, and the whole tracker's evaluation rate.
 
-    python benchmarks/profile_frame.py [--methods apf4000 ee] [--threads 1 2] [--frames 6]
+    python benchmarks/profile_frame.py [--methods apf4000 ee real] [--threads 1 2] [--frames 6]
                                         [--baseline OLD_CHECKOUT] [--repeat N] [--json OUT.json]
+                                        [--sequence SEQ]
 
 Methods: ``apf4000`` is the comparison with PARSEC bodytrack of issue #10 (an annealed particle
 filter of 4000 particles x 5 layers on 4 cameras at 640x480, 80,000 camera-view evaluations per
-frame); ``pf``, ``apf`` and ``ee`` are the tracker's defaults on 3 cameras at 640x480.
+frame); ``pf``, ``apf`` and ``ee`` are the tracker's defaults on 3 cameras at 640x480. ``real``
+is what a user runs on a recording: ``apf`` at its defaults with ``--init auto`` on the sequence
+folder ``--sequence`` (one with 2D keypoints, e.g. ``runs/pose2sim/sequence`` that
+``experiments/pose2sim_balancing.py`` imports from ``../shared/data``): the silhouette and
+keypoint terms and the video decoding are then in the split, and no error is measured.
 
 For every method and thread count the script runs the tracker twice on a synthetic walk in a
 fresh subprocess (the first tracked frames compile or load numba's cache and are not counted).
@@ -71,11 +76,12 @@ STAGES: dict[str, list[tuple[str, str, tuple[str, str] | None]]] = {
                ("inference/fusion.py", "fuse_end_effectors", None)],
 }
 
-METHODS = {  # name -> (TrackConfig keywords, cameras)
+METHODS = {  # name -> (TrackConfig keywords, cameras of the synthetic walk; None: --sequence)
     "apf4000": ({"method": "apf", "particles": 4000, "layers": 5}, 4),
     "pf": ({"method": "pf"}, 3),
     "apf": ({"method": "apf"}, 3),
     "ee": ({"method": "ee"}, 3),
+    "real": ({"method": "apf", "init": "auto"}, None),
 }
 
 CHILD = r"""
@@ -94,11 +100,12 @@ config = TrackConfig(**args["config"])
 track(seq, config, range(args["warm"]))  # compile / load numba's cache
 frames = range(args["frames"])
 result = track(seq, config, frames)
-err = float(np.linalg.norm(result.joints[1:] - seq.groundtruth.joints[1:args["frames"]],
-                           axis=-1).mean() * 1000)
+err = None if seq.groundtruth is None else float(np.linalg.norm(
+    result.joints[1:] - seq.groundtruth.joints[1:args["frames"]], axis=-1).mean() * 1000)
 out = {"seconds_per_frame": float(result.seconds_per_frame.mean()),
        "evaluations_per_frame": float(result.evaluations_per_frame.mean()),
-       "error_mm": err}
+       "error_mm": err, "cameras": len(seq.cameras),
+       "size": "x".join(str(v) for v in seq.cameras[0].size)}
 profile = cProfile.Profile()
 profile.enable()
 profiled = track(seq, config, frames)
@@ -172,9 +179,12 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1,
                         help="run every row this many times, the trees interleaved (>= 1)")
     parser.add_argument("--json", help="write every measurement here")
+    parser.add_argument("--sequence", help="the sequence folder of method real")
     args = parser.parse_args()
     if args.repeat < 1 or args.frames < 3:
         parser.error("--repeat must be >= 1 and --frames >= 3")
+    if "real" in args.methods and not (args.sequence and Path(args.sequence).is_dir()):
+        parser.error("method real needs --sequence SEQ, a sequence folder with 2D keypoints")
     trees = [("before", args.baseline), ("now", None)] if args.baseline else [("now", None)]
     results = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -182,13 +192,14 @@ def main() -> None:
         root.mkdir(parents=True, exist_ok=True)
         for method in args.methods:
             config, cameras = METHODS[method]
-            sequence = _sequence(root, cameras, args.frames + 1)
+            sequence = (Path(args.sequence) if cameras is None
+                        else _sequence(root, cameras, args.frames + 1))
             for threads in args.threads:
                 for repeat in range(args.repeat):  # the machine drifts: interleave the trees
                     for label, src in trees:
                         run = run_child(src, sequence, config, threads, args.frames)
-                        run.update(method=method, threads=threads, tree=label, cameras=cameras,
-                                   repeat=repeat, stages=stage_split(run, args.frames - 1))
+                        run.update(method=method, threads=threads, tree=label, repeat=repeat,
+                                   stages=stage_split(run, args.frames - 1))
                         del run["functions"]
                         results.append(run)
                         print(f"{method} {threads} thread(s) {label} (run {repeat + 1}): "
@@ -241,17 +252,18 @@ def _median_runs(results: list[dict]) -> tuple[list[dict], dict]:
 
 def _print(results: list[dict]) -> None:
     rows, speedups = _median_runs(results)
-    print("\nWhole tracker (640x480; s/frame without the profiler, numba threads as given; "
-          "the median of the runs)")
-    print("| method | cameras | threads | tree | runs | s/frame | evaluations/frame "
+    print("\nWhole tracker (s/frame without the profiler, numba threads as given; the median of "
+          "the runs)")
+    print("| method | cameras | image | threads | tree | runs | s/frame | evaluations/frame "
           "| evaluations/s | peak RSS MiB | error mm |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         rate = r["evaluations_per_frame"] / r["seconds_per_frame"]
-        print(f"| {r['method']} | {r['cameras']} | {r['threads']} | {r['tree']} | "
-              f"{r['repeats']} | {r['seconds_per_frame']:.3f} | "
+        error = "-" if r.get("error_mm") is None else f"{r['error_mm']:.1f}"
+        print(f"| {r['method']} | {r['cameras']} | {r.get('size', '640x480')} | "
+              f"{r['threads']} | {r['tree']} | {r['repeats']} | {r['seconds_per_frame']:.3f} | "
               f"{r['evaluations_per_frame']:,.0f} | {rate:,.0f} | {r['peak_rss_mib']:.0f} | "
-              f"{r['error_mm']:.1f} |")
+              f"{error} |")
     for (method, threads), ratios in speedups.items():
         runs = ", ".join(f"{x:.2f}x" for x in ratios)
         print(f"speed-up {method}, {threads} thread(s): median {median(ratios):.2f}x "
