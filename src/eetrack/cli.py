@@ -61,12 +61,10 @@ def _seed(text: str) -> int:
 
 def _threads(text: str) -> int:
     """A thread count from 1 to the cores numba may use (an argparse type)."""
-    import numba
-
-    most = numba.config.NUMBA_NUM_THREADS
-    return _number(text, int, lambda v: 1 <= v <= most,
-                   f"a whole number from 1 to {most} (the cores numba may use here; "
-                   "NUMBA_NUM_THREADS sets that)")
+    from numba import config
+    return _number(text, int, lambda v: 1 <= v <= config.NUMBA_NUM_THREADS,
+                   f"a whole number from 1 to {config.NUMBA_NUM_THREADS} (the cores numba may "
+                   "use here; NUMBA_NUM_THREADS sets that)")
 
 
 def _positive(text: str) -> float:
@@ -186,9 +184,8 @@ def cmd_track(args) -> None:
     from eetrack.reporting.outputs import check_output_folder
 
     if args.threads is not None:
-        import numba
-
-        numba.set_num_threads(args.threads)
+        from numba import set_num_threads
+        set_num_threads(args.threads)
     config = _track_config(args)
     check_output_folder(Path(args.out), args.overwrite)
     report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
