@@ -1,0 +1,87 @@
+"""The ``eetrack`` command's argument types and parsing helpers (:mod:`eetrack.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+__all__ = ["Parser", "UsageError", "count", "fraction", "frame_range", "names", "number",
+           "positive", "seed", "threads"]
+
+
+class UsageError(Exception):
+    """A command line that the parser refused (reported by :func:`main`, exit status 2)."""
+
+    def __init__(self, prog: str, message: str):
+        super().__init__(message)
+        self.prog = prog
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors reach :func:`main` instead of exiting with a usage text."""
+
+    def error(self, message):
+        """Raise the error for :func:`main` to report on one line."""
+        raise UsageError(self.prog, message)
+
+
+def number(text: str, kind, ok, wanted: str):
+    """``kind(text)`` when it is finite and ``ok``; else an argparse error saying ``wanted``."""
+    try:
+        value = kind(text)
+    except ValueError:
+        value = None
+    if value is None or not math.isfinite(value) or not ok(value):
+        raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}")
+    return value
+
+
+def count(text: str) -> int:
+    """A whole number >= 1 (an argparse type)."""
+    return number(text, int, lambda v: v >= 1, "a whole number >= 1")
+
+
+def seed(text: str) -> int:
+    """A whole number >= 0 (an argparse type)."""
+    return number(text, int, lambda v: v >= 0, "a whole number >= 0")
+
+
+def threads(text: str) -> int:
+    """A thread count from 1 to the cores numba may use (an argparse type)."""
+    from numba import config
+    return number(text, int, lambda v: 1 <= v <= config.NUMBA_NUM_THREADS,
+                   f"a whole number from 1 to {config.NUMBA_NUM_THREADS} (the cores numba may "
+                   "use here; NUMBA_NUM_THREADS sets that)")
+
+
+def positive(text: str) -> float:
+    """A finite number > 0 (an argparse type)."""
+    return number(text, float, lambda v: v > 0, "a number > 0")
+
+
+def fraction(text: str) -> float:
+    """A number in (0, 1] (an argparse type)."""
+    return number(text, float, lambda v: 0 < v <= 1, "a number in (0, 1]")
+
+
+def frame_range(text: str | None, n_frames: int) -> range:
+    """Parse ``A:B`` (Python slice semantics, either end optional) into a range of frames."""
+    if text is None:
+        return range(n_frames)
+    try:
+        a, b = text.split(":")
+        start = int(a) if a else 0
+        stop = int(b) if b else n_frames
+    except ValueError:
+        raise ValueError(f"--frames must look like A:B (A: or :B also work), got {text!r}"
+                         ) from None
+    frames = range(n_frames)[start:stop]
+    if len(frames) < 2:
+        raise ValueError(f"--frames {text} selects {len(frames)} frame(s) of {n_frames}; "
+                         "tracking needs at least 2")
+    return frames
+
+
+def names(text: str) -> list[str]:
+    """The non-empty names of a comma-separated list."""
+    return [c.strip() for c in text.split(",") if c.strip()]

@@ -1,0 +1,280 @@
+"""The ``eetrack`` command's commands: each ``cmd_<name>(args)`` runs one (:mod:`eetrack.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from eetrack.cli.arguments import frame_range, names
+
+__all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
+           "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_synth",
+           "cmd_track", "cmd_train_appearance", "cmd_train_prior"]
+
+
+def _track_config(args):
+    from eetrack.inference.tracker import TrackConfig
+    from eetrack.io.configfile import load_config
+
+    overrides = {k: v for k, v in (("method", args.method), ("particles", args.particles),
+                                   ("layers", args.layers), ("seed", args.seed),
+                                   ("init", args.init), ("prior", args.prior),
+                                   ("appearance", args.appearance)) if v is not None}
+    return load_config(TrackConfig, args.config, overrides)
+
+
+def _print_report(report: dict, out: Path) -> None:
+    line = (f"{report['method']}: {len(report['frames'])} frames, "
+            f"{report['seconds_per_frame']:.3f} s/frame, "
+            f"{report['likelihood_evaluations_per_frame']:.0f} likelihood evaluations/frame")
+    if report.get("mean_error_mm") is not None:
+        line += (f"\nmean joint error {report['mean_error_mm']:.1f} mm "
+                 f"(worst frame {report['max_frame_error_mm']:.1f} mm)")
+    print(line)
+    print(f"results in {out}")
+
+
+def cmd_synth(args) -> None:
+    """``eetrack synth``: render a procedural or mocap-driven walk."""
+    from eetrack.synthetic.sequences import synthesize, synthesize_from_mocap
+
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size must look like 640x480, got {args.size!r}") from None
+    if min(w, h) < 16:
+        raise ValueError(f"--size must be at least 16x16 pixels, got {args.size!r}")
+    common = dict(n_cameras=args.cameras, seed=args.seed, fps=args.fps,
+                  distortion=args.distortion, size=(w, h), progress=True)
+    if args.motion:
+        path = synthesize_from_mocap(args.out, args.motion, n_frames=args.frames,
+                                     joint_map=args.joint_map, **common)
+    else:
+        path = synthesize(args.out, n_frames=args.frames or 100, **common)
+    print(f"wrote sequence {path}")
+
+
+def cmd_train_prior(args) -> None:
+    """``eetrack train-prior``: learn the PCA motion prior from BVH files."""
+    from eetrack.training.prior import train_prior
+
+    _, report = train_prior(args.mocap, args.out, components=args.components, fps=args.fps,
+                            body=args.body, joint_map=args.joint_map)
+    print(report)
+
+
+def _keypoints(path: str | None, seq):
+    """2D keypoints given on the command line: a keypoints2d.npz or an OpenPose JSON folder."""
+    from eetrack.io.keypoints import load_keypoints, read_openpose_folder
+
+    if path is None:
+        return None
+    path = Path(path)
+    keypoints = (read_openpose_folder(path, seq.camera_names) if path.is_dir()
+                 else load_keypoints(path))
+    return seq.at_image_scale(keypoints)
+
+
+def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
+               keypoints: str | None = None, resume: bool = False) -> dict:
+    from eetrack.inference.checkpoint import checkpoint_beside
+    from eetrack.inference.tracker import track
+    from eetrack.io.configfile import to_dict
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.observation.detectors import detected_keypoints
+    from eetrack.reporting.outputs import write_outputs
+
+    with SequenceFolder.open(seq_path) as seq:
+        frames = frame_range(frames_text, seq.n_frames)
+        given, gt = _keypoints(keypoints, seq), seq.groundtruth
+        no_truth = gt is None or not gt.valid[frames[0]]
+        if given is None and seq.keypoints is None and (
+                config.init == "auto" or (config.init == "default" and no_truth)):
+            given = detected_keypoints(seq)  # MediaPipe, if installed; else one line
+        out.parent.mkdir(parents=True, exist_ok=True)
+        saving = checkpoint_beside(out, to_dict(config), seq.path, frames, resume)
+        result = track(seq, config, frames, progress=True, keypoints=given, checkpoint=saving)
+        report = write_outputs(out, seq, config, result, figures=figures)
+    saving.remove()
+    return report
+
+
+def cmd_track(args) -> None:
+    """``eetrack track``: track a sequence folder into an output folder."""
+    from eetrack.reporting.outputs import check_output_folder
+
+    if args.threads is not None:
+        from numba import set_num_threads
+        set_num_threads(args.threads)
+    config = _track_config(args)
+    check_output_folder(Path(args.out), args.overwrite)
+    report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
+                        not args.no_figures, args.keypoints, args.resume)
+    _print_report(report, Path(args.out))
+
+
+def cmd_import_pose2sim(args) -> None:
+    """``eetrack import pose2sim``: a Pose2Sim project as a sequence folder."""
+    from eetrack.io.pose2sim import import_pose2sim
+
+    out = import_pose2sim(args.project, args.out, calibration=args.calibration,
+                          as_groundtruth=args.reference_as_groundtruth, link=args.link,
+                          image_scale=args.image_scale, stature_m=args.stature)
+    print(f"sequence folder written to {out}")
+
+
+def cmd_detect(args) -> None:
+    """``eetrack detect``: 2D keypoints of every frame."""
+    from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.observation.detectors import DetectorUnavailable, detect_sequence
+
+    out = Path(args.out) if args.out else Path(args.sequence) / KEYPOINTS_FILE
+    with SequenceFolder.open(args.sequence) as seq:
+        if not out.parent.is_dir():
+            raise ValueError(f"--out {out}: no such folder {out.parent}")
+        start = time.perf_counter()
+        try:
+            keypoints = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
+        except DetectorUnavailable as err:  # a missing optional package: exit 2, one line
+            raise ValueError(str(err)) from None
+        seconds = time.perf_counter() - start
+    save_keypoints(out, keypoints)
+    found = (keypoints.confidence > 0).any(axis=-1).mean()
+    print(f"{keypoints.n_frames} frames x {keypoints.n_cameras} cameras: a person in "
+          f"{found:.1%} of the images, {seconds / keypoints.n_frames:.3f} s/frame; "
+          f"keypoints in {out}")
+
+
+def cmd_evaluate(args) -> None:
+    """``eetrack evaluate``: the HumanEva errors of an output folder."""
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.reporting.outputs import evaluate_result, load_joints
+
+    joints, frames = load_joints(Path(args.output))
+    with SequenceFolder.open(args.sequence) as seq:
+        if seq.groundtruth is None:
+            raise ValueError(f"{args.sequence} has no groundtruth.npz to evaluate against")
+        if frames.max() >= seq.n_frames:
+            raise ValueError(f"{args.output} has frames up to {frames.max()} but "
+                             f"{args.sequence} has {seq.n_frames}")
+        summary = evaluate_result(joints, frames, seq.groundtruth)
+    print(json.dumps({k: summary[k] for k in ("mean_error_mm", "max_frame_error_mm",
+                                              "mean_error_relative_mm", "per_joint_error_mm")
+                      if k in summary}, indent=2))
+
+
+def cmd_export(args) -> None:
+    """``eetrack export``: an output folder as TRC, C3D, BVH, CSV or a video."""
+    if args.format == "video":
+        from eetrack.reporting.video import export_video
+
+        result = export_video(args.output, args.out, args.sequence, args.fps,
+                              groundtruth=not args.no_groundtruth)
+        print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps, "
+              f"codec {result['codec']}")
+        return
+    from eetrack.io.exports import export
+
+    result = export(args.output, args.format, args.out, args.sequence, args.fps)
+    print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps "
+          f"(from {result['fps_source']})")
+    if "max_error_mm" in result:
+        print(f"the BVH skeleton reproduces the tracked joints within "
+              f"{result['max_error_mm']:.2g} mm")
+
+
+def cmd_demo(args) -> None:
+    """``eetrack demo``: render a walk and track it with ``apf`` and ``ee``."""
+    from eetrack.inference.tracker import TrackConfig
+    from eetrack.io.sequence import SequenceFolder, body_shape_for
+    from eetrack.motion.prior import save_prior
+    from eetrack.reporting.outputs import check_output_folder
+    from eetrack.synthetic.sequences import synthesize
+    from eetrack.training.prior import procedural_prior
+
+    out = check_output_folder(Path(args.out), args.overwrite)
+    shutil.rmtree(out, ignore_errors=True)  # with --overwrite nothing of an older demo remains
+    start = time.perf_counter()
+    print(f"synthesising a {args.frames}-frame walk seen by 3 cameras ...")
+    seq_path = synthesize(out / "sequence", n_frames=args.frames, n_cameras=3, seed=args.seed,
+                          progress=True)
+    with SequenceFolder.open(seq_path) as seq:
+        shape = body_shape_for(seq, seq.groundtruth.joints[0])
+        fps = seq.fps
+    print("training a motion prior on procedural gaits (other seeds than the rendered one) ...")
+    prior_path = out / "procedural_prior.npz"
+    save_prior(procedural_prior(shape, fps), prior_path)
+    runs = (("track_apf", TrackConfig(method="apf", seed=args.seed)),
+            ("track_ee_prior", TrackConfig(method="ee", seed=args.seed, prior=str(prior_path))))
+    for name, config in runs:
+        print(f"{name}: ", end="")
+        report = _run_track(seq_path, out / name, config, None, True)
+        _print_report(report, out / name)
+    print(f"demo finished in {time.perf_counter() - start:.0f} s")
+
+
+def cmd_train_appearance(args) -> None:
+    """``eetrack train-appearance``: the limbs' eigen-templates."""
+    from eetrack.training.appearance import save_eigen_figure, train_appearance
+
+    frames = None
+    if args.frames:
+        a, _, b = args.frames.partition(":")
+        try:
+            frames = range(int(a or 0), int(b))
+        except ValueError:
+            raise ValueError(f"--frames must look like A:B, got {args.frames!r}") from None
+    model, report = train_appearance(args.sequences, args.out, frames=frames,
+                                     n_patches=args.patches, components=args.components)
+    figure = save_eigen_figure(model, Path(args.out).with_suffix(".png"))
+    print(report)
+    print(f"eigen-templates (Fig. 3) in {figure}")
+
+
+def cmd_humaneva_convert(args) -> None:
+    """``eetrack humaneva convert``: a HumanEva-I trial as a sequence folder."""
+    from eetrack.io.humaneva.convert import convert
+
+    path = convert(args.root, subject=args.subject, action=args.action, trial=args.trial,
+                   cameras=names(args.cameras), frames=args.frames, out=args.out)
+    print(f"wrote sequence {path}")
+
+
+def cmd_humaneva_benchmark(args) -> None:
+    """``eetrack humaneva benchmark``: the HumanEva-I protocol's errors."""
+    from eetrack.reporting.humaneva_benchmark import run_benchmark
+
+    report = run_benchmark(args.root, subject=args.subject, action=args.action,
+                           trial=args.trial, cameras=names(args.cameras), frames=args.frames,
+                           out=args.out, methods=names(args.methods),
+                           particles_budget=args.particles_budget, seed=args.seed,
+                           progress=True)
+    for note in report["notes"]:
+        print(f"note: {note}")
+    for method, result in report["methods"].items():
+        print(f"{method}: official error {result['official_error_mm']:.1f} mm, "
+              f"pelvis-relative {result['official_relative_error_mm']:.1f} mm")
+    print(f"report in {Path(args.out) / 'benchmark.md'}")
+
+
+def cmd_batch(args) -> None:
+    """``eetrack batch``: many sequences and configurations on a Dask cluster."""
+    from functools import partial
+
+    from eetrack.reporting.batch import plan_trials, row_text, run_batch
+
+    configs = [(c and Path(c).stem, _track_config(argparse.Namespace(**vars(args), config=c)))
+               for c in args.configs or [None]]
+    rows = run_batch(plan_trials(args.sequences, configs), Path(args.out),
+                     frames=partial(frame_range, args.frames), figures=not args.no_figures,
+                     scheduler=args.scheduler, workers=args.workers, progress=True)
+    print("\n".join(map(row_text, rows)), f"summary in {Path(args.out) / 'batch.md'}", sep="\n")
+    failed = sum(r["status"] == "failed" for r in rows)
+    if failed:  # exit status 1; 2 is for errors that stop the whole batch
+        print(f"eetrack batch: {failed} of {len(rows)} trials failed", file=sys.stderr)
+        raise SystemExit(1)
