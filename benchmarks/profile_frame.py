@@ -13,10 +13,10 @@ folder ``--sequence`` (one with 2D keypoints, e.g. ``runs/pose2sim/sequence`` th
 keypoint terms and the video decoding are then in the split, and no error is measured.
 
 For every method and thread count the script runs the tracker twice on a synthetic walk (for
-``real``: on ``--sequence``) in a fresh subprocess (the first tracked frames compile or load numba's cache and are not counted).
-The subprocess is bound to as many cores as it has numba threads (on Linux), before any thread
-pool starts, so that "1 thread" is one core also for OpenCV's and OpenBLAS's own pools (an
-older tree that does not size them still gets one core):
+``real``: on ``--sequence``) in a fresh subprocess (the first tracked frames compile or load
+numba's cache and are not counted). The subprocess is bound to as many cores as it has numba
+threads (on Linux), before any thread pool starts, so that "1 thread" is one core also for
+OpenCV's and OpenBLAS's own pools (an older tree that does not size them still gets one core):
 
 1. timed, no profiler: seconds per frame, camera-view evaluations per frame and per second, peak
    resident memory of the process;
