@@ -35,6 +35,7 @@ def test_track_writes_the_output_folder(tracked):
     assert report["configuration"]["seed"] == 3  # command line over the file's default
     assert report["likelihood_evaluations_per_frame"] == 100 * 3 * 3
     assert report["threads"] == numba.get_num_threads()
+    assert 0 < report["seconds_per_frame_median"] and 0 < report["seconds_first_frame"]
     assert report["pose_likelihood_evaluations_per_frame"] == 100 * 3 * 3
     assert report["limb_likelihood_evaluations_per_frame"] == 0
     assert set(report["per_joint_error_mm"]) == set(JOINT_NAMES)
@@ -95,6 +96,21 @@ def test_track_refuses_a_bad_thread_count(value, small_sequence, tmp_path, capsy
     err = capsys.readouterr().err
     assert code == 2 and "--threads" in err and "NUMBA_NUM_THREADS" in err
     assert "Traceback" not in err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("first, noted", [(30.0, True), (0.9, False), (6.0, False)])
+def test_a_slow_first_frame_is_explained(first, noted, capsys, tmp_path):
+    from eetrack.cli.commands import _print_report
+
+    report = {"method": "apf", "frames": list(range(10)), "seconds_per_frame": 3.5,
+              "seconds_first_frame": first, "seconds_per_frame_median": 0.8 if first != 6 else 2.0,
+              "likelihood_evaluations_per_frame": 24000}
+    _print_report(report, tmp_path)
+    out = capsys.readouterr().out
+    assert out.startswith("apf: 10 frames, 3.500 s/frame, 24000 likelihood evaluations/frame")
+    assert ("first frame took" in out) == noted
+    if noted:
+        assert "30.0 s" in out and "0.800 s" in out and "numba" in out
 
 
 def _subcommands(parser, prefix=()):

@@ -31,6 +31,10 @@ def _print_report(report: dict, out: Path) -> None:
     line = (f"{report['method']}: {len(report['frames'])} frames, "
             f"{report['seconds_per_frame']:.3f} s/frame, "
             f"{report['likelihood_evaluations_per_frame']:.0f} likelihood evaluations/frame")
+    first, usual = report.get("seconds_first_frame"), report.get("seconds_per_frame_median")
+    if first is not None and usual is not None and first > max(5.0, 5 * usual):
+        line += (f"\n(the first frame took {first:.1f} s, the median {usual:.3f} s: most likely "
+                 "numba compiling its kernels on a first run; later runs read its cache)")
     if report.get("mean_error_mm") is not None:
         line += (f"\nmean joint error {report['mean_error_mm']:.1f} mm "
                  f"(worst frame {report['max_frame_error_mm']:.1f} mm)")

@@ -136,6 +136,9 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "cameras": sequence.camera_names,
         "foreground_gating": result.foreground,
         "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
+        # a first run also compiles numba's kernels in its first tracked frame
+        "seconds_first_frame": float(result.seconds_per_frame[0]),
+        "seconds_per_frame_median": float(np.median(result.seconds_per_frame)),
         "threads": int(result.threads),
         "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
         "pose_likelihood_evaluations_per_frame": float(np.mean(
