@@ -31,6 +31,26 @@ from eetrack.inference.methods import METHODS
 __all__ = ["build_parser"]
 
 
+def _add_tracking_options(p: argparse.ArgumentParser) -> None:
+    """The tracking options that ``track`` and ``batch`` share (:func:`commands._track_config`)."""
+    p.add_argument("--method", choices=METHODS,
+                   help="pf: SIR; apf: annealed particle filter (default); ee: the paper's "
+                        "end-effector method")
+    p.add_argument("--particles", type=count,
+                   help="pose particles (per layer for apf and ee)")
+    p.add_argument("--layers", type=count, help="annealing layers (apf, ee)")
+    p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk)")
+    p.add_argument("--appearance",
+                   help="ee's limb eigen-templates: an .npz from train-appearance, initial "
+                        "(learned from the first frame, default) or none (edges only)")
+    p.add_argument("--init", choices=["groundtruth", "auto"],
+                   help="start from the first frame's ground truth, or automatically from the "
+                        "2D keypoints (default: ground truth when the sequence has it)")
+    p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
+    p.add_argument("--seed", type=seed)
+    p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
+
+
 def _add_trial_arguments(p: argparse.ArgumentParser) -> None:
     """The HumanEva-I trial of ``humaneva convert`` and ``humaneva benchmark``."""
     p.add_argument("root", help="the HumanEva folder holding S1, S2, ...")
@@ -91,26 +111,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("track", help="track a sequence folder")
     p.add_argument("sequence")
     p.add_argument("--out", required=True)
-    p.add_argument("--method", choices=METHODS,
-                   help="pf: SIR; apf: annealed particle filter (default); ee: the paper's "
-                        "end-effector method")
-    p.add_argument("--particles", type=count,
-                   help="pose particles (per layer for apf and ee)")
-    p.add_argument("--layers", type=count, help="annealing layers (apf, ee)")
-    p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk)")
-    p.add_argument("--appearance",
-                   help="ee's limb eigen-templates: an .npz from train-appearance, initial "
-                        "(learned from the first frame, default) or none (edges only)")
-    p.add_argument("--init", choices=["groundtruth", "auto"],
-                   help="start from the first frame's ground truth, or automatically from the "
-                        "2D keypoints (default: ground truth when the sequence has it)")
+    _add_tracking_options(p)
     p.add_argument("--keypoints",
                    help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim JSON folder "
                         "(default: the sequence's keypoints2d.npz)")
-    p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
-    p.add_argument("--seed", type=seed)
     p.add_argument("--config", help="TOML configuration file (see README)")
-    p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing output folder (default: refuse a used one)")
     p.add_argument("--resume", action="store_true",
@@ -196,14 +201,6 @@ def build_parser() -> argparse.ArgumentParser:
                          help="processes of the local cluster (default: one per core)")
     p.add_argument("--configs", nargs="+",
                    help="TOML configuration files; every sequence runs under each")
-    p.add_argument("--method", choices=METHODS)
-    p.add_argument("--particles", type=count)
-    p.add_argument("--layers", type=count)
-    p.add_argument("--prior")
-    p.add_argument("--appearance")
-    p.add_argument("--init", choices=["groundtruth", "auto"])
-    p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
-    p.add_argument("--seed", type=seed)
-    p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
+    _add_tracking_options(p)
     p.set_defaults(func=cmd_batch)
     return parser
