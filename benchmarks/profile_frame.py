@@ -9,8 +9,9 @@ filter of 4000 particles x 5 layers on 4 cameras at 640x480, 80,000 camera-view 
 frame); ``pf``, ``apf`` and ``ee`` are the tracker's defaults on 3 cameras at 640x480. ``real``
 is what a user runs on a recording: ``apf`` at its defaults with ``--init auto`` on the sequence
 folder ``--sequence`` (one with 2D keypoints, e.g. ``runs/pose2sim/sequence`` that
-``experiments/pose2sim_balancing.py`` imports from ``../shared/data``): the silhouette and
-keypoint terms and the video decoding are then in the split, and no error is measured.
+``experiments/pose2sim_balancing.py`` imports from ``../shared/data``): the keypoint term and
+the video decoding are then in the split (and the silhouette term where the automatic foreground
+stays on; on that trial it switches itself off), and no error is measured.
 
 For every method and thread count the script runs the tracker twice on a synthetic walk (for
 ``real``: on ``--sequence``) in a fresh subprocess (the first tracked frames compile or load
@@ -259,8 +260,8 @@ def _print(results: list[dict]) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         rate = r["evaluations_per_frame"] / r["seconds_per_frame"]
-        error = "-" if r.get("error_mm") is None else f"{r['error_mm']:.1f}"
-        print(f"| {r['method']} | {r['cameras']} | {r.get('size', '640x480')} | "
+        error = "-" if r["error_mm"] is None else f"{r['error_mm']:.1f}"
+        print(f"| {r['method']} | {r['cameras']} | {r['size']} | "
               f"{r['threads']} | {r['tree']} | {r['repeats']} | {r['seconds_per_frame']:.3f} | "
               f"{r['evaluations_per_frame']:,.0f} | {rate:,.0f} | {r['peak_rss_mib']:.0f} | "
               f"{error} |")
