@@ -409,3 +409,12 @@ def test_parallel_forward_kinematics_and_projection_same_bits(two_threads):
     parts = [cam.project(chunk, return_depth=True) for chunk in np.array_split(points, 8)]
     assert np.array_equal(pix, np.concatenate([p for p, _ in parts]))
     assert np.array_equal(depth, np.concatenate([d for _, d in parts]))
+    poses = forward_kinematics(pose[:300], SHAPE)  # 300 poses x 20 ends: chunked
+    poses[3, 5] = np.nan  # a NaN end gives NaN pixels, depths and radii, as np.maximum does
+    proj = project_parts(poses, RADII, [cam, cam])
+    for p in (0, 3, 299):
+        single = project_parts(poses[p:p + 1], RADII, [cam, cam])  # 20 ends: the serial loop
+        for a, b in ((proj.centres, single.centres), (proj.depth, single.depth),
+                     (proj.radius_px, single.radius_px)):
+            assert np.array_equal(a[p:p + 1], b, equal_nan=True)
+    assert np.isnan(proj.radius_px[3]).any() and not np.isnan(proj.radius_px[0]).any()

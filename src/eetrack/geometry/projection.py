@@ -30,10 +30,10 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from numba import njit
+from numba import get_num_threads, njit, prange
 
 from eetrack.geometry.body import PART_JOINTS, PART_NAMES
-from eetrack.geometry.cameras import Camera
+from eetrack.geometry.cameras import PARALLEL_MIN_POINTS, Camera, project_point
 from eetrack.geometry.part_table import (
     TABLE_SIZE,
     XMAX,
@@ -250,18 +250,46 @@ def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
     ProjectedParts
     """
     radius_m = np.ascontiguousarray(radius_m, dtype=np.float64)
+    ends = np.ascontiguousarray(ends, dtype=np.float64)
     P, S = ends.shape[:2]
     C = len(cameras)
     centres = np.empty((P, C, S, 2, 2))
     depth = np.empty((P, C, S, 2))
-    for c, cam in enumerate(cameras):
-        centres[:, c], depth[:, c] = cam.project(ends, return_depth=True)
-    focal = np.array([cam.focal_px for cam in cameras])[None, :, None, None]
-    radius_px = focal * radius_m[None, None] / np.maximum(depth, NEAR_M)
+    radius_px = np.empty((P, C, S, 2))
+    R, t, dist, K = (np.stack([getattr(cam, name) for cam in cameras])
+                     for name in ("R", "t", "dist", "K"))
+    focal = np.array([cam.focal_px for cam in cameras])
+    threads = get_num_threads()
+    n_chunks = threads if threads > 1 and P * S * 2 >= PARALLEL_MIN_POINTS else 1
+    _project_ends_kernel(ends, R, t, dist, K, focal, radius_m, centres, depth, radius_px,
+                         n_chunks)
     return ProjectedParts(centres, radius_px, depth, radius_m)
 
 
 # ---------------------------------------------------------------------------- kernels
+@njit(cache=True, parallel=True, nogil=True)
+def _project_ends_kernel(ends, R, t, dist, K, focal, r_m, centres, depth, radius_px, n_chunks):
+    """:func:`project_ends` in one pass, in ``n_chunks`` chunks of the poses.
+
+    Every end by :func:`eetrack.geometry.cameras.project_point` (``Camera.project``'s
+    arithmetic), and its pixel radius ``(f r) / max(z, NEAR_M)`` in NumPy's order; a NaN
+    depth gives a NaN radius, as ``np.maximum`` does.
+    """
+    P, S = ends.shape[:2]
+    for chunk in prange(n_chunks):
+        for c in range(R.shape[0]):  # one camera's slices per chunk, not per point
+            Rc, tc, dc, Kc = R[c], t[c], dist[c], K[c]
+            for p in range(chunk * P // n_chunks, (chunk + 1) * P // n_chunks):
+                for s in range(S):
+                    for e in range(2):
+                        u, v, z = project_point(ends[p, s, e, 0], ends[p, s, e, 1],
+                                                ends[p, s, e, 2], Rc, tc, dc, Kc)
+                        centres[p, c, s, e, 0], centres[p, c, s, e, 1] = u, v
+                        depth[p, c, s, e] = z
+                        radius_px[p, c, s, e] = focal[c] * r_m[s, e] / (NEAR_M if z < NEAR_M
+                                                                        else z)
+
+
 @njit(cache=True, nogil=True)
 def _ends_kernel(joints, part_joints, inset, out):
     P, S = out.shape[:2]
