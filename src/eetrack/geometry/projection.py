@@ -260,34 +260,45 @@ def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
                      for name in ("R", "t", "dist", "K"))
     focal = np.array([cam.focal_px for cam in cameras])
     threads = get_num_threads()
-    n_chunks = threads if threads > 1 and P * S * 2 >= PARALLEL_MIN_POINTS else 1
-    _project_ends_kernel(ends, R, t, dist, K, focal, radius_m, centres, depth, radius_px,
-                         n_chunks)
+    if threads > 1 and P * S * 2 >= PARALLEL_MIN_POINTS:  # the same bits in chunks
+        _project_ends_parallel(ends, R, t, dist, K, focal, radius_m, centres, depth, radius_px,
+                               threads)
+    else:  # a parallel launch costs more than a few hundred ends
+        _project_ends_kernel(ends, R, t, dist, K, focal, radius_m, centres, depth, radius_px,
+                             0, P)
     return ProjectedParts(centres, radius_px, depth, radius_m)
 
 
 # ---------------------------------------------------------------------------- kernels
-@njit(cache=True, parallel=True, nogil=True)
-def _project_ends_kernel(ends, R, t, dist, K, focal, r_m, centres, depth, radius_px, n_chunks):
-    """:func:`project_ends` in one pass, in ``n_chunks`` chunks of the poses.
+@njit(cache=True, nogil=True)
+def _project_ends_kernel(ends, R, t, dist, K, focal, r_m, centres, depth, radius_px, first,
+                         stop):
+    """:func:`project_ends` of the poses ``first`` to ``stop - 1`` in one pass.
 
     Every end by :func:`eetrack.geometry.cameras.project_point` (``Camera.project``'s
     arithmetic), and its pixel radius ``(f r) / max(z, NEAR_M)`` in NumPy's order; a NaN
     depth gives a NaN radius, as ``np.maximum`` does.
     """
-    P, S = ends.shape[:2]
+    S = ends.shape[1]
+    for c in range(R.shape[0]):  # one camera's slices per call, not per point
+        Rc, tc, dc, Kc = R[c], t[c], dist[c], K[c]
+        for p in range(first, stop):
+            for s in range(S):
+                for e in range(2):
+                    u, v, z = project_point(ends[p, s, e, 0], ends[p, s, e, 1], ends[p, s, e, 2],
+                                            Rc, tc, dc, Kc)
+                    centres[p, c, s, e, 0], centres[p, c, s, e, 1] = u, v
+                    depth[p, c, s, e] = z
+                    radius_px[p, c, s, e] = focal[c] * r_m[s, e] / (NEAR_M if z < NEAR_M else z)
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def _project_ends_parallel(ends, R, t, dist, K, focal, r_m, centres, depth, radius_px, n_chunks):
+    """:func:`_project_ends_kernel` of ``n_chunks`` chunks of the poses in numba's threads."""
+    P = ends.shape[0]
     for chunk in prange(n_chunks):
-        for c in range(R.shape[0]):  # one camera's slices per chunk, not per point
-            Rc, tc, dc, Kc = R[c], t[c], dist[c], K[c]
-            for p in range(chunk * P // n_chunks, (chunk + 1) * P // n_chunks):
-                for s in range(S):
-                    for e in range(2):
-                        u, v, z = project_point(ends[p, s, e, 0], ends[p, s, e, 1],
-                                                ends[p, s, e, 2], Rc, tc, dc, Kc)
-                        centres[p, c, s, e, 0], centres[p, c, s, e, 1] = u, v
-                        depth[p, c, s, e] = z
-                        radius_px[p, c, s, e] = focal[c] * r_m[s, e] / (NEAR_M if z < NEAR_M
-                                                                        else z)
+        _project_ends_kernel(ends, R, t, dist, K, focal, r_m, centres, depth, radius_px,
+                             chunk * P // n_chunks, (chunk + 1) * P // n_chunks)
 
 
 @njit(cache=True, nogil=True)
