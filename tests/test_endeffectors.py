@@ -37,6 +37,7 @@ from eetrack.motion.limb_dynamics import (
 )
 from eetrack.observation.chamfer import chamfer_errors
 from eetrack.observation.features import FeatureExtractor, FrameFeatures, distance_map
+from eetrack.observation.keypoint_term import KeypointConfig, KeypointObservation
 from eetrack.observation.limb_energy import limb_edge_points, limb_energy
 from eetrack.training.appearance import train_appearance
 
@@ -407,6 +408,31 @@ def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
     assert 0.15 <= near.mean() <= 0.4
     far = np.linalg.norm(elbows - lost[J["l_elbow"]], axis=1) < 0.1
     assert far.mean() > 0.5
+
+
+def test_keypoints_hold_a_limb_filter_that_the_edges_cannot(small_sequence):
+    """With no image edges, only the elbow and wrist detections can bring the forearm back."""
+    with SequenceFolder.open(small_sequence) as seq:
+        gt = seq.groundtruth.joints[0]
+        shape = body_shape_for(seq, gt)
+        cameras = seq.cameras
+    off = gt.copy()
+    off[[J["l_elbow"], J["l_wrist"]]] += np.array([0.0, 0.08, 0.06])  # 10 cm off
+    xy = np.stack([cam.project(gt) for cam in cameras])  # perfect detections of every joint
+    seen = KeypointObservation(cameras, xy, np.full((len(cameras), 15), 0.9), KeypointConfig())
+    errors = {}
+    for use in (True, False):
+        config = EndEffectorConfig(particles=60, layers=4, reseed_fraction=0.0, keypoints=use)
+        # 15 fps: the dynamics can move the elbow by centimetres a frame
+        tracker = EndEffectorTracker(cameras, shape, 15.0, np.random.default_rng(3), config)
+        tracker.initialise(off)
+        for _ in range(6):  # the prediction stays at the wrong arm: no way back but the keypoints
+            est = tracker.step(_blank_features(cameras), [], np.zeros((4, len(cameras))), off,
+                               seen)
+        errors[use] = (np.linalg.norm(est.proximal[0] - gt[J["l_elbow"]]),
+                       np.linalg.norm(est.distal[0] - gt[J["l_wrist"]]))
+    assert max(errors[True]) < 0.04, errors
+    assert min(errors[False]) > 0.06, errors
 
 
 def test_kinematic_gate_truncates_the_penalty_of_far_poses():

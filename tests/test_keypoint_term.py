@@ -112,3 +112,20 @@ def test_compiled_term_equals_the_numpy_formula():
     assert behind.sum() > 0  # detected joints of pose 0 behind camera 0
     none = KeypointObservation(cameras, xy, np.zeros((3, 15)), seen.config)
     np.testing.assert_array_equal(none(poses), 0.0)
+
+
+def test_a_subset_is_the_term_of_those_joints_alone():
+    """subset(idx) on joints[:, idx] equals the 15-joint term with the other joints unweighted."""
+    rng = np.random.default_rng(5)
+    cameras = _cameras()
+    _, joints = _truth()
+    seen = _observation(joints, cameras, rng, noise_px=3.0)
+    idx = np.array([J["l_elbow"], J["l_wrist"]])
+    poses = joints[None] + rng.normal(0, 0.05, (40, 15, 3))
+    alone = KeypointObservation(cameras, seen.xy, np.where(np.isin(np.arange(15), idx),
+                                                           seen.confidence, 0.0), seen.config)
+    part = seen.subset(idx)
+    assert part.xy.shape == (3, 2, 2) and part.confidence.shape == (3, 2)
+    np.testing.assert_array_equal(part(poses[:, idx]), alone(poses))  # the same sums, in order
+    np.testing.assert_allclose(part(poses[:, idx]), part.reference(poses[:, idx]), rtol=1e-12)
+    assert not np.allclose(part(poses[:, idx]), seen(poses))

@@ -62,6 +62,7 @@ from eetrack.motion.limb_dynamics import limb_covariances, propagate_limb
 from eetrack.observation.appearance import AppearanceModel, grey_image
 from eetrack.observation.chamfer import chamfer_errors
 from eetrack.observation.features import FrameFeatures
+from eetrack.observation.keypoint_term import KeypointObservation
 from eetrack.observation.limb_energy import appearance_energies, limb_edge_points, limb_energy
 from eetrack.observation.point_grid import PointGrid, point_grid
 
@@ -139,6 +140,10 @@ class EndEffectorConfig:
     trust_radius_m, trust_angle_rad : float
         The trust region of :func:`trust_region` around the pose tracker's predicted limb:
         proximal joint within 0.15 m, direction within 0.8 rad (46 deg).
+    keypoints : bool
+        Where the sequence has 2D keypoints and the keypoint term is on, weight every limb's
+        particles also by its two joints' detections, with the keypoint term's weight and
+        residual (:meth:`EndEffectorTracker.log_likelihood`; True).
     """
 
     particles: int = 100
@@ -164,6 +169,7 @@ class EndEffectorConfig:
     fusion_gate: float = 3.0
     trust_radius_m: float = 0.15
     trust_angle_rad: float = 0.8
+    keypoints: bool = True
 
     def __post_init__(self):
         if self.particles < 2 or self.layers < 1 or self.edge_points < 0:
@@ -342,7 +348,8 @@ class EndEffectorTracker:
         return visibility, predicted
 
     def step(self, features: FrameFeatures, images: list[np.ndarray], visibility: np.ndarray,
-             predicted_joints: np.ndarray) -> LimbEstimate:
+             predicted_joints: np.ndarray, keypoints: KeypointObservation | None = None
+             ) -> LimbEstimate:
         """Track the four limbs into a new frame.
 
         Parameters
@@ -357,6 +364,9 @@ class EndEffectorTracker:
         predicted_joints : ndarray of shape (15, 3)
             The pose tracker's prediction for this frame: gives the heading of the dynamics, the
             body around the limbs for the edge attribution and the reference of the swap test.
+        keypoints : KeypointObservation, optional
+            The frame's 2D keypoint term (15 joints); with ``config.keypoints`` each limb's
+            particles are also weighted by its two joints' detections (:meth:`log_likelihood`).
 
         Returns
         -------
@@ -375,6 +385,8 @@ class EndEffectorTracker:
                  and cfg.alpha_a > 0 else None)
         prediction = limb_states_from_joints(predicted)  # (4, 5)
         self._reseed(prediction)
+        if keypoints is not None and not (cfg.keypoints and keypoints.active):
+            keypoints = None
         evaluations = 0
         for i in range(len(LIMB_NAMES)):
             counter = [0]
@@ -387,7 +399,8 @@ class EndEffectorTracker:
 
             def log_likelihood(states, i=i, counter=counter):
                 counter[0] += states.shape[0] * len(self.cameras)
-                return -self.energy(i, states, features, greys, visibility[i], edges[i])
+                return self.log_likelihood(i, states, features, greys, visibility[i], edges[i],
+                                           keypoints)
 
             result = filters.annealed_step(self.particles[i], self.logw[i], propagate,
                                            log_likelihood, self.rng, layers=cfg.layers,
@@ -427,6 +440,41 @@ class EndEffectorTracker:
             self.particles[i, lightest] = predicted_states[i]
         self.logw[:] = -np.log(P)
 
+    def log_likelihood(self, limb: int, states: np.ndarray, features: FrameFeatures,
+                       greys: list[np.ndarray] | None, visibility: np.ndarray,
+                       edge_points: list[np.ndarray] | PointGrid,
+                       keypoints: KeypointObservation | None = None) -> np.ndarray:
+        """What a limb filter weights its particles by: ``-E_i`` of eq. (10), plus keypoints.
+
+        eetrack's addition: with a keypoint term (the pose filter's, 15 joints), the limb's
+        proximal and distal joints are scored against their 2D detections by the same robust
+        residual and weight (:meth:`KeypointObservation.subset`). On a real recording the
+        edges of clothes and background pull a forearm filter off the arm within a second;
+        the detections of the elbow and wrist hold it (README, Results).
+
+        Parameters
+        ----------
+        limb, states, features, greys, visibility, edge_points
+            As in :meth:`energy`.
+        keypoints : KeypointObservation, optional
+            The frame's keypoint term; None leaves eq. (10) alone.
+
+        Returns
+        -------
+        ndarray of shape (N,)
+        """
+        loglik = -self.energy(limb, states, features, greys, visibility, edge_points)
+        if keypoints is None:
+            return loglik
+        proximal, distal = self._limb_ends(limb, states)
+        return loglik + keypoints.subset(LIMB_JOINTS[limb])(np.stack([proximal, distal], 1))
+
+    def _limb_ends(self, limb: int, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Proximal and distal joints (N, 3) of one limb's states (N, 5)."""
+        proximal = states[:, :3]
+        length = self.shape.lengths[LIMB_NAMES[limb]]
+        return proximal, proximal + length * direction_from_tilt(states[:, 3:])
+
     def energy(self, limb: int, states: np.ndarray, features: FrameFeatures,
                greys: list[np.ndarray] | None, visibility: np.ndarray,
                edge_points: list[np.ndarray] | PointGrid) -> np.ndarray:
@@ -451,9 +499,7 @@ class EndEffectorTracker:
         ndarray of shape (N,)
         """
         cfg = self.config
-        length = self.shape.lengths[LIMB_NAMES[limb]]
-        proximal = states[:, :3]
-        distal = proximal + length * direction_from_tilt(states[:, 3:])
+        proximal, distal = self._limb_ends(limb, states)
         proj = limb_projection(proximal, distal, self._radii[limb], self.cameras)
         d_c = chamfer_errors(proj, self._templates[limb], features.distance, edge_points,
                              cfg.max_distance_px, cfg.edge_max_distance_px)  # eq. (4)

@@ -33,6 +33,7 @@ from eetrack.geometry.limbs import LIMB_JOINTS, LIMB_NAMES, limb_visibility
 from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker, LimbEstimate
 from eetrack.inference.fusion import fuse_end_effectors, joint_spread
 from eetrack.observation.features import FrameFeatures
+from eetrack.observation.keypoint_term import KeypointObservation
 
 __all__ = ["EndEffectorLoop", "LimbFrame", "kinematic_log_likelihood", "limb_weights"]
 
@@ -162,7 +163,8 @@ class EndEffectorLoop:
         self.fused: list[np.ndarray] = []
 
     def step(self, features: FrameFeatures, images, previous_joints: np.ndarray,
-             predicted_joints: np.ndarray) -> LimbFrame:
+             predicted_joints: np.ndarray, keypoints: KeypointObservation | None = None
+             ) -> LimbFrame:
         """Track the limbs into the frame.
 
         Parameters
@@ -175,13 +177,16 @@ class EndEffectorLoop:
             The pose filter's own last estimate, not fused with the limbs: the prediction the
             limb filters are reseeded from and bounded by, so that a drifting limb filter cannot
             move its own trust region.
+        keypoints : KeypointObservation, optional
+            The frame's keypoint term, for the limb filters
+            (:meth:`EndEffectorTracker.step`).
 
         Returns
         -------
         LimbFrame
         """
         visibility = limb_visibility(previous_joints, self.shape, self.cameras)  # Fig. 4
-        estimate = self.tracker.step(features, images, visibility, predicted_joints)
+        estimate = self.tracker.step(features, images, visibility, predicted_joints, keypoints)
         self.history.append(np.stack([estimate.proximal, estimate.distal], axis=1))
         return LimbFrame(estimate, limb_weights(visibility, self.config.full_views), self.config)
 

@@ -341,7 +341,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                                                config.features.max_distance_px)
             seen = subject.observation(t, cameras, config.keypoints) if use_keypoints else None
             # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
-            frame = (limbs.step(feats, extractor.images(t), joints[-1], pose_joints)
+            frame = (limbs.step(feats, extractor.images(t), joints[-1], pose_joints, seen)
                      if limbs is not None else None)
 
             def observe(particles, image=image, frame=frame, seen=seen):

@@ -72,15 +72,16 @@ class KeypointConfig:
 
 @dataclass(frozen=True, eq=False)
 class KeypointObservation:
-    """The keypoint term of one frame; call it with joints (P, 15, 3) to get (P,) log-likelihoods.
+    """The keypoint term of one frame; call it with joints (P, J, 3) to get (P,) log-likelihoods.
 
     Attributes
     ----------
     cameras : list of Camera
         C cameras.
-    xy : ndarray of shape (C, 15, 2)
-        Detected joint positions, pixels (NaN where none).
-    confidence : ndarray of shape (C, 15)
+    xy : ndarray of shape (C, J, 2)
+        Detected joint positions, pixels (NaN where none): the 15 joints, or the
+        :meth:`subset` of some.
+    confidence : ndarray of shape (C, J)
         Their confidences (0 where none).
     config : KeypointConfig
     """
@@ -92,9 +93,21 @@ class KeypointObservation:
 
     @property
     def weights(self) -> np.ndarray:
-        """(C, 15) the confidences kept (0 below ``min_confidence`` or without a detection)."""
+        """(C, J) the confidences kept (0 below ``min_confidence`` or without a detection)."""
         keep = (self.confidence >= self.config.min_confidence) & np.all(np.isfinite(self.xy), -1)
         return np.where(keep, self.confidence, 0.0)
+
+    def subset(self, joints: np.ndarray) -> KeypointObservation:
+        """The term of some joints only: call it with joints of shape (P, len(joints), 3).
+
+        Parameters
+        ----------
+        joints : ndarray of shape (J,) int
+            Indices of the 15 joints (the limb filters pass their two joints).
+        """
+        idx = np.asarray(joints, dtype=np.int64)
+        return KeypointObservation(self.cameras, self.xy[:, idx], self.confidence[:, idx],
+                                   self.config)
 
     @property
     def active(self) -> bool:
@@ -106,11 +119,11 @@ class KeypointObservation:
 
         Parameters
         ----------
-        joints : ndarray of shape (P, 15, 3)
+        joints : ndarray of shape (P, J, 3)
 
         Returns
         -------
-        ndarray of shape (P, C, 15)
+        ndarray of shape (P, C, J)
             NaN where there is no detection or the joint is behind the camera.
         """
         joints = np.asarray(joints, dtype=np.float64)
@@ -132,7 +145,7 @@ class KeypointObservation:
 
         Parameters
         ----------
-        joints : ndarray of shape (P, 15, 3)
+        joints : ndarray of shape (P, J, 3)
 
         Returns
         -------
@@ -150,9 +163,9 @@ class KeypointObservation:
 
     def reference(self, joints: np.ndarray) -> np.ndarray:
         """:meth:`__call__` in NumPy (for the tests; its ``log1p`` depends on the CPU)."""
-        w = self.weights  # (C, 15)
+        w = self.weights  # (C, J)
         r = self.residuals(joints)
-        w = np.where(np.isfinite(r), w, 0.0)  # (P, C, 15)
+        w = np.where(np.isfinite(r), w, 0.0)  # (P, C, J)
         rho = np.log1p(np.square(np.nan_to_num(r) / self.sigma_px[:, None]))
         total = w.sum(axis=-1)
         per_camera = np.divide((w * rho).sum(axis=-1), total, out=np.zeros_like(total),
