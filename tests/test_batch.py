@@ -101,6 +101,26 @@ def test_two_configs_a_failed_trial_and_a_restart_on_a_running_scheduler(
         assert np.array_equal(joints(out / f"walk__{name}"), single[name])
     assert "walk__apf: skipped" in capsys.readouterr().out
 
+    # a batch of one configuration into the same folder keeps the other complete trial's row
+    assert main([*args[:-len(RUN) - 1], *RUN]) == 0
+    assert trials(out) == [("walk__pf", "complete"), ("walk__apf", "skipped")]
+
+    # a complete run of another configuration or frame range is not taken for the trial's result
+    (tmp_path / "apf.toml").write_text(CONFIGS["apf"].replace("particles = 60", "particles = 70"))
+    with pytest.raises(SystemExit):
+        main(args)
+    rows = json.loads((out / "batch.json").read_text())["trials"]
+    assert [(r["folder"], r["status"]) for r in rows] == [("walk__apf", "failed"),
+                                                         ("walk__pf", "skipped")]
+    assert "holds a complete run of another configuration" in rows[0]["error"]
+    (tmp_path / "apf.toml").write_text(CONFIGS["apf"])
+    with pytest.raises(SystemExit):
+        main([*args[:-len(RUN)], "--frames", "2:6", *RUN[2:]])
+    rows = json.loads((out / "batch.json").read_text())["trials"]
+    assert [r["status"] for r in rows] == ["failed", "failed"]
+    assert all("another frame range" in r["error"] for r in rows)
+    assert (out / "walk__apf" / "joints.npz").stat().st_mtime_ns == written
+
 
 def test_trials_that_would_share_a_folder_are_refused(tmp_path):
     config = TrackConfig()

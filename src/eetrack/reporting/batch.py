@@ -10,10 +10,13 @@ by its scheduler address. Each task is one tracking run exactly as ``eetrack tra
 seed the same ``joints.npz``.
 
 A failed trial is recorded with its one-line error and does not stop the others. A trial whose
-folder already holds a complete run (``report.json`` ``"status": "complete"``) is skipped, so an
-interrupted batch can be started again. ``OUT/batch.json`` and ``OUT/batch.md`` summarise every
-trial (sequence, configuration, status, mean error, seconds per frame, error) and are rewritten
-after each finished trial.
+folder already holds a complete run (``report.json`` ``"status": "complete"``) of the same
+sequence, configuration and frames is skipped, so an interrupted batch can be started again; a
+complete run of anything else there is not taken for the trial's result: the trial fails with a
+line that says so (remove the folder, or give another ``OUT``). ``OUT/batch.json`` and
+``OUT/batch.md`` summarise every trial (sequence, configuration, status, mean error, seconds per
+frame, error) and are rewritten after each finished trial; the complete trials of an earlier
+batch into the same ``OUT`` that are not trials of this one keep their rows.
 
 The workers must see the sequence folders and ``OUT`` at the same paths as the caller (paths are
 made absolute; a configuration's ``prior`` and ``appearance`` are read as written) and should run
@@ -35,6 +38,7 @@ from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
 from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.configfile import to_dict
 from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.outputs import check_output_folder, write_outputs
 
@@ -189,9 +193,14 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
     records: list[dict | None] = []
     for trial in trials:
         report = _complete_report(out / trial.name)
-        records.append(None if report is None else _record(trial, "skipped", report))
+        other = None if report is None else _other_run(report, trial, frames)
+        records.append(None if report is None else _record(trial, "skipped", report)
+                       if other is None else _record(trial, "failed", error=(
+                           f"{out / trial.name}: holds a complete run of another {other}; "
+                           "remove it to run the trial, or give another --out")))
     pending = [i for i, record in enumerate(records) if record is None]
-    _write_summary(out, trials, records)
+    earlier = _earlier_rows(out, trials)
+    _write_summary(out, trials, records, earlier)
     if pending:
         local = workers or min(len(pending), os.cpu_count() or 1)
         with _client(scheduler, local) as client, tqdm(total=len(pending), disable=not progress,
@@ -204,7 +213,7 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
                     records[i] = future.result()
                 except Exception as err:  # the task itself was lost (a worker died)
                     records[i] = _record(trials[i], "failed", error=_error_line(err))
-                _write_summary(out, trials, records)
+                _write_summary(out, trials, records, earlier)
                 bar.update()
     return records
 
@@ -248,6 +257,42 @@ def _complete_report(folder: Path) -> dict | None:
     return report if isinstance(report, dict) and report.get("status") == "complete" else None
 
 
+def _other_run(report: dict, trial: Trial, frames: Callable[[int], range] | None
+               ) -> str | None:
+    """What differs between a complete run's report and the trial, or None if it is the trial.
+
+    Returns ``"sequence"``, ``"configuration"`` or ``"frame range"``. The frames asked for are
+    found from the sequence's frame count in the report (``"sequence_frames"``; a report
+    without it, or a ``--frames`` that does not parse for it, counts as another run).
+    """
+    if Path(os.path.abspath(report.get("sequence", ""))) != trial.sequence:
+        return "sequence"
+    if report.get("configuration") != json.loads(json.dumps(to_dict(trial.config))):
+        return "configuration"
+    n = report.get("sequence_frames")
+    try:
+        asked = None if n is None else list(range(n) if frames is None else frames(n))
+    except ValueError:
+        asked = None
+    return None if asked is not None and asked == report.get("frames") else "frame range"
+
+
+def _earlier_rows(out: Path, trials: list[Trial]) -> list[dict]:
+    """Complete trials of an earlier ``batch.json`` in ``out`` that are not trials of this one.
+
+    Only rows whose status was ``complete`` or ``skipped`` and whose folder still holds a
+    complete run; an earlier failure or a removed folder is not carried over.
+    """
+    try:
+        rows = json.loads((out / "batch.json").read_text())["trials"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    names = {trial.name for trial in trials}
+    return [r for r in rows if isinstance(r, dict) and isinstance(r.get("folder"), str)
+            and r["folder"] not in names and r.get("status") in ("complete", "skipped")
+            and _complete_report(out / r["folder"]) is not None]
+
+
 def _record(trial: Trial, status: str, report: dict | None = None, error: str | None = None
             ) -> dict:
     """A trial's row of the summary."""
@@ -268,10 +313,14 @@ def _error_line(err: BaseException) -> str:
     return " ".join(text.split())
 
 
-def _write_summary(out: Path, trials: list[Trial], records: list[dict | None]) -> None:
-    """``batch.json`` and ``batch.md``; trials still running or queued are ``pending``."""
-    rows = [record or _record(trial, "pending")
-            for trial, record in zip(trials, records, strict=True)]
+def _write_summary(out: Path, trials: list[Trial], records: list[dict | None],
+                   earlier: list[dict]) -> None:
+    """``batch.json`` and ``batch.md``; trials still running or queued are ``pending``.
+
+    ``earlier`` (rows of other folders from an earlier batch into ``out``) come first.
+    """
+    rows = earlier + [record or _record(trial, "pending")
+                      for trial, record in zip(trials, records, strict=True)]
     counts = {s: sum(r["status"] == s for r in rows)
               for s in ("complete", "failed", "skipped", "pending")}
     _replace(out / "batch.json", json.dumps({**counts, "trials": rows}, indent=2) + "\n")
