@@ -61,6 +61,7 @@ def test_evaluate_reproduces_the_report(tracked, small_sequence, capsys):
     (["track", "{seq}", "--out", "{out}", "--frames", "3"], "A:B"),
     (["track", "{seq}", "--out", "{out}", "--config", "{badconfig}"], "unknown configuration"),
     (["evaluate", "{out}", "{seq}"], "joints.npz"),
+    (["demo", "--out", "{out}", "--frames", "1"], "whole number >= 2"),
 ])
 def test_bad_input_gets_one_clear_message(args, message, small_sequence, tmp_path, capsys):
     bad = tmp_path / "bad.toml"
@@ -73,6 +74,19 @@ def test_bad_input_gets_one_clear_message(args, message, small_sequence, tmp_pat
     assert code == 2
     assert message in err
     assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_demo_that_fails_leaves_no_folder(tmp_path, monkeypatch):
+    from eetrack.synthetic import sequences
+
+    def broken(path, **kwargs):
+        (path / "images").mkdir(parents=True)  # something written, then the failure
+        raise ValueError("no walk today")
+
+    monkeypatch.setattr(sequences, "synthesize", broken)
+    assert main(["demo", "--out", str(tmp_path / "demo")]) == 2
+    assert not (tmp_path / "demo").exists()
 
 
 def test_track_threads_sets_the_cores_and_the_report_says_so(tracked, small_sequence, tmp_path):

@@ -2,8 +2,10 @@
 
 import json
 import shutil
+import tomllib
 import xml.etree.ElementTree as ET
 
+import cv2
 import numpy as np
 import pytest
 
@@ -111,3 +113,51 @@ def test_automatic_run_on_the_real_video(project, tmp_path):
     assert report["status"] == "complete" and report["start"]["mode"] == "auto"
     assert report["mean_error_mm"] < 60.0
     assert report["per_joint_error_mm"]["thorax"] < 60.0
+
+
+def _short_video(path, fps, n=3):
+    """A few frames of grey at ``fps`` (the import reads only the container's frame rate)."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (64, 48))
+    for _ in range(n):
+        writer.write(np.full((48, 64, 3), 128, np.uint8))
+    writer.release()
+
+
+def test_frame_rate_comes_from_the_videos(project, tmp_path):
+    for video in (project / "videos").glob("*.mp4"):
+        video.unlink()
+        _short_video(video, 30.0)
+    with pytest.warns(UserWarning, match="DataRate 60 but the sequence's frame rate is 30"):
+        seq = import_pose2sim(project, tmp_path / "seq", link=True)
+    assert tomllib.loads((seq / "sequence.toml").read_text())["fps"] == 30.0
+    with pytest.warns(UserWarning, match="DataRate"):  # --fps is the user's word
+        seq = import_pose2sim(project, tmp_path / "seq25", link=True, fps=25.0)
+    assert tomllib.loads((seq / "sequence.toml").read_text())["fps"] == 25.0
+    _short_video(project / "videos" / "cam03.mp4", 25.0)
+    with pytest.raises(Pose2SimError, match=r"frame rates differ.*pass --fps"):
+        import_pose2sim(project, tmp_path / "seq2", link=True)
+    assert not (tmp_path / "seq2").exists()
+
+
+def test_a_failed_import_leaves_no_folder(project, tmp_path):
+    broken = tmp_path / "cam02_json"
+    shutil.copytree(project / "pose" / "cam02_json", broken)
+    first = sorted(broken.glob("*.json"))[5]
+    first.write_text("{not json")
+    (project / "pose" / "cam02_json").unlink()
+    (project / "pose" / "cam02_json").symlink_to(broken)
+    (tmp_path / "seq").mkdir()  # an empty folder may be given as --out
+    assert main(["import", "pose2sim", str(project), "--out", str(tmp_path / "seq"),
+                 "--link"]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cam02_json", "project", "seq"]
+    assert not any((tmp_path / "seq").iterdir())  # nothing half-written, the retry can go on
+    first.write_text(first.with_name(sorted(broken.glob("*.json"))[6].name).read_text())
+    assert main(["import", "pose2sim", str(project), "--out", str(tmp_path / "seq"),
+                 "--link"]) == 0
+    assert (tmp_path / "seq" / "sequence.toml").is_file()
+
+
+def test_a_stature_in_centimetres_is_refused_before_anything_is_written(project, tmp_path):
+    with pytest.raises(Pose2SimError, match="height in metres"):
+        import_pose2sim(project, tmp_path / "seq", link=True, stature_m=172.0)
+    assert not (tmp_path / "seq").exists()

@@ -41,6 +41,12 @@ def count(text: str) -> int:
     return number(text, int, lambda v: v >= 1, "a whole number >= 1")
 
 
+def track_length(text: str) -> int:
+    """A whole number of frames >= 2: the first initialises, the others are tracked."""
+    return number(text, int, lambda v: v >= 2,
+                  "a whole number >= 2 (the first frame initialises, the others are tracked)")
+
+
 def seed(text: str) -> int:
     """A whole number >= 0 (an argparse type)."""
     return number(text, int, lambda v: v >= 0, "a whole number >= 0")

@@ -127,7 +127,8 @@ def cmd_import_pose2sim(args) -> None:
 
     out = import_pose2sim(args.project, args.out, calibration=args.calibration,
                           as_groundtruth=args.reference_as_groundtruth, link=args.link,
-                          image_scale=args.image_scale, stature_m=args.stature)
+                          image_scale=args.image_scale, stature_m=args.stature,
+                          fps=args.fps)
     print(f"sequence folder written to {out}")
 
 
@@ -194,15 +195,25 @@ def cmd_export(args) -> None:
 
 def cmd_demo(args) -> None:
     """``eetrack demo``: render a walk and track it with ``apf`` and ``ee``."""
-    from eetrack.inference.tracker import TrackConfig
-    from eetrack.io.sequence import SequenceFolder, body_shape_for
-    from eetrack.motion.prior import save_prior
     from eetrack.reporting.outputs import check_output_folder
-    from eetrack.synthetic.sequences import synthesize
-    from eetrack.training.prior import procedural_prior
 
     out = check_output_folder(Path(args.out), args.overwrite)
     shutil.rmtree(out, ignore_errors=True)  # with --overwrite nothing of an older demo remains
+    try:
+        _demo(args, out)
+    except BaseException:  # a demo that did not finish leaves no folder that looks like one
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _demo(args, out: Path) -> None:
+    """The steps of :func:`cmd_demo` into the new folder ``out``."""
+    from eetrack.inference.tracker import TrackConfig
+    from eetrack.io.sequence import SequenceFolder, body_shape_for
+    from eetrack.motion.prior import save_prior
+    from eetrack.synthetic.sequences import synthesize
+    from eetrack.training.prior import procedural_prior
+
     start = time.perf_counter()
     print(f"synthesising a {args.frames}-frame walk seen by 3 cameras ...")
     seq_path = synthesize(out / "sequence", n_frames=args.frames, n_cameras=3, seed=args.seed,

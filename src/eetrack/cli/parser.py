@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from eetrack.cli.arguments import Parser, count, fraction, positive, seed, threads
+from eetrack.cli.arguments import Parser, count, fraction, positive, seed, threads, track_length
 from eetrack.cli.commands import (
     cmd_batch,
     cmd_demo,
@@ -70,8 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="synthesise a walk, track it, evaluate and plot")
     p.add_argument("--out", default="demo_output", help="output folder (default demo_output)")
-    p.add_argument("--frames", type=count, default=100)
-    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--frames", type=track_length, default=100,
+                   help="frames of the rendered walk (default 100)")
+    p.add_argument("--seed", type=seed, default=0,
+                   help="seed of the walk, its rendering and the trackers (default 0)")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier demo folder")
     p.set_defaults(func=cmd_demo)
 
@@ -166,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--image-scale", type=fraction, default=1.0,
                    help="track at this fraction of the video resolution (e.g. 0.5)")
     p.add_argument("--stature", type=positive, help="the subject's height, metres")
+    p.add_argument("--fps", type=positive, help="frame rate (default: the videos' own)")
     p.set_defaults(func=cmd_import_pose2sim)
 
     humaneva = sub.add_parser("humaneva", help="HumanEva-I: convert a trial to a sequence folder"

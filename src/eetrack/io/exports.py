@@ -38,7 +38,7 @@ from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.io.c3d import write_c3d
 from eetrack.io.export_bvh import write_skeleton_bvh
-from eetrack.io.sequence import SequenceError, SequenceFolder
+from eetrack.io.sequence import SequenceError, sequence_frame_rate
 from eetrack.io.trc import write_trc
 
 __all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "export",
@@ -189,8 +189,7 @@ def _frame_rate(sequence: Path | None, fps: float | None) -> tuple[float, str]:
         return float(fps), "--fps"
     if sequence is not None and sequence.is_dir():
         try:
-            with SequenceFolder.open(sequence) as seq:
-                return seq.fps, f"{sequence / 'sequence.toml'}"
+            return sequence_frame_rate(sequence), f"{sequence / 'sequence.toml'}"
         except SequenceError as err:
             raise ExportError(f"{err} (pass --fps to export without the sequence)") from None
     where = "no sequence is known" if sequence is None else f"{sequence} is not reachable"
@@ -217,13 +216,16 @@ def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutpu
     Raises
     ------
     ExportError
-        If ``joints.npz`` or ``report.json`` is missing or malformed, or the run is not complete.
+        If ``joints.npz`` or ``report.json`` is missing or malformed, the run is not complete,
+        or ``sequence`` is given and is not a folder.
     """
     path = Path(output)
     if not path.is_dir():
         raise ExportError(f"{path}: no such output folder")
     report = _read_report(path / "report.json")
     arrays = _read_joints(path / "joints.npz")
+    if sequence is not None and not Path(sequence).is_dir():  # the user's word, not report's
+        raise ExportError(f"--sequence {sequence}: no such sequence folder")
     if sequence is None and report.get("sequence"):
         sequence = report["sequence"]
     sequence = None if sequence is None else Path(sequence)

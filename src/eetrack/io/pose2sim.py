@@ -23,9 +23,12 @@ back to the calibration's Z-up world.
 
 from __future__ import annotations
 
+import math
 import shutil
+import warnings
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
@@ -34,10 +37,11 @@ from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import VIDEO_SUFFIXES, natural_key
 from eetrack.io.keypoint_layouts import JOINT_SOURCES
 from eetrack.io.keypoints import KEYPOINTS_FILE, read_openpose_folder, save_keypoints
+from eetrack.io.plausibility import STATURE_RANGE_M
 from eetrack.io.tomlfile import format_toml
 from eetrack.io.trc import read_trc
 
-__all__ = ["Pose2SimError", "import_pose2sim", "joints_from_trc"]
+__all__ = ["Pose2SimError", "import_pose2sim", "joints_from_trc", "video_frame_rate"]
 
 
 class Pose2SimError(ValueError):
@@ -85,9 +89,12 @@ def joints_from_trc(path, layout: str = "body_25b") -> tuple[np.ndarray, float]:
 
 
 def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False,
-                    link: bool = False, image_scale: float = 1.0, stature_m: float | None = None
-                    ) -> Path:
+                    link: bool = False, image_scale: float = 1.0, stature_m: float | None = None,
+                    fps: float | None = None) -> Path:
     """Write a sequence folder from a Pose2Sim project (module docstring).
+
+    The folder is written beside ``out`` under a temporary name and moved into place when it is
+    complete, so a failed import leaves nothing that looks like a sequence.
 
     Parameters
     ----------
@@ -104,7 +111,9 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     image_scale : float
         ``sequence.toml image_scale`` (0.5 tracks 1080p video at half resolution).
     stature_m : float, optional
-        ``[body] stature_m`` of the subject (scales the cone radii).
+        ``[body] stature_m`` of the subject (scales the cone radii), metres.
+    fps : float, optional
+        Frame rate; default the videos' own (:func:`video_frame_rate`).
 
     Returns
     -------
@@ -115,6 +124,12 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
         raise Pose2SimError(f"{project}: no such project folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise Pose2SimError(f"{out}: exists and is not an empty folder")
+    lo, hi = STATURE_RANGE_M
+    if stature_m is not None and not lo <= stature_m <= hi:
+        raise Pose2SimError(f"--stature is the subject's height in metres, in [{lo}, {hi}]; got "
+                            f"{stature_m:g}")
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
+        raise Pose2SimError(f"--fps must be a positive frame rate, got {fps}")
     calib_path, cameras = _calibration(project, None if calibration is None else
                                        Path(calibration))
     videos = sorted((p for p in (project / "videos").glob("*")
@@ -125,7 +140,50 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     cameras = sorted(cameras, key=lambda c: natural_key(Path(c.name)))
     cameras = [Camera(v.stem, c.size, c.K, c.dist, c.R, c.t) for c, v in
                zip(cameras, videos, strict=True)]
-    (out / "videos").mkdir(parents=True, exist_ok=True)
+    fps = video_frame_rate(videos) if fps is None else float(fps)
+    partial = out.with_name(f".{out.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)  # left by an import that was killed
+    try:
+        _write_sequence(project, partial, cameras, videos, fps, as_groundtruth, link,
+                        image_scale, stature_m)
+        if out.is_dir():
+            out.rmdir()  # empty: checked above
+        partial.rename(out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return out
+
+
+def video_frame_rate(videos: list[Path]) -> float:
+    """The frame rate the videos' containers give, which must agree (within 0.1 %).
+
+    Raises
+    ------
+    Pose2SimError
+        When a video gives none, or they disagree (the message asks for ``--fps``).
+    """
+    rates = {}
+    for video in videos:
+        cap = cv2.VideoCapture(str(video))
+        rates[video.name] = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
+        cap.release()
+    bad = [name for name, rate in rates.items() if not (math.isfinite(rate) and rate > 0)]
+    if bad:
+        raise Pose2SimError(f"{videos[0].parent}: no frame rate can be read from {bad}; pass "
+                            "--fps")
+    low, high = min(rates.values()), max(rates.values())
+    if high > low * 1.001:
+        raise Pose2SimError(f"{videos[0].parent}: the videos' frame rates differ ({rates}); "
+                            "pass --fps")
+    return float(np.median(list(rates.values())))
+
+
+def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: list[Path],
+                    fps: float, as_groundtruth: bool, link: bool, image_scale: float,
+                    stature_m: float | None) -> None:
+    """The files of :func:`import_pose2sim` in the new folder ``out``."""
+    (out / "videos").mkdir(parents=True)
     for video in videos:
         target = out / "videos" / video.name
         if link:
@@ -133,7 +191,7 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
         else:
             shutil.copy2(video, target)
     write_calibration_toml(out / "calibration.toml", cameras)
-    settings: dict = {"fps": 60.0, "up_axis": "z", "units": "m", "image_scale": image_scale}
+    settings: dict = {"fps": fps, "up_axis": "z", "units": "m", "image_scale": image_scale}
     if (project / "pose").is_dir():
         keypoints = read_openpose_folder(project / "pose", [c.name for c in cameras])
         save_keypoints(out / KEYPOINTS_FILE, keypoints)
@@ -143,11 +201,13 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
         for trc in results:
             shutil.copy2(trc, out / "reference" / trc.name)
         final = [r for r in results if "filt" in r.stem] or results  # Pose2Sim's filtered result
-        joints, settings["fps"] = joints_from_trc(final[0])
+        joints, trc_fps = joints_from_trc(final[0])
+        if abs(trc_fps - fps) > 0.01 * fps:
+            warnings.warn(f"{final[0]}: DataRate {trc_fps:g} but the sequence's frame rate is "
+                          f"{fps:g}; the reference is read frame by frame", stacklevel=3)
         if as_groundtruth:
             np.savez(out / "groundtruth.npz", joints=joints,
                      valid=np.isfinite(joints).all(axis=(1, 2)), joint_names=np.array(JOINT_NAMES))
     if stature_m is not None:
         settings["body"] = {"stature_m": float(stature_m)}
     (out / "sequence.toml").write_text(format_toml(settings))
-    return out

@@ -54,7 +54,8 @@ from eetrack.io.npzfile import read_arrays
 from eetrack.io.plausibility import UNITS_M, check_body, check_groundtruth
 from eetrack.io.tomlfile import format_toml
 
-__all__ = ["GroundTruth", "SequenceError", "SequenceFolder", "body_shape_for", "write_sequence"]
+__all__ = ["GroundTruth", "SequenceError", "SequenceFolder", "body_shape_for",
+           "sequence_frame_rate", "write_sequence"]
 
 #: rotation taking a Y-up file world to eetrack's Z-up world, (x, y, z)_zup = (x, -z, y)_yup
 ZUP_FROM_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -133,6 +134,21 @@ class GroundTruth:
 
 
 # ----------------------------------------------------------------------------------- settings
+def sequence_frame_rate(folder) -> float:
+    """The frame rate of a sequence folder, from its ``sequence.toml`` alone (nothing decoded).
+
+    Raises
+    ------
+    SequenceError
+        If ``folder`` has no ``calibration.toml`` (it is not a sequence folder) or its
+        ``sequence.toml`` is invalid.
+    """
+    folder = Path(folder)
+    if not (folder / "calibration.toml").is_file():
+        raise SequenceError(f"{folder}: not a sequence folder (no calibration.toml)")
+    return _read_settings(folder / "sequence.toml")["fps"]
+
+
 def _read_settings(path: Path) -> dict:
     """``sequence.toml`` with defaults; unknown keys give a warning."""
     settings = {"fps": 60.0, "up_axis": "z", "units": "m", "body": {}, "image_scale": 1.0}
