@@ -142,3 +142,18 @@ def test_bad_batch_input_stops_before_any_trial(extra, message, small_sequence, 
     assert code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(small_sequence, tmp_path,
+                                                                 capsys):
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code = main(["batch", str(small_sequence), "--out", str(tmp_path / "out"),
+                     "--scheduler", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--scheduler tcp://127.0.0.1:1:" in err and "\n" not in err.strip()
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(BatchError) as refused:  # unnamed configurations: no "(None)"
+        plan_trials([tmp_path / "x" / "walk", tmp_path / "y" / "walk"], [(None, TrackConfig())])
+    assert "None" not in str(refused.value) and "would both write walk:" in str(refused.value)

@@ -110,6 +110,8 @@ def test_trc_reads_back_with_pose2sim_axes(output, truth, tmp_path):
     assert keys == ["DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units", "OrigDataRate",
                     "OrigDataStartFrame", "OrigNumFrames"]
     assert float(values[0]) == FPS and int(values[3]) == len(MARKERS)
+    assert int(values[6]) == FIRST  # OrigDataStartFrame: the first row's frame, from 0
+    assert [line.split("\t")[0] for line in lines[5:7]] == ["1", "2"]  # rows, as Pose2Sim's
     assert lines[3].split("\t")[:3] == ["Frame#", "Time", "pelvis"]
     assert lines[4].split("\t")[2:5] == ["X1", "Y1", "Z1"]
     cells = lines[5 + 2].split("\t")

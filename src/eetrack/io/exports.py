@@ -9,8 +9,11 @@ Markers: the 15 joints in docs/conventions.md order, then, where ``joints.npz`` 
 filters' end-effectors, ``<limb>_proximal`` and ``<limb>_distal`` for every limb of
 :data:`eetrack.geometry.limbs.LIMB_NAMES` (``l_forearm_proximal`` is the left elbow of the left
 forearm's filter). One row per frame from the first to the last tracked frame, at the sequence's
-frame rate; the time of sequence frame ``t`` is ``t / fps``. A joint that was not tracked (NaN) is
-a missing value in every format, never a zero:
+frame rate; the time of sequence frame ``t`` is ``t / fps``. Frames: CSV's ``frame`` is the
+sequence frame (from 0); TRC's ``Frame#`` counts the file's rows from 1 and its
+``OrigDataStartFrame`` is the first row's sequence frame (Pose2Sim's convention); C3D's header
+first frame is the sequence frame plus 1 (C3D counts from 1). A joint that was not tracked (NaN)
+is a missing value in every format, never a zero:
 
 =======  ==========================================================================  =========
 format   axes                                                                        missing
@@ -261,7 +264,7 @@ def export_trc(tracked: TrackedOutput, path=None) -> Path:
     """
     target = _target(tracked, "trc", path)
     write_trc(target, tracked.marker_names, tracked.times, tracked.markers[..., TRC_FROM_WORLD],
-              units="m", rate_hz=tracked.fps)
+              units="m", rate_hz=tracked.fps, start_frame=int(tracked.frames[0]))
     return target
 
 

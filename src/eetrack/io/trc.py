@@ -89,7 +89,7 @@ def read_trc(path) -> tuple[list[str], np.ndarray, np.ndarray, dict]:
 
 
 def write_trc(path, marker_names, times, points, units: str = "m",
-              rate_hz: float | None = None) -> None:
+              rate_hz: float | None = None, start_frame: int = 0) -> None:
     """Write marker trajectories to a TRC file that OpenSim and :func:`read_trc` read.
 
     Parameters
@@ -105,6 +105,9 @@ def write_trc(path, marker_names, times, points, units: str = "m",
         ``"m"`` or ``"mm"`` (written to the header, values are not converted).
     rate_hz : float, optional
         Frame rate for the header; defaults to ``1 / median(diff(times))``.
+    start_frame : int
+        ``OrigDataStartFrame``: the first row's frame in the recording, counted from 0 as
+        Pose2Sim writes it (``Frame#`` counts the file's rows from 1, as Pose2Sim's do).
     """
     path = Path(path)
     names = [str(n) for n in marker_names]
@@ -125,7 +128,7 @@ def write_trc(path, marker_names, times, points, units: str = "m",
         f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
         "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame"
         "\tOrigNumFrames",
-        f"{rate_hz!r}\t{rate_hz!r}\t{T}\t{M}\t{units}\t{rate_hz!r}\t1\t{T}",
+        f"{rate_hz!r}\t{rate_hz!r}\t{T}\t{M}\t{units}\t{rate_hz!r}\t{int(start_frame)}\t{T}",
         "Frame#\tTime\t" + "\t".join(f"{n}\t\t" for n in names),
         "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, M + 1)),
     ]

@@ -30,6 +30,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import sys
+import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,12 +103,15 @@ def plan_trials(sequences: Iterable, configs: Iterable[tuple[str | None, TrackCo
     configs = list(configs)
     trials = [Trial(Path(s), config, name) for s in sequences for name, config in configs]
     seen: dict[str, Trial] = {}
+    def named(trial: Trial) -> str:
+        return str(trial.sequence) + ("" if trial.config_name is None
+                                      else f" ({trial.config_name})")
+
     for trial in trials:
         other = seen.setdefault(trial.name, trial)
         if other is not trial:
-            raise BatchError(f"{other.sequence} ({other.config_name}) and {trial.sequence} "
-                             f"({trial.config_name}) would both write {trial.name}: sequence "
-                             "folders and configuration files need different names")
+            raise BatchError(f"{named(other)} and {named(trial)} would both write {trial.name}: "
+                             "sequence folders and configuration files need different names")
     return trials
 
 
@@ -133,16 +138,22 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
         (None without ground truth), ``seconds_per_frame`` and ``error`` (the one-line error of
         a failed trial, else None).
     """
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"eetrack batch: {trial.name}: warning: {' '.join(str(message).split())}",
+              file=sys.stderr)
+
     try:
-        folder = Path(folder)
-        if folder.is_dir() and any(folder.iterdir()):
-            raise BatchError(f"{folder}: holds no complete run (report.json); remove it to run "
-                             "the trial again")
-        check_output_folder(folder)
-        with SequenceFolder.open(trial.sequence) as seq:
-            selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
-            result = track(seq, trial.config, selected)
-            report = write_outputs(folder, seq, trial.config, result, figures=figures)
+        with warnings.catch_warnings():  # one line per warning, naming the trial, in any worker
+            warnings.showwarning = show
+            folder = Path(folder)
+            if folder.is_dir() and any(folder.iterdir()):
+                raise BatchError(f"{folder}: holds no complete run (report.json); remove it to "
+                                 "run the trial again")
+            check_output_folder(folder)
+            with SequenceFolder.open(trial.sequence) as seq:
+                selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
+                result = track(seq, trial.config, selected)
+                report = write_outputs(folder, seq, trial.config, result, figures=figures)
     except Exception as err:  # a failed trial is reported, the batch goes on
         return _record(trial, "failed", error=_error_line(err))
     return _record(trial, "complete", report)
@@ -181,14 +192,14 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
     Raises
     ------
     BatchError
-        If ``out`` is a file, or both ``scheduler`` and ``workers`` are given.
+        If ``out`` is a file, both ``scheduler`` and ``workers`` are given, or the scheduler
+        cannot be reached (nothing is written then).
     """
     out = Path(os.path.abspath(out))
     if out.exists() and not out.is_dir():
         raise BatchError(f"{out} is a file, not a folder")
     if scheduler is not None and workers is not None:
         raise BatchError("give a scheduler address or a number of local workers, not both")
-    out.mkdir(parents=True, exist_ok=True)
     trials = [_absolute(trial) for trial in trials]
     records: list[dict | None] = []
     for trial in trials:
@@ -200,21 +211,25 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
                            "remove it to run the trial, or give another --out")))
     pending = [i for i, record in enumerate(records) if record is None]
     earlier = _earlier_rows(out, trials)
-    _write_summary(out, trials, records, earlier)
-    if pending:
-        local = workers or min(len(pending), os.cpu_count() or 1)
-        with _client(scheduler, local) as client, tqdm(total=len(pending), disable=not progress,
-                                                        desc="trials", unit="trial") as bar:
-            futures = {client.submit(run_trial, trials[i], out / trials[i].name,
-                                     frames, figures, pure=False): i for i in pending}
-            for future in as_completed(futures):
-                i = futures[future]
-                try:
-                    records[i] = future.result()
-                except Exception as err:  # the task itself was lost (a worker died)
-                    records[i] = _record(trials[i], "failed", error=_error_line(err))
-                _write_summary(out, trials, records, earlier)
-                bar.update()
+    if not pending:
+        out.mkdir(parents=True, exist_ok=True)
+        _write_summary(out, trials, records, earlier)
+        return records
+    local = workers or min(len(pending), os.cpu_count() or 1)
+    with _client(scheduler, local) as client, tqdm(total=len(pending), disable=not progress,
+                                                    desc="trials", unit="trial") as bar:
+        out.mkdir(parents=True, exist_ok=True)  # once the cluster is there
+        _write_summary(out, trials, records, earlier)
+        futures = {client.submit(run_trial, trials[i], out / trials[i].name,
+                                 frames, figures, pure=False): i for i in pending}
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                records[i] = future.result()
+            except Exception as err:  # the task itself was lost (a worker died)
+                records[i] = _record(trials[i], "failed", error=_error_line(err))
+            _write_summary(out, trials, records, earlier)
+            bar.update()
     return records
 
 
@@ -234,7 +249,11 @@ def row_text(row: dict) -> str:
 def _client(scheduler: str | None, workers: int):
     """A client of the cluster at ``scheduler``, or of a new local one of ``workers`` processes."""
     if scheduler is not None:
-        with Client(scheduler) as client:
+        try:
+            client = Client(scheduler)
+        except (OSError, TimeoutError) as err:
+            raise BatchError(f"--scheduler {scheduler}: {' '.join(str(err).split())}") from None
+        with client:
             yield client
         return
     with (LocalCluster(n_workers=workers, threads_per_worker=1, host="127.0.0.1",
