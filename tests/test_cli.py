@@ -89,6 +89,23 @@ def test_a_demo_that_fails_leaves_no_folder(tmp_path, monkeypatch):
     assert not (tmp_path / "demo").exists()
 
 
+def test_evaluate_refuses_an_output_of_other_cameras_and_init_without_truth(
+        tracked, small_sequence, tmp_path, capsys):
+    import shutil
+
+    other = tmp_path / "other"
+    shutil.copytree(tracked, other)
+    report = json.loads((other / "report.json").read_text())
+    (other / "report.json").write_text(json.dumps({**report, "cameras": ["a", "b", "c", "d"]}))
+    assert main(["evaluate", str(other), str(small_sequence)]) == 2
+    assert "was tracked with cameras ['a', 'b', 'c', 'd']" in capsys.readouterr().err
+    bare = tmp_path / "bare"
+    shutil.copytree(small_sequence, bare)
+    (bare / "groundtruth.npz").unlink()
+    assert main(["track", str(bare), "--out", str(tmp_path / "o"), "--init", "groundtruth"]) == 2
+    assert "has no groundtruth.npz" in capsys.readouterr().err
+
+
 def test_track_threads_sets_the_cores_and_the_report_says_so(tracked, small_sequence, tmp_path):
     before = numba.get_num_threads()
     try:

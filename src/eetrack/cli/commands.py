@@ -161,7 +161,15 @@ def cmd_evaluate(args) -> None:
     from eetrack.reporting.outputs import evaluate_result, load_joints
 
     joints, frames = load_joints(Path(args.output))
+    try:
+        report = json.loads((Path(args.output) / "report.json").read_text())
+    except (OSError, ValueError):
+        report = {}
     with SequenceFolder.open(args.sequence) as seq:
+        tracked = report.get("cameras") if isinstance(report, dict) else None
+        if tracked is not None and list(tracked) != list(seq.camera_names):
+            raise ValueError(f"{args.output} was tracked with cameras {list(tracked)}, but "
+                             f"{args.sequence} has {seq.camera_names}: another sequence")
         if seq.groundtruth is None:
             raise ValueError(f"{args.sequence} has no groundtruth.npz to evaluate against")
         if frames.max() >= seq.n_frames:

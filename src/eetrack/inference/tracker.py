@@ -238,6 +238,9 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
     has_truth = gt is not None and bool(gt.valid[t0])
     mode = config.init if config.init != "default" else ("groundtruth" if has_truth else "auto")
     if mode == "groundtruth":
+        if gt is None:
+            raise ValueError(f"{sequence.path}: has no groundtruth.npz, which --init groundtruth "
+                             "needs (--init auto starts from the 2D keypoints)")
         if not has_truth:
             raise ValueError(f"{sequence.path}: --init groundtruth needs valid ground truth at "
                              f"frame {t0}")

@@ -444,7 +444,7 @@ def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray
     """
     path = Path(path)
     if path.exists() and (not path.is_dir() or any(path.iterdir())):
-        raise ValueError(f"write_sequence: {path} exists and is not an empty folder")
+        raise ValueError(f"{path}: exists and is not an empty folder")
     cameras = list(cameras)
     if not cameras:
         raise ValueError("write_sequence: no cameras")
