@@ -149,8 +149,14 @@ def load_config(cls, path: str | Path | None = None, overrides: dict | None = No
 
 
 def save_config(config, path: str | Path) -> None:
-    """Write the resolved configuration as TOML."""
-    Path(path).write_text(format_toml(_toml_safe(to_dict(config))))
+    """Write the configuration as TOML; ``--config`` reads it back to the same run.
+
+    A first comment line says that a count or density of 0 is the method's default
+    (``report.json`` has the values used).
+    """
+    Path(path).write_text("# eetrack configuration; particles, layers or contour_density = 0 "
+                          "take the method's default\n# (report.json has the values used)\n"
+                          + format_toml(_toml_safe(to_dict(config))))
 
 
 def _toml_safe(value):
