@@ -28,6 +28,7 @@ from eetrack.geometry.part_table import (
 from eetrack.geometry.projection import (
     NEAR_M,
     ContourTemplate,
+    ProjectedParts,
     contour_points,
     default_template,
     part_ends,
@@ -418,3 +419,23 @@ def test_parallel_forward_kinematics_and_projection_same_bits(two_threads):
                      (proj.radius_px, single.radius_px)):
             assert np.array_equal(a[p:p + 1], b, equal_nan=True)
     assert np.isnan(proj.radius_px[3]).any() and not np.isnan(proj.radius_px[0]).any()
+
+
+def test_parallel_chamfer_errors_same_bits(two_threads):
+    """Many particles are scored in chunks in numba's threads, few in the calling thread."""
+    from eetrack.observation import chamfer
+
+    rng = np.random.default_rng(21)
+    cams, template = cameras(), default_template()
+    n = chamfer.PARALLEL_MIN_SAMPLES // (3 * template.n_points) + 13  # chunked
+    joints = forward_kinematics(WALK, SHAPE)[None] + rng.normal(scale=0.03, size=(n, 15, 3))
+    proj = project_parts(joints, RADII, cams)
+    w, h = SIZE
+    distance = rng.uniform(0.0, 40.0, size=(3, h, w)).astype(np.float32)
+    edges = [rng.uniform([0, 0], [w - 1, h - 1], size=(60, 2)) for _ in cams]
+    together = chamfer_errors(proj, template, distance, edges, MAX_D, EDGE_MAX)
+    for p in (0, n // 2, n - 1):  # one particle: the serial path
+        one = ProjectedParts(proj.centres[p:p + 1], proj.radius_px[p:p + 1],
+                             proj.depth[p:p + 1], proj.radius_m)
+        assert np.array_equal(chamfer_errors(one, template, distance, edges, MAX_D, EDGE_MAX),
+                              together[p:p + 1])

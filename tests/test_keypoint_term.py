@@ -129,3 +129,17 @@ def test_a_subset_is_the_term_of_those_joints_alone():
     np.testing.assert_array_equal(part(poses[:, idx]), alone(poses))  # the same sums, in order
     np.testing.assert_allclose(part(poses[:, idx]), part.reference(poses[:, idx]), rtol=1e-12)
     assert not np.allclose(part(poses[:, idx]), seen(poses))
+
+
+def test_many_poses_in_threads_give_the_bits_of_one_by_one(two_threads):
+    from eetrack.geometry.cameras import PARALLEL_MIN_POINTS
+
+    rng = np.random.default_rng(6)
+    cameras = _cameras()
+    shape, joints = _truth()
+    seen = _observation(joints, cameras, rng, noise_px=3.0)
+    n = PARALLEL_MIN_POINTS // 15 + 21  # chunked in threads
+    poses = forward_kinematics(make_pose()[None] + rng.normal(0, 0.1, (n, 36)), shape)
+    together = seen(poses)
+    one_by_one = np.concatenate([seen(poses[i:i + 1]) for i in range(n)])  # the serial loop
+    assert np.array_equal(together, one_by_one)

@@ -58,6 +58,10 @@ __all__ = [
 
 #: fewer visible contour samples than this in a camera count as "body not seen"
 MIN_VISIBLE = 8
+#: fewer particles x cameras x contour samples than this are scored in the calling thread
+#: (a limb filter's 100 x 4 x 24; a parallel launch, with the other core busy, can cost more
+#: than such a call)
+PARALLEL_MIN_SAMPLES = 32768
 
 
 @dataclass(frozen=True)
@@ -251,105 +255,118 @@ def _arc_distance2(buf, box, r, a, b, qx, qy, best):
 
 
 @njit(cache=True, parallel=True, nogil=True)
+def _chamfer_parallel(centres, rho, depth, r_m, part, kind, param, trig, follows, even_sides,
+                      groups, members, dist, edge_xy, n_edge, origin, cells, cell_px, start,
+                      order, max_d, max_d2, part_weight, n_chunks, out):
+    """:func:`_chamfer_kernel` of ``n_chunks`` chunks of the particles in numba's threads."""
+    P = centres.shape[0]
+    for chunk in prange(n_chunks):
+        _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, even_sides,
+                        groups, members, dist, edge_xy, n_edge, origin, cells, cell_px, start,
+                        order, max_d, max_d2, part_weight, chunk * P // n_chunks,
+                        (chunk + 1) * P // n_chunks, out)
+
+
+@njit(cache=True, nogil=True)
 def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, even_sides,
                     groups, members, dist, edge_xy, n_edge, origin, cells, cell_px, start, order,
-                    max_d, max_d2, part_weight, n_chunks, out):
-    P, C, S = centres.shape[:3]
+                    max_d, max_d2, part_weight, first, stop, out):
+    """The eps of eq. (4) of the particles ``first`` to ``stop - 1`` in every camera."""
+    C, S = centres.shape[1:3]
     N = part.shape[0]
     H, W = dist.shape[1:]
-    # n_chunks chunks of particles, camera by camera: the buffers are made once per chunk,
-    # and one camera's maps stay in cache while the chunk's particles are scored
-    for chunk in prange(n_chunks):
-        buf = np.empty((N, 2))
-        # runs of consecutive visible samples of one side or cap: buf[run_a[r]..run_b[r]]
-        run_a = np.empty(N, dtype=np.int64)
-        run_b = np.empty(N, dtype=np.int64)
-        run_line = np.empty(N, dtype=np.bool_)
-        run_box = np.empty((N, 4))
-        seg = np.empty((N, 5))  # the side-line runs' segments
-        table = np.empty((S, TABLE_SIZE))
-        occluders = np.empty((S, S), dtype=np.int64)
-        n_occluders = np.empty(S, dtype=np.int64)
-        best = np.empty(edge_xy.shape[1])  # squared distance of every edge point to the outline
-        xs, ys, zs = np.empty(N), np.empty(N), np.empty(N)
-        keep = np.empty(N, dtype=np.bool_)  # scored and inside the image
-        hidden = np.empty(N, dtype=np.bool_)
-        for c in range(C):
-            for p in range(chunk * P // n_chunks, (chunk + 1) * P // n_chunks):
-                behind = False
-                for s in range(S):
-                    if part_weight[s] > 0 and (depth[p, c, s, 0] <= NEAR_M
-                                               or depth[p, c, s, 1] <= NEAR_M):
-                        behind = True
-                if behind:
-                    out[p, c] = 2.0 * max_d
+    # camera by camera: the buffers are made once per call, and one camera's maps stay in
+    # cache while the particles are scored
+    buf = np.empty((N, 2))
+    # runs of consecutive visible samples of one side or cap: buf[run_a[r]..run_b[r]]
+    run_a = np.empty(N, dtype=np.int64)
+    run_b = np.empty(N, dtype=np.int64)
+    run_line = np.empty(N, dtype=np.bool_)
+    run_box = np.empty((N, 4))
+    seg = np.empty((N, 5))  # the side-line runs' segments
+    table = np.empty((S, TABLE_SIZE))
+    occluders = np.empty((S, S), dtype=np.int64)
+    n_occluders = np.empty(S, dtype=np.int64)
+    best = np.empty(edge_xy.shape[1])  # squared distance of every edge point to the outline
+    xs, ys, zs = np.empty(N), np.empty(N), np.empty(N)
+    keep = np.empty(N, dtype=np.bool_)  # scored and inside the image
+    hidden = np.empty(N, dtype=np.bool_)
+    for c in range(C):
+        for p in range(first, stop):
+            behind = False
+            for s in range(S):
+                if part_weight[s] > 0 and (depth[p, c, s, 0] <= NEAR_M
+                                           or depth[p, c, s, 1] <= NEAR_M):
+                    behind = True
+            if behind:
+                out[p, c] = 2.0 * max_d
+                continue
+            part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
+            occluder_lists(table, part_weight, occluders, n_occluders)
+            count = 0
+            n_runs = 0
+            total = 0.0
+            last = -2  # template index of the last visible sample
+            for k in range(N):
+                s = part[k]
+                keep[k] = False
+                if part_weight[s] <= 0:
                     continue
-                part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
-                occluder_lists(table, part_weight, occluders, n_occluders)
-                count = 0
-                n_runs = 0
-                total = 0.0
-                last = -2  # template index of the last visible sample
-                for k in range(N):
-                    s = part[k]
-                    keep[k] = False
-                    if part_weight[s] <= 0:
-                        continue
-                    x, y, z, _ = contour_point(table, s, kind[k], param[k], trig[0, k],
-                                               trig[1, k])
-                    xs[k], ys[k], zs[k] = x, y, z
-                    keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
-                hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs,
-                             ys, zs, keep, hidden)
-                for k in range(N):
-                    if not keep[k] or hidden[k]:
-                        continue
-                    x, y = xs[k], ys[k]
-                    total += min(_bilinear(dist, c, x, y), max_d)  # D^I . E^M
-                    buf[count, 0] = x
-                    buf[count, 1] = y
-                    if follows[k] and last == k - 1:
-                        r = n_runs - 1
-                        run_b[r] = count
-                        run_box[r, 0], run_box[r, 1] = min(run_box[r, 0], x), max(run_box[r, 1], x)
-                        run_box[r, 2], run_box[r, 3] = min(run_box[r, 2], y), max(run_box[r, 3], y)
-                    else:
-                        run_a[n_runs] = run_b[n_runs] = count
-                        run_line[n_runs] = kind[k] != 2
-                        run_box[n_runs, 0] = run_box[n_runs, 1] = x
-                        run_box[n_runs, 2] = run_box[n_runs, 3] = y
-                        n_runs += 1
-                    last = k
-                    count += 1
-                if count < MIN_VISIBLE:
-                    out[p, c] = 2.0 * max_d
+                x, y, z, _ = contour_point(table, s, kind[k], param[k], trig[0, k],
+                                           trig[1, k])
+                xs[k], ys[k], zs[k] = x, y, z
+                keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
+            hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs,
+                         ys, zs, keep, hidden)
+            for k in range(N):
+                if not keep[k] or hidden[k]:
                     continue
-                e = total / count
-                M = n_edge[c]
-                if M > 0:  # D^M . E^I: distance of the image edge points to the visible outline
-                    nx = cells[c, 0]
-                    best[:M] = max_d2 * max_d2
-                    _line_segments(buf, run_a, run_b, run_line, n_runs, seg)
-                    for r in range(n_runs):  # only the points within max_d2 of a run's box
-                        ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c,
-                                                        run_box[r, 0] - max_d2,
-                                                        run_box[r, 1] + max_d2,
-                                                        run_box[r, 2] - max_d2,
-                                                        run_box[r, 3] + max_d2)
-                        for iy in range(iy0, iy1 + 1):
-                            for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
-                                m = order[c, i]
-                                qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
-                                if run_line[r]:
-                                    best[m] = min(best[m], _line_distance2(seg, r, qx, qy))
-                                else:
-                                    best[m] = _arc_distance2(buf, run_box, r, run_a[r],
-                                                             run_b[r], qx, qy, best[m])
-                    acc = 0.0
-                    for m in range(M):
-                        acc += np.sqrt(best[m])
-                    e += acc / M
-                out[p, c] = e
+                x, y = xs[k], ys[k]
+                total += min(_bilinear(dist, c, x, y), max_d)  # D^I . E^M
+                buf[count, 0] = x
+                buf[count, 1] = y
+                if follows[k] and last == k - 1:
+                    r = n_runs - 1
+                    run_b[r] = count
+                    run_box[r, 0], run_box[r, 1] = min(run_box[r, 0], x), max(run_box[r, 1], x)
+                    run_box[r, 2], run_box[r, 3] = min(run_box[r, 2], y), max(run_box[r, 3], y)
+                else:
+                    run_a[n_runs] = run_b[n_runs] = count
+                    run_line[n_runs] = kind[k] != 2
+                    run_box[n_runs, 0] = run_box[n_runs, 1] = x
+                    run_box[n_runs, 2] = run_box[n_runs, 3] = y
+                    n_runs += 1
+                last = k
+                count += 1
+            if count < MIN_VISIBLE:
+                out[p, c] = 2.0 * max_d
+                continue
+            e = total / count
+            M = n_edge[c]
+            if M > 0:  # D^M . E^I: distance of the image edge points to the visible outline
+                nx = cells[c, 0]
+                best[:M] = max_d2 * max_d2
+                _line_segments(buf, run_a, run_b, run_line, n_runs, seg)
+                for r in range(n_runs):  # only the points within max_d2 of a run's box
+                    ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c,
+                                                    run_box[r, 0] - max_d2,
+                                                    run_box[r, 1] + max_d2,
+                                                    run_box[r, 2] - max_d2,
+                                                    run_box[r, 3] + max_d2)
+                    for iy in range(iy0, iy1 + 1):
+                        for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
+                            m = order[c, i]
+                            qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
+                            if run_line[r]:
+                                best[m] = min(best[m], _line_distance2(seg, r, qx, qy))
+                            else:
+                                best[m] = _arc_distance2(buf, run_box, r, run_a[r],
+                                                         run_b[r], qx, qy, best[m])
+                acc = 0.0
+                for m in range(M):
+                    acc += np.sqrt(best[m])
+                e += acc / M
+            out[p, c] = e
 
 
 def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
@@ -393,12 +410,16 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
     groups, members = template.groups
-    _chamfer_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-                    template.kind, template.param, template.trig, template.follows,
-                    template.even_sides, groups, members,
-                    np.ascontiguousarray(distance, np.float32), grid.points, grid.counts,
-                    grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
-                    float(max_distance_px), edge_max, weight, min(P, 4 * get_num_threads()), out)
+    args = (proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
+            template.kind, template.param, template.trig, template.follows, template.even_sides,
+            groups, members, np.ascontiguousarray(distance, np.float32), grid.points,
+            grid.counts, grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
+            float(max_distance_px), edge_max, weight)
+    threads = get_num_threads()
+    if threads > 1 and P * C * template.n_points >= PARALLEL_MIN_SAMPLES:
+        _chamfer_parallel(*args, min(P, 4 * threads), out)
+    else:  # a limb filter's few short outlines: a parallel launch would cost more
+        _chamfer_kernel(*args, 0, P, out)
     return out
 
 

@@ -19,7 +19,7 @@ whatever the number of joints it detected; joints under ``min_confidence`` and j
 camera are left out. The detector's confidence already falls for joints it cannot see well
 (occluded, blurred), which is the visibility weighting.
 
-The term is compiled (:func:`_log_likelihoods`): the poses in numba's threads, each summed in a
+The term is compiled (:func:`_log_likelihoods`): many poses in numba's threads, each summed in a
 fixed order (cameras, then joints), with the C library's ``log1p``. NumPy's ``log1p`` takes an
 AVX-512 loop on CPUs that have it, whose last bits differ from its AVX2 loop's, and a particle
 filter amplifies such a difference into another trajectory. :meth:`KeypointObservation.reference`
@@ -36,9 +36,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
-from eetrack.geometry.cameras import Camera, project_point
+from eetrack.geometry.cameras import PARALLEL_MIN_POINTS, Camera, project_point
 from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import KeypointError, Keypoints2D, to_joints15
 from eetrack.observation.people import triangulate_sequence
@@ -153,12 +153,18 @@ class KeypointObservation:
         """
         joints = np.ascontiguousarray(joints, dtype=np.float64)
         cams = self.cameras
-        out = np.zeros(joints.shape[0])
-        _log_likelihoods(joints, np.stack([c.R for c in cams]), np.stack([c.t for c in cams]),
-                         np.stack([c.dist for c in cams]), np.stack([c.K for c in cams]),
-                         np.ascontiguousarray(self.xy, dtype=np.float64),
-                         np.ascontiguousarray(self.weights, dtype=np.float64), self.sigma_px,
-                         float(self.config.weight), out)
+        P = joints.shape[0]
+        out = np.zeros(P)
+        args = (joints, np.stack([c.R for c in cams]), np.stack([c.t for c in cams]),
+                np.stack([c.dist for c in cams]), np.stack([c.K for c in cams]),
+                np.ascontiguousarray(self.xy, dtype=np.float64),
+                np.ascontiguousarray(self.weights, dtype=np.float64), self.sigma_px,
+                float(self.config.weight), out)
+        threads = get_num_threads()
+        if threads > 1 and P * joints.shape[1] >= PARALLEL_MIN_POINTS:  # the same bits
+            _log_likelihoods_parallel(*args, threads)
+        else:  # a limb filter's 100 x 2 joints: a parallel launch would cost more
+            _log_likelihoods(*args, 0, P)
         return out
 
     def reference(self, joints: np.ndarray) -> np.ndarray:
@@ -173,9 +179,11 @@ class KeypointObservation:
         return -self.config.weight * per_camera.sum(axis=-1)
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _log_likelihoods(joints, R, t, dist, K, xy, weights, sigma, weight, out):
-    """The keypoint term of P poses, each summed in a fixed order (cameras, then joints).
+@njit(cache=True, nogil=True)
+def _log_likelihoods(joints, R, t, dist, K, xy, weights, sigma, weight, out, first, stop):
+    """The keypoint term of the poses ``first`` to ``stop - 1``, each summed in a fixed order.
+
+    Cameras, then joints; the same bits whichever poses a call covers.
 
     Parameters
     ----------
@@ -191,11 +199,12 @@ def _log_likelihoods(joints, R, t, dist, K, xy, weights, sigma, weight, out):
         ``w``.
     out : ndarray of shape (P,), zeros
         Receives ``log P(u | x)``.
+    first, stop : int
     """
-    P, n_joints = joints.shape[:2]
+    n_joints = joints.shape[1]
     for c in range(xy.shape[0]):
         Rc, tc, dc, Kc = R[c], t[c], dist[c], K[c]  # views once per camera, not per pose
-        for p in prange(P):
+        for p in range(first, stop):
             seen, acc = 0.0, 0.0
             for j in range(n_joints):
                 u, v, z = project_point(joints[p, j, 0], joints[p, j, 1], joints[p, j, 2], Rc,
@@ -209,8 +218,17 @@ def _log_likelihoods(joints, R, t, dist, K, xy, weights, sigma, weight, out):
                 acc += weights[c, j] * np.log1p(r * r)
             if seen > 0.0:
                 out[p] += acc / seen
-    for p in range(P):
+    for p in range(first, stop):
         out[p] *= -weight
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _log_likelihoods_parallel(joints, R, t, dist, K, xy, weights, sigma, weight, out, n_chunks):
+    """:func:`_log_likelihoods` of ``n_chunks`` chunks of the poses in numba's threads."""
+    P = joints.shape[0]
+    for chunk in prange(n_chunks):
+        _log_likelihoods(joints, R, t, dist, K, xy, weights, sigma, weight, out,
+                         chunk * P // n_chunks, (chunk + 1) * P // n_chunks)
 
 
 @dataclass(frozen=True, eq=False)
