@@ -86,7 +86,8 @@ def main() -> None:
                                                          "seed": args.seed, "init": "auto",
                                                          **overrides})
             result = track(seq, config, range(args.frames), progress=True)
-            folder = out / name.split(" (")[0].replace(" ", "_").replace(",", "")
+            variant = name.split(" (")[0].replace(" ", "_").replace(",", "")
+            folder = out / (variant if args.method == "apf" else f"{args.method}_{variant}")
             report = write_outputs(folder, seq, config, result, figures=False)
             scores = evaluate_result(result.joints, result.frames, truth)
             (folder / "reference_errors.json").write_text(json.dumps(scores, indent=2))
