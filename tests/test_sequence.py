@@ -311,3 +311,31 @@ def test_real_pose2sim_videos(shared_data, tmp_path):
     _, views = next(seq.frames(0, 1))
     assert [v.shape for v in views] == [(1920, 1088, 3)] * 4
     assert all(v.std() > 10 for v in views)  # real content, not blank frames
+
+
+def test_a_truncated_video_is_one_line_of_eetrack_and_none_of_ffmpeg(video_sequence, tmp_path):
+    """FFmpeg's own complaint is silenced (a fresh process: it reads the setting once)."""
+    import subprocess
+    import sys
+
+    path, _ = video_sequence
+    (path / "videos" / "c1.avi").unlink()
+    mp4 = path / "videos" / "c1.mp4"
+    writer = cv2.VideoWriter(str(mp4), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (W, H))
+    for _ in range(3):
+        writer.write(np.full((H, W, 3), 100, np.uint8))
+    writer.release()
+    data = mp4.read_bytes()
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENCV_FFMPEG_LOGLEVEL", "OPENCV_LOG_LEVEL")}
+    # cut where FFmpeg says "moov atom not found", OpenCV "Could not find decoder", FFmpeg
+    # "error reading header" (all three print their own line when not silenced)
+    for n in (100, len(data) // 2, 800):
+        mp4.write_bytes(data[:n])
+        run = subprocess.run([sys.executable, "-c", "import sys; from eetrack.cli import main; "
+                              "sys.exit(main(sys.argv[1:]))", "track", str(path), "--out",
+                              str(tmp_path / "out")], capture_output=True, text=True, env=env)
+        assert run.returncode == 2
+        assert run.stderr.strip().splitlines() == [run.stderr.strip()], run.stderr  # one line
+        assert "unreadable video" in run.stderr or "no frame could be decoded" in run.stderr
+    assert not (tmp_path / "out").exists()

@@ -7,6 +7,7 @@ every error on one line with exit status 2 (``--debug``: the traceback) and Ctrl
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -65,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     prog = " ".join(["eetrack", args.command,
                      *filter(None, [getattr(args, f"{args.command}_command", None)])])
+    if not args.debug:  # no lines of FFmpeg's or OpenCV's own around eetrack's one line
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # read at the first video opened
+        os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # read when cv2 is first imported
     format_warning, warnings.formatwarning = warnings.formatwarning, _warning_format(prog)
     try:
         args.func(args)
