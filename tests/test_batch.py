@@ -103,7 +103,10 @@ def test_two_configs_a_failed_trial_and_a_restart_on_a_running_scheduler(
 
     # a batch of one configuration into the same folder keeps the other complete trial's row
     assert main([*args[:-len(RUN) - 1], *RUN]) == 0
-    assert trials(out) == [("walk__pf", "complete"), ("walk__apf", "skipped")]
+    assert trials(out) == [("walk__pf", "earlier"), ("walk__apf", "skipped")]
+    assert "2 trials: 0 complete, 0 failed, 1 skipped, 1 earlier." in (out / "batch.md").read_text()
+    assert main([*args[:-len(RUN) - 1], *RUN]) == 0  # and again: still kept
+    assert trials(out) == [("walk__pf", "earlier"), ("walk__apf", "skipped")]
 
     # a complete run of another configuration or frame range is not taken for the trial's result
     (tmp_path / "apf.toml").write_text(CONFIGS["apf"].replace("particles = 60", "particles = 70"))

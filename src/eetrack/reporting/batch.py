@@ -16,7 +16,8 @@ complete run of anything else there is not taken for the trial's result: the tri
 line that says so (remove the folder, or give another ``OUT``). ``OUT/batch.json`` and
 ``OUT/batch.md`` summarise every trial (sequence, configuration, status, mean error, seconds per
 frame, error) and are rewritten after each finished trial; the complete trials of an earlier
-batch into the same ``OUT`` that are not trials of this one keep their rows.
+batch into the same ``OUT`` that are not trials of this one keep their rows, with the status
+``earlier``.
 
 The workers must see the sequence folders and ``OUT`` at the same paths as the caller (paths are
 made absolute; a configuration's ``prior`` and ``appearance`` are read as written) and should run
@@ -299,16 +300,18 @@ def _other_run(report: dict, trial: Trial, frames: Callable[[int], range] | None
 def _earlier_rows(out: Path, trials: list[Trial]) -> list[dict]:
     """Complete trials of an earlier ``batch.json`` in ``out`` that are not trials of this one.
 
-    Only rows whose status was ``complete`` or ``skipped`` and whose folder still holds a
-    complete run; an earlier failure or a removed folder is not carried over.
+    Only rows whose status was ``complete``, ``skipped`` or ``earlier`` and whose folder still
+    holds a complete run, with the status ``earlier``; an earlier failure or a removed folder
+    is not carried over.
     """
     try:
         rows = json.loads((out / "batch.json").read_text())["trials"]
     except (OSError, ValueError, KeyError, TypeError):
         return []
     names = {trial.name for trial in trials}
-    return [r for r in rows if isinstance(r, dict) and isinstance(r.get("folder"), str)
-            and r["folder"] not in names and r.get("status") in ("complete", "skipped")
+    return [{**r, "status": "earlier"} for r in rows
+            if isinstance(r, dict) and isinstance(r.get("folder"), str)
+            and r["folder"] not in names and r.get("status") in ("complete", "skipped", "earlier")
             and _complete_report(out / r["folder"]) is not None]
 
 
@@ -341,9 +344,10 @@ def _write_summary(out: Path, trials: list[Trial], records: list[dict | None],
     rows = earlier + [record or _record(trial, "pending")
                       for trial, record in zip(trials, records, strict=True)]
     counts = {s: sum(r["status"] == s for r in rows)
-              for s in ("complete", "failed", "skipped", "pending")}
+              for s in ("complete", "failed", "skipped", "pending", "earlier")}
     _replace(out / "batch.json", json.dumps({**counts, "trials": rows}, indent=2) + "\n")
-    tally = ", ".join(f"{n} {s}" for s, n in counts.items() if n or s != "pending")
+    tally = ", ".join(f"{n} {s}" for s, n in counts.items()
+                      if n or s not in ("pending", "earlier"))
     lines = ["# eetrack batch", "", f"{len(rows)} trial{'s' * (len(rows) != 1)}: {tally}.", "",
              "| sequence | config | status | mean error (mm) | s/frame | error |",
              "|---|---|---|---|---|---|"]
