@@ -127,11 +127,16 @@ def test_frame_rate_comes_from_the_videos(project, tmp_path):
     for video in (project / "videos").glob("*.mp4"):
         video.unlink()
         _short_video(video, 30.0)
-    with pytest.warns(UserWarning, match="DataRate 60 but the sequence's frame rate is 30"):
+    with pytest.warns(UserWarning) as caught:
         seq = import_pose2sim(project, tmp_path / "seq", link=True)
+    messages = [str(w.message) for w in caught]
+    assert any("DataRate 60 but the sequence's frame rate is 30" in m for m in messages)
+    assert any("keypoints of 100 frames, but the videos report" in m for m in messages)
     assert tomllib.loads((seq / "sequence.toml").read_text())["fps"] == 30.0
-    with pytest.warns(UserWarning, match="DataRate"):  # --fps is the user's word
+    with pytest.warns(UserWarning) as caught:  # --fps is the user's word
         seq = import_pose2sim(project, tmp_path / "seq25", link=True, fps=25.0)
+    assert any("DataRate 60 but the sequence's frame rate is 25" in str(w.message)
+               for w in caught)
     assert tomllib.loads((seq / "sequence.toml").read_text())["fps"] == 25.0
     _short_video(project / "videos" / "cam03.mp4", 25.0)
     with pytest.raises(Pose2SimError, match=r"frame rates differ.*pass --fps"):

@@ -179,6 +179,16 @@ def video_frame_rate(videos: list[Path]) -> float:
     return float(np.median(list(rates.values())))
 
 
+def _reported_frames(videos: list[Path]) -> dict[str, int]:
+    """The frame count every video's container reports (nothing decoded; may be inexact)."""
+    counts = {}
+    for video in videos:
+        cap = cv2.VideoCapture(str(video))
+        counts[video.name] = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+        cap.release()
+    return counts
+
+
 def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: list[Path],
                     fps: float, as_groundtruth: bool, link: bool, image_scale: float,
                     stature_m: float | None) -> None:
@@ -195,6 +205,11 @@ def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: lis
     if (project / "pose").is_dir():
         keypoints = read_openpose_folder(project / "pose", [c.name for c in cameras])
         save_keypoints(out / KEYPOINTS_FILE, keypoints)
+        reported = _reported_frames(videos)
+        if any(n != keypoints.n_frames for n in reported.values()):
+            warnings.warn(f"{project / 'pose'}: keypoints of {keypoints.n_frames} frames, but the "
+                          f"videos report {reported}; tracking needs one keypoint frame per video "
+                          "frame", stacklevel=3)
     results = sorted((project / "pose-3d").glob("*.trc")) if (project / "pose-3d").is_dir() else []
     if results:
         (out / "reference").mkdir()
