@@ -65,7 +65,7 @@ def test_local_workers_give_the_joints_of_a_single_run(small_sequence, configs, 
     row = summary["trials"][0]
     assert row["sequence"] == str(small_sequence) and row["config"] == "apf"
     assert row["error"] is None and 0 < row["mean_error_mm"] < 200
-    assert row["seconds_per_frame"] > 0
+    assert row["seconds_per_frame"] > 0 and row["seconds_per_frame_median"] > 0
     table = (out / "batch.md").read_text()
     assert "1 trial: 1 complete, 0 failed, 0 skipped." in table
     assert f"| {small_sequence} | apf | complete | {row['mean_error_mm']:.1f} |" in table

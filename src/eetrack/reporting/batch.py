@@ -136,8 +136,9 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
     dict
         The trial's row of the summary: ``sequence``, ``config`` (its name), ``folder`` (the
         output folder's name), ``status`` (``complete``, or ``failed``), ``mean_error_mm``
-        (None without ground truth), ``seconds_per_frame`` and ``error`` (the one-line error of
-        a failed trial, else None).
+        (None without ground truth), ``seconds_per_frame`` and ``seconds_per_frame_median``
+        (the mean includes numba's compilation in a worker's first trial) and ``error`` (the
+        one-line error of a failed trial, else None).
     """
     def show(message, category, filename, lineno, file=None, line=None):
         print(f"eetrack batch: {trial.name}: warning: {' '.join(str(message).split())}",
@@ -237,8 +238,8 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
 def row_text(row: dict) -> str:
     """One line of a trial's summary row: folder, status, speed, error (mm) or what failed."""
     parts = [row["status"]]
-    if row["seconds_per_frame"] is not None:
-        parts.append(f"{row['seconds_per_frame']:.3f} s/frame")
+    if row["seconds_per_frame_median"] is not None:
+        parts.append(f"{row['seconds_per_frame_median']:.3f} s/frame (median)")
     if row["mean_error_mm"] is not None:
         parts.append(f"mean joint error {row['mean_error_mm']:.1f} mm")
     if row["error"]:
@@ -321,7 +322,8 @@ def _record(trial: Trial, status: str, report: dict | None = None, error: str | 
     report = report or {}
     return {"sequence": str(trial.sequence), "config": trial.config_name, "folder": trial.name,
             "status": status, "mean_error_mm": report.get("mean_error_mm"),
-            "seconds_per_frame": report.get("seconds_per_frame"), "error": error}
+            "seconds_per_frame": report.get("seconds_per_frame"),
+            "seconds_per_frame_median": report.get("seconds_per_frame_median"), "error": error}
 
 
 def _error_line(err: BaseException) -> str:
@@ -349,11 +351,13 @@ def _write_summary(out: Path, trials: list[Trial], records: list[dict | None],
     tally = ", ".join(f"{n} {s}" for s, n in counts.items()
                       if n or s not in ("pending", "earlier"))
     lines = ["# eetrack batch", "", f"{len(rows)} trial{'s' * (len(rows) != 1)}: {tally}.", "",
-             "| sequence | config | status | mean error (mm) | s/frame | error |",
-             "|---|---|---|---|---|---|"]
+             "| sequence | config | status | mean error (mm) | s/frame (median) | s/frame (mean) "
+             "| error |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [r["sequence"], r["config"] or "", r["status"],
                  "" if r["mean_error_mm"] is None else f"{r['mean_error_mm']:.1f}",
+                 "" if r.get("seconds_per_frame_median") is None
+                 else f"{r['seconds_per_frame_median']:.3f}",
                  "" if r["seconds_per_frame"] is None else f"{r['seconds_per_frame']:.3f}",
                  r["error"] or ""]
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
