@@ -9,9 +9,11 @@ of its own, not motion capture). With ``--ablation`` it repeats the run with eac
 off in turn (edges, silhouette, keypoints).
 
     python experiments/pose2sim_balancing.py [--out runs/pose2sim] [--method apf] [--ablation]
+                                             [--data ../shared/data/pose2sim-balancing]
 
 Prints a table (mean and worst-frame joint error, per joint) and writes per-joint and
-error-over-time figures and overlays into OUT/<variant>/.
+error-over-time figures and overlays into OUT/<variant>/ (OUT/<method>_<variant>/ for a method
+other than apf).
 """
 
 from __future__ import annotations
@@ -60,13 +62,17 @@ def assemble_project(data: Path, project: Path) -> Path:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/pose2sim")
+    parser.add_argument("--data", type=Path, default=DATA,
+                        help="the pose2sim-balancing data folder (default ../shared/data/...)")
     parser.add_argument("--method", default="apf")
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ablation", action="store_true")
     args = parser.parse_args()
     out = Path(args.out)
-    project = assemble_project(DATA.resolve(), out / "project")
+    if not (args.data / "videos").is_dir():
+        parser.error(f"--data {args.data}: no videos/ folder (the pose2sim-balancing data)")
+    project = assemble_project(args.data.resolve(), out / "project")
     seq_path = out / "sequence"
     if seq_path.exists():
         shutil.rmtree(seq_path)
