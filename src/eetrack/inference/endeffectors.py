@@ -16,6 +16,8 @@ visibility of Fig. 4, :mod:`eetrack.motion.limb_dynamics` the dynamics of eq. (9
    annealed_step`) each layer's exponent ``1 / T`` is chosen so that the effective sample size is
    ``survival`` times the number of particles, which keeps the filter from degenerating whatever
    the scale of the energies (the number of cameras that see the limb, the image resolution).
+   Where the sequence has 2D keypoints, the keypoint term of the limb's two joints is added to
+   ``log P(z | g_i)`` (eetrack's addition, :meth:`EndEffectorTracker.log_likelihood`).
    With ``layers > 1`` the particles are resampled and diffused with shrinking noise between
    layers (Deutscher's annealing); ``layers = 1`` is SIR with that tempered likelihood;
 3. the estimate is the weighted mean position and the normalised weighted mean direction.
