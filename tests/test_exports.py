@@ -318,6 +318,8 @@ def test_bad_exports_get_one_clear_message(output, tmp_path, capsys):
              (["export", str(output), "--format", "trc", "--fps", "0"], "--fps")]
     cases += [(["export", str(output), "--format", fmt, "--sequence", str(tmp_path / "nope")],
                "no such sequence folder") for fmt in ("trc", "c3d", "csv", "bvh")]
+    cases += [(["export", str(output), "--format", "trc", "--out", str(tmp_path / "x.c3d")],
+               "a TRC file needs the suffix .trc")]
     for args, message in cases:
         assert main(args) == 2
         err = capsys.readouterr().err

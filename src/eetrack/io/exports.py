@@ -242,6 +242,8 @@ def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutpu
 
 def _target(tracked: TrackedOutput, fmt: str, path) -> Path:
     target = tracked.path / FILE_FORMATS[fmt] if path is None else Path(path)
+    if target.suffix.lower() != f".{fmt}":  # a reader goes by the name
+        raise ExportError(f"{target}: a {fmt.upper()} file needs the suffix .{fmt}")
     if not target.parent.is_dir():
         raise ExportError(f"{target}: no such folder {target.parent}")
     if target.is_dir():
