@@ -41,7 +41,7 @@ from eetrack.io.plausibility import STATURE_RANGE_M
 from eetrack.io.tomlfile import format_toml
 from eetrack.io.trc import read_trc
 
-__all__ = ["Pose2SimError", "import_pose2sim", "joints_from_trc", "video_frame_rate"]
+__all__ = ["Pose2SimError", "import_pose2sim", "joints_from_trc"]
 
 
 class Pose2SimError(ValueError):
@@ -113,7 +113,7 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     stature_m : float, optional
         ``[body] stature_m`` of the subject (scales the cone radii), metres.
     fps : float, optional
-        Frame rate; default the videos' own (:func:`video_frame_rate`).
+        Frame rate; default the videos' own, which must agree (:func:`_common_rate`).
 
     Returns
     -------
@@ -140,12 +140,14 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     cameras = sorted(cameras, key=lambda c: natural_key(Path(c.name)))
     cameras = [Camera(v.stem, c.size, c.K, c.dist, c.R, c.t) for c, v in
                zip(cameras, videos, strict=True)]
-    fps = video_frame_rate(videos) if fps is None else float(fps)
+    containers = _containers(videos)
+    fps = _common_rate(containers, project / "videos") if fps is None else float(fps)
+    reported = {name: n for name, (_, n) in containers.items()}
     partial = out.with_name(f".{out.name}.partial")
     shutil.rmtree(partial, ignore_errors=True)  # left by an import that was killed
     try:
-        _write_sequence(project, partial, cameras, videos, fps, as_groundtruth, link,
-                        image_scale, stature_m)
+        _write_sequence(project, partial, cameras, videos, reported, fps, as_groundtruth,
+                        link, image_scale, stature_m)
         if out.is_dir():
             out.rmdir()  # empty: checked above
         partial.rename(out)
@@ -155,44 +157,47 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     return out
 
 
-def video_frame_rate(videos: list[Path]) -> float:
-    """The frame rate the videos' containers give, which must agree (within 0.1 %).
+def _containers(videos: list[Path]) -> dict[str, tuple[float, int]]:
+    """Frame rate and frame count that every video's container reports (nothing decoded).
+
+    The count may be inexact (the import only compares it with the keypoints'); a video that
+    cannot be opened gives ``(0.0, 0)``.
+    """
+    info = {}
+    for video in videos:
+        cap = cv2.VideoCapture(str(video))
+        info[video.name] = ((float(cap.get(cv2.CAP_PROP_FPS)),
+                             int(cap.get(cv2.CAP_PROP_FRAME_COUNT))) if cap.isOpened()
+                            else (0.0, 0))
+        cap.release()
+    return info
+
+
+def _common_rate(containers: dict[str, tuple[float, int]], folder: Path) -> float:
+    """The videos' frame rate (:func:`_containers`), which must agree within 0.1 %.
 
     Raises
     ------
     Pose2SimError
         When a video gives none, or they disagree (the message asks for ``--fps``).
     """
-    rates = {}
-    for video in videos:
-        cap = cv2.VideoCapture(str(video))
-        rates[video.name] = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
-        cap.release()
+    rates = {name: rate for name, (rate, _) in containers.items()}
     bad = [name for name, rate in rates.items() if not (math.isfinite(rate) and rate > 0)]
     if bad:
-        raise Pose2SimError(f"{videos[0].parent}: no frame rate can be read from {bad}; pass "
-                            "--fps")
+        raise Pose2SimError(f"{folder}: no frame rate can be read from {bad}; pass --fps")
     low, high = min(rates.values()), max(rates.values())
     if high > low * 1.001:
-        raise Pose2SimError(f"{videos[0].parent}: the videos' frame rates differ ({rates}); "
-                            "pass --fps")
+        raise Pose2SimError(f"{folder}: the videos' frame rates differ ({rates}); pass --fps")
     return float(np.median(list(rates.values())))
 
 
-def _reported_frames(videos: list[Path]) -> dict[str, int]:
-    """The frame count every video's container reports (nothing decoded; may be inexact)."""
-    counts = {}
-    for video in videos:
-        cap = cv2.VideoCapture(str(video))
-        counts[video.name] = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
-        cap.release()
-    return counts
-
-
 def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: list[Path],
-                    fps: float, as_groundtruth: bool, link: bool, image_scale: float,
-                    stature_m: float | None) -> None:
-    """The files of :func:`import_pose2sim` in the new folder ``out``."""
+                    reported: dict[str, int], fps: float, as_groundtruth: bool, link: bool,
+                    image_scale: float, stature_m: float | None) -> None:
+    """The files of :func:`import_pose2sim` in the new folder ``out``.
+
+    ``reported`` is every video's frame count as its container gives it (:func:`_containers`).
+    """
     (out / "videos").mkdir(parents=True)
     for video in videos:
         target = out / "videos" / video.name
@@ -205,7 +210,6 @@ def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: lis
     if (project / "pose").is_dir():
         keypoints = read_openpose_folder(project / "pose", [c.name for c in cameras])
         save_keypoints(out / KEYPOINTS_FILE, keypoints)
-        reported = _reported_frames(videos)
         if any(n != keypoints.n_frames for n in reported.values()):
             warnings.warn(f"{project / 'pose'}: keypoints of {keypoints.n_frames} frames, but the "
                           f"videos report {reported}; tracking needs one keypoint frame per video "
