@@ -302,6 +302,13 @@ def test_limb_filters_recover_the_limb_trajectory(tracked):
     assert np.all(last.ess > 1.0)
 
 
+def _first_frame(sequence):
+    """Ground-truth joints of frame 0 (15, 3), the body measured on them and the cameras."""
+    with SequenceFolder.open(sequence) as seq:
+        gt = seq.groundtruth.joints[0]
+        return gt, body_shape_for(seq, gt), seq.cameras
+
+
 def _blank_features(cameras):
     C, (w, h) = len(cameras), cameras[0].size
     edges = np.zeros((C, h, w), bool)
@@ -309,10 +316,7 @@ def _blank_features(cameras):
 
 
 def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
-    with SequenceFolder.open(small_sequence) as seq:
-        gt = seq.groundtruth.joints[0]
-        shape = body_shape_for(seq, gt)
-        cameras = seq.cameras
+    gt, shape, cameras = _first_frame(small_sequence)
     crossed = gt.copy()  # the shin filters start on the wrong legs
     crossed[[J["l_knee"], J["l_ankle"], J["r_knee"], J["r_ankle"]]] = gt[
         [J["r_knee"], J["r_ankle"], J["l_knee"], J["l_ankle"]]]
@@ -390,10 +394,7 @@ def test_kinematic_log_likelihood_is_maximal_at_the_estimate_and_matches_eq_5():
 
 
 def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
-    with SequenceFolder.open(small_sequence) as seq:
-        gt = seq.groundtruth.joints[0]
-        shape = body_shape_for(seq, gt)
-        cameras = seq.cameras
+    gt, shape, cameras = _first_frame(small_sequence)
     lost = gt.copy()
     lost[[J["l_elbow"], J["l_wrist"]]] += np.array([0.0, 0.0, 0.5])  # half a metre off
     # no trust region: it alone would pull the lost particles back (tested on its own)
@@ -412,10 +413,7 @@ def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
 
 def test_keypoints_hold_a_limb_filter_that_the_edges_cannot(small_sequence):
     """With no image edges, only the elbow and wrist detections can bring the forearm back."""
-    with SequenceFolder.open(small_sequence) as seq:
-        gt = seq.groundtruth.joints[0]
-        shape = body_shape_for(seq, gt)
-        cameras = seq.cameras
+    gt, shape, cameras = _first_frame(small_sequence)
     off = gt.copy()
     off[[J["l_elbow"], J["l_wrist"]]] += np.array([0.0, 0.08, 0.06])  # 10 cm off
     xy = np.stack([cam.project(gt) for cam in cameras])  # perfect detections of every joint
