@@ -254,7 +254,7 @@ def _client(scheduler: str | None, workers: int):
         try:
             client = Client(scheduler)
         except (OSError, TimeoutError) as err:
-            raise BatchError(f"--scheduler {scheduler}: {' '.join(str(err).split())}") from None
+            raise BatchError(f"--scheduler {scheduler}: {_error_line(err)}") from None
         with client:
             yield client
         return
