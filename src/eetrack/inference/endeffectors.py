@@ -387,8 +387,9 @@ class EndEffectorTracker:
                  and cfg.alpha_a > 0 else None)
         prediction = limb_states_from_joints(predicted)  # (4, 5)
         self._reseed(prediction)
-        if keypoints is not None and not (cfg.keypoints and keypoints.active):
-            keypoints = None
+        use = keypoints is not None and cfg.keypoints and keypoints.active
+        limb_keypoints = [keypoints.subset(LIMB_JOINTS[i]) if use else None
+                          for i in range(len(LIMB_NAMES))]  # once per frame, not per layer
         evaluations = 0
         for i in range(len(LIMB_NAMES)):
             counter = [0]
@@ -402,7 +403,7 @@ class EndEffectorTracker:
             def log_likelihood(states, i=i, counter=counter):
                 counter[0] += states.shape[0] * len(self.cameras)
                 return self.log_likelihood(i, states, features, greys, visibility[i], edges[i],
-                                           keypoints)
+                                           limb_keypoints[i])
 
             result = filters.annealed_step(self.particles[i], self.logw[i], propagate,
                                            log_likelihood, self.rng, layers=cfg.layers,
@@ -448,9 +449,10 @@ class EndEffectorTracker:
                        keypoints: KeypointObservation | None = None) -> np.ndarray:
         """What a limb filter weights its particles by: ``-E_i`` of eq. (10), plus keypoints.
 
-        eetrack's addition: with a keypoint term (the pose filter's, 15 joints), the limb's
-        proximal and distal joints are scored against their 2D detections by the same robust
-        residual and weight (:meth:`KeypointObservation.subset`). On a real recording the
+        eetrack's addition: with a keypoint term (the pose filter's, restricted to the limb's
+        two joints by :meth:`KeypointObservation.subset`), the limb's proximal and distal
+        joints are scored against their 2D detections by the same robust residual and weight.
+        On a real recording the
         edges of clothes and background pull a forearm filter off the arm within a second;
         the detections of the elbow and wrist hold it (README, Results).
 
@@ -459,7 +461,8 @@ class EndEffectorTracker:
         limb, states, features, greys, visibility, edge_points
             As in :meth:`energy`.
         keypoints : KeypointObservation, optional
-            The frame's keypoint term; None leaves eq. (10) alone.
+            The frame's keypoint term of the limb's proximal and distal joint (J = 2); None
+            leaves eq. (10) alone.
 
         Returns
         -------
@@ -469,7 +472,7 @@ class EndEffectorTracker:
         if keypoints is None:
             return loglik
         proximal, distal = self._limb_ends(limb, states)
-        return loglik + keypoints.subset(LIMB_JOINTS[limb])(np.stack([proximal, distal], 1))
+        return loglik + keypoints(np.stack([proximal, distal], 1))
 
     def _limb_ends(self, limb: int, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Proximal and distal joints (N, 3) of one limb's states (N, 5)."""
