@@ -18,6 +18,8 @@ part whose front surface is nearer there (section 3.1 of the paper).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -73,7 +75,7 @@ def part_table(centres, rho, depth, r_m, out):
         out[j, YMAX] = max(y0, y1) + r
         out[j, ZMIN] = min(depth[j, 0], depth[j, 1]) - max(r_m[j, 0], r_m[j, 1])
         dx, dy = x1 - x0, y1 - y0
-        length = np.sqrt(dx * dx + dy * dy)
+        length = math.sqrt(dx * dx + dy * dy)
         if length < 1e-9:  # axis along the viewing ray: any direction will do
             out[j, UX], out[j, UY] = 0.0, 1.0
         else:
@@ -158,8 +160,8 @@ def front_depth_at(table, j, x, y):
     r = table[j, RHO0] + t * (table[j, RHO1] - table[j, RHO0])
     d2 = px * px + py * py
     if d2 >= r * r:
-        return np.inf
-    bulge = np.sqrt(1.0 - d2 / (r * r))  # round cross-section: nearest at the axis
+        return math.inf
+    bulge = math.sqrt(1.0 - d2 / (r * r))  # round cross-section: nearest at the axis
     return (table[j, Z0] + t * (table[j, Z1] - table[j, Z0])
             - bulge * (table[j, RM0] + t * (table[j, RM1] - table[j, RM0])))
 
@@ -185,7 +187,7 @@ def occluder_lists(table, weight, out, counts):
     counts : ndarray of shape (S,) int
         Number of candidates of every part.
     """
-    S = table.shape[0]
+    S = weight.shape[0]  # not table.shape[0]: the CUDA kernel's table has spare rows
     for s in range(S):
         counts[s] = 0
         if weight[s] <= 0:
@@ -263,7 +265,7 @@ def _capsule_slabs(table, j, ax, ay, bx, by, reach, slack, t0, t1):
     r = max(table[j, RHO0], table[j, RHO1]) + reach
     length = table[j, LENGTH]
     ox, oy = ax - table[j, C0X], ay - table[j, C0Y]
-    if not (np.isfinite(r) and np.isfinite(length) and np.isfinite(ox) and np.isfinite(oy)):
+    if not (math.isfinite(r) and math.isfinite(length) and math.isfinite(ox) and math.isfinite(oy)):
         return t0, t1
     t0, t1 = _slab(ox * ux + oy * uy, bx * ux + by * uy, -r - slack, length + r + slack, t0, t1)
     return _slab(oy * ux - ox * uy, by * ux - bx * uy, -r - slack, r + slack, t0, t1)
@@ -321,8 +323,8 @@ def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys,
             bx = (table[s, C1X] - table[s, C0X]) + side * (table[s, RHO1] - table[s, RHO0]) * nx
             by = (table[s, C1Y] - table[s, C0Y]) + side * (table[s, RHO1] - table[s, RHO0]) * ny
             az, bz = table[s, Z0], table[s, Z1] - table[s, Z0]
-            finite = (np.isfinite(ax) and np.isfinite(ay) and np.isfinite(bx) and np.isfinite(by)
-                      and np.isfinite(az) and np.isfinite(bz))
+            finite = (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(bx)
+                      and math.isfinite(by) and math.isfinite(az) and math.isfinite(bz))
             slack = _MARGIN * (1.0 + abs(ax) + abs(ay) + abs(bx) + abs(by))
             zslack = _MARGIN * (1.0 + abs(az) + abs(bz))
             t_first = param[members[first]]
@@ -339,8 +341,8 @@ def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys,
                     if t0 <= t1:
                         t0, t1 = _slab(ay, by, table[j, YMIN] - slack, table[j, YMAX] + slack,
                                        t0, t1)
-                    if t0 <= t1 and np.isfinite(table[j, ZMIN]):  # only behind j's nearest point
-                        t0, t1 = _slab(az, bz, table[j, ZMIN] - zslack, np.inf, t0, t1)
+                    if t0 <= t1 and math.isfinite(table[j, ZMIN]):  # only behind j's nearest point
+                        t0, t1 = _slab(az, bz, table[j, ZMIN] - zslack, math.inf, t0, t1)
                     if t0 <= t1:
                         t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
                 if not t0 <= t1:

@@ -26,7 +26,7 @@ import numba
 import numpy as np
 from tqdm.auto import tqdm
 
-from eetrack.geometry.body import BodyShape
+from eetrack.geometry.body import PART_NAMES, BodyShape
 from eetrack.geometry.kinematics import impose_lengths
 from eetrack.geometry.projection import default_template, label_image, project_parts
 from eetrack.inference import filters
@@ -289,8 +289,21 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     frames = range(sequence.n_frames) if frames is None else frames
     if len(frames) < 2:
         raise ValueError(f"need at least two frames to track, got {len(frames)}")
+    if config.chamfer.backend == "cuda":
+        _check_cuda(config)
     with tracking_threads():
         return _track(sequence, config, frames, progress, keypoints, checkpoint)
+
+
+def _check_cuda(config: TrackConfig) -> None:
+    """Refuse ``[chamfer] backend = "cuda"`` before any work when it cannot run here."""
+    from eetrack.observation.cuda_backend import check_sizes, cuda_problem  # numba.cuda: slow
+
+    problem = cuda_problem()
+    if problem is not None:
+        raise ValueError(f'[chamfer] backend = "cuda": {problem} (use backend = "cpu")')
+    check_sizes(default_template(config.contour_density).n_points, len(PART_NAMES),
+                config.chamfer.edge_points, config.silhouette.foreground_points)
 
 
 def _track(sequence, config: TrackConfig, frames: range, progress: bool,

@@ -30,6 +30,7 @@ straight segment, so the distance to their polyline is one point-segment distanc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -52,8 +53,10 @@ __all__ = [
     "ChamferConfig",
     "chamfer_error_reference",
     "chamfer_errors",
+    "kernel_arguments",
     "log_likelihood",
     "select_edge_points",
+    "view_error",
 ]
 
 #: fewer visible contour samples than this in a camera count as "body not seen"
@@ -62,6 +65,8 @@ MIN_VISIBLE = 8
 #: (a limb filter's 100 x 4 x 24; a parallel launch, with the other core busy, can cost more
 #: than such a call)
 PARALLEL_MIN_SAMPLES = 32768
+#: where eq. (4) of the pose filter can be computed (:attr:`ChamferConfig.backend`)
+BACKENDS = ("cpu", "cuda")
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,10 @@ class ChamferConfig:
     weight : float
         Multiplies the chamfer error of every camera (1: the paper's eq. 4; 0 switches the edges
         off, for ablations).
+    backend : str
+        Where the pose filter's eq. (4) is computed: ``cpu`` (numba's threads) or ``cuda`` (an
+        NVIDIA GPU, :mod:`eetrack.observation.cuda_backend`; ``pip install "eetrack[cuda]"``).
+        The limb filters' short outlines stay on the CPU.
     """
 
     sigma_z_px: float = 3.0
@@ -93,10 +102,13 @@ class ChamferConfig:
     contour_density: float = 0.0
     edge_max_distance_px: float = 10.0
     weight: float = 1.0
+    backend: str = "cpu"
 
     def __post_init__(self):
         check_fields(self, positive=("sigma_z_px", "band_px", "edge_max_distance_px"),
                      nonnegative=("edge_points", "weight", "contour_density"))
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
 
 
 def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float, n: int
@@ -182,9 +194,9 @@ def _near_pixels(mask, points, band, x_lo, y_lo, x_hi, y_hi):
 @njit(cache=True, inline="always")
 def _bilinear(images, c, x, y):
     """Bilinear lookup in ``images[c]`` (no slice: see :mod:`eetrack.geometry.part_table`)."""
-    H, W = images.shape[1:]
-    x0 = min(max(int(np.floor(x)), 0), W - 2)
-    y0 = min(max(int(np.floor(y)), 0), H - 2)
+    H, W = images.shape[1], images.shape[2]
+    x0 = min(max(int(math.floor(x)), 0), W - 2)
+    y0 = min(max(int(math.floor(y)), 0), H - 2)
     fx, fy = x - x0, y - y0
     return ((1 - fy) * ((1 - fx) * images[c, y0, x0] + fx * images[c, y0, x0 + 1])
             + fy * ((1 - fx) * images[c, y0 + 1, x0] + fx * images[c, y0 + 1, x0 + 1]))
@@ -274,99 +286,145 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, 
     """The eps of eq. (4) of the particles ``first`` to ``stop - 1`` in every camera."""
     C, S = centres.shape[1:3]
     N = part.shape[0]
-    H, W = dist.shape[1:]
     # camera by camera: the buffers are made once per call, and one camera's maps stay in
     # cache while the particles are scored
+    table = np.empty((S, TABLE_SIZE))
+    occluders = np.empty((S, S), dtype=np.int64)
+    n_occluders = np.empty(S, dtype=np.int64)
     buf = np.empty((N, 2))
-    # runs of consecutive visible samples of one side or cap: buf[run_a[r]..run_b[r]]
     run_a = np.empty(N, dtype=np.int64)
     run_b = np.empty(N, dtype=np.int64)
     run_line = np.empty(N, dtype=np.bool_)
     run_box = np.empty((N, 4))
-    seg = np.empty((N, 5))  # the side-line runs' segments
-    table = np.empty((S, TABLE_SIZE))
-    occluders = np.empty((S, S), dtype=np.int64)
-    n_occluders = np.empty(S, dtype=np.int64)
-    best = np.empty(edge_xy.shape[1])  # squared distance of every edge point to the outline
+    seg = np.empty((N, 5))
+    best = np.empty(edge_xy.shape[1])
     xs, ys, zs = np.empty(N), np.empty(N), np.empty(N)
-    keep = np.empty(N, dtype=np.bool_)  # scored and inside the image
+    keep = np.empty(N, dtype=np.bool_)
     hidden = np.empty(N, dtype=np.bool_)
+    shapes = (centres, rho, depth, r_m)
+    outline = (part, kind, param, trig, follows, even_sides, groups, members)
+    grid = (edge_xy, n_edge, origin, cells, cell_px, start, order)
+    work = (table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg, best, xs,
+            ys, zs, keep, hidden)
     for c in range(C):
         for p in range(first, stop):
-            behind = False
-            for s in range(S):
-                if part_weight[s] > 0 and (depth[p, c, s, 0] <= NEAR_M
-                                           or depth[p, c, s, 1] <= NEAR_M):
-                    behind = True
-            if behind:
-                out[p, c] = 2.0 * max_d
-                continue
-            part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
-            occluder_lists(table, part_weight, occluders, n_occluders)
-            count = 0
-            n_runs = 0
-            total = 0.0
-            last = -2  # template index of the last visible sample
-            for k in range(N):
-                s = part[k]
-                keep[k] = False
-                if part_weight[s] <= 0:
-                    continue
-                x, y, z, _ = contour_point(table, s, kind[k], param[k], trig[0, k],
-                                           trig[1, k])
-                xs[k], ys[k], zs[k] = x, y, z
-                keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
-            hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs,
-                         ys, zs, keep, hidden)
-            for k in range(N):
-                if not keep[k] or hidden[k]:
-                    continue
-                x, y = xs[k], ys[k]
-                total += min(_bilinear(dist, c, x, y), max_d)  # D^I . E^M
-                buf[count, 0] = x
-                buf[count, 1] = y
-                if follows[k] and last == k - 1:
-                    r = n_runs - 1
-                    run_b[r] = count
-                    run_box[r, 0], run_box[r, 1] = min(run_box[r, 0], x), max(run_box[r, 1], x)
-                    run_box[r, 2], run_box[r, 3] = min(run_box[r, 2], y), max(run_box[r, 3], y)
-                else:
-                    run_a[n_runs] = run_b[n_runs] = count
-                    run_line[n_runs] = kind[k] != 2
-                    run_box[n_runs, 0] = run_box[n_runs, 1] = x
-                    run_box[n_runs, 2] = run_box[n_runs, 3] = y
-                    n_runs += 1
-                last = k
-                count += 1
-            if count < MIN_VISIBLE:
-                out[p, c] = 2.0 * max_d
-                continue
-            e = total / count
-            M = n_edge[c]
-            if M > 0:  # D^M . E^I: distance of the image edge points to the visible outline
-                nx = cells[c, 0]
-                best[:M] = max_d2 * max_d2
-                _line_segments(buf, run_a, run_b, run_line, n_runs, seg)
-                for r in range(n_runs):  # only the points within max_d2 of a run's box
-                    ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c,
-                                                    run_box[r, 0] - max_d2,
-                                                    run_box[r, 1] + max_d2,
-                                                    run_box[r, 2] - max_d2,
-                                                    run_box[r, 3] + max_d2)
-                    for iy in range(iy0, iy1 + 1):
-                        for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
-                            m = order[c, i]
-                            qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
-                            if run_line[r]:
-                                best[m] = min(best[m], _line_distance2(seg, r, qx, qy))
-                            else:
-                                best[m] = _arc_distance2(buf, run_box, r, run_a[r],
-                                                         run_b[r], qx, qy, best[m])
-                acc = 0.0
-                for m in range(M):
-                    acc += np.sqrt(best[m])
-                e += acc / M
-            out[p, c] = e
+            out[p, c] = view_error(shapes, outline, grid, dist, max_d, max_d2, part_weight, p,
+                                   c, work)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def view_error(shapes, outline, grid, dist, max_d, max_d2, part_weight, p, c, work):
+    """The eps of eq. (4) of particle ``p`` in camera ``c``: one camera-view evaluation.
+
+    The CPU kernel and the CUDA one (:mod:`eetrack.observation.cuda_backend`) both call it, so
+    it allocates nothing and uses only scalar ``math``: the work buffers come from the caller
+    (NumPy arrays on the CPU, per-thread local arrays on the GPU).
+
+    Parameters
+    ----------
+    shapes : tuple
+        ``(centres, rho, depth, r_m)``: the P poses' projected parts
+        (:class:`eetrack.geometry.projection.ProjectedParts`).
+    outline : tuple
+        ``(part, kind, param, trig, follows, even_sides, groups, members)``: the contour
+        template (:class:`eetrack.geometry.projection.ContourTemplate`).
+    grid : tuple
+        ``(points, counts, origin, cells, cell_px, start, order)``: every camera's image edge
+        points (:class:`eetrack.observation.point_grid.PointGrid`).
+    dist : ndarray of shape (C, H, W) float32
+        D^I of every camera.
+    max_d, max_d2 : float
+        Truncations of the first and second term.
+    part_weight : ndarray of shape (S,)
+    p, c : int
+        Particle and camera.
+    work : tuple
+        Buffers ``(table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg,
+        best, xs, ys, zs, keep, hidden)`` of shapes (S, TABLE_SIZE), (S, S) int, (S,) int,
+        (N, 2), (N,) int, (N,) int, (N,) bool, (N, 4), (N, 5), (M,), (N,), (N,), (N,),
+        (N,) bool and (N,) bool, with N the template's samples and M the most edge points of
+        a camera.
+
+    Returns
+    -------
+    float
+        eps_c of the particle, pixels.
+    """
+    centres, rho, depth, r_m = shapes
+    part, kind, param, trig, follows, even_sides, groups, members = outline
+    edge_xy, n_edge, origin, cells, cell_px, start, order = grid
+    (table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg, best, xs, ys, zs,
+     keep, hidden) = work
+    S = centres.shape[2]
+    N = part.shape[0]
+    H, W = dist.shape[1], dist.shape[2]
+    for s in range(S):
+        if part_weight[s] > 0 and (depth[p, c, s, 0] <= NEAR_M or depth[p, c, s, 1] <= NEAR_M):
+            return 2.0 * max_d
+    part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
+    occluder_lists(table, part_weight, occluders, n_occluders)
+    count = 0
+    n_runs = 0
+    total = 0.0
+    last = -2  # template index of the last visible sample
+    for k in range(N):
+        s = part[k]
+        keep[k] = False
+        if part_weight[s] <= 0:
+            continue
+        x, y, z, _ = contour_point(table, s, kind[k], param[k], trig[0, k], trig[1, k])
+        xs[k], ys[k], zs[k] = x, y, z
+        keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
+    hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs, ys, zs,
+                 keep, hidden)
+    # runs of consecutive visible samples of one side or cap: buf[run_a[r]..run_b[r]]
+    for k in range(N):
+        if not keep[k] or hidden[k]:
+            continue
+        x, y = xs[k], ys[k]
+        total += min(_bilinear(dist, c, x, y), max_d)  # D^I . E^M
+        buf[count, 0] = x
+        buf[count, 1] = y
+        if follows[k] and last == k - 1:
+            r = n_runs - 1
+            run_b[r] = count
+            run_box[r, 0], run_box[r, 1] = min(run_box[r, 0], x), max(run_box[r, 1], x)
+            run_box[r, 2], run_box[r, 3] = min(run_box[r, 2], y), max(run_box[r, 3], y)
+        else:
+            run_a[n_runs] = run_b[n_runs] = count
+            run_line[n_runs] = kind[k] != 2
+            run_box[n_runs, 0] = run_box[n_runs, 1] = x
+            run_box[n_runs, 2] = run_box[n_runs, 3] = y
+            n_runs += 1
+        last = k
+        count += 1
+    if count < MIN_VISIBLE:
+        return 2.0 * max_d
+    e = total / count
+    M = n_edge[c]
+    if M > 0:  # D^M . E^I: distance of the image edge points to the visible outline
+        nx = cells[c, 0]
+        for m in range(M):
+            best[m] = max_d2 * max_d2  # squared distance of every edge point to the outline
+        _line_segments(buf, run_a, run_b, run_line, n_runs, seg)
+        for r in range(n_runs):  # only the points within max_d2 of a run's box
+            ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c, run_box[r, 0] - max_d2,
+                                            run_box[r, 1] + max_d2, run_box[r, 2] - max_d2,
+                                            run_box[r, 3] + max_d2)
+            for iy in range(iy0, iy1 + 1):
+                for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
+                    m = order[c, i]
+                    qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
+                    if run_line[r]:
+                        best[m] = min(best[m], _line_distance2(seg, r, qx, qy))
+                    else:
+                        best[m] = _arc_distance2(buf, run_box, r, run_a[r], run_b[r], qx, qy,
+                                                 best[m])
+        acc = 0.0
+        for m in range(M):
+            acc += math.sqrt(best[m])
+        e += acc / M
+    return e
 
 
 def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
@@ -402,25 +460,40 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
         eps in pixels; ``2 * max_distance_px`` when the body is behind the camera or fewer than
         :data:`MIN_VISIBLE` contour samples are visible.
     """
-    S = proj.radius_m.shape[0]
-    weight = np.ones(S) if parts is None else np.asarray(parts, dtype=np.float64)
-    edge_max = float(edge_max_distance_px or max_distance_px)
-    grid = edge_points if isinstance(edge_points, PointGrid) else point_grid(edge_points,
-                                                                             edge_max)
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
-    groups, members = template.groups
-    args = (proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-            template.kind, template.param, template.trig, template.follows, template.even_sides,
-            groups, members, np.ascontiguousarray(distance, np.float32), grid.points,
-            grid.counts, grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
-            float(max_distance_px), edge_max, weight)
+    args = kernel_arguments(proj, template, distance, edge_points, max_distance_px,
+                            edge_max_distance_px, parts)
     threads = get_num_threads()
     if threads > 1 and P * C * template.n_points >= PARALLEL_MIN_SAMPLES:
         _chamfer_parallel(*args, min(P, 4 * threads), out)
     else:  # a limb filter's few short outlines: a parallel launch would cost more
         _chamfer_kernel(*args, 0, P, out)
     return out
+
+
+def kernel_arguments(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
+                     edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
+                     edge_max_distance_px: float | None = None,
+                     parts: np.ndarray | None = None) -> tuple:
+    """The arrays and scalars of the eq. (4) kernels, in their order.
+
+    Parameters are those of :func:`chamfer_errors`. Returns the tuple that
+    ``_chamfer_kernel`` (and the CUDA kernel of :mod:`eetrack.observation.cuda_backend`)
+    take before their own trailing arguments: the projected parts, the template, the
+    distance maps (float32), the edge points' grid, the two truncations and the part weights.
+    """
+    S = proj.radius_m.shape[0]
+    weight = np.ones(S) if parts is None else np.asarray(parts, dtype=np.float64)
+    edge_max = float(edge_max_distance_px or max_distance_px)
+    grid = edge_points if isinstance(edge_points, PointGrid) else point_grid(edge_points,
+                                                                             edge_max)
+    groups, members = template.groups
+    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
+            template.kind, template.param, template.trig, template.follows, template.even_sides,
+            groups, members, np.ascontiguousarray(distance, np.float32), grid.points,
+            grid.counts, grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
+            float(max_distance_px), edge_max, weight)
 
 
 def log_likelihood(eps: np.ndarray, sigma_z_px: float) -> np.ndarray:

@@ -101,16 +101,23 @@ class ImageObservation:
         ndarray of shape (P, C)
         """
         proj = project_parts(joints, self.shape.radii_array(), self.cameras)
+        chamfer, silhouette = chamfer_errors, silhouette_errors
+        if self.chamfer.backend == "cuda":  # imported here: numba.cuda takes a second
+            from eetrack.observation.cuda_backend import (
+                chamfer_errors_cuda as chamfer,
+            )
+            from eetrack.observation.cuda_backend import (
+                silhouette_errors_cuda as silhouette,
+            )
         if self.chamfer.weight > 0:
-            eps = self.chamfer.weight * chamfer_errors(
+            eps = self.chamfer.weight * chamfer(
                 proj, self.template, self.features.distance, self.edge_grid,
                 self.max_distance_px, self.chamfer.edge_max_distance_px)
         else:
             eps = np.zeros(proj.centres.shape[:2])
         if self.silhouette is not None:
             weight, interior, fg_points = self.silhouette
-            eps += weight * silhouette_errors(proj, interior, self.features.foreground,
-                                              fg_points)
+            eps += weight * silhouette(proj, interior, self.features.foreground, fg_points)
         self.evaluations += eps.size
         return eps
 

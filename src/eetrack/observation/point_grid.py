@@ -10,6 +10,7 @@ same as a visit of all points.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,8 +134,8 @@ def cell_range(origin, cells, cell_px, c, x0, x1, y0, y1):
     nx, ny = cells[c, 0], cells[c, 1]
     if not (x1 >= ox and y1 >= oy and x0 <= ox + nx * cell_px and y0 <= oy + ny * cell_px):
         return 0, -1, 0, -1
-    ix0 = max(int(np.floor((x0 - ox) / cell_px)), 0)
-    ix1 = min(int(np.floor((x1 - ox) / cell_px)), nx - 1)
-    iy0 = max(int(np.floor((y0 - oy) / cell_px)), 0)
-    iy1 = min(int(np.floor((y1 - oy) / cell_px)), ny - 1)
+    ix0 = max(int(math.floor((x0 - ox) / cell_px)), 0)
+    ix1 = min(int(math.floor((x1 - ox) / cell_px)), nx - 1)
+    iy0 = max(int(math.floor((y0 - oy) / cell_px)), 0)
+    iy1 = min(int(math.floor((y1 - oy) / cell_px)), ny - 1)
     return ix0, ix1, iy0, iy1

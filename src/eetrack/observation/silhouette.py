@@ -15,6 +15,7 @@ predicted body. The tracker adds ``weight_px * s_k`` to ``eps_k`` of eq. (4) bef
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,8 +47,10 @@ __all__ = [
     "SilhouetteConfig",
     "interior_points",
     "interior_template",
+    "silhouette_arguments",
     "silhouette_error_reference",
     "silhouette_errors",
+    "view_silhouette_error",
 ]
 
 #: cell side (pixels) of the grid that buckets the foreground points Q^F
@@ -131,47 +134,89 @@ def interior_points(proj: ProjectedParts, template: InteriorTemplate) -> np.ndar
 @njit(cache=True, parallel=True, nogil=True)
 def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_fg, origin,
                        cells, cell_px, start, order, out):
+    """s_k of every particle in every camera, parallel over the particles."""
     P, C, S = centres.shape[:3]
-    N = part.shape[0]
-    H, W = fg.shape[1:]
+    shapes = (centres, rho, depth, r_m)
+    interior = (part, t, lateral)
+    grid = (fg_xy, n_fg, origin, cells, cell_px, start, order)
     for p in prange(P):
         table = np.empty((S, TABLE_SIZE))
         covered = np.empty(fg_xy.shape[1], dtype=np.bool_)
         for c in range(C):
-            part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
-            miss, count = 0.0, 0
-            for k in range(N):  # model interior outside the foreground
-                s = part[k]
-                ux, uy, length = table[s, UX], table[s, UY], table[s, LENGTH]
-                r = table[s, RHO0] + t[k] * (table[s, RHO1] - table[s, RHO0])
-                x = table[s, C0X] + t[k] * length * ux - lateral[k] * r * uy
-                y = table[s, C0Y] + t[k] * length * uy + lateral[k] * r * ux
-                ix, iy = int(x + 0.5), int(y + 0.5)
-                if ix < 0 or iy < 0 or ix >= W or iy >= H:
+            out[p, c] = view_silhouette_error(shapes, interior, fg, grid, p, c, table, covered)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def view_silhouette_error(shapes, interior, fg, grid, p, c, table, covered):
+    """The silhouette mismatch s_c of particle ``p`` in camera ``c``.
+
+    Like :func:`eetrack.observation.chamfer.view_error`, it allocates nothing and uses scalar
+    ``math``, so that the CUDA kernel (:mod:`eetrack.observation.cuda_backend`) runs it too.
+
+    Parameters
+    ----------
+    shapes : tuple
+        ``(centres, rho, depth, r_m)`` of the P poses' projected parts.
+    interior : tuple
+        ``(part, t, lateral)`` of the :class:`InteriorTemplate`.
+    fg : ndarray of shape (C, H, W) bool
+        Foreground masks.
+    grid : tuple
+        ``(points, counts, origin, cells, cell_px, start, order)``: the foreground points Q^F
+        of every camera (:class:`eetrack.observation.point_grid.PointGrid`).
+    p, c : int
+        Particle and camera.
+    table : ndarray of shape (S, TABLE_SIZE)
+        Buffer.
+    covered : ndarray of shape (M,) bool
+        Buffer, M at least the most foreground points of a camera.
+
+    Returns
+    -------
+    float
+        In [0, 1].
+    """
+    centres, rho, depth, r_m = shapes
+    part, t, lateral = interior
+    fg_xy, n_fg, origin, cells, cell_px, start, order = grid
+    S = centres.shape[2]
+    N = part.shape[0]
+    H, W = fg.shape[1], fg.shape[2]
+    part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
+    miss, count = 0.0, 0
+    for k in range(N):  # model interior outside the foreground
+        s = part[k]
+        ux, uy, length = table[s, UX], table[s, UY], table[s, LENGTH]
+        r = table[s, RHO0] + t[k] * (table[s, RHO1] - table[s, RHO0])
+        x = table[s, C0X] + t[k] * length * ux - lateral[k] * r * uy
+        y = table[s, C0Y] + t[k] * length * uy + lateral[k] * r * ux
+        ix, iy = int(x + 0.5), int(y + 0.5)
+        if ix < 0 or iy < 0 or ix >= W or iy >= H:
+            continue
+        count += 1
+        if not fg[c, iy, ix]:
+            miss += 1.0
+    a = miss / count if count > 0 else 1.0
+    for m in range(n_fg[c]):  # foreground outside the model: visit the cells of each part
+        covered[m] = False
+    n_covered = 0
+    for j in range(S):
+        ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c, table[j, XMIN],
+                                        table[j, XMAX], table[j, YMIN], table[j, YMAX])
+        for iy in range(iy0, iy1 + 1):
+            row = iy * cells[c, 0]
+            for i in range(start[c, row + ix0], start[c, row + ix1 + 1]):
+                m = order[c, i]
+                x, y = fg_xy[c, m, 0], fg_xy[c, m, 1]
+                if covered[m] or x < table[j, XMIN] or x > table[j, XMAX] or (
+                        y < table[j, YMIN] or y > table[j, YMAX]):
                     continue
-                count += 1
-                if not fg[c, iy, ix]:
-                    miss += 1.0
-            a = miss / count if count > 0 else 1.0
-            covered[:] = False  # foreground outside the model: visit the cells of each part
-            n_covered = 0
-            for j in range(S):
-                ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c, table[j, XMIN],
-                                                table[j, XMAX], table[j, YMIN], table[j, YMAX])
-                for iy in range(iy0, iy1 + 1):
-                    row = iy * cells[c, 0]
-                    for i in range(start[c, row + ix0], start[c, row + ix1 + 1]):
-                        m = order[c, i]
-                        x, y = fg_xy[c, m, 0], fg_xy[c, m, 1]
-                        if covered[m] or x < table[j, XMIN] or x > table[j, XMAX] or (
-                                y < table[j, YMIN] or y > table[j, YMAX]):
-                            continue
-                        if np.isfinite(front_depth_at(table, j, x, y)):
-                            covered[m] = True
-                            n_covered += 1
-            uncovered = float(n_fg[c] - n_covered)
-            b = uncovered / n_fg[c] if n_fg[c] > 0 else 0.0
-            out[p, c] = 0.5 * (a + b)
+                if math.isfinite(front_depth_at(table, j, x, y)):
+                    covered[m] = True
+                    n_covered += 1
+    uncovered = float(n_fg[c] - n_covered)
+    b = uncovered / n_fg[c] if n_fg[c] > 0 else 0.0
+    return 0.5 * (a + b)
 
 
 def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foreground: np.ndarray,
@@ -191,15 +236,25 @@ def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foregrou
     ndarray of shape (P, C)
         In [0, 1].
     """
-    grid = (foreground_points if isinstance(foreground_points, PointGrid)
-            else point_grid(foreground_points, GRID_CELL_PX))
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
-    _silhouette_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-                       template.t, template.lateral, np.ascontiguousarray(foreground, np.bool_),
-                       grid.points, grid.counts, grid.origin, grid.cells, grid.cell_px,
-                       grid.start, grid.order, out)
+    _silhouette_kernel(*silhouette_arguments(proj, template, foreground, foreground_points), out)
     return out
+
+
+def silhouette_arguments(proj: ProjectedParts, template: InteriorTemplate,
+                         foreground: np.ndarray,
+                         foreground_points: list[np.ndarray] | PointGrid) -> tuple:
+    """The arrays and scalars of the silhouette kernels, in their order.
+
+    Parameters are those of :func:`silhouette_errors`; the kernels (this module's and the CUDA
+    one of :mod:`eetrack.observation.cuda_backend`) take the output array after them.
+    """
+    grid = (foreground_points if isinstance(foreground_points, PointGrid)
+            else point_grid(foreground_points, GRID_CELL_PX))
+    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part, template.t,
+            template.lateral, np.ascontiguousarray(foreground, np.bool_), grid.points,
+            grid.counts, grid.origin, grid.cells, grid.cell_px, grid.start, grid.order)
 
 
 def silhouette_error_reference(labels: np.ndarray, interior_xy: np.ndarray,

@@ -1,0 +1,123 @@
+"""Benchmark: eq. (4) on the GPU (``[chamfer] backend = "cuda"``) against the CPU kernel.
+
+    python benchmarks/bench_cuda.py [--frames 8] [--out DIR]
+
+Prints two tables (the second and the GPU columns only where a CUDA GPU is usable; without one
+the script says why and prints the CPU column):
+1. camera-view evaluations per second of the chamfer kernel alone, 4 cameras at 640x480, for
+   P = 1000 ... 64000 particles, CPU (numba's threads) and GPU, with the largest difference of
+   their values (the GPU rounds differently: fused multiply-adds);
+2. the tracker on a synthetic walk in 4 cameras at 1920x1080: ``ee`` at its defaults and
+   ``apf`` (5 layers) at growing particle counts, CPU against GPU, in seconds per frame; the
+   issue asks for ``ee``'s frames per second at 4 x 1080p and the largest particle count that
+   runs at 30 frames per second.
+The first timed call of each kernel is excluded (numba compiles or loads its cache).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from eetrack.geometry.projection import default_template, project_parts
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import SequenceFolder, body_shape_for
+from eetrack.motion.random_walk import RandomWalk
+from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
+from eetrack.observation.cuda_backend import chamfer_errors_cuda, cuda_problem
+from eetrack.observation.features import FeatureExtractor
+from eetrack.observation.image_model import ImageObservation
+from eetrack.observation.silhouette import interior_template
+from eetrack.synthetic.sequences import synthesize
+
+
+def _best_time(fn, repeats: int = 3) -> tuple[float, np.ndarray]:
+    """Best of ``repeats`` timed calls after one untimed one, and the last result."""
+    result = fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - start)
+    return min(times), result
+
+
+def kernel_rows(seq: SequenceFolder, gpu: bool) -> list[tuple]:
+    """(P, CPU evaluations/s, GPU evaluations/s or None, largest |GPU - CPU| px or None)."""
+    config = TrackConfig()
+    gt = seq.groundtruth
+    shape = body_shape_for(seq, gt.joints[0])
+    walk = RandomWalk(config.dynamics, shape, seq.fps)
+    x0 = walk.initial_state(gt.joints[1])
+    feats = FeatureExtractor(seq, config.features)(1)
+    template = default_template()
+    image = ImageObservation.for_frame(seq.cameras, shape, template, interior_template(), feats,
+                                       gt.joints[1], config.chamfer, config.silhouette,
+                                       config.features.max_distance_px)
+    rng = np.random.default_rng(0)
+    rows = []
+    for P in (1000, 4000, 16000, 64000):
+        particles = walk.propagate(np.repeat(x0[None], P, 0), 3.0, rng)
+        proj = project_parts(walk.joints(particles), shape.radii_array(), seq.cameras)
+        args = (proj, template, feats.distance, image.edge_grid, 25.0,
+                config.chamfer.edge_max_distance_px)
+        cpu_s, cpu = _best_time(lambda args=args: chamfer_errors(*args))
+        gpu_rate = diff = None
+        if gpu:
+            gpu_s, values = _best_time(lambda args=args: chamfer_errors_cuda(*args))
+            gpu_rate, diff = cpu.size / gpu_s, float(np.abs(values - cpu).max())
+        rows.append((P, cpu.size / cpu_s, gpu_rate, diff))
+    return rows
+
+
+def tracker_rows(seq: SequenceFolder, n_frames: int) -> list[tuple]:
+    """(method, particles, CPU s/frame, GPU s/frame) on the first ``n_frames`` frames."""
+    runs = [("ee", 0)] + [("apf", P) for P in (1000, 2000, 4000, 8000, 16000)]
+    rows = []
+    for method, P in runs:
+        seconds = []
+        for backend in ("cpu", "cuda"):
+            config = TrackConfig(method=method, particles=P, layers=5 if method == "apf" else 10,
+                                 chamfer=ChamferConfig(backend=backend))
+            result = track(seq, config, range(n_frames))
+            seconds.append(float(np.median(result.seconds_per_frame[1:])))
+        rows.append((method, TrackConfig(method=method, particles=P).n_particles, *seconds))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=8)
+    parser.add_argument("--out", help="keep the synthetic sequences here")
+    args = parser.parse_args()
+    problem = cuda_problem()
+    print("GPU: usable" if problem is None else f"GPU: {problem}")
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.out or tmp)
+        small, large = root / "walk_640x480", root / "walk_1920x1080"
+        if not small.exists():
+            synthesize(small, n_frames=4, n_cameras=4, seed=7)
+        print("\nChamfer kernel (eq. 4), 4 cameras at 640x480: camera-view evaluations/s")
+        print(f"{'P':>6} {'CPU':>12} {'GPU':>12} {'GPU / CPU':>10} {'max |diff| px':>14}")
+        for P, cpu, gpu, diff in kernel_rows(SequenceFolder.open(small), problem is None):
+            if gpu is None:
+                print(f"{P:>6} {cpu:>12,.0f} {'-':>12} {'-':>10} {'-':>14}")
+            else:
+                print(f"{P:>6} {cpu:>12,.0f} {gpu:>12,.0f} {gpu / cpu:>10.1f} {diff:>14.2e}")
+        if problem is not None:
+            return
+        if not large.exists():
+            synthesize(large, n_frames=args.frames, n_cameras=4, seed=7, size=(1920, 1080))
+        print(f"\nTracker, 4 cameras at 1920x1080, frames 1-{args.frames - 1}: s/frame (median)")
+        print(f"{'method':>6} {'particles':>9} {'CPU':>8} {'GPU':>8} {'GPU fps':>8}")
+        for method, P, cpu, gpu in tracker_rows(SequenceFolder.open(large), args.frames):
+            print(f"{method:>6} {P:>9} {cpu:>8.3f} {gpu:>8.3f} {1 / gpu:>8.1f}")
+
+
+if __name__ == "__main__":
+    main()

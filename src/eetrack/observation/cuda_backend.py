@@ -1,0 +1,220 @@
+"""The image likelihood on an NVIDIA GPU (``[chamfer] backend = "cuda"``).
+
+Eq. (4) and the silhouette term of the pose filter, one CUDA thread per particle and camera.
+Each thread runs the function that the CPU kernel runs for one camera view
+(:func:`eetrack.observation.chamfer.view_error`,
+:func:`eetrack.observation.silhouette.view_silhouette_error`), compiled by numba for the GPU,
+with its work buffers in the thread's local memory. There is no second copy of the likelihood
+to keep in step: the CPU tests check the arithmetic that the GPU runs, and
+``tests/test_cuda_backend.py`` compiles these kernels to PTX (with NVIDIA's compiler from the
+wheels of ``numba-cuda[cu12]``, no GPU needed) and, where a GPU is present, compares their
+values with the CPU kernels'. ``pip install "eetrack[cuda]"`` installs the wheels.
+
+Why numba's CUDA target and not CuPy or PyTorch: the likelihood is numba code, written per
+view with early outs (occlusion candidates, runs of visible samples, grid cells) that array
+operations cannot take without doing the work they skip; numba compiles the same source for
+both targets, and needs nothing beyond NVIDIA's own wheels.
+
+Threads are laid out camera-major (``i = c * P + p``), so the threads of a warp score
+neighbouring particles in one camera: similar branches, one image.
+
+The GPU's values equal the CPU's up to the GPU's rounding (its compiler fuses multiplications
+and additions), so a run on the GPU is reproducible on the GPU but not bit-equal to one on the
+CPU.
+"""
+
+from __future__ import annotations
+
+from importlib import util
+
+import numpy as np
+from numba import cuda, float64, int64
+from numba import types as nbtypes
+
+from eetrack.geometry.part_table import TABLE_SIZE
+from eetrack.geometry.projection import ContourTemplate, ProjectedParts
+from eetrack.observation.chamfer import kernel_arguments, view_error
+from eetrack.observation.point_grid import PointGrid
+from eetrack.observation.silhouette import (
+    InteriorTemplate,
+    silhouette_arguments,
+    view_silhouette_error,
+)
+
+__all__ = [
+    "MAX_EDGE_POINTS",
+    "MAX_FOREGROUND_POINTS",
+    "MAX_PARTS",
+    "MAX_SAMPLES",
+    "chamfer_errors_cuda",
+    "check_sizes",
+    "cuda_problem",
+    "silhouette_errors_cuda",
+]
+
+#: sizes of the per-thread buffers (CUDA's local arrays have sizes fixed at compile time)
+MAX_SAMPLES = 256  # contour samples of the template (the default has 152)
+MAX_PARTS = 16  # body parts (the model has 10)
+MAX_EDGE_POINTS = 512  # image edge points per camera (``[chamfer] edge_points``, default 80)
+MAX_FOREGROUND_POINTS = 512  # ``[silhouette] foreground_points`` (default 120)
+THREADS_PER_BLOCK = 128
+
+
+@cuda.jit(cache=True)
+def _chamfer_cuda(centres, rho, depth, r_m, part, kind, param, trig, follows, even_sides, groups,
+                  members, dist, edge_xy, n_edge, origin, cells, cell_px, start, order, max_d,
+                  max_d2, part_weight, out):
+    """Eps of eq. (4) of particle ``i % P`` in camera ``i // P``, ``i`` the thread index."""
+    i = cuda.grid(1)
+    P, C = out.shape[0], out.shape[1]
+    if i >= P * C:
+        return
+    c, p = i // P, i % P
+    table = cuda.local.array((MAX_PARTS, TABLE_SIZE), float64)
+    occluders = cuda.local.array((MAX_PARTS, MAX_PARTS), int64)
+    n_occluders = cuda.local.array(MAX_PARTS, int64)
+    buf = cuda.local.array((MAX_SAMPLES, 2), float64)
+    run_a = cuda.local.array(MAX_SAMPLES, int64)
+    run_b = cuda.local.array(MAX_SAMPLES, int64)
+    run_line = cuda.local.array(MAX_SAMPLES, nbtypes.boolean)
+    run_box = cuda.local.array((MAX_SAMPLES, 4), float64)
+    seg = cuda.local.array((MAX_SAMPLES, 5), float64)
+    best = cuda.local.array(MAX_EDGE_POINTS, float64)
+    xs = cuda.local.array(MAX_SAMPLES, float64)
+    ys = cuda.local.array(MAX_SAMPLES, float64)
+    zs = cuda.local.array(MAX_SAMPLES, float64)
+    keep = cuda.local.array(MAX_SAMPLES, nbtypes.boolean)
+    hidden = cuda.local.array(MAX_SAMPLES, nbtypes.boolean)
+    work = (table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg, best, xs,
+            ys, zs, keep, hidden)
+    out[p, c] = view_error((centres, rho, depth, r_m),
+                           (part, kind, param, trig, follows, even_sides, groups, members),
+                           (edge_xy, n_edge, origin, cells, cell_px, start, order), dist, max_d,
+                           max_d2, part_weight, p, c, work)
+
+
+@cuda.jit(cache=True)
+def _silhouette_cuda(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_fg, origin, cells,
+                     cell_px, start, order, out):
+    """Silhouette mismatch of particle ``i % P`` in camera ``i // P``."""
+    i = cuda.grid(1)
+    P, C = out.shape[0], out.shape[1]
+    if i >= P * C:
+        return
+    c, p = i // P, i % P
+    table = cuda.local.array((MAX_PARTS, TABLE_SIZE), float64)
+    covered = cuda.local.array(MAX_FOREGROUND_POINTS, nbtypes.boolean)
+    out[p, c] = view_silhouette_error((centres, rho, depth, r_m), (part, t, lateral), fg,
+                                      (fg_xy, n_fg, origin, cells, cell_px, start, order), p, c,
+                                      table, covered)
+
+
+def cuda_problem() -> str | None:
+    """Why the CUDA backend cannot run here, or None when a GPU is usable.
+
+    Returns
+    -------
+    str or None
+        One line for the user (numba-cuda missing, no driver, no device).
+    """
+    if util.find_spec("numba_cuda") is None:  # numba's own CUDA target is deprecated (in
+        # numba 0.68 it cannot compile min() of two floats)
+        return 'the CUDA backend needs NVIDIA\'s numba-cuda: pip install "eetrack[cuda]"'
+    try:
+        if cuda.is_available():
+            return None
+    except Exception as exc:  # any failure of the driver means "not usable"
+        return f"no usable CUDA GPU ({type(exc).__name__}: {exc})".splitlines()[0]
+    return "no usable CUDA GPU: numba finds no CUDA driver or device"
+
+
+def check_sizes(n_samples: int, n_parts: int, n_edge_points: int,
+                n_foreground_points: int = 0) -> None:
+    """Raise ValueError when a call does not fit the kernels' per-thread buffers.
+
+    Parameters
+    ----------
+    n_samples : int
+        Contour samples of the template.
+    n_parts : int
+        Body parts.
+    n_edge_points, n_foreground_points : int
+        The most image edge points and foreground points of a camera.
+    """
+    for name, value, limit, setting in (
+            ("contour samples", n_samples, MAX_SAMPLES, "[chamfer] contour_density"),
+            ("body parts", n_parts, MAX_PARTS, "the body model"),
+            ("edge points per camera", n_edge_points, MAX_EDGE_POINTS, "[chamfer] edge_points"),
+            ("foreground points per camera", n_foreground_points, MAX_FOREGROUND_POINTS,
+             "[silhouette] foreground_points")):
+        if value > limit:
+            raise ValueError(f"the CUDA backend takes at most {limit} {name}, got {value} "
+                             f"(lower {setting}, or use backend = \"cpu\")")
+
+
+class _DeviceImages:
+    """The images (distance maps, foreground masks) of the last call, kept on the GPU.
+
+    The pose filter scores every annealing layer against the same frame's images; they are
+    copied once per frame (recognised by the array object: features never modify theirs).
+    """
+
+    def __init__(self):
+        self.host = None
+        self.device = None
+
+    def __call__(self, images: np.ndarray):
+        if images is not self.host:
+            self.device = cuda.to_device(images)
+            self.host = images
+        return self.device
+
+
+_DISTANCE_MAPS, _FOREGROUNDS = _DeviceImages(), _DeviceImages()
+
+
+def _launch(kernel, args: tuple, image: int, images: _DeviceImages, shape: tuple) -> np.ndarray:
+    """Run ``kernel`` on ``args`` (argument ``image`` through the cache) into a (P, C) array."""
+    out = cuda.device_array(shape, dtype=np.float64)
+    n = shape[0] * shape[1]
+    if n == 0:
+        return out.copy_to_host()
+    device = [images(a) if k == image else (cuda.to_device(np.ascontiguousarray(a))
+                                            if isinstance(a, np.ndarray) else a)
+              for k, a in enumerate(args)]
+    kernel[(n + THREADS_PER_BLOCK - 1) // THREADS_PER_BLOCK, THREADS_PER_BLOCK](*device, out)
+    return out.copy_to_host()
+
+
+def chamfer_errors_cuda(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
+                        edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
+                        edge_max_distance_px: float | None = None,
+                        parts: np.ndarray | None = None) -> np.ndarray:
+    """:func:`eetrack.observation.chamfer.chamfer_errors`, computed on the GPU.
+
+    Parameters and result are those of ``chamfer_errors``: ndarray of shape (P, C).
+
+    Raises
+    ------
+    ValueError
+        When the template, the body or the edge points exceed the per-thread buffers.
+    """
+    args = kernel_arguments(proj, template, distance, edge_points, max_distance_px,
+                            edge_max_distance_px, parts)
+    check_sizes(template.n_points, proj.radius_m.shape[0], args[13].shape[1])
+    return _launch(_chamfer_cuda, args, 12, _DISTANCE_MAPS, proj.centres.shape[:2])
+
+
+def silhouette_errors_cuda(proj: ProjectedParts, template: InteriorTemplate,
+                           foreground: np.ndarray,
+                           foreground_points: list[np.ndarray] | PointGrid) -> np.ndarray:
+    """:func:`eetrack.observation.silhouette.silhouette_errors`, computed on the GPU.
+
+    Returns
+    -------
+    ndarray of shape (P, C)
+        In [0, 1].
+    """
+    args = silhouette_arguments(proj, template, foreground, foreground_points)
+    check_sizes(0, proj.radius_m.shape[0], 0, args[8].shape[1])
+    return _launch(_silhouette_cuda, args, 7, _FOREGROUNDS, proj.centres.shape[:2])

@@ -1,0 +1,147 @@
+"""The CUDA backend of the likelihood: configuration, limits, PTX, and the GPU's values.
+
+The GPU kernels run the per-view functions that the CPU kernels also run (and every CPU test
+checks). Here: the kernels compile for the GPU (NVIDIA's compiler from the ``numba-cuda[cu12]``
+wheels; no GPU needed), and, on a machine with a GPU, their values equal the CPU kernels' up to
+the GPU's rounding.
+"""
+
+import re
+import subprocess
+import sys
+from importlib import util
+
+import numpy as np
+import pytest
+
+from eetrack.geometry.body import PART_NAMES
+from eetrack.geometry.projection import default_template
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
+from eetrack.observation.cuda_backend import (
+    MAX_EDGE_POINTS,
+    MAX_FOREGROUND_POINTS,
+    MAX_SAMPLES,
+    chamfer_errors_cuda,
+    check_sizes,
+    cuda_problem,
+    silhouette_errors_cuda,
+)
+from eetrack.observation.features import distance_map
+from eetrack.observation.silhouette import SilhouetteConfig, interior_template, silhouette_errors
+from test_likelihoods import MAX_D, OBSERVED, edge_points_for, project, rendered_edges, ring_cameras
+
+NO_NUMBA_CUDA = util.find_spec("numba_cuda") is None
+PROBLEM = cuda_problem()
+
+#: compiles both kernels for compute capability 8.0 and prints their PTX, each followed by a
+#: line "=". numba-cuda asks the driver for the compute capability of every device function
+#: that a kernel calls (here the CPU kernels' own functions); without a driver, the script
+#: gives it the target's.
+PTX_SCRIPT = """
+import sys
+import numpy as np
+import numba
+from numba import cuda
+
+class Target:
+    compute_capability = (8, 0)
+
+sys.modules[cuda.__name__ + ".dispatcher"].get_current_device = lambda: Target()
+
+from eetrack.geometry.body import N_DOF, BodyShape, forward_kinematics
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.projection import default_template, project_parts
+from eetrack.observation import cuda_backend
+from eetrack.observation.chamfer import kernel_arguments
+from eetrack.observation.silhouette import interior_template, silhouette_arguments
+
+shape = BodyShape()
+cams = [Camera.look_at("c", (64, 48), 50.0, [4.0, 0.0, 1.3], [0.0, 0.0, 0.9])]
+proj = project_parts(forward_kinematics(np.zeros((2, N_DOF)), shape), shape.radii_array(), cams)
+points = [np.zeros((3, 2))]
+chamfer = kernel_arguments(proj, default_template(), np.zeros((1, 48, 64), np.float32), points,
+                           25.0, 10.0)
+silhouette = silhouette_arguments(proj, interior_template(), np.zeros((1, 48, 64), bool), points)
+for kernel, args in ((cuda_backend._chamfer_cuda, chamfer),
+                     (cuda_backend._silhouette_cuda, silhouette)):
+    sig = numba.types.void(*[numba.typeof(a) for a in args], numba.typeof(np.empty((2, 1))))
+    print(cuda.compile_ptx(kernel.py_func, sig, cc=(8, 0))[0])
+    print("=")
+"""
+
+
+def test_backend_is_checked():
+    assert ChamferConfig(backend="cuda").backend == "cuda"
+    with pytest.raises(ValueError, match="backend must be one of"):
+        ChamferConfig(backend="gpu")
+
+
+def test_defaults_fit_the_kernel_and_larger_settings_are_refused():
+    check_sizes(default_template(1.0).n_points, len(PART_NAMES), ChamferConfig().edge_points)
+    assert default_template(1.0).n_points <= MAX_SAMPLES
+    with pytest.raises(ValueError, match=r"at most 512 edge points.*\[chamfer\] edge_points"):
+        check_sizes(100, 10, MAX_EDGE_POINTS + 1)
+    with pytest.raises(ValueError, match="contour_density"):
+        check_sizes(default_template(2.0).n_points, 10, 80)
+    with pytest.raises(ValueError, match=r"\[silhouette\] foreground_points"):
+        check_sizes(100, 10, 80, MAX_FOREGROUND_POINTS + 1)
+    config = TrackConfig(chamfer=ChamferConfig(backend="cuda"),
+                         silhouette=SilhouetteConfig(foreground_points=MAX_FOREGROUND_POINTS))
+    check_sizes(default_template(config.contour_density).n_points, len(PART_NAMES),
+                config.chamfer.edge_points, config.silhouette.foreground_points)
+
+
+@pytest.mark.skipif(PROBLEM is None, reason="a CUDA GPU is usable here")
+def test_track_refuses_cuda_before_any_work_without_a_gpu():
+    config = TrackConfig(chamfer=ChamferConfig(backend="cuda"))
+    # the sequence is not even opened: None would fail at its first use
+    with pytest.raises(ValueError, match=r'backend = "cuda": .*use backend = "cpu"'):
+        track(None, config, range(5))
+
+
+@pytest.mark.skipif(NO_NUMBA_CUDA, reason='numba-cuda is not installed (pip install ".[cuda]")')
+def test_kernels_compile_to_ptx():
+    run = subprocess.run([sys.executable, "-c", PTX_SCRIPT], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    chamfer, silhouette, rest = run.stdout.split("\n=\n")
+    assert rest.strip() == ""
+    # the per-thread buffers, in bytes: eq. (4)'s about 42 KB, the silhouette's a table and a
+    # flag per foreground point (CUDA allows 512 KB a thread)
+    for ptx, name, low, high in ((chamfer, "_chamfer_cuda", 30_000, 64_000),
+                                 (silhouette, "_silhouette_cuda", 2_000, 4_000)):
+        assert len(re.findall(rf"\.visible \.entry \w*{name}", ptx)) == 1
+        assert ".extern .func" not in ptx  # everything resolved, no call left to a CPU symbol
+        depot = re.search(r"__local_depot\d+\[(\d+)\]", ptx)
+        assert depot is not None and low < int(depot.group(1)) < high, depot
+
+
+@pytest.mark.skipif(PROBLEM is not None, reason=f"no CUDA GPU: {PROBLEM}")
+def test_gpu_values_equal_the_cpu_kernel():
+    rng = np.random.default_rng(3)
+    cams = ring_cameras(size=(320, 240), focal=275.0)
+    template = default_template()
+    edges = rendered_edges(OBSERVED, cams, rng)
+    distance = np.stack([distance_map(e, MAX_D) for e in edges])
+    edge_points = edge_points_for(edges, OBSERVED, cams, template)
+    particles = np.repeat(OBSERVED[None], 700, axis=0)
+    particles[:, 6:] += rng.normal(scale=0.15, size=particles[:, 6:].shape)
+    particles[:, :3] += rng.normal(scale=0.05, size=(700, 3))
+    particles[-1, 0] = 30.0  # far away: outside some views, behind others
+    proj = project(particles, cams)
+    limbs = np.zeros(len(PART_NAMES))
+    limbs[[3, 5]] = 1.0
+    for parts in (None, limbs):
+        cpu = chamfer_errors(proj, template, distance, edge_points, MAX_D, 10.0, parts)
+        gpu = chamfer_errors_cuda(proj, template, distance, edge_points, MAX_D, 10.0, parts)
+        assert gpu.shape == cpu.shape and np.ptp(cpu) > 2.0
+        diff = np.abs(gpu - cpu)
+        # fused multiply-adds on the GPU can flip a sample's visibility at a boundary
+        assert np.mean(diff < 1e-9) > 0.99 and diff.max() < 1.0, diff.max()
+    foreground = np.stack([e > 0 for e in edges])  # any mask will do
+    fg_points = edge_points_for(edges, OBSERVED, cams, template, n=120)
+    cpu = silhouette_errors(proj, interior_template(), foreground, fg_points)
+    gpu = silhouette_errors_cuda(proj, interior_template(), foreground, fg_points)
+    assert np.ptp(cpu) > 0.05
+    assert np.mean(np.abs(gpu - cpu) < 1e-12) > 0.99
