@@ -25,6 +25,7 @@ from eetrack.observation.cuda_backend import (
     chamfer_errors_cuda,
     check_sizes,
     cuda_problem,
+    self_check,
     silhouette_errors_cuda,
 )
 from eetrack.observation.features import distance_map
@@ -92,6 +93,20 @@ def test_defaults_fit_the_kernel_and_larger_settings_are_refused():
                 config.chamfer.edge_points, config.silhouette.foreground_points)
 
 
+def test_start_up_check_passes_the_cpu_kernels_and_catches_others():
+    assert self_check(chamfer_errors, silhouette_errors) is None
+    shifted = self_check(lambda *a: chamfer_errors(*a) + 0.6, silhouette_errors)
+    assert "eq. (4) differs from the CPU's by 0.6" in shifted
+    wrong = self_check(chamfer_errors, lambda *a: 1.0 - silhouette_errors(*a))
+    assert "silhouette term differs" in wrong
+
+    def failing(*args):
+        raise RuntimeError("CUDA_ERROR_LAUNCH_FAILED\nsecond line")
+
+    assert self_check(failing, silhouette_errors) == (
+        "the GPU kernels failed (RuntimeError: CUDA_ERROR_LAUNCH_FAILED")
+
+
 @pytest.mark.skipif(PROBLEM is None, reason="a CUDA GPU is usable here")
 def test_track_refuses_cuda_before_any_work_without_a_gpu():
     config = TrackConfig(chamfer=ChamferConfig(backend="cuda"))
@@ -115,6 +130,11 @@ def test_kernels_compile_to_ptx():
         assert ".extern .func" not in ptx  # everything resolved, no call left to a CPU symbol
         depot = re.search(r"__local_depot\d+\[(\d+)\]", ptx)
         assert depot is not None and low < int(depot.group(1)) < high, depot
+
+
+@pytest.mark.skipif(PROBLEM is not None, reason=f"no CUDA GPU: {PROBLEM}")
+def test_gpu_passes_the_start_up_check():
+    assert self_check() is None
 
 
 @pytest.mark.skipif(PROBLEM is not None, reason=f"no CUDA GPU: {PROBLEM}")

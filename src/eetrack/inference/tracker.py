@@ -297,13 +297,17 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
 
 def _check_cuda(config: TrackConfig) -> None:
     """Refuse ``[chamfer] backend = "cuda"`` before any work when it cannot run here."""
-    from eetrack.observation.cuda_backend import check_sizes, cuda_problem  # numba.cuda: slow
+    from eetrack.observation.cuda_backend import (  # numba.cuda takes a second to import
+        check_sizes,
+        cuda_problem,
+        self_check,
+    )
 
-    problem = cuda_problem()
-    if problem is not None:
-        raise ValueError(f'[chamfer] backend = "cuda": {problem} (use backend = "cpu")')
     check_sizes(default_template(config.contour_density).n_points, len(PART_NAMES),
                 config.chamfer.edge_points, config.silhouette.foreground_points)
+    problem = cuda_problem() or self_check()
+    if problem is not None:
+        raise ValueError(f'[chamfer] backend = "cuda": {problem} (use backend = "cpu")')
 
 
 def _track(sequence, config: TrackConfig, frames: range, progress: bool,

@@ -31,13 +31,23 @@ import numpy as np
 from numba import cuda, float64, int64
 from numba import types as nbtypes
 
+from eetrack.geometry.body import N_DOF, BodyShape, forward_kinematics
+from eetrack.geometry.cameras import Camera
 from eetrack.geometry.part_table import TABLE_SIZE
-from eetrack.geometry.projection import ContourTemplate, ProjectedParts
-from eetrack.observation.chamfer import kernel_arguments, view_error
+from eetrack.geometry.projection import (
+    ContourTemplate,
+    ProjectedParts,
+    contour_points,
+    default_template,
+    project_parts,
+)
+from eetrack.observation.chamfer import chamfer_errors, kernel_arguments, view_error
 from eetrack.observation.point_grid import PointGrid
 from eetrack.observation.silhouette import (
     InteriorTemplate,
+    interior_template,
     silhouette_arguments,
+    silhouette_errors,
     view_silhouette_error,
 )
 
@@ -49,6 +59,7 @@ __all__ = [
     "chamfer_errors_cuda",
     "check_sizes",
     "cuda_problem",
+    "self_check",
     "silhouette_errors_cuda",
 ]
 
@@ -218,3 +229,55 @@ def silhouette_errors_cuda(proj: ProjectedParts, template: InteriorTemplate,
     args = silhouette_arguments(proj, template, foreground, foreground_points)
     check_sizes(0, proj.radius_m.shape[0], 0, args[8].shape[1])
     return _launch(_silhouette_cuda, args, 7, _FOREGROUNDS, proj.centres.shape[:2])
+
+
+def self_check(chamfer=None, silhouette=None) -> str | None:
+    """Compare the GPU's values with the CPU kernels' on a small fixed problem.
+
+    Run by :func:`eetrack.inference.tracker.track` before it tracks with the GPU, so that a
+    kernel that fails to compile or gives other values on the user's GPU (driver, numba-cuda
+    version) stops the run in one line instead of tracking with it.
+
+    Parameters
+    ----------
+    chamfer, silhouette : callable, optional
+        The functions checked (default :func:`chamfer_errors_cuda` and
+        :func:`silhouette_errors_cuda`; the tests pass others).
+
+    Returns
+    -------
+    str or None
+        What differs, or None when both agree with the CPU: every view within 0.5 px (eq. 4;
+        the GPU's rounding can move a sample across an occlusion boundary) and 0.01 (the
+        silhouette mismatch).
+    """
+    chamfer = chamfer or chamfer_errors_cuda
+    silhouette = silhouette or silhouette_errors_cuda
+    rng = np.random.default_rng(0)
+    shape = BodyShape()
+    cameras = [Camera.look_at(f"c{k}", (160, 120), 140.0, [4 * np.cos(a), 4 * np.sin(a), 1.3],
+                              [0.0, 0.0, 0.9]) for k, a in enumerate((0.3, 1.9))]
+    poses = np.zeros((16, N_DOF))
+    poses[:, 2] = 0.9
+    poses[:, 6:] = rng.normal(scale=0.3, size=(16, N_DOF - 6))
+    proj = project_parts(forward_kinematics(poses, shape), shape.radii_array(), cameras)
+    template, interior = default_template(), interior_template()
+    xy, visible = contour_points(proj, template)
+    points = [xy[0, c][visible[0, c]][::3] + rng.normal(scale=3.0, size=(1, 2))
+              for c in range(len(cameras))]
+    distance = rng.uniform(0.0, 25.0, size=(len(cameras), 120, 160)).astype(np.float32)
+    foreground = distance < 8.0
+    try:
+        eps = (chamfer(proj, template, distance, points, 25.0, 10.0),
+               chamfer_errors(proj, template, distance, points, 25.0, 10.0))
+        mismatch = (silhouette(proj, interior, foreground, points),
+                    silhouette_errors(proj, interior, foreground, points))
+    except Exception as exc:  # a kernel that cannot run on this GPU
+        return f"the GPU kernels failed ({type(exc).__name__}: {exc})".splitlines()[0]
+    for name, (gpu, cpu), tolerance in (("eq. (4)", eps, 0.5),
+                                        ("silhouette term", mismatch, 0.01)):
+        worst = float(np.max(np.abs(gpu - cpu))) if gpu.shape == cpu.shape else np.inf
+        if not worst <= tolerance:
+            return (f"the GPU's {name} differs from the CPU's by {worst:.3g} on the start-up "
+                    f"check (at most {tolerance} allowed)")
+    return None
