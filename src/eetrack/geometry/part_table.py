@@ -243,9 +243,14 @@ def _slab(a, b, lo, hi, t0, t1):
     A pre-selection only: the bounds are computed with ``1 / b`` (one division instead of
     two) and are widened by the callers' slack, which is far above that rounding.
     """
+    return _slab_inv(a, b, 1.0 / b if abs(b) >= 1e-12 else 0.0, lo, hi, t0, t1)
+
+
+@njit(cache=True, inline="always")
+def _slab_inv(a, b, inv, lo, hi, t0, t1):
+    """:func:`_slab` with ``inv = 1 / b`` given (a line's, computed once for its occluders)."""
     if abs(b) < 1e-12:
         return (t0, t1) if lo <= a <= hi else (1.0, 0.0)
-    inv = 1.0 / b
     ta, tb = (lo - a) * inv, (hi - a) * inv
     if ta > tb:
         ta, tb = tb, ta
@@ -332,17 +337,22 @@ def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys,
             t_lo, t_hi = t_first, t_first  # the samples' range of t: no slab starts wider
             for i in range(first + 1, first + n):
                 t_lo, t_hi = min(t_lo, param[members[i]]), max(t_hi, param[members[i]])
+            # the line's reciprocals, once for all its occluders' slabs
+            inv_x = 1.0 / bx if abs(bx) >= 1e-12 else 0.0
+            inv_y = 1.0 / by if abs(by) >= 1e-12 else 0.0
+            inv_z = 1.0 / bz if abs(bz) >= 1e-12 else 0.0
             for c in range(counts[s]):
                 j = occluders[s, c]
                 t0, t1 = t_lo, t_hi
                 if finite:  # each slab only where the ones before left some t
-                    t0, t1 = _slab(ax, bx, table[j, XMIN] - slack, table[j, XMAX] + slack,
-                                   t0, t1)
+                    t0, t1 = _slab_inv(ax, bx, inv_x, table[j, XMIN] - slack,
+                                       table[j, XMAX] + slack, t0, t1)
                     if t0 <= t1:
-                        t0, t1 = _slab(ay, by, table[j, YMIN] - slack, table[j, YMAX] + slack,
-                                       t0, t1)
+                        t0, t1 = _slab_inv(ay, by, inv_y, table[j, YMIN] - slack,
+                                           table[j, YMAX] + slack, t0, t1)
                     if t0 <= t1 and math.isfinite(table[j, ZMIN]):  # only behind j's nearest point
-                        t0, t1 = _slab(az, bz, table[j, ZMIN] - zslack, math.inf, t0, t1)
+                        t0, t1 = _slab_inv(az, bz, inv_z, table[j, ZMIN] - zslack, math.inf, t0,
+                                           t1)
                     if t0 <= t1:
                         t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
                 if not t0 <= t1:
