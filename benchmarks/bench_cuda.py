@@ -2,12 +2,17 @@
 
     python benchmarks/bench_cuda.py [--frames 8] [--out DIR]
 
-Prints two tables (the second and the GPU columns only where a CUDA GPU is usable; without one
-the script says why and prints the CPU column):
-1. camera-view evaluations per second of the chamfer kernel alone, 4 cameras at 640x480, for
-   P = 1000 ... 64000 particles, CPU (numba's threads) and GPU, with the largest difference of
-   their values (the GPU rounds differently: fused multiply-adds);
-2. the tracker on a synthetic walk in 4 cameras at 1920x1080: ``ee`` at its defaults and
+Prints three tables (the GPU columns and the third table only where a CUDA GPU is usable;
+without one the script says why):
+1. camera-view evaluations per second of eq. (4) from the poses' joints (projection and
+   chamfer; on the GPU both are in the kernel), 4 cameras at 640x480, for P = 1000 ... 64000
+   particles, CPU (numba's threads) and GPU, with the largest difference of their values (the
+   GPU rounds differently: fused multiply-adds);
+2. what stays on the CPU: ``apf`` (5 layers, 4 cameras at 640x480) with the likelihood on and
+   with both its terms switched off (``[chamfer] weight = 0``, ``[silhouette] weight_px = 0``),
+   the seconds per frame that an infinitely fast GPU would leave (plus the projection, which
+   the GPU path does not pay);
+3. the tracker on a synthetic walk in 4 cameras at 1920x1080: ``ee`` at its defaults and
    ``apf`` (5 layers) at growing particle counts, CPU against GPU, in seconds per frame; the
    issue asks for ``ee``'s frames per second at 4 x 1080p and the largest particle count that
    runs at 30 frames per second.
@@ -22,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from numba import get_num_threads
 
 from eetrack.geometry.projection import default_template, project_parts
 from eetrack.inference.tracker import TrackConfig, track
@@ -31,7 +37,7 @@ from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
 from eetrack.observation.cuda_backend import chamfer_errors_cuda, cuda_problem
 from eetrack.observation.features import FeatureExtractor
 from eetrack.observation.image_model import ImageObservation
-from eetrack.observation.silhouette import interior_template
+from eetrack.observation.silhouette import SilhouetteConfig, interior_template
 from eetrack.synthetic.sequences import synthesize
 
 
@@ -60,17 +66,34 @@ def kernel_rows(seq: SequenceFolder, gpu: bool) -> list[tuple]:
                                        config.features.max_distance_px)
     rng = np.random.default_rng(0)
     rows = []
+    radii = shape.radii_array()
     for P in (1000, 4000, 16000, 64000):
-        particles = walk.propagate(np.repeat(x0[None], P, 0), 3.0, rng)
-        proj = project_parts(walk.joints(particles), shape.radii_array(), seq.cameras)
-        args = (proj, template, feats.distance, image.edge_grid, 25.0,
-                config.chamfer.edge_max_distance_px)
-        cpu_s, cpu = _best_time(lambda args=args: chamfer_errors(*args))
+        joints = walk.joints(walk.propagate(np.repeat(x0[None], P, 0), 3.0, rng))
+        frame = (template, feats.distance, image.edge_grid, 25.0,
+                 config.chamfer.edge_max_distance_px)
+        cpu_s, cpu = _best_time(lambda joints=joints, frame=frame: chamfer_errors(
+            project_parts(joints, radii, seq.cameras), *frame))
         gpu_rate = diff = None
         if gpu:
-            gpu_s, values = _best_time(lambda args=args: chamfer_errors_cuda(*args))
+            gpu_s, values = _best_time(lambda joints=joints, frame=frame: chamfer_errors_cuda(
+                joints, radii, seq.cameras, *frame))
             gpu_rate, diff = cpu.size / gpu_s, float(np.abs(values - cpu).max())
         rows.append((P, cpu.size / cpu_s, gpu_rate, diff))
+    return rows
+
+
+def cpu_share_rows(seq: SequenceFolder) -> list[tuple]:
+    """(particles, s/frame with the likelihood, s/frame without it), medians of frames 2-."""
+    rows = []
+    for P in (1000, 4000, 16000):
+        seconds = []
+        for weight in (1.0, 0.0):
+            config = TrackConfig(method="apf", particles=P, layers=5,
+                                 chamfer=ChamferConfig(weight=weight),
+                                 silhouette=SilhouetteConfig(weight_px=30.0 * weight))
+            result = track(seq, config, range(seq.n_frames))
+            seconds.append(float(np.median(result.seconds_per_frame[1:])))
+        rows.append((P, *seconds))
     return rows
 
 
@@ -101,14 +124,19 @@ def main() -> None:
         root = Path(args.out or tmp)
         small, large = root / "walk_640x480", root / "walk_1920x1080"
         if not small.exists():
-            synthesize(small, n_frames=4, n_cameras=4, seed=7)
-        print("\nChamfer kernel (eq. 4), 4 cameras at 640x480: camera-view evaluations/s")
+            synthesize(small, n_frames=12, n_cameras=4, seed=7)
+        print("\nEq. (4) with projection, 4 cameras at 640x480: camera-view evaluations/s")
         print(f"{'P':>6} {'CPU':>12} {'GPU':>12} {'GPU / CPU':>10} {'max |diff| px':>14}")
         for P, cpu, gpu, diff in kernel_rows(SequenceFolder.open(small), problem is None):
             if gpu is None:
                 print(f"{P:>6} {cpu:>12,.0f} {'-':>12} {'-':>10} {'-':>14}")
             else:
                 print(f"{P:>6} {cpu:>12,.0f} {gpu:>12,.0f} {gpu / cpu:>10.1f} {diff:>14.2e}")
+        print(f"\nWhat stays on the CPU: apf, 5 layers, 4 cameras at 640x480, "
+              f"{get_num_threads()} thread(s): s/frame (median)")
+        print(f"{'particles':>9} {'likelihood on':>14} {'likelihood off':>15}")
+        for P, on, off in cpu_share_rows(SequenceFolder.open(small)):
+            print(f"{P:>9} {on:>14.3f} {off:>15.3f}")
         if problem is not None:
             return
         if not large.exists():

@@ -14,8 +14,15 @@ from importlib import util
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import PART_NAMES
-from eetrack.geometry.projection import default_template
+from eetrack.geometry.body import PART_NAMES, forward_kinematics
+from eetrack.geometry.cameras import Camera
+from eetrack.geometry.projection import (
+    camera_arrays,
+    default_template,
+    part_ends,
+    project_parts,
+    project_view,
+)
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
 from eetrack.observation.cuda_backend import (
@@ -30,7 +37,16 @@ from eetrack.observation.cuda_backend import (
 )
 from eetrack.observation.features import distance_map
 from eetrack.observation.silhouette import SilhouetteConfig, interior_template, silhouette_errors
-from test_likelihoods import MAX_D, OBSERVED, edge_points_for, project, rendered_edges, ring_cameras
+from test_likelihoods import (
+    MAX_D,
+    OBSERVED,
+    RADII,
+    SHAPE,
+    edge_points_for,
+    project,
+    rendered_edges,
+    ring_cameras,
+)
 
 NO_NUMBA_CUDA = util.find_spec("numba_cuda") is None
 PROBLEM = cuda_problem()
@@ -53,17 +69,21 @@ sys.modules[cuda.__name__ + ".dispatcher"].get_current_device = lambda: Target()
 from eetrack.geometry.body import N_DOF, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import default_template, project_parts
+from eetrack.geometry.projection import camera_arrays, part_ends
 from eetrack.observation import cuda_backend
-from eetrack.observation.chamfer import kernel_arguments
-from eetrack.observation.silhouette import interior_template, silhouette_arguments
+from eetrack.observation.chamfer import frame_arguments
+from eetrack.observation.silhouette import interior_arguments, interior_template
 
 shape = BodyShape()
 cams = [Camera.look_at("c", (64, 48), 50.0, [4.0, 0.0, 1.3], [0.0, 0.0, 0.9])]
-proj = project_parts(forward_kinematics(np.zeros((2, N_DOF)), shape), shape.radii_array(), cams)
+radii = shape.radii_array()
+poses = (part_ends(forward_kinematics(np.zeros((2, N_DOF)), shape), radii), *camera_arrays(cams),
+         radii)
 points = [np.zeros((3, 2))]
-chamfer = kernel_arguments(proj, default_template(), np.zeros((1, 48, 64), np.float32), points,
-                           25.0, 10.0)
-silhouette = silhouette_arguments(proj, interior_template(), np.zeros((1, 48, 64), bool), points)
+chamfer = (*poses, *frame_arguments(default_template(), np.zeros((1, 48, 64), np.float32),
+                                    points, 25.0, 10.0, None, 10))
+silhouette = (*poses, *interior_arguments(interior_template(), np.zeros((1, 48, 64), bool),
+                                          points))
 for kernel, args in ((cuda_backend._chamfer_cuda, chamfer),
                      (cuda_backend._silhouette_cuda, silhouette)):
     sig = numba.types.void(*[numba.typeof(a) for a in args], numba.typeof(np.empty((2, 1))))
@@ -93,18 +113,50 @@ def test_defaults_fit_the_kernel_and_larger_settings_are_refused():
                 config.chamfer.edge_points, config.silhouette.foreground_points)
 
 
+def on_cpu(errors):
+    """``errors`` of the CPU with the GPU functions' signature (poses as joints and cameras)."""
+    def evaluate(joints, radius_m, cameras, *rest):
+        return errors(project_parts(joints, radius_m, cameras), *rest)
+    return evaluate
+
+
 def test_start_up_check_passes_the_cpu_kernels_and_catches_others():
-    assert self_check(chamfer_errors, silhouette_errors) is None
-    shifted = self_check(lambda *a: chamfer_errors(*a) + 0.6, silhouette_errors)
+    chamfer, silhouette = on_cpu(chamfer_errors), on_cpu(silhouette_errors)
+    assert self_check(chamfer, silhouette) is None
+    shifted = self_check(lambda *a: chamfer(*a) + 0.6, silhouette)
     assert "eq. (4) differs from the CPU's by 0.6" in shifted
-    wrong = self_check(chamfer_errors, lambda *a: 1.0 - silhouette_errors(*a))
+    wrong = self_check(chamfer, lambda *a: 1.0 - silhouette(*a))
     assert "silhouette term differs" in wrong
 
     def failing(*args):
         raise RuntimeError("CUDA_ERROR_LAUNCH_FAILED\nsecond line")
 
-    assert self_check(failing, silhouette_errors) == (
+    assert self_check(failing, silhouette) == (
         "the GPU kernels failed (RuntimeError: CUDA_ERROR_LAUNCH_FAILED")
+
+
+def test_per_view_projection_equals_project_parts():
+    """The GPU threads' projection (one pose, one camera) gives project_parts' bits."""
+    rng = np.random.default_rng(5)
+    cams = ring_cameras()
+    cams[1] = Camera(cams[1].name, cams[1].size, cams[1].K, R=cams[1].R, t=cams[1].t,
+                     dist=[0.1, -0.05, 0.001, -0.002, 0.01])
+    particles = np.repeat(OBSERVED[None], 6, axis=0)
+    particles[:, 6:] += rng.normal(scale=0.3, size=particles[:, 6:].shape)
+    particles[-1, :3] = cams[2].centre  # a pose at a camera: ends at depth ~0
+    joints = forward_kinematics(particles, SHAPE)
+    proj = project_parts(joints, RADII, cams)
+    ends = part_ends(joints, RADII)
+    R, t, dist, K, focal = camera_arrays(cams)
+    S = len(PART_NAMES)
+    for p in range(len(particles)):
+        for c in range(len(cams)):
+            centres, depth, rho = np.empty((S, 2, 2)), np.empty((S, 2)), np.empty((S, 2))
+            project_view(ends, p, R[c], t[c], dist[c], K[c], focal[c], RADII, centres, depth,
+                         rho)
+            np.testing.assert_array_equal(centres, proj.centres[p, c])
+            np.testing.assert_array_equal(depth, proj.depth[p, c])
+            np.testing.assert_array_equal(rho, proj.radius_px[p, c])
 
 
 @pytest.mark.skipif(PROBLEM is None, reason="a CUDA GPU is usable here")
@@ -150,11 +202,13 @@ def test_gpu_values_equal_the_cpu_kernel():
     particles[:, :3] += rng.normal(scale=0.05, size=(700, 3))
     particles[-1, 0] = 30.0  # far away: outside some views, behind others
     proj = project(particles, cams)
+    joints = forward_kinematics(particles, SHAPE)
     limbs = np.zeros(len(PART_NAMES))
     limbs[[3, 5]] = 1.0
     for parts in (None, limbs):
         cpu = chamfer_errors(proj, template, distance, edge_points, MAX_D, 10.0, parts)
-        gpu = chamfer_errors_cuda(proj, template, distance, edge_points, MAX_D, 10.0, parts)
+        gpu = chamfer_errors_cuda(joints, RADII, cams, template, distance, edge_points, MAX_D,
+                                  10.0, parts)
         assert gpu.shape == cpu.shape and np.ptp(cpu) > 2.0
         diff = np.abs(gpu - cpu)
         # fused multiply-adds on the GPU can flip a sample's visibility at a boundary
@@ -162,6 +216,6 @@ def test_gpu_values_equal_the_cpu_kernel():
     foreground = np.stack([e > 0 for e in edges])  # any mask will do
     fg_points = edge_points_for(edges, OBSERVED, cams, template, n=120)
     cpu = silhouette_errors(proj, interior_template(), foreground, fg_points)
-    gpu = silhouette_errors_cuda(proj, interior_template(), foreground, fg_points)
+    gpu = silhouette_errors_cuda(joints, RADII, cams, interior_template(), foreground, fg_points)
     assert np.ptp(cpu) > 0.05
     assert np.mean(np.abs(gpu - cpu) < 1e-12) > 0.99

@@ -51,12 +51,14 @@ from eetrack.geometry.part_table import (
 __all__ = [
     "ContourTemplate",
     "ProjectedParts",
+    "camera_arrays",
     "contour_points",
     "default_template",
     "label_image",
     "part_ends",
     "project_ends",
     "project_parts",
+    "project_view",
     "visible_fraction",
 ]
 
@@ -234,6 +236,18 @@ def project_parts(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera
     return project_ends(part_ends(joints, radius_m), radius_m, cameras)
 
 
+def camera_arrays(cameras: list[Camera]) -> tuple[np.ndarray, ...]:
+    """The cameras' models stacked for the kernels.
+
+    Returns
+    -------
+    R, t, dist, K, focal : ndarray of shapes (C, 3, 3), (C, 3), (C, 5), (C, 3, 3), (C,)
+    """
+    R, t, dist, K = (np.stack([getattr(cam, name) for cam in cameras])
+                     for name in ("R", "t", "dist", "K"))
+    return R, t, dist, K, np.array([cam.focal_px for cam in cameras])
+
+
 def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
                  ) -> ProjectedParts:
     """Project given cone axis ends into C cameras.
@@ -256,9 +270,7 @@ def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
     centres = np.empty((P, C, S, 2, 2))
     depth = np.empty((P, C, S, 2))
     radius_px = np.empty((P, C, S, 2))
-    R, t, dist, K = (np.stack([getattr(cam, name) for cam in cameras])
-                     for name in ("R", "t", "dist", "K"))
-    focal = np.array([cam.focal_px for cam in cameras])
+    R, t, dist, K, focal = camera_arrays(cameras)
     threads = get_num_threads()
     if threads > 1 and P * S * 2 >= PARALLEL_MIN_POINTS:  # the same bits in chunks
         _project_ends_parallel(ends, R, t, dist, K, focal, radius_m, centres, depth, radius_px,
@@ -290,6 +302,35 @@ def _project_ends_kernel(ends, R, t, dist, K, focal, r_m, centres, depth, radius
                     centres[p, c, s, e, 0], centres[p, c, s, e, 1] = u, v
                     depth[p, c, s, e] = z
                     radius_px[p, c, s, e] = focal[c] * r_m[s, e] / (NEAR_M if z < NEAR_M else z)
+
+
+@njit(cache=True, nogil=True)
+def project_view(ends, p, R, t, dist, K, focal, r_m, centres, depth, radius_px):
+    """:func:`project_ends` of pose ``p`` in one camera, into per-view arrays.
+
+    The GPU kernels (:mod:`eetrack.observation.cuda_backend`) project every view in its own
+    thread with it; the values are those of :func:`project_ends` (the same arithmetic, tested
+    to the bit).
+
+    Parameters
+    ----------
+    ends : ndarray of shape (P, S, 2, 3)
+    p : int
+    R, t, dist, K : ndarray of shapes (3, 3), (3,), (5,), (3, 3)
+        The camera's model (:class:`eetrack.geometry.cameras.Camera`).
+    focal : float
+        The camera's focal length, pixels.
+    r_m : ndarray of shape (S, 2)
+    centres, depth, radius_px : ndarray of shapes (S, 2, 2), (S, 2), (S, 2)
+        Receive the view's :class:`ProjectedParts` rows.
+    """
+    for s in range(ends.shape[1]):
+        for e in range(2):
+            u, v, z = project_point(ends[p, s, e, 0], ends[p, s, e, 1], ends[p, s, e, 2], R, t,
+                                    dist, K)
+            centres[s, e, 0], centres[s, e, 1] = u, v
+            depth[s, e] = z
+            radius_px[s, e] = focal * r_m[s, e] / (NEAR_M if z < NEAR_M else z)
 
 
 @njit(cache=True, parallel=True, nogil=True)

@@ -53,6 +53,7 @@ __all__ = [
     "ChamferConfig",
     "chamfer_error_reference",
     "chamfer_errors",
+    "frame_arguments",
     "kernel_arguments",
     "log_likelihood",
     "select_edge_points",
@@ -301,20 +302,19 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, 
     xs, ys, zs = np.empty(N), np.empty(N), np.empty(N)
     keep = np.empty(N, dtype=np.bool_)
     hidden = np.empty(N, dtype=np.bool_)
-    shapes = (centres, rho, depth, r_m)
     outline = (part, kind, param, trig, follows, even_sides, groups, members)
     grid = (edge_xy, n_edge, origin, cells, cell_px, start, order)
     work = (table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg, best, xs,
             ys, zs, keep, hidden)
     for c in range(C):
         for p in range(first, stop):
-            out[p, c] = view_error(shapes, outline, grid, dist, max_d, max_d2, part_weight, p,
-                                   c, work)
+            out[p, c] = view_error((centres[p, c], rho[p, c], depth[p, c], r_m), outline, grid,
+                                   dist, max_d, max_d2, part_weight, c, work)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def view_error(shapes, outline, grid, dist, max_d, max_d2, part_weight, p, c, work):
-    """The eps of eq. (4) of particle ``p`` in camera ``c``: one camera-view evaluation.
+def view_error(view, outline, grid, dist, max_d, max_d2, part_weight, c, work):
+    """The eps of eq. (4) of one pose in camera ``c``: one camera-view evaluation.
 
     The CPU kernel and the CUDA one (:mod:`eetrack.observation.cuda_backend`) both call it, so
     it allocates nothing and uses only scalar ``math``: the work buffers come from the caller
@@ -322,9 +322,10 @@ def view_error(shapes, outline, grid, dist, max_d, max_d2, part_weight, p, c, wo
 
     Parameters
     ----------
-    shapes : tuple
-        ``(centres, rho, depth, r_m)``: the P poses' projected parts
-        (:class:`eetrack.geometry.projection.ProjectedParts`).
+    view : tuple
+        ``(centres, rho, depth, r_m)`` of shapes (S, 2, 2), (S, 2), (S, 2), (S, 2): the pose's
+        projected parts in camera ``c`` (a particle's rows of
+        :class:`eetrack.geometry.projection.ProjectedParts`).
     outline : tuple
         ``(part, kind, param, trig, follows, even_sides, groups, members)``: the contour
         template (:class:`eetrack.geometry.projection.ContourTemplate`).
@@ -336,8 +337,8 @@ def view_error(shapes, outline, grid, dist, max_d, max_d2, part_weight, p, c, wo
     max_d, max_d2 : float
         Truncations of the first and second term.
     part_weight : ndarray of shape (S,)
-    p, c : int
-        Particle and camera.
+    c : int
+        Camera.
     work : tuple
         Buffers ``(table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg,
         best, xs, ys, zs, keep, hidden)`` of shapes (S, TABLE_SIZE), (S, S) int, (S,) int,
@@ -350,18 +351,18 @@ def view_error(shapes, outline, grid, dist, max_d, max_d2, part_weight, p, c, wo
     float
         eps_c of the particle, pixels.
     """
-    centres, rho, depth, r_m = shapes
+    centres, rho, depth, r_m = view
     part, kind, param, trig, follows, even_sides, groups, members = outline
     edge_xy, n_edge, origin, cells, cell_px, start, order = grid
     (table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg, best, xs, ys, zs,
      keep, hidden) = work
-    S = centres.shape[2]
+    S = centres.shape[0]
     N = part.shape[0]
     H, W = dist.shape[1], dist.shape[2]
     for s in range(S):
-        if part_weight[s] > 0 and (depth[p, c, s, 0] <= NEAR_M or depth[p, c, s, 1] <= NEAR_M):
+        if part_weight[s] > 0 and (depth[s, 0] <= NEAR_M or depth[s, 1] <= NEAR_M):
             return 2.0 * max_d
-    part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
+    part_table(centres, rho, depth, r_m, table)
     occluder_lists(table, part_weight, occluders, n_occluders)
     count = 0
     n_runs = 0
@@ -476,24 +477,36 @@ def kernel_arguments(proj: ProjectedParts, template: ContourTemplate, distance: 
                      edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
                      edge_max_distance_px: float | None = None,
                      parts: np.ndarray | None = None) -> tuple:
-    """The arrays and scalars of the eq. (4) kernels, in their order.
+    """The arrays and scalars of ``_chamfer_kernel``, in its order, up to ``first``.
 
-    Parameters are those of :func:`chamfer_errors`. Returns the tuple that
-    ``_chamfer_kernel`` (and the CUDA kernel of :mod:`eetrack.observation.cuda_backend`)
-    take before their own trailing arguments: the projected parts, the template, the
-    distance maps (float32), the edge points' grid, the two truncations and the part weights.
+    Parameters are those of :func:`chamfer_errors`: the projected parts, then
+    :func:`frame_arguments`.
     """
-    S = proj.radius_m.shape[0]
-    weight = np.ones(S) if parts is None else np.asarray(parts, dtype=np.float64)
+    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m,
+            *frame_arguments(template, distance, edge_points, max_distance_px,
+                             edge_max_distance_px, parts, proj.radius_m.shape[0]))
+
+
+def frame_arguments(template: ContourTemplate, distance: np.ndarray,
+                    edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
+                    edge_max_distance_px: float | None, parts: np.ndarray | None,
+                    n_parts: int) -> tuple:
+    """The kernels' arguments after the poses: template, distance maps, edge points, weights.
+
+    Parameters are those of :func:`chamfer_errors`; ``n_parts`` is the body's S. The CPU
+    kernel and the CUDA one (:mod:`eetrack.observation.cuda_backend`) both take them: the
+    template's arrays, D^I as float32, the edge points' grid, the two truncations and the
+    part weights.
+    """
+    weight = np.ones(n_parts) if parts is None else np.asarray(parts, dtype=np.float64)
     edge_max = float(edge_max_distance_px or max_distance_px)
     grid = edge_points if isinstance(edge_points, PointGrid) else point_grid(edge_points,
                                                                              edge_max)
     groups, members = template.groups
-    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part,
-            template.kind, template.param, template.trig, template.follows, template.even_sides,
-            groups, members, np.ascontiguousarray(distance, np.float32), grid.points,
-            grid.counts, grid.origin, grid.cells, grid.cell_px, grid.start, grid.order,
-            float(max_distance_px), edge_max, weight)
+    return (template.part, template.kind, template.param, template.trig, template.follows,
+            template.even_sides, groups, members, np.ascontiguousarray(distance, np.float32),
+            grid.points, grid.counts, grid.origin, grid.cells, grid.cell_px, grid.start,
+            grid.order, float(max_distance_px), edge_max, weight)
 
 
 def log_likelihood(eps: np.ndarray, sigma_z_px: float) -> np.ndarray:

@@ -1,8 +1,9 @@
 """The image likelihood on an NVIDIA GPU (``[chamfer] backend = "cuda"``).
 
-Eq. (4) and the silhouette term of the pose filter, one CUDA thread per particle and camera.
-Each thread runs the function that the CPU kernel runs for one camera view
-(:func:`eetrack.observation.chamfer.view_error`,
+Eq. (4) and the silhouette term of the pose filter, one CUDA thread per particle and camera,
+from the poses' cone ends: each thread projects its pose's cones into its camera
+(:func:`eetrack.geometry.projection.project_view`) and runs the function that the CPU kernel
+runs for one camera view (:func:`eetrack.observation.chamfer.view_error`,
 :func:`eetrack.observation.silhouette.view_silhouette_error`), compiled by numba for the GPU,
 with its work buffers in the thread's local memory. There is no second copy of the likelihood
 to keep in step: the CPU tests check the arithmetic that the GPU runs, and
@@ -31,22 +32,24 @@ import numpy as np
 from numba import cuda, float64, int64
 from numba import types as nbtypes
 
-from eetrack.geometry.body import N_DOF, BodyShape, forward_kinematics
+from eetrack.geometry.body import N_DOF, PART_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.part_table import TABLE_SIZE
 from eetrack.geometry.projection import (
     ContourTemplate,
-    ProjectedParts,
+    camera_arrays,
     contour_points,
     default_template,
+    part_ends,
     project_parts,
+    project_view,
 )
-from eetrack.observation.chamfer import chamfer_errors, kernel_arguments, view_error
+from eetrack.observation.chamfer import chamfer_errors, frame_arguments, view_error
 from eetrack.observation.point_grid import PointGrid
 from eetrack.observation.silhouette import (
     InteriorTemplate,
+    interior_arguments,
     interior_template,
-    silhouette_arguments,
     silhouette_errors,
     view_silhouette_error,
 )
@@ -54,7 +57,6 @@ from eetrack.observation.silhouette import (
 __all__ = [
     "MAX_EDGE_POINTS",
     "MAX_FOREGROUND_POINTS",
-    "MAX_PARTS",
     "MAX_SAMPLES",
     "chamfer_errors_cuda",
     "check_sizes",
@@ -65,25 +67,29 @@ __all__ = [
 
 #: sizes of the per-thread buffers (CUDA's local arrays have sizes fixed at compile time)
 MAX_SAMPLES = 256  # contour samples of the template (the default has 152)
-MAX_PARTS = 16  # body parts (the model has 10)
+N_PARTS = len(PART_NAMES)  # the body model's parts: the per-view arrays have exactly these rows
 MAX_EDGE_POINTS = 512  # image edge points per camera (``[chamfer] edge_points``, default 80)
 MAX_FOREGROUND_POINTS = 512  # ``[silhouette] foreground_points`` (default 120)
 THREADS_PER_BLOCK = 128
 
 
 @cuda.jit(cache=True)
-def _chamfer_cuda(centres, rho, depth, r_m, part, kind, param, trig, follows, even_sides, groups,
-                  members, dist, edge_xy, n_edge, origin, cells, cell_px, start, order, max_d,
-                  max_d2, part_weight, out):
-    """Eps of eq. (4) of particle ``i % P`` in camera ``i // P``, ``i`` the thread index."""
+def _chamfer_cuda(ends, R, t, dist_coef, K, focal, r_m, part, kind, param, trig, follows,
+                  even_sides, groups, members, dist, edge_xy, n_edge, origin, cells, cell_px,
+                  start, order, max_d, max_d2, part_weight, out):
+    """Eps of eq. (4) of pose ``i % P`` in camera ``i // P``, ``i`` the thread index."""
     i = cuda.grid(1)
     P, C = out.shape[0], out.shape[1]
     if i >= P * C:
         return
     c, p = i // P, i % P
-    table = cuda.local.array((MAX_PARTS, TABLE_SIZE), float64)
-    occluders = cuda.local.array((MAX_PARTS, MAX_PARTS), int64)
-    n_occluders = cuda.local.array(MAX_PARTS, int64)
+    centres = cuda.local.array((N_PARTS, 2, 2), float64)
+    depth = cuda.local.array((N_PARTS, 2), float64)
+    rho = cuda.local.array((N_PARTS, 2), float64)
+    project_view(ends, p, R[c], t[c], dist_coef[c], K[c], focal[c], r_m, centres, depth, rho)
+    table = cuda.local.array((N_PARTS, TABLE_SIZE), float64)
+    occluders = cuda.local.array((N_PARTS, N_PARTS), int64)
+    n_occluders = cuda.local.array(N_PARTS, int64)
     buf = cuda.local.array((MAX_SAMPLES, 2), float64)
     run_a = cuda.local.array(MAX_SAMPLES, int64)
     run_b = cuda.local.array(MAX_SAMPLES, int64)
@@ -101,22 +107,26 @@ def _chamfer_cuda(centres, rho, depth, r_m, part, kind, param, trig, follows, ev
     out[p, c] = view_error((centres, rho, depth, r_m),
                            (part, kind, param, trig, follows, even_sides, groups, members),
                            (edge_xy, n_edge, origin, cells, cell_px, start, order), dist, max_d,
-                           max_d2, part_weight, p, c, work)
+                           max_d2, part_weight, c, work)
 
 
 @cuda.jit(cache=True)
-def _silhouette_cuda(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_fg, origin, cells,
-                     cell_px, start, order, out):
-    """Silhouette mismatch of particle ``i % P`` in camera ``i // P``."""
+def _silhouette_cuda(ends, R, t, dist_coef, K, focal, r_m, part, frac, lateral, fg, fg_xy, n_fg,
+                     origin, cells, cell_px, start, order, out):
+    """Silhouette mismatch of pose ``i % P`` in camera ``i // P``."""
     i = cuda.grid(1)
     P, C = out.shape[0], out.shape[1]
     if i >= P * C:
         return
     c, p = i // P, i % P
-    table = cuda.local.array((MAX_PARTS, TABLE_SIZE), float64)
+    centres = cuda.local.array((N_PARTS, 2, 2), float64)
+    depth = cuda.local.array((N_PARTS, 2), float64)
+    rho = cuda.local.array((N_PARTS, 2), float64)
+    project_view(ends, p, R[c], t[c], dist_coef[c], K[c], focal[c], r_m, centres, depth, rho)
+    table = cuda.local.array((N_PARTS, TABLE_SIZE), float64)
     covered = cuda.local.array(MAX_FOREGROUND_POINTS, nbtypes.boolean)
-    out[p, c] = view_silhouette_error((centres, rho, depth, r_m), (part, t, lateral), fg,
-                                      (fg_xy, n_fg, origin, cells, cell_px, start, order), p, c,
+    out[p, c] = view_silhouette_error((centres, rho, depth, r_m), (part, frac, lateral), fg,
+                                      (fg_xy, n_fg, origin, cells, cell_px, start, order), c,
                                       table, covered)
 
 
@@ -148,19 +158,21 @@ def check_sizes(n_samples: int, n_parts: int, n_edge_points: int,
     n_samples : int
         Contour samples of the template.
     n_parts : int
-        Body parts.
+        Body parts (the kernels' per-view arrays have :data:`N_PARTS` rows).
     n_edge_points, n_foreground_points : int
         The most image edge points and foreground points of a camera.
     """
     for name, value, limit, setting in (
             ("contour samples", n_samples, MAX_SAMPLES, "[chamfer] contour_density"),
-            ("body parts", n_parts, MAX_PARTS, "the body model"),
+
             ("edge points per camera", n_edge_points, MAX_EDGE_POINTS, "[chamfer] edge_points"),
             ("foreground points per camera", n_foreground_points, MAX_FOREGROUND_POINTS,
              "[silhouette] foreground_points")):
         if value > limit:
             raise ValueError(f"the CUDA backend takes at most {limit} {name}, got {value} "
                              f"(lower {setting}, or use backend = \"cpu\")")
+    if n_parts != N_PARTS:
+        raise ValueError(f"the CUDA backend takes bodies of {N_PARTS} parts, got {n_parts}")
 
 
 class _DeviceImages:
@@ -184,51 +196,74 @@ class _DeviceImages:
 _DISTANCE_MAPS, _FOREGROUNDS = _DeviceImages(), _DeviceImages()
 
 
-def _launch(kernel, args: tuple, image: int, images: _DeviceImages, shape: tuple) -> np.ndarray:
-    """Run ``kernel`` on ``args`` (argument ``image`` through the cache) into a (P, C) array."""
-    out = cuda.device_array(shape, dtype=np.float64)
-    n = shape[0] * shape[1]
-    if n == 0:
+def _launch(kernel, joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera],
+            rest: tuple, image: int, images: _DeviceImages) -> np.ndarray:
+    """Run ``kernel`` on the poses' cone ends and ``rest`` into a (P, C) array.
+
+    ``rest[image]`` (the distance maps or the masks) goes through the cache ``images``.
+    """
+    radius_m = np.ascontiguousarray(radius_m, dtype=np.float64)
+    ends = part_ends(joints, radius_m)
+    P, C = ends.shape[0], len(cameras)
+    out = cuda.device_array((P, C), dtype=np.float64)
+    if P * C == 0:
         return out.copy_to_host()
-    device = [images(a) if k == image else (cuda.to_device(np.ascontiguousarray(a))
-                                            if isinstance(a, np.ndarray) else a)
-              for k, a in enumerate(args)]
-    kernel[(n + THREADS_PER_BLOCK - 1) // THREADS_PER_BLOCK, THREADS_PER_BLOCK](*device, out)
+    args = (ends, *camera_arrays(cameras), radius_m, *rest)
+    offset = len(args) - len(rest)
+    device = [images(a) if k == offset + image else (
+        cuda.to_device(np.ascontiguousarray(a)) if isinstance(a, np.ndarray) else a)
+        for k, a in enumerate(args)]
+    blocks = (P * C + THREADS_PER_BLOCK - 1) // THREADS_PER_BLOCK
+    kernel[blocks, THREADS_PER_BLOCK](*device, out)
     return out.copy_to_host()
 
 
-def chamfer_errors_cuda(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
+def chamfer_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera],
+                        template: ContourTemplate, distance: np.ndarray,
                         edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
                         edge_max_distance_px: float | None = None,
                         parts: np.ndarray | None = None) -> np.ndarray:
-    """:func:`eetrack.observation.chamfer.chamfer_errors`, computed on the GPU.
+    """:func:`eetrack.observation.chamfer.chamfer_errors` of poses, projected on the GPU.
 
-    Parameters and result are those of ``chamfer_errors``: ndarray of shape (P, C).
+    Parameters
+    ----------
+    joints : ndarray of shape (P, 15, 3)
+    radius_m : ndarray of shape (S, 2)
+    cameras : list of C Camera
+        ``project_parts(joints, radius_m, cameras)`` are the poses of ``chamfer_errors``.
+    template, distance, edge_points, max_distance_px, edge_max_distance_px, parts
+        As in ``chamfer_errors``.
+
+    Returns
+    -------
+    ndarray of shape (P, C)
 
     Raises
     ------
     ValueError
         When the template, the body or the edge points exceed the per-thread buffers.
     """
-    args = kernel_arguments(proj, template, distance, edge_points, max_distance_px,
-                            edge_max_distance_px, parts)
-    check_sizes(template.n_points, proj.radius_m.shape[0], args[13].shape[1])
-    return _launch(_chamfer_cuda, args, 12, _DISTANCE_MAPS, proj.centres.shape[:2])
+    rest = frame_arguments(template, distance, edge_points, max_distance_px,
+                           edge_max_distance_px, parts, len(radius_m))
+    check_sizes(template.n_points, len(radius_m), rest[9].shape[1])
+    return _launch(_chamfer_cuda, joints, radius_m, cameras, rest, 8, _DISTANCE_MAPS)
 
 
-def silhouette_errors_cuda(proj: ProjectedParts, template: InteriorTemplate,
-                           foreground: np.ndarray,
+def silhouette_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera],
+                           template: InteriorTemplate, foreground: np.ndarray,
                            foreground_points: list[np.ndarray] | PointGrid) -> np.ndarray:
-    """:func:`eetrack.observation.silhouette.silhouette_errors`, computed on the GPU.
+    """:func:`eetrack.observation.silhouette.silhouette_errors` of poses, projected on the GPU.
+
+    The poses are given as in :func:`chamfer_errors_cuda`.
 
     Returns
     -------
     ndarray of shape (P, C)
         In [0, 1].
     """
-    args = silhouette_arguments(proj, template, foreground, foreground_points)
-    check_sizes(0, proj.radius_m.shape[0], 0, args[8].shape[1])
-    return _launch(_silhouette_cuda, args, 7, _FOREGROUNDS, proj.centres.shape[:2])
+    rest = interior_arguments(template, foreground, foreground_points)
+    check_sizes(0, len(radius_m), 0, rest[4].shape[1])
+    return _launch(_silhouette_cuda, joints, radius_m, cameras, rest, 3, _FOREGROUNDS)
 
 
 def self_check(chamfer=None, silhouette=None) -> str | None:
@@ -241,8 +276,8 @@ def self_check(chamfer=None, silhouette=None) -> str | None:
     Parameters
     ----------
     chamfer, silhouette : callable, optional
-        The functions checked (default :func:`chamfer_errors_cuda` and
-        :func:`silhouette_errors_cuda`; the tests pass others).
+        The functions checked, with the signatures of :func:`chamfer_errors_cuda` and
+        :func:`silhouette_errors_cuda` (the defaults; the tests pass others).
 
     Returns
     -------
@@ -260,7 +295,8 @@ def self_check(chamfer=None, silhouette=None) -> str | None:
     poses = np.zeros((16, N_DOF))
     poses[:, 2] = 0.9
     poses[:, 6:] = rng.normal(scale=0.3, size=(16, N_DOF - 6))
-    proj = project_parts(forward_kinematics(poses, shape), shape.radii_array(), cameras)
+    joints, radii = forward_kinematics(poses, shape), shape.radii_array()
+    proj = project_parts(joints, radii, cameras)
     template, interior = default_template(), interior_template()
     xy, visible = contour_points(proj, template)
     points = [xy[0, c][visible[0, c]][::3] + rng.normal(scale=3.0, size=(1, 2))
@@ -268,9 +304,9 @@ def self_check(chamfer=None, silhouette=None) -> str | None:
     distance = rng.uniform(0.0, 25.0, size=(len(cameras), 120, 160)).astype(np.float32)
     foreground = distance < 8.0
     try:
-        eps = (chamfer(proj, template, distance, points, 25.0, 10.0),
+        eps = (chamfer(joints, radii, cameras, template, distance, points, 25.0, 10.0),
                chamfer_errors(proj, template, distance, points, 25.0, 10.0))
-        mismatch = (silhouette(proj, interior, foreground, points),
+        mismatch = (silhouette(joints, radii, cameras, interior, foreground, points),
                     silhouette_errors(proj, interior, foreground, points))
     except Exception as exc:  # a kernel that cannot run on this GPU
         return f"the GPU kernels failed ({type(exc).__name__}: {exc})".splitlines()[0]

@@ -100,8 +100,7 @@ class ImageObservation:
         -------
         ndarray of shape (P, C)
         """
-        proj = project_parts(joints, self.shape.radii_array(), self.cameras)
-        chamfer, silhouette = chamfer_errors, silhouette_errors
+        radii = self.shape.radii_array()
         if self.chamfer.backend == "cuda":  # imported here: numba.cuda takes a second
             from eetrack.observation.cuda_backend import (
                 chamfer_errors_cuda as chamfer,
@@ -109,15 +108,19 @@ class ImageObservation:
             from eetrack.observation.cuda_backend import (
                 silhouette_errors_cuda as silhouette,
             )
+            poses = (joints, radii, self.cameras)  # projected on the GPU
+        else:
+            chamfer, silhouette = chamfer_errors, silhouette_errors
+            poses = (project_parts(joints, radii, self.cameras),)
         if self.chamfer.weight > 0:
             eps = self.chamfer.weight * chamfer(
-                proj, self.template, self.features.distance, self.edge_grid,
+                *poses, self.template, self.features.distance, self.edge_grid,
                 self.max_distance_px, self.chamfer.edge_max_distance_px)
         else:
-            eps = np.zeros(proj.centres.shape[:2])
+            eps = np.zeros((len(joints), len(self.cameras)))
         if self.silhouette is not None:
             weight, interior, fg_points = self.silhouette
-            eps += weight * silhouette(proj, interior, self.features.foreground, fg_points)
+            eps += weight * silhouette(*poses, interior, self.features.foreground, fg_points)
         self.evaluations += eps.size
         return eps
 

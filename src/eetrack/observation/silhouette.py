@@ -45,6 +45,7 @@ from eetrack.observation.point_grid import PointGrid, cell_range, point_grid
 __all__ = [
     "InteriorTemplate",
     "SilhouetteConfig",
+    "interior_arguments",
     "interior_points",
     "interior_template",
     "silhouette_arguments",
@@ -136,27 +137,28 @@ def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_
                        cells, cell_px, start, order, out):
     """s_k of every particle in every camera, parallel over the particles."""
     P, C, S = centres.shape[:3]
-    shapes = (centres, rho, depth, r_m)
     interior = (part, t, lateral)
     grid = (fg_xy, n_fg, origin, cells, cell_px, start, order)
     for p in prange(P):
         table = np.empty((S, TABLE_SIZE))
         covered = np.empty(fg_xy.shape[1], dtype=np.bool_)
         for c in range(C):
-            out[p, c] = view_silhouette_error(shapes, interior, fg, grid, p, c, table, covered)
+            out[p, c] = view_silhouette_error((centres[p, c], rho[p, c], depth[p, c], r_m),
+                                              interior, fg, grid, c, table, covered)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def view_silhouette_error(shapes, interior, fg, grid, p, c, table, covered):
-    """The silhouette mismatch s_c of particle ``p`` in camera ``c``.
+def view_silhouette_error(view, interior, fg, grid, c, table, covered):
+    """The silhouette mismatch s_c of one pose in camera ``c``.
 
     Like :func:`eetrack.observation.chamfer.view_error`, it allocates nothing and uses scalar
     ``math``, so that the CUDA kernel (:mod:`eetrack.observation.cuda_backend`) runs it too.
 
     Parameters
     ----------
-    shapes : tuple
-        ``(centres, rho, depth, r_m)`` of the P poses' projected parts.
+    view : tuple
+        ``(centres, rho, depth, r_m)`` of shapes (S, 2, 2), (S, 2), (S, 2), (S, 2): the pose's
+        projected parts in camera ``c``.
     interior : tuple
         ``(part, t, lateral)`` of the :class:`InteriorTemplate`.
     fg : ndarray of shape (C, H, W) bool
@@ -164,8 +166,8 @@ def view_silhouette_error(shapes, interior, fg, grid, p, c, table, covered):
     grid : tuple
         ``(points, counts, origin, cells, cell_px, start, order)``: the foreground points Q^F
         of every camera (:class:`eetrack.observation.point_grid.PointGrid`).
-    p, c : int
-        Particle and camera.
+    c : int
+        Camera.
     table : ndarray of shape (S, TABLE_SIZE)
         Buffer.
     covered : ndarray of shape (M,) bool
@@ -176,13 +178,13 @@ def view_silhouette_error(shapes, interior, fg, grid, p, c, table, covered):
     float
         In [0, 1].
     """
-    centres, rho, depth, r_m = shapes
+    centres, rho, depth, r_m = view
     part, t, lateral = interior
     fg_xy, n_fg, origin, cells, cell_px, start, order = grid
-    S = centres.shape[2]
+    S = centres.shape[0]
     N = part.shape[0]
     H, W = fg.shape[1], fg.shape[2]
-    part_table(centres[p, c], rho[p, c], depth[p, c], r_m, table)
+    part_table(centres, rho, depth, r_m, table)
     miss, count = 0.0, 0
     for k in range(N):  # model interior outside the foreground
         s = part[k]
@@ -245,16 +247,26 @@ def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foregrou
 def silhouette_arguments(proj: ProjectedParts, template: InteriorTemplate,
                          foreground: np.ndarray,
                          foreground_points: list[np.ndarray] | PointGrid) -> tuple:
-    """The arrays and scalars of the silhouette kernels, in their order.
+    """The arrays and scalars of ``_silhouette_kernel``, in its order, up to ``out``.
 
-    Parameters are those of :func:`silhouette_errors`; the kernels (this module's and the CUDA
-    one of :mod:`eetrack.observation.cuda_backend`) take the output array after them.
+    Parameters are those of :func:`silhouette_errors`: the projected parts, then
+    :func:`interior_arguments`.
+    """
+    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m,
+            *interior_arguments(template, foreground, foreground_points))
+
+
+def interior_arguments(template: InteriorTemplate, foreground: np.ndarray,
+                       foreground_points: list[np.ndarray] | PointGrid) -> tuple:
+    """The kernels' arguments after the poses: interior template, masks, foreground points.
+
+    The CPU kernel and the CUDA one (:mod:`eetrack.observation.cuda_backend`) both take them.
     """
     grid = (foreground_points if isinstance(foreground_points, PointGrid)
             else point_grid(foreground_points, GRID_CELL_PX))
-    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m, template.part, template.t,
-            template.lateral, np.ascontiguousarray(foreground, np.bool_), grid.points,
-            grid.counts, grid.origin, grid.cells, grid.cell_px, grid.start, grid.order)
+    return (template.part, template.t, template.lateral,
+            np.ascontiguousarray(foreground, np.bool_), grid.points, grid.counts, grid.origin,
+            grid.cells, grid.cell_px, grid.start, grid.order)
 
 
 def silhouette_error_reference(labels: np.ndarray, interior_xy: np.ndarray,
