@@ -125,7 +125,8 @@ def main() -> None:
         small, large = root / "walk_640x480", root / "walk_1920x1080"
         if not small.exists():
             synthesize(small, n_frames=12, n_cameras=4, seed=7)
-        print("\nEq. (4) with projection, 4 cameras at 640x480: camera-view evaluations/s")
+        print(f"\nEq. (4) with projection, 4 cameras at 640x480, {get_num_threads()} CPU "
+              f"thread(s): camera-view evaluations/s")
         print(f"{'P':>6} {'CPU':>12} {'GPU':>12} {'GPU / CPU':>10} {'max |diff| px':>14}")
         for P, cpu, gpu, diff in kernel_rows(SequenceFolder.open(small), problem is None):
             if gpu is None:
@@ -133,15 +134,17 @@ def main() -> None:
             else:
                 print(f"{P:>6} {cpu:>12,.0f} {gpu:>12,.0f} {gpu / cpu:>10.1f} {diff:>14.2e}")
         print(f"\nWhat stays on the CPU: apf, 5 layers, 4 cameras at 640x480, "
-              f"{get_num_threads()} thread(s): s/frame (median)")
+              f"{get_num_threads()} thread(s): s/frame (median of tracked frames 2-11)")
         print(f"{'particles':>9} {'likelihood on':>14} {'likelihood off':>15}")
         for P, on, off in cpu_share_rows(SequenceFolder.open(small)):
             print(f"{P:>9} {on:>14.3f} {off:>15.3f}")
         if problem is not None:
+            print("\nNo GPU: the GPU columns and the tracker at 1920x1080 are left out.")
             return
         if not large.exists():
             synthesize(large, n_frames=args.frames, n_cameras=4, seed=7, size=(1920, 1080))
-        print(f"\nTracker, 4 cameras at 1920x1080, frames 1-{args.frames - 1}: s/frame (median)")
+        print(f"\nTracker, 4 cameras at 1920x1080: s/frame (median of tracked frames 2-"
+              f"{args.frames - 1})")
         print(f"{'method':>6} {'particles':>9} {'CPU':>8} {'GPU':>8} {'GPU fps':>8}")
         for method, P, cpu, gpu in tracker_rows(SequenceFolder.open(large), args.frames):
             print(f"{method:>6} {P:>9} {cpu:>8.3f} {gpu:>8.3f} {1 / gpu:>8.1f}")

@@ -14,6 +14,7 @@ from importlib import util
 import numpy as np
 import pytest
 
+from eetrack.cli import main
 from eetrack.geometry.body import PART_NAMES, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import (
@@ -23,7 +24,7 @@ from eetrack.geometry.projection import (
     project_parts,
     project_view,
 )
-from eetrack.inference.tracker import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
 from eetrack.observation.cuda_backend import (
     MAX_EDGE_POINTS,
@@ -111,6 +112,9 @@ def test_defaults_fit_the_kernel_and_larger_settings_are_refused():
                          silhouette=SilhouetteConfig(foreground_points=MAX_FOREGROUND_POINTS))
     check_sizes(default_template(config.contour_density).n_points, len(PART_NAMES),
                 config.chamfer.edge_points, config.silhouette.foreground_points)
+    with pytest.raises(ValueError, match="bodies of 10 parts"):
+        check_sizes(100, 11, 80)
+    check_backend(TrackConfig(chamfer=ChamferConfig(edge_points=5000)))  # cpu: no limit
 
 
 def on_cpu(errors):
@@ -160,11 +164,21 @@ def test_per_view_projection_equals_project_parts():
 
 
 @pytest.mark.skipif(PROBLEM is None, reason="a CUDA GPU is usable here")
-def test_track_refuses_cuda_before_any_work_without_a_gpu():
+def test_track_refuses_cuda_before_any_work_without_a_gpu(small_sequence, tmp_path, capsys):
     config = TrackConfig(chamfer=ChamferConfig(backend="cuda"))
     # the sequence is not even opened: None would fail at its first use
     with pytest.raises(ValueError, match=r'backend = "cuda": .*use backend = "cpu"'):
         track(None, config, range(5))
+    toml = tmp_path / "cuda.toml"
+    toml.write_text('[chamfer]\nbackend = "cuda"\n')
+    # --init auto would detect keypoints first (MediaPipe, or an error without it): the
+    # backend is refused before that, and before any output
+    out = tmp_path / "run"
+    assert main(["track", str(small_sequence), "--out", str(out), "--config", str(toml),
+                 "--init", "auto"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'error: [chamfer] backend = "cuda": ' in err[0], err
+    assert not out.exists() and not list(tmp_path.glob(".*"))
 
 
 @pytest.mark.skipif(NO_NUMBA_CUDA, reason='numba-cuda is not installed (pip install ".[cuda]")')
@@ -184,12 +198,15 @@ def test_kernels_compile_to_ptx():
         assert depot is not None and low < int(depot.group(1)) < high, depot
 
 
-@pytest.mark.skipif(PROBLEM is not None, reason=f"no CUDA GPU: {PROBLEM}")
+@pytest.mark.skipif(PROBLEM is not None, reason=str(PROBLEM))
 def test_gpu_passes_the_start_up_check():
     assert self_check() is None
+    config = TrackConfig(chamfer=ChamferConfig(backend="cuda", edge_points=5000))
+    with pytest.raises(ValueError, match=r'^\[chamfer\] backend = "cuda": .*at most 512 edge'):
+        check_backend(config)
 
 
-@pytest.mark.skipif(PROBLEM is not None, reason=f"no CUDA GPU: {PROBLEM}")
+@pytest.mark.skipif(PROBLEM is not None, reason=str(PROBLEM))
 def test_gpu_values_equal_the_cpu_kernel():
     rng = np.random.default_rng(3)
     cams = ring_cameras(size=(320, 240), focal=275.0)

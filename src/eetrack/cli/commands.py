@@ -109,12 +109,14 @@ def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
 
 def cmd_track(args) -> None:
     """``eetrack track``: track a sequence folder into an output folder."""
+    from eetrack.inference.tracker import check_backend
     from eetrack.reporting.outputs import check_output_folder
 
     if args.threads is not None:
         from numba import set_num_threads
         set_num_threads(args.threads)
     config = _track_config(args)
+    check_backend(config)  # before the keypoint detection and any output
     check_output_folder(Path(args.out), args.overwrite)
     report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
                         not args.no_figures, args.keypoints, args.resume)
@@ -289,10 +291,14 @@ def cmd_batch(args) -> None:
     """``eetrack batch``: many sequences and configurations on a Dask cluster."""
     from functools import partial
 
+    from eetrack.inference.tracker import check_backend
     from eetrack.reporting.batch import plan_trials, row_text, run_batch
 
     configs = [(c and Path(c).stem, _track_config(argparse.Namespace(**vars(args), config=c)))
                for c in args.configs or [None]]
+    if args.scheduler is None:  # local workers: this machine's GPU (a cluster's is not here)
+        for _, config in configs:
+            check_backend(config)
     rows = run_batch(plan_trials(args.sequences, configs), Path(args.out),
                      frames=partial(frame_range, args.frames), figures=not args.no_figures,
                      scheduler=args.scheduler, workers=args.workers, progress=True)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cache
 
 import numba
 import numpy as np
@@ -54,7 +55,7 @@ from eetrack.observation.image_model import ImageObservation
 from eetrack.observation.keypoint_term import KeypointConfig, SubjectKeypoints, subject_keypoints
 from eetrack.observation.silhouette import SilhouetteConfig, interior_template
 
-__all__ = ["TrackConfig", "TrackResult", "state_model", "track"]
+__all__ = ["TrackConfig", "TrackResult", "check_backend", "state_model", "track"]
 
 
 
@@ -289,25 +290,44 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     frames = range(sequence.n_frames) if frames is None else frames
     if len(frames) < 2:
         raise ValueError(f"need at least two frames to track, got {len(frames)}")
-    if config.chamfer.backend == "cuda":
-        _check_cuda(config)
+    check_backend(config)
     with tracking_threads():
         return _track(sequence, config, frames, progress, keypoints, checkpoint)
 
 
-def _check_cuda(config: TrackConfig) -> None:
-    """Refuse ``[chamfer] backend = "cuda"`` before any work when it cannot run here."""
-    from eetrack.observation.cuda_backend import (  # numba.cuda takes a second to import
-        check_sizes,
-        cuda_problem,
-        self_check,
-    )
+def check_backend(config: TrackConfig) -> None:
+    """Refuse ``[chamfer] backend = "cuda"`` in one line where it cannot run.
 
-    check_sizes(default_template(config.contour_density).n_points, len(PART_NAMES),
-                config.chamfer.edge_points, config.silhouette.foreground_points)
-    problem = cuda_problem() or self_check()
+    Nothing to check for ``cpu``. For ``cuda``: a usable GPU (numba-cuda, driver, device), the
+    kernels' start-up check on it (:func:`eetrack.observation.cuda_backend.self_check`, once
+    per process), then the per-thread buffers against the template and the point counts.
+    :func:`track` calls it first; the command line calls it before anything else.
+
+    Raises
+    ------
+    ValueError
+        Starting with ``[chamfer] backend = "cuda":``.
+    """
+    if config.chamfer.backend != "cuda":
+        return
+    from eetrack.observation.cuda_backend import check_sizes  # numba.cuda: a second to import
+
+    problem = _gpu_problem()
     if problem is not None:
         raise ValueError(f'[chamfer] backend = "cuda": {problem} (use backend = "cpu")')
+    try:
+        check_sizes(default_template(config.contour_density).n_points, len(PART_NAMES),
+                    config.chamfer.edge_points, config.silhouette.foreground_points)
+    except ValueError as err:
+        raise ValueError(f'[chamfer] backend = "cuda": {err}') from None
+
+
+@cache
+def _gpu_problem() -> str | None:
+    """Why the GPU cannot be used, or None (asked once per process: the check runs kernels)."""
+    from eetrack.observation.cuda_backend import cuda_problem, self_check
+
+    return cuda_problem() or self_check()
 
 
 def _track(sequence, config: TrackConfig, frames: range, progress: bool,

@@ -92,9 +92,10 @@ class ChamferConfig:
         Multiplies the chamfer error of every camera (1: the paper's eq. 4; 0 switches the edges
         off, for ablations).
     backend : str
-        Where the pose filter's eq. (4) is computed: ``cpu`` (numba's threads) or ``cuda`` (an
-        NVIDIA GPU, :mod:`eetrack.observation.cuda_backend`; ``pip install "eetrack[cuda]"``).
-        The limb filters' short outlines stay on the CPU.
+        Where the pose filter's image likelihood (eq. 4, the silhouette term and the projection
+        they need) is computed: ``cpu`` (numba's threads) or ``cuda`` (an NVIDIA GPU,
+        :mod:`eetrack.observation.cuda_backend`; the ``cuda`` extra, ``pip install -e
+        ".[cuda]"``). The limb filters' short outlines stay on the CPU.
     """
 
     sigma_z_px: float = 3.0

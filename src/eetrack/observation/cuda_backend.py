@@ -9,7 +9,8 @@ with its work buffers in the thread's local memory. There is no second copy of t
 to keep in step: the CPU tests check the arithmetic that the GPU runs, and
 ``tests/test_cuda_backend.py`` compiles these kernels to PTX (with NVIDIA's compiler from the
 wheels of ``numba-cuda[cu12]``, no GPU needed) and, where a GPU is present, compares their
-values with the CPU kernels'. ``pip install "eetrack[cuda]"`` installs the wheels.
+values with the CPU kernels'. The ``cuda`` extra (``pip install -e ".[cuda]"``) installs the
+wheels.
 
 Why numba's CUDA target and not CuPy or PyTorch: the likelihood is numba code, written per
 view with early outs (occlusion candidates, runs of visible samples, grid cells) that array
@@ -140,7 +141,8 @@ def cuda_problem() -> str | None:
     """
     if util.find_spec("numba_cuda") is None:  # numba's own CUDA target is deprecated (in
         # numba 0.68 it cannot compile min() of two floats)
-        return 'the CUDA backend needs NVIDIA\'s numba-cuda: pip install "eetrack[cuda]"'
+        return ('the CUDA backend needs NVIDIA\'s numba-cuda: install the cuda extra '
+                '(pip install -e ".[cuda]" in the eetrack folder)')
     try:
         if cuda.is_available():
             return None
