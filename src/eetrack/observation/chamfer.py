@@ -54,7 +54,6 @@ __all__ = [
     "chamfer_error_reference",
     "chamfer_errors",
     "frame_arguments",
-    "kernel_arguments",
     "log_likelihood",
     "select_edge_points",
     "view_error",
@@ -464,28 +463,15 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     """
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
-    args = kernel_arguments(proj, template, distance, edge_points, max_distance_px,
-                            edge_max_distance_px, parts)
+    args = (proj.centres, proj.radius_px, proj.depth, proj.radius_m,
+            *frame_arguments(template, distance, edge_points, max_distance_px,
+                             edge_max_distance_px, parts, proj.radius_m.shape[0]))
     threads = get_num_threads()
     if threads > 1 and P * C * template.n_points >= PARALLEL_MIN_SAMPLES:
         _chamfer_parallel(*args, min(P, 4 * threads), out)
     else:  # a limb filter's few short outlines: a parallel launch would cost more
         _chamfer_kernel(*args, 0, P, out)
     return out
-
-
-def kernel_arguments(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
-                     edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
-                     edge_max_distance_px: float | None = None,
-                     parts: np.ndarray | None = None) -> tuple:
-    """The arrays and scalars of ``_chamfer_kernel``, in its order, up to ``first``.
-
-    Parameters are those of :func:`chamfer_errors`: the projected parts, then
-    :func:`frame_arguments`.
-    """
-    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m,
-            *frame_arguments(template, distance, edge_points, max_distance_px,
-                             edge_max_distance_px, parts, proj.radius_m.shape[0]))
 
 
 def frame_arguments(template: ContourTemplate, distance: np.ndarray,
