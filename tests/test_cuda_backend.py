@@ -179,6 +179,11 @@ def test_track_refuses_cuda_before_any_work_without_a_gpu(small_sequence, tmp_pa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'error: [chamfer] backend = "cuda": ' in err[0], err
     assert not out.exists() and not list(tmp_path.glob(".*"))
+    # a batch on local workers: refused before any trial starts
+    assert main(["batch", str(small_sequence), "--out", str(out), "--configs", str(toml)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'eetrack batch: error: [chamfer] backend = "cuda": ' in err[0], err
+    assert not out.exists()
 
 
 @pytest.mark.skipif(NO_NUMBA_CUDA, reason='numba-cuda is not installed (pip install ".[cuda]")')
