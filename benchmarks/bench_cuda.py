@@ -29,15 +29,13 @@ from pathlib import Path
 import numpy as np
 from numba import get_num_threads
 
-from eetrack.geometry.projection import default_template, project_parts
+from bench_tracking import frame_observation  # the script's folder is on sys.path
+from eetrack.geometry.projection import project_parts
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.sequence import SequenceFolder, body_shape_for
-from eetrack.motion.random_walk import RandomWalk
+from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
 from eetrack.observation.cuda_backend import chamfer_errors_cuda, cuda_problem
-from eetrack.observation.features import FeatureExtractor
-from eetrack.observation.image_model import ImageObservation
-from eetrack.observation.silhouette import SilhouetteConfig, interior_template
+from eetrack.observation.silhouette import SilhouetteConfig
 from eetrack.synthetic.sequences import synthesize
 
 
@@ -54,19 +52,10 @@ def _best_time(fn, repeats: int = 3) -> tuple[float, np.ndarray]:
 
 def kernel_rows(seq: SequenceFolder, gpu: bool) -> list[tuple]:
     """(P, CPU evaluations/s, GPU evaluations/s or None, largest |GPU - CPU| px or None)."""
-    config = TrackConfig()
-    gt = seq.groundtruth
-    shape = body_shape_for(seq, gt.joints[0])
-    walk = RandomWalk(config.dynamics, shape, seq.fps)
-    x0 = walk.initial_state(gt.joints[1])
-    feats = FeatureExtractor(seq, config.features)(1)
-    template = default_template()
-    image = ImageObservation.for_frame(seq.cameras, shape, template, interior_template(), feats,
-                                       gt.joints[1], config.chamfer, config.silhouette,
-                                       config.features.max_distance_px)
+    config, walk, x0, feats, template, image = frame_observation(seq)
     rng = np.random.default_rng(0)
     rows = []
-    radii = shape.radii_array()
+    radii = walk.shape.radii_array()
     for P in (1000, 4000, 16000, 64000):
         joints = walk.joints(walk.propagate(np.repeat(x0[None], P, 0), 3.0, rng))
         frame = (template, feats.distance, image.edge_grid, 25.0,

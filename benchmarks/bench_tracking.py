@@ -33,16 +33,20 @@ from eetrack.observation.silhouette import interior_template
 from eetrack.synthetic.sequences import synthesize
 
 
-def likelihood_rates(seq: SequenceFolder, repeats: int = 3) -> tuple[list[tuple], float]:
-    """Evaluations per second per P: chamfer (eq. 4) alone, and the tracker's full observation.
+def frame_observation(seq: SequenceFolder) -> tuple:
+    """Frame 1 of ``seq`` as the tracker's defaults observe it, for timing the likelihood.
 
-    Both include forward kinematics and the projection of the cones into the cameras.
+    Returns
+    -------
+    config, walk, x0, features, template, image
+        The default :class:`TrackConfig`, its random walk for the sequence's body, the state
+        of frame 1's ground truth, frame 1's features (with the foreground mask), the default
+        contour template and frame 1's :class:`ImageObservation`.
     """
     config = TrackConfig()
     gt = seq.groundtruth
     shape = body_shape_for(seq, gt.joints[0])
     walk = RandomWalk(config.dynamics, shape, seq.fps)
-    x0 = walk.initial_state(gt.joints[1])
     extractor = FeatureExtractor(seq, config.features)
     extractor.set_foreground(True)
     feats = extractor(1)
@@ -50,8 +54,17 @@ def likelihood_rates(seq: SequenceFolder, repeats: int = 3) -> tuple[list[tuple]
     image = ImageObservation.for_frame(seq.cameras, shape, template, interior_template(), feats,
                                        gt.joints[1], config.chamfer, config.silhouette,
                                        config.features.max_distance_px)
+    return config, walk, walk.initial_state(gt.joints[1]), feats, template, image
+
+
+def likelihood_rates(seq: SequenceFolder, repeats: int = 3) -> tuple[list[tuple], float]:
+    """Evaluations per second per P: chamfer (eq. 4) alone, and the tracker's full observation.
+
+    Both include forward kinematics and the projection of the cones into the cameras.
+    """
+    config, walk, x0, feats, template, image = frame_observation(seq)
     rng = np.random.default_rng(0)
-    radii = shape.radii_array()
+    radii = walk.shape.radii_array()
     rows = []
     for P in (200, 1000, 5000):
         particles = walk.propagate(np.repeat(x0[None], P, 0), 3.0, rng)

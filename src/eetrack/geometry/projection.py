@@ -285,32 +285,22 @@ def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
 @njit(cache=True, nogil=True)
 def _project_ends_kernel(ends, R, t, dist, K, focal, r_m, centres, depth, radius_px, first,
                          stop):
-    """:func:`project_ends` of the poses ``first`` to ``stop - 1`` in one pass.
-
-    Every end by :func:`eetrack.geometry.cameras.project_point` (``Camera.project``'s
-    arithmetic), and its pixel radius ``(f r) / max(z, NEAR_M)`` in NumPy's order; a NaN
-    depth gives a NaN radius, as ``np.maximum`` does.
-    """
-    S = ends.shape[1]
+    """:func:`project_ends` of the poses ``first`` to ``stop - 1``, view by view."""
     for c in range(R.shape[0]):  # one camera's slices per call, not per point
         Rc, tc, dc, Kc = R[c], t[c], dist[c], K[c]
         for p in range(first, stop):
-            for s in range(S):
-                for e in range(2):
-                    u, v, z = project_point(ends[p, s, e, 0], ends[p, s, e, 1], ends[p, s, e, 2],
-                                            Rc, tc, dc, Kc)
-                    centres[p, c, s, e, 0], centres[p, c, s, e, 1] = u, v
-                    depth[p, c, s, e] = z
-                    radius_px[p, c, s, e] = focal[c] * r_m[s, e] / (NEAR_M if z < NEAR_M else z)
+            project_view(ends, p, Rc, tc, dc, Kc, focal[c], r_m, centres[p, c], depth[p, c],
+                         radius_px[p, c])
 
 
 @njit(cache=True, nogil=True)
 def project_view(ends, p, R, t, dist, K, focal, r_m, centres, depth, radius_px):
     """:func:`project_ends` of pose ``p`` in one camera, into per-view arrays.
 
-    The GPU kernels (:mod:`eetrack.observation.cuda_backend`) project every view in its own
-    thread with it; the values are those of :func:`project_ends` (the same arithmetic, tested
-    to the bit).
+    Every end by :func:`eetrack.geometry.cameras.project_point` (``Camera.project``'s
+    arithmetic), and its pixel radius ``(f r) / max(z, NEAR_M)`` in NumPy's order; a NaN
+    depth gives a NaN radius, as ``np.maximum`` does. The CPU kernel runs it for every view,
+    and each thread of the GPU kernels (:mod:`eetrack.observation.cuda_backend`) for its own.
 
     Parameters
     ----------

@@ -74,20 +74,32 @@ MAX_FOREGROUND_POINTS = 512  # ``[silhouette] foreground_points`` (default 120)
 THREADS_PER_BLOCK = 128
 
 
+@cuda.jit(device=True)
+def _thread_view(ends, R, t, dist_coef, K, focal, r_m, out, centres, depth, rho):
+    """The calling thread's view, pose ``i % P`` in camera ``i // P``, projected.
+
+    Returns ``(p, c)``, or ``(-1, -1)`` for a thread past the P x C views of ``out``.
+    """
+    i = cuda.grid(1)
+    P = out.shape[0]
+    if i >= P * out.shape[1]:
+        return -1, -1
+    c, p = i // P, i % P
+    project_view(ends, p, R[c], t[c], dist_coef[c], K[c], focal[c], r_m, centres, depth, rho)
+    return p, c
+
+
 @cuda.jit(cache=True)
 def _chamfer_cuda(ends, R, t, dist_coef, K, focal, r_m, part, kind, param, trig, follows,
                   even_sides, groups, members, dist, edge_xy, n_edge, origin, cells, cell_px,
                   start, order, max_d, max_d2, part_weight, out):
-    """Eps of eq. (4) of pose ``i % P`` in camera ``i // P``, ``i`` the thread index."""
-    i = cuda.grid(1)
-    P, C = out.shape[0], out.shape[1]
-    if i >= P * C:
-        return
-    c, p = i // P, i % P
+    """Eps of eq. (4) of the thread's view (:func:`_thread_view`)."""
     centres = cuda.local.array((N_PARTS, 2, 2), float64)
     depth = cuda.local.array((N_PARTS, 2), float64)
     rho = cuda.local.array((N_PARTS, 2), float64)
-    project_view(ends, p, R[c], t[c], dist_coef[c], K[c], focal[c], r_m, centres, depth, rho)
+    p, c = _thread_view(ends, R, t, dist_coef, K, focal, r_m, out, centres, depth, rho)
+    if p < 0:
+        return
     table = cuda.local.array((N_PARTS, TABLE_SIZE), float64)
     occluders = cuda.local.array((N_PARTS, N_PARTS), int64)
     n_occluders = cuda.local.array(N_PARTS, int64)
@@ -114,16 +126,13 @@ def _chamfer_cuda(ends, R, t, dist_coef, K, focal, r_m, part, kind, param, trig,
 @cuda.jit(cache=True)
 def _silhouette_cuda(ends, R, t, dist_coef, K, focal, r_m, part, frac, lateral, fg, fg_xy, n_fg,
                      origin, cells, cell_px, start, order, out):
-    """Silhouette mismatch of pose ``i % P`` in camera ``i // P``."""
-    i = cuda.grid(1)
-    P, C = out.shape[0], out.shape[1]
-    if i >= P * C:
-        return
-    c, p = i // P, i % P
+    """Silhouette mismatch of the thread's view (:func:`_thread_view`)."""
     centres = cuda.local.array((N_PARTS, 2, 2), float64)
     depth = cuda.local.array((N_PARTS, 2), float64)
     rho = cuda.local.array((N_PARTS, 2), float64)
-    project_view(ends, p, R[c], t[c], dist_coef[c], K[c], focal[c], r_m, centres, depth, rho)
+    p, c = _thread_view(ends, R, t, dist_coef, K, focal, r_m, out, centres, depth, rho)
+    if p < 0:
+        return
     table = cuda.local.array((N_PARTS, TABLE_SIZE), float64)
     covered = cuda.local.array(MAX_FOREGROUND_POINTS, nbtypes.boolean)
     out[p, c] = view_silhouette_error((centres, rho, depth, r_m), (part, frac, lateral), fg,
@@ -199,10 +208,11 @@ _DISTANCE_MAPS, _FOREGROUNDS = _DeviceImages(), _DeviceImages()
 
 
 def _launch(kernel, joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera],
-            rest: tuple, image: int, images: _DeviceImages) -> np.ndarray:
+            rest: tuple, image: np.ndarray, images: _DeviceImages) -> np.ndarray:
     """Run ``kernel`` on the poses' cone ends and ``rest`` into a (P, C) array.
 
-    ``rest[image]`` (the distance maps or the masks) goes through the cache ``images``.
+    ``image``, the frame's distance maps or masks among ``rest``, goes through the cache
+    ``images``; the other arrays are copied to the GPU.
     """
     radius_m = np.ascontiguousarray(radius_m, dtype=np.float64)
     ends = part_ends(joints, radius_m)
@@ -210,11 +220,9 @@ def _launch(kernel, joints: np.ndarray, radius_m: np.ndarray, cameras: list[Came
     out = cuda.device_array((P, C), dtype=np.float64)
     if P * C == 0:
         return out.copy_to_host()
-    args = (ends, *camera_arrays(cameras), radius_m, *rest)
-    offset = len(args) - len(rest)
-    device = [images(a) if k == offset + image else (
+    device = [images(a) if a is image else (
         cuda.to_device(np.ascontiguousarray(a)) if isinstance(a, np.ndarray) else a)
-        for k, a in enumerate(args)]
+        for a in (ends, *camera_arrays(cameras), radius_m, *rest)]
     blocks = (P * C + THREADS_PER_BLOCK - 1) // THREADS_PER_BLOCK
     kernel[blocks, THREADS_PER_BLOCK](*device, out)
     return out.copy_to_host()
@@ -245,10 +253,12 @@ def chamfer_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: list[
     ValueError
         When the template, the body or the edge points exceed the per-thread buffers.
     """
-    rest = frame_arguments(template, distance, edge_points, max_distance_px,
-                           edge_max_distance_px, parts, len(radius_m))
-    check_sizes(template.n_points, len(radius_m), rest[9].shape[1])
-    return _launch(_chamfer_cuda, joints, radius_m, cameras, rest, 8, _DISTANCE_MAPS)
+    maps = np.ascontiguousarray(distance, np.float32)  # frame_arguments keeps this object
+    rest = frame_arguments(template, maps, edge_points, max_distance_px, edge_max_distance_px,
+                           parts, len(radius_m))
+    edge_xy = rest[9]  # the grid's points, (C, M, 2)
+    check_sizes(template.n_points, len(radius_m), edge_xy.shape[1])
+    return _launch(_chamfer_cuda, joints, radius_m, cameras, rest, maps, _DISTANCE_MAPS)
 
 
 def silhouette_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera],
@@ -263,9 +273,11 @@ def silhouette_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: li
     ndarray of shape (P, C)
         In [0, 1].
     """
-    rest = interior_arguments(template, foreground, foreground_points)
-    check_sizes(0, len(radius_m), 0, rest[4].shape[1])
-    return _launch(_silhouette_cuda, joints, radius_m, cameras, rest, 3, _FOREGROUNDS)
+    masks = np.ascontiguousarray(foreground, np.bool_)  # interior_arguments keeps this object
+    rest = interior_arguments(template, masks, foreground_points)
+    fg_xy = rest[4]  # the grid's points, (C, M, 2)
+    check_sizes(0, len(radius_m), 0, fg_xy.shape[1])
+    return _launch(_silhouette_cuda, joints, radius_m, cameras, rest, masks, _FOREGROUNDS)
 
 
 def self_check(chamfer=None, silhouette=None) -> str | None:

@@ -48,7 +48,6 @@ __all__ = [
     "interior_arguments",
     "interior_points",
     "interior_template",
-    "silhouette_arguments",
     "silhouette_error_reference",
     "silhouette_errors",
     "view_silhouette_error",
@@ -240,20 +239,9 @@ def silhouette_errors(proj: ProjectedParts, template: InteriorTemplate, foregrou
     """
     P, C = proj.centres.shape[:2]
     out = np.empty((P, C))
-    _silhouette_kernel(*silhouette_arguments(proj, template, foreground, foreground_points), out)
+    _silhouette_kernel(proj.centres, proj.radius_px, proj.depth, proj.radius_m,
+                       *interior_arguments(template, foreground, foreground_points), out)
     return out
-
-
-def silhouette_arguments(proj: ProjectedParts, template: InteriorTemplate,
-                         foreground: np.ndarray,
-                         foreground_points: list[np.ndarray] | PointGrid) -> tuple:
-    """The arrays and scalars of ``_silhouette_kernel``, in its order, up to ``out``.
-
-    Parameters are those of :func:`silhouette_errors`: the projected parts, then
-    :func:`interior_arguments`.
-    """
-    return (proj.centres, proj.radius_px, proj.depth, proj.radius_m,
-            *interior_arguments(template, foreground, foreground_points))
 
 
 def interior_arguments(template: InteriorTemplate, foreground: np.ndarray,
