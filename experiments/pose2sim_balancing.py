@@ -11,9 +11,10 @@ off in turn (edges, silhouette, keypoints).
     python experiments/pose2sim_balancing.py [--out runs/pose2sim] [--method apf] [--ablation]
                                              [--data ../shared/data/pose2sim-balancing]
 
-Prints a table (mean and worst-frame joint error, per joint) and writes per-joint and
-error-over-time figures and overlays into OUT/<variant>/ (OUT/<method>_<variant>/ for a method
-other than apf).
+Prints a table (mean and worst-frame joint error, per joint) and writes the joints, the report
+and per-joint and error-over-time figures into OUT/<variant>/ (OUT/<method>_<variant>/ for a
+method other than apf). It draws no overlays; ``eetrack export OUT/<variant> --format video
+--sequence OUT/sequence`` renders them.
 """
 
 from __future__ import annotations
