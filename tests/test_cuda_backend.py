@@ -2,14 +2,17 @@
 
 The GPU kernels run the per-view functions that the CPU kernels also run (and every CPU test
 checks). Here: the kernels compile for the GPU (NVIDIA's compiler from the ``numba-cuda[cu12]``
-wheels; no GPU needed), and, on a machine with a GPU, their values equal the CPU kernels' up to
-the GPU's rounding.
+wheels; no GPU needed); they run in numba-cuda's simulator, as launched by the tracker, and give
+the CPU's values to the bit (no GPU needed either); and, on a machine with a GPU, their values
+equal the CPU kernels' up to the GPU's rounding.
 """
 
+import os
 import re
 import subprocess
 import sys
 from importlib import util
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -90,6 +93,52 @@ for kernel, args in ((cuda_backend._chamfer_cuda, chamfer),
     sig = numba.types.void(*[numba.typeof(a) for a in args], numba.typeof(np.empty((2, 1))))
     print(cuda.compile_ptx(kernel.py_func, sig, cc=(8, 0))[0])
     print("=")
+"""
+
+#: runs the CUDA kernels in numba-cuda's simulator (``NUMBA_ENABLE_CUDASIM=1``, set by the
+#: caller; one Python thread per CUDA thread, no GPU) with numba's bounds checks on, and prints
+#: one line per check. The simulator hands a kernel its arrays wrapped in objects that numba's
+#: compiled functions (the per-view functions the kernels call) cannot take; the script makes
+#: it hand over the arrays themselves. The device code then runs as the CPU's compiled code, so
+#: every value must equal the CPU kernels' to the bit: what is tested is all the rest, the
+#: kernels as launched (thread layout, per-thread projection, buffers, argument order) and the
+#: host side (cone ends, cameras, copies, the frame's image cache, the tracker's GPU path).
+SIMULATOR_SCRIPT = """
+import sys
+from pathlib import Path
+import numpy as np
+from numba.cuda.simulator import kernel as simulated
+simulated.FakeWithinKernelCUDAArray = lambda array: array._ary
+
+sys.path.insert(0, sys.argv[1])
+from test_cuda_backend import gpu_and_cpu_values
+from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.sequence import SequenceFolder
+from eetrack.observation import cuda_backend
+from eetrack.observation.chamfer import ChamferConfig
+from eetrack.observation.features import FeatureConfig
+
+assert cuda_backend.cuda_problem() is None
+for name, gpu, cpu in gpu_and_cpu_values(200):
+    print(name, "equal" if np.array_equal(gpu, cpu) else np.abs(gpu - cpu).max())
+print("start-up check", cuda_backend.self_check() or "passed")
+
+launched = []
+launch = cuda_backend._launch
+def counted(kernel, *args):
+    launched.append(kernel)
+    return launch(kernel, *args)
+cuda_backend._launch = counted
+sequence = SequenceFolder.open(sys.argv[2])
+for method in ("apf", "ee"):
+    runs = [track(sequence, TrackConfig(method=method, particles=30, layers=2, seed=4,
+                                        features=FeatureConfig(foreground="median"),
+                                        chamfer=ChamferConfig(backend=backend)), range(3))
+            for backend in ("cpu", "cuda")]  # both terms: the silhouette needs a foreground
+    kernels = sorted({k.__name__ for k in launched})
+    same = np.array_equal(runs[0].joints, runs[1].joints)
+    print(method, "equal" if same else "differ", " ".join(kernels))
+    launched.clear()
 """
 
 
@@ -211,33 +260,56 @@ def test_gpu_passes_the_start_up_check():
         check_backend(config)
 
 
-@pytest.mark.skipif(PROBLEM is not None, reason=str(PROBLEM))
-def test_gpu_values_equal_the_cpu_kernel():
+def gpu_and_cpu_values(n_particles: int = 700) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(term, GPU values, CPU values) of eq. (4) (all parts, then the forearms) and the
+    silhouette term, on rendered edges with clutter and particles around the pose."""
     rng = np.random.default_rng(3)
     cams = ring_cameras(size=(320, 240), focal=275.0)
     template = default_template()
     edges = rendered_edges(OBSERVED, cams, rng)
     distance = np.stack([distance_map(e, MAX_D) for e in edges])
     edge_points = edge_points_for(edges, OBSERVED, cams, template)
-    particles = np.repeat(OBSERVED[None], 700, axis=0)
+    particles = np.repeat(OBSERVED[None], n_particles, axis=0)
     particles[:, 6:] += rng.normal(scale=0.15, size=particles[:, 6:].shape)
-    particles[:, :3] += rng.normal(scale=0.05, size=(700, 3))
+    particles[:, :3] += rng.normal(scale=0.05, size=(n_particles, 3))
     particles[-1, 0] = 30.0  # far away: outside some views, behind others
     proj = project(particles, cams)
     joints = forward_kinematics(particles, SHAPE)
     limbs = np.zeros(len(PART_NAMES))
     limbs[[3, 5]] = 1.0
-    for parts in (None, limbs):
-        cpu = chamfer_errors(proj, template, distance, edge_points, MAX_D, 10.0, parts)
-        gpu = chamfer_errors_cuda(joints, RADII, cams, template, distance, edge_points, MAX_D,
-                                  10.0, parts)
-        assert gpu.shape == cpu.shape and np.ptp(cpu) > 2.0
-        diff = np.abs(gpu - cpu)
-        # fused multiply-adds on the GPU can flip a sample's visibility at a boundary
-        assert np.mean(diff < 1e-9) > 0.99 and diff.max() < 1.0, diff.max()
+    values = []
+    for name, parts in (("eq. (4)", None), ("eq. (4), forearms", limbs)):
+        values.append((name, chamfer_errors_cuda(joints, RADII, cams, template, distance,
+                                                 edge_points, MAX_D, 10.0, parts),
+                       chamfer_errors(proj, template, distance, edge_points, MAX_D, 10.0,
+                                      parts)))
     foreground = np.stack([e > 0 for e in edges])  # any mask will do
     fg_points = edge_points_for(edges, OBSERVED, cams, template, n=120)
-    cpu = silhouette_errors(proj, interior_template(), foreground, fg_points)
-    gpu = silhouette_errors_cuda(joints, RADII, cams, interior_template(), foreground, fg_points)
-    assert np.ptp(cpu) > 0.05
-    assert np.mean(np.abs(gpu - cpu) < 1e-12) > 0.99
+    values.append(("silhouette", silhouette_errors_cuda(joints, RADII, cams, interior_template(),
+                                                        foreground, fg_points),
+                   silhouette_errors(proj, interior_template(), foreground, fg_points)))
+    for name, gpu, cpu in values:  # the problem tests something
+        assert gpu.shape == cpu.shape and np.ptp(cpu) > (0.05 if name == "silhouette" else 2.0)
+    return values
+
+
+@pytest.mark.skipif(PROBLEM is not None, reason=str(PROBLEM))
+def test_gpu_values_equal_the_cpu_kernel():
+    for name, gpu, cpu in gpu_and_cpu_values():
+        diff = np.abs(gpu - cpu)
+        if name == "silhouette":
+            assert np.mean(diff < 1e-12) > 0.99
+        else:  # fused multiply-adds on the GPU can flip a sample's visibility at a boundary
+            assert np.mean(diff < 1e-9) > 0.99 and diff.max() < 1.0, diff.max()
+
+
+@pytest.mark.skipif(NO_NUMBA_CUDA, reason='numba-cuda is not installed (pip install ".[cuda]")')
+def test_kernels_as_simulated_give_the_cpu_values_and_tracks(small_sequence):
+    env = {**os.environ, "NUMBA_ENABLE_CUDASIM": "1", "NUMBA_BOUNDSCHECK": "1"}
+    run = subprocess.run([sys.executable, "-c", SIMULATOR_SCRIPT, str(Path(__file__).parent),
+                          str(small_sequence)], capture_output=True, text=True, timeout=900,
+                         env=env)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert run.stdout.splitlines() == [
+        "eq. (4) equal", "eq. (4), forearms equal", "silhouette equal", "start-up check passed",
+        "apf equal _chamfer_cuda _silhouette_cuda", "ee equal _chamfer_cuda _silhouette_cuda"]
