@@ -1,6 +1,6 @@
 """Benchmark: eq. (4) on the GPU (``[chamfer] backend = "cuda"``) against the CPU kernel.
 
-    python benchmarks/bench_cuda.py [--frames 8] [--out DIR]
+    python benchmarks/bench_cuda.py [--frames 8] [--out DIR] [--quick]
 
 Prints three tables (the GPU columns and the third table only where a CUDA GPU is usable;
 without one the script says why):
@@ -17,6 +17,10 @@ without one the script says why):
    issue asks for ``ee``'s frames per second at 4 x 1080p and the largest particle count that
    runs at 30 frames per second.
 The first timed call of each kernel is excluded (numba compiles or loads its cache).
+
+``--quick`` runs every table at small sizes (200 particles, 3 frames, the third table at
+480x270): a check, in a few minutes, that the script and the GPU path work (under numba-cuda's
+simulator too), not figures to report.
 """
 
 from __future__ import annotations
@@ -50,13 +54,19 @@ def _best_time(fn, repeats: int = 3) -> tuple[float, np.ndarray]:
     return min(times), result
 
 
-def kernel_rows(seq: SequenceFolder, gpu: bool) -> list[tuple]:
+#: particle counts of the three tables, full and ``--quick``
+KERNEL_PARTICLES = {False: (1000, 4000, 16000, 64000), True: (200,)}
+SHARE_PARTICLES = {False: (1000, 4000, 16000), True: (200,)}
+TRACKER_PARTICLES = {False: (1000, 2000, 4000, 8000, 16000), True: (200,)}
+
+
+def kernel_rows(seq: SequenceFolder, gpu: bool, counts: tuple[int, ...]) -> list[tuple]:
     """(P, CPU evaluations/s, GPU evaluations/s or None, largest |GPU - CPU| px or None)."""
     config, walk, x0, feats, template, image = frame_observation(seq)
     rng = np.random.default_rng(0)
     rows = []
     radii = walk.shape.radii_array()
-    for P in (1000, 4000, 16000, 64000):
+    for P in counts:
         joints = walk.joints(walk.propagate(np.repeat(x0[None], P, 0), 3.0, rng))
         frame = (template, feats.distance, image.edge_grid, 25.0,
                  config.chamfer.edge_max_distance_px)
@@ -71,10 +81,10 @@ def kernel_rows(seq: SequenceFolder, gpu: bool) -> list[tuple]:
     return rows
 
 
-def cpu_share_rows(seq: SequenceFolder) -> list[tuple]:
+def cpu_share_rows(seq: SequenceFolder, counts: tuple[int, ...]) -> list[tuple]:
     """(particles, s/frame with the likelihood, s/frame without it), medians of frames 2-."""
     rows = []
-    for P in (1000, 4000, 16000):
+    for P in counts:
         seconds = []
         for weight in (1.0, 0.0):
             config = TrackConfig(method="apf", particles=P, layers=5,
@@ -86,9 +96,9 @@ def cpu_share_rows(seq: SequenceFolder) -> list[tuple]:
     return rows
 
 
-def tracker_rows(seq: SequenceFolder, n_frames: int) -> list[tuple]:
+def tracker_rows(seq: SequenceFolder, n_frames: int, counts: tuple[int, ...]) -> list[tuple]:
     """(method, particles, CPU s/frame, GPU s/frame) on the first ``n_frames`` frames."""
-    runs = [("ee", 0)] + [("apf", P) for P in (1000, 2000, 4000, 8000, 16000)]
+    runs = [("ee", 0)] + [("apf", P) for P in counts]
     rows = []
     for method, P in runs:
         seconds = []
@@ -106,36 +116,44 @@ def main() -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=8)
     parser.add_argument("--out", help="keep the synthetic sequences here")
+    parser.add_argument("--quick", action="store_true",
+                        help="small sizes: checks that the script and the GPU path work")
     args = parser.parse_args()
+    quick = args.quick
+    frames = 3 if quick else args.frames
+    size = (480, 270) if quick else (1920, 1080)
     problem = cuda_problem()
     print("GPU: usable" if problem is None else f"GPU: {problem}")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out or tmp)
-        small, large = root / "walk_640x480", root / "walk_1920x1080"
+        small, large = root / "walk_640x480", root / f"walk_{size[0]}x{size[1]}"
         if not small.exists():
-            synthesize(small, n_frames=12, n_cameras=4, seed=7)
+            synthesize(small, n_frames=4 if quick else 12, n_cameras=4, seed=7)
         print(f"\nEq. (4) with projection, 4 cameras at 640x480, {get_num_threads()} CPU "
               f"thread(s): camera-view evaluations/s")
         print(f"{'P':>6} {'CPU':>12} {'GPU':>12} {'GPU / CPU':>10} {'max |diff| px':>14}")
-        for P, cpu, gpu, diff in kernel_rows(SequenceFolder.open(small), problem is None):
+        for P, cpu, gpu, diff in kernel_rows(SequenceFolder.open(small), problem is None,
+                                             KERNEL_PARTICLES[quick]):
             if gpu is None:
                 print(f"{P:>6} {cpu:>12,.0f} {'-':>12} {'-':>10} {'-':>14}")
             else:
                 print(f"{P:>6} {cpu:>12,.0f} {gpu:>12,.0f} {gpu / cpu:>10.1f} {diff:>14.2e}")
         print(f"\nWhat stays on the CPU: apf, 5 layers, 4 cameras at 640x480, "
-              f"{get_num_threads()} thread(s): s/frame (median of tracked frames 2-11)")
+              f"{get_num_threads()} thread(s): s/frame (median of the tracked frames from 2)")
         print(f"{'particles':>9} {'likelihood on':>14} {'likelihood off':>15}")
-        for P, on, off in cpu_share_rows(SequenceFolder.open(small)):
+        for P, on, off in cpu_share_rows(SequenceFolder.open(small), SHARE_PARTICLES[quick]):
             print(f"{P:>9} {on:>14.3f} {off:>15.3f}")
         if problem is not None:
-            print("\nNo GPU: the GPU columns and the tracker at 1920x1080 are left out.")
+            print(f"\nNo GPU: the GPU columns and the tracker at {size[0]}x{size[1]} are left "
+                  f"out.")
             return
         if not large.exists():
-            synthesize(large, n_frames=args.frames, n_cameras=4, seed=7, size=(1920, 1080))
-        print(f"\nTracker, 4 cameras at 1920x1080: s/frame (median of tracked frames 2-"
-              f"{args.frames - 1})")
+            synthesize(large, n_frames=frames, n_cameras=4, seed=7, size=size)
+        print(f"\nTracker, 4 cameras at {size[0]}x{size[1]}: s/frame (median of tracked frames "
+              f"2-{frames - 1})")
         print(f"{'method':>6} {'particles':>9} {'CPU':>8} {'GPU':>8} {'GPU fps':>8}")
-        for method, P, cpu, gpu in tracker_rows(SequenceFolder.open(large), args.frames):
+        for method, P, cpu, gpu in tracker_rows(SequenceFolder.open(large), frames,
+                                                TRACKER_PARTICLES[quick]):
             print(f"{method:>6} {P:>9} {cpu:>8.3f} {gpu:>8.3f} {1 / gpu:>8.1f}")
 
 

@@ -237,8 +237,9 @@ def test_track_refuses_cuda_before_any_work_without_a_gpu(small_sequence, tmp_pa
 
 @pytest.mark.skipif(NO_NUMBA_CUDA, reason='numba-cuda is not installed (pip install ".[cuda]")')
 def test_kernels_compile_to_ptx():
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_ENABLE_CUDASIM"}  # real compiler
     run = subprocess.run([sys.executable, "-c", PTX_SCRIPT], capture_output=True, text=True,
-                         timeout=600)
+                         timeout=600, env=env)
     assert run.returncode == 0, run.stderr[-3000:]
     chamfer, silhouette, rest = run.stdout.split("\n=\n")
     assert rest.strip() == ""
