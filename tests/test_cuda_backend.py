@@ -305,8 +305,11 @@ def test_gpu_values_equal_the_cpu_kernel():
 
 
 @pytest.mark.skipif(NO_NUMBA_CUDA, reason='numba-cuda is not installed (pip install ".[cuda]")')
-def test_kernels_as_simulated_give_the_cpu_values_and_tracks(small_sequence):
-    env = {**os.environ, "NUMBA_ENABLE_CUDASIM": "1", "NUMBA_BOUNDSCHECK": "1"}
+def test_kernels_as_simulated_give_the_cpu_values_and_tracks(small_sequence, tmp_path):
+    # bounds checks need code compiled with them: a cache of its own (the project's cache
+    # holds code without them, which numba would load)
+    env = {**os.environ, "NUMBA_ENABLE_CUDASIM": "1", "NUMBA_BOUNDSCHECK": "1",
+           "NUMBA_CACHE_DIR": str(tmp_path / "numba_cache")}
     run = subprocess.run([sys.executable, "-c", SIMULATOR_SCRIPT, str(Path(__file__).parent),
                           str(small_sequence)], capture_output=True, text=True, timeout=900,
                          env=env)
