@@ -18,9 +18,11 @@ without one the script says why):
    runs at 30 frames per second.
 The first timed call of each kernel is excluded (numba compiles or loads its cache).
 
-``--quick`` runs every table at small sizes (200 particles, 3 frames, the third table at
-480x270): a check, in a few minutes, that the script and the GPU path work (under numba-cuda's
-simulator too), not figures to report.
+``--quick`` runs every table at small sizes: 200 particles (``ee`` at its default), a 4-frame
+walk for the first two tables and 3 frames at 480x270 for the third (``--frames`` is then
+ignored). It checks in a few minutes that the script and the GPU path work, also under
+numba-cuda's simulator (``NUMBA_ENABLE_CUDASIM=1 python tests/cuda_simulator.py
+benchmarks/bench_cuda.py --quick``); its figures are not for reporting.
 """
 
 from __future__ import annotations
@@ -122,13 +124,16 @@ def main() -> None:
     quick = args.quick
     frames = 3 if quick else args.frames
     size = (480, 270) if quick else (1920, 1080)
+    small_frames = 4 if quick else 12
     problem = cuda_problem()
     print("GPU: usable" if problem is None else f"GPU: {problem}")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out or tmp)
-        small, large = root / "walk_640x480", root / f"walk_{size[0]}x{size[1]}"
+        # the frame counts in the names: a folder of --out is reused only at its own size
+        small = root / f"walk_640x480_{small_frames}"
+        large = root / f"walk_{size[0]}x{size[1]}_{frames}"
         if not small.exists():
-            synthesize(small, n_frames=4 if quick else 12, n_cameras=4, seed=7)
+            synthesize(small, n_frames=small_frames, n_cameras=4, seed=7)
         print(f"\nEq. (4) with projection, 4 cameras at 640x480, {get_num_threads()} CPU "
               f"thread(s): camera-view evaluations/s")
         print(f"{'P':>6} {'CPU':>12} {'GPU':>12} {'GPU / CPU':>10} {'max |diff| px':>14}")

@@ -96,34 +96,34 @@ for kernel, args in ((cuda_backend._chamfer_cuda, chamfer),
 """
 
 #: runs the CUDA kernels in numba-cuda's simulator (``NUMBA_ENABLE_CUDASIM=1``, set by the
-#: caller; one Python thread per CUDA thread, no GPU) with numba's bounds checks on, and prints
-#: one line per check. The simulator hands a kernel its arrays wrapped in objects that numba's
-#: compiled functions (the per-view functions the kernels call) cannot take; the script makes
-#: it hand over the arrays themselves. The device code then runs as the CPU's compiled code, so
-#: every value must equal the CPU kernels' to the bit: what is tested is all the rest, the
-#: kernels as launched (thread layout, per-thread projection, buffers, argument order) and the
-#: host side (cone ends, cameras, copies, the frame's image cache, the tracker's GPU path).
+#: caller; one Python thread per CUDA thread, no GPU; :mod:`cuda_simulator`) with numba's bounds
+#: checks on, and prints one line per check. The simulated threads run the CPU's compiled
+#: per-view functions, so every value must equal the CPU kernels' to the bit: what is tested is
+#: all the rest, the kernels as launched (thread layout, per-thread projection, buffers, argument
+#: order) and the host side (cone ends, cameras, copies, the frame's image cache, the tracker's
+#: GPU path).
 SIMULATOR_SCRIPT = """
 import sys
-from pathlib import Path
+import numba
 import numpy as np
-from numba.cuda.simulator import kernel as simulated
-simulated.FakeWithinKernelCUDAArray = lambda array: array._ary
 
 sys.path.insert(0, sys.argv[1])
+from cuda_simulator import hand_over_arrays
+hand_over_arrays()
 from test_cuda_backend import gpu_and_cpu_values
-from eetrack.inference.tracker import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation import cuda_backend
 from eetrack.observation.chamfer import ChamferConfig
 from eetrack.observation.features import FeatureConfig
 
-assert cuda_backend.cuda_problem() is None
+assert cuda_backend.cuda_problem() is None and numba.config.BOUNDSCHECK
 for name, gpu, cpu in gpu_and_cpu_values(200):
     print(name, "equal" if np.array_equal(gpu, cpu) else np.abs(gpu - cpu).max())
 print("start-up check", cuda_backend.self_check() or "passed")
 
-launched = []
+check_backend(TrackConfig(chamfer=ChamferConfig(backend="cuda")))  # its self-check, cached,
+launched = []  # launches both kernels: counted from here, only the tracking's launches
 launch = cuda_backend._launch
 def counted(kernel, *args):
     launched.append(kernel)
