@@ -120,10 +120,9 @@ from eetrack.observation.features import FeatureConfig
 assert cuda_backend.cuda_problem() is None and numba.config.BOUNDSCHECK
 for name, gpu, cpu in gpu_and_cpu_values(200):
     print(name, "equal" if np.array_equal(gpu, cpu) else np.abs(gpu - cpu).max())
-print("start-up check", cuda_backend.self_check() or "passed")
-
-check_backend(TrackConfig(chamfer=ChamferConfig(backend="cuda")))  # its self-check, cached,
-launched = []  # launches both kernels: counted from here, only the tracking's launches
+check_backend(TrackConfig(chamfer=ChamferConfig(backend="cuda")))  # raises if the start-up
+print("start-up check passed")  # check fails; it launches both kernels, once per process:
+launched = []  # counted from here, only the tracking's launches
 launch = cuda_backend._launch
 def counted(kernel, *args):
     launched.append(kernel)

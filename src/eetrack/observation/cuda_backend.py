@@ -176,7 +176,6 @@ def check_sizes(n_samples: int, n_parts: int, n_edge_points: int,
     """
     for name, value, limit, setting in (
             ("contour samples", n_samples, MAX_SAMPLES, "[chamfer] contour_density"),
-
             ("edge points per camera", n_edge_points, MAX_EDGE_POINTS, "[chamfer] edge_points"),
             ("foreground points per camera", n_foreground_points, MAX_FOREGROUND_POINTS,
              "[silhouette] foreground_points")):
