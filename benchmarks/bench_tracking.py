@@ -48,7 +48,6 @@ def frame_observation(seq: SequenceFolder) -> tuple:
     shape = body_shape_for(seq, gt.joints[0])
     walk = RandomWalk(config.dynamics, shape, seq.fps)
     extractor = FeatureExtractor(seq, config.features)
-    extractor.set_foreground(True)
     feats = extractor(1)
     template = default_template()
     image = ImageObservation.for_frame(seq.cameras, shape, template, interior_template(), feats,

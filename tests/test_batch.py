@@ -8,7 +8,7 @@ from distributed import LocalCluster
 
 from eetrack.cli import main
 from eetrack.inference.tracker import TrackConfig
-from eetrack.reporting.batch import BatchError, plan_trials
+from eetrack.pipeline.batch import BatchError, plan_trials
 
 QUICK = "particles = 60\nlayers = 2\n[chamfer]\nedge_points = 30\n"
 CONFIGS = {"apf": QUICK, "pf": 'method = "pf"\n' + QUICK}

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from eetrack.io.person_masks import PersonMasks
 from eetrack.observation.features import (
     FeatureConfig,
     FeatureExtractor,
@@ -168,7 +169,7 @@ def test_foreground_mask_marks_the_square():
     for t in (0, 7, 13):
         for c in range(2):
             square = seq.square_mask(t)
-            fg = ex.foreground_mask(seq.image(t, c), c)
+            fg = ex.foreground_mask(t, c, seq.image(t, c))
             iou = (fg & square).sum() / (fg | square).sum()
             assert iou > 0.9
             assert fg[ndimage.binary_erosion(square, iterations=2)].all()
@@ -204,7 +205,7 @@ def test_edges_away_from_the_foreground_are_removed():
 
 def test_feature_cache():
     seq = FakeSequence()
-    ex = FeatureExtractor(seq, FeatureConfig(foreground="median", cache_frames=3))
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="auto", cache_frames=3))
     first = ex(5)
     calls = seq.calls
     assert ex(5) is first
@@ -219,8 +220,10 @@ def test_feature_cache():
     seven = ex(7)
     ex(9)
     assert ex(7) is seven
-    # switching the foreground off clears the cache and drops the gating
-    ex.set_foreground(False)
+    # a start frame where the foreground does not fit switches it off: the cache is cleared
+    nowhere = np.zeros((64, 160), bool)
+    nowhere[50:60, 140:150] = True
+    assert ex.choose_foreground(7, [nowhere, nowhere]) is None and not ex.use_foreground
     off = ex(7)
     assert off is not seven and off.foreground is None
     assert off.edges.sum() > seven.edges.sum()
@@ -308,11 +311,11 @@ def test_foreground_usable():
     seq = FakeSequence()
     ex = FeatureExtractor(seq, FeatureConfig(foreground="auto"))
     model_on_square = [seq.square_mask(3)] * 2
-    assert ex.foreground_usable(3, model_on_square)
+    assert ex.foreground_usable(3, model_on_square, "median")
     static = np.zeros((64, 160), bool)
     static[50:60, 140:150] = True  # a "subject" where nothing moves
-    assert not ex.foreground_usable(3, [static, static])
-    assert not ex.foreground_usable(3, [np.zeros((64, 160), bool)] * 2)
+    assert not ex.foreground_usable(3, [static, static], "median")
+    assert not ex.foreground_usable(3, [np.zeros((64, 160), bool)] * 2, "median")
 
 
 def test_no_background_when_foreground_is_none():
@@ -320,10 +323,68 @@ def test_no_background_when_foreground_is_none():
     ex = FeatureExtractor(seq, FeatureConfig(foreground="none"))
     assert ex.background is None and not ex.use_foreground
     assert seq.calls == 0  # no frames read for a background
-    ex.set_foreground(True)  # nothing to gate with
-    assert not ex.use_foreground
+    assert ex.choose_foreground(3, [seq.square_mask(3)] * 2) is None  # nothing to gate with
 
 
 def test_feature_config_rejects_unknown_foreground_mode():
     with pytest.raises(ValueError, match="foreground"):
         FeatureConfig(foreground="mog2")
+
+
+# ------------------------------------------------------------------ the detector's person masks
+class MaskedSequence(FakeSequence):
+    """FakeSequence with person masks: the square (dilated by 1 px), absent in ``missing``."""
+
+    def __init__(self, missing=(), **kwargs):
+        super().__init__(**kwargs)
+        h, w = self.background.shape[1:3]
+        masks = np.stack([[cv2.dilate(self.square_mask(t).astype(np.uint8), np.ones((3, 3)))
+                           > 0] * 2 for t in range(self.n_frames)])
+        present = np.ones((self.n_frames, 2), bool)
+        for t, c in missing:
+            present[t, c], masks[t, c] = False, False
+        self.person_masks = PersonMasks.from_masks(masks, present, [(w, h)] * 2,
+                                                   ["cam0", "cam1"])
+
+
+def test_mask_foreground_is_the_detectors_mask_and_reads_no_background():
+    seq = MaskedSequence()
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="mask"))
+    assert seq.calls == 0 and ex.background is None and ex.source == "mask"
+    feats = ex(7)
+    np.testing.assert_array_equal(feats.foreground[0], seq.person_masks.mask(7, 0, (160, 64)))
+    # edges far from the person (the static bright box) are gated away, the square's are kept
+    assert not feats.edges[0, 4:24, 8:40].any() and feats.edges[0].any()
+    near = cv2.dilate(seq.person_masks.mask(7, 0, (160, 64)).astype(np.uint8),
+                      np.ones((11, 11), np.uint8)) > 0
+    assert not (feats.edges[0] & ~near).any()
+
+
+def test_an_image_without_a_mask_takes_its_cameras_nearest_mask():
+    seq = MaskedSequence(missing=[(5, 1), (6, 1), (7, 1)])
+    ex = FeatureExtractor(seq, FeatureConfig(foreground="mask"))
+    image = seq.image(6, 1)
+    for t, nearest in ((5, 4), (6, 5 - 1), (7, 8)):
+        expected = seq.person_masks.mask(nearest, 1, (160, 64))
+        np.testing.assert_array_equal(ex.foreground_mask(t, 1, image), expected, err_msg=str(t))
+    np.testing.assert_array_equal(ex.foreground_mask(6, 0, image),
+                                  seq.person_masks.mask(6, 0, (160, 64)))
+
+
+def test_auto_takes_the_masks_when_the_median_holds_a_subject_who_stands_still():
+    moving = MaskedSequence()
+    ex = FeatureExtractor(moving, FeatureConfig(foreground="auto"))
+    assert ex.choose_foreground(3, [moving.square_mask(3)] * 2) == "median"
+    still = MaskedSequence(step=0)  # the square never moves: the median background holds it
+    ex = FeatureExtractor(still, FeatureConfig(foreground="auto"))
+    assert not ex.foreground_usable(3, [still.square_mask(3)] * 2, "median")
+    assert ex.choose_foreground(3, [still.square_mask(3)] * 2) == "mask"
+    assert ex(3).foreground[0][still.square_mask(3)].all()
+    plain = FakeSequence(step=0)  # no masks: no foreground at all, as before
+    ex = FeatureExtractor(plain, FeatureConfig(foreground="auto"))
+    assert ex.choose_foreground(3, [plain.square_mask(3)] * 2) is None
+
+
+def test_mask_foreground_without_masks_is_refused():
+    with pytest.raises(ValueError, match=r"has no masks\.npz"):
+        FeatureExtractor(FakeSequence(), FeatureConfig(foreground="mask"))

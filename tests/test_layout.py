@@ -13,7 +13,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "eetrack"
 
 #: lowest first: a module may import its own layer and those before it, never those after
 LAYERS = ("fixed_order", "linalg", "geometry", "io", "synthetic", "observation", "motion",
-          "inference", "training", "reporting", "config", "cli")
+          "inference", "training", "reporting", "pipeline", "config", "cli")
 MAX_LINES = 600
 
 

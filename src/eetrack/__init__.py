@@ -4,7 +4,8 @@ The public API, importable from the top level (loaded on first use, so that ``im
 stays fast):
 
 - reading data: :class:`SequenceFolder` (a sequence folder), :func:`load_config`;
-- tracking: :class:`TrackConfig`, :func:`track`, :data:`METHODS`;
+- tracking: :class:`TrackConfig`, :func:`track`, :data:`METHODS`; a whole run as ``eetrack track``
+  does it (detection, start, checkpoints, outputs): :func:`run_sequence`;
 - models: :func:`load_prior`, :func:`load_appearance`, :func:`train_prior`,
   :func:`train_appearance`;
 - results: :func:`write_outputs`, :func:`load_joints`, :func:`evaluate_result`;
@@ -28,6 +29,7 @@ _PUBLIC = {
     "load_config": "eetrack.io.configfile",
     "load_joints": "eetrack.reporting.outputs",
     "load_prior": "eetrack.motion.prior",
+    "run_sequence": "eetrack.pipeline.run",
     "synthesize": "eetrack.synthetic.sequences",
     "track": "eetrack.inference.tracker",
     "train_appearance": "eetrack.training.appearance",

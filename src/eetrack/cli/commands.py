@@ -7,6 +7,7 @@ import json
 import shutil
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 from eetrack.cli.arguments import frame_range, names
@@ -71,55 +72,17 @@ def cmd_train_prior(args) -> None:
     print(report)
 
 
-def _keypoints(path: str | None, seq):
-    """2D keypoints given on the command line: a keypoints2d.npz or an OpenPose JSON folder."""
-    from eetrack.io.keypoints import load_keypoints, read_openpose_folder
-
-    if path is None:
-        return None
-    path = Path(path)
-    keypoints = (read_openpose_folder(path, seq.camera_names) if path.is_dir()
-                 else load_keypoints(path))
-    return seq.at_image_scale(keypoints)
-
-
-def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
-               keypoints: str | None = None, resume: bool = False) -> dict:
-    from eetrack.inference.checkpoint import checkpoint_beside
-    from eetrack.inference.tracker import track
-    from eetrack.io.configfile import to_dict
-    from eetrack.io.sequence import SequenceFolder
-    from eetrack.observation.detectors import detected_keypoints
-    from eetrack.reporting.outputs import write_outputs
-
-    with SequenceFolder.open(seq_path) as seq:
-        frames = frame_range(frames_text, seq.n_frames)
-        given, gt = _keypoints(keypoints, seq), seq.groundtruth
-        no_truth = gt is None or not gt.valid[frames[0]]
-        if given is None and seq.keypoints is None and (
-                config.init == "auto" or (config.init == "default" and no_truth)):
-            given = detected_keypoints(seq)  # MediaPipe, if installed; else one line
-        out.parent.mkdir(parents=True, exist_ok=True)
-        saving = checkpoint_beside(out, to_dict(config), seq.path, frames, resume)
-        result = track(seq, config, frames, progress=True, keypoints=given, checkpoint=saving)
-        report = write_outputs(out, seq, config, result, figures=figures)
-    saving.remove()
-    return report
-
-
 def cmd_track(args) -> None:
     """``eetrack track``: track a sequence folder into an output folder."""
-    from eetrack.inference.tracker import check_backend
-    from eetrack.reporting.outputs import check_output_folder
+    from eetrack.pipeline.run import run_sequence
 
     if args.threads is not None:
         from numba import set_num_threads
         set_num_threads(args.threads)
-    config = _track_config(args)
-    check_backend(config)  # before the keypoint detection and any output
-    check_output_folder(Path(args.out), args.overwrite)
-    report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
-                        not args.no_figures, args.keypoints, args.resume)
+    report = run_sequence(args.sequence, _track_config(args), args.out,
+                          frames=partial(frame_range, args.frames), keypoints=args.keypoints,
+                          figures=not args.no_figures, resume=args.resume,
+                          overwrite=args.overwrite)
     _print_report(report, Path(args.out))
 
 
@@ -135,8 +98,9 @@ def cmd_import_pose2sim(args) -> None:
 
 
 def cmd_detect(args) -> None:
-    """``eetrack detect``: 2D keypoints of every frame."""
+    """``eetrack detect``: 2D keypoints and person masks of every frame."""
     from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from eetrack.io.person_masks import MASKS_FILE, save_masks
     from eetrack.io.sequence import SequenceFolder
     from eetrack.observation.detectors import DetectorUnavailable, detect_sequence
 
@@ -146,15 +110,17 @@ def cmd_detect(args) -> None:
             raise ValueError(f"--out {out}: no such folder {out.parent}")
         start = time.perf_counter()
         try:
-            keypoints = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
-        except DetectorUnavailable as err:  # a missing optional package: exit 2, one line
+            found = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
+        except DetectorUnavailable as err:  # a missing package: exit 2, one line
             raise ValueError(str(err)) from None
         seconds = time.perf_counter() - start
+    keypoints = found.keypoints
+    save_masks(out.parent / MASKS_FILE, found.masks)
     save_keypoints(out, keypoints)
-    found = (keypoints.confidence > 0).any(axis=-1).mean()
+    seen = (keypoints.confidence > 0).any(axis=-1).mean()
     print(f"{keypoints.n_frames} frames x {keypoints.n_cameras} cameras: a person in "
-          f"{found:.1%} of the images, {seconds / keypoints.n_frames:.3f} s/frame; "
-          f"keypoints in {out}")
+          f"{seen:.1%} of the images, {seconds / keypoints.n_frames:.3f} s/frame; "
+          f"keypoints in {out}, person masks in {out.parent / MASKS_FILE}")
 
 
 def cmd_evaluate(args) -> None:
@@ -221,6 +187,7 @@ def _demo(args, out: Path) -> None:
     from eetrack.inference.tracker import TrackConfig
     from eetrack.io.sequence import SequenceFolder, body_shape_for
     from eetrack.motion.prior import save_prior
+    from eetrack.pipeline.run import run_sequence
     from eetrack.synthetic.sequences import synthesize
     from eetrack.training.prior import procedural_prior
 
@@ -238,7 +205,7 @@ def _demo(args, out: Path) -> None:
             ("track_ee_prior", TrackConfig(method="ee", seed=args.seed, prior=str(prior_path))))
     for name, config in runs:
         print(f"{name}: ", end="")
-        report = _run_track(seq_path, out / name, config, None, True)
+        report = run_sequence(seq_path, config, out / name)
         _print_report(report, out / name)
     print(f"demo finished in {time.perf_counter() - start:.0f} s")
 
@@ -289,10 +256,8 @@ def cmd_humaneva_benchmark(args) -> None:
 
 def cmd_batch(args) -> None:
     """``eetrack batch``: many sequences and configurations on a Dask cluster."""
-    from functools import partial
-
     from eetrack.inference.tracker import check_backend
-    from eetrack.reporting.batch import plan_trials, row_text, run_batch
+    from eetrack.pipeline.batch import plan_trials, row_text, run_batch
 
     configs = [(c and Path(c).stem, _track_config(argparse.Namespace(**vars(args), config=c)))
                for c in args.configs or [None]]

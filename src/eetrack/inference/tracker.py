@@ -344,9 +344,8 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
     x0 = model.initial_state(start.joints)
 
     with FeatureExtractor(sequence, config.features) as extractor:
-        if config.features.foreground == "auto" and extractor.background is not None:
-            extractor.set_foreground(extractor.foreground_usable(
-                t0, _model_masks(model.joints(x0[None]), shape, cameras)))
+        if config.features.foreground == "auto" and extractor.source is not None:
+            extractor.choose_foreground(t0, _model_masks(model.joints(x0[None]), shape, cameras))
         template = default_template(config.contour_density)
         interior = interior_template()
         rng = np.random.default_rng(config.seed)

@@ -6,6 +6,8 @@ Layout (docs/conventions.md)::
     images/<camera name>/000000.png ...   or   videos/<camera name>.<mp4|avi|mov|mkv>
     sequence.toml      optional: fps, up_axis = "z", units = "m", [body] measurements
     groundtruth.npz    optional: joints (T, 15, 3), valid (T,) bool, joint_names (15,)
+    keypoints2d.npz    optional: 2D keypoints (eetrack.io.keypoints; eetrack detect)
+    masks.npz          optional: the detector's person masks (eetrack.io.person_masks)
 
 When both ``images/`` and ``videos/`` exist the images are used. Image files of a camera are
 ordered by the numbers in their names. :meth:`SequenceFolder.open` checks everything it can without
@@ -51,6 +53,7 @@ from eetrack.io.calibration import (
 from eetrack.io.frame_sources import IMAGE_SUFFIXES, Resized, SequenceError, frame_sources
 from eetrack.io.keypoints import KEYPOINTS_FILE, KeypointError, Keypoints2D, load_keypoints
 from eetrack.io.npzfile import read_arrays
+from eetrack.io.person_masks import MASKS_FILE, MaskError, PersonMasks, load_masks
 from eetrack.io.plausibility import UNITS_M, check_body, check_groundtruth
 from eetrack.io.tomlfile import format_toml
 
@@ -213,6 +216,7 @@ class SequenceFolder:
         self.groundtruth = groundtruth
         self.body = body
         self._world_from_file = world_from_file
+        self._person_masks: PersonMasks | None = None
 
     @classmethod
     def open(cls, path) -> SequenceFolder:
@@ -239,6 +243,11 @@ class SequenceFolder:
         A = ZUP_FROM_YUP if settings["up_axis"] == "y" else np.eye(3)
         calibration = path / "calibration.toml"
         if not calibration.is_file():
+            if (path / "calibration").is_dir() and (path / "videos").is_dir():
+                raise SequenceError(
+                    f"{path}: a Pose2Sim project, not a sequence folder: run `eetrack import "
+                    f"pose2sim {path} --out SEQ` first (--image-scale 0.5 for 1080p video), "
+                    "then track SEQ")
             raise SequenceError(f"{path}: missing calibration.toml")
         try:
             cameras = [Camera(c.name, c.size, c.K, c.dist, c.R @ A.T, scale * c.t)
@@ -300,6 +309,40 @@ class SequenceFolder:
             raise KeypointError(f"{path}: keypoints of {keypoints.n_frames} frames, but the "
                                 f"sequence has {self.n_frames}")
         return self.at_image_scale(keypoints)
+
+    @property
+    def person_masks(self) -> PersonMasks | None:
+        """The detector's person masks of ``masks.npz`` (``eetrack detect``), if any.
+
+        Raises
+        ------
+        MaskError
+            If the file is unreadable or is not of this sequence's cameras, frames and image
+            sizes.
+        """
+        if self._person_masks is not None:
+            return self._person_masks
+        path = self.path / MASKS_FILE
+        if not path.exists():
+            return None
+        masks = load_masks(path)
+        if list(masks.camera_names) != self.camera_names:
+            raise MaskError(f"{path}: masks of cameras {list(masks.camera_names)}, but the "
+                            f"calibration has {self.camera_names}")
+        if masks.n_frames != self.n_frames:
+            raise MaskError(f"{path}: masks of {masks.n_frames} frames, but the sequence has "
+                            f"{self.n_frames}")
+        for name, size, cam in zip(self.camera_names, masks.image_sizes, self.cameras,
+                                   strict=True):
+            recorded = tuple(round(v / self.image_scale) for v in cam.size)
+            if tuple(size) != recorded:
+                raise MaskError(f"{path}: camera {name!r}'s masks are of {size[0]}x{size[1]} "
+                                f"images, but its images are {recorded[0]}x{recorded[1]}")
+        return masks
+
+    def use_person_masks(self, masks: PersonMasks) -> None:
+        """Masks for this open folder only (detections that could not be saved into it)."""
+        self._person_masks = masks
 
     def at_image_scale(self, keypoints: Keypoints2D) -> Keypoints2D:
         """Keypoints in recorded-resolution pixels, moved to this sequence's ``image_scale``."""

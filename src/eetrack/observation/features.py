@@ -1,10 +1,13 @@
 """Image features per camera and frame: edge map E^I, its distance transform D^I, foreground.
 
-Edges are Canny edges of the blurred colour channels. When a static background can be estimated
-(the per-pixel temporal median of frames spread over the sequence), edges are kept only near the
-foreground, which removes the background clutter that a pure chamfer term (eq. 4) is otherwise
-attracted to. ``D^I`` is the Euclidean distance (pixels) to the nearest edge, truncated at
-``max_distance_px`` so that a single missing edge cannot dominate the error.
+Edges are Canny edges of the blurred colour channels. When a foreground mask of the subject is
+available, edges are kept only near it, which removes the background clutter that a pure chamfer
+term (eq. 4) is otherwise attracted to. The mask is either the colour change from a static
+background (the per-pixel temporal median of frames spread over the sequence) or the detector's
+person mask (``masks.npz``, :mod:`eetrack.io.person_masks`), which also works for a subject who
+stands still; ``[features] foreground`` chooses (:meth:`FeatureExtractor.choose_foreground`).
+``D^I`` is the Euclidean distance (pixels) to the nearest edge, truncated at ``max_distance_px``
+so that a single missing edge cannot dominate the error.
 
 Features of a frame are computed once and kept in a small least-recently-used cache, because the
 pose and limb filters evaluate many particles against the same frame. With two or more threads,
@@ -29,8 +32,11 @@ from numba import njit, prange
 from eetrack.io.configfile import check_fields
 from eetrack.observation.distance_transform import truncated_distance
 
-__all__ = ["FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map", "edge_map",
-           "median_uint8"]
+__all__ = ["FOREGROUNDS", "FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map",
+           "edge_map", "median_uint8"]
+
+#: The values of ``[features] foreground``.
+FOREGROUNDS = ("auto", "median", "mask", "none")
 
 
 @dataclass(frozen=True)
@@ -45,9 +51,11 @@ class FeatureConfig:
         Canny hysteresis thresholds (grey levels of the blurred image gradient).
     max_distance_px : float
         Truncation of the distance transform D^I.
-    foreground : {"auto", "median", "none"}
-        Gate edges with a median-background foreground mask: "median" always, "none" never,
-        "auto" when the mask looks usable (see :meth:`FeatureExtractor.foreground_usable`).
+    foreground : {"auto", "median", "mask", "none"}
+        The foreground that gates the edges and feeds the silhouette term: "median" the
+        median-background mask, "mask" the detector's person masks (the sequence's
+        ``masks.npz``), "none" no foreground, "auto" the first of median and mask that looks
+        usable at the start (see :meth:`FeatureExtractor.choose_foreground`).
     background_frames : int
         Frames spread over the sequence used for the median background.
     foreground_threshold : float
@@ -69,8 +77,9 @@ class FeatureConfig:
     cache_frames: int = 4
 
     def __post_init__(self):
-        if self.foreground not in ("auto", "median", "none"):
-            raise ValueError(f"foreground must be auto, median or none, got {self.foreground!r}")
+        if self.foreground not in FOREGROUNDS:
+            raise ValueError(f"foreground must be one of {', '.join(FOREGROUNDS)}, got "
+                             f"{self.foreground!r}")
         check_fields(self, positive=("max_distance_px",), counts=("background_frames",
                                                                   "cache_frames"),
                      nonnegative=("blur_sigma_px", "canny_low", "canny_high",
@@ -155,8 +164,19 @@ class FeatureExtractor:
     Parameters
     ----------
     sequence : eetrack.io.sequence.SequenceFolder
-        Any object with ``cameras``, ``n_frames`` and ``image(t, c)``.
+        Any object with ``cameras``, ``n_frames`` and ``image(t, c)`` (and ``person_masks``
+        for the "mask" foreground).
     config : FeatureConfig
+
+    Attributes
+    ----------
+    source : {"median", "mask"} or None
+        The foreground in use (None: no foreground).
+
+    Raises
+    ------
+    ValueError
+        For ``foreground = "mask"`` on a sequence without person masks.
     """
 
     def __init__(self, sequence, config: FeatureConfig | None = None):
@@ -173,10 +193,18 @@ class FeatureExtractor:
             cv2.MORPH_ELLIPSE, (2 * self.config.foreground_margin_px + 1,) * 2)
         self._clean = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # opens and closes it
         self.background: list[np.ndarray] | None = None
-        self.use_foreground = False
-        if self.config.foreground != "none":
+        self.masks = None
+        mode = self.config.foreground
+        if mode in ("auto", "mask"):
+            self.masks = getattr(sequence, "person_masks", None)
+            if mode == "mask" and self.masks is None:
+                raise ValueError(f'[features] foreground = "mask": {getattr(sequence, "path", "")}'
+                                 " has no masks.npz (eetrack detect writes it)")
+        if mode in ("auto", "median"):
             self.background = self._median_background()
-            self.use_foreground = True
+        self.source = ("mask" if mode == "mask" else
+                       "median" if self.background is not None else None)
+        self._nearest_mask = None if self.masks is None else _nearest_present(self.masks.present)
 
     # ------------------------------------------------------------------ background
     def _median_background(self) -> list[np.ndarray]:
@@ -193,42 +221,77 @@ class FeatureExtractor:
             backgrounds.append(median_uint8(np.stack(frames)))
         return backgrounds
 
-    def foreground_mask(self, image: np.ndarray, c: int) -> np.ndarray:
-        """Foreground of camera ``c``: colour distance from the median background.
+    @property
+    def use_foreground(self) -> bool:
+        """Whether a foreground gates the edges and feeds the silhouette term."""
+        return self.source is not None
+
+    def foreground_mask(self, t: int, c: int, image: np.ndarray, source: str | None = None
+                        ) -> np.ndarray:
+        """Foreground of frame ``t``, camera ``c`` (whose image is ``image``).
+
+        "median": colour distance from the median background, opened and closed. "mask": the
+        detector's person mask at the image's size; where the detector found nobody in that
+        image, the camera's nearest frame that has a mask (all foreground when none has).
+
+        Parameters
+        ----------
+        source : {"median", "mask"} or None
+            The foreground to compute; None: :attr:`source`.
 
         Returns
         -------
         ndarray of shape (H, W) bool
         """
+        if (source or self.source) == "mask":
+            size = image.shape[1::-1]
+            nearest = self._nearest_mask[t, c]
+            if nearest < 0:
+                return np.ones(image.shape[:2], dtype=bool)
+            return self.masks.mask(nearest, c, size)
         mask = _colour_change(np.ascontiguousarray(image), self.background[c],
                               np.float32(self.config.foreground_threshold))
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._clean)
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._clean)
         return mask > 0
 
-    def foreground_usable(self, t: int, model_masks: list[np.ndarray]) -> bool:
-        """Decide the "auto" foreground mode from a frame with a known pose.
+    def foreground_usable(self, t: int, model_masks: list[np.ndarray], source: str) -> bool:
+        """Whether a foreground fits a frame with a known pose.
 
         A median background is useless when the subject barely moves (the median then contains
-        the subject). The mask is kept when it covers at least half of the model's silhouette
-        in every camera at frame ``t``.
+        the subject); a person mask, when the detector segmented someone else. A foreground is
+        usable when it covers at least half of the model's silhouette in every camera at frame
+        ``t``.
 
         Parameters
         ----------
         model_masks : list of ndarray of shape (H, W) bool
             The known pose's silhouette per camera.
+        source : {"median", "mask"}
         """
         for c, model in enumerate(model_masks):
-            fg = self.foreground_mask(self.image(t, c), c)
+            fg = self.foreground_mask(t, c, self.image(t, c), source)
             if model.sum() == 0 or (fg & model).sum() < 0.5 * model.sum():
                 return False
         return True
 
-    def set_foreground(self, enabled: bool) -> None:
-        """Switch foreground gating on or off (clears the cache)."""
-        self._collect_all()  # computed in the old mode
-        self.use_foreground = enabled and self.background is not None
-        self._cache.clear()
+    def choose_foreground(self, t: int, model_masks: list[np.ndarray]) -> str | None:
+        """Settle the "auto" foreground from a frame with a known pose, and return it.
+
+        The median background when it is usable (:meth:`foreground_usable`), else the person
+        masks when the sequence has them and they are usable, else none. The other modes keep
+        their foreground. The cache is cleared when the choice changes it.
+        """
+        if self.config.foreground != "auto":
+            return self.source
+        candidates = [s for s, have in (("median", self.background is not None),
+                                        ("mask", self.masks is not None)) if have]
+        chosen = next((s for s in candidates if self.foreground_usable(t, model_masks, s)), None)
+        if chosen != self.source:
+            self._collect_all()  # computed with the old foreground
+            self.source = chosen
+            self._cache.clear()
+        return chosen
 
     # ------------------------------------------------------------------ frames
     def images(self, t: int) -> list[np.ndarray]:
@@ -254,13 +317,13 @@ class FeatureExtractor:
         while len(cache) > self.config.cache_frames:
             cache.popitem(last=False)
 
-    def _camera_features(self, c: int, image: np.ndarray):
-        """(edges, distance, outline, foreground or None) of one camera's image."""
+    def _camera_features(self, t: int, c: int, image: np.ndarray):
+        """(edges, distance, outline, foreground or None) of frame ``t``'s image of camera c."""
         cfg = self.config
         e = edge_map(image, cfg)
         outline, fg = e, None
         if self.use_foreground:
-            mask = self.foreground_mask(image, c).astype(np.uint8)
+            mask = self.foreground_mask(t, c, image).astype(np.uint8)
             grown = cv2.dilate(mask, self._margin) > 0
             shrunk = cv2.erode(mask, self._margin) > 0
             e &= grown
@@ -273,7 +336,8 @@ class FeatureExtractor:
         """The images (read unless given) and features of frame ``t``; no cache is touched."""
         images = self._read(t, parallel) if images is None else images
         edges, dists, outlines, fgs = zip(*_per_camera(
-            lambda c: self._camera_features(c, images[c]), len(images), parallel), strict=True)
+            lambda c: self._camera_features(t, c, images[c]), len(images), parallel),
+            strict=True)
         fill = self.config.max_distance_px
         return images, FrameFeatures(_stack_padded(edges, False), _stack_padded(dists, fill),
                                      _stack_padded(outlines, False),
@@ -448,3 +512,28 @@ def _stack_padded(maps: list[np.ndarray], fill) -> np.ndarray:
     for c, m in enumerate(maps):
         out[c, :m.shape[0], :m.shape[1]] = m
     return out
+
+
+def _nearest_present(present: np.ndarray) -> np.ndarray:
+    """Per frame and camera, the nearest frame of that camera with a mask (-1: none has).
+
+    Parameters
+    ----------
+    present : ndarray of shape (T, C) bool
+
+    Returns
+    -------
+    ndarray of shape (T, C) int
+    """
+    T, C = present.shape
+    nearest = np.full((T, C), -1)
+    for c in range(C):
+        have = np.flatnonzero(present[:, c])
+        if len(have):
+            after = np.clip(np.searchsorted(have, np.arange(T)), 0, len(have) - 1)
+            before = np.clip(after - 1, 0, len(have) - 1)
+            pick = np.where(np.abs(have[before] - np.arange(T)) <= np.abs(have[after] -
+                                                                         np.arange(T)),
+                            have[before], have[after])
+            nearest[:, c] = pick
+    return nearest

@@ -4,10 +4,11 @@ A batch is a list of :class:`Trial` (every sequence under every configuration, s
 :func:`plan_trials`). :func:`run_batch` sends each one, as a task, to the workers of a Dask
 cluster: a local one by default (one process per worker, one thread each), or an existing one
 by its scheduler address. Each task is one tracking run exactly as ``eetrack track`` does it
-(:func:`run_trial`: :func:`eetrack.inference.tracker.track`, then
-:func:`eetrack.reporting.outputs.write_outputs`), so its output folder
+(:func:`run_trial` calls :func:`eetrack.pipeline.run.run_sequence`: keypoint detection where the
+run needs it, the automatic start, checkpoints, the outputs), so its output folder
 ``OUT/<sequence name>[__<config name>]/`` holds what ``eetrack track`` writes, and with the same
-seed the same ``joints.npz``.
+seed the same ``joints.npz``. A trial always resumes from its checkpoint
+(``OUT/.<trial name>.checkpoint``) when an interrupted batch left one.
 
 A failed trial is recorded with its one-line error and does not stop the others. A trial whose
 folder already holds a complete run (``report.json`` ``"status": "complete"``) of the same
@@ -40,10 +41,9 @@ from pathlib import Path
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
-from eetrack.inference.tracker import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig
 from eetrack.io.configfile import to_dict
-from eetrack.io.sequence import SequenceFolder
-from eetrack.reporting.outputs import check_output_folder, write_outputs
+from eetrack.pipeline.run import run_sequence
 
 __all__ = ["BatchError", "Trial", "plan_trials", "row_text", "run_batch", "run_trial"]
 
@@ -151,11 +151,8 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
             if folder.is_dir() and any(folder.iterdir()):
                 raise BatchError(f"{folder}: holds no complete run (report.json); remove it to "
                                  "run the trial again")
-            check_output_folder(folder)
-            with SequenceFolder.open(trial.sequence) as seq:
-                selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
-                result = track(seq, trial.config, selected)
-                report = write_outputs(folder, seq, trial.config, result, figures=figures)
+            report = run_sequence(trial.sequence, trial.config, folder, frames=frames,
+                                  figures=figures, resume=True, progress=False)
     except Exception as err:  # a failed trial is reported, the batch goes on
         return _record(trial, "failed", error=_error_line(err))
     return _record(trial, "complete", report)

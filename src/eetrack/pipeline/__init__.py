@@ -1,0 +1,1 @@
+"""Whole runs: one sequence (:mod:`~eetrack.pipeline.run`), many (:mod:`.batch`)."""

@@ -1,0 +1,120 @@
+"""One tracking run of a sequence, from its folder to an output folder: what ``eetrack track`` does.
+
+:func:`run_sequence` is the one implementation of a run; ``eetrack track``, ``eetrack batch``
+(each trial), ``eetrack demo`` and the benchmark scripts call it. In order:
+
+1. the checks that need no work: the GPU backend (:func:`eetrack.inference.tracker.check_backend`)
+   and the output folder (:func:`eetrack.reporting.outputs.check_output_folder`);
+2. the sequence folder, opened and validated (a Pose2Sim project is named as such, with the
+   command that imports it), and the frames;
+3. the 2D keypoints: those given (a ``keypoints2d.npz`` or an OpenPose/Pose2Sim JSON folder), else
+   the sequence's own ``keypoints2d.npz``, else, when the run must start from keypoints, the
+   detector's (:func:`needs_detection`), which also saves them and the person masks into the
+   sequence folder for the next run;
+4. tracking (:func:`eetrack.inference.tracker.track`) with a checkpoint beside the output folder
+   (``.<out name>.checkpoint``, :func:`eetrack.inference.checkpoint.checkpoint_beside`), from which
+   ``resume`` continues an interrupted run bitwise;
+5. the outputs (:func:`eetrack.reporting.outputs.write_outputs`), then the checkpoint removed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from eetrack.inference.checkpoint import checkpoint_beside
+from eetrack.inference.tracker import TrackConfig, check_backend, track
+from eetrack.io.configfile import to_dict
+from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
+from eetrack.io.sequence import SequenceFolder
+from eetrack.observation.detectors import detect_and_save
+from eetrack.reporting.outputs import check_output_folder, write_outputs
+
+__all__ = ["given_keypoints", "needs_detection", "run_sequence"]
+
+
+def needs_detection(sequence: SequenceFolder, config: TrackConfig, first_frame: int,
+                    given: Keypoints2D | None) -> bool:
+    """Whether a run must detect keypoints before it starts.
+
+    When no keypoints are given and the sequence has no ``keypoints2d.npz``, and the run starts
+    from keypoints: ``init = "auto"``, or ``init = "default"`` without a valid ground-truth pose
+    at the first frame (the default start then triangulates keypoints,
+    :mod:`eetrack.inference.start`).
+    """
+    if given is not None or (sequence.path / KEYPOINTS_FILE).exists():
+        return False
+    gt = sequence.groundtruth
+    no_truth = gt is None or not gt.valid[first_frame]
+    return config.init == "auto" or (config.init == "default" and no_truth)
+
+
+def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoints2D | None:
+    """Keypoints given for a run: a ``keypoints2d.npz`` or an OpenPose JSON folder, or None.
+
+    Returned at the sequence's ``image_scale`` (as :attr:`SequenceFolder.keypoints`).
+    """
+    if path is None:
+        return None
+    path = Path(path)
+    keypoints = (read_openpose_folder(path, sequence.camera_names) if path.is_dir()
+                 else load_keypoints(path))
+    return sequence.at_image_scale(keypoints)
+
+
+def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
+                 frames: Callable[[int], range] | None = None,
+                 keypoints: str | Path | None = None, figures: bool = True,
+                 resume: bool = False, overwrite: bool = False, progress: bool = True) -> dict:
+    """Track a sequence folder into an output folder, as ``eetrack track`` does.
+
+    Parameters
+    ----------
+    sequence : str or Path
+        The sequence folder.
+    config : TrackConfig
+    out : str or Path
+        The output folder to write (docs/conventions.md).
+    frames : callable, optional
+        Given the sequence's frame count, the frames to track (for example
+        ``functools.partial(eetrack.cli.arguments.frame_range, "0:100")``); default all.
+    keypoints : str or Path, optional
+        2D keypoints to use instead of the sequence's own: a ``keypoints2d.npz`` or an
+        OpenPose/Pose2Sim JSON folder.
+    figures : bool
+        Also draw the figures and overlays of the output folder.
+    resume : bool
+        Continue from the checkpoint of an interrupted run of the same configuration, sequence
+        and frames (refused for another run); without one, start from the beginning.
+    overwrite : bool
+        Replace an earlier output in ``out``.
+    progress : bool
+        Show progress bars (detection, tracking).
+
+    Returns
+    -------
+    dict
+        The run's ``report.json``.
+
+    Raises
+    ------
+    ValueError
+        With one line naming the file or option, for anything that stops the run before or
+        during the work (the output folder, the sequence, the keypoints, the detector, the
+        checkpoint, the backend).
+    """
+    out = Path(out)
+    check_backend(config)  # before the keypoint detection and any output
+    check_output_folder(out, overwrite)
+    with SequenceFolder.open(sequence) as seq:
+        selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
+        given = given_keypoints(keypoints, seq)
+        if needs_detection(seq, config, selected[0], given):
+            given = detect_and_save(seq, progress=progress)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        saving = checkpoint_beside(out, to_dict(config), seq.path, selected, resume)
+        result = track(seq, config, selected, progress=progress, keypoints=given,
+                       checkpoint=saving)
+        report = write_outputs(out, seq, config, result, figures=figures)
+    saving.remove()
+    return report
