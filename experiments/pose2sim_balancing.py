@@ -1,20 +1,23 @@
 """The real-video example: Pose2Sim's balancing trial tracked with no ground truth.
 
 Assembles a Pose2Sim project folder from ``../shared/data/pose2sim-balancing`` (symlinks:
-calibration/Calib.qca.txt, videos/, pose/ = the OpenPose BODY_25B JSON, pose-3d/ = Pose2Sim's
-own 3D result), imports it with ``eetrack import pose2sim`` at half resolution, tracks it with
-``--init auto`` (no ground truth anywhere: the run starts from the triangulated keypoints) and
-scores the result against Pose2Sim's filtered 3D result (a markerless reference with 1-3 cm noise
-of its own, not motion capture). With ``--ablation`` it repeats the run with each cue switched
-off in turn (edges, silhouette, keypoints).
+calibration/Calib.qca.txt, videos/, pose-3d/ = Pose2Sim's own 3D result, and with ``--source
+json`` pose/ = the OpenPose BODY_25B JSON), imports it with ``eetrack import pose2sim`` at half
+resolution, tracks it with :func:`eetrack.pipeline.run_sequence` as ``eetrack track`` does
+(``--init auto``: no ground truth anywhere, the run starts from the triangulated keypoints; with
+``--source video`` the keypoints and person masks come from the default detector, BlazePose, run
+by the tracking run itself) and scores the result against Pose2Sim's filtered 3D result (a
+markerless reference with 1-3 cm noise of its own, not motion capture). With ``--ablation`` it
+repeats the run with each cue switched off in turn (edges, silhouette, keypoints) and with each
+foreground (none, the median background, the detector's person masks).
 
-    python experiments/pose2sim_balancing.py [--out runs/pose2sim] [--method apf] [--ablation]
-                                             [--data ../shared/data/pose2sim-balancing]
+    python experiments/pose2sim_balancing.py [--out runs/pose2sim] [--source json|video]
+        [--method apf] [--frames 100] [--ablation] [--data ../shared/data/pose2sim-balancing]
 
 Prints a table (mean and worst-frame joint error, per joint) and writes the joints, the report
-and per-joint and error-over-time figures into OUT/<variant>/ (OUT/<method>_<variant>/ for a
-method other than apf). It draws no overlays; ``eetrack export OUT/<variant> --format video
---sequence OUT/sequence`` renders them.
+and per-joint and error-over-time figures into OUT/<source>/<variant>/ (OUT/<source>/<method>_
+<variant>/ for a method other than apf). It draws no overlays; ``eetrack export OUT/<source>/
+<variant> --format video --sequence OUT/<source>/sequence`` renders them.
 """
 
 from __future__ import annotations
@@ -27,11 +30,13 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
-from eetrack.inference.tracker import TrackConfig, track
+from eetrack.inference.tracker import TrackConfig
+from eetrack.io.configfile import load_config
 from eetrack.io.pose2sim import import_pose2sim, joints_from_trc
 from eetrack.io.sequence import GroundTruth, SequenceFolder
+from eetrack.pipeline.run import run_sequence
 from eetrack.reporting import plots
-from eetrack.reporting.outputs import evaluate_result, write_outputs
+from eetrack.reporting.outputs import evaluate_result, load_joints
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "pose2sim-balancing"
 STATURE_M = 1.72  # PROVENANCE.md: the participant's height
@@ -40,20 +45,25 @@ VARIANTS = {
     "no edges (eq. 4 off)": {"chamfer": {"weight": 0.0}},
     "the paper's cues (no keypoint term, no recovery)": {"keypoints": {"weight": 0.0},
                                                          "recovery": {"enabled": False}},
+    "foreground none": {"features": {"foreground": "none"}},
+    "foreground median": {"features": {"foreground": "median"}},
+    "foreground mask (the detector's)": {"features": {"foreground": "mask"}},
 }
 
 
-def assemble_project(data: Path, project: Path) -> Path:
-    """A Pose2Sim trial folder of symlinks to the shared data."""
+def assemble_project(data: Path, project: Path, with_json: bool = True) -> Path:
+    """A Pose2Sim trial folder of symlinks to the shared data (without pose/ if not with_json)."""
     if project.exists():
         shutil.rmtree(project)
     for sub in ("calibration", "videos", "pose", "pose-3d"):
         (project / sub).mkdir(parents=True)
+    if not with_json:
+        (project / "pose").rmdir()
     (project / "calibration" / "Calib.qca.txt").symlink_to(
         data / "calibration" / "Calib.qca.txt")
     for video in sorted((data / "videos").glob("*.mp4")):
         (project / "videos" / video.name).symlink_to(video)
-    for folder in sorted((data / "reference" / "openpose-2d").iterdir()):
+    for folder in sorted((data / "reference" / "openpose-2d").iterdir()) if with_json else ():
         (project / "pose" / folder.name).symlink_to(folder)
     for trc in sorted((data / "reference").glob("*.trc")):
         (project / "pose-3d" / trc.name).symlink_to(trc)
@@ -65,53 +75,56 @@ def main() -> None:
     parser.add_argument("--out", default="runs/pose2sim")
     parser.add_argument("--data", type=Path, default=DATA,
                         help="the pose2sim-balancing data folder (default ../shared/data/...)")
+    parser.add_argument("--source", choices=("json", "video"), default="json",
+                        help="keypoints: the trial's OpenPose JSON, or detected from the videos")
     parser.add_argument("--method", default="apf")
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ablation", action="store_true")
     args = parser.parse_args()
-    out = Path(args.out)
+    out = Path(args.out) / args.source
     if not (args.data / "videos").is_dir():
         parser.error(f"--data {args.data}: no videos/ folder (the pose2sim-balancing data)")
-    project = assemble_project(args.data.resolve(), out / "project")
+    project = assemble_project(args.data.resolve(), out / "project", args.source == "json")
     seq_path = out / "sequence"
     if seq_path.exists():
         shutil.rmtree(seq_path)
     import_pose2sim(project, seq_path, link=True, image_scale=0.5, stature_m=STATURE_M)
     reference, _ = joints_from_trc(next((project / "pose-3d").glob("*filt*.trc")))
     truth = GroundTruth(reference, np.isfinite(reference).all(axis=(1, 2)))
-    variants = VARIANTS if args.ablation else {"all cues": {}}
-    rows = {}
     with SequenceFolder.open(seq_path) as seq:
         assert seq.groundtruth is None  # the run sees no ground truth
-        for name, overrides in variants.items():
-            config = TrackConfig(method=args.method, seed=args.seed, init="auto")
-            if overrides:
-                from eetrack.io.configfile import load_config
-
-                config = load_config(TrackConfig, None, {"method": args.method,
-                                                         "seed": args.seed, "init": "auto",
-                                                         **overrides})
-            result = track(seq, config, range(args.frames), progress=True)
-            variant = name.split(" (")[0].replace(" ", "_").replace(",", "")
-            folder = out / (variant if args.method == "apf" else f"{args.method}_{variant}")
-            report = write_outputs(folder, seq, config, result, figures=False)
-            scores = evaluate_result(result.joints, result.frames, truth)
-            (folder / "reference_errors.json").write_text(json.dumps(scores, indent=2))
-            plots.per_joint_error_bars({name: scores["per_joint_error_mm"]},
-                                       folder / "per_joint_error.png",
-                                       title="Joint error against Pose2Sim's 3D result")
-            per_frame = np.array([np.nan if v is None else v
-                                  for v in scores["per_frame_error_mm"]])
-            plots.error_over_time(result.frames[1:], {name: per_frame},
-                                  folder / "error_over_time.png", threshold_mm=150.0)
-            rows[name] = (scores, report)
-    print(f"\n{args.method}, {args.frames} frames, 4 cameras at half resolution, --init auto")
-    print("| variant | mean (mm) | worst frame (mm) | frames lost | s/frame |")
-    print("|---|---|---|---|---|")
+    variants = VARIANTS if args.ablation else {"all cues": {}}
+    rows = {}
+    for name, overrides in variants.items():
+        config = load_config(TrackConfig, None, {"method": args.method, "seed": args.seed,
+                                                 "init": "auto", **overrides})
+        variant = name.split(" (")[0].replace(" ", "_").replace(",", "")
+        folder = out / (variant if args.method == "apf" else f"{args.method}_{variant}")
+        try:
+            report = run_sequence(seq_path, config, folder, overwrite=True, figures=False,
+                                  frames=lambda n: range(min(n, args.frames)))
+        except ValueError as err:  # e.g. the mask foreground of a sequence without masks
+            print(f"{name}: {err}")
+            continue
+        joints, frames = load_joints(folder)
+        scores = evaluate_result(joints, frames, truth)
+        (folder / "reference_errors.json").write_text(json.dumps(scores, indent=2))
+        plots.per_joint_error_bars({name: scores["per_joint_error_mm"]},
+                                   folder / "per_joint_error.png",
+                                   title="Joint error against Pose2Sim's 3D result")
+        per_frame = np.array([np.nan if v is None else v for v in scores["per_frame_error_mm"]])
+        plots.error_over_time(frames[1:], {name: per_frame}, folder / "error_over_time.png",
+                              threshold_mm=150.0)
+        rows[name] = (scores, report)
+    print(f"\n{args.method}, {args.frames} frames, 4 cameras at half resolution, --init auto, "
+          f"keypoints from {'the JSON' if args.source == 'json' else 'BlazePose'}")
+    print("| variant | mean (mm) | worst frame (mm) | frames lost | foreground | s/frame |")
+    print("|---|---|---|---|---|---|")
     for name, (scores, report) in rows.items():
         print(f"| {name} | {scores['mean_error_mm']:.1f} | {scores['max_frame_error_mm']:.1f} |"
-              f" {len(report['lost_frames'])} | {report['seconds_per_frame']:.2f} |")
+              f" {len(report['lost_frames'])} | {report.get('foreground')} |"
+              f" {report['seconds_per_frame']:.2f} |")
     scores = rows["all cues"][0]
     print("\nper joint (mm): " + ", ".join(f"{j} {scores['per_joint_error_mm'][j]:.0f}"
                                            for j in JOINT_NAMES))

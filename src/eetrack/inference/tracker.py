@@ -180,8 +180,8 @@ class TrackResult:
     limb_evaluations_per_frame : ndarray of shape (T - 1,) int
         The part of them spent by the limb filters (``ee``; zeros otherwise).
     shape : BodyShape
-    foreground : bool
-        Whether edges were gated by a foreground mask.
+    foreground : {"median", "mask"} or None
+        The foreground that gated the edges and fed the silhouette term (None: none).
     limbs : ndarray of shape (T, 4, 2, 3) or None
         ``ee``: the end-effector estimates (proximal and distal joint of l_forearm, r_forearm,
         l_shin, r_shin; row 0 is the initial pose's).
@@ -202,7 +202,7 @@ class TrackResult:
     evaluations_per_frame: np.ndarray
     limb_evaluations_per_frame: np.ndarray
     shape: BodyShape
-    foreground: bool
+    foreground: str | None
     limbs: np.ndarray | None = None
     swaps: dict = field(default_factory=dict)
     limbs_fused: np.ndarray | None = None
@@ -429,7 +429,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            joints=np.array(joints), seconds_per_frame=np.array(seconds),
                            evaluations_per_frame=np.array(evaluations),
                            limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
-                           foreground=extractor.use_foreground, start=start.report(),
+                           foreground=extractor.source, start=start.report(),
                            keypoints=None if subject is None else subject.report(),
                            health_mm=np.array(health) if recover else None,
                            recovered_frames=recovered, threads=numba.get_num_threads(),

@@ -123,6 +123,9 @@ def save_masks(path, masks: PersonMasks) -> Path:
         with os.fdopen(handle, "wb") as f:
             np.savez_compressed(f, bits=masks.bits, present=masks.present,
                                 metadata=np.array(json.dumps(metadata)))
+        umask = os.umask(0)
+        os.umask(umask)
+        temporary.chmod(0o666 & ~umask)  # mkstemp's 0600 is not what a user's files have
         os.replace(temporary, path)
     finally:
         temporary.unlink(missing_ok=True)

@@ -165,10 +165,10 @@ class BlazePoseDetector:
         rgb.flags.writeable = False
         if self._started:
             result = self._pose.process(rgb)
-        else:  # the graph starts on the first frame, and talks while it does
+        else:  # the landmark model starts on the first frame with a person, and talks then
             with _quiet_native_stderr():
                 result = self._pose.process(rgb)
-            self._started = True
+            self._started = result.pose_landmarks is not None
         self.mask = None
         if result.pose_landmarks is None:
             return np.full((self.n_keypoints, 2), np.nan), np.zeros(self.n_keypoints)

@@ -1,0 +1,272 @@
+"""One way to run a sequence: `eetrack track`, `eetrack batch` and run_sequence on raw video.
+
+A raw sequence has images and a calibration only (no ground truth, no keypoints): the run detects
+keypoints and person masks with the default set-up's BlazePose, starts from them and tracks. The
+tests that detect need MediaPipe (the set-up installs it) and are skipped without it.
+"""
+
+import dataclasses
+import functools
+import json
+import shutil
+import warnings
+
+import cv2
+import numpy as np
+import pytest
+from distributed import LocalCluster
+
+from eetrack.cli import main
+from eetrack.inference import tracker
+from eetrack.inference.checkpoint import checkpoint_beside
+from eetrack.inference.tracker import TrackConfig, _model_masks
+from eetrack.io.keypoints import KEYPOINTS_FILE
+from eetrack.io.person_masks import MASKS_FILE, MaskError, PersonMasks, load_masks, save_masks
+from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
+from eetrack.pipeline import run
+from eetrack.pipeline.run import run_sequence
+
+QUICK = "particles = 60\nlayers = 2\n[chamfer]\nedge_points = 30\n"
+RUN = ["--frames", "0:5", "--seed", "3", "--no-figures"]
+
+
+def joints(folder):
+    with np.load(folder / "joints.npz") as data:
+        return data["joints"]
+
+
+def raw_copy(sequence, folder):
+    """A copy of a rendered sequence without its ground truth: images and a calibration."""
+    copy = shutil.copytree(sequence, folder)
+    (copy / "groundtruth.npz").unlink()
+    return copy
+
+
+def blank_camera(sequence, camera):
+    """Paint every image of one camera a uniform grey (nobody in view)."""
+    for image in sorted((sequence / "images" / camera).iterdir()):
+        cv2.imwrite(str(image), np.full_like(cv2.imread(str(image)), 128))
+
+
+@pytest.fixture
+def mediapipe():
+    return pytest.importorskip("mediapipe.python.solutions.pose")
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    path = tmp_path_factory.mktemp("config") / "quick.toml"
+    path.write_text(QUICK)
+    return path
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """A scheduler with one worker in this process (so that a monkeypatch reaches the trials)."""
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                      host="127.0.0.1", dashboard_address=None) as cluster:
+        yield cluster.scheduler_address
+
+
+# ----------------------------------------------------------------------- track and batch alike
+def test_batch_of_raw_sequences_detects_and_gives_the_joints_of_track(
+        mediapipe, small_sequence, quick, tmp_path, capsys):
+    singles, batched = {}, []
+    for name in ("raw_a", "raw_b"):
+        seq = raw_copy(small_sequence, tmp_path / "single" / name)
+        if name == "raw_b":  # a second, different sequence: its first camera mirrored
+            for image in sorted((seq / "images").iterdir())[0].iterdir():
+                cv2.imwrite(str(image), cv2.imread(str(image))[:, ::-1])
+        assert main(["track", str(seq), "--out", str(tmp_path / "track" / name),
+                     "--config", str(quick), *RUN]) == 0
+        assert (seq / KEYPOINTS_FILE).is_file() and (seq / MASKS_FILE).is_file()
+        singles[name] = joints(tmp_path / "track" / name)
+        batched.append(shutil.copytree(seq, tmp_path / "batch_input" / name,
+                                       ignore=shutil.ignore_patterns(KEYPOINTS_FILE, MASKS_FILE)))
+    assert not np.array_equal(singles["raw_a"], singles["raw_b"])
+    out = tmp_path / "batch"
+    assert main(["batch", *map(str, batched), "--out", str(out), "--workers", "2",
+                 "--configs", str(quick), *RUN]) == 0
+    for seq in batched:  # the batch detected, as track did, and tracked the same
+        assert (seq / KEYPOINTS_FILE).is_file() and (seq / MASKS_FILE).is_file()
+        assert np.array_equal(joints(out / f"{seq.name}__quick"), singles[seq.name])
+        report = json.loads((out / f"{seq.name}__quick" / "report.json").read_text())
+        assert report["start"]["mode"] == "auto" and report["status"] == "complete"
+    assert "2 complete" in (out / "batch.md").read_text()
+    capsys.readouterr()
+
+
+def test_an_interrupted_batch_trial_resumes_from_its_checkpoint(
+        small_sequence, scheduler, tmp_path, monkeypatch):
+    config = TrackConfig(particles=60, layers=2, seed=3)
+    def frames(n):
+        return range(0, 9)
+
+    whole = run_sequence(small_sequence, config, tmp_path / "whole", frames=frames,
+                         figures=False, progress=False)
+    assert whole["status"] == "complete"
+    monkeypatch.setattr(run, "checkpoint_beside", functools.partial(checkpoint_beside, every=2))
+    real, calls = tracker.ImageObservation.for_frame, []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        if stop and len(calls) == 6:  # Ctrl-C while tracking the 6th frame
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tracker.ImageObservation, "for_frame", counted)
+    out = tmp_path / "batch"
+    stop = True
+    with pytest.raises(KeyboardInterrupt):  # as the batch's worker would have been
+        run_sequence(small_sequence, config, out / "walk", frames=frames, figures=False,
+                     progress=False)
+    assert (out / ".walk.checkpoint").is_file() and not (out / "walk").exists()
+    stop, calls[:] = False, []
+    assert main(["batch", str(small_sequence), "--out", str(out), "--scheduler", scheduler,
+                 "--particles", "60", "--layers", "2", "--frames", "0:9", "--seed", "3",
+                 "--no-figures"]) == 0
+    assert len(calls) == 4  # frames 5-8: resumed after the 4 frames saved, not from the start
+    assert np.array_equal(joints(out / "walk"), joints(tmp_path / "whole"))
+    assert not (out / ".walk.checkpoint").exists()
+
+
+# ------------------------------------------------------------------------------ bad input
+def test_a_pose2sim_project_given_as_a_sequence_says_how_to_import_it(tmp_path, capsys):
+    project = tmp_path / "project"
+    for sub in ("calibration", "videos"):
+        (project / sub).mkdir(parents=True)
+    assert main(["track", str(project), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "a Pose2Sim project" in err
+    assert f"eetrack import pose2sim {project} --out SEQ" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_video_where_nobody_is_detected_is_one_line_and_writes_nothing(
+        mediapipe, small_sequence, tmp_path, capsys):
+    seq = raw_copy(small_sequence, tmp_path / "empty")
+    for camera in (seq / "images").iterdir():
+        blank_camera(seq, camera.name)
+    assert main(["track", str(seq), "--out", str(tmp_path / "out"), *RUN]) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.split("\n") if "error:" in line]  # beside the progress bars
+    assert len(lines) == 1 and "found nobody in any of the 24 frames" in lines[0]
+    assert lines[0].startswith("eetrack track: error: ") and str(seq) in lines[0]
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists() and not (seq / KEYPOINTS_FILE).exists()
+
+
+def test_a_camera_that_never_sees_anybody_is_named_and_the_run_goes_on(
+        mediapipe, small_sequence, quick, tmp_path):
+    seq = raw_copy(small_sequence, tmp_path / "one_blind")
+    with SequenceFolder.open(seq) as opened:
+        blind = opened.camera_names[1]
+    blank_camera(seq, blind)
+    with pytest.warns(UserWarning, match="found nobody in camera") as warned:
+        assert main(["track", str(seq), "--out", str(tmp_path / "out"), "--config",
+                     str(quick), *RUN]) == 0
+    named = [str(w.message) for w in warned if "found nobody" in str(w.message)]
+    assert len(named) == 1 and f"camera {blind!r}" in named[0] and str(seq) in named[0]
+    assert (tmp_path / "out" / "joints.npz").is_file()
+
+
+def test_a_read_only_sequence_keeps_its_detections_for_the_run(
+        mediapipe, small_sequence, quick, tmp_path, monkeypatch):
+    seq = raw_copy(small_sequence, tmp_path / "read_only")
+
+    def refuse(path, *args):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr("eetrack.observation.detectors.save_masks", refuse)
+    config = TrackConfig(particles=60, layers=2, seed=3)
+    config = dataclasses.replace(config, features=dataclasses.replace(config.features,
+                                                                      foreground="mask"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = run_sequence(seq, config, tmp_path / "out", frames=lambda n: range(4),
+                              figures=False, progress=False)
+    assert any("cannot be saved there" in str(w.message) for w in caught)
+    assert report["foreground"] == "mask"  # the masks of memory served the run
+    assert not (seq / MASKS_FILE).exists()
+
+
+# ---------------------------------------------------------------------------- person masks
+def random_masks(rng, T=4, C=2, size=(40, 30)):
+    w, h = size
+    masks = rng.random((T, C, h, w)) < 0.3
+    present = rng.random((T, C)) < 0.8
+    return PersonMasks.from_masks(masks * present[..., None, None], present,
+                                  [(4 * w, 4 * h)] * C, ["a", "b"]), masks
+
+
+def test_masks_round_trip_bit_for_bit_and_scale_to_the_image(tmp_path):
+    masks, raw = random_masks(np.random.default_rng(0))
+    back = load_masks(save_masks(tmp_path / MASKS_FILE, masks))
+    assert np.array_equal(back.bits, masks.bits) and np.array_equal(back.present, masks.present)
+    assert back.camera_names == ("a", "b") and back.image_sizes == ((160, 120),) * 2
+    t, c = np.argwhere(masks.present)[0]
+    assert np.array_equal(back.stored(t, c), raw[t, c])
+    big = back.mask(t, c, (160, 120))
+    assert big.shape == (120, 160)
+    # each stored pixel is a 4x4 block of the image (inside the blocks, away from their edges)
+    assert np.array_equal(big[1::4, 1::4], raw[t, c])
+    t, c = np.argwhere(~masks.present)[0]
+    assert back.mask(t, c, (160, 120)) is None
+
+
+@pytest.mark.parametrize(("damage", "message"), [
+    (lambda p: p.write_bytes(p.read_bytes()[:100]), "not a readable .npz"),
+    (lambda p: p.write_bytes(b""), "the file is empty"),
+    (lambda p: np.savez(str(p), bits=np.zeros((1, 2, 3, 4), np.uint8)), "missing array(s)"),
+])
+def test_a_corrupt_mask_file_is_named_in_one_line(damage, message, tmp_path):
+    path = save_masks(tmp_path / MASKS_FILE, random_masks(np.random.default_rng(1))[0])
+    damage(path)
+    with pytest.raises(MaskError, match=r"masks\.npz") as caught:
+        load_masks(path)
+    assert message in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_masks_of_the_wrong_size_or_cameras_are_refused_by_the_sequence(small_sequence,
+                                                                       tmp_path, capsys):
+    seq = shutil.copytree(small_sequence, tmp_path / "seq")
+    with SequenceFolder.open(seq) as opened:
+        names, T = opened.camera_names, opened.n_frames
+    ok = np.ones((T, len(names)), bool)
+    wrong = PersonMasks.from_masks(np.zeros((T, len(names), 12, 16)), ok,
+                                   [(640, 480)] * len(names), names)
+    save_masks(seq / MASKS_FILE, wrong)
+    with SequenceFolder.open(seq) as opened, pytest.raises(MaskError, match="640x480 images"):
+        opened.person_masks  # noqa: B018
+    (tmp_path / "mask.toml").write_text('[features]\nforeground = "mask"\n')
+    assert main(["track", str(seq), "--out", str(tmp_path / "out"), "--config",
+                 str(tmp_path / "mask.toml"), *RUN]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(seq / MASKS_FILE) in err
+    save_masks(seq / MASKS_FILE, PersonMasks.from_masks(
+        np.zeros((T, 2, 12, 16)), ok[:, :2], [(320, 240)] * 2, names[:2]))
+    with SequenceFolder.open(seq) as opened, pytest.raises(MaskError, match="cameras"):
+        opened.person_masks  # noqa: B018
+
+
+def test_detected_masks_cover_the_rendered_person(mediapipe, small_sequence, tmp_path):
+    seq = shutil.copytree(small_sequence, tmp_path / "seq")
+    assert main(["detect", str(seq)]) == 0
+    with SequenceFolder.open(seq) as opened:
+        masks = opened.person_masks
+        shape = body_shape_for(opened, opened.groundtruth.joints[0])
+        ious = []
+        for t in range(0, opened.n_frames, 4):
+            truth = _model_masks(opened.groundtruth.joints[t][None], shape, opened.cameras)
+            for c, cam in enumerate(opened.cameras):
+                found = masks.mask(t, c, cam.size)
+                if found is not None:
+                    ious.append((found & truth[c]).sum() / (found | truth[c]).sum())
+    # the cone model is not the rendered body's outline, so the overlap is not complete
+    assert len(ious) >= 15 and np.median(ious) > 0.5, np.round(ious, 2)
+    assert (seq / MASKS_FILE).stat().st_size < 200_000
+
+
+def test_a_missing_sequence_is_still_one_line():
+    with pytest.raises(SequenceError, match="no such directory"):
+        SequenceFolder.open("/nonexistent/eetrack/sequence")
