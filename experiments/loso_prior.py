@@ -20,9 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.sequence import SequenceFolder
-from eetrack.reporting.outputs import write_outputs
+from eetrack.inference.tracker import TrackConfig
+from eetrack.pipeline.run import run_sequence
 from eetrack.synthetic.sequences import synthesize_from_mocap
 from eetrack.training.prior import train_prior
 
@@ -52,18 +51,17 @@ def main() -> None:
                 synthesize_from_mocap(seq_path, motion, seed=k)
             prior_path = args.out / f"prior_without_{subject}_for_{motion.stem}.npz"
             train_prior(others, prior_path, body=seq_path)
-            with SequenceFolder.open(seq_path) as seq:
-                for prior in ("none", str(prior_path)):
-                    config = TrackConfig(method="apf", prior=prior)
-                    result = track(seq, config)
-                    name = "random walk" if prior == "none" else "PCA prior"
-                    report = write_outputs(args.out / f"track_{motion.stem}_{prior != 'none'}",
-                                           seq, config, result, figures=False)
-                    rows.append((motion.stem, name, report["mean_error_mm"],
-                                 report["max_frame_error_mm"],
-                                 report["likelihood_evaluations_per_frame"]))
-                    print(f"{rows[-1][0]:>10} {name:>12} {rows[-1][2]:>8.1f} {rows[-1][3]:>8.1f} "
-                          f"{rows[-1][4]:>11,.0f}", flush=True)
+            for prior in ("none", str(prior_path)):
+                config = TrackConfig(method="apf", prior=prior)
+                name = "random walk" if prior == "none" else "PCA prior"
+                report = run_sequence(seq_path, config,
+                                      args.out / f"track_{motion.stem}_{prior != 'none'}",
+                                      overwrite=True, figures=False, progress=False)
+                rows.append((motion.stem, name, report["mean_error_mm"],
+                             report["max_frame_error_mm"],
+                             report["likelihood_evaluations_per_frame"]))
+                print(f"{rows[-1][0]:>10} {name:>12} {rows[-1][2]:>8.1f} {rows[-1][3]:>8.1f} "
+                      f"{rows[-1][4]:>11,.0f}", flush=True)
     for name in ("random walk", "PCA prior"):
         errors = np.array([r[2] for r in rows if r[1] == name])
         worst = max(r[3] for r in rows if r[1] == name)

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.sequence import SequenceFolder
-from eetrack.reporting.outputs import write_outputs
+from eetrack.inference.tracker import TrackConfig
+from eetrack.pipeline.run import run_sequence
 from eetrack.synthetic.sequences import synthesize
 
 
@@ -38,18 +37,17 @@ def main() -> None:
         path = out / f"walk_{seed}"
         if not path.exists():
             synthesize(path, n_frames=args.frames, seed=seed)
-        with SequenceFolder.open(path) as seq:
-            for method in args.methods:
-                config = TrackConfig(method=method)
-                result = track(seq, config, range(args.frames))
-                report = write_outputs(out / f"track_{seed}_{method}", seq, config, result,
-                                       figures=False)
-                row = (seed, method, report["mean_error_mm"], report["max_frame_error_mm"],
-                       report["relative_mean_error_mm"], report["seconds_per_frame"],
-                       report["likelihood_evaluations_per_frame"])
-                rows.append(row)
-                print(f"{row[0]:>4} {row[1]:>6} {row[2]:>8.1f} {row[3]:>8.1f} {row[4]:>7.1f} "
-                      f"{row[5]:>8.3f} {row[6]:>11,.0f}", flush=True)
+        for method in args.methods:
+            config = TrackConfig(method=method)
+            report = run_sequence(path, config, out / f"track_{seed}_{method}", overwrite=True,
+                                  frames=lambda n: range(min(n, args.frames)), figures=False,
+                                  progress=False)
+            row = (seed, method, report["mean_error_mm"], report["max_frame_error_mm"],
+                   report["relative_mean_error_mm"], report["seconds_per_frame"],
+                   report["likelihood_evaluations_per_frame"])
+            rows.append(row)
+            print(f"{row[0]:>4} {row[1]:>6} {row[2]:>8.1f} {row[3]:>8.1f} {row[4]:>7.1f} "
+                  f"{row[5]:>8.3f} {row[6]:>11,.0f}", flush=True)
     for method in args.methods:
         mine = np.array([r[2:] for r in rows if r[1] == method], dtype=float)
         print(f"{'mean':>4} {method:>6} {mine[:, 0].mean():>8.1f} {mine[:, 1].max():>8.1f} "
