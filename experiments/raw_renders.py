@@ -58,7 +58,7 @@ def main() -> None:
     parser.add_argument("--method", default="apf")
     parser.add_argument("--foregrounds", nargs="+", default=["auto", "median", "mask", "none"])
     args = parser.parse_args()
-    rows = []
+    rows, failed = [], []
     for name in SEQUENCES:
         seq = render(args.out / "sequences", name, args.frames)
         for stale in (KEYPOINTS_FILE, MASKS_FILE):  # detected by the first run of each
@@ -66,8 +66,13 @@ def main() -> None:
         for foreground in args.foregrounds:
             config = load_config(TrackConfig, None, {"method": args.method, "init": "auto",
                                                      "features": {"foreground": foreground}})
-            report = run_sequence(seq, config, args.out / "runs" / f"{name}_{foreground}",
-                                  overwrite=True, figures=False, progress=False)
+            try:
+                report = run_sequence(seq, config, args.out / "runs" / f"{name}_{foreground}",
+                                      overwrite=True, figures=False, progress=False)
+            except ValueError as err:  # a run that cannot start is a row of its own
+                print(f"{name} {foreground}: failed: {err}", flush=True)
+                failed.append((name, foreground, str(err)))
+                continue
             rows.append((name, foreground, report))
             print(f"{name} {foreground}: {report['mean_error_mm']:.1f} mm", flush=True)
     print(f"\n{args.method}, {args.frames} frames, init auto (BlazePose keypoints and masks)")
@@ -77,6 +82,8 @@ def main() -> None:
         print(f"| {name} | {foreground} | {r.get('foreground')} | {r['mean_error_mm']:.1f} | "
               f"{r['max_frame_error_mm']:.1f} | {len(r['lost_frames'])} | "
               f"{r['seconds_per_frame']:.2f} |")
+    for name, foreground, err in failed:
+        print(f"| {name} | {foreground} | failed: {err} | | | | |")
     for foreground in args.foregrounds:
         errors = [r["mean_error_mm"] for _, f, r in rows if f == foreground]
         print(f"mean over sequences, foreground {foreground}: {np.mean(errors):.1f} mm")

@@ -317,13 +317,13 @@ def _raising(error):
 ])
 def test_interruptions_and_unexpected_errors_are_one_line(error, code, expected, paths, capsys,
                                                          monkeypatch):
-    monkeypatch.setattr("eetrack.inference.tracker.track", _raising(error))
+    monkeypatch.setattr("eetrack.pipeline.run.track", _raising(error))
     assert run(TRACK, paths, capsys) == (code, expected)
     assert not paths["out"].exists()
 
 
 def test_debug_shows_the_traceback(paths, monkeypatch):
-    monkeypatch.setattr("eetrack.inference.tracker.track", _raising(RuntimeError("boom")))
+    monkeypatch.setattr("eetrack.pipeline.run.track", _raising(RuntimeError("boom")))
     with pytest.raises(RuntimeError, match="boom"):
         main(["--debug", *(a.format(**paths) for a in TRACK)])
 
