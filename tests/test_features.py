@@ -371,10 +371,18 @@ def test_an_image_without_a_mask_takes_its_cameras_nearest_mask():
                                   seq.person_masks.mask(6, 0, (160, 64)))
 
 
-def test_auto_takes_the_masks_when_the_median_holds_a_subject_who_stands_still():
+def test_auto_takes_the_masks_first_then_the_median():
     moving = MaskedSequence()
     ex = FeatureExtractor(moving, FeatureConfig(foreground="auto"))
-    assert ex.choose_foreground(3, [moving.square_mask(3)] * 2) == "median"
+    assert ex.choose_foreground(3, [moving.square_mask(3)] * 2) == "mask"
+    elsewhere = MaskedSequence()  # masks of someone else: not usable, the median is
+    elsewhere.person_masks = MaskedSequence(step=-1).person_masks
+    ex = FeatureExtractor(elsewhere, FeatureConfig(foreground="auto"))
+    assert not ex.foreground_usable(12, [elsewhere.square_mask(12)] * 2, "mask")
+    assert ex.choose_foreground(12, [elsewhere.square_mask(12)] * 2) == "median"
+    unmasked = FakeSequence()
+    ex = FeatureExtractor(unmasked, FeatureConfig(foreground="auto"))
+    assert ex.choose_foreground(3, [unmasked.square_mask(3)] * 2) == "median"
     still = MaskedSequence(step=0)  # the square never moves: the median background holds it
     ex = FeatureExtractor(still, FeatureConfig(foreground="auto"))
     assert not ex.foreground_usable(3, [still.square_mask(3)] * 2, "median")

@@ -19,6 +19,7 @@ kinematics, and that frame is not counted in the error.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from functools import cache
@@ -41,6 +42,7 @@ from eetrack.inference.methods import (
     METHODS,
 )
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
+from eetrack.inference.refine import RefineConfig, refine_trajectory
 from eetrack.inference.start import INIT_MODES, Start, complete_joints, measure_body
 from eetrack.inference.threads import tracking_threads
 from eetrack.io.configfile import check_fields
@@ -93,9 +95,10 @@ class TrackConfig:
         lets the limbs drift).
     resample : str
         Resampling scheme (:data:`eetrack.inference.filters.RESAMPLERS`).
-    features, chamfer, silhouette, keypoints, dynamics, endeffectors, recovery
+    features, chamfer, silhouette, keypoints, dynamics, endeffectors, recovery, refine
         Image features, the observation model (eq. 4, the silhouette and the keypoint terms),
-        the random-walk motion model, the limb filters of ``ee`` and the loss detection.
+        the random-walk motion model, the limb filters of ``ee``, the loss detection and the
+        offline refinement of the trajectory.
     """
 
     method: str = "apf"
@@ -115,6 +118,7 @@ class TrackConfig:
     dynamics: RandomWalkConfig = field(default_factory=RandomWalkConfig)
     endeffectors: EndEffectorConfig = field(default_factory=EndEffectorConfig)
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -193,6 +197,9 @@ class TrackResult:
         from the pose or unseen).
     threads : int
         numba threads the run used (cores, for ``seconds_per_frame``).
+    refinement : dict or None
+        What the offline refinement of ``joints`` did (:func:`eetrack.inference.refine.
+        refine_trajectory`'s ``info``); None when it did not run.
     """
 
     frames: np.ndarray
@@ -211,6 +218,7 @@ class TrackResult:
     health_mm: np.ndarray | None = None
     recovered_frames: list = field(default_factory=list)
     threads: int = 1
+    refinement: dict | None = None
 
 
 def state_model(config: TrackConfig, shape: BodyShape, fps: float,
@@ -292,7 +300,25 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         raise ValueError(f"need at least two frames to track, got {len(frames)}")
     check_backend(config)
     with tracking_threads():
-        return _track(sequence, config, frames, progress, keypoints, checkpoint)
+        result = _track(sequence, config, frames, progress, keypoints, checkpoint)
+    return _refined(result, sequence, config, keypoints)
+
+
+def _refined(result: TrackResult, sequence, config: TrackConfig,
+             keypoints: Keypoints2D | None) -> TrackResult:
+    """The result with its joints refined over the whole trial (:mod:`eetrack.inference.refine`).
+
+    Only where there are 2D keypoints (given, or the sequence's) and ``[refine] enabled``; the
+    poses stay the filter's.
+    """
+    keypoints = keypoints if keypoints is not None else sequence.keypoints
+    if not config.refine.enabled or keypoints is None:
+        return result
+    subject = subject_keypoints(keypoints, sequence.cameras, result.frames,
+                                config.keypoints.min_confidence)
+    joints, info = refine_trajectory(result.joints, subject.xy, subject.confidence,
+                                     sequence.cameras, sequence.fps, config.refine)
+    return dataclasses.replace(result, joints=joints, refinement=info)
 
 
 def check_backend(config: TrackConfig) -> None:

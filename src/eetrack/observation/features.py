@@ -54,7 +54,7 @@ class FeatureConfig:
     foreground : {"auto", "median", "mask", "none"}
         The foreground that gates the edges and feeds the silhouette term: "median" the
         median-background mask, "mask" the detector's person masks (the sequence's
-        ``masks.npz``), "none" no foreground, "auto" the first of median and mask that looks
+        ``masks.npz``), "none" no foreground, "auto" the first of mask and median that looks
         usable at the start (see :meth:`FeatureExtractor.choose_foreground`).
     background_frames : int
         Frames spread over the sequence used for the median background.
@@ -278,14 +278,17 @@ class FeatureExtractor:
     def choose_foreground(self, t: int, model_masks: list[np.ndarray]) -> str | None:
         """Settle the "auto" foreground from a frame with a known pose, and return it.
 
-        The median background when it is usable (:meth:`foreground_usable`), else the person
-        masks when the sequence has them and they are usable, else none. The other modes keep
+        The detector's person masks when the sequence has them and they are usable
+        (:meth:`foreground_usable`), else the median background when it is usable, else none.
+        The masks come first: on held-out renders they were as good as or better than the
+        median background (``experiments/raw_renders.py``), and on a subject who stands still
+        the median holds the subject. The other modes keep
         their foreground. The cache is cleared when the choice changes it.
         """
         if self.config.foreground != "auto":
             return self.source
-        candidates = [s for s, have in (("median", self.background is not None),
-                                        ("mask", self.masks is not None)) if have]
+        candidates = [s for s, have in (("mask", self.masks is not None),
+                                        ("median", self.background is not None)) if have]
         chosen = next((s for s in candidates if self.foreground_usable(t, model_masks, s)), None)
         if chosen != self.source:
             self._collect_all()  # computed with the old foreground

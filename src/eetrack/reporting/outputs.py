@@ -137,6 +137,7 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "cameras": sequence.camera_names,
         "foreground_gating": result.foreground is not None,
         "foreground": result.foreground,
+        "refinement": result.refinement,
         "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
         # a first run also compiles numba's kernels in its first tracked frame
         "seconds_first_frame": float(result.seconds_per_frame[0]),
