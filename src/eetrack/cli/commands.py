@@ -13,7 +13,7 @@ from eetrack.cli.arguments import frame_range, names
 
 __all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
            "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_synth",
-           "cmd_track", "cmd_train_appearance", "cmd_train_prior"]
+           "cmd_track", "cmd_train_appearance", "cmd_train_prior", "cmd_view"]
 
 
 def _track_config(args):
@@ -240,7 +240,19 @@ def _demo(args, out: Path) -> None:
         print(f"{name}: ", end="")
         report = _run_track(seq_path, out / name, config, None, True)
         _print_report(report, out / name)
+        from eetrack.reporting.viewer import write_viewer  # the 3D viewer page of the run
+        print(f"3D viewer: {write_viewer(out / name, sequence=seq_path)}")
     print(f"demo finished in {time.perf_counter() - start:.0f} s")
+
+
+def cmd_view(args) -> None:
+    """``eetrack view``: the 3D viewer page of an output folder (and its screenshot)."""
+    from eetrack.reporting.viewer import screenshot, write_viewer
+
+    path = write_viewer(args.output, args.out, args.sequence)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): open it in a web browser")
+    if args.screenshot:
+        print(f"wrote {screenshot(path, args.screenshot, frame=args.frame)}")
 
 
 def cmd_train_appearance(args) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from eetrack.geometry.body import JOINT_NAMES, PART_NAMES, BodyShape
+from eetrack.geometry.body import JOINT_NAMES, PART_JOINTS, PART_NAMES, BodyShape
 from eetrack.geometry.projection import (
     NEAR_M,
     ContourTemplate,
@@ -30,6 +30,7 @@ from eetrack.geometry.projection import (
     project_parts,
 )
 from eetrack.io.sequence import GroundTruth, SequenceFolder
+from eetrack.reporting.plots import skeleton_3d_image
 
 __all__ = [
     "GROUNDTRUTH_COLOR",
@@ -37,6 +38,7 @@ __all__ = [
     "SKELETON_BONES",
     "draw_cones",
     "draw_skeleton",
+    "frame_3d_view",
     "overlay_grid",
     "overlay_video",
     "save_overlays",
@@ -358,7 +360,45 @@ def _frame_overlay(sequence: SequenceFolder, joints: np.ndarray, frame: int, rad
         views.append(view)
     _draw_legend(views[0], _legend_rows(True, gt_joints is not None))  # once per grid
     labels = [f"{name}  frame {frame}" for name in sequence.camera_names]
+    cols = int(np.ceil(np.sqrt(len(views))))
+    if cols * int(np.ceil(len(views) / cols)) > len(views):  # an empty tile: a 3D view there
+        views.append(frame_3d_view(sequence, joints, gt_joints, views[0].shape[1::-1]))
+        labels.append(f"3D  frame {frame}")
     return tile_images(views, labels, max_width)
+
+
+def _bone_colors() -> list:
+    """RGB colours in [0, 1] of :data:`SKELETON_BONES`: a bone's part's, else the torso's."""
+    part_of = {tuple(PART_JOINTS[s]): name for s, name in enumerate(PART_NAMES)}
+    return [tuple(c / 255 for c in PART_COLORS[part_of.get(tuple(b), "torso")][::-1])
+            for b in SKELETON_BONES.tolist()]
+
+
+def frame_3d_view(sequence: SequenceFolder, joints: np.ndarray, gt_joints: np.ndarray | None,
+                  size: tuple[int, int]) -> np.ndarray:
+    """A 3D view of one frame's estimated skeleton (part colours) and ground truth (green).
+
+    Parameters
+    ----------
+    sequence : SequenceFolder
+        Its cameras' centres are marked where they fall in the view.
+    joints : ndarray of shape (15, 3)
+        Estimated joints; not drawn when not all finite.
+    gt_joints : ndarray of shape (15, 3) or None
+    size : (int, int)
+        Width and height, pixels.
+
+    Returns
+    -------
+    ndarray of shape (H, W, 3), uint8, BGR
+        :func:`eetrack.reporting.plots.skeleton_3d_image`.
+    """
+    skeletons = [(joints, SKELETON_BONES, _bone_colors())]
+    if gt_joints is not None:
+        green = tuple(c / 255 for c in GROUNDTRUTH_COLOR[::-1])
+        skeletons.insert(0, (gt_joints, SKELETON_BONES, [green] * len(SKELETON_BONES)))
+    centres = np.array([-cam.R.T @ cam.t for cam in sequence.cameras])
+    return skeleton_3d_image(skeletons, size, cameras=centres)
 
 
 def save_overlays(sequence: SequenceFolder, result_joints: np.ndarray, frames: np.ndarray,

@@ -8,6 +8,8 @@ so no pyplot state or global backend is touched and they work without a display.
   group per joint, one bar per method).
 - :func:`error_over_time`: the mean joint error of every frame, per method, with an optional
   "lost" threshold.
+- :func:`skeleton_3d_image`: a 3D view of one frame's skeletons as an image (the overlays'
+  otherwise empty tile).
 
 The cone model drawn on the frames is in :mod:`eetrack.reporting.overlays`.
 """
@@ -24,7 +26,7 @@ from matplotlib.figure import Figure
 
 from eetrack.geometry.body import JOINT_NAMES
 
-__all__ = ["error_over_time", "per_joint_error_bars"]
+__all__ = ["error_over_time", "per_joint_error_bars", "skeleton_3d_image"]
 
 
 def _save_figure(fig: Figure, path) -> Path:
@@ -184,3 +186,64 @@ def error_over_time(frames: np.ndarray, errors_mm: Mapping[str, np.ndarray], pat
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize="small")
     return _save_figure(fig, path)
+
+
+def skeleton_3d_image(skeletons: list[tuple[np.ndarray, np.ndarray, list]], size: tuple[int, int],
+                      cameras: np.ndarray | None = None, title: str | None = None
+                      ) -> np.ndarray:
+    """A Matplotlib 3D view of one frame's skeletons, as a BGR image.
+
+    Parameters
+    ----------
+    skeletons : list of (joints, bones, colors)
+        Each: joints, ndarray of shape (15, 3) (metres, Z-up world; a skeleton with a non-finite
+        joint is left out), bones, ndarray of shape (B, 2) of joint indices, and colors, B RGB
+        triples in [0, 1] (one per bone).
+    size : (int, int)
+        Width and height of the image, pixels.
+    cameras : ndarray of shape (C, 3), optional
+        Camera centres, drawn as points; the view is not widened to them.
+    title : str, optional
+
+    Returns
+    -------
+    ndarray of shape (H, W, 3), uint8, BGR
+    """
+    w, h = (int(v) for v in size)
+    if min(w, h) < 16:
+        raise ValueError(f"skeleton_3d_image: size must be at least 16x16, got {size}")
+    dpi = 100
+    fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi, facecolor="#14161b")
+    ax = fig.add_subplot(projection="3d", facecolor="#14161b")
+    shown = [s for s in skeletons if np.isfinite(np.asarray(s[0], dtype=np.float64)).all()]
+    points = (np.concatenate([np.asarray(s[0], dtype=np.float64) for s in shown])
+              if shown else np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.8]]))
+    for joints, bones, colors in shown:
+        joints = np.asarray(joints, dtype=np.float64)
+        for (a, b), color in zip(np.asarray(bones), colors, strict=True):
+            ax.plot(*joints[[a, b]].T, color=color, linewidth=2)
+        ax.scatter(*joints.T, color=colors[0], s=6, depthshade=False)
+    centre = (points.min(axis=0) + points.max(axis=0)) / 2
+    half = max(float(np.ptp(points, axis=0).max()) / 2, 0.9) * 1.1
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(min(0.0, points[:, 2].min()), min(0.0, points[:, 2].min()) + 2 * half)
+    if cameras is not None and len(cameras):
+        inside = (np.abs(np.asarray(cameras)[:, :2] - centre[:2]) <= half).all(axis=1)
+        ax.scatter(*np.asarray(cameras)[inside].T, color="#6fa8ff", marker="^", s=30)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=20, azim=-60)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_pane_color((0.12, 0.13, 0.16, 1.0))
+        axis.label.set_color("#9aa3b2")
+        axis.set_tick_params(colors="#9aa3b2", labelsize=7)
+    ax.set_xlabel("x (m)", fontsize=8)
+    ax.set_ylabel("y (m)", fontsize=8)
+    ax.set_zlabel("z (m)", fontsize=8)
+    if title:
+        ax.set_title(title, color="#dde1e8", fontsize=9)
+    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.95 if title else 1)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    rgba = np.asarray(canvas.buffer_rgba())
+    return np.ascontiguousarray(rgba[:h, :w, 2::-1])

@@ -46,7 +46,8 @@ from eetrack.reporting.overlays import (
     draw_skeleton,
 )
 
-__all__ = ["MAX_PAGE_BYTES", "PERSON_COLORS", "page_data", "viewer_data", "write_viewer"]
+__all__ = ["MAX_PAGE_BYTES", "PERSON_COLORS", "page_data", "render_page", "screenshot",
+           "viewer_data", "write_viewer"]
 
 #: the page's size limit with camera images (bytes); the images are shrunk to stay below it
 MAX_PAGE_BYTES = 20_000_000
@@ -318,3 +319,42 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None) -
             seq.close()
     target.write_text(render_page(data), encoding="utf-8")
     return target
+
+
+def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720)) -> Path:
+    """A PNG screenshot of a viewer page in headless Chromium (:mod:`eetrack.reporting.browser`).
+
+    Parameters
+    ----------
+    page : str or Path
+        A page of :func:`write_viewer`.
+    png : str or Path
+        The PNG to write.
+    frame : int
+        The row of the page's frames to show (clipped to the last).
+    size : (int, int)
+        Width and height of the browser's viewport, pixels.
+
+    Returns
+    -------
+    Path
+        ``png``.
+
+    Raises
+    ------
+    ExportError
+        If no Chromium is found or the page does not load.
+    """
+    from eetrack.reporting.browser import BrowserError, Chromium
+
+    png = Path(png)
+    try:
+        with Chromium(*size) as browser:
+            browser.open(page)
+            browser.evaluate(f"window.eetrackViewer.setFrame({int(frame)})")
+            image = browser.screenshot()
+    except BrowserError as err:
+        raise ExportError(f"{png}: {err}") from None
+    if not cv2.imwrite(str(png), np.ascontiguousarray(image[:, :, ::-1])):
+        raise ExportError(f"{png}: OpenCV could not write the screenshot")
+    return png
