@@ -25,7 +25,7 @@ cat > entry.js <<'JS'
 export {
     AmbientLight, BufferGeometry, Color, CylinderGeometry, DirectionalLight, Float32BufferAttribute,
     GridHelper, Group, LineBasicMaterial, LineSegments, Mesh, MeshBasicMaterial,
-    MeshLambertMaterial, PerspectiveCamera, Quaternion, Scene, SphereGeometry, Vector3,
+    MeshLambertMaterial, PerspectiveCamera, Quaternion, Scene, SphereGeometry, Vector2, Vector3,
     WebGLRenderer,
 } from "three";
 export { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";

@@ -60,7 +60,7 @@
   // ------------------------------------------------------------------ people, ground truth
   const UP = new THREE.Vector3(0, 1, 0);
 
-  function skeleton(color, size) {
+  function skeleton(color, size, order) {
     const group = new THREE.Group();
     const material = new THREE.MeshBasicMaterial({ color: color, depthTest: false,
       transparent: true });  // in three.js's transparent list, so drawn after the cones
@@ -68,7 +68,7 @@
     const joints = [];
     for (let j = 0; j < J; j++) {
       const m = new THREE.Mesh(ball, material);
-      m.renderOrder = 10;  // drawn last, over the translucent cones
+      m.renderOrder = order + 1;  // drawn last, over the translucent cones
       group.add(m);
       joints.push(m);
     }
@@ -77,7 +77,7 @@
       new THREE.Float32BufferAttribute(new Float32Array(data.bones.length * 6), 3));
     const bones = new THREE.LineSegments(geometry,
       new THREE.LineBasicMaterial({ color: color, depthTest: false, transparent: true }));
-    bones.renderOrder = 9;
+    bones.renderOrder = order;
     group.add(bones);
     scene.add(group);
     return { group: group, joints: joints, bones: bones };
@@ -130,10 +130,11 @@
     }
   }
 
+  let nextOrder = 0;  // the tracked skeletons over the ground truth's
   const people = data.people.map(function (p) {
-    return { data: p, skeleton: skeleton(p.color, 0.028), cones: cones(p, data.people.length === 1) };
+    return { data: p, skeleton: skeleton(p.color, 0.028, 20 + 2 * nextOrder++), cones: cones(p, data.people.length === 1) };
   });
-  const truth = data.groundtruth ? skeleton(data.groundtruth.color, 0.022) : null;
+  const truth = data.groundtruth ? skeleton(data.groundtruth.color, 0.022, 10) : null;
 
   // ------------------------------------------------------------------ cameras as frusta
   data.cameras.forEach(function (c) {
