@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean chromium
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,7 +18,12 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks experiments
 
-test: lint
+# the viewer's browser tests need chromium: installed here when absent (never fails; without it
+# tests/test_viewer.py skips them and says why)
+chromium:
+	sh tools/install_chromium.sh
+
+test: lint chromium
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

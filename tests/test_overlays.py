@@ -245,6 +245,24 @@ def test_save_overlays_writes_evenly_spaced_grids(sequence, tmp_path):
     assert (cv2.imread(str(lost[1]))[120:220] == 30).all(), "a lost frame shows the bare image"
 
 
+def test_the_empty_fourth_tile_shows_the_frame_in_3d(tmp_path):
+    cameras = [front_camera("C1"), front_camera("C2", eye=(0, 4, 1.5)),
+               front_camera("C3", eye=(-4, 0, 1.5))]
+    frames = [[np.full((SIZE[1], SIZE[0], 3), 30, np.uint8)] * 3 for _ in range(2)]
+    joints = np.repeat(standing_joints()[None], 2, axis=0)
+    with SequenceFolder.open(write_sequence(tmp_path / "seq", cameras, frames)) as seq:
+        (path,) = save_overlays(seq, joints, np.arange(2), SHAPE, tmp_path / "out", max_frames=1,
+                                groundtruth=joints + np.array([0.3, 0, 0]))
+    image = cv2.imread(str(path))
+    assert image.shape == (2 * SIZE[1], 2 * SIZE[0], 3)
+    tile = image[SIZE[1]:, SIZE[0]:].reshape(-1, 3).astype(int)
+    assert (tile.max(axis=1) > 0).mean() > 0.9, "the fourth tile is no longer black"
+    for color in (PART_COLORS["l_shin"], PART_COLORS["r_upperarm"], GROUNDTRUTH_COLOR):
+        assert (np.abs(tile - color).max(axis=1) < 50).sum() > 5, color
+    bones = np.abs(image[SIZE[1]:, :SIZE[0]].reshape(-1, 3).astype(int) - PART_COLORS["l_shin"])
+    assert (bones.max(axis=1) < 50).sum() > 5  # the third camera's view is still there
+
+
 def test_save_overlays_rejects_bad_input(sequence, tmp_path):
     joints = np.repeat(standing_joints()[None], 5, axis=0)
     with pytest.raises(ValueError, match="frames must be 5 integer"):

@@ -15,8 +15,14 @@ import numpy as np
 import pytest
 
 from eetrack.cli import main
-from eetrack.geometry.body import DOF_INDEX, JOINT_NAMES, N_DOF, PART_NAMES, BodyShape
-from eetrack.geometry.body import forward_kinematics
+from eetrack.geometry.body import (
+    DOF_INDEX,
+    JOINT_NAMES,
+    N_DOF,
+    PART_NAMES,
+    BodyShape,
+    forward_kinematics,
+)
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import part_ends
 from eetrack.io.exports import ExportError, load_output
@@ -106,7 +112,7 @@ def unflatten(values, shape) -> np.ndarray:
 
 # ------------------------------------------------------------------------ the page's data
 def test_the_page_data_round_trips(run, page):
-    seq, out, joints = run
+    joints = run[2]
     data = page_data(page.read_text(encoding="utf-8"))
     assert data["frames"] == list(range(FIRST, FIRST + T))
     assert data["fps"] == 25.0 and data["joint_names"] == list(JOINT_NAMES)
@@ -184,8 +190,7 @@ def test_a_100_frame_3_camera_page_stays_under_the_limit(tmp_path):
     assert len(json.dumps(small["images"])) < 2_000_000
 
 
-def test_without_a_sequence_the_page_has_the_result_only(run, tmp_path):
-    _, out, joints = run
+def test_without_a_sequence_the_page_has_the_result_only(tmp_path):
     moved = tmp_path / "moved"
     write_output(moved, tmp_path / "no_such_sequence", T)
     data = page_data(write_viewer(moved).read_text(encoding="utf-8"))
@@ -251,7 +256,7 @@ def test_the_page_draws_the_skeleton_where_its_camera_projects_the_joints(run, p
     assert apart.sum() >= 5
     assert all(near(image, p, green) for p in gt_px[apart]), "the ground truth is drawn"
     # a control: away from the joints the skeleton's colour is not where it is looked for
-    empty = px.mean(axis=0) + [0, -250]
+    empty = px.mean(axis=0) + np.array([0, -250])
     assert not near(image, empty, WHITE, r=3)
     assert not [m for m in browser.console if m.startswith("exception")]
 
@@ -271,7 +276,7 @@ def test_moving_the_slider_changes_the_picture(run, page, browser):
     assert all(near(after, p, WHITE) for p in projected(browser, joints[9]))
     src = browser.evaluate("document.querySelector('#side img').src")
     assert src == page_data(page.read_text(encoding="utf-8"))["images"]["cameras"][0][9]
-    browser.evaluate("window.eetrackViewer.setFrame(%d)" % NAN_ROW)  # a lost row: no skeleton
+    browser.evaluate(f"window.eetrackViewer.setFrame({NAN_ROW})")  # a lost row: no skeleton
     assert "LOST" in browser.evaluate("document.getElementById('frameinfo').textContent")
 
 
