@@ -61,6 +61,22 @@ def _add_trial_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cameras", default="C1,C2,C3")
 
 
+def _add_view_command(sub) -> None:
+    """``eetrack view``: the 3D viewer page of an output folder."""
+    p = sub.add_parser("view", help="a 3D viewer of an output folder: one self-contained HTML "
+                                    "page (skeleton, cones, cameras, ground truth, errors)")
+    p.add_argument("output", help="the output folder of eetrack track")
+    p.add_argument("--sequence", help="the sequence folder: also inline every camera's image of "
+                                      "every frame with the projected model (default: only "
+                                      "report.json's sequence's cameras and ground truth)")
+    p.add_argument("--out", help="HTML file to write (default: view.html in the output folder)")
+    p.add_argument("--screenshot", help="also write a PNG screenshot of the page (needs "
+                                        "chromium)")
+    p.add_argument("--frame", type=int, default=0,
+                   help="the row of the output shown in the screenshot (default 0)")
+    p.set_defaults(func=cmd_view)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``eetrack`` command's parser: every command, its options and its ``func``."""
     parser = Parser(prog="eetrack", description=__doc__,
@@ -156,18 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="video: leave out the ground truth skeleton")
     p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("view", help="a 3D viewer of an output folder: one self-contained HTML "
-                                    "page (skeleton, cones, cameras, ground truth, errors)")
-    p.add_argument("output", help="the output folder of eetrack track")
-    p.add_argument("--sequence", help="the sequence folder: also inline every camera's image of "
-                                      "every frame with the projected model (default: only "
-                                      "report.json's sequence's cameras and ground truth)")
-    p.add_argument("--out", help="HTML file to write (default: view.html in the output folder)")
-    p.add_argument("--screenshot", help="also write a PNG screenshot of the page (needs "
-                                        "chromium)")
-    p.add_argument("--frame", type=int, default=0,
-                   help="the row of the output shown in the screenshot (default 0)")
-    p.set_defaults(func=cmd_view)
+    _add_view_command(sub)
 
     importer = sub.add_parser("import", help="make a sequence folder from another tool's project"
                               ).add_subparsers(dest="import_command", required=True)
