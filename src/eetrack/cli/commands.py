@@ -249,10 +249,16 @@ def cmd_view(args) -> None:
     """``eetrack view``: the 3D viewer page of an output folder (and its screenshot)."""
     from eetrack.reporting.viewer import screenshot, write_viewer
 
+    try:
+        size = tuple(int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        size = ()
+    if len(size) != 2 or min(size) < 64:
+        raise ValueError(f"--size must look like 1280x720 (at least 64x64), got {args.size!r}")
     path = write_viewer(args.output, args.out, args.sequence)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): open it in a web browser")
     if args.screenshot:
-        print(f"wrote {screenshot(path, args.screenshot, frame=args.frame)}")
+        print(f"wrote {screenshot(path, args.screenshot, frame=args.frame, size=size)}")
 
 
 def cmd_train_appearance(args) -> None:

@@ -74,6 +74,8 @@ def _add_view_command(sub) -> None:
                                         "chromium)")
     p.add_argument("--frame", type=int, default=0,
                    help="the row of the output shown in the screenshot (default 0)")
+    p.add_argument("--size", default="1280x720", help="the screenshot's size WxH (default "
+                                                      "1280x720)")
     p.set_defaults(func=cmd_view)
 
 

@@ -355,6 +355,7 @@ def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720)) -
             image = browser.screenshot()
     except BrowserError as err:
         raise ExportError(f"{png}: {err}") from None
-    if not cv2.imwrite(str(png), np.ascontiguousarray(image[:, :, ::-1])):
+    if not cv2.imwrite(str(png), np.ascontiguousarray(image[:, :, ::-1]),
+                       [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise ExportError(f"{png}: OpenCV could not write the screenshot")
     return png

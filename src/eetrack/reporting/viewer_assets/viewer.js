@@ -52,10 +52,20 @@
   grid.rotation.x = Math.PI / 2;  // GridHelper lies in XZ; the floor is the XY plane
   grid.position.set(Math.round(centre.x), Math.round(centre.y), floorZ);
   scene.add(grid);
-  controls.target.set(centre.x, centre.y, (floorZ + hi.z) / 2);
-  const d = Math.max(3.5, 0.42 * extent);
-  camera.position.set(centre.x + 0.55 * d, centre.y - 0.95 * d, centre.z + 0.45 * d);
-  controls.update();
+  // two views: near the subject (the start) and wide, with every camera
+  const views3d = {
+    near: { target: new THREE.Vector3(centre.x, centre.y, (floorZ + hi.z) / 2),
+      offset: new THREE.Vector3(0.55, -0.95, 0.3).multiplyScalar(
+        Math.max(3.2, 1.1 * Math.max(hi.x - lo.x, hi.y - lo.y, hi.z - lo.z))) },
+    wide: { target: new THREE.Vector3(centre.x, centre.y, floorZ),
+      offset: new THREE.Vector3(0.45, -0.75, 0.9).multiplyScalar(Math.max(4, 1.0 * extent)) },
+  };
+  function lookFrom(name) {
+    controls.target.copy(views3d[name].target);
+    camera.position.copy(views3d[name].target).add(views3d[name].offset);
+    controls.update();
+  }
+  lookFrom("near");
 
   // ------------------------------------------------------------------ people, ground truth
   const UP = new THREE.Vector3(0, 1, 0);
@@ -149,7 +159,7 @@
     label.textContent = c.name;
     labelBox.appendChild(label);
     c.label = label;
-    c.anchor = o;
+    c.anchor = k[0].clone().add(k[1]).add(k[2]).add(k[3]).multiplyScalar(0.25);  // the far end
   });
 
   function placeLabels(w, h) {
@@ -295,6 +305,13 @@
     playButton.textContent = playing ? "pause" : "play";
     last = null;
     if (playing && frame === T - 1) setFrame(0);
+  });
+  const wideButton = document.getElementById("wide");
+  wideButton.addEventListener("click", function () {
+    const wide = wideButton.textContent === "cameras";
+    lookFrom(wide ? "wide" : "near");
+    wideButton.textContent = wide ? "subject" : "cameras";
+    draw();
   });
   controls.addEventListener("change", draw);
   window.addEventListener("resize", draw);
