@@ -202,6 +202,15 @@ def test_without_a_sequence_the_page_has_the_result_only(tmp_path):
         write_viewer(moved, sequence=tmp_path / "nowhere")
 
 
+def test_a_sequence_of_other_cameras_is_refused(run, tmp_path):
+    seq, _, _ = run
+    other, _ = write_output(tmp_path / "other", seq, T)
+    report = json.loads((other / "report.json").read_text())
+    (other / "report.json").write_text(json.dumps({**report, "cameras": ["a", "b"]}))
+    with pytest.raises(ExportError, match="another sequence"):
+        write_viewer(other, tmp_path / "v.html", sequence=seq)
+
+
 def test_eetrack_view_writes_the_page(run, tmp_path, capsys):
     seq, out, _ = run
     target = tmp_path / "page.html"
@@ -326,3 +335,28 @@ def test_eetrack_view_takes_a_screenshot(run, browser, tmp_path):
                  "--screenshot", str(png), "--frame", "4"]) == 0
     image = cv2.imread(str(png))
     assert image.shape == (720, 1280, 3) and image.std() > 5
+
+
+def test_the_demo_writes_a_viewer_page_for_both_runs(tmp_path, monkeypatch, capsys):
+    from eetrack.cli import commands
+
+    def fake_track(seq_path, out, config, frames_text, figures):  # the demo's runs, untracked
+        with SequenceFolder.open(seq_path) as seq:
+            joints = seq.groundtruth.joints
+        out.mkdir()
+        np.savez(out / "joints.npz", joints=joints, frames=np.arange(len(joints)))
+        report = {"method": config.method, "sequence": str(seq_path), "status": "complete",
+                  "frames": list(range(len(joints))), "seconds_per_frame": 0.1,
+                  "likelihood_evaluations_per_frame": 1.0}
+        (out / "report.json").write_text(json.dumps(report))
+        return report
+
+    monkeypatch.setattr(commands, "_run_track", fake_track)
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--frames", "3"]) == 0
+    for run_name, method in (("track_apf", "apf"), ("track_ee_prior", "ee")):
+        page = tmp_path / "demo" / run_name / "view.html"
+        data = page_data(page.read_text(encoding="utf-8"))
+        assert data["people"][0]["name"] == f"tracked ({method})"
+        assert len(data["cameras"]) == 3 and data["groundtruth"] is not None
+        assert [len(c) for c in data["images"]["cameras"]] == [3, 3, 3]
+    assert capsys.readouterr().out.count("3D viewer: ") == 2

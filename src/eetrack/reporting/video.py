@@ -6,7 +6,8 @@ to the last tracked frame): every camera's image of the sequence, tiled
 (:func:`eetrack.reporting.overlays.draw_cones`, the part colours' legend in the first view), the
 tracked joints as a white skeleton and, optionally, the ground truth as a green one under it
 (:func:`eetrack.reporting.overlays.draw_skeleton`). A frame that was not tracked shows the images
-and "not tracked".
+and "not tracked". A tile the cameras leave empty (3 cameras in a 2 x 2 grid) shows the frame in
+3D (:func:`eetrack.reporting.overlays.frame_3d_view`).
 
 Codec. OpenCV's ``VideoWriter`` is tried with H.264 (FourCC ``avc1``, the most widely playable
 MP4), then MPEG-4 part 2 (``mp4v``, which every OpenCV build with FFmpeg writes, e.g.
@@ -34,6 +35,7 @@ from eetrack.reporting.overlays import (
     OVERLAY_TEMPLATE_DENSITY,
     draw_cones,
     draw_skeleton,
+    frame_3d_view,
     tile_images,
 )
 
@@ -107,8 +109,12 @@ def _grid(sequence: SequenceFolder, frame: int, joints: np.ndarray, radius_m: np
             view = draw_skeleton(view, _pixels(camera, joints), TRACKED_COLOR,
                                  radius=1 + thickness, thickness=thickness)
         views.append(view)
-    grid = tile_images(views, [f"{name}  frame {frame}" for name in sequence.camera_names],
-                       max_width)
+    labels = [f"{name}  frame {frame}" for name in sequence.camera_names]
+    cols = int(np.ceil(np.sqrt(len(views))))
+    if cols * int(np.ceil(len(views) / cols)) > len(views):  # an empty tile: the frame in 3D
+        views.append(frame_3d_view(sequence, joints, groundtruth, views[0].shape[1::-1]))
+        labels.append(f"3D  frame {frame}")
+    grid = tile_images(views, labels, max_width)
     legend = [("tracked", TRACKED_COLOR)] + ([("ground truth", GROUNDTRUTH_COLOR)]
                                              if groundtruth is not None else [])
     for k, (text, color) in enumerate(legend):

@@ -310,6 +310,10 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None) -
         except SequenceError as err:
             raise ExportError(str(err)) from None
     try:
+        recorded = tracked.report.get("cameras")
+        if seq is not None and isinstance(recorded, list) and recorded != seq.camera_names:
+            raise ExportError(f"{tracked.path} was tracked with cameras {recorded}, but "
+                              f"{seq.path} has {seq.camera_names}: another sequence")
         if seq is not None and tracked.frames[-1] >= seq.n_frames:
             raise ExportError(f"{tracked.path / 'joints.npz'}: frames up to "
                               f"{tracked.frames[-1]} but {seq.path} has {seq.n_frames}")

@@ -215,7 +215,7 @@
   // ------------------------------------------------------------------ error plot
   const plot = document.getElementById("plot");
   const errors = data.error_mm;
-  const maxErr = Math.max(1, ...errors.filter(function (e) { return e !== null; }));
+  const maxErr = errors.reduce(function (m, e) { return e === null ? m : Math.max(m, e); }, 1);
 
   function drawPlot(t) {
     const r = window.devicePixelRatio || 1;
