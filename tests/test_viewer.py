@@ -220,6 +220,9 @@ def test_eetrack_view_writes_the_page(run, tmp_path, capsys):
     assert main(["view", str(tmp_path / "nothing"), "--out", str(target)]) == 2
     err = capsys.readouterr().err
     assert "eetrack view: error:" in err and "no such output folder" in err
+    assert main(["view", str(out), "--out", str(target), "--screenshot", "x.png",
+                 "--size", "big"]) == 2
+    assert "--size must look like 1280x720" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------ in Chromium
@@ -291,12 +294,35 @@ def test_moving_the_slider_changes_the_picture(run, page, browser):
     assert "LOST" in browser.evaluate("document.getElementById('frameinfo').textContent")
 
 
+def test_orbit_and_zoom_move_the_view(run, page, browser):
+    _, _, joints = run
+    browser.open(page)
+    spread = np.ptp(projected(browser, joints[0]), axis=0).max()
+    x, y = projected(browser, joints[0]).mean(axis=0)
+    mouse = {"x": float(x), "y": float(y)}
+    browser.send("Input.dispatchMouseEvent", type="mouseWheel", deltaX=0, deltaY=-600, **mouse)
+    browser.evaluate("new Promise(r => setTimeout(r, 100))")
+    zoomed = np.ptp(projected(browser, joints[0]), axis=0).max()
+    assert zoomed > 1.2 * spread, "the wheel zooms in"
+    before = projected(browser, joints[0])
+    browser.send("Input.dispatchMouseEvent", type="mousePressed", button="left", clickCount=1,
+                 **mouse)
+    for dx in (20, 60, 120):
+        browser.send("Input.dispatchMouseEvent", type="mouseMoved", button="left", buttons=1,
+                     x=mouse["x"] + dx, y=mouse["y"])
+    browser.send("Input.dispatchMouseEvent", type="mouseReleased", button="left", clickCount=1,
+                 x=mouse["x"] + 120, y=mouse["y"])
+    after = projected(browser, joints[0])
+    assert np.abs(after - before).max() > 10, "dragging orbits the camera"
+
+
 def test_the_page_makes_no_network_request(page, browser, tmp_path):
     browser.requests.clear()
     browser.open(page)
     browser.evaluate("window.eetrackViewer.setFrame(7)")
     browser.evaluate("document.getElementById('play').click()")
     browser.evaluate("new Promise(r => setTimeout(r, 400))")  # a few frames of playing
+    assert browser.evaluate("window.eetrackViewer.frame()") > 7, "play advances the frames"
     own = page.resolve().as_uri()
     assert own in browser.requests
     others = [u for u in browser.requests if u != own and not u.startswith("data:")]

@@ -8,13 +8,13 @@ that resolve nowhere) and recorded from the protocol's ``Network.requestWillBeSe
 :attr:`Chromium.requests`, so that a caller can check that a page made none.
 
 WebGL runs on SwiftShader, Chromium's CPU renderer (``--use-angle=swiftshader``), so no GPU is
-needed. This module is used by ``eetrack view --screenshot`` and by the viewer's tests.
+needed. This module is used by ``eetrack view --screenshot`` and by the viewer's tests; it needs
+a POSIX system (the pipes are passed as file descriptors 3 and 4).
 """
 
 from __future__ import annotations
 
 import base64
-import fcntl
 import json
 import os
 import select
@@ -62,6 +62,8 @@ def _flags(profile: str, width: int, height: int) -> list[str]:
 
 def _as_fds_3_and_4(read_fd: int, write_fd: int) -> None:
     """In the child: ``read_fd`` as fd 3 and ``write_fd`` as fd 4 (via copies above both)."""
+    import fcntl  # POSIX only, as the pipe protocol is
+
     high = [fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in (read_fd, write_fd)]
     os.dup2(high[0], 3)
     os.dup2(high[1], 4)

@@ -11,7 +11,14 @@
   const labelBox = document.getElementById("labels");
 
   // ------------------------------------------------------------------ renderer, camera, scene
-  const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+  let renderer;
+  try {
+    renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+  } catch (err) {  // no WebGL (disabled, or a very old browser): say so instead of a blank page
+    sceneBox.textContent = "This browser cannot show the 3D view: WebGL is not available (" +
+      err.message + ").";
+    throw err;
+  }
   renderer.setPixelRatio(window.devicePixelRatio || 1);
   sceneBox.insertBefore(renderer.domElement, labelBox);
   const scene = new THREE.Scene();
