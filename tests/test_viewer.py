@@ -338,20 +338,22 @@ def test_the_page_makes_no_network_request(page, browser, tmp_path):
 def test_several_people_are_drawn_in_their_colours(run, page, browser, tmp_path):
     _, _, joints = run
     data = page_data(page.read_text(encoding="utf-8"))
-    second = dict(data["people"][0], name="second", color=PERSON_COLORS[1])
+    name = "second </script><!-- & <b>"  # text that must not end or change the page
+    second = dict(data["people"][0], name=name, color=PERSON_COLORS[1])
     shift = np.array([0.0, -0.9, 0.0])  # a second person 0.9 m beside the first
     second["joints"] = [None if v is None else round(v + shift[i % 3], 4)
                         for i, v in enumerate(second["joints"])]
     data["people"].append(second)
     several = tmp_path / "several.html"
     several.write_text(render_page(data), encoding="utf-8")
+    assert page_data(several.read_text(encoding="utf-8")) == data
     browser.open(several)
     browser.evaluate("window.eetrackViewer.setFrame(3)")
     image = browser.screenshot()
     yellow = np.array([int(PERSON_COLORS[1][k:k + 2], 16) for k in (1, 3, 5)])
     assert all(near(image, p, WHITE) for p in projected(browser, joints[3]))
     assert all(near(image, p, yellow) for p in projected(browser, joints[3] + shift))
-    assert "second" in browser.evaluate("document.getElementById('legend').textContent")
+    assert name in browser.evaluate("document.getElementById('legend').textContent")
 
 
 def test_eetrack_view_takes_a_screenshot(run, browser, tmp_path):

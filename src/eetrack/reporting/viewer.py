@@ -248,25 +248,49 @@ def _asset(name: str) -> str:
     return resources.files("eetrack.reporting").joinpath(_ASSETS, name).read_text("utf-8")
 
 
-def _script_safe(text: str) -> str:
-    """Text that cannot end the ``<script>`` element it is inlined in."""
-    return text.replace("</", "<\\/").replace("<!--", "<\\!--")
+def _script_safe(code: str) -> str:
+    """JavaScript that cannot end the ``<script>`` element it is inlined in."""
+    return re.sub(r"</(script)", r"<\\/\1", code, flags=re.IGNORECASE).replace("<!--", "<\\!--")
 
 
 def page_data(html: str) -> dict:
-    """The data (:func:`viewer_data`) of a page written by :func:`write_viewer`."""
+    """The data of a page written by :func:`write_viewer` (or :func:`render_page`).
+
+    Parameters
+    ----------
+    html : str
+        The page.
+
+    Returns
+    -------
+    dict
+        :func:`viewer_data`'s dict, as the page's script reads it.
+    """
     start_tag = f'<script type="application/json" id="{_DATA_ID}">'
     start = html.index(start_tag) + len(start_tag)
-    return json.loads(html[start:html.index("</script>", start)].replace("<\\/", "</")
-                      .replace("<\\!--", "<!--"))
+    return json.loads(html[start:html.index("</script>", start)])
 
 
 def render_page(data: dict) -> str:
-    """The HTML page of :func:`viewer_data`'s dict, with three.js and the viewer inlined."""
+    r"""The HTML page of a data dict, with three.js and the viewer's script inlined.
+
+    Parameters
+    ----------
+    data : dict
+        :func:`viewer_data`'s dict (or one like it, e.g. with more ``people``).
+
+    Returns
+    -------
+    str
+        The page: the template ``viewer_assets/viewer.html`` with the data as JSON (every ``<``
+        written ``\u003c``, so no text in it can end its element), three.js and its licence
+        and ``viewer_assets/viewer.js``.
+    """
     licence = _asset("LICENSE.three.txt").replace("*/", "* /")
-    parts = {"TITLE": f"eetrack: {data.get('title', '')}".replace("<", "&lt;"),
-             "DATA_ID": _DATA_ID,
-             "DATA": _script_safe(json.dumps(data, separators=(",", ":"), allow_nan=False)),
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
+    parts = {"TITLE": f"eetrack: {data.get('title', '')}".replace("&", "&amp;")
+             .replace("<", "&lt;"),
+             "DATA_ID": _DATA_ID, "DATA": text,
              "LICENSE": licence, "THREE": _script_safe(_asset("three.bundle.min.js")),
              "VIEWER": _script_safe(_asset("viewer.js"))}
     # one pass over the template's markers: no inserted text is searched for markers again
