@@ -269,6 +269,10 @@ def test_the_page_draws_the_skeleton_where_its_camera_projects_the_joints(run, p
     apart = np.linalg.norm(gt_px[:, None] - px[None], axis=-1).min(axis=1) > 12
     assert apart.sum() >= 5
     assert all(near(image, p, green) for p in gt_px[apart]), "the ground truth is drawn"
+    browser.evaluate("document.getElementById('beside').click()")  # the truth moved aside
+    beside = browser.screenshot()
+    assert not all(near(beside, p, green) for p in gt_px[apart])
+    assert all(near(beside, p, WHITE) for p in px)
     # a control: away from the joints the skeleton's colour is not where it is looked for
     empty = px.mean(axis=0) + np.array([0, -250])
     assert not near(image, empty, WHITE, r=3)

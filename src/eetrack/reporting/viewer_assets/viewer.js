@@ -200,7 +200,23 @@
     legendRow(p.data.name, p.data.color, [p.skeleton]);
     legendRow("cones", data.people.length === 1 ? data.parts[2].color : p.data.color, [p]);
   });
-  if (truth) legendRow("ground truth", data.groundtruth.color, [truth]);
+  if (truth) {
+    legendRow("ground truth", data.groundtruth.color, [truth]);
+    // "beside": the ground truth 1 m to the right of the tracked pose, as the view is now
+    const row = document.createElement("label");
+    const box = document.createElement("input");
+    box.type = "checkbox";
+    box.id = "beside";
+    box.addEventListener("change", function () {
+      const right = new THREE.Vector3().subVectors(controls.target, camera.position)
+        .cross(camera.up).setZ(0);
+      if (right.lengthSq() < 1e-9) right.set(1, 0, 0);
+      truth.group.position.copy(box.checked ? right.normalize() : new THREE.Vector3());
+      draw();
+    });
+    row.append(box, document.createTextNode(" ground truth beside"));
+    legend.appendChild(row);
+  }
 
   const side = document.getElementById("side");
   const views = [];
