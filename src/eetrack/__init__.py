@@ -7,7 +7,8 @@ stays fast):
 - tracking: :class:`TrackConfig`, :func:`track`, :data:`METHODS`;
 - models: :func:`load_prior`, :func:`load_appearance`, :func:`train_prior`,
   :func:`train_appearance`;
-- results: :func:`write_outputs`, :func:`load_joints`, :func:`evaluate_result`;
+- results: :func:`write_outputs`, :func:`load_joints`, :func:`evaluate_result`,
+  :func:`write_viewer` (the 3D viewer page);
 - test data: :func:`synthesize`.
 
 The package layout and the conventions are described in ``docs/data-flow.md`` and
@@ -33,6 +34,7 @@ _PUBLIC = {
     "train_appearance": "eetrack.training.appearance",
     "train_prior": "eetrack.training.prior",
     "write_outputs": "eetrack.reporting.outputs",
+    "write_viewer": "eetrack.reporting.viewer",
 }
 
 __all__ = sorted(_PUBLIC)
