@@ -294,6 +294,10 @@ def test_moving_the_slider_changes_the_picture(run, page, browser):
     assert all(near(after, p, WHITE) for p in projected(browser, joints[9]))
     src = browser.evaluate("document.querySelector('#side img').src")
     assert src == page_data(page.read_text(encoding="utf-8"))["images"]["cameras"][0][9]
+    for key, frame in (("ArrowRight", 10), ("ArrowLeft", 9), ("End", T - 1), ("Home", 0)):
+        browser.send("Input.dispatchKeyEvent", type="keyDown", key=key, code=key)
+        browser.send("Input.dispatchKeyEvent", type="keyUp", key=key, code=key)
+        assert browser.evaluate("window.eetrackViewer.frame()") == frame, key
     browser.evaluate(f"window.eetrackViewer.setFrame({NAN_ROW})")  # a lost row: no skeleton
     assert "LOST" in browser.evaluate("document.getElementById('frameinfo').textContent")
 

@@ -336,6 +336,15 @@
     wideButton.textContent = wide ? "subject" : "cameras";
     draw();
   });
+  document.addEventListener("keydown", function (ev) {  // space: play/pause; arrows: a frame
+    if (ev.target === slider && ev.key !== " ") return;  // the slider steps by itself
+    const step = { ArrowRight: 1, ArrowLeft: -1, PageDown: 10, PageUp: -10 }[ev.key];
+    if (ev.key === " ") playButton.click();
+    else if (step) setFrame(frame + step);
+    else if (ev.key === "Home" || ev.key === "End") setFrame(ev.key === "Home" ? 0 : T - 1);
+    else return;
+    ev.preventDefault();
+  });
   controls.addEventListener("change", draw);
   window.addEventListener("resize", draw);
 
