@@ -4,8 +4,9 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import JOINT_NAMES
-from eetrack.reporting.plots import error_over_time, per_joint_error_bars
+from eetrack.geometry.body import JOINT_NAMES, N_DOF, BodyShape, forward_kinematics
+from eetrack.reporting.overlays import SKELETON_BONES
+from eetrack.reporting.plots import error_over_time, per_joint_error_bars, skeleton_3d_image
 
 
 def test_per_joint_error_bars_single_and_grouped(tmp_path):
@@ -54,3 +55,23 @@ def test_error_over_time_rejects_mismatched_lengths(tmp_path):
         error_over_time(np.zeros((2, 5)), {"a": np.zeros(10)}, tmp_path / "t.png")
     with pytest.raises(ValueError, match="no errors"):
         error_over_time(np.arange(10), {}, tmp_path / "t.png")
+
+
+def test_skeleton_3d_image_draws_each_skeleton_in_its_colours():
+    pose = np.zeros(N_DOF)
+    pose[2] = 0.95
+    joints = forward_kinematics(pose, BodyShape())
+    red, blue = [(1.0, 0.0, 0.0)] * len(SKELETON_BONES), [(0.0, 0.0, 1.0)] * len(SKELETON_BONES)
+    image = skeleton_3d_image([(joints, SKELETON_BONES, red),
+                               (joints + np.array([0.6, 0, 0]), SKELETON_BONES, blue)], (320, 240),
+                              cameras=np.array([[0.5, 0.5, 1.0]]), title="frame 3")
+    assert image.shape == (240, 320, 3) and image.dtype == np.uint8
+    pixels = image.reshape(-1, 3).astype(int)
+    for bgr in ((0, 0, 255), (255, 0, 0)):  # the red and the blue skeleton, BGR
+        assert (np.abs(pixels - bgr).max(axis=1) < 60).sum() > 30, bgr
+    lost = joints.copy()
+    lost[3] = np.nan  # a skeleton with a missing joint is left out
+    alone = skeleton_3d_image([(lost, SKELETON_BONES, red)], (320, 240)).reshape(-1, 3)
+    assert (np.abs(alone.astype(int) - (0, 0, 255)).max(axis=1) < 60).sum() == 0
+    with pytest.raises(ValueError, match="at least 16x16"):
+        skeleton_3d_image([], (8, 8))
