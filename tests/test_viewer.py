@@ -396,3 +396,16 @@ def test_the_demo_writes_a_viewer_page_for_both_runs(tmp_path, monkeypatch, caps
         assert len(data["cameras"]) == 3 and data["groundtruth"] is not None
         assert [len(c) for c in data["images"]["cameras"]] == [3, 3, 3]
     assert capsys.readouterr().out.count("3D viewer: ") == 2
+
+
+def test_without_errors_in_the_report_the_page_computes_them(run, tmp_path):
+    seq, _, _ = run
+    bare, _ = write_output(tmp_path / "bare", seq, T)
+    report = json.loads((bare / "report.json").read_text())
+    del report["per_frame_error_mm"], report["evaluated_frames"]
+    (bare / "report.json").write_text(json.dumps(report))
+    errors = unflatten(page_data(write_viewer(bare).read_text(encoding="utf-8"))["error_mm"],
+                       (T,))
+    assert np.isnan(errors[NAN_ROW])
+    np.testing.assert_allclose(np.delete(errors, NAN_ROW), 1000 * np.linalg.norm(OFFSET),
+                               atol=0.1)  # every joint OFFSET from the ground truth
