@@ -9,6 +9,7 @@ the picture and that the page requests nothing from the network.
 import base64
 import json
 import re
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -374,11 +375,12 @@ def test_eetrack_view_takes_a_screenshot(run, browser, tmp_path):
 
 
 def test_the_demo_writes_a_viewer_page_for_both_runs(tmp_path, monkeypatch, capsys):
-    from eetrack.cli import commands
+    from eetrack.pipeline import run as pipeline_run
 
-    def fake_track(seq_path, out, config, frames_text, figures):  # the demo's runs, untracked
+    def fake_track(seq_path, config, out, **kwargs):  # the demo's runs, not tracked
         with SequenceFolder.open(seq_path) as seq:
             joints = seq.groundtruth.joints
+        out = Path(out)
         out.mkdir()
         np.savez(out / "joints.npz", joints=joints, frames=np.arange(len(joints)))
         report = {"method": config.method, "sequence": str(seq_path), "status": "complete",
@@ -387,7 +389,7 @@ def test_the_demo_writes_a_viewer_page_for_both_runs(tmp_path, monkeypatch, caps
         (out / "report.json").write_text(json.dumps(report))
         return report
 
-    monkeypatch.setattr(commands, "_run_track", fake_track)
+    monkeypatch.setattr(pipeline_run, "run_sequence", fake_track)
     assert main(["demo", "--out", str(tmp_path / "demo"), "--frames", "3"]) == 0
     for run_name, method in (("track_apf", "apf"), ("track_ee_prior", "ee")):
         page = tmp_path / "demo" / run_name / "view.html"
