@@ -25,6 +25,7 @@ from eetrack.cli.commands import (
     cmd_track,
     cmd_train_appearance,
     cmd_train_prior,
+    cmd_view,
 )
 from eetrack.inference.methods import METHODS
 
@@ -58,6 +59,24 @@ def _add_trial_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--action", default="Walking")
     p.add_argument("--trial", type=count, default=1)
     p.add_argument("--cameras", default="C1,C2,C3")
+
+
+def _add_view_command(sub) -> None:
+    """``eetrack view``: the 3D viewer page of an output folder."""
+    p = sub.add_parser("view", help="a 3D viewer of an output folder: one self-contained HTML "
+                                    "page (skeleton, cones, cameras, ground truth, errors)")
+    p.add_argument("output", help="the output folder of eetrack track")
+    p.add_argument("--sequence", help="the sequence folder: also inline every camera's image of "
+                                      "every frame with the projected model (default: only "
+                                      "report.json's sequence's cameras and ground truth)")
+    p.add_argument("--out", help="HTML file to write (default: view.html in the output folder)")
+    p.add_argument("--screenshot", help="also write a PNG screenshot of the page (needs "
+                                        "chromium)")
+    p.add_argument("--frame", type=int, default=0,
+                   help="the row of the output shown in the screenshot (default 0)")
+    p.add_argument("--size", default="1280x720", help="the screenshot's size WxH (default "
+                                                      "1280x720)")
+    p.set_defaults(func=cmd_view)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -154,6 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-groundtruth", action="store_true",
                    help="video: leave out the ground truth skeleton")
     p.set_defaults(func=cmd_export)
+
+    _add_view_command(sub)
 
     importer = sub.add_parser("import", help="make a sequence folder from another tool's project"
                               ).add_subparsers(dest="import_command", required=True)
