@@ -208,6 +208,25 @@ class EndEffectorLoop:
         self.fused.append(used)
         return fused
 
+    def state(self) -> dict:
+        """What changes as the limbs are tracked (arrays, lists, numbers), for a checkpoint.
+
+        The limb filters' particles (4, P, 5), log weights (4, P) and last estimate (4, 5),
+        their swap counts, :attr:`history` and :attr:`fused`; the generator is the tracker's.
+        """
+        t = self.tracker
+        return {"particles": t.particles, "logw": t.logw, "estimate": t._estimate,
+                "swap_counts": dict(t.swap_counts), "history": list(self.history),
+                "fused": list(self.fused)}
+
+    def restore(self, state: dict) -> None:
+        """Go on from a :meth:`state` (of a loop built as this one was)."""
+        t = self.tracker
+        t.particles, t.logw = np.array(state["particles"]), np.array(state["logw"])
+        t._estimate = np.array(state["estimate"])
+        t.swap_counts = {k: int(v) for k, v in state["swap_counts"].items()}
+        self.history, self.fused = list(state["history"]), list(state["fused"])
+
     def result_fields(self) -> dict:
         """The ``ee`` fields of :class:`eetrack.inference.tracker.TrackResult`."""
         return {"limbs": np.array(self.history), "swaps": dict(self.tracker.swap_counts),

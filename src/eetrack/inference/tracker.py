@@ -369,7 +369,10 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         saved = checkpoint.load() if checkpoint is not None else None
         if saved is not None:  # resume: the state after the last saved frame
             (particles, logw, poses, joints, pose_joints, seconds, evaluations, limb_evaluations,
-             health, recovered, rng, limbs) = (saved[k] for k in names)
+             health, recovered) = (saved[k] for k in names[:-2])
+            rng.bit_generator.state = saved["rng"]  # in place: the limb filters share it
+            if limbs is not None:
+                limbs.restore(saved["limbs"])
         for t in tqdm(frames[len(poses):], disable=not progress, initial=len(poses) - 1,
                       total=len(frames) - 1, desc=f"tracking ({config.method})", unit="frame"):
             start_time = time.perf_counter()
@@ -424,7 +427,8 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
             evaluations.append(image.evaluations + limb_cost)
             if checkpoint is not None and checkpoint.due(len(poses) - 1):
                 values = (particles, logw, poses, joints, pose_joints, seconds, evaluations,
-                          limb_evaluations, health, recovered, rng, limbs)
+                          limb_evaluations, health, recovered, rng.bit_generator.state,
+                          None if limbs is None else limbs.state())
                 checkpoint.save(dict(zip(names, values, strict=True)))
         return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
                            joints=np.array(joints), seconds_per_frame=np.array(seconds),

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -22,37 +20,61 @@ from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.inference.tracker import TrackConfig, TrackResult
 from eetrack.io.configfile import save_config, to_dict
 from eetrack.io.npzfile import read_arrays
+from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
+from eetrack.io.safe_write import WriteError
 from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
 
 __all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints",
-           "write_outputs"]
+           "release_output_folder", "write_outputs"]
 
 
-class OutputError(ValueError):
+class OutputError(WriteError):
     """An output location that cannot be used; the message names it."""
 
 
-def check_output_folder(out: Path, overwrite: bool = False) -> Path:
-    """Check, before any work, that ``out`` can receive an output folder.
+#: the output folders checked by :func:`check_output_folder` in this process, by absolute path
+_CLAIMS: dict[str, FolderClaim] = {}
+
+
+def check_output_folder(out: Path, overwrite: bool = False, inputs=()) -> Path:
+    """Check, before any work, that ``out`` can receive an output folder, and lock it.
+
+    The rules are those of :func:`eetrack.io.owned_folder.claim_folder`: an absent or empty
+    folder, or with ``overwrite`` an earlier eetrack output; never a folder of the user's, the
+    working or home folder, an input or a folder holding one. The claim (and its lock) is kept
+    for :func:`write_outputs` of the same ``out`` in this process, which replaces the folder
+    only if it is still as checked.
+
+    Parameters
+    ----------
+    out : Path
+    overwrite : bool
+        Allow replacing an earlier eetrack output.
+    inputs : iterable of Path
+        What the run reads (the sequence folder, a keypoints file): ``out`` may not hold them.
 
     Raises
     ------
     OutputError
-        If ``out`` is a file, lies below a file, is a used folder and ``overwrite`` is not set,
-        or its parent cannot be written.
+        If ``out`` cannot be used (the message says why).
     """
-    out = Path(out)
-    for parent in [out, *out.parents]:
-        if parent.exists() and not parent.is_dir():
-            raise OutputError(f"{out}: {parent} is a file, not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise OutputError(f"{out}: the folder is not empty (an earlier run?); choose another "
-                          f"--out or pass --overwrite to replace it")
-    existing = next(p for p in [out, *out.parents] if p.exists())
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise OutputError(f"{out}: {existing} is not writable")
-    return out
+    key = os.path.abspath(out)
+    previous = _CLAIMS.pop(key, None)
+    if previous is not None:
+        previous.release()
+    try:
+        _CLAIMS[key] = claim_folder(out, overwrite, inputs)
+    except WriteError as err:
+        raise OutputError(str(err)) from None
+    return Path(out)
+
+
+def release_output_folder(out: Path) -> None:
+    """Drop the claim of :func:`check_output_folder` on ``out`` (a run that stopped early)."""
+    claim = _CLAIMS.pop(os.path.abspath(out), None)
+    if claim is not None:
+        claim.release()
 
 
 def evaluate_result(joints: np.ndarray, frames: np.ndarray, groundtruth) -> dict:
@@ -103,19 +125,20 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
         The report (``report.json``).
     """
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    work.chmod(0o777 & ~umask)  # mkdtemp's folder is private; the result is not
+    claim = _CLAIMS.pop(os.path.abspath(out), None)
+    if claim is None:  # not checked before: an earlier eetrack output may be replaced
+        try:
+            claim = claim_folder(out, overwrite=True, inputs=[sequence.path])
+        except WriteError as err:
+            raise OutputError(str(err)) from None
     try:
+        work = claim.new_folder()
+        mark_folder(work, "track")
         report = _write_into(work, sequence, config, result, figures)
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
-        work.rename(out)
-    except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
-        raise
+        claim.put_in_place(work)
+    finally:
+        claim.discard()
+        claim.release()
     return report
 
 

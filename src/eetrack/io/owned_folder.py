@@ -1,0 +1,286 @@
+"""Output folders: replaced only when they are eetrack's own, never what the user keeps there.
+
+Every folder eetrack writes as a whole (a tracking run's output, a demo, a synthetic or imported
+sequence) carries a marker file :data:`MARKER` (JSON: ``{"eetrack": <kind>, "id": <random>}``).
+:func:`claim_folder` checks, before any work, that the folder named by ``--out`` can be used:
+
+- absent or empty: it is used;
+- otherwise, only with ``overwrite`` and only when it is eetrack's own output (its marker, or
+  the ``report.json`` of a tracking run written before markers existed); a folder of anything
+  else is refused whatever the flags (the message does not suggest ``--overwrite`` for it);
+- never ``.`` (or any folder holding the working folder), the home folder, the file system's
+  root, an input (the sequence folder) or a folder holding an input.
+
+The claim takes a lock (``.<name>.lock`` beside the folder, :func:`fcntl.flock`), so a second run
+into the same folder refuses while the first runs. The new folder is written under a temporary
+name beside the target (:meth:`FolderClaim.new_folder`) and put in place by
+:meth:`FolderClaim.put_in_place`, and only if the target is still what was checked (still
+absent or empty, or the same earlier output with the same files): an older output is first moved
+aside, the new folder renamed into place, and the old one deleted last. If the target changed
+during the run (a file saved into it, another output), nothing of it is touched and the new
+results stay in the temporary folder, whose name the error gives.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import shutil
+import tempfile
+import uuid
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from eetrack.io.safe_write import WriteError, check_name, public_mode
+
+__all__ = ["MARKER", "FolderClaim", "claim_folder", "is_eetrack_output", "mark_folder",
+           "protected_reason", "replacing_folder"]
+
+#: the file that marks a folder as eetrack's own output
+MARKER = ".eetrack-output.json"
+
+
+def is_eetrack_output(folder: Path) -> bool:
+    """Whether ``folder`` is a folder eetrack wrote: its marker, or a tracking run's report."""
+    folder = Path(folder)
+    for name, keys in ((MARKER, ("eetrack", "id")), ("report.json", ("method", "configuration"))):
+        path = folder / name
+        if path.is_symlink() or not path.is_file() or path.stat().st_size > 1 << 26:
+            continue
+        try:
+            content = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError):
+            continue
+        if isinstance(content, dict) and all(k in content for k in keys):
+            return True
+    return False
+
+
+def mark_folder(folder: Path, kind: str) -> None:
+    """Write the marker of an eetrack output into the new folder ``folder``."""
+    (Path(folder) / MARKER).write_text(json.dumps({"eetrack": kind, "id": uuid.uuid4().hex}))
+
+
+def protected_reason(out: Path, inputs: Iterable[Path] = ()) -> str | None:
+    """Why ``out`` must never be replaced, or None.
+
+    ``out`` must not be the working folder or the home folder or the root, nor hold one of them,
+    nor be an input or hold one (``inputs``: the sequence folder, the keypoints, ...).
+    """
+    target = Path(os.path.realpath(out))
+    named = {"the working folder": Path.cwd(), "the home folder": Path.home(), "the root": Path("/")}
+    named.update({f"the input {p}": Path(os.path.realpath(p)) for p in inputs})
+    for what, path in named.items():
+        path = Path(os.path.realpath(path))
+        if path == target:
+            return f"it is {what}"
+        if path.is_relative_to(target):
+            return f"it holds {what}"
+    return None
+
+
+def _listing(folder: Path) -> tuple | None:
+    """What identifies a folder's state: its inode and every name, size and time in it."""
+    try:
+        st = folder.lstat()
+        entries = []
+        for root, dirs, files in os.walk(folder):
+            for name in sorted(dirs + files):
+                s = os.lstat(os.path.join(root, name))
+                entries.append((os.path.relpath(os.path.join(root, name), folder), s.st_size,
+                                s.st_mtime_ns))
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, tuple(sorted(entries))
+
+
+@dataclass(eq=False)
+class FolderClaim:
+    """A checked output folder, locked until :meth:`release` (see :func:`claim_folder`).
+
+    Attributes
+    ----------
+    path : Path
+        The folder to write.
+    state : tuple or None
+        What it was when checked (:func:`_listing`), None when it did not exist.
+    """
+
+    path: Path
+    state: tuple | None
+    _lock: int | None = None
+    _lock_path: Path | None = None
+    _work: list[Path] = field(default_factory=list)
+
+    def new_folder(self) -> Path:
+        """A new empty folder beside :attr:`path` to write the output into."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.partial-", dir=self.path.parent))
+        work.chmod(public_mode(folder=True))
+        self._work.append(work)
+        return work
+
+    def unchanged(self) -> bool:
+        """Whether :attr:`path` is still what was checked."""
+        if self.state is None:
+            return not os.path.lexists(self.path) or (
+                self.path.is_dir() and not self.path.is_symlink()
+                and not any(self.path.iterdir()))
+        return _listing(self.path) == self.state
+
+    def put_in_place(self, work: Path) -> Path:
+        """Rename ``work`` to :attr:`path`, replacing the checked older output (deleted last).
+
+        Raises
+        ------
+        WriteError
+            If :attr:`path` changed since it was checked; ``work`` is kept and named.
+        """
+        if not self.unchanged():
+            self._work.remove(work)  # kept: the new results
+            raise WriteError(f"{self.path}: changed during the run (files saved into it, or "
+                             f"another run's output); it was left as it is, the new results "
+                             f"are in {work}")
+        old = None
+        if os.path.lexists(self.path) and (self.state is not None or any(self.path.iterdir())):
+            old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
+            os.rename(self.path, old)  # onto the new empty folder: atomic
+        elif os.path.lexists(self.path):
+            self.path.rmdir()  # empty, as checked
+        try:
+            os.rename(work, self.path)
+        except OSError:
+            if old is not None:
+                os.rename(old, self.path)
+            raise
+        self._work.remove(work)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return self.path
+
+    @contextlib.contextmanager
+    def aside(self) -> Iterator[Path]:
+        """Write :attr:`path` itself: an older output moved aside, back if the block raises."""
+        old, existed = None, self.path.is_dir()
+        if self.state is not None:
+            old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
+            os.rename(self.path, old)
+        try:
+            self.path.mkdir(exist_ok=True)
+            mark_folder(self.path, "output")
+            yield self.path
+        except BaseException:
+            shutil.rmtree(self.path, ignore_errors=True)
+            if old is not None:
+                os.rename(old, self.path)
+            elif existed:
+                self.path.mkdir(exist_ok=True)  # the empty folder it was
+            raise
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def discard(self) -> None:
+        """Remove the temporary folders not put in place."""
+        for work in self._work:
+            shutil.rmtree(work, ignore_errors=True)
+        self._work.clear()
+
+    def release(self) -> None:
+        """Drop the lock (its file is removed)."""
+        if self._lock is not None:
+            with contextlib.suppress(OSError):
+                self._lock_path.unlink()
+            os.close(self._lock)
+            self._lock = None
+
+
+def _lock(out: Path) -> tuple[int, Path]:
+    """Take the lock ``.<name>.lock`` beside ``out``, or refuse: another run writes there."""
+    path = out.parent / f".{out.name}.lock"
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as err:
+        raise WriteError(f"{out}: cannot take the lock {path}: {err.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise WriteError(f"{out}: another eetrack run is writing it (lock {path}); wait for it "
+                         "or choose another --out") from None
+    return fd, path
+
+
+def claim_folder(out, overwrite: bool = False, inputs: Iterable[Path] = (),
+                 option: str = "--out") -> FolderClaim:
+    """Check that ``out`` can receive a new output folder and lock it (module docstring).
+
+    Parameters
+    ----------
+    out : str or Path
+    overwrite : bool
+        Allow replacing an earlier eetrack output.
+    inputs : iterable of Path
+        Files and folders the run reads; ``out`` may neither be nor hold one.
+    option : str
+        The option that named ``out``, for the messages.
+
+    Raises
+    ------
+    WriteError
+        If ``out`` is a file or a link, lies below a file, is a protected folder, holds files
+        and is not eetrack's own output (or is, without ``overwrite``), its name is too long,
+        its parent cannot be written, or another run holds its lock.
+    """
+    out = Path(out)
+    for parent in [out, *out.parents]:
+        if parent.is_symlink() and parent == out:
+            raise WriteError(f"{option} {out}: is a symbolic link; eetrack does not replace "
+                             "links (give the folder it points to, or another name)")
+        if parent.exists() and not parent.is_dir():
+            raise WriteError(f"{option} {out}: {parent} is a file, not a folder")
+    reason = protected_reason(out, inputs)
+    if reason is not None:
+        raise WriteError(f"{option} {out}: {reason}; an output folder must be a new folder "
+                         "of its own")
+    check_name(out)
+    used = out.is_dir() and any(out.iterdir())
+    if used and not is_eetrack_output(out):
+        raise WriteError(f"{option} {out}: the folder holds files that are not an eetrack "
+                         "output; eetrack does not replace it: choose another (new or empty) "
+                         "folder")
+    if used and not overwrite:
+        raise WriteError(f"{option} {out}: holds an earlier eetrack output; pass --overwrite "
+                         "to replace it, or choose another folder")
+    existing = next(p for p in [out.parent, *out.parents] if p.exists())
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise WriteError(f"{option} {out}: {existing} is not writable")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, lock_path = _lock(out)
+    return FolderClaim(out, _listing(out) if used else None, fd, lock_path)
+
+
+@contextlib.contextmanager
+def replacing_folder(out, overwrite: bool = False, inputs: Iterable[Path] = (), kind: str = "",
+                     option: str = "--out", in_place: bool = False) -> Iterator[Path]:
+    """Claim ``out``, yield a new marked folder to write, and put it in place when done.
+
+    Nothing is left of the new folder when the block raises; ``out`` is then as it was. With
+    ``in_place`` the folder yielded is ``out`` itself (for outputs that record their own paths,
+    such as the demo's): an older output is moved aside first, and back when the block raises.
+    """
+    claim = claim_folder(out, overwrite, inputs, option)
+    try:
+        if in_place:
+            with claim.aside() as work:
+                yield work
+        else:
+            work = claim.new_folder()
+            mark_folder(work, kind or "output")
+            yield work
+            claim.put_in_place(work)
+    finally:
+        claim.discard()
+        claim.release()
