@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -39,6 +38,11 @@ def _print_report(report: dict, out: Path) -> None:
         line += (f"\nmean joint error {report['mean_error_mm']:.1f} mm "
                  f"(worst frame {report['max_frame_error_mm']:.1f} mm)")
     print(line)
+    lost = report.get("lost_frames") or []
+    if lost:  # said here, not only in report.json
+        print(f"lost the subject in {len(lost)} frame{'s' * (len(lost) > 1)} "
+              f"({', '.join(map(str, lost[:10]))}{' ...' if len(lost) > 10 else ''}): the filter "
+              "was restarted from the keypoints there; check those frames")
     print(f"results in {out}")
 
 
@@ -100,7 +104,8 @@ def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
                 config.init == "auto" or (config.init == "default" and no_truth)):
             given = detected_keypoints(seq)  # MediaPipe, if installed; else one line
         out.parent.mkdir(parents=True, exist_ok=True)
-        saving = checkpoint_beside(out, to_dict(config), seq.path, frames, resume)
+        saving = checkpoint_beside(out, to_dict(config), seq.path, frames, resume,
+                                   keypoints=keypoints)
         result = track(seq, config, frames, progress=True, keypoints=given, checkpoint=saving)
         report = write_outputs(out, seq, config, result, figures=figures)
     saving.remove()
@@ -117,7 +122,8 @@ def cmd_track(args) -> None:
         set_num_threads(args.threads)
     config = _track_config(args)
     check_backend(config)  # before the keypoint detection and any output
-    check_output_folder(Path(args.out), args.overwrite)
+    check_output_folder(Path(args.out), args.overwrite,
+                        inputs=[Path(p) for p in (args.sequence, args.keypoints) if p])
     report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
                         not args.no_figures, args.keypoints, args.resume)
     _print_report(report, Path(args.out))
@@ -137,6 +143,7 @@ def cmd_import_pose2sim(args) -> None:
 def cmd_detect(args) -> None:
     """``eetrack detect``: 2D keypoints of every frame."""
     from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from eetrack.io.safe_write import check_target
     from eetrack.io.sequence import SequenceFolder
     from eetrack.observation.detectors import DetectorUnavailable, detect_sequence
 
@@ -144,6 +151,7 @@ def cmd_detect(args) -> None:
     with SequenceFolder.open(args.sequence) as seq:
         if not out.parent.is_dir():
             raise ValueError(f"--out {out}: no such folder {out.parent}")
+        check_target(out)  # before the detection: no link written through
         start = time.perf_counter()
         try:
             keypoints = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
@@ -205,15 +213,12 @@ def cmd_export(args) -> None:
 
 def cmd_demo(args) -> None:
     """``eetrack demo``: render a walk and track it with ``apf`` and ``ee``."""
-    from eetrack.reporting.outputs import check_output_folder
+    from eetrack.io.owned_folder import replacing_folder
 
-    out = check_output_folder(Path(args.out), args.overwrite)
-    shutil.rmtree(out, ignore_errors=True)  # with --overwrite nothing of an older demo remains
-    try:
+    # only an earlier eetrack output is replaced; a demo that did not finish leaves the folder
+    # as it was (an older demo is moved aside while it runs, and back)
+    with replacing_folder(Path(args.out), args.overwrite, kind="demo", in_place=True) as out:
         _demo(args, out)
-    except BaseException:  # a demo that did not finish leaves no folder that looks like one
-        shutil.rmtree(out, ignore_errors=True)
-        raise
 
 
 def _demo(args, out: Path) -> None:

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.io.safe_write import atomic_path
+
 __all__ = ["C3D_UNITS", "write_c3d"]
 
 #: the point unit of the files written
@@ -80,11 +82,14 @@ def write_c3d(path, labels, points_m: np.ndarray, rate_hz: float, first_frame: i
     c3d["data"]["points"] = data
     c3d["data"]["meta_points"] = {"residuals": np.where(valid.T, 0.0, -1.0)[None],
                                   "camera_masks": np.zeros((7, M, T), dtype=bool)}
-    # ezc3d appends ".c3d" to other names: write a hidden .c3d beside the target, then move it
-    temporary = path.with_name(f".{path.name}.partial.c3d")
-    try:
-        c3d.write(str(temporary))
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+    # ezc3d appends ".c3d" to other names: write the temporary file under a name ending in .c3d
+    with atomic_path(path) as temporary:
+        written = (temporary if temporary.suffix.lower() == ".c3d"
+                   else temporary.with_name(temporary.name + ".c3d"))
+        try:
+            c3d.write(str(written))
+            os.replace(written, temporary)
+        finally:
+            if written != temporary:
+                written.unlink(missing_ok=True)
     return path

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.cameras import Camera
+from eetrack.io.safe_write import write_text
 from eetrack.io.tomlfile import format_toml
 
 __all__ = [
@@ -185,7 +186,7 @@ def write_calibration_toml(path, cameras: Sequence[Camera]) -> None:
         }
         for cam in cameras
     }
-    path.write_text(format_toml(tables), encoding="utf-8")
+    write_text(path, format_toml(tables))
 
 
 # ---------------------------------------------------------------------------------- HumanEva

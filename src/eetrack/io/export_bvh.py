@@ -60,6 +60,7 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.bvh import read_bvh
+from eetrack.io.safe_write import atomic_path
 from eetrack.io.sequence import ZUP_FROM_YUP
 
 __all__ = ["BVH_JOINTS", "write_skeleton_bvh"]
@@ -248,8 +249,9 @@ def write_skeleton_bvh(path, joints: np.ndarray, fps: float, lengths: dict[str, 
              f"Frame Time: {1.0 / fps:.10f}"]
     lines += [" ".join(f"{v:.6f}" for v in row)  # rounded first: no "-0.000000"
               for row in (np.round(motion, 6) + 0.0).tolist()]
-    path.write_text("\n".join(lines) + "\n", encoding="ascii")
-    bvh = read_bvh(path)
+    with atomic_path(path) as tmp:  # read back before it is put in place
+        tmp.write_text("\n".join(lines) + "\n", encoding="ascii")
+        bvh = read_bvh(tmp)
     positions = bvh.world_positions(np.flatnonzero(tracked)) / CM_PER_M @ BVH_FROM_WORLD
     at = {}  # eetrack joint -> the first BVH joint (or end site) at it
     for name, _, site, _ in BVH_JOINTS:

@@ -31,7 +31,7 @@ The overlay video is :func:`eetrack.reporting.video.export_video`.
 from __future__ import annotations
 
 import csv
-import json
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,11 +41,14 @@ from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.io.c3d import write_c3d
 from eetrack.io.export_bvh import write_skeleton_bvh
+from eetrack.io.npzfile import read_arrays
+from eetrack.io.safe_write import atomic_path, check_target, read_json
 from eetrack.io.sequence import SequenceError, sequence_frame_rate
 from eetrack.io.trc import write_trc
 
-__all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "export",
-           "export_bvh", "export_c3d", "export_csv", "export_trc", "load_output"]
+__all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "calibration_digest",
+           "check_same_sequence", "export", "export_bvh", "export_c3d", "export_csv",
+           "export_trc", "load_output"]
 
 #: frames per second when neither the sequence nor the caller gives a rate
 DEFAULT_FPS = 60.0
@@ -131,10 +134,7 @@ class TrackedOutput:
 def _read_report(path: Path) -> dict:
     if not path.is_file():
         raise ExportError(f"{path}: no such file: is {path.parent} an eetrack output folder?")
-    try:
-        report = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ExportError(f"{path}: not a JSON file: {err}") from None
+    report = read_json(path, ExportError)
     if not isinstance(report, dict):
         raise ExportError(f"{path}: not a report (the JSON is not an object)")
     if report.get("status") != "complete":
@@ -146,11 +146,7 @@ def _read_report(path: Path) -> dict:
 def _read_joints(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise ExportError(f"{path}: no such file: is {path.parent} an eetrack output folder?")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as err:
-        raise ExportError(f"{path}: not a readable .npz file: {err}") from None
+    arrays = read_arrays(path, ExportError)  # shapes checked before anything is allocated
     missing = sorted({"joints", "frames"} - set(arrays))
     if missing:
         raise ExportError(f"{path}: missing arrays {missing} (found {sorted(arrays)})")
@@ -197,6 +193,33 @@ def _frame_rate(sequence: Path | None, fps: float | None) -> tuple[float, str]:
             raise ExportError(f"{err} (pass --fps to export without the sequence)") from None
     where = "no sequence is known" if sequence is None else f"{sequence} is not reachable"
     return DEFAULT_FPS, f"the default {DEFAULT_FPS:g} ({where}; pass --fps)"
+
+
+def calibration_digest(sequence: Path) -> str | None:
+    """The SHA-256 of a sequence's ``calibration.toml`` (recorded in ``report.json``), or None."""
+    path = Path(sequence) / "calibration.toml"
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def check_same_sequence(tracked: TrackedOutput, cameras: list[str], sequence: Path) -> None:
+    """Refuse to draw an output over a sequence of other cameras or another calibration.
+
+    Raises
+    ------
+    ExportError
+        If ``report.json`` records other camera names or another calibration digest than the
+        sequence folder ``sequence`` (with cameras ``cameras``) has.
+    """
+    report, where = tracked.report, tracked.path / "report.json"
+    recorded = report.get("cameras")
+    if isinstance(recorded, list) and list(recorded) != list(cameras):
+        raise ExportError(f"{where}: tracked with cameras {recorded}, but {sequence} has "
+                          f"{list(cameras)}: another sequence")
+    digest = report.get("calibration_sha256")
+    if digest is not None and digest != calibration_digest(sequence):
+        raise ExportError(f"{where}: tracked with another calibration than "
+                          f"{Path(sequence) / 'calibration.toml'}: another sequence, or "
+                          "recalibrated")
 
 
 def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutput:
@@ -248,7 +271,7 @@ def _target(tracked: TrackedOutput, fmt: str, path) -> Path:
         raise ExportError(f"{target}: no such folder {target.parent}")
     if target.is_dir():
         raise ExportError(f"{target}: is a folder, not a file")
-    return target
+    return check_target(target)  # no link written through, a name that fits
 
 
 def export_trc(tracked: TrackedOutput, path=None) -> Path:
@@ -286,7 +309,7 @@ def export_csv(tracked: TrackedOutput, path=None) -> Path:
     target = _target(tracked, "csv", path)
     header = ["frame", "time_s"] + [f"{m}_{a}" for m in tracked.marker_names for a in "xyz"]
     T = tracked.frames.size
-    with open(target, "w", newline="", encoding="utf-8") as f:
+    with atomic_path(target) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
         writer.writerow(header)
         for frame, time, row in zip(tracked.frames.tolist(), tracked.times.tolist(),

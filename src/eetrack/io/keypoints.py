@@ -18,9 +18,7 @@ Files:
 from __future__ import annotations
 
 import json
-import os
 import re
-import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -31,6 +29,7 @@ import numpy as np
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.keypoint_layouts import LAYOUTS, joint_sources
 from eetrack.io.npzfile import read_arrays
+from eetrack.io.safe_write import atomic_path
 
 __all__ = [
     "KEYPOINTS_FILE",
@@ -261,14 +260,9 @@ def save_keypoints(path, keypoints: Keypoints2D) -> Path:
     """
     path = Path(path)
     metadata = {key: getattr(keypoints, key) for key in _METADATA_KEYS}
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(temporary, "wb") as f:
-            np.savez(f, xy=keypoints.xy, confidence=keypoints.confidence,
-                     metadata=np.array(json.dumps(metadata)))
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+    with atomic_path(path) as temporary, open(temporary, "wb") as f:
+        np.savez(f, xy=keypoints.xy, confidence=keypoints.confidence,
+                 metadata=np.array(json.dumps(metadata)))
     return path
 
 

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 import zlib
 from pathlib import Path
 
 import numpy as np
+
+from eetrack.io.safe_write import atomic_path
 
 __all__ = ["read_arrays", "read_npz", "write_npz"]
 
@@ -15,7 +18,7 @@ __all__ = ["read_arrays", "read_npz", "write_npz"]
 def write_npz(path, metadata: dict, arrays: dict[str, np.ndarray]) -> Path:
     """Write ``arrays`` and ``metadata`` (JSON, under the key ``metadata``) to ``path``."""
     path = Path(path)
-    with open(path, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, metadata=np.array(json.dumps(metadata)), **arrays)
     return path
 
@@ -69,6 +72,11 @@ def read_arrays(path, error: type[Exception]) -> dict[str, np.ndarray]:
     path = Path(path)
     try:
         with open(path, "rb") as f:  # np.load(path) leaks the file of a truncated .npz
+            if zipfile.is_zipfile(f):
+                _check_sizes(f, path, error)
+            elif f.seek(0) == 0 and f.read(6) == b"\x93NUMPY":
+                raise error(f"{path}: not a readable .npz file (a single .npy array)")
+            f.seek(0)
             data = np.load(f, allow_pickle=False)
             if not isinstance(data, np.lib.npyio.NpzFile):
                 raise error(f"{path}: not a readable .npz file (a single .npy array)")
@@ -84,3 +92,29 @@ def read_arrays(path, error: type[Exception]) -> dict[str, np.ndarray]:
                   "it holds pickled Python objects, which eetrack does not load" if pickled else
                   "truncated, or not a NumPy .npz archive")
         raise error(f"{path}: not a readable .npz file ({reason})") from None
+
+
+def _check_sizes(f, path: Path, error: type[Exception]) -> None:
+    """Refuse an archive whose arrays declare more bytes than they hold, before allocating.
+
+    Every member's ``.npy`` header (shape and dtype) is read on its own: a crafted header of
+    terabytes in a small file is one line naming the file, not a ``MemoryError``.
+    """
+    with zipfile.ZipFile(f) as archive:
+        for info in archive.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with archive.open(info) as member:
+                try:
+                    version = np.lib.format.read_magic(member)
+                    header = (np.lib.format.read_array_header_1_0 if version == (1, 0) else
+                              np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = header(member, max_header_size=1 << 16)
+                except ValueError as err:
+                    raise error(f"{path}: the array {info.filename[:-4]!r} has a malformed "
+                                f"header: {err}") from None
+                declared = math.prod(shape) * dtype.itemsize
+                if declared > info.file_size:
+                    raise error(f"{path}: the array {info.filename[:-4]!r} declares shape "
+                                f"{shape} of {dtype} ({declared / 2**30:.3g} GiB) but the file "
+                                f"holds {info.file_size} bytes of it: corrupt or crafted")

@@ -71,7 +71,8 @@ def protected_reason(out: Path, inputs: Iterable[Path] = ()) -> str | None:
     nor be an input or hold one (``inputs``: the sequence folder, the keypoints, ...).
     """
     target = Path(os.path.realpath(out))
-    named = {"the working folder": Path.cwd(), "the home folder": Path.home(), "the root": Path("/")}
+    named = {"the working folder": Path.cwd(), "the home folder": Path.home(),
+             "the root": Path("/")}
     named.update({f"the input {p}": Path(os.path.realpath(p)) for p in inputs})
     for what, path in named.items():
         path = Path(os.path.realpath(path))
@@ -213,15 +214,15 @@ def _lock(out: Path) -> tuple[int, Path]:
     return fd, path
 
 
-def claim_folder(out, overwrite: bool = False, inputs: Iterable[Path] = (),
+def claim_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (),
                  option: str = "--out") -> FolderClaim:
     """Check that ``out`` can receive a new output folder and lock it (module docstring).
 
     Parameters
     ----------
     out : str or Path
-    overwrite : bool
-        Allow replacing an earlier eetrack output.
+    overwrite : bool or None
+        Allow replacing an earlier eetrack output (None: the command has no ``--overwrite``).
     inputs : iterable of Path
         Files and folders the run reads; ``out`` may neither be nor hold one.
     option : str
@@ -252,8 +253,9 @@ def claim_folder(out, overwrite: bool = False, inputs: Iterable[Path] = (),
                          "output; eetrack does not replace it: choose another (new or empty) "
                          "folder")
     if used and not overwrite:
-        raise WriteError(f"{option} {out}: holds an earlier eetrack output; pass --overwrite "
-                         "to replace it, or choose another folder")
+        offer = "pass --overwrite to replace it, or " if overwrite is not None else "remove it or "
+        raise WriteError(f"{option} {out}: holds an earlier eetrack output; {offer}choose "
+                         "another folder")
     existing = next(p for p in [out.parent, *out.parents] if p.exists())
     if not os.access(existing, os.W_OK | os.X_OK):
         raise WriteError(f"{option} {out}: {existing} is not writable")
@@ -263,8 +265,9 @@ def claim_folder(out, overwrite: bool = False, inputs: Iterable[Path] = (),
 
 
 @contextlib.contextmanager
-def replacing_folder(out, overwrite: bool = False, inputs: Iterable[Path] = (), kind: str = "",
-                     option: str = "--out", in_place: bool = False) -> Iterator[Path]:
+def replacing_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (),
+                     kind: str = "", option: str = "--out", in_place: bool = False
+                     ) -> Iterator[Path]:
     """Claim ``out``, yield a new marked folder to write, and put it in place when done.
 
     Nothing is left of the new folder when the block raises; ``out`` is then as it was. With

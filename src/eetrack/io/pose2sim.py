@@ -19,12 +19,19 @@ filtered file, Pose2Sim's final result, where there are several), as the 15 join
 keypoints (the same mapping as the 2D keypoints, :mod:`eetrack.io.keypoint_layouts`). Pose2Sim
 writes TRC files with OpenSim's Y-up axes, ``(X, Y, Z)_trc = (y, z, x)_world``; they are turned
 back to the calibration's Z-up world.
+
+Links. A video in ``videos/`` (or a result in ``pose-3d/``) that is a symbolic link is not
+copied: eetrack copies only regular files, so a link planted in a project cannot make it copy
+some other file (a private one, a device, a huge one) into the new sequence. Such a project is
+refused with a line naming the link; pass ``link=True`` (``--link``) to link the sequence's
+videos to their targets instead, or copy the videos into the project. The sequence folder is
+written under a temporary name of its own (:func:`eetrack.io.owned_folder.replacing_folder`)
+and moved into place when complete; nothing else beside ``out`` is touched.
 """
 
 from __future__ import annotations
 
 import math
-import shutil
 import warnings
 from pathlib import Path
 
@@ -37,7 +44,9 @@ from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import VIDEO_SUFFIXES, natural_key
 from eetrack.io.keypoint_layouts import JOINT_SOURCES
 from eetrack.io.keypoints import KEYPOINTS_FILE, read_openpose_folder, save_keypoints
+from eetrack.io.owned_folder import replacing_folder
 from eetrack.io.plausibility import STATURE_RANGE_M
+from eetrack.io.safe_write import WriteError, copy_file
 from eetrack.io.tomlfile import format_toml
 from eetrack.io.trc import read_trc
 
@@ -143,17 +152,14 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     containers = _containers(videos)
     fps = _common_rate(containers, project / "videos") if fps is None else float(fps)
     reported = {name: n for name, (_, n) in containers.items()}
-    partial = out.with_name(f".{out.name}.partial")
-    shutil.rmtree(partial, ignore_errors=True)  # left by an import that was killed
-    try:
-        _write_sequence(project, partial, cameras, videos, reported, fps, as_groundtruth,
+    links = [p for p in videos if p.is_symlink()] if not link else []
+    if links:
+        raise Pose2SimError(f"{links[0]}: is a symbolic link; eetrack copies only regular files "
+                            "(pass --link to link the sequence to the videos instead, or copy "
+                            "the video into the project)")
+    with replacing_folder(out, None, inputs=[project], kind="sequence") as work:
+        _write_sequence(project, work, cameras, videos, reported, fps, as_groundtruth,
                         link, image_scale, stature_m)
-        if out.is_dir():
-            out.rmdir()  # empty: checked above
-        partial.rename(out)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
     return out
 
 
@@ -204,7 +210,7 @@ def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: lis
         if link:
             target.symlink_to(video.resolve())
         else:
-            shutil.copy2(video, target)
+            copy_file(video, target)  # a regular file only: links are refused above
     write_calibration_toml(out / "calibration.toml", cameras)
     settings: dict = {"fps": fps, "up_axis": "z", "units": "m", "image_scale": image_scale}
     if (project / "pose").is_dir():
@@ -218,7 +224,10 @@ def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: lis
     if results:
         (out / "reference").mkdir()
         for trc in results:
-            shutil.copy2(trc, out / "reference" / trc.name)
+            try:
+                copy_file(trc, out / "reference" / trc.name)
+            except WriteError as err:
+                raise Pose2SimError(str(err)) from None
         final = [r for r in results if "filt" in r.stem] or results  # Pose2Sim's filtered result
         joints, trc_fps = joints_from_trc(final[0])
         if abs(trc_fps - fps) > 0.01 * fps:

@@ -51,7 +51,9 @@ from eetrack.io.calibration import (
 from eetrack.io.frame_sources import IMAGE_SUFFIXES, Resized, SequenceError, frame_sources
 from eetrack.io.keypoints import KEYPOINTS_FILE, KeypointError, Keypoints2D, load_keypoints
 from eetrack.io.npzfile import read_arrays
+from eetrack.io.owned_folder import replacing_folder
 from eetrack.io.plausibility import UNITS_M, check_body, check_groundtruth
+from eetrack.io.safe_write import atomic_path
 from eetrack.io.tomlfile import format_toml
 
 __all__ = ["GroundTruth", "SequenceError", "SequenceFolder", "body_shape_for",
@@ -128,7 +130,8 @@ class GroundTruth:
 
     def save(self, path) -> None:
         """Write ``groundtruth.npz`` with joints, valid and joint_names."""
-        np.savez(path, joints=self.joints, valid=self.valid, joint_names=np.array(JOINT_NAMES))
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, joints=self.joints, valid=self.valid, joint_names=np.array(JOINT_NAMES))
 
 
 
@@ -419,7 +422,10 @@ def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray
                    body: dict | None = None, image_format: str = "png") -> Path:
     """Write a sequence folder (images, calibration.toml, sequence.toml, groundtruth.npz).
 
-    Frames are written as they come: ``frames`` may be a generator.
+    Frames are written as they come: ``frames`` may be a generator. The folder is written under
+    a temporary name beside ``path`` and renamed to it when complete (with its ground truth), so
+    an interrupted or failed write leaves no sequence that looks complete
+    (:func:`eetrack.io.owned_folder.replacing_folder`; ``path`` must be new or empty).
 
     Parameters
     ----------
@@ -442,9 +448,14 @@ def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray
     Path
         The sequence folder.
     """
-    path = Path(path)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())):
-        raise ValueError(f"{path}: exists and is not an empty folder")
+    with replacing_folder(path, None, kind="sequence", option="sequence folder") as work:
+        _write_sequence_files(work, cameras, frames, groundtruth, fps, body, image_format)
+    return Path(path)
+
+
+def _write_sequence_files(path: Path, cameras, frames, groundtruth, fps, body,
+                          image_format) -> None:
+    """The files of :func:`write_sequence` in the new empty folder ``path``."""
     cameras = list(cameras)
     if not cameras:
         raise ValueError("write_sequence: no cameras")
@@ -457,7 +468,6 @@ def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray
                          f"got {image_format!r}")
     if not 0 < fps < np.inf:
         raise ValueError(f"write_sequence: fps must be a positive number, got {fps!r}")
-    path.mkdir(parents=True, exist_ok=True)
     write_calibration_toml(path / "calibration.toml", cameras)
     settings = {"fps": float(fps), "up_axis": "z", "units": "m"}
     if body:
@@ -491,7 +501,6 @@ def write_sequence(path, cameras: list[Camera], frames: Iterable[list[np.ndarray
         # which then do not reach the file (issue #15)
         GroundTruth(np.round(groundtruth.joints, 9), groundtruth.valid).save(
             path / "groundtruth.npz")
-    return path
 
 
 def body_shape_for(sequence: SequenceFolder, joints: np.ndarray) -> BodyShape:

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.io.safe_write import write_text
+
 __all__ = ["TRCError", "read_trc", "write_trc"]
 
 
@@ -137,4 +139,4 @@ def write_trc(path, marker_names, times, points, units: str = "m",
         for k, (time, row) in enumerate(zip(times.tolist(), points.reshape(T, -1).tolist(),
                                             strict=True))
     ]
-    path.write_text("\n".join(header + body) + "\n", encoding="utf-8")
+    write_text(path, "\n".join(header + body) + "\n")

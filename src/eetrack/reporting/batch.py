@@ -42,8 +42,9 @@ from tqdm import tqdm
 
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.configfile import to_dict
+from eetrack.io.safe_write import read_json, write_text
 from eetrack.io.sequence import SequenceFolder
-from eetrack.reporting.outputs import check_output_folder, write_outputs
+from eetrack.reporting.outputs import check_output_folder, release_output_folder, write_outputs
 
 __all__ = ["BatchError", "Trial", "plan_trials", "row_text", "run_batch", "run_trial"]
 
@@ -157,6 +158,7 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
                 result = track(seq, trial.config, selected)
                 report = write_outputs(folder, seq, trial.config, result, figures=figures)
     except Exception as err:  # a failed trial is reported, the batch goes on
+        release_output_folder(folder)
         return _record(trial, "failed", error=_error_line(err))
     return _record(trial, "complete", report)
 
@@ -202,6 +204,7 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
         raise BatchError(f"{out} is a file, not a folder")
     if scheduler is not None and workers is not None:
         raise BatchError("give a scheduler address or a number of local workers, not both")
+    _check_summaries(out)
     trials = [_absolute(trial) for trial in trials]
     records: list[dict | None] = []
     for trial in trials:
@@ -253,8 +256,9 @@ def _client(scheduler: str | None, workers: int):
     if scheduler is not None:
         try:
             client = Client(scheduler)
-        except (OSError, TimeoutError) as err:
-            raise BatchError(f"--scheduler {scheduler}: {_error_line(err)}") from None
+        except (OSError, TimeoutError, ValueError, TypeError) as err:  # unreachable, malformed
+            raise BatchError(f"--scheduler {scheduler}: {_error_line(err)} (expected an address "
+                             "like tcp://host:8786)") from None
         with client:
             yield client
         return
@@ -366,6 +370,29 @@ def _write_summary(out: Path, trials: list[Trial], records: list[dict | None],
 
 def _replace(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file, so a reader never sees half of it."""
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(text)
-    partial.replace(path)
+    write_text(path, text)
+
+
+def _check_summaries(out: Path) -> None:
+    """Refuse an ``out`` whose ``batch.json`` or ``batch.md`` are not an eetrack batch's.
+
+    Both are rewritten during the batch; a user's files of those names are never replaced.
+    """
+    for name in ("batch.json", "batch.md"):
+        path = out / name
+        if not os.path.lexists(path):
+            continue
+        try:
+            text = path.read_text(encoding="utf-8")
+            mine = not path.is_symlink() and (
+                text.startswith("# eetrack batch\n") if name == "batch.md" else
+                "trials" in _as_dict(read_json(path, BatchError, text)))
+        except (BatchError, OSError, UnicodeDecodeError):
+            mine = False
+        if not mine:
+            raise BatchError(f"{path}: is not the summary of an eetrack batch; eetrack does not "
+                             "replace it: choose another --out")
+
+
+def _as_dict(value) -> dict:
+    return value if isinstance(value, dict) else {}

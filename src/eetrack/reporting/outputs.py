@@ -19,6 +19,7 @@ from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.inference.tracker import TrackConfig, TrackResult
 from eetrack.io.configfile import save_config, to_dict
+from eetrack.io.exports import calibration_digest
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
 from eetrack.io.safe_write import WriteError
@@ -158,6 +159,7 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "frames": [int(t) for t in result.frames],
         "sequence_frames": int(sequence.n_frames),
         "cameras": sequence.camera_names,
+        "calibration_sha256": calibration_digest(sequence.path),
         "foreground_gating": result.foreground,
         "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
         # a first run also compiles numba's kernels in its first tracked frame

@@ -18,6 +18,8 @@ is padded to even numbers of pixels, which H.264 needs.
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import cv2
@@ -26,7 +28,8 @@ from tqdm.auto import tqdm
 
 from eetrack.geometry.body import BodyShape
 from eetrack.geometry.projection import NEAR_M, default_template, project_parts
-from eetrack.io.exports import ExportError, TrackedOutput, load_output
+from eetrack.io.exports import ExportError, TrackedOutput, check_same_sequence, load_output
+from eetrack.io.safe_write import check_target, public_mode
 from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
 from eetrack.reporting.overlays import (
     GROUNDTRUTH_COLOR,
@@ -47,18 +50,26 @@ _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
 def _open_writer(path: Path, fps: float, size: tuple[int, int]
-                 ) -> tuple[cv2.VideoWriter, Path, str]:
-    """The first codec of :data:`CODECS` that OpenCV opens (only MJPG for an .avi target)."""
+                 ) -> tuple[cv2.VideoWriter, Path, Path, str]:
+    """The first codec of :data:`CODECS` that OpenCV opens (only MJPG for an .avi target).
+
+    Returns the writer, the temporary file it writes (created exclusively beside the target),
+    the target of that codec's suffix and the FourCC.
+    """
     codecs = CODECS if path.suffix.lower() == ".mp4" else CODECS[-1:]
     level = cv2.utils.logging.getLogLevel()
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # failed tries are normal
     try:
         for fourcc, codec_suffix in codecs:
-            target = path.with_suffix(codec_suffix)
-            writer = cv2.VideoWriter(str(target), cv2.VideoWriter_fourcc(*fourcc), fps, size)
+            target = check_target(path.with_suffix(codec_suffix))
+            fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=codec_suffix,
+                                        dir=target.parent)
+            os.close(fd)
+            writer = cv2.VideoWriter(name, cv2.VideoWriter_fourcc(*fourcc), fps, size)
             if writer.isOpened():
-                return writer, target, fourcc
+                return writer, Path(name), target, fourcc
             writer.release()
+            os.unlink(name)
     finally:
         cv2.utils.logging.setLogLevel(level)
     raise ExportError(f"{path}: OpenCV could not open a video writer for "
@@ -160,18 +171,20 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
         raise ExportError(f"{target}: the overlay video is written as .mp4 (or .avi)")
     if not target.parent.is_dir():
         raise ExportError(f"{target}: no such folder {target.parent}")
+    check_target(target)
     try:
         seq = SequenceFolder.open(tracked.sequence)
     except SequenceError as err:
         raise ExportError(str(err)) from None
     with seq:
+        check_same_sequence(tracked, seq.camera_names, seq.path)
         if tracked.frames[-1] >= seq.n_frames:
             raise ExportError(f"{tracked.path / 'joints.npz'}: frames up to {tracked.frames[-1]} "
                               f"but {seq.path} has {seq.n_frames}")
         radius_m = _body(tracked, seq).radii_array()
         template = default_template(OVERLAY_TEMPLATE_DENSITY)
         gt = seq.groundtruth if groundtruth else None
-        writer, written, codec = None, target, ""
+        writer, temporary, written, codec = None, None, target, ""
         try:
             for row, frame in enumerate(tqdm(tracked.frames.tolist(), desc="overlay video",
                                              unit="frame", disable=not progress)):
@@ -179,10 +192,40 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
                 grid = _grid(seq, frame, tracked.joints[row], radius_m, template, truth,
                              max_width)
                 if writer is None:
-                    writer, written, codec = _open_writer(target, tracked.fps, grid.shape[1::-1])
+                    writer, temporary, written, codec = _open_writer(target, tracked.fps,
+                                                                     grid.shape[1::-1])
                 writer.write(grid)
+            writer.release()
+            _put_in_place(temporary, written, int(tracked.frames.size))
         finally:
             if writer is not None:
                 writer.release()
+            if temporary is not None:
+                temporary.unlink(missing_ok=True)
     return {"path": written, "codec": codec, "frames": int(tracked.frames.size),
             "fps": tracked.fps}
+
+
+def _put_in_place(temporary: Path, target: Path, frames: int) -> None:
+    """Reopen the written video, count its frames, and only if all are there move it to target.
+
+    OpenCV's writer reports no write error (a full disk gives a cut, unplayable file), so the
+    file is read back whole before it replaces anything.
+
+    Raises
+    ------
+    ExportError
+        If fewer than ``frames`` frames can be read back.
+    """
+    capture = cv2.VideoCapture(str(temporary))
+    readable = 0
+    try:
+        while capture.isOpened() and capture.grab():
+            readable += 1
+    finally:
+        capture.release()
+    if readable != frames:
+        raise ExportError(f"{target}: the video written holds {readable} readable frames of "
+                          f"{frames} (a full disk, or a codec failure); nothing was written")
+    os.chmod(temporary, public_mode())
+    os.replace(temporary, target)

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from eetrack.geometry.body import BodyShape
 from eetrack.geometry.limbs import LIMB_PARENT_INDEX, LIMB_PART_INDEX, LIMB_TYPE_OF, LIMB_TYPES
 from eetrack.geometry.projection import project_parts, visible_fraction
+from eetrack.io.safe_write import atomic_path, check_target
 from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.observation.appearance import (
     N_COMPONENTS,
@@ -156,6 +157,7 @@ def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None
     paths = [Path(p) for p in sequence_paths]
     if not paths:
         raise ValueError("train_appearance: no sequences given")
+    check_target(out)  # before the work: no link written through, a name that fits
     if n_patches is not None and n_patches < 3:
         raise ValueError(f"n_patches must be at least 3, got {n_patches}")
     quotas = ([len(q) for q in np.array_split(np.arange(n_patches), len(paths))]
@@ -250,5 +252,6 @@ def save_eigen_figure(model: AppearanceModel, path, n_components: int = N_COMPON
     fig.suptitle("Eigen-templates: mean patch and principal components", fontsize=9)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig).print_png(str(path))
+    with atomic_path(path) as tmp:
+        FigureCanvasAgg(fig).print_png(str(tmp))
     return path
