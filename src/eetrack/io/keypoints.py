@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -389,45 +389,78 @@ def _camera_folders(root: Path, camera_names: tuple[str, ...]) -> list[Path]:
         f"{len(subfolders)} sub-folders for {len(camera_names)} cameras")
 
 
-def _frame_files(folder: Path) -> list[Path]:
-    """The ``.json`` files of ``folder`` ordered by the last number in their names."""
-    numbered = []
-    for path in folder.iterdir():
+def _frame_files(folder: Path) -> dict[int, Path]:
+    """The ``.json`` files of ``folder`` by the last number in their names (distinct)."""
+    numbered: dict[int, Path] = {}
+    for path in sorted(folder.iterdir()):
         if path.is_file() and path.suffix.lower() == ".json":
             digits = re.findall(r"\d+", path.stem)
             if not digits:
                 raise KeypointError(f"{path}: no frame number in the file name")
-            numbered.append((int(digits[-1]), path))
-    numbered.sort()
-    for (a, first), (b, second) in pairwise(numbered):
-        if a == b:
-            raise KeypointError(f"{second}: frame number {b} also in {first.name}")
-    return [path for _, path in numbered]
+            n = int(digits[-1])
+            if n in numbered:
+                first, second = sorted([numbered[n], path])
+                raise KeypointError(f"{second}: frame number {n} also in {first.name}")
+            numbered[n] = path
+    return dict(sorted(numbered.items()))
 
 
 def _frames_of_every_camera(root: Path, folders: list[Path],
-                            n_frames: int | None) -> list[list[Path]]:
-    """Per camera, the T files to read (all cameras the same number)."""
+                            n_frames: int | None) -> list[list[Path | None]]:
+    """Per camera, the file of each of the T frames, aligned by frame number (None: no file).
+
+    The frames are the frame numbers of all cameras together, in order (the first T with
+    ``n_frames``). A number one camera lacks inside its run is a frame without detection there
+    (one warning naming the camera's folder and the numbers), so that no camera goes out of
+    step with the others; a camera whose files stop before the last frame is refused; files
+    after frame T (``n_frames``, as asked) are left out.
+    """
     if n_frames is not None and n_frames < 1:
         raise KeypointError(f"{root}: n_frames must be at least 1, got {n_frames}")
-    files = [_frame_files(folder) for folder in folders]
-    counts = [len(f) for f in files]
-    expected = max(counts) if n_frames is None else n_frames
-    if expected == 0:
+    numbered = [_frame_files(folder) for folder in folders]
+    grid = sorted(set().union(*numbered))[:n_frames]
+    if not grid:
         raise KeypointError(f"{root}: no .json keypoint files in the camera folders")
-    why = "n_frames" if n_frames is not None else f"as in {folders[counts.index(expected)]}"
-    for folder, count in zip(folders, counts, strict=True):
-        if count < expected:
-            raise KeypointError(f"{folder}: {count} .json files, expected {expected} ({why})")
-    return [f[:expected] for f in files]
+    expected = len(grid) if n_frames is None else n_frames
+    most = max(len(files) for files in numbered)
+    why = ("n_frames" if n_frames is not None else
+           f"as in {folders[[len(f) for f in numbered].index(most)]}" if most == expected else
+           "the frame numbers of all cameras")
+    aligned = []
+    for folder, files in zip(folders, numbered, strict=True):
+        if len(grid) < expected or not files or max(files) < grid[-1]:
+            last = f"; the last is frame number {max(files)}" if files and most != expected else ""
+            raise KeypointError(f"{folder}: {len(files)} .json files, expected {expected} ({why})"
+                                f"{last}")
+        missing = [n for n in grid if n not in files]
+        if missing:
+            warnings.warn(f"{folder}: no keypoint file for frame number"
+                          f"{'s' * (len(missing) > 1)} {_numbers(missing)}; "
+                          f"{'those frames have' if len(missing) > 1 else 'that frame has'} no "
+                          "detection in this camera (aligned by frame number)", stacklevel=4)
+        aligned.append([files.get(n) for n in grid])
+    return aligned
 
 
-def _read_people(path: Path) -> list[np.ndarray]:
-    """The people of one OpenPose JSON file, each an array of shape (K, 3) of x, y, confidence."""
+def _numbers(values: list[int]) -> str:
+    """A few frame numbers, for a message."""
+    return ", ".join(map(str, values[:5])) + (f" ... ({len(values)} in all)"
+                                               if len(values) > 5 else "")
+
+
+def _read_people(path: Path | None) -> list[np.ndarray]:
+    """The people of one OpenPose JSON file, each an array of shape (K, 3) of x, y, confidence.
+
+    ``path`` None (no file for the frame): nobody.
+    """
+    if path is None:
+        return []
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise KeypointError(f"{path}: not a readable JSON file: {err}") from None
+    except RecursionError:
+        raise KeypointError(f"{path}: not a readable JSON file: nested too deeply") from None
     people = data.get("people") if isinstance(data, dict) else None
     if not isinstance(people, list):
         raise KeypointError(f"{path}: no 'people' list (not an OpenPose keypoint file)")

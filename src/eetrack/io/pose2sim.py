@@ -20,13 +20,17 @@ keypoints (the same mapping as the 2D keypoints, :mod:`eetrack.io.keypoint_layou
 writes TRC files with OpenSim's Y-up axes, ``(X, Y, Z)_trc = (y, z, x)_world``; they are turned
 back to the calibration's Z-up world.
 
-Links. A video in ``videos/`` (or a result in ``pose-3d/``) that is a symbolic link is not
-copied: eetrack copies only regular files, so a link planted in a project cannot make it copy
-some other file (a private one, a device, a huge one) into the new sequence. Such a project is
-refused with a line naming the link; pass ``link=True`` (``--link``) to link the sequence's
-videos to their targets instead, or copy the videos into the project. The sequence folder is
-written under a temporary name of its own (:func:`eetrack.io.owned_folder.replacing_folder`)
-and moved into place when complete; nothing else beside ``out`` is touched.
+Links. A project may be made of symbolic links (to videos kept elsewhere). A video in
+``videos/`` or a result in ``pose-3d/`` that is a link is copied only when it leads to a regular
+file, checked on the opened file (:func:`eetrack.io.safe_write.copy_file`): the copy is the
+content the user can read there, written as a regular file inside the new sequence folder, never
+through a link. A link to anything else (a device such as ``/dev/zero``, a pipe, a folder, a
+dangling link) is refused by a line naming it, so a planted link cannot make the import read
+endlessly, hang, or copy a folder. With ``link=True`` (``--link``) the sequence's videos are
+links to the resolved targets, which must be regular files too. The sequence folder is written
+under a temporary name of its own (:func:`eetrack.io.owned_folder.replacing_folder`) and moved
+into place when complete; nothing else beside ``out`` is touched (no ``.partial`` of another's
+is deleted).
 """
 
 from __future__ import annotations
@@ -143,6 +147,10 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
                                        Path(calibration))
     videos = sorted((p for p in (project / "videos").glob("*")
                      if p.suffix.lower() in VIDEO_SUFFIXES), key=natural_key)
+    odd = [p for p in videos if not p.resolve().is_file()]
+    if odd:
+        raise Pose2SimError(f"{odd[0]}: not a regular file (or a link to one); eetrack reads and "
+                            "copies only regular video files")
     if len(videos) != len(cameras):
         raise Pose2SimError(f"{project / 'videos'}: {len(videos)} videos for the "
                             f"{len(cameras)} cameras of {calib_path}")
@@ -152,11 +160,6 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     containers = _containers(videos)
     fps = _common_rate(containers, project / "videos") if fps is None else float(fps)
     reported = {name: n for name, (_, n) in containers.items()}
-    links = [p for p in videos if p.is_symlink()] if not link else []
-    if links:
-        raise Pose2SimError(f"{links[0]}: is a symbolic link; eetrack copies only regular files "
-                            "(pass --link to link the sequence to the videos instead, or copy "
-                            "the video into the project)")
     with replacing_folder(out, None, inputs=[project], kind="sequence") as work:
         _write_sequence(project, work, cameras, videos, reported, fps, as_groundtruth,
                         link, image_scale, stature_m)
@@ -210,7 +213,10 @@ def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: lis
         if link:
             target.symlink_to(video.resolve())
         else:
-            copy_file(video, target)  # a regular file only: links are refused above
+            try:
+                copy_file(video, target)  # the content of a regular file, never a device
+            except WriteError as err:
+                raise Pose2SimError(str(err)) from None
     write_calibration_toml(out / "calibration.toml", cameras)
     settings: dict = {"fps": fps, "up_axis": "z", "units": "m", "image_scale": image_scale}
     if (project / "pose").is_dir():

@@ -20,6 +20,7 @@ import contextlib
 import json
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -146,19 +147,33 @@ def write_bytes(path, data: bytes) -> Path:
 
 
 def copy_file(source, path) -> Path:
-    """Copy the regular file ``source`` to ``path`` atomically, keeping its times.
+    """Copy the content of the regular file ``source`` to the new file ``path`` atomically.
+
+    ``source`` may be a link to a regular file (its content is copied; ``path`` is a regular
+    file, never a link); a link to anything else (a device, a pipe, a folder, nothing) is
+    refused, checked on the opened file, so that a planted link cannot make eetrack read an
+    endless device or hang on a pipe. The times are kept.
 
     Raises
     ------
     WriteError
-        If ``source`` is not a regular file (a link is not followed: pass its target).
+        If ``source`` is not (a link to) a regular file.
     """
     source = Path(source)
-    if source.is_symlink() or not source.is_file():
-        raise WriteError(f"{source}: not a regular file (links are not copied through)")
-    with atomic_path(path) as tmp:
-        shutil.copyfile(source, tmp, follow_symlinks=False)
-        shutil.copystat(source, tmp, follow_symlinks=False)
+    try:
+        fd = os.open(source, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as err:
+        raise WriteError(f"{source}: cannot be read: {err.strerror}") from None
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            what = "a link to something that is not a regular file" if source.is_symlink() \
+                else "not a regular file"
+            raise WriteError(f"{source}: {what}; eetrack copies only regular files")
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as out:
+                shutil.copyfileobj(f, out, 1 << 20)
+            os.utime(tmp, ns=(st.st_atime_ns, st.st_mtime_ns))
     return Path(path)
 
 
