@@ -84,7 +84,7 @@ def _keypoints(path: str | None, seq):
     path = Path(path)
     keypoints = (read_openpose_folder(path, seq.camera_names) if path.is_dir()
                  else load_keypoints(path))
-    return seq.at_image_scale(keypoints)
+    return seq.fitting_keypoints(keypoints, path)
 
 
 def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,

@@ -409,20 +409,23 @@ def _frames_of_every_camera(root: Path, folders: list[Path],
                             n_frames: int | None) -> list[list[Path | None]]:
     """Per camera, the file of each of the T frames, aligned by frame number (None: no file).
 
-    The frames are the frame numbers of all cameras together, in order (the first T with
-    ``n_frames``). A number one camera lacks inside its run is a frame without detection there
-    (one warning naming the camera's folder and the numbers), so that no camera goes out of
-    step with the others; a camera whose files stop before the last frame is refused; files
-    after frame T (``n_frames``, as asked) are left out.
+    The frames are the frame numbers of all cameras together, in order, as many as the camera
+    with the most files has (or ``n_frames``). A number one camera lacks is a frame without
+    detection there (one warning naming the camera's folder and the numbers), so that no camera
+    goes out of step with the others; a camera whose files stop before the last frame is
+    refused; files after the last frame are left out (with a warning, unless ``n_frames`` asked
+    for fewer). Example: a camera without ``0050.json`` but with ``0100.json``, the others
+    ``0000`` to ``0099``: 100 frames, that camera's frame 50 without detection, its frame 100
+    left out.
     """
     if n_frames is not None and n_frames < 1:
         raise KeypointError(f"{root}: n_frames must be at least 1, got {n_frames}")
     numbered = [_frame_files(folder) for folder in folders]
-    grid = sorted(set().union(*numbered))[:n_frames]
+    most = max(len(files) for files in numbered)
+    grid = sorted(set().union(*numbered))[:most if n_frames is None else n_frames]
     if not grid:
         raise KeypointError(f"{root}: no .json keypoint files in the camera folders")
     expected = len(grid) if n_frames is None else n_frames
-    most = max(len(files) for files in numbered)
     why = ("n_frames" if n_frames is not None else
            f"as in {folders[[len(f) for f in numbered].index(most)]}" if most == expected else
            "the frame numbers of all cameras")
@@ -438,6 +441,11 @@ def _frames_of_every_camera(root: Path, folders: list[Path],
                           f"{'s' * (len(missing) > 1)} {_numbers(missing)}; "
                           f"{'those frames have' if len(missing) > 1 else 'that frame has'} no "
                           "detection in this camera (aligned by frame number)", stacklevel=4)
+        beyond = [n for n in files if n > grid[-1]]
+        if beyond and n_frames is None:
+            warnings.warn(f"{folder}: keypoint files after frame number {grid[-1]} left out "
+                          f"(frame number{'s' * (len(beyond) > 1)} {_numbers(beyond)}: no "
+                          f"camera has more than {most} files)", stacklevel=4)
         aligned.append([files.get(n) for n in grid])
     return aligned
 

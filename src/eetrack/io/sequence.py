@@ -295,12 +295,21 @@ class SequenceFolder:
         path = self.path / KEYPOINTS_FILE
         if not path.exists():
             return None
-        keypoints = load_keypoints(path)
+        return self.fitting_keypoints(load_keypoints(path), path)
+
+    def fitting_keypoints(self, keypoints: Keypoints2D, source) -> Keypoints2D:
+        """``keypoints`` read from ``source``, checked against this sequence, at its image scale.
+
+        Raises
+        ------
+        KeypointError
+            Naming ``source``, if the keypoints are of other cameras or another frame count.
+        """
         if list(keypoints.camera_names) != self.camera_names:
-            raise KeypointError(f"{path}: keypoints of cameras {list(keypoints.camera_names)}, "
+            raise KeypointError(f"{source}: keypoints of cameras {list(keypoints.camera_names)}, "
                                 f"but the calibration has {self.camera_names}")
         if keypoints.n_frames != self.n_frames:
-            raise KeypointError(f"{path}: keypoints of {keypoints.n_frames} frames, but the "
+            raise KeypointError(f"{source}: keypoints of {keypoints.n_frames} frames, but the "
                                 f"sequence has {self.n_frames}")
         return self.at_image_scale(keypoints)
 

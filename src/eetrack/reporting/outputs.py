@@ -1,14 +1,19 @@
 """The tracking output folder (docs/conventions.md): joints.npz, report.json, config.toml, plots.
 
-A user's results are never half-written or mixed with an older run's: :func:`check_output_folder`
-refuses an unusable ``--out`` before any tracking, and :func:`write_outputs` writes everything
-into a hidden temporary folder beside the target, marks ``report.json`` ``"status": "complete"``
-as the last step, and only then puts the folder in place (replacing an older run as a whole, when
-``--overwrite`` allowed it). An interrupted run leaves no folder that looks complete.
+A user's results are never half-written or mixed with an older run's, and nothing of the user's
+is replaced: :func:`check_output_folder` refuses an unusable ``--out`` before any tracking (a
+folder of the user's, the working or home folder, the sequence or a folder holding it; with
+``--overwrite`` only an earlier eetrack output may be replaced) and locks it
+(:mod:`eetrack.io.owned_folder`); :func:`write_outputs` writes everything into a hidden
+temporary folder beside the target, marks ``report.json`` ``"status": "complete"`` as the last
+step, and only then puts the folder in place, if ``--out`` is still as it was checked (else the
+results stay in the temporary folder, which the error names). An interrupted run leaves no
+folder that looks complete.
 """
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 from pathlib import Path
@@ -36,6 +41,14 @@ class OutputError(WriteError):
 
 #: the output folders checked by :func:`check_output_folder` in this process, by absolute path
 _CLAIMS: dict[str, FolderClaim] = {}
+
+
+@atexit.register
+def _release_all() -> None:
+    """Drop the locks of runs that stopped before writing (an error, Ctrl-C)."""
+    for claim in _CLAIMS.values():
+        claim.release()
+    _CLAIMS.clear()
 
 
 def check_output_folder(out: Path, overwrite: bool = False, inputs=()) -> Path:
@@ -135,7 +148,12 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     try:
         work = claim.new_folder()
         mark_folder(work, "track")
-        report = _write_into(work, sequence, config, result, figures)
+        try:
+            report = _write_into(work, sequence, config, result, figures)
+        except OSError as err:  # a full disk, a file too large: name the folder
+            if err.filename is not None:
+                raise
+            raise OutputError(f"{out}: cannot be written: {err.strerror or err}") from None
         claim.put_in_place(work)
     finally:
         claim.discard()
