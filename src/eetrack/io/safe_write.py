@@ -164,12 +164,13 @@ def copy_file(source, path) -> Path:
         fd = os.open(source, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as err:
         raise WriteError(f"{source}: cannot be read: {err.strerror}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        what = ("a link to something that is not a regular file" if source.is_symlink()
+                else "not a regular file")
+        raise WriteError(f"{source}: {what}; eetrack copies only regular files")
     with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if not stat.S_ISREG(st.st_mode):
-            what = "a link to something that is not a regular file" if source.is_symlink() \
-                else "not a regular file"
-            raise WriteError(f"{source}: {what}; eetrack copies only regular files")
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as out:
                 shutil.copyfileobj(f, out, 1 << 20)
