@@ -247,7 +247,6 @@ def test_a_file_saved_into_out_during_the_run_is_kept(small_sequence, result, tm
 
 def test_an_earlier_output_changed_during_the_run_is_kept(small_sequence, result, tmp_path,
                                                           monkeypatch):
-    from eetrack.reporting import outputs
 
     out = earlier_output(tmp_path / "run")
     check_output_folder(out, overwrite=True)
