@@ -357,3 +357,35 @@ def test_real_pose2sim_keypoints(pose2sim_openpose):
     head, nose = best.xy[:, :, 0, names.index("Head")], best.xy[:, :, 0, names.index("Nose")]
     both = np.isfinite(head[..., 1]) & np.isfinite(nose[..., 1])
     assert both.mean() > 0.8 and np.mean(head[both, 1] < nose[both, 1]) > 0.9
+
+
+# ------------------------------------------------------------ frame numbers (issue 34)
+def test_a_camera_missing_a_frame_number_stays_in_step(tmp_path):
+    """cam02 lacks 0005 but has 0010 (as many files as cam01, 0000-0009): aligned by number."""
+    rng = np.random.default_rng(21)
+    people = {t: openpose_person("body_25b", rng, shift=(10.0 * t, 0)) for t in range(11)}
+    for t in range(10):
+        write_frame(tmp_path / "cam01_json" / f"cam01.{t:04d}.json", [people[t]])
+    for t in [*range(5), *range(6, 11)]:
+        write_frame(tmp_path / "cam02_json" / f"cam02.{t:04d}.json", [people[t]])
+    with pytest.warns(UserWarning) as caught:
+        kp = read_openpose_folder(tmp_path, CAMERAS)
+    messages = [str(w.message) for w in caught]
+    assert any("cam02_json: no keypoint file for frame number 5;" in m for m in messages)
+    assert any("cam02_json: keypoint files after frame number 9 left out" in m for m in messages)
+    assert all("\n" not in m for m in messages) and not any("cam01_json" in m for m in messages)
+    assert kp.n_frames == 10
+    assert np.all(kp.confidence[5, 1] == 0)  # no detection where the file is missing
+    for t in (4, 6, 9):  # after the gap, cam02 still shows the frame of its number
+        np.testing.assert_allclose(kp.xy[t, 1, 0], people[t][:, :2])
+        np.testing.assert_allclose(kp.xy[t, 0, 0], people[t][:, :2])
+
+
+def test_a_deeply_nested_json_keypoint_file_is_named(tmp_path):
+    rng = np.random.default_rng(22)
+    root = write_sequence(tmp_path, [[[openpose_person("body_25b", rng)]] * 2 for _ in CAMERAS])
+    bad = root / "cam01_json" / "cam01.0001.json"
+    bad.write_text("[" * 100000 + "]" * 100000)
+    with pytest.raises(KeypointError, match="nested too deeply") as err:
+        read_openpose_folder(root, CAMERAS)
+    assert str(err.value).startswith(str(bad))
