@@ -77,11 +77,13 @@ def test_write_sequence_streams(tmp_path):
 
     def frames():
         for t in range(3):
-            if t:  # the previous frame is on disk before the next one is asked for
-                assert (out / "images" / "c1" / f"{t - 1:06d}.png").is_file()
+            if t:  # the previous frame is on disk (in the folder being written) before the next
+                partial, = tmp_path.glob(".s.partial-*")
+                assert (partial / "images" / "c1" / f"{t - 1:06d}.png").is_file()
             yield [np.full((H, W, 3), t, np.uint8)] * 2
 
     write_sequence(out, cameras, frames())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]  # moved into place, whole
     seq = SequenceFolder.open(out)
     assert seq.n_frames == 3 and seq.fps == 60.0 and seq.body == {} and seq.groundtruth is None
 

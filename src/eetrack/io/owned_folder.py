@@ -249,13 +249,13 @@ def claim_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (
     check_name(out)
     used = out.is_dir() and any(out.iterdir())
     if used and not is_eetrack_output(out):
-        raise WriteError(f"{option} {out}: the folder holds files that are not an eetrack "
-                         "output; eetrack does not replace it: choose another (new or empty) "
-                         "folder")
+        raise WriteError(f"{option} {out}: exists and is not an empty folder, and its files are "
+                         "not an eetrack output; eetrack does not replace it: choose another "
+                         "(new or empty) folder")
     if used and not overwrite:
         offer = "pass --overwrite to replace it, or " if overwrite is not None else "remove it or "
-        raise WriteError(f"{option} {out}: holds an earlier eetrack output; {offer}choose "
-                         "another folder")
+        raise WriteError(f"{option} {out}: exists and is not an empty folder (an earlier "
+                         f"eetrack output); {offer}choose another folder")
     existing = next(p for p in [out.parent, *out.parents] if p.exists())
     if not os.access(existing, os.W_OK | os.X_OK):
         raise WriteError(f"{option} {out}: {existing} is not writable")
