@@ -119,7 +119,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: the sequence's keypoints2d.npz)")
     p.add_argument("--config", help="TOML configuration file (see README)")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing output folder (default: refuse a used one)")
+                   help="replace an earlier eetrack output folder (never a folder of other "
+                        "files; default: refuse a used one)")
     p.add_argument("--resume", action="store_true",
                    help="go on from the checkpoint of an interrupted run (saved every 25 frames)")
     p.add_argument("--threads", type=threads,
