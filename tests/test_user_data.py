@@ -432,10 +432,35 @@ def test_export_file_too_large_names_the_file_and_keeps_the_old(output, tmp_path
             self.writer.writerow(row)
 
     monkeypatch.setattr(csv, "writer", Limited)
-    code, lines = cli(["export", output, "--format", "csv", "--out", target], capsys)
+    code, lines = cli(["export", output, "--format", "csv", "--out", target, "--overwrite"],
+                      capsys)
     assert code == 2 and len(lines) == 1
     assert str(target) in lines[0] and "File too large" in lines[0]
     assert snapshot(tmp_path) == {"joints.csv": b"the previous export\n"}  # no temporary left
+
+
+@pytest.mark.parametrize("fmt", ["trc", "video"])
+def test_export_keeps_a_users_file_without_overwrite(output, tmp_path, capsys, fmt):
+    target = tmp_path / ("notes.trc" if fmt == "trc" else "holiday.mp4")
+    target.write_bytes(b"the user's own file")
+    code, lines = cli(["export", output, "--format", fmt, "--out", target], capsys)
+    assert code == 2 and len(lines) == 1 and "pass --overwrite" in lines[0]
+    assert snapshot(tmp_path) == {target.name: b"the user's own file"}
+    if fmt == "trc":  # with the user's word it is replaced, atomically
+        assert cli(["export", output, "--format", fmt, "--out", target, "--overwrite"],
+                   capsys)[0] == 0
+        assert target.read_bytes().startswith(b"PathFileType")
+
+
+def test_out_may_not_hold_the_configuration_file(paths, capsys, no_tracking):
+    out = earlier_output(paths.tmp / "old")
+    config = out / "mine.toml"
+    config.write_text(QUICK)
+    before = snapshot(out)
+    code, lines = cli(["track", paths.seq, "--out", out, "--config", config, "--frames", "0:3",
+                       "--overwrite"], capsys)
+    assert code == 2 and "it holds the input" in lines[-1] and "mine.toml" in lines[-1]
+    assert snapshot(out) == before
 
 
 def test_a_video_cut_by_a_full_disk_is_an_error_not_wrote(output, tmp_path, capsys, monkeypatch):

@@ -122,8 +122,9 @@ def cmd_track(args) -> None:
         set_num_threads(args.threads)
     config = _track_config(args)
     check_backend(config)  # before the keypoint detection and any output
-    check_output_folder(Path(args.out), args.overwrite,
-                        inputs=[Path(p) for p in (args.sequence, args.keypoints) if p])
+    check_output_folder(Path(args.out), args.overwrite, inputs=[
+        Path(p) for p in (args.sequence, args.keypoints, args.config, config.prior,
+                          config.appearance) if p])
     report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
                         not args.no_figures, args.keypoints, args.resume)
     _print_report(report, Path(args.out))
@@ -173,7 +174,7 @@ def cmd_evaluate(args) -> None:
     joints, frames = load_joints(Path(args.output))
     try:
         report = json.loads((Path(args.output) / "report.json").read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         report = {}
     with SequenceFolder.open(args.sequence) as seq:
         tracked = report.get("cameras") if isinstance(report, dict) else None
@@ -197,13 +198,14 @@ def cmd_export(args) -> None:
         from eetrack.reporting.video import export_video
 
         result = export_video(args.output, args.out, args.sequence, args.fps,
-                              groundtruth=not args.no_groundtruth)
+                              groundtruth=not args.no_groundtruth, overwrite=args.overwrite)
         print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps, "
               f"codec {result['codec']}")
         return
     from eetrack.io.exports import export
 
-    result = export(args.output, args.format, args.out, args.sequence, args.fps)
+    result = export(args.output, args.format, args.out, args.sequence, args.fps,
+                    overwrite=args.overwrite)
     print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps "
           f"(from {result['fps_source']})")
     if "max_error_mm" in result:

@@ -154,6 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame rate (default: the sequence's, or 60 if it is not reachable)")
     p.add_argument("--no-groundtruth", action="store_true",
                    help="video: leave out the ground truth skeleton")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --out file (outside the output folder)")
     p.set_defaults(func=cmd_export)
 
     importer = sub.add_parser("import", help="make a sequence folder from another tool's project"

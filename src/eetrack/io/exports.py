@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,8 +48,8 @@ from eetrack.io.sequence import SequenceError, sequence_frame_rate
 from eetrack.io.trc import write_trc
 
 __all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "calibration_digest",
-           "check_same_sequence", "export", "export_bvh", "export_c3d", "export_csv",
-           "export_trc", "load_output"]
+           "check_replaceable", "check_same_sequence", "export", "export_bvh", "export_c3d",
+           "export_csv", "export_trc", "load_output"]
 
 #: frames per second when neither the sequence nor the caller gives a rate
 DEFAULT_FPS = 60.0
@@ -358,7 +359,25 @@ def export_bvh(tracked: TrackedOutput, path=None) -> tuple[Path, float]:
                                       tracked.body_lengths())
 
 
-def export(output, fmt: str, path=None, sequence=None, fps: float | None = None) -> dict:
+def check_replaceable(target: Path, tracked: TrackedOutput, overwrite: bool) -> None:
+    """Refuse to replace an existing file of the user's without ``overwrite``.
+
+    A file inside the output folder itself (eetrack's own, e.g. the default ``joints.trc``) is
+    replaced freely; anywhere else an existing file is the user's until they say otherwise.
+
+    Raises
+    ------
+    ExportError
+        If ``target`` exists outside the output folder and ``overwrite`` is not set.
+    """
+    inside = Path(os.path.realpath(target.parent)) == Path(os.path.realpath(tracked.path))
+    if os.path.lexists(target) and not inside and not overwrite:
+        raise ExportError(f"{target}: exists; pass --overwrite to replace it, or choose another "
+                          "--out")
+
+
+def export(output, fmt: str, path=None, sequence=None, fps: float | None = None,
+           overwrite: bool = True) -> dict:
     """Export an output folder to one of :data:`FILE_FORMATS` (module docstring).
 
     Parameters
@@ -372,6 +391,9 @@ def export(output, fmt: str, path=None, sequence=None, fps: float | None = None)
         The sequence folder giving the frame rate; default ``report.json``'s.
     fps : float, optional
         Frames per second, overriding the sequence's.
+    overwrite : bool
+        Replace an existing ``path`` outside the output folder (:func:`check_replaceable`;
+        ``eetrack export`` passes its ``--overwrite``).
 
     Returns
     -------
@@ -383,6 +405,7 @@ def export(output, fmt: str, path=None, sequence=None, fps: float | None = None)
         raise ExportError(f"unknown export format {fmt!r}; choose one of "
                           f"{', '.join(FILE_FORMATS)} (or video)")
     tracked = load_output(output, sequence, fps)
+    check_replaceable(_target(tracked, fmt, path), tracked, overwrite)
     summary = {"frames": int(tracked.frames.size), "fps": tracked.fps,
                "fps_source": tracked.fps_source}
     if fmt == "bvh":

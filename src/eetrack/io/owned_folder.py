@@ -68,12 +68,14 @@ def protected_reason(out: Path, inputs: Iterable[Path] = ()) -> str | None:
     """Why ``out`` must never be replaced, or None.
 
     ``out`` must not be the working folder or the home folder or the root, nor hold one of them,
-    nor be an input or hold one (``inputs``: the sequence folder, the keypoints, ...).
+    nor be an input or hold one (``inputs``: the sequence folder, the keypoints, ...; those that
+    do not exist are left out).
     """
     target = Path(os.path.realpath(out))
     named = {"the working folder": Path.cwd(), "the home folder": Path.home(),
              "the root": Path("/")}
-    named.update({f"the input {p}": Path(os.path.realpath(p)) for p in inputs})
+    named.update({f"the input {p}": Path(os.path.realpath(p)) for p in inputs
+                  if os.path.lexists(p)})  # a configuration's "none" is no file
     for what, path in named.items():
         path = Path(os.path.realpath(path))
         if path == target:

@@ -277,7 +277,7 @@ def _complete_report(folder: Path) -> dict | None:
     """The report of a complete run in ``folder``, else None."""
     try:
         report = json.loads((folder / "report.json").read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     return report if isinstance(report, dict) and report.get("status") == "complete" else None
 
@@ -311,7 +311,7 @@ def _earlier_rows(out: Path, trials: list[Trial]) -> list[dict]:
     """
     try:
         rows = json.loads((out / "batch.json").read_text())["trials"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):
         return []
     names = {trial.name for trial in trials}
     return [{**r, "status": "earlier"} for r in rows

@@ -28,7 +28,13 @@ from tqdm.auto import tqdm
 
 from eetrack.geometry.body import BodyShape
 from eetrack.geometry.projection import NEAR_M, default_template, project_parts
-from eetrack.io.exports import ExportError, TrackedOutput, check_same_sequence, load_output
+from eetrack.io.exports import (
+    ExportError,
+    TrackedOutput,
+    check_replaceable,
+    check_same_sequence,
+    load_output,
+)
 from eetrack.io.safe_write import check_target, public_mode
 from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
 from eetrack.reporting.overlays import (
@@ -129,7 +135,8 @@ def _grid(sequence: SequenceFolder, frame: int, joints: np.ndarray, radius_m: np
 
 
 def export_video(output, path=None, sequence=None, fps: float | None = None,
-                 groundtruth: bool = True, max_width: int = 1600, progress: bool = True) -> dict:
+                 groundtruth: bool = True, max_width: int = 1600, progress: bool = True,
+                 overwrite: bool = True) -> dict:
     """Write the overlay video of an output folder (module docstring).
 
     Parameters
@@ -149,6 +156,9 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
         The tiled frame is shrunk to at most this many pixels wide.
     progress : bool
         Show a progress bar.
+    overwrite : bool
+        Replace an existing video outside the output folder
+        (:func:`eetrack.io.exports.check_replaceable`).
 
     Returns
     -------
@@ -172,6 +182,7 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
     if not target.parent.is_dir():
         raise ExportError(f"{target}: no such folder {target.parent}")
     check_target(target)
+    check_replaceable(target, tracked, overwrite)
     try:
         seq = SequenceFolder.open(tracked.sequence)
     except SequenceError as err:
