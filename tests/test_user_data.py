@@ -620,3 +620,20 @@ def test_lost_frames_are_said_on_the_console(capsys, tmp_path):
     _print_report(report, tmp_path)
     printed = capsys.readouterr().out
     assert "lost the subject in 2 frames (2, 3)" in printed
+
+
+def test_batch_never_writes_into_a_sequence_folder(paths, capsys):
+    before = snapshot(paths.tmp)
+    code, lines = cli(["batch", paths.seq, "--out", paths.seq, "--frames", "0:3", "--workers",
+                       "1"], capsys)
+    assert code == 2 and "is the sequence folder" in lines[-1]
+    assert snapshot(paths.tmp) == before
+
+
+def test_a_batch_trial_folder_that_is_the_sequence_is_left_alone(paths):
+    from eetrack.reporting.batch import Trial, run_trial
+
+    before = snapshot(paths.seq)
+    row = run_trial(Trial(paths.seq, TrackConfig(particles=50, layers=2)), paths.seq)
+    assert row["status"] == "failed" and "it is the input" in row["error"]
+    assert snapshot(paths.seq) == before

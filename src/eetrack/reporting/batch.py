@@ -42,6 +42,7 @@ from tqdm import tqdm
 
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.configfile import to_dict
+from eetrack.io.owned_folder import protected_reason
 from eetrack.io.safe_write import read_json, write_text
 from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.outputs import check_output_folder, release_output_folder, write_outputs
@@ -149,6 +150,9 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
         with warnings.catch_warnings():  # one line per warning, naming the trial, in any worker
             warnings.showwarning = show
             folder = Path(folder)
+            reason = protected_reason(folder, [trial.sequence])
+            if reason is not None:  # OUT/<name> is the sequence itself: never touched
+                raise BatchError(f"{folder}: {reason}; give another --out")
             if folder.is_dir() and any(folder.iterdir()):
                 raise BatchError(f"{folder}: holds no complete run (report.json); remove it to "
                                  "run the trial again")
@@ -204,8 +208,12 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
         raise BatchError(f"{out} is a file, not a folder")
     if scheduler is not None and workers is not None:
         raise BatchError("give a scheduler address or a number of local workers, not both")
-    _check_summaries(out)
     trials = [_absolute(trial) for trial in trials]
+    inside = [t.sequence for t in trials if Path(os.path.realpath(t.sequence)) == Path(
+        os.path.realpath(out))]
+    if inside:
+        raise BatchError(f"--out {out}: is the sequence folder {inside[0]}; give another --out")
+    _check_summaries(out)
     records: list[dict | None] = []
     for trial in trials:
         report = _complete_report(out / trial.name)
