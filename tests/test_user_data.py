@@ -637,3 +637,17 @@ def test_a_batch_trial_folder_that_is_the_sequence_is_left_alone(paths):
     row = run_trial(Trial(paths.seq, TrackConfig(particles=50, layers=2)), paths.seq)
     assert row["status"] == "failed" and "it is the input" in row["error"]
     assert snapshot(paths.seq) == before
+
+
+def test_keypoints_that_disagree_with_the_start_are_said(capsys, tmp_path):
+    from eetrack.cli.commands import _print_report
+
+    report = {"method": "apf", "frames": [0, 1, 2], "seconds_per_frame": 0.1,
+              "likelihood_evaluations_per_frame": 10.0, "lost_frames": [],
+              "keypoint_disagreement_mm": [None, 700.0, 20.0],
+              "configuration": {"recovery": {"lost_mm": 250.0}}}
+    _print_report(report, tmp_path)
+    assert "disagree with the start by 700 mm" in capsys.readouterr().out
+    report["keypoint_disagreement_mm"] = [30.0, 20.0]
+    _print_report(report, tmp_path)
+    assert "disagree with the start" not in capsys.readouterr().out

@@ -43,6 +43,12 @@ def _print_report(report: dict, out: Path) -> None:
         print(f"lost the subject in {len(lost)} frame{'s' * (len(lost) > 1)} "
               f"({', '.join(map(str, lost[:10]))}{' ...' if len(lost) > 10 else ''}): the filter "
               "was restarted from the keypoints there; check those frames")
+    first = next((h for h in report.get("keypoint_disagreement_mm") or [] if h is not None), None)
+    limit = report.get("configuration", {}).get("recovery", {}).get("lost_mm")
+    if first is not None and limit is not None and first > limit:
+        print(f"the keypoints disagree with the start by {first:.0f} mm in the first tracked "
+              f"frame (more than [recovery] lost_mm = {limit:g}): check the keypoints or the "
+              "start")
     print(f"results in {out}")
 
 
