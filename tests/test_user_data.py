@@ -651,3 +651,18 @@ def test_keypoints_that_disagree_with_the_start_are_said(capsys, tmp_path):
     report["keypoint_disagreement_mm"] = [30.0, 20.0]
     _print_report(report, tmp_path)
     assert "disagree with the start" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("planted", ["file", "link"])
+def test_a_planted_lock_name_is_neither_used_nor_removed(paths, capsys, no_tracking, planted):
+    victim = paths.tmp / "victim.txt"
+    victim.write_text("keep")
+    lock = paths.tmp / ".out.lock"
+    if planted == "file":
+        lock.write_text("the user's own notes")
+    else:
+        lock.symlink_to(victim)
+    before = snapshot(paths.tmp)
+    code, lines = cli(track_args(paths, paths.tmp / "out"), capsys)
+    assert code == 2 and len(lines) == 1 and ".out.lock" in lines[0]
+    assert snapshot(paths.tmp) == before

@@ -28,6 +28,7 @@ import fcntl
 import json
 import os
 import shutil
+import stat
 import tempfile
 import uuid
 from collections.abc import Iterable, Iterator
@@ -200,19 +201,32 @@ class FolderClaim:
             self._lock = None
 
 
+#: the first bytes of a lock file of eetrack's
+LOCK_TEXT = b"eetrack lock\n"
+
+
 def _lock(out: Path) -> tuple[int, Path]:
-    """Take the lock ``.<name>.lock`` beside ``out``, or refuse: another run writes there."""
+    """Take the lock ``.<name>.lock`` beside ``out``, or refuse: another run writes there.
+
+    A file of that name that is not an eetrack lock (or a link) is neither used nor removed.
+    """
     path = out.parent / f".{out.name}.lock"
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
     except OSError as err:
         raise WriteError(f"{out}: cannot take the lock {path}: {err.strerror}") from None
+    head = os.pread(fd, len(LOCK_TEXT), 0)
+    if head not in (b"", LOCK_TEXT) or not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise WriteError(f"{out}: {path} exists and is not an eetrack lock; eetrack leaves it "
+                         "alone: choose another --out")
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         os.close(fd)
         raise WriteError(f"{out}: another eetrack run is writing it (lock {path}); wait for it "
                          "or choose another --out") from None
+    os.pwrite(fd, LOCK_TEXT, 0)
     return fd, path
 
 
