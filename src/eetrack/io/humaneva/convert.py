@@ -13,6 +13,7 @@ from eetrack.geometry.body import BodyShape
 from eetrack.io.humaneva.joints import ENDPOINT_NAMES
 from eetrack.io.humaneva.layout import VIDEO_FPS, HumanEvaError, first_frame, frame_range
 from eetrack.io.humaneva.trial import HumanEvaTrial
+from eetrack.io.safe_write import atomic_path
 from eetrack.io.sequence import GroundTruth, write_sequence
 
 __all__ = ["convert", "parse_frames"]
@@ -130,8 +131,9 @@ def convert(root, subject: str = "S1", action: str = "Walking", trial: int = 1,
                    groundtruth=GroundTruth(joints, valid), fps=VIDEO_FPS, body=body,
                    image_format=image_format)
     sync = trial_data.sync
-    np.savez(out / "humaneva.npz", subject=subject, action=action, trial=trial,
-             cameras=np.array(cameras), frames=ks, mocap_time=sync.mocap_time(ks),
-             video_frames=np.stack([sync.video_index(c, ks) for c in cameras]),
-             endpoints=endpoints, endpoint_names=np.array(ENDPOINT_NAMES))
+    with atomic_path(out / "humaneva.npz") as tmp, open(tmp, "wb") as f:
+        np.savez(f, subject=subject, action=action, trial=trial,
+                 cameras=np.array(cameras), frames=ks, mocap_time=sync.mocap_time(ks),
+                 video_frames=np.stack([sync.video_index(c, ks) for c in cameras]),
+                 endpoints=endpoints, endpoint_names=np.array(ENDPOINT_NAMES))
     return out
