@@ -666,3 +666,21 @@ def test_a_planted_lock_name_is_neither_used_nor_removed(paths, capsys, no_track
     code, lines = cli(track_args(paths, paths.tmp / "out"), capsys)
     assert code == 2 and len(lines) == 1 and ".out.lock" in lines[0]
     assert snapshot(paths.tmp) == before
+
+
+def test_the_longest_out_the_check_allows_fits_every_derived_name(tmp_path):
+    from eetrack.inference.checkpoint import Checkpoint
+
+    longest = os.pathconf(tmp_path, "PC_NAME_MAX") - 32
+    out = tmp_path / ("x" * longest)
+    claim = claim_folder(out)
+    try:
+        work = claim.new_folder()
+        Checkpoint(tmp_path / f".{out.name}.checkpoint", "a").save({"x": 1})
+        write_text(work / "report.json", "{}")
+        claim.put_in_place(work)
+    finally:
+        claim.release()
+    assert (out / "report.json").is_file()
+    with pytest.raises(WriteError, match="too long"):
+        claim_folder(tmp_path / ("x" * (longest + 1)))

@@ -25,12 +25,14 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["TEMP_EXTRA", "WriteError", "atomic_path", "check_name", "check_target",
+__all__ = ["FILE_EXTRA", "TEMP_EXTRA", "WriteError", "atomic_path", "check_name", "check_target",
            "copy_file", "public_mode", "read_json", "write_bytes", "write_text"]
 
-#: characters eetrack adds to a name for its temporary files and folders, at most
-#: (``.<name>.checkpoint.<8 random>.npz`` is the longest)
+#: characters eetrack adds to an output's name for the names it derives, at most (the longest is
+#: the checkpoint's temporary file ``..<name>.checkpoint.<8 random>.tmp``, 28)
 TEMP_EXTRA = 32
+#: characters :func:`atomic_path` adds to a file's name (``.<name>.<8 random><suffix>``)
+FILE_EXTRA = 16
 
 
 class WriteError(ValueError):
@@ -86,7 +88,7 @@ def check_target(path) -> Path:
         raise WriteError(f"{path}: no such folder {parent}")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise WriteError(f"{path}: the folder {parent} is not writable")
-    check_name(path)
+    check_name(path, FILE_EXTRA)
     return path
 
 
@@ -102,9 +104,9 @@ def atomic_path(path) -> Iterator[Path]:
     """A temporary file beside ``path`` to write into; it replaces ``path`` when the block ends.
 
     The temporary file is created exclusively, empty, with ``path``'s suffix (for writers that
-    choose the format by it). When the block raises, it is removed and ``path`` is unchanged;
-    an :class:`OSError` without a file name (a full disk, a file too large) becomes a
-    :class:`WriteError` naming ``path``.
+    choose the format by it; ``.tmp`` for a suffix of more than 5 characters). When the block
+    raises, it is removed and ``path`` is unchanged; an :class:`OSError` without a file name (a
+    full disk, a file too large) becomes a :class:`WriteError` naming ``path``.
 
     Yields
     ------
@@ -112,8 +114,8 @@ def atomic_path(path) -> Iterator[Path]:
         The temporary file.
     """
     path = check_target(path)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp",
-                                dir=path.parent)
+    suffix = path.suffix if 0 < len(path.suffix) <= 5 else ".tmp"  # within FILE_EXTRA
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
