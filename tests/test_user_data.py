@@ -684,3 +684,14 @@ def test_the_longest_out_the_check_allows_fits_every_derived_name(tmp_path):
     assert (out / "report.json").is_file()
     with pytest.raises(WriteError, match="too long"):
         claim_folder(tmp_path / ("x" * (longest + 1)))
+
+
+def test_a_run_that_fails_releases_its_lock(paths, capsys, monkeypatch):
+    def broken(*args, **kwargs):
+        raise ValueError("broken run")
+
+    monkeypatch.setattr(tracker, "track", broken)
+    code, _ = cli(track_args(paths, paths.tmp / "out"), capsys)
+    assert code == 2
+    assert not (paths.tmp / ".out.lock").exists() and not (paths.tmp / "out").exists()
+    claim_folder(paths.tmp / "out").release()  # free for the next run

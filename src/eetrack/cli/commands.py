@@ -121,7 +121,7 @@ def _run_track(seq_path: Path, out: Path, config, frames_text, figures: bool,
 def cmd_track(args) -> None:
     """``eetrack track``: track a sequence folder into an output folder."""
     from eetrack.inference.tracker import check_backend
-    from eetrack.reporting.outputs import check_output_folder
+    from eetrack.reporting.outputs import check_output_folder, release_output_folder
 
     if args.threads is not None:
         from numba import set_num_threads
@@ -131,8 +131,11 @@ def cmd_track(args) -> None:
     check_output_folder(Path(args.out), args.overwrite, inputs=[
         Path(p) for p in (args.sequence, args.keypoints, args.config, config.prior,
                           config.appearance) if p])
-    report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
-                        not args.no_figures, args.keypoints, args.resume)
+    try:
+        report = _run_track(Path(args.sequence), Path(args.out), config, args.frames,
+                            not args.no_figures, args.keypoints, args.resume)
+    finally:  # the lock of --out, also when the run stopped early
+        release_output_folder(Path(args.out))
     _print_report(report, Path(args.out))
 
 
