@@ -156,10 +156,12 @@ class FolderClaim:
             self.path.rmdir()  # empty, as checked
         try:
             os.rename(work, self.path)
-        except OSError:
+        except OSError as err:  # appeared in the meantime: put back, keep the results
             if old is not None:
                 os.rename(old, self.path)
-            raise
+            self._work.remove(work)
+            raise WriteError(f"{self.path}: could not be put in place ({err.strerror}); it was "
+                             f"left as it is, the new results are in {work}") from None
         self._work.remove(work)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
