@@ -29,7 +29,7 @@ import numpy as np
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.keypoint_layouts import LAYOUTS, joint_sources
 from eetrack.io.npzfile import read_arrays
-from eetrack.io.safe_write import atomic_path
+from eetrack.io.safe_write import atomic_path, read_json
 
 __all__ = [
     "KEYPOINTS_FILE",
@@ -290,10 +290,10 @@ def load_keypoints(path) -> Keypoints2D:
     missing = [k for k in ("xy", "confidence", "metadata") if k not in arrays]
     if missing:
         raise KeypointError(f"{path}: missing array(s) {missing} (found {sorted(arrays)})")
+    metadata = read_json(path, KeypointError, str(arrays["metadata"]), "malformed metadata")
     try:
-        metadata = json.loads(str(arrays["metadata"]))
         fields = {key: metadata[key] for key in _METADATA_KEYS}
-    except (json.JSONDecodeError, KeyError, TypeError) as err:
+    except (KeyError, TypeError) as err:
         raise KeypointError(f"{path}: malformed metadata: {err!r}") from None
     try:
         return Keypoints2D(arrays["xy"], arrays["confidence"], **fields)
@@ -463,12 +463,7 @@ def _read_people(path: Path | None) -> list[np.ndarray]:
     """
     if path is None:
         return []
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise KeypointError(f"{path}: not a readable JSON file: {err}") from None
-    except RecursionError:
-        raise KeypointError(f"{path}: not a readable JSON file: nested too deeply") from None
+    data = read_json(path, KeypointError)
     people = data.get("people") if isinstance(data, dict) else None
     if not isinstance(people, list):
         raise KeypointError(f"{path}: no 'people' list (not an OpenPose keypoint file)")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.io.safe_write import atomic_path
+from eetrack.io.safe_write import atomic_path, read_json
 
 __all__ = ["read_arrays", "read_npz", "write_npz"]
 
@@ -46,10 +46,8 @@ def read_npz(path, error: type[Exception], what: str) -> tuple[dict, dict[str, n
     arrays = read_arrays(path, error)
     if "metadata" not in arrays:
         raise error(f"{path}: not a {what}: no metadata")
-    try:
-        metadata = json.loads(str(arrays.pop("metadata")))
-    except json.JSONDecodeError as err:
-        raise error(f"{path}: malformed {what}: the metadata is not JSON: {err}") from None
+    metadata = read_json(path, error, str(arrays.pop("metadata")),
+                         f"malformed {what}: the metadata is not JSON")
     if not isinstance(metadata, dict):
         raise error(f"{path}: malformed {what}: the metadata is not a JSON object")
     return metadata, arrays

@@ -180,8 +180,11 @@ def copy_file(source, path) -> Path:
     return Path(path)
 
 
-def read_json(path, error: type[Exception], text: str | None = None):
+def read_json(path, error: type[Exception], text: str | None = None,
+              problem: str = "not a readable JSON file"):
     """``path``'s JSON (or ``text``, read from it), any error one line naming the file.
+
+    ``problem`` starts the message of a text that is not JSON.
 
     Raises
     ------
@@ -195,6 +198,6 @@ def read_json(path, error: type[Exception], text: str | None = None):
     except OSError as err:
         raise error(f"{path}: cannot be read: {err.strerror or err}") from None
     except RecursionError:
-        raise error(f"{path}: the JSON is nested too deeply to read") from None
+        raise error(f"{path}: {problem}: nested too deeply") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise error(f"{path}: not valid JSON: {err}") from None
+        raise error(f"{path}: {problem}: {err}") from None
