@@ -695,3 +695,35 @@ def test_a_run_that_fails_releases_its_lock(paths, capsys, monkeypatch):
     assert code == 2
     assert not (paths.tmp / ".out.lock").exists() and not (paths.tmp / "out").exists()
     claim_folder(paths.tmp / "out").release()  # free for the next run
+
+
+@pytest.mark.parametrize("fmt", ["trc", "video"])
+def test_export_never_writes_into_the_sequence_folder(output, paths, capsys, fmt):
+    target = paths.seq / ("overlay.mp4" if fmt == "video" else "joints.trc")
+    before = snapshot(paths.seq)
+    code, lines = cli(["export", output, "--format", fmt, "--sequence", paths.seq, "--out",
+                       target, "--overwrite"], capsys)
+    assert code == 2 and len(lines) == 1 and "the input" in lines[0]
+    assert snapshot(paths.seq) == before
+
+
+def test_export_into_an_output_folder_inside_the_sequence_still_works(output, paths, capsys):
+    run = paths.seq / "run"
+    shutil.copytree(output, run)
+    code, _ = cli(["export", run, "--format", "trc", "--sequence", paths.seq], capsys)
+    assert code == 0 and (run / "joints.trc").is_file()
+
+
+def test_train_prior_never_writes_over_its_mocap(tmp_path, capsys):
+    mocap = tmp_path / "walk.npz"  # a mocap file named like a prior
+    mocap.write_bytes(b"the user's capture")
+    code, lines = cli(["train-prior", mocap, "--out", mocap], capsys)
+    assert code == 2 and "the input" in lines[-1]
+    assert mocap.read_bytes() == b"the user's capture"
+
+
+def test_evaluate_refuses_a_sequence_of_another_calibration(output, paths, capsys):
+    calibration = paths.seq / "calibration.toml"
+    calibration.write_text(calibration.read_text().replace("[", "# recalibrated\n[", 1))
+    code, lines = cli(["evaluate", output, paths.seq], capsys)
+    assert code == 2 and len(lines) == 1 and "another calibration" in lines[0]

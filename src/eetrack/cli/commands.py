@@ -177,6 +177,7 @@ def cmd_detect(args) -> None:
 
 def cmd_evaluate(args) -> None:
     """``eetrack evaluate``: the HumanEva errors of an output folder."""
+    from eetrack.io.exports import check_same_sequence
     from eetrack.io.sequence import SequenceFolder
     from eetrack.reporting.outputs import evaluate_result, load_joints
 
@@ -186,10 +187,8 @@ def cmd_evaluate(args) -> None:
     except (OSError, ValueError, RecursionError):
         report = {}
     with SequenceFolder.open(args.sequence) as seq:
-        tracked = report.get("cameras") if isinstance(report, dict) else None
-        if tracked is not None and list(tracked) != list(seq.camera_names):
-            raise ValueError(f"{args.output} was tracked with cameras {list(tracked)}, but "
-                             f"{args.sequence} has {seq.camera_names}: another sequence")
+        check_same_sequence(report, Path(args.output) / "report.json", seq.camera_names,
+                            seq.path)
         if seq.groundtruth is None:
             raise ValueError(f"{args.sequence} has no groundtruth.npz to evaluate against")
         if frames.max() >= seq.n_frames:

@@ -43,7 +43,13 @@ from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.io.c3d import write_c3d
 from eetrack.io.export_bvh import write_skeleton_bvh
 from eetrack.io.npzfile import read_arrays
-from eetrack.io.safe_write import atomic_path, check_target, read_json
+from eetrack.io.safe_write import (
+    WriteError,
+    atomic_path,
+    check_not_input,
+    check_target,
+    read_json,
+)
 from eetrack.io.sequence import SequenceError, sequence_frame_rate
 from eetrack.io.trc import write_trc
 
@@ -202,20 +208,30 @@ def calibration_digest(sequence: Path) -> str | None:
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
-def check_same_sequence(tracked: TrackedOutput, cameras: list[str], sequence: Path) -> None:
-    """Refuse to draw an output over a sequence of other cameras or another calibration.
+def check_same_sequence(report: dict, where: Path, cameras: list[str], sequence: Path) -> None:
+    """Refuse to use an output with a sequence of other cameras or another calibration.
+
+    Parameters
+    ----------
+    report : dict
+        The output's ``report.json`` (read from ``where``).
+    where : Path
+    cameras : list of str
+        The camera names of the sequence folder ``sequence``.
+    sequence : Path
 
     Raises
     ------
     ExportError
         If ``report.json`` records other camera names or another calibration digest than the
-        sequence folder ``sequence`` (with cameras ``cameras``) has.
+        sequence has (``export --sequence``, ``evaluate``).
     """
-    report, where = tracked.report, tracked.path / "report.json"
-    recorded = report.get("cameras")
+    recorded = report.get("cameras") if isinstance(report, dict) else None
     if isinstance(recorded, list) and list(recorded) != list(cameras):
-        raise ExportError(f"{where}: tracked with cameras {recorded}, but {sequence} has "
+        raise ExportError(f"{where}: was tracked with cameras {recorded}, but {sequence} has "
                           f"{list(cameras)}: another sequence")
+    if not isinstance(report, dict):
+        return
     digest = report.get("calibration_sha256")
     if digest is not None and digest != calibration_digest(sequence):
         raise ExportError(f"{where}: tracked with another calibration than "
@@ -363,14 +379,21 @@ def check_replaceable(target: Path, tracked: TrackedOutput, overwrite: bool) -> 
     """Refuse to replace an existing file of the user's without ``overwrite``.
 
     A file inside the output folder itself (eetrack's own, e.g. the default ``joints.trc``) is
-    replaced freely; anywhere else an existing file is the user's until they say otherwise.
+    replaced freely; anywhere else an existing file is the user's until they say otherwise; the
+    sequence folder (an input) is never written.
 
     Raises
     ------
     ExportError
-        If ``target`` exists outside the output folder and ``overwrite`` is not set.
+        If ``target`` exists outside the output folder and ``overwrite`` is not set, or lies in
+        the sequence folder.
     """
     inside = Path(os.path.realpath(target.parent)) == Path(os.path.realpath(tracked.path))
+    if not inside:
+        try:
+            check_not_input(target, [tracked.sequence])
+        except WriteError as err:
+            raise ExportError(str(err)) from None
     if os.path.lexists(target) and not inside and not overwrite:
         raise ExportError(f"{target}: exists; pass --overwrite to replace it, or choose another "
                           "--out")

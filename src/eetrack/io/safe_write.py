@@ -25,7 +25,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["FILE_EXTRA", "TEMP_EXTRA", "WriteError", "atomic_path", "check_name", "check_target",
+__all__ = ["FILE_EXTRA", "TEMP_EXTRA", "WriteError", "atomic_path", "check_name",
+           "check_not_input", "check_target",
            "copy_file", "public_mode", "read_json", "write_bytes", "write_text"]
 
 #: characters eetrack adds to an output's name for the names it derives, at most (the longest is
@@ -90,6 +91,25 @@ def check_target(path) -> Path:
         raise WriteError(f"{path}: the folder {parent} is not writable")
     check_name(path, FILE_EXTRA)
     return path
+
+
+def check_not_input(path, inputs) -> None:
+    """Refuse to write ``path`` where it is one of the ``inputs`` or inside an input folder.
+
+    Raises
+    ------
+    WriteError
+        If ``path`` resolves to an existing input, or lies in an input folder (a sequence).
+    """
+    target = Path(os.path.realpath(path))
+    for given in inputs:
+        if given is None or not os.path.lexists(given):
+            continue
+        source = Path(os.path.realpath(given))
+        if target == source or target.is_relative_to(source):
+            where = "is" if target == source else "lies in"
+            raise WriteError(f"{path}: {where} the input {given}; eetrack does not write over "
+                             "what it reads: choose another --out")
 
 
 def public_mode(folder: bool = False) -> int:

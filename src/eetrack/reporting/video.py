@@ -188,7 +188,8 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
     except SequenceError as err:
         raise ExportError(str(err)) from None
     with seq:
-        check_same_sequence(tracked, seq.camera_names, seq.path)
+        check_same_sequence(tracked.report, tracked.path / "report.json", seq.camera_names,
+                            seq.path)
         if tracked.frames[-1] >= seq.n_frames:
             raise ExportError(f"{tracked.path / 'joints.npz'}: frames up to {tracked.frames[-1]} "
                               f"but {seq.path} has {seq.n_frames}")

@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from eetrack.geometry.body import BodyShape
 from eetrack.geometry.limbs import LIMB_PARENT_INDEX, LIMB_PART_INDEX, LIMB_TYPE_OF, LIMB_TYPES
 from eetrack.geometry.projection import project_parts, visible_fraction
-from eetrack.io.safe_write import atomic_path, check_target
+from eetrack.io.safe_write import atomic_path, check_not_input, check_target
 from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.observation.appearance import (
     N_COMPONENTS,
@@ -158,6 +158,7 @@ def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None
     if not paths:
         raise ValueError("train_appearance: no sequences given")
     check_target(out)  # before the work: no link written through, a name that fits
+    check_not_input(out, paths)
     if n_patches is not None and n_patches < 3:
         raise ValueError(f"n_patches must be at least 3, got {n_patches}")
     quotas = ([len(q) for q in np.array_split(np.arange(n_patches), len(paths))]

@@ -28,7 +28,7 @@ import numpy as np
 
 from eetrack.geometry.body import REFERENCE_STATURE_M, BodyShape, forward_kinematics
 from eetrack.io.mocap import load_mocap, split_at_jumps
-from eetrack.io.safe_write import check_target
+from eetrack.io.safe_write import check_not_input, check_target
 from eetrack.motion.prior import MotionPrior, fit_prior, save_prior
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 
@@ -159,6 +159,7 @@ def train_prior(mocap_paths, out, components: int = 6, fps: float | None = None,
     if not paths:
         raise ValueError("train-prior needs at least one mocap file")
     check_target(out)  # before the work: no link written through, a name that fits
+    check_not_input(out, [*paths, body, joint_map])
     clips, sources, notes = [], [], []
     for path in paths:
         clip = load_mocap(path, joint_map=joint_map)
