@@ -80,6 +80,7 @@ from eetrack.io.humaneva.mocap import read_mocap
 from eetrack.io.humaneva.pose import pose_endpoints
 from eetrack.io.humaneva.trial import HumanEvaTrial
 from eetrack.io.mocap import resample, split_at_jumps
+from eetrack.io.safe_write import write_text
 from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.motion.prior import fit_prior, save_prior
 from eetrack.observation.appearance import AppearanceError
@@ -511,8 +512,8 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
         "sequence": str(seq_path), "prior": prior, "appearance": appearance,
         "methods": results, "notes": notes,
     }
-    (out / "benchmark.json").write_text(json.dumps(report, indent=2))
-    (out / "benchmark.md").write_text(_markdown(report), encoding="utf-8")
+    write_text(out / "benchmark.json", json.dumps(report, indent=2))
+    write_text(out / "benchmark.md", _markdown(report))
     title = f"HumanEva-I {subject} {action} {files.trial}"
     plots.per_joint_error_bars({m: r["per_joint_error_mm"] for m, r in results.items()},
                                out / "per_joint_error.png",

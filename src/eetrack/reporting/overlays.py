@@ -29,6 +29,7 @@ from eetrack.geometry.projection import (
     label_image,
     project_parts,
 )
+from eetrack.io.safe_write import atomic_path
 from eetrack.io.sequence import GroundTruth, SequenceFolder
 
 __all__ = [
@@ -306,8 +307,9 @@ def overlay_grid(images: list[np.ndarray], path, labels: list[str] | None = None
     grid = tile_images(images, labels, max_width)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), grid):
-        raise ValueError(f"overlay_grid: OpenCV could not write {path}")
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), grid):
+            raise ValueError(f"overlay_grid: OpenCV could not write {path}")
     return path
 
 

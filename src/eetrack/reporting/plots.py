@@ -23,6 +23,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from eetrack.geometry.body import JOINT_NAMES
+from eetrack.io.safe_write import atomic_path
 
 __all__ = ["error_over_time", "per_joint_error_bars"]
 
@@ -30,7 +31,8 @@ __all__ = ["error_over_time", "per_joint_error_bars"]
 def _save_figure(fig: Figure, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig).print_png(str(path))
+    with atomic_path(path) as tmp:
+        FigureCanvasAgg(fig).print_png(str(tmp))
     return path
 
 
