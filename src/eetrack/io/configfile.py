@@ -17,6 +17,7 @@ import types
 import typing
 from pathlib import Path
 
+from eetrack.io.safe_write import write_text
 from eetrack.io.tomlfile import format_toml
 
 __all__ = ["ConfigError", "check_fields", "from_dict", "load_config", "save_config", "to_dict"]
@@ -154,9 +155,9 @@ def save_config(config, path: str | Path) -> None:
     A first comment line says that a count or density of 0 is the method's default
     (``report.json`` has the values used).
     """
-    Path(path).write_text("# eetrack configuration; particles, layers or contour_density = 0 "
-                          "take the method's default\n# (report.json has the values used)\n"
-                          + format_toml(_toml_safe(to_dict(config))))
+    write_text(path, "# eetrack configuration; particles, layers or contour_density = 0 "
+               "take the method's default\n# (report.json has the values used)\n"
+               + format_toml(_toml_safe(to_dict(config))))
 
 
 def _toml_safe(value):
