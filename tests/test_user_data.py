@@ -501,7 +501,7 @@ def test_a_video_over_a_sequence_of_other_cameras_is_refused(output, tmp_path, c
     other = synthesize(tmp_path / "other", n_frames=4, n_cameras=2, seed=3, size=(64, 48))
     code, lines = cli(["export", output, "--format", "video", "--sequence", other,
                        "--out", tmp_path / "o.mp4"], capsys)
-    assert code == 2 and "tracked with cameras" in lines[-1]
+    assert code == 2 and len(lines) == 1 and "another" in lines[0]  # sequence or calibration
     assert not (tmp_path / "o.mp4").exists()
 
 
@@ -727,3 +727,12 @@ def test_evaluate_refuses_a_sequence_of_another_calibration(output, paths, capsy
     calibration.write_text(calibration.read_text().replace("[", "# recalibrated\n[", 1))
     code, lines = cli(["evaluate", output, paths.seq], capsys)
     assert code == 2 and len(lines) == 1 and "another calibration" in lines[0]
+
+
+def test_export_trc_with_the_sequence_of_another_calibration_is_refused(output, paths, capsys):
+    calibration = paths.seq / "calibration.toml"
+    calibration.write_text(calibration.read_text().replace("[", "# recalibrated\n[", 1))
+    code, lines = cli(["export", output, "--format", "trc", "--sequence", paths.seq, "--out",
+                       paths.tmp / "j.trc"], capsys)
+    assert code == 2 and len(lines) == 1 and "another calibration" in lines[0]
+    assert not (paths.tmp / "j.trc").exists()

@@ -208,7 +208,8 @@ def calibration_digest(sequence: Path) -> str | None:
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
-def check_same_sequence(report: dict, where: Path, cameras: list[str], sequence: Path) -> None:
+def check_same_sequence(report: dict, where: Path, cameras: list[str] | None,
+                        sequence: Path) -> None:
     """Refuse to use an output with a sequence of other cameras or another calibration.
 
     Parameters
@@ -216,8 +217,8 @@ def check_same_sequence(report: dict, where: Path, cameras: list[str], sequence:
     report : dict
         The output's ``report.json`` (read from ``where``).
     where : Path
-    cameras : list of str
-        The camera names of the sequence folder ``sequence``.
+    cameras : list of str or None
+        The camera names of the sequence folder ``sequence`` (None: not checked).
     sequence : Path
 
     Raises
@@ -227,7 +228,7 @@ def check_same_sequence(report: dict, where: Path, cameras: list[str], sequence:
         sequence has (``export --sequence``, ``evaluate``).
     """
     recorded = report.get("cameras") if isinstance(report, dict) else None
-    if isinstance(recorded, list) and list(recorded) != list(cameras):
+    if isinstance(recorded, list) and cameras is not None and list(recorded) != list(cameras):
         raise ExportError(f"{where}: was tracked with cameras {recorded}, but {sequence} has "
                           f"{list(cameras)}: another sequence")
     if not isinstance(report, dict):
@@ -269,6 +270,8 @@ def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutpu
     arrays = _read_joints(path / "joints.npz")
     if sequence is not None and not Path(sequence).is_dir():  # the user's word, not report's
         raise ExportError(f"--sequence {sequence}: no such sequence folder")
+    if sequence is not None:  # its frame rate is used: it must be the tracked sequence
+        check_same_sequence(report, path / "report.json", None, Path(sequence))
     if sequence is None and report.get("sequence"):
         sequence = report["sequence"]
     sequence = None if sequence is None else Path(sequence)
