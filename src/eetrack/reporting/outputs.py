@@ -123,6 +123,10 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
                   figures: bool = True) -> dict:
     """Write the output folder of a tracking run and return the report.
 
+    ``out`` is replaced only as :func:`check_output_folder` checked it (and only if it is still
+    so); without that check here it may be new, empty or an earlier eetrack output, never a
+    folder of other files or one holding the sequence.
+
     Parameters
     ----------
     out : Path
@@ -137,6 +141,13 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     -------
     dict
         The report (``report.json``).
+
+    Raises
+    ------
+    OutputError
+        If ``out`` cannot be used or written (a full disk: the message names it).
+    eetrack.io.safe_write.WriteError
+        If ``out`` changed during the run; the message names the folder holding the results.
     """
     out = Path(out)
     claim = _CLAIMS.pop(os.path.abspath(out), None)
