@@ -736,3 +736,38 @@ def test_export_trc_with_the_sequence_of_another_calibration_is_refused(output, 
                        paths.tmp / "j.trc"], capsys)
     assert code == 2 and len(lines) == 1 and "another calibration" in lines[0]
     assert not (paths.tmp / "j.trc").exists()
+
+
+def test_a_link_inside_an_earlier_output_is_not_followed_when_it_is_replaced(
+        small_sequence, result, tmp_path):
+    mine = user_folder(tmp_path / "mine")
+    out = earlier_output(tmp_path / "run")
+    (out / "data").symlink_to(mine)  # the earlier output linked to the user's data
+    before = snapshot(mine)
+    check_output_folder(out, overwrite=True)
+    with SequenceFolder.open(small_sequence) as seq:
+        write_outputs(out, seq, result[0], result[1], figures=False)
+    assert not (out / "data").exists() and snapshot(mine) == before
+
+
+def test_the_old_output_is_deleted_only_after_the_new_one_is_in_place(small_sequence, result,
+                                                                     tmp_path, monkeypatch):
+    from eetrack.io import owned_folder
+
+    out = earlier_output(tmp_path / "run")
+    before = snapshot(out)
+    real, calls = os.rename, []
+
+    def failing(source, target):
+        calls.append((source, target))
+        if Path(source).name.startswith(".run.partial-"):  # the new folder cannot be moved in
+            raise OSError(errno.EIO, os.strerror(errno.EIO))
+        return real(source, target)
+
+    check_output_folder(out, overwrite=True)
+    monkeypatch.setattr(owned_folder.os, "rename", failing)
+    with SequenceFolder.open(small_sequence) as seq, pytest.raises(WriteError) as err:
+        write_outputs(out, seq, result[0], result[1], figures=False)
+    assert snapshot(out) == before  # moved aside, and back
+    kept = Path(str(err.value).rsplit("the new results are in ", 1)[1])
+    assert json.loads((kept / "report.json").read_text())["status"] == "complete"

@@ -403,4 +403,5 @@ def _check_summaries(out: Path) -> None:
 
 
 def _as_dict(value) -> dict:
+    """``value`` if it is a dict, else an empty one."""
     return value if isinstance(value, dict) else {}
