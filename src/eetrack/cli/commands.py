@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 import time
 from functools import partial
@@ -40,6 +39,17 @@ def _print_report(report: dict, out: Path) -> None:
         line += (f"\nmean joint error {report['mean_error_mm']:.1f} mm "
                  f"(worst frame {report['max_frame_error_mm']:.1f} mm)")
     print(line)
+    lost = report.get("lost_frames") or []
+    if lost:  # said here, not only in report.json
+        print(f"lost the subject in {len(lost)} frame{'s' * (len(lost) > 1)} "
+              f"({', '.join(map(str, lost[:10]))}{' ...' if len(lost) > 10 else ''}): the filter "
+              "was restarted from the keypoints there; check those frames")
+    first = next((h for h in report.get("keypoint_disagreement_mm") or [] if h is not None), None)
+    limit = report.get("configuration", {}).get("recovery", {}).get("lost_mm")
+    if first is not None and limit is not None and first > limit:
+        print(f"the keypoints disagree with the start by {first:.0f} mm in the first tracked "
+              f"frame (more than [recovery] lost_mm = {limit:g}): check the keypoints or the "
+              "start")
     print(f"results in {out}")
 
 
@@ -82,7 +92,7 @@ def cmd_track(args) -> None:
     report = run_sequence(args.sequence, _track_config(args), args.out,
                           frames=partial(frame_range, args.frames), keypoints=args.keypoints,
                           figures=not args.no_figures, resume=args.resume,
-                          overwrite=args.overwrite)
+                          overwrite=args.overwrite, inputs=[args.config])
     _print_report(report, Path(args.out))
 
 
@@ -101,6 +111,7 @@ def cmd_detect(args) -> None:
     """``eetrack detect``: 2D keypoints and person masks of every frame."""
     from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
     from eetrack.io.person_masks import MASKS_FILE, save_masks
+    from eetrack.io.safe_write import check_target
     from eetrack.io.sequence import SequenceFolder
     from eetrack.observation.detectors import DetectorUnavailable, detect_sequence
 
@@ -108,6 +119,7 @@ def cmd_detect(args) -> None:
     with SequenceFolder.open(args.sequence) as seq:
         if not out.parent.is_dir():
             raise ValueError(f"--out {out}: no such folder {out.parent}")
+        check_target(out)  # before the detection: no link written through
         start = time.perf_counter()
         try:
             found = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
@@ -125,19 +137,18 @@ def cmd_detect(args) -> None:
 
 def cmd_evaluate(args) -> None:
     """``eetrack evaluate``: the HumanEva errors of an output folder."""
+    from eetrack.io.exports import check_same_sequence
     from eetrack.io.sequence import SequenceFolder
     from eetrack.reporting.outputs import evaluate_result, load_joints
 
     joints, frames = load_joints(Path(args.output))
     try:
         report = json.loads((Path(args.output) / "report.json").read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         report = {}
     with SequenceFolder.open(args.sequence) as seq:
-        tracked = report.get("cameras") if isinstance(report, dict) else None
-        if tracked is not None and list(tracked) != list(seq.camera_names):
-            raise ValueError(f"{args.output} was tracked with cameras {list(tracked)}, but "
-                             f"{args.sequence} has {seq.camera_names}: another sequence")
+        check_same_sequence(report, Path(args.output) / "report.json", seq.camera_names,
+                            seq.path)
         if seq.groundtruth is None:
             raise ValueError(f"{args.sequence} has no groundtruth.npz to evaluate against")
         if frames.max() >= seq.n_frames:
@@ -155,13 +166,14 @@ def cmd_export(args) -> None:
         from eetrack.reporting.video import export_video
 
         result = export_video(args.output, args.out, args.sequence, args.fps,
-                              groundtruth=not args.no_groundtruth)
+                              groundtruth=not args.no_groundtruth, overwrite=args.overwrite)
         print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps, "
               f"codec {result['codec']}")
         return
     from eetrack.io.exports import export
 
-    result = export(args.output, args.format, args.out, args.sequence, args.fps)
+    result = export(args.output, args.format, args.out, args.sequence, args.fps,
+                    overwrite=args.overwrite)
     print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps "
           f"(from {result['fps_source']})")
     if "max_error_mm" in result:
@@ -171,15 +183,12 @@ def cmd_export(args) -> None:
 
 def cmd_demo(args) -> None:
     """``eetrack demo``: render a walk and track it with ``apf`` and ``ee``."""
-    from eetrack.reporting.outputs import check_output_folder
+    from eetrack.io.owned_folder import replacing_folder
 
-    out = check_output_folder(Path(args.out), args.overwrite)
-    shutil.rmtree(out, ignore_errors=True)  # with --overwrite nothing of an older demo remains
-    try:
+    # only an earlier eetrack output is replaced; a demo that did not finish leaves the folder
+    # as it was (an older demo is moved aside while it runs, and back)
+    with replacing_folder(Path(args.out), args.overwrite, kind="demo", in_place=True) as out:
         _demo(args, out)
-    except BaseException:  # a demo that did not finish leaves no folder that looks like one
-        shutil.rmtree(out, ignore_errors=True)
-        raise
 
 
 def _demo(args, out: Path) -> None:
@@ -188,6 +197,7 @@ def _demo(args, out: Path) -> None:
     from eetrack.io.sequence import SequenceFolder, body_shape_for
     from eetrack.motion.prior import save_prior
     from eetrack.pipeline.run import run_sequence
+    from eetrack.reporting.viewer import write_viewer
     from eetrack.synthetic.sequences import synthesize
     from eetrack.training.prior import procedural_prior
 
@@ -207,8 +217,7 @@ def _demo(args, out: Path) -> None:
         print(f"{name}: ", end="")
         report = run_sequence(seq_path, config, out / name)
         _print_report(report, out / name)
-        from eetrack.reporting.viewer import write_viewer  # the 3D viewer page of the run
-        print(f"3D viewer: {write_viewer(out / name, sequence=seq_path)}")
+        print(f"3D viewer: {write_viewer(out / name, sequence=seq_path)}")  # the run in 3D
     print(f"demo finished in {time.perf_counter() - start:.0f} s")
 
 

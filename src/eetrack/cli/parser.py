@@ -138,7 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: the sequence's keypoints2d.npz)")
     p.add_argument("--config", help="TOML configuration file (see README)")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing output folder (default: refuse a used one)")
+                   help="replace an earlier eetrack output folder (never a folder of other "
+                        "files; default: refuse a used one)")
     p.add_argument("--resume", action="store_true",
                    help="go on from the checkpoint of an interrupted run (saved every 25 frames)")
     p.add_argument("--threads", type=threads,
@@ -172,6 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame rate (default: the sequence's, or 60 if it is not reachable)")
     p.add_argument("--no-groundtruth", action="store_true",
                    help="video: leave out the ground truth skeleton")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --out file (outside the output folder)")
     p.set_defaults(func=cmd_export)
 
     _add_view_command(sub)

@@ -31,7 +31,8 @@ The overlay video is :func:`eetrack.reporting.video.export_video`.
 from __future__ import annotations
 
 import csv
-import json
+import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,11 +42,20 @@ from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.io.c3d import write_c3d
 from eetrack.io.export_bvh import write_skeleton_bvh
+from eetrack.io.npzfile import read_arrays
+from eetrack.io.safe_write import (
+    WriteError,
+    atomic_path,
+    check_not_input,
+    check_target,
+    read_json,
+)
 from eetrack.io.sequence import SequenceError, sequence_frame_rate
 from eetrack.io.trc import write_trc
 
-__all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "export",
-           "export_bvh", "export_c3d", "export_csv", "export_trc", "load_output"]
+__all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "calibration_digest",
+           "check_replaceable", "check_same_sequence", "export", "export_bvh", "export_c3d",
+           "export_csv", "export_trc", "load_output"]
 
 #: frames per second when neither the sequence nor the caller gives a rate
 DEFAULT_FPS = 60.0
@@ -131,10 +141,7 @@ class TrackedOutput:
 def _read_report(path: Path) -> dict:
     if not path.is_file():
         raise ExportError(f"{path}: no such file: is {path.parent} an eetrack output folder?")
-    try:
-        report = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ExportError(f"{path}: not a JSON file: {err}") from None
+    report = read_json(path, ExportError)
     if not isinstance(report, dict):
         raise ExportError(f"{path}: not a report (the JSON is not an object)")
     if report.get("status") != "complete":
@@ -146,11 +153,7 @@ def _read_report(path: Path) -> dict:
 def _read_joints(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise ExportError(f"{path}: no such file: is {path.parent} an eetrack output folder?")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as err:
-        raise ExportError(f"{path}: not a readable .npz file: {err}") from None
+    arrays = read_arrays(path, ExportError)  # shapes checked before anything is allocated
     missing = sorted({"joints", "frames"} - set(arrays))
     if missing:
         raise ExportError(f"{path}: missing arrays {missing} (found {sorted(arrays)})")
@@ -199,6 +202,44 @@ def _frame_rate(sequence: Path | None, fps: float | None) -> tuple[float, str]:
     return DEFAULT_FPS, f"the default {DEFAULT_FPS:g} ({where}; pass --fps)"
 
 
+def calibration_digest(sequence: Path) -> str | None:
+    """The SHA-256 of a sequence's ``calibration.toml`` (recorded in ``report.json``), or None."""
+    path = Path(sequence) / "calibration.toml"
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def check_same_sequence(report: dict, where: Path, cameras: list[str] | None,
+                        sequence: Path) -> None:
+    """Refuse to use an output with a sequence of other cameras or another calibration.
+
+    Parameters
+    ----------
+    report : dict
+        The output's ``report.json`` (read from ``where``).
+    where : Path
+    cameras : list of str or None
+        The camera names of the sequence folder ``sequence`` (None: not checked).
+    sequence : Path
+
+    Raises
+    ------
+    ExportError
+        If ``report.json`` records other camera names or another calibration digest than the
+        sequence has (``export --sequence``, ``evaluate``).
+    """
+    recorded = report.get("cameras") if isinstance(report, dict) else None
+    if isinstance(recorded, list) and cameras is not None and list(recorded) != list(cameras):
+        raise ExportError(f"{where}: was tracked with cameras {recorded}, but {sequence} has "
+                          f"{list(cameras)}: another sequence")
+    if not isinstance(report, dict):
+        return
+    digest = report.get("calibration_sha256")
+    if digest is not None and digest != calibration_digest(sequence):
+        raise ExportError(f"{where}: tracked with another calibration than "
+                          f"{Path(sequence) / 'calibration.toml'}: another sequence, or "
+                          "recalibrated")
+
+
 def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutput:
     """Read and check a complete tracking output folder.
 
@@ -229,6 +270,8 @@ def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutpu
     arrays = _read_joints(path / "joints.npz")
     if sequence is not None and not Path(sequence).is_dir():  # the user's word, not report's
         raise ExportError(f"--sequence {sequence}: no such sequence folder")
+    if sequence is not None:  # its frame rate is used: it must be the tracked sequence
+        check_same_sequence(report, path / "report.json", None, Path(sequence))
     if sequence is None and report.get("sequence"):
         sequence = report["sequence"]
     sequence = None if sequence is None else Path(sequence)
@@ -248,7 +291,7 @@ def _target(tracked: TrackedOutput, fmt: str, path) -> Path:
         raise ExportError(f"{target}: no such folder {target.parent}")
     if target.is_dir():
         raise ExportError(f"{target}: is a folder, not a file")
-    return target
+    return check_target(target)  # no link written through, a name that fits
 
 
 def export_trc(tracked: TrackedOutput, path=None) -> Path:
@@ -286,7 +329,7 @@ def export_csv(tracked: TrackedOutput, path=None) -> Path:
     target = _target(tracked, "csv", path)
     header = ["frame", "time_s"] + [f"{m}_{a}" for m in tracked.marker_names for a in "xyz"]
     T = tracked.frames.size
-    with open(target, "w", newline="", encoding="utf-8") as f:
+    with atomic_path(target) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
         writer.writerow(header)
         for frame, time, row in zip(tracked.frames.tolist(), tracked.times.tolist(),
@@ -335,7 +378,32 @@ def export_bvh(tracked: TrackedOutput, path=None) -> tuple[Path, float]:
                                       tracked.body_lengths())
 
 
-def export(output, fmt: str, path=None, sequence=None, fps: float | None = None) -> dict:
+def check_replaceable(target: Path, tracked: TrackedOutput, overwrite: bool) -> None:
+    """Refuse to replace an existing file of the user's without ``overwrite``.
+
+    A file inside the output folder itself (eetrack's own, e.g. the default ``joints.trc``) is
+    replaced freely; anywhere else an existing file is the user's until they say otherwise; the
+    sequence folder (an input) is never written.
+
+    Raises
+    ------
+    ExportError
+        If ``target`` exists outside the output folder and ``overwrite`` is not set, or lies in
+        the sequence folder.
+    """
+    inside = Path(os.path.realpath(target.parent)) == Path(os.path.realpath(tracked.path))
+    if not inside:
+        try:
+            check_not_input(target, [tracked.sequence])
+        except WriteError as err:
+            raise ExportError(str(err)) from None
+    if os.path.lexists(target) and not inside and not overwrite:
+        raise ExportError(f"{target}: exists; pass --overwrite to replace it, or choose another "
+                          "--out")
+
+
+def export(output, fmt: str, path=None, sequence=None, fps: float | None = None,
+           overwrite: bool = True) -> dict:
     """Export an output folder to one of :data:`FILE_FORMATS` (module docstring).
 
     Parameters
@@ -349,6 +417,9 @@ def export(output, fmt: str, path=None, sequence=None, fps: float | None = None)
         The sequence folder giving the frame rate; default ``report.json``'s.
     fps : float, optional
         Frames per second, overriding the sequence's.
+    overwrite : bool
+        Replace an existing ``path`` outside the output folder (:func:`check_replaceable`;
+        ``eetrack export`` passes its ``--overwrite``).
 
     Returns
     -------
@@ -360,6 +431,7 @@ def export(output, fmt: str, path=None, sequence=None, fps: float | None = None)
         raise ExportError(f"unknown export format {fmt!r}; choose one of "
                           f"{', '.join(FILE_FORMATS)} (or video)")
     tracked = load_output(output, sequence, fps)
+    check_replaceable(_target(tracked, fmt, path), tracked, overwrite)
     summary = {"frames": int(tracked.frames.size), "fps": tracked.fps,
                "fps_source": tracked.fps_source}
     if fmt == "bvh":

@@ -20,8 +20,6 @@ camera ``[W, H]`` of the recorded resolution), ``mask_size`` (``[w, h]``) and ``
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +27,7 @@ import cv2
 import numpy as np
 
 from eetrack.io.npzfile import read_arrays
+from eetrack.io.safe_write import atomic_path
 
 __all__ = ["MASKS_FILE", "MASK_LONG_SIDE", "MaskError", "PersonMasks", "load_masks",
            "mask_size_for", "save_masks"]
@@ -112,23 +111,14 @@ class PersonMasks:
 
 
 def save_masks(path, masks: PersonMasks) -> Path:
-    """Write ``masks.npz`` atomically (a temporary file in the same folder, then a rename)."""
+    """Write ``masks.npz`` atomically (:func:`eetrack.io.safe_write.atomic_path`)."""
     path = Path(path)
     metadata = {"camera_names": list(masks.camera_names), "detector": masks.detector,
                 "mask_size": list(masks.mask_size),
                 "image_sizes": [list(s) for s in masks.image_sizes]}
-    handle, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    temporary = Path(name)
-    try:
-        with os.fdopen(handle, "wb") as f:
-            np.savez_compressed(f, bits=masks.bits, present=masks.present,
-                                metadata=np.array(json.dumps(metadata)))
-        umask = os.umask(0)
-        os.umask(umask)
-        temporary.chmod(0o666 & ~umask)  # mkstemp's 0600 is not what a user's files have
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, bits=masks.bits, present=masks.present,
+                            metadata=np.array(json.dumps(metadata)))
     return path
 
 

@@ -19,12 +19,23 @@ filtered file, Pose2Sim's final result, where there are several), as the 15 join
 keypoints (the same mapping as the 2D keypoints, :mod:`eetrack.io.keypoint_layouts`). Pose2Sim
 writes TRC files with OpenSim's Y-up axes, ``(X, Y, Z)_trc = (y, z, x)_world``; they are turned
 back to the calibration's Z-up world.
+
+Links. A project may be made of symbolic links (to videos kept elsewhere). A video in
+``videos/`` or a result in ``pose-3d/`` that is a link is copied only when it leads to a regular
+file, checked on the opened file (:func:`eetrack.io.safe_write.copy_file`): the copy is the
+content the user can read there, written as a regular file inside the new sequence folder, never
+through a link. A link to anything else (a device such as ``/dev/zero``, a pipe, a folder, a
+dangling link) is refused by a line naming it, so a planted link cannot make the import read
+endlessly, hang, or copy a folder. With ``link=True`` (``--link``) the sequence's videos are
+links to the resolved targets, which must be regular files too. The sequence folder is written
+under a temporary name of its own (:func:`eetrack.io.owned_folder.replacing_folder`) and moved
+into place when complete; nothing else beside ``out`` is touched (no ``.partial`` of another's
+is deleted).
 """
 
 from __future__ import annotations
 
 import math
-import shutil
 import warnings
 from pathlib import Path
 
@@ -37,7 +48,9 @@ from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import VIDEO_SUFFIXES, natural_key
 from eetrack.io.keypoint_layouts import JOINT_SOURCES
 from eetrack.io.keypoints import KEYPOINTS_FILE, read_openpose_folder, save_keypoints
+from eetrack.io.owned_folder import replacing_folder
 from eetrack.io.plausibility import STATURE_RANGE_M
+from eetrack.io.safe_write import WriteError, copy_file
 from eetrack.io.tomlfile import format_toml
 from eetrack.io.trc import read_trc
 
@@ -134,6 +147,10 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
                                        Path(calibration))
     videos = sorted((p for p in (project / "videos").glob("*")
                      if p.suffix.lower() in VIDEO_SUFFIXES), key=natural_key)
+    odd = [p for p in videos if not p.resolve().is_file()]
+    if odd:
+        raise Pose2SimError(f"{odd[0]}: not a regular file (or a link to one); eetrack reads and "
+                            "copies only regular video files")
     if len(videos) != len(cameras):
         raise Pose2SimError(f"{project / 'videos'}: {len(videos)} videos for the "
                             f"{len(cameras)} cameras of {calib_path}")
@@ -143,17 +160,9 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     containers = _containers(videos)
     fps = _common_rate(containers, project / "videos") if fps is None else float(fps)
     reported = {name: n for name, (_, n) in containers.items()}
-    partial = out.with_name(f".{out.name}.partial")
-    shutil.rmtree(partial, ignore_errors=True)  # left by an import that was killed
-    try:
-        _write_sequence(project, partial, cameras, videos, reported, fps, as_groundtruth,
+    with replacing_folder(out, None, inputs=[project], kind="sequence") as work:
+        _write_sequence(project, work, cameras, videos, reported, fps, as_groundtruth,
                         link, image_scale, stature_m)
-        if out.is_dir():
-            out.rmdir()  # empty: checked above
-        partial.rename(out)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
     return out
 
 
@@ -204,7 +213,10 @@ def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: lis
         if link:
             target.symlink_to(video.resolve())
         else:
-            shutil.copy2(video, target)
+            try:
+                copy_file(video, target)  # the content of a regular file, never a device
+            except WriteError as err:
+                raise Pose2SimError(str(err)) from None
     write_calibration_toml(out / "calibration.toml", cameras)
     settings: dict = {"fps": fps, "up_axis": "z", "units": "m", "image_scale": image_scale}
     if (project / "pose").is_dir():
@@ -218,7 +230,10 @@ def _write_sequence(project: Path, out: Path, cameras: list[Camera], videos: lis
     if results:
         (out / "reference").mkdir()
         for trc in results:
-            shutil.copy2(trc, out / "reference" / trc.name)
+            try:
+                copy_file(trc, out / "reference" / trc.name)
+            except WriteError as err:
+                raise Pose2SimError(str(err)) from None
         final = [r for r in results if "filt" in r.stem] or results  # Pose2Sim's filtered result
         joints, trc_fps = joints_from_trc(final[0])
         if abs(trc_fps - fps) > 0.01 * fps:

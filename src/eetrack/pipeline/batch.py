@@ -43,6 +43,8 @@ from tqdm import tqdm
 
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.configfile import to_dict
+from eetrack.io.owned_folder import protected_reason
+from eetrack.io.safe_write import read_json, write_text
 from eetrack.pipeline.run import run_sequence
 
 __all__ = ["BatchError", "Trial", "plan_trials", "row_text", "run_batch", "run_trial"]
@@ -148,6 +150,9 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
         with warnings.catch_warnings():  # one line per warning, naming the trial, in any worker
             warnings.showwarning = show
             folder = Path(folder)
+            reason = protected_reason(folder, [trial.sequence])
+            if reason is not None:  # OUT/<name> is the sequence itself: never touched
+                raise BatchError(f"{folder}: {reason}; give another --out")
             if folder.is_dir() and any(folder.iterdir()):
                 raise BatchError(f"{folder}: holds no complete run (report.json); remove it to "
                                  "run the trial again")
@@ -200,6 +205,11 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
     if scheduler is not None and workers is not None:
         raise BatchError("give a scheduler address or a number of local workers, not both")
     trials = [_absolute(trial) for trial in trials]
+    inside = [t.sequence for t in trials if Path(os.path.realpath(t.sequence)) == Path(
+        os.path.realpath(out))]
+    if inside:
+        raise BatchError(f"--out {out}: is the sequence folder {inside[0]}; give another --out")
+    _check_summaries(out)
     records: list[dict | None] = []
     for trial in trials:
         report = _complete_report(out / trial.name)
@@ -250,8 +260,9 @@ def _client(scheduler: str | None, workers: int):
     if scheduler is not None:
         try:
             client = Client(scheduler)
-        except (OSError, TimeoutError) as err:
-            raise BatchError(f"--scheduler {scheduler}: {_error_line(err)}") from None
+        except (OSError, TimeoutError, ValueError, TypeError) as err:  # unreachable, malformed
+            raise BatchError(f"--scheduler {scheduler}: {_error_line(err)} (expected an address "
+                             "like tcp://host:8786)") from None
         with client:
             yield client
         return
@@ -270,7 +281,7 @@ def _complete_report(folder: Path) -> dict | None:
     """The report of a complete run in ``folder``, else None."""
     try:
         report = json.loads((folder / "report.json").read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     return report if isinstance(report, dict) and report.get("status") == "complete" else None
 
@@ -304,7 +315,7 @@ def _earlier_rows(out: Path, trials: list[Trial]) -> list[dict]:
     """
     try:
         rows = json.loads((out / "batch.json").read_text())["trials"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):
         return []
     names = {trial.name for trial in trials}
     return [{**r, "status": "earlier"} for r in rows
@@ -363,6 +374,30 @@ def _write_summary(out: Path, trials: list[Trial], records: list[dict | None],
 
 def _replace(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file, so a reader never sees half of it."""
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(text)
-    partial.replace(path)
+    write_text(path, text)
+
+
+def _check_summaries(out: Path) -> None:
+    """Refuse an ``out`` whose ``batch.json`` or ``batch.md`` are not an eetrack batch's.
+
+    Both are rewritten during the batch; a user's files of those names are never replaced.
+    """
+    for name in ("batch.json", "batch.md"):
+        path = out / name
+        if not os.path.lexists(path):
+            continue
+        try:
+            text = path.read_text(encoding="utf-8")
+            mine = not path.is_symlink() and (
+                text.startswith("# eetrack batch\n") if name == "batch.md" else
+                "trials" in _as_dict(read_json(path, BatchError, text)))
+        except (BatchError, OSError, UnicodeDecodeError):
+            mine = False
+        if not mine:
+            raise BatchError(f"{path}: is not the summary of an eetrack batch; eetrack does not "
+                             "replace it: choose another --out")
+
+
+def _as_dict(value) -> dict:
+    """``value`` if it is a dict, else an empty one."""
+    return value if isinstance(value, dict) else {}

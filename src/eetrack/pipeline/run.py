@@ -19,7 +19,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from eetrack.inference.checkpoint import checkpoint_beside
@@ -28,7 +28,7 @@ from eetrack.io.configfile import to_dict
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.detectors import detect_and_save
-from eetrack.reporting.outputs import check_output_folder, write_outputs
+from eetrack.reporting.outputs import check_output_folder, release_output_folder, write_outputs
 
 __all__ = ["given_keypoints", "needs_detection", "run_sequence"]
 
@@ -59,13 +59,14 @@ def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoi
     path = Path(path)
     keypoints = (read_openpose_folder(path, sequence.camera_names) if path.is_dir()
                  else load_keypoints(path))
-    return sequence.at_image_scale(keypoints)
+    return sequence.fitting_keypoints(keypoints, path)
 
 
 def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
                  frames: Callable[[int], range] | None = None,
                  keypoints: str | Path | None = None, figures: bool = True,
-                 resume: bool = False, overwrite: bool = False, progress: bool = True) -> dict:
+                 resume: bool = False, overwrite: bool = False, progress: bool = True,
+                 inputs: Iterable[str | Path | None] = ()) -> dict:
     """Track a sequence folder into an output folder, as ``eetrack track`` does.
 
     Parameters
@@ -87,9 +88,13 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
         Continue from the checkpoint of an interrupted run of the same configuration, sequence
         and frames (refused for another run); without one, start from the beginning.
     overwrite : bool
-        Replace an earlier output in ``out``.
+        Replace an earlier eetrack output in ``out`` (never a folder of other files, an input
+        or a folder holding one: :func:`eetrack.reporting.outputs.check_output_folder`).
     progress : bool
         Show progress bars (detection, tracking).
+    inputs : iterable of str or Path
+        Other files the run reads (a configuration file), which ``out`` must not be or hold;
+        the sequence, the keypoints, the prior and the appearance model are added here.
 
     Returns
     -------
@@ -105,16 +110,22 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
     """
     out = Path(out)
     check_backend(config)  # before the keypoint detection and any output
-    check_output_folder(out, overwrite)
-    with SequenceFolder.open(sequence) as seq:
-        selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
-        given = given_keypoints(keypoints, seq)
-        if needs_detection(seq, config, selected[0], given):
-            given = detect_and_save(seq, progress=progress)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        saving = checkpoint_beside(out, to_dict(config), seq.path, selected, resume)
-        result = track(seq, config, selected, progress=progress, keypoints=given,
-                       checkpoint=saving)
-        report = write_outputs(out, seq, config, result, figures=figures)
-    saving.remove()
+    models = [m for m in (config.prior, config.appearance) if m not in ("none", "initial")]
+    check_output_folder(out, overwrite, inputs=[
+        Path(p) for p in (sequence, keypoints, *inputs, *models) if p])
+    try:  # the claim (and lock) of out is released also when the run stops early
+        with SequenceFolder.open(sequence) as seq:
+            selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
+            given = given_keypoints(keypoints, seq)
+            if needs_detection(seq, config, selected[0], given):
+                given = detect_and_save(seq, progress=progress)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            saving = checkpoint_beside(out, to_dict(config), seq.path, selected, resume,
+                                       keypoints=keypoints)
+            result = track(seq, config, selected, progress=progress, keypoints=given,
+                           checkpoint=saving)
+            report = write_outputs(out, seq, config, result, figures=figures)
+        saving.remove()
+    finally:
+        release_output_folder(out)
     return report

@@ -1,18 +1,21 @@
 """The tracking output folder (docs/conventions.md): joints.npz, report.json, config.toml, plots.
 
-A user's results are never half-written or mixed with an older run's: :func:`check_output_folder`
-refuses an unusable ``--out`` before any tracking, and :func:`write_outputs` writes everything
-into a hidden temporary folder beside the target, marks ``report.json`` ``"status": "complete"``
-as the last step, and only then puts the folder in place (replacing an older run as a whole, when
-``--overwrite`` allowed it). An interrupted run leaves no folder that looks complete.
+A user's results are never half-written or mixed with an older run's, and nothing of the user's
+is replaced: :func:`check_output_folder` refuses an unusable ``--out`` before any tracking (a
+folder of the user's, the working or home folder, the sequence or a folder holding it; with
+``--overwrite`` only an earlier eetrack output may be replaced) and locks it
+(:mod:`eetrack.io.owned_folder`); :func:`write_outputs` writes everything into a hidden
+temporary folder beside the target, marks ``report.json`` ``"status": "complete"`` as the last
+step, and only then puts the folder in place, if ``--out`` is still as it was checked (else the
+results stay in the temporary folder, which the error names). An interrupted run leaves no
+folder that looks complete.
 """
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -21,38 +24,71 @@ from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.inference.tracker import TrackConfig, TrackResult
 from eetrack.io.configfile import save_config, to_dict
+from eetrack.io.exports import calibration_digest
 from eetrack.io.npzfile import read_arrays
+from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
+from eetrack.io.safe_write import WriteError
 from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
 
 __all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints",
-           "write_outputs"]
+           "release_output_folder", "write_outputs"]
 
 
-class OutputError(ValueError):
+class OutputError(WriteError):
     """An output location that cannot be used; the message names it."""
 
 
-def check_output_folder(out: Path, overwrite: bool = False) -> Path:
-    """Check, before any work, that ``out`` can receive an output folder.
+#: the output folders checked by :func:`check_output_folder` in this process, by absolute path
+_CLAIMS: dict[str, FolderClaim] = {}
+
+
+@atexit.register
+def _release_all() -> None:
+    """Drop the locks of runs that stopped before writing (an error, Ctrl-C)."""
+    for claim in _CLAIMS.values():
+        claim.release()
+    _CLAIMS.clear()
+
+
+def check_output_folder(out: Path, overwrite: bool = False, inputs=()) -> Path:
+    """Check, before any work, that ``out`` can receive an output folder, and lock it.
+
+    The rules are those of :func:`eetrack.io.owned_folder.claim_folder`: an absent or empty
+    folder, or with ``overwrite`` an earlier eetrack output; never a folder of the user's, the
+    working or home folder, an input or a folder holding one. The claim (and its lock) is kept
+    for :func:`write_outputs` of the same ``out`` in this process, which replaces the folder
+    only if it is still as checked.
+
+    Parameters
+    ----------
+    out : Path
+    overwrite : bool
+        Allow replacing an earlier eetrack output.
+    inputs : iterable of Path
+        What the run reads (the sequence folder, a keypoints file): ``out`` may not hold them.
 
     Raises
     ------
     OutputError
-        If ``out`` is a file, lies below a file, is a used folder and ``overwrite`` is not set,
-        or its parent cannot be written.
+        If ``out`` cannot be used (the message says why).
     """
-    out = Path(out)
-    for parent in [out, *out.parents]:
-        if parent.exists() and not parent.is_dir():
-            raise OutputError(f"{out}: {parent} is a file, not a folder")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise OutputError(f"{out}: the folder is not empty (an earlier run?); choose another "
-                          f"--out or pass --overwrite to replace it")
-    existing = next(p for p in [out, *out.parents] if p.exists())
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise OutputError(f"{out}: {existing} is not writable")
-    return out
+    key = os.path.abspath(out)
+    previous = _CLAIMS.pop(key, None)
+    if previous is not None:
+        previous.release()
+    try:
+        _CLAIMS[key] = claim_folder(out, overwrite, inputs)
+    except WriteError as err:
+        raise OutputError(str(err)) from None
+    return Path(out)
+
+
+def release_output_folder(out: Path) -> None:
+    """Drop the claim of :func:`check_output_folder` on ``out`` (a run that stopped early)."""
+    claim = _CLAIMS.pop(os.path.abspath(out), None)
+    if claim is not None:
+        claim.release()
 
 
 def evaluate_result(joints: np.ndarray, frames: np.ndarray, groundtruth) -> dict:
@@ -87,6 +123,10 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
                   figures: bool = True) -> dict:
     """Write the output folder of a tracking run and return the report.
 
+    ``out`` is replaced only as :func:`check_output_folder` checked it (and only if it is still
+    so); without that check here it may be new, empty or an earlier eetrack output, never a
+    folder of other files or one holding the sequence.
+
     Parameters
     ----------
     out : Path
@@ -101,21 +141,34 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     -------
     dict
         The report (``report.json``).
+
+    Raises
+    ------
+    OutputError
+        If ``out`` cannot be used or written (a full disk: the message names it).
+    eetrack.io.safe_write.WriteError
+        If ``out`` changed during the run; the message names the folder holding the results.
     """
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    work.chmod(0o777 & ~umask)  # mkdtemp's folder is private; the result is not
+    claim = _CLAIMS.pop(os.path.abspath(out), None)
+    if claim is None:  # not checked before: an earlier eetrack output may be replaced
+        try:
+            claim = claim_folder(out, overwrite=True, inputs=[sequence.path])
+        except WriteError as err:
+            raise OutputError(str(err)) from None
     try:
-        report = _write_into(work, sequence, config, result, figures)
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
-        work.rename(out)
-    except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
-        raise
+        work = claim.new_folder()
+        mark_folder(work, "track")
+        try:
+            report = _write_into(work, sequence, config, result, figures)
+        except OSError as err:  # a full disk, a file too large: name the folder
+            if err.filename is not None:
+                raise
+            raise OutputError(f"{out}: cannot be written: {err.strerror or err}") from None
+        claim.put_in_place(work)
+    finally:
+        claim.discard()
+        claim.release()
     return report
 
 
@@ -135,6 +188,7 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "frames": [int(t) for t in result.frames],
         "sequence_frames": int(sequence.n_frames),
         "cameras": sequence.camera_names,
+        "calibration_sha256": calibration_digest(sequence.path),
         "foreground_gating": result.foreground is not None,
         "foreground": result.foreground,
         "refinement": result.refinement,
