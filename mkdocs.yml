@@ -12,8 +12,19 @@ theme:
     - content.code.copy
 nav:
   - Home: index.md
-  - Data flow: data-flow.md
-  - Conventions: conventions.md
+  - Commands: commands.md
+  - Methods: methods.md
+  - File formats: formats.md
+  - Results: results.md
+  - Performance: performance.md
+  - Datasets:
+      - HumanEva-I: datasets.md
+      - HumanEva-I file format: humaneva-format.md
+  - Known limitations: limitations.md
+  - Development:
+      - Development: development.md
+      - Data flow: data-flow.md
+      - Conventions: conventions.md
   - API reference: api.md
 plugins:
   - search

@@ -7,7 +7,7 @@
 # 2. tests/test_cuda_backend.py without its simulator test (which runs anywhere, in CI): on a
 #    GPU, its values against the CPU kernels' and the start-up check (tests.log);
 # 3. benchmarks/bench_cuda.py at its full sizes: the kernels on the GPU against the CPU, what
-#    stays on the CPU, and the tracker at 4 x 1920x1080 (bench.log; README, Speed, takes its
+#    stays on the CPU, and the tracker at 4 x 1920x1080 (bench.log; docs/performance.md takes its
 #    tables).
 #
 # eetrack is used from this checkout (PYTHONPATH=src) with the Python on PATH, so that the script

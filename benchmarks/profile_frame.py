@@ -30,7 +30,7 @@ With ``--baseline DIR`` (a checkout of an older commit, e.g. ``git worktree add 
 speed-ups are printed as ratios of runs made side by side.
 
 The machine's speed can drift by more than a change's effect between runs (on the shared 2-core
-machine of README by up to 1.6x). ``--repeat N`` runs every row N times, the two trees
+machine of docs/performance.md by up to 1.6x). ``--repeat N`` runs every row N times, the two trees
 interleaved, and prints the median s/frame, the median and the range of the side-by-side
 speed-ups, and the stage split of the repeat whose speed-up is the median.
 """

@@ -6,8 +6,8 @@ NumPy's SIMD dispatch (AVX-512 or AVX2), OpenCV's or the thread counts. Each emu
 runs the path's building blocks in a subprocess; their results must agree bit for bit.
 
 Not emulated: the C library's own choice of FMA-compiled ``sin``/``cos``/``exp``/``log`` on CPUs
-with AVX2 and FMA. A CPU without them gets other last bits from glibc (README, Reproducibility),
-so the claim is for x86-64 CPUs with AVX2 and FMA.
+with AVX2 and FMA. A CPU without them gets other last bits from glibc (docs/development.md,
+Reproducibility), so the claim is for x86-64 CPUs with AVX2 and FMA.
 """
 
 from __future__ import annotations

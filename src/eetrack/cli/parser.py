@@ -3,8 +3,8 @@
 Every error is one line ``eetrack <command>: error: <file or option>: <problem>`` and exit status
 2; ``eetrack --debug <command> ...`` shows the traceback instead. Ctrl-C exits with status 130.
 
-The commands and their options: ``eetrack --help``, ``eetrack <command> --help`` and README
-(Commands).
+The commands and their options: ``eetrack --help``, ``eetrack <command> --help`` and
+docs/commands.md.
 """
 
 from __future__ import annotations
@@ -136,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keypoints",
                    help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim JSON folder "
                         "(default: the sequence's keypoints2d.npz)")
-    p.add_argument("--config", help="TOML configuration file (see README)")
+    p.add_argument("--config", help="TOML configuration file (see docs/formats.md)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an earlier eetrack output folder (never a folder of other "
                         "files; default: refuse a used one)")

@@ -454,7 +454,7 @@ class EndEffectorTracker:
         joints are scored against their 2D detections by the same robust residual and weight.
         On a real recording the
         edges of clothes and background pull a forearm filter off the arm within a second;
-        the detections of the elbow and wrist hold it (README, Results).
+        the detections of the elbow and wrist hold it (docs/results.md).
 
         Parameters
         ----------

@@ -18,6 +18,6 @@ DEFAULT_PARTICLES: dict[str, int] = {"pf": 8000, "apf": 800, "ee": 560}
 #: ``ee``'s pose filter is also guided by its limb filters (the end-effector term of eq. 2);
 #: with half the samples to project, test for occlusion and score, it tracked the three CMU
 #: walks of the paper's experiment as well (21.7 / 23.2 / 24.6 mm against 22.6 / 24.1 / 25.1 mm;
-#: README, Speed). ``pf`` and ``apf`` keep the full template:
+#: docs/performance.md). ``pf`` and ``apf`` keep the full template:
 #: nothing measured them with fewer samples.
 DEFAULT_CONTOUR_DENSITY: dict[str, float] = {"pf": 1.0, "apf": 1.0, "ee": 0.5}

@@ -6,9 +6,9 @@ features of the cameras are computed in as many threads as numba has
 every core. Inside a frame they get only small calls (the eigen-template projections of the
 limb patches, ``cv2.remap`` and Canny on one image), and their threads then compete with
 numba's for the same cores: OpenBLAS's threads spin while they wait for work. On the 2-core
-machine of the README, with numba at 1 thread, an ``ee`` run used 1.3-1.4 cores' worth of CPU time
-for no gain in wall time, and with numba at 2 threads it was 10-20 % slower than with the other
-pools at one thread (Speed, in README).
+development machine (docs/performance.md), with numba at 1 thread, an ``ee`` run used 1.3-1.4
+cores' worth of CPU time for no gain in wall time, and with numba at 2 threads it was 10-20 %
+slower than with the other pools at one thread (CHANGELOG.md, the speed work).
 
 :func:`tracking_threads` therefore runs BLAS and OpenCV on one thread for the duration of a run
 and gives them back their previous sizes afterwards: numba's thread count (``NUMBA_NUM_THREADS``,

@@ -1,6 +1,6 @@
 """Exports of a tracking output folder: TRC, C3D, BVH and CSV (``eetrack export``).
 
-The tracking output folder (docs/conventions.md, README "File formats") holds ``joints.npz``
+The tracking output folder (docs/conventions.md, docs/formats.md) holds ``joints.npz``
 (joints (T, 15, 3) metres, Z-up world, frames (T,), joint_names, for ``ee`` end_effectors
 (T, 4, 2, 3)) and ``report.json``. :func:`load_output` reads and checks it; a folder whose
 ``report.json`` is not ``"status": "complete"`` (a partial or interrupted run) is refused.

@@ -103,7 +103,7 @@ _ELBOW = ("upper{S}ArmDistal and lower{S}ArmProximal, the mean of the two distan
           "the joint, when the humerus z axis runs from {S}HUO to {S}CLO")
 _KNEE = ("upper{S}LegDistal and lower{S}LegProximal ({S}FEO), the mean of the two distances; one "
          "point, the joint, when the femur z axis runs from {S}FEO to {S}FEP")
-#: the ground-truth point(s) each official term measures (FORMAT.md sections 5.4 and 7)
+#: the ground-truth point(s) each official term measures (docs/humaneva-format.md, 5.4 and 7)
 TERM_POINTS: dict[str, str] = {
     "pelvis": "torsoDistal (PELO - 50 mm x_pel) = the pelvis joint",
     "thorax": "torsoProximal and headProximal (TRXO), the mean of the two distances; the thorax "

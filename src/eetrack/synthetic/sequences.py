@@ -34,7 +34,7 @@ __all__ = [
 
 #: Focal length of the default cameras for 640-pixel-wide images (HumanEva C1: fx ~ 765).
 DEFAULT_FOCAL_PX = 760.0
-#: HumanEva S1 C1 distortion (k1, k2, p1, p2, k3), see shared/humaneva/FORMAT.md section 9.
+#: HumanEva S1 C1 distortion (k1, k2, p1, p2, k3), see docs/humaneva-format.md section 9.
 HUMANEVA_C1_DISTORTION = (-0.289415, 0.105962, -0.001358, 0.001130, 0.0)
 
 

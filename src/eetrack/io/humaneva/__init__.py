@@ -1,6 +1,6 @@
 """HumanEva-I as distributed, read into eetrack's units.
 
-The modules restate ``../shared/humaneva/FORMAT.md`` (itself a restatement of HumanEva's support
+The modules restate ``docs/humaneva-format.md`` (itself a restatement of HumanEva's support
 code v1.1); section numbers (§) refer to it. Everything returned is in metres (the dataset's Vicon
 world is millimetres, Z up; eetrack's is metres, Z up, so only the unit changes).
 

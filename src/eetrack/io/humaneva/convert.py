@@ -74,7 +74,7 @@ def convert(root, subject: str = "S1", action: str = "Walking", trial: int = 1,
     """Convert a HumanEva-I trial into a sequence folder with ground truth.
 
     Reads ROOT/<subject>/{Calibration_Data, Image_Data, Sync_Data, Mocap_Data} as distributed
-    (FORMAT.md) and writes calibration.toml (metres), images/<camera>/ (the synced video
+    (docs/humaneva-format.md) and writes calibration.toml (metres), images/<camera>/ (the synced
     frames), sequence.toml (fps 60, Z up, metres, [body] with the actor's .mp measurements,
     cone radii and segment lengths from the mocap), groundtruth.npz (the official 15 joints in
     eetrack's joint order, metres; frames with missing markers are invalid) and humaneva.npz

@@ -1,6 +1,6 @@
 """HumanEva-I's 20 end points as eetrack's 15 joints, and HumanEva's official error (§7).
 
-Section numbers (§) refer to ``../shared/humaneva/FORMAT.md``. eetrack's 15 joints
+Section numbers (§) refer to ``docs/humaneva-format.md``. eetrack's 15 joints
 (docs/conventions.md) are HumanEva's common 15 joints in the same order; :data:`JOINT_ENDPOINTS`
 names the end points averaged into each one (:func:`joints_from_endpoints`).
 :func:`endpoints_from_joints` goes back by inverting the official construction (§5.4, §12):

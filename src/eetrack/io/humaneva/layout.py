@@ -1,6 +1,6 @@
 """HumanEva-I's names, its tree of files, its partitions (§1, §8) and its cameras (§9).
 
-Section numbers (§) refer to ``../shared/humaneva/FORMAT.md``. Tree (§1)::
+Section numbers (§) refer to ``docs/humaneva-format.md``. Tree (§1)::
 
     <root>/S1/Calibration_Data/<camera>.cal            22 numbers, Bouguet convention (§9)
     <root>/S1/Image_Data/<Action>_<trial>_(<camera>).avi

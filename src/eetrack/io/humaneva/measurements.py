@@ -1,6 +1,6 @@
 """The actor's measurements (§3): the Vicon subject file ``.mp`` and the body sizes from it.
 
-Section numbers (§) refer to ``../shared/humaneva/FORMAT.md``. ``<subject>.mp`` holds
+Section numbers (§) refer to ``docs/humaneva-format.md``. ``<subject>.mp`` holds
 ``$Name = value`` lines (mm; HeadOffset in degrees, :func:`read_measurements`), looked up by name
 as the official code does (:func:`lookup_measurement`). ``r``, the torso radius that tilts the
 torso of the pose (:func:`torso_radius_m`), comes from ``Static.mat`` as officially; without it,

@@ -1,6 +1,6 @@
 """HumanEva-I mocap ``.mat`` files (§2): marker trajectories and their point labels.
 
-Section numbers (§) refer to ``../shared/humaneva/FORMAT.md``. A file holds ``Markers`` (frames x
+Section numbers (§) refer to ``docs/humaneva-format.md``. A file holds ``Markers`` (frames x
 points x 3, millimetres; a point that was not reconstructed is (0, 0, 0), :func:`is_missing`) and
 ``ParameterGroup``, whose POINT/LABELS name the points; labels are POINT/LABELS followed by
 LABELS2, ... (C3D files with over 255 points). :func:`read_mocap` returns the markers in metres

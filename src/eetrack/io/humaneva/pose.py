@@ -1,6 +1,6 @@
 """HumanEva-I's 20 limb end points from the mocap at fractional rows (§5-6).
 
-Section numbers (§) refer to ``../shared/humaneva/FORMAT.md``. The 20 limb end points
+Section numbers (§) refer to ``docs/humaneva-format.md``. The 20 limb end points
 (:data:`eetrack.io.humaneva.joints.ENDPOINT_NAMES`) are built from the Plug-in-Gait virtual points
 exactly as ``mocap_stream/cur_frame`` does, with one deliberate difference: a segment rotation
 between two mocap rows is interpolated with a standard (shortest-path) slerp, not the toolbox

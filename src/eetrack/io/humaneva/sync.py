@@ -1,6 +1,6 @@
 """HumanEva-I synchronisation: the ``.ofs`` files and the official multi-camera rule (§4).
 
-Section numbers (§) refer to ``../shared/humaneva/FORMAT.md``. A camera's ``.ofs`` gives its first
+Section numbers (§) refer to ``docs/humaneva-format.md``. A camera's ``.ofs`` gives its first
 image frame, that frame's mocap row and the mocap rows per image frame (:class:`SyncOffsets`). A
 *synced frame* ``k = 1, 2, ...`` (the numbers of the dataset's partitions, §8) is at the
 fractional, 1-based mocap row ``t_k = T0 + (k - 1) S`` and at the 1-based video frame
