@@ -77,3 +77,30 @@ def test_the_sequence_body_table_applies_as_for_a_ground_truth_start():
     assert shape.radii["head"] == (0.1, 0.1)
     unscaled = BodyShape.from_joints(_walk(BodyShape())[0])  # a 1.75 m reference body
     assert shape.radii["torso"][0] < unscaled.radii["torso"][0]  # radii scaled to 1.6 m
+
+
+def test_two_cameras_each_arm_seen_once_measure_one_side_by_the_other():
+    """With two cameras on either side, each arm triangulates in no frame, the legs in some."""
+    truth = BodyShape(lengths={**BodyShape().lengths, "l_thigh": 0.46, "r_shin": 0.40})
+    joints = _walk(truth)
+    joints[:, J["head"]] = np.nan
+    arms = [J[f"{s}_{j}"] for s in "lr" for j in ("elbow", "wrist")]
+    joints[:, arms] = np.nan
+    joints[::2, J["l_knee"]] = np.nan  # 10 joints at most: no frame has 12
+    joints[1::2, J["r_ankle"]] = np.nan
+    shape, frames = measure_body(joints)
+    assert frames == 20
+    # a leg measured on one side in some frames and on the other in the rest
+    assert shape.lengths["l_thigh"] == pytest.approx(np.median([0.46] * 10 + [0.43] * 10),
+                                                     abs=0.02)
+    # the arms, measured nowhere, take the reference lengths scaled with the body
+    scale = shape.lengths["head"] / BodyShape().lengths["head"]
+    assert shape.lengths["l_forearm"] == pytest.approx(BodyShape().lengths["l_forearm"] * scale)
+    completed, names = complete_joints(joints, 3, shape)
+    assert set(names) == {"head", "l_elbow", "l_wrist", "r_elbow", "r_wrist", "r_ankle"}
+    # hanging below the shoulders at the body's lengths
+    for side in "lr":
+        shoulder, elbow = completed[J[f"{side}_shoulder"]], completed[J[f"{side}_elbow"]]
+        assert elbow[2] < shoulder[2] - 0.2
+        assert np.linalg.norm(elbow - shoulder) == pytest.approx(
+            shape.lengths[f"{side}_upperarm"], abs=1e-6)

@@ -33,6 +33,19 @@ __all__ = ["INIT_MODES", "Start", "complete_joints", "measure_body"]
 INIT_MODES = ("groundtruth", "auto")
 #: joints that must be triangulated in a frame for it to measure the body or start the run
 MIN_START_JOINTS = 12
+#: with no such frame (two cameras, say): frames with the trunk and this many joints measure the
+#: body, each limb from either side
+MIN_POOLED_JOINTS = 8
+#: the joints that place the trunk: pelvis, hips and thorax
+ROOT_JOINTS = [J["pelvis"], J["l_hip"], J["r_hip"], J["thorax"]]
+#: (parent joint, joint, segment): where a limb joint that no frame triangulates hangs
+HANGING = tuple((J[f"{side}_{a}"], J[f"{side}_{b}"], f"{side}_{segment}")
+                for side in ("l", "r") for a, b, segment in (
+                    ("shoulder", "elbow", "upperarm"), ("elbow", "wrist", "forearm"),
+                    ("hip", "knee", "thigh"), ("knee", "ankle", "shin")))
+#: joint order with left and right exchanged
+MIRROR = np.array([J[n.replace("l_", "#").replace("r_", "l_").replace("#", "r_")]
+                   for n in JOINT_NAMES])
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,13 +129,43 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None
         Frames with at least :data:`MIN_START_JOINTS` joints, which gave the lengths.
     """
     joints = np.asarray(joints, dtype=np.float64)
-    good = np.all(np.isfinite(joints), axis=-1).sum(axis=-1) >= MIN_START_JOINTS
-    if not good.any():
-        raise ValueError(f"no frame has {MIN_START_JOINTS} or more triangulated joints: the "
-                         f"subject cannot be measured (are the keypoints and the calibration of "
-                         f"the same cameras?)")
-    used = _with_head(joints[good], _head_length(joints[good]))
-    return body_shape_for(sequence, used), int(good.sum())
+    seen = np.all(np.isfinite(joints), axis=-1)  # (T, 15)
+    good = seen.sum(axis=-1) >= MIN_START_JOINTS
+    if not good.any():  # few cameras: frames of the trunk and most limbs, both sides pooled
+        good = seen[:, ROOT_JOINTS].all(axis=-1) & (seen.sum(axis=-1) >= MIN_POOLED_JOINTS)
+        if not good.any():
+            raise ValueError(f"no frame has {MIN_START_JOINTS} or more triangulated joints, nor "
+                             f"the trunk and {MIN_POOLED_JOINTS}: the subject cannot be measured "
+                             "(are the keypoints and the calibration of the same cameras?)")
+        used = joints[good]
+        used = np.concatenate([used, used[:, MIRROR]])  # a limb seen on one side measures both
+    else:
+        used = joints[good]
+    head = _head_length(used)
+    used = _with_head(used, head)
+    try:
+        return body_shape_for(sequence, used), int(good.sum())
+    except ValueError:  # a limb triangulated in no frame, on neither side: reference lengths
+        scale = head / REFERENCE_LENGTHS_M["head"]
+        lengths = {k: v * scale for k, v in REFERENCE_LENGTHS_M.items()}
+        return body_shape_for(sequence, _hanging(used, lengths)), int(good.sum())
+
+
+def _hanging(joints: np.ndarray, lengths: dict[str, float]) -> np.ndarray:
+    """Joints (..., 15, 3) whose missing limb joints hang straight down from their parents."""
+    out = np.array(joints, dtype=np.float64)
+    for parent, j, segment in HANGING:  # parents before children
+        missing = ~np.all(np.isfinite(out[..., j, :]), axis=-1)
+        out[..., j, :] = np.where(missing[..., None],
+                                  out[..., parent, :] - [0.0, 0.0, lengths[segment]],
+                                  out[..., j, :])
+    return out
+
+
+def first_rooted(joints: np.ndarray) -> int | None:
+    """The first row of (T, 15, 3) joints whose pelvis, hips and thorax are all triangulated."""
+    rooted = np.flatnonzero(np.isfinite(joints[:, ROOT_JOINTS]).all(axis=(1, 2)))
+    return int(rooted[0]) if rooted.size else None
 
 
 def complete_joints(joints: np.ndarray, t: int, shape: BodyShape,
@@ -147,8 +190,7 @@ def complete_joints(joints: np.ndarray, t: int, shape: BodyShape,
         The names of the joints that were completed.
     """
     frame = np.array(joints[t], dtype=np.float64)
-    root = [J["pelvis"], J["l_hip"], J["r_hip"], J["thorax"]]
-    if not np.all(np.isfinite(frame[root])):
+    if not np.all(np.isfinite(frame[ROOT_JOINTS])):
         raise ValueError(f"frame {t}: the pelvis, hips and thorax were not triangulated")
     missing = ~np.all(np.isfinite(frame), axis=-1)
     completed = tuple(JOINT_NAMES[j] for j in np.flatnonzero(missing))
@@ -163,6 +205,7 @@ def complete_joints(joints: np.ndarray, t: int, shape: BodyShape,
             if np.all(np.isfinite(joints[s, j])) and np.all(np.isfinite(joints[s, J["pelvis"]])):
                 frame[j] = joints[s, j] - joints[s, J["pelvis"]] + frame[J["pelvis"]]
                 break
+    frame = _hanging(frame, shape.lengths)  # limbs no frame triangulated (two cameras, say)
     frame = _with_head(frame, shape.lengths["head"])
     if not np.all(np.isfinite(frame)):
         bad = [JOINT_NAMES[j] for j in np.flatnonzero(~np.all(np.isfinite(frame), axis=-1))]

@@ -43,7 +43,13 @@ from eetrack.inference.methods import (
 )
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.refine import RefineConfig, refine_trajectory
-from eetrack.inference.start import INIT_MODES, Start, complete_joints, measure_body
+from eetrack.inference.start import (
+    INIT_MODES,
+    Start,
+    complete_joints,
+    first_rooted,
+    measure_body,
+)
 from eetrack.inference.threads import tracking_threads
 from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import Keypoints2D
@@ -259,6 +265,12 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
         raise ValueError(f"{sequence.path}: --init auto needs 2D keypoints (keypoints2d.npz in "
                          f"the sequence, written by `eetrack detect`, or --keypoints DIR)")
     shape, measured = measure_body(keypoints.joints[:config.start_frames], sequence)
+    row = first_rooted(keypoints.joints)
+    if row != 0:
+        later = (f"; start at frame {frames[row]} (--frames {frames[row]}:), the first where "
+                 "they are" if row is not None else "")
+        raise ValueError(f"{sequence.path}: frame {t0}: the keypoints do not triangulate the "
+                         f"pelvis, hips and thorax{later}")
     joints, completed = complete_joints(keypoints.joints, 0, shape)
     return Start("auto", t0, shape, joints, measured, completed)
 
