@@ -102,7 +102,8 @@ OVER_MM = 100.0
 def _angle(a, b, c) -> np.ndarray:
     """Angle at b between b->a and b->c, degrees (..., 3) -> (...)."""
     u, v = a - b, c - b
-    cos = (u * v).sum(-1) / (np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1))
+    with np.errstate(invalid="ignore", divide="ignore"):  # NaN for a zero-length segment
+        cos = (u * v).sum(-1) / (np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1))
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
@@ -147,7 +148,8 @@ def score(joints: np.ndarray, truth: np.ndarray, frames: np.ndarray) -> dict:
         "offset_removed_mm": float(centred.mean()),
         "over_100mm": int((per_frame > OVER_MM).sum()),
         "mirrored": int((swapped < per_frame).sum()),
-        "flexion_error_deg": {k: float(np.abs(angles[k] - true_angles[k]).mean())
+        # NaN where a system puts two joints of a limb on the same point: not counted
+        "flexion_error_deg": {k: float(np.nanmean(np.abs(angles[k] - true_angles[k])))
                               for k in angles},
     }
     return out
@@ -304,9 +306,28 @@ def run_sequence(name: str, folder: Path, out: Path, python: Path, check: bool,
             run.seconds_per_frame["eetrack"] = sec
         run.notes["eetrack"] = notes
     truth = seq.groundtruth.joints
+    run.notes["detector_mirrored_views"] = mirrored_views(xy15[:, :, 0], truth, seq.cameras)
     seq.close()
     evaluate(run, truth, check)
     return run
+
+
+def mirrored_views(xy15: np.ndarray, truth: np.ndarray, cameras) -> dict:
+    """Per camera, the frames whose 2D limb joints fit the truth better with left and right swapped.
+
+    ``xy15`` (T, C, 15, 2): the detections as joints; the truth is projected into every view.
+    """
+    limbs = list(LIMB_JOINTS)
+    out = {}
+    for c, cam in enumerate(cameras):
+        proj = cam.project(truth)  # (T, 15, 2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            given = np.nanmean(np.linalg.norm(xy15[:, c] - proj, axis=-1)[:, limbs], axis=1)
+            swapped = np.nanmean(np.linalg.norm(xy15[:, c][:, SWAP] - proj, axis=-1)[:, limbs],
+                                 axis=1)
+        out[p2s.camera_folder_names(len(cameras))[c]] = int((swapped < given).sum())
+    return out
 
 
 def to_joints15_arrays(xy: np.ndarray, confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -359,6 +380,9 @@ def _f(value, digits: int = 1) -> str:
 def sequence_table(run: SequenceRun) -> list[str]:
     lines = [f"### {run.name} ({run.n_cameras} cameras, {run.n_frames} frames"
              f"{', lens distortion' if run.distortion else ''}; {run.notes['keypoints']})", "",
+             "Frames per view whose 2D keypoints are left/right mirrored against the truth: "
+             + ", ".join(f"{k} {v}" for k, v in run.notes["detector_mirrored_views"].items()),
+             "",
              "| system | scored frames | missing frames | MPJPE 14 (mm) | 15 joints | worst frame "
              "(mm @ frame) | offset removed (mm) | frames > 100 mm | L/R mirrored frames | "
              "knee / hip / elbow flexion error (deg) | s/frame |",

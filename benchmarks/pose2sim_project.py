@@ -26,6 +26,8 @@ Conversions, each a trap found on the way:
 - Without videos Pose2Sim writes 30 fps into the TRC: ``frame_rate`` is set. Rows are placed by
   their time, ``frame = round(time * fps)``: the triangulation may trim frames at the start and
   ``filtering()`` drops the last frame.
+- Pose2Sim writes a keypoint it never triangulated as ``0, 0, 0`` (and holds the last value over
+  gaps longer than ``interp_if_gap_smaller_than``): zeros are read as missing.
 - Pose2Sim ignores lens distortion unless ``[triangulation] undistort_points = true`` (its demo
   Config puts that key under ``[pose]``, where triangulation does not read it).
 - ``tracked_keypoint`` (person association, not run here) defaults to ``Neck``, which BlazePose
@@ -247,7 +249,9 @@ def trc_joints(path, skeleton_ids: dict[str, int], fps: float, n_frames: int) ->
     The markers are renamed from Pose2Sim's names to BlazePose's through ``skeleton_ids`` and
     written beside the file (``*_eetrack_names.trc``), which
     :func:`eetrack.io.pose2sim.joints_from_trc` reads (Y up to Z up, the 15 joints of the
-    ``blazepose_33`` layout). Rows are placed at ``round(time * fps)``.
+    ``blazepose_33`` layout). Rows are placed at ``round(time * fps)``. A marker at exactly
+    ``(0, 0, 0)`` is missing: Pose2Sim fills the gaps it cannot interpolate with the last value,
+    and a keypoint it never triangulated with zeros (``fill_large_gaps_with``).
 
     Returns
     -------
@@ -255,6 +259,7 @@ def trc_joints(path, skeleton_ids: dict[str, int], fps: float, n_frames: int) ->
     """
     path = Path(path)
     names, times, points, header = read_trc(path)
+    points = np.where((points == 0).all(axis=-1, keepdims=True), np.nan, points)
     unknown = [n for n in names if n not in skeleton_ids]
     if unknown:
         raise RuntimeError(f"{path}: markers {unknown} are not in Pose2Sim's skeleton")

@@ -82,10 +82,13 @@ def test_trc_of_pose2sim_names_maps_to_the_joints_at_their_frames(tmp_path):
             world[:, m] = truth[:, J[joint]]
     rows = np.arange(2, T - 1)  # trimmed at the start, the last frame dropped (filtering)
     trc = world[rows][..., [1, 2, 0]]  # (X, Y, Z)_trc = (y, z, x)_world
+    trc[1, names.index("RElbow")] = 0.0  # never triangulated: Pose2Sim writes zeros
     path = tmp_path / "trial_2-6_filt_butterworth.trc"
     write_trc(path, names, rows / fps, trc, rate_hz=fps, start_frame=2)
     joints = p2s.trc_joints(path, POSE2SIM_BLAZEPOSE, fps, T)
     assert np.isnan(joints[[0, 1, T - 1]]).all()
+    assert np.isnan(joints[rows[1], J["r_elbow"]]).all()
+    joints[rows[1], J["r_elbow"]] = truth[rows[1], J["r_elbow"]]
     limbs = [J[n] for n in JOINT_NAMES if n[:2] in ("l_", "r_")]
     np.testing.assert_allclose(joints[rows][:, limbs], truth[rows][:, limbs], atol=1e-12)
     hips = truth[rows][:, [J["l_hip"], J["r_hip"]]].mean(axis=1)
