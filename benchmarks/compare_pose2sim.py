@@ -71,6 +71,7 @@ from eetrack.synthetic.sequences import synthesize, synthesize_from_mocap
 
 ROOT = Path(__file__).resolve().parents[1]
 MOCAP = ROOT / ".." / "shared" / "data" / "mocap" / "cmu-walks"
+DATA = ROOT / ".." / "shared" / "data" / "pose2sim-balancing"
 #: name -> (BVH file or None for a procedural gait, cameras, seed, lens distortion)
 SEQUENCES = {
     "cmu02_3cams": ("002_01.bvh", 3, 21, False),
@@ -174,6 +175,8 @@ class SequenceRun:
     notes: dict = field(default_factory=dict)
     scores: dict = field(default_factory=dict)
     missing: dict = field(default_factory=dict)
+    #: scored against a markerless reference, not motion capture: left out of the means
+    real: bool = False
 
 
 def render(folder: Path, name: str, frames: int, size: tuple[int, int]) -> Path:
@@ -228,13 +231,14 @@ def truth_keypoints(seq: SequenceFolder) -> tuple[np.ndarray, np.ndarray]:
     return xy, confidence
 
 
-def eetrack_command(seq: Path, out: Path) -> list[str]:
+def eetrack_command(seq: Path, out: Path, frames: int | None = None) -> list[str]:
     runner = "import sys; from eetrack.cli import main; sys.argv[0] = 'eetrack'; sys.exit(main())"
     return [sys.executable, "-c", runner, "track", str(seq), "--out", str(out), "--init", "auto",
-            "--no-figures", "--overwrite"]
+            "--no-figures", "--overwrite", *(["--frames", f"0:{frames}"] if frames else [])]
 
 
-def run_eetrack(seq: Path, out: Path, n_frames: int) -> tuple[np.ndarray, float | None, dict]:
+def run_eetrack(seq: Path, out: Path, n_frames: int,
+                frames: int | None = None) -> tuple[np.ndarray, float | None, dict]:
     """``eetrack track SEQ --out OUT --init auto`` (defaults): joints per sequence frame.
 
     A run that fails gives NaN joints (every frame missing) and its error in the notes.
@@ -243,7 +247,7 @@ def run_eetrack(seq: Path, out: Path, n_frames: int) -> tuple[np.ndarray, float 
     log = out.with_name(out.name + ".log")
     if not (out / "report.json").is_file():
         with log.open("w") as stream:
-            done = subprocess.run(eetrack_command(seq, out), stdout=stream,
+            done = subprocess.run(eetrack_command(seq, out, frames), stdout=stream,
                                   stderr=subprocess.STDOUT)
         if done.returncode != 0:
             lines = log.read_text(errors="replace").replace("\r", "\n").splitlines()
@@ -355,6 +359,12 @@ def evaluate(run: SequenceRun, truth: np.ndarray, check: bool) -> None:
         run.missing[system] = [int(t) for t in np.setdiff1d(frames, own)]
         used = common if system in primary else np.intersect1d(common, own)
         run.scores[system] = score(joints, truth, used)
+        if not used.size:  # no frame with every joint: each joint on the frames that give it
+            err = np.linalg.norm(joints[frames] - truth[frames], axis=-1) * 1000.0
+            given = np.isfinite(err)
+            run.scores[system]["partial_per_joint_mm"] = {
+                JOINT_NAMES[j]: [float(err[given[:, j], j].mean()), int(given[:, j].sum())]
+                if given[:, j].any() else None for j in range(len(JOINT_NAMES))}
     if check:
         # the pelvis and thorax of BlazePose are the means of the hips and of the shoulders
         defined = truth.copy()
@@ -372,6 +382,74 @@ def evaluate(run: SequenceRun, truth: np.ndarray, check: bool) -> None:
                 "frames": int(used.size)}
 
 
+def run_real(data: Path, out: Path, python: Path, frames: int, undistort: str) -> SequenceRun:
+    """The shared Pose2Sim trial with its OpenPose BODY_25B JSON, against Pose2Sim's own result.
+
+    There is no motion capture: the reference is the trial's published Pose2Sim result
+    (``reference/*_filt_butterworth.trc``), made from the same JSON. The sequence is imported
+    with ``eetrack import pose2sim`` at half resolution (``--stature 1.72``) and tracked on its
+    first ``frames`` frames; Pose2Sim runs ``personAssociation()`` first (bystanders are
+    detected in two views) at full resolution, as the reference was made.
+    """
+    from eetrack.io.keypoints import load_keypoints
+    from eetrack.io.pose2sim import import_pose2sim, joints_from_trc
+
+    seq_path = out / "sequence"
+    if not (seq_path / "sequence.toml").is_file():
+        links = out / "import_project"
+        shutil.rmtree(links, ignore_errors=True)
+        for sub in ("calibration", "videos", "pose"):
+            (links / sub).mkdir(parents=True)
+        (links / "calibration" / "Calib.qca.txt").symlink_to(
+            (data / "calibration" / "Calib.qca.txt").resolve())
+        for video in sorted((data / "videos").glob("*.mp4")):
+            (links / "videos" / video.name).symlink_to(video.resolve())
+        for folder in sorted((data / "reference" / "openpose-2d").iterdir()):
+            (links / "pose" / folder.name).symlink_to(folder.resolve())
+        shutil.rmtree(seq_path, ignore_errors=True)
+        import_pose2sim(links, seq_path, link=True, image_scale=0.5, stature_m=1.72)
+    seq = SequenceFolder.open(seq_path)
+    T = seq.n_frames
+    keypoints = load_keypoints(seq_path / KEYPOINTS_FILE)  # the JSON's full-resolution pixels
+    cameras = [c.scaled(1.0 / seq.image_scale) for c in seq.cameras]
+    run = SequenceRun("pose2sim_balancing (real)", min(T, frames), len(cameras), True,
+                      real=True)
+    run.notes["keypoints"] = f"the trial's OpenPose {keypoints.layout} JSON; reference: " \
+                             "Pose2Sim's published result, not motion capture"
+    reference, _ = joints_from_trc(next((data / "reference").glob("*filt*.trc")),
+                                   keypoints.layout)
+    start = time.perf_counter()
+    xy15, conf15 = to_joints15(keypoints)
+    run.joints["eetrack_tri"] = triangulate_sequence(xy15, conf15, cameras).joints
+    run.seconds_per_frame["eetrack_tri"] = (time.perf_counter() - start) / T
+    project = p2s.write_project(out / "pose2sim_project" / "trial", cameras, keypoints.xy,
+                                keypoints.confidence)
+    # Pose2Sim 0.10.49's personAssociation() fails with undistort_points (IndexError in its
+    # reprojection), and the reference was made without: auto is off here
+    undistort_points = undistort == "yes"
+    info = p2s.run_pose2sim(python, project, seq.fps, undistort_points, keypoints.layout,
+                            ("personAssociation", *p2s.STEPS))
+    raw_trc, filt_trc = p2s.result_files(project)
+    for system, trc in (("pose2sim_tri", raw_trc), ("pose2sim", filt_trc)):
+        run.joints[system] = p2s.trc_joints(trc, info["skeleton_ids"], seq.fps, T,
+                                            keypoints.layout)
+    run.seconds_per_frame["pose2sim"] = sum(info["seconds"].values()) / T
+    run.seconds_per_frame["pose2sim_tri"] = info["seconds"]["triangulation"] / T
+    run.notes["pose2sim"] = {"version": info["version"], "undistort_points": undistort_points,
+                             "seconds": info["seconds"], "trc": [raw_trc.name, filt_trc.name]}
+    joints, sec, notes = run_eetrack(seq_path, out / "eetrack", T, run.n_frames)
+    run.joints["eetrack"] = joints
+    if sec is not None:
+        run.seconds_per_frame["eetrack"] = sec
+    run.notes["eetrack"] = notes
+    run.notes["detector_mirrored_views"] = {}
+    seq.close()
+    n = run.n_frames
+    run.joints = {k: v[:n] for k, v in run.joints.items()}
+    evaluate(run, reference[:n], check=False)
+    return run
+
+
 # ------------------------------------------------------------------------------------ tables
 def _f(value, digits: int = 1) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
@@ -380,8 +458,10 @@ def _f(value, digits: int = 1) -> str:
 def sequence_table(run: SequenceRun) -> list[str]:
     lines = [f"### {run.name} ({run.n_cameras} cameras, {run.n_frames} frames"
              f"{', lens distortion' if run.distortion else ''}; {run.notes['keypoints']})", "",
-             "Frames per view whose 2D keypoints are left/right mirrored against the truth: "
-             + ", ".join(f"{k} {v}" for k, v in run.notes["detector_mirrored_views"].items()),
+             ("Frames per view whose 2D keypoints are left/right mirrored against the truth: "
+              + ", ".join(f"{k} {v}" for k, v in run.notes["detector_mirrored_views"].items()))
+             if run.notes.get("detector_mirrored_views")
+             else "Reference: " + run.notes["keypoints"],
              "",
              "| system | scored frames | missing frames | MPJPE 14 (mm) | 15 joints | worst frame "
              "(mm @ frame) | offset removed (mm) | frames > 100 mm | L/R mirrored frames | "
@@ -408,13 +488,22 @@ def sequence_table(run: SequenceRun) -> list[str]:
             f"{_f(s['mpjpe15_mm'])} | {s['worst_frame_mm']:.1f} @ {s['worst_frame']} | "
             f"{s['offset_removed_mm']:.1f} | {s['over_100mm']} | {s['mirrored']} | "
             f"{flex['knee']:.1f} / {flex['hip']:.1f} / {flex['elbow']:.1f} | {sec_text} |")
-    systems = [s for s in SYSTEMS if s in run.scores and run.scores[s]["frames"]]
-    lines += ["", "Per-joint mean error (mm):", "",
+    systems = [s for s in SYSTEMS if s in run.scores and (
+        run.scores[s]["frames"] or any(run.scores[s].get("partial_per_joint_mm", {}).values()))]
+
+    def cell(system, joint):
+        s = run.scores[system]
+        if s["frames"]:
+            return _f(s["per_joint_mm"][joint])
+        part = s["partial_per_joint_mm"][joint]  # no complete frame: per joint where given
+        return "-" if part is None else f"{part[0]:.1f} ({part[1]} frames)"
+
+    lines += ["", "Per-joint mean error (mm; a system without any complete frame: per joint on "
+              "the frames that give it):", "",
               "| joint | " + " | ".join(SYSTEMS[s] for s in systems) + " |",
               "|---|" + "---|" * len(systems)]
     for joint in JOINT_NAMES:
-        lines.append(f"| {joint} | " + " | ".join(_f(run.scores[s]["per_joint_mm"][joint])
-                                                  for s in systems) + " |")
+        lines.append(f"| {joint} | " + " | ".join(cell(s, joint) for s in systems) + " |")
     return lines
 
 
@@ -454,14 +543,15 @@ def summary_table(runs: list[SequenceRun]) -> list[str]:
                 if key == "mpjpe_mm" and s not in PRIMARY:
                     cell += f" ({run.scores[s]['frames']}/{run.n_frames - 1} frames)"
                 cells.append(cell)
-            out.append(f"| {run.name} | " + " | ".join(cells) + " | "
-                       + _f(ratio(vals.get("eetrack"), vals.get("pose2sim")), 2) + " |")
-            if all(v is not None for v in vals.values()):
+            rel = None if run.real else ratio(vals.get("eetrack"), vals.get("pose2sim"))
+            out.append(f"| {run.name} | " + " | ".join(cells) + " | " + _f(rel, 2) + " |")
+            if all(v is not None for v in vals.values()) and not run.real:
                 rows.append(vals)
-        # the mean over the sequences where every system gave a value
+        # the mean over the rendered sequences where every system gave a value
         mean = {s: float(np.mean([r[s] for r in rows])) if rows else None for s in cols}
-        out.append(f"| **mean of {len(rows)}** | " + " | ".join(_f(mean[s], digits) for s in cols)
-                   + " | " + _f(ratio(mean.get("eetrack"), mean.get("pose2sim")), 2) + " |")
+        out.append(f"| **mean of the {len(rows)} renders where all gave a value** | "
+                   + " | ".join(_f(mean[s], digits) for s in cols) + " | "
+                   + _f(ratio(mean.get("eetrack"), mean.get("pose2sim")), 2) + " |")
         out.append("")
     return out
 
@@ -491,6 +581,10 @@ def main() -> None:
     parser.add_argument("--check", action="store_true",
                         help="feed the ground truth's projections; verify ~0 mm")
     parser.add_argument("--pose2sim-env", type=Path, default=ROOT / "runs" / "pose2sim_env")
+    parser.add_argument("--real", action="store_true",
+                        help="also the shared Pose2Sim trial (its JSON; scored against Pose2Sim's "
+                             "published result)")
+    parser.add_argument("--data", type=Path, default=DATA, help="the pose2sim-balancing folder")
     parser.add_argument("--undistort", choices=("auto", "yes", "no"), default="auto",
                         help="Pose2Sim's [triangulation] undistort_points (auto: where the "
                              "calibration has distortion)")
@@ -505,6 +599,12 @@ def main() -> None:
         print(f"{name}: {mode} ...", flush=True)
         run = run_sequence(name, folder, args.out / mode / tag, python, args.check,
                            args.undistort)
+        runs.append(run)
+        print("\n".join(sequence_table(run)) + "\n", flush=True)
+    if args.real and not args.check:
+        print("pose2sim_balancing (real): compare ...", flush=True)
+        run = run_real(args.data, args.out / "real" / f"balancing_{args.frames}f", python,
+                       args.frames, args.undistort)
         runs.append(run)
         print("\n".join(sequence_table(run)) + "\n", flush=True)
     header = [f"# eetrack against Pose2Sim {p2s.POSE2SIM_VERSION} ({mode})", "",

@@ -52,11 +52,15 @@ from eetrack.io.pose2sim import joints_from_trc
 from eetrack.io.trc import read_trc, write_trc
 
 POSE2SIM_VERSION = "0.10.49"
-#: Pose2Sim's skeleton of MediaPipe BlazePose, and eetrack's layout of the same detector
-POSE2SIM_MODEL = "BLAZEPOSE"
+#: eetrack's layout of the default detector (MediaPipe BlazePose; Pose2Sim's ``BLAZEPOSE``)
 LAYOUT = "blazepose_33"
+#: Pose2Sim's skeleton of each eetrack layout it has, and a keypoint for its person association
+MODELS = {"blazepose_33": ("BLAZEPOSE", "Nose"), "body_25b": ("BODY_25B", "Neck")}
+#: Pose2Sim's steps run on keypoints of one person; with several, personAssociation() first
+STEPS = ("triangulation", "filtering")
 
-#: Run inside the Pose2Sim environment: ``python -c RUNNER PROJECT OVERRIDES_JSON RESULT_JSON``.
+#: Run inside the Pose2Sim environment:
+#: ``python -c RUNNER PROJECT OVERRIDES_JSON RESULT_JSON STEPS_JSON``.
 RUNNER = r"""
 import json, sys, time
 from pathlib import Path
@@ -67,6 +71,7 @@ import Pose2Sim as package
 from Pose2Sim import Pose2Sim, skeletons
 
 project, overrides, result = Path(sys.argv[1]), json.loads(sys.argv[2]), Path(sys.argv[3])
+steps = json.loads(sys.argv[4])
 
 def update(base, new):
     for key, value in new.items():
@@ -82,7 +87,7 @@ config = update(rtoml.load(defaults), overrides)
 model = getattr(skeletons, config["pose"]["pose_model"])
 ids = {node.name: node.id for _, _, node in RenderTree(model) if node.id is not None}
 times = {}
-for step in ("triangulation", "filtering"):
+for step in steps:
     start = time.perf_counter()
     getattr(Pose2Sim, step)(str(project / "Config.toml"))
     times[step] = time.perf_counter() - start
@@ -156,14 +161,15 @@ def write_project(project, cameras: list[Camera], xy: np.ndarray, confidence: np
     return project
 
 
-def config_overrides(project, fps: float, undistort: bool) -> dict:
+def config_overrides(project, fps: float, undistort: bool, layout: str = LAYOUT) -> dict:
     """What :data:`RUNNER` changes in Pose2Sim's default ``Config.toml``, and why (docstring)."""
+    model, tracked = MODELS[layout]
     rate = int(round(fps)) if abs(fps - round(fps)) < 1e-9 else float(fps)
     return {
         "project": {"project_dir": str(Path(project).resolve()), "frame_rate": rate,
                     "multi_person": False},
-        "pose": {"pose_model": POSE2SIM_MODEL},
-        "personAssociation": {"single_person": {"tracked_keypoint": "Nose"}},
+        "pose": {"pose_model": model},
+        "personAssociation": {"single_person": {"tracked_keypoint": tracked}},
         "triangulation": {"undistort_points": bool(undistort), "handle_LR_swap": False,
                           "make_c3d": False},
         "filtering": {"display_figures": False, "save_filt_plots": False, "make_c3d": False},
@@ -202,8 +208,9 @@ def ensure_pose2sim(env: Path) -> Path:
     return python
 
 
-def run_pose2sim(python: Path, project, fps: float, undistort: bool) -> dict:
-    """``triangulation()`` then ``filtering()`` in the Pose2Sim environment.
+def run_pose2sim(python: Path, project, fps: float, undistort: bool, layout: str = LAYOUT,
+                 steps: tuple[str, ...] = STEPS) -> dict:
+    """``triangulation()`` then ``filtering()`` (``steps``) in the Pose2Sim environment.
 
     Returns
     -------
@@ -219,9 +226,9 @@ def run_pose2sim(python: Path, project, fps: float, undistort: bool) -> dict:
     start = time.perf_counter()
     with log.open("w") as out:
         done = subprocess.run([str(python), "-c", RUNNER, str(project),
-                               json.dumps(config_overrides(project, fps, undistort)),
-                               str(result)], stdout=out, stderr=subprocess.STDOUT, env=env,
-                              cwd=project)
+                               json.dumps(config_overrides(project, fps, undistort, layout)),
+                               str(result), json.dumps(list(steps))],
+                              stdout=out, stderr=subprocess.STDOUT, env=env, cwd=project)
     if done.returncode != 0:
         tail = log.read_text(errors="replace").splitlines()[-15:]
         raise RuntimeError(f"Pose2Sim failed on {project} (see {log}):\n" + "\n".join(tail))
@@ -243,13 +250,14 @@ def result_files(project) -> tuple[Path, Path]:
     return raw[0], filt[0]
 
 
-def trc_joints(path, skeleton_ids: dict[str, int], fps: float, n_frames: int) -> np.ndarray:
+def trc_joints(path, skeleton_ids: dict[str, int], fps: float, n_frames: int,
+               layout: str = LAYOUT) -> np.ndarray:
     """A Pose2Sim TRC as the 15 joints of every sequence frame, NaN where it has no row.
 
     The markers are renamed from Pose2Sim's names to BlazePose's through ``skeleton_ids`` and
     written beside the file (``*_eetrack_names.trc``), which
-    :func:`eetrack.io.pose2sim.joints_from_trc` reads (Y up to Z up, the 15 joints of the
-    ``blazepose_33`` layout). Rows are placed at ``round(time * fps)``. A marker at exactly
+    :func:`eetrack.io.pose2sim.joints_from_trc` reads (Y up to Z up, the 15 joints of
+    ``layout``). Rows are placed at ``round(time * fps)``. A marker at exactly
     ``(0, 0, 0)`` is missing: Pose2Sim fills the gaps it cannot interpolate with the last value,
     and a keypoint it never triangulated with zeros (``fill_large_gaps_with``).
 
@@ -263,11 +271,11 @@ def trc_joints(path, skeleton_ids: dict[str, int], fps: float, n_frames: int) ->
     unknown = [n for n in names if n not in skeleton_ids]
     if unknown:
         raise RuntimeError(f"{path}: markers {unknown} are not in Pose2Sim's skeleton")
-    layout = LAYOUTS[LAYOUT]
+    keypoints = LAYOUTS[layout]
     renamed = path.with_name(f"{path.stem}_eetrack_names.trc")
-    write_trc(renamed, [layout[skeleton_ids[n]] for n in names], times, points,
+    write_trc(renamed, [keypoints[skeleton_ids[n]] for n in names], times, points,
               rate_hz=float(header.get("DataRate", fps)))
-    joints, rate = joints_from_trc(renamed, LAYOUT)
+    joints, rate = joints_from_trc(renamed, layout)
     if abs(rate - fps) > 1e-6 * fps:
         raise RuntimeError(f"{path}: DataRate {rate:g}, but the sequence runs at {fps:g} fps")
     frames = np.round(times * fps).astype(int)
