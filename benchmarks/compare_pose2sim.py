@@ -1,7 +1,7 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--sequences NAME ...] [--frames 50] [--size 640x480] [--check]
+        [--sequences NAME ...] [--frames 50] [--size 640x480] [--check] [--real]
         [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
 
 For every sequence of :data:`SEQUENCES` (rendered once by eetrack's renderer from the shared CMU
@@ -17,6 +17,23 @@ with the seed; 2, 3 or 4 cameras; lens distortion or not):
    Pose2Sim project (:mod:`pose2sim_project`: OpenPose JSON, Calib.toml, Config.toml) in a
    virtual environment the script creates once (``--pose2sim-env``; ``pip install
    pose2sim==0.10.49``). Its triangulated TRC before filtering is scored too.
+
+Pose2Sim's ``undistort_points`` is off in its defaults (and its demo Config.toml puts the key
+where triangulation does not read it); ``--undistort auto`` (default) turns it on where the
+calibration has lens distortion, as a careful user would: without it the ``--check`` of a
+distorted rig is 16 mm off (45 mm at worst) instead of 0.
+
+With ``--real`` the shared Pose2Sim trial (``../shared/data/pose2sim-balancing``) is added, with
+its own OpenPose BODY_25B JSON as the keypoints: imported by ``eetrack import pose2sim`` (half
+resolution, ``--stature 1.72``), tracked on its first ``--frames`` frames, and Pose2Sim rerun on
+the JSON (``personAssociation()`` first: bystanders are detected in two views; without
+``undistort_points``, which that step of 0.10.49 cannot run with, and without which the
+reference was made). There is no motion capture: every system is scored against the trial's
+published Pose2Sim result; the row is left out of the means and the ratios.
+
+Renders, detections and eetrack runs are cached under ``--out`` (delete a folder to redo it);
+Pose2Sim and the scores are redone on every call. Seconds per frame are wall clock on whatever
+the machine is doing at the time (one thread for eetrack with ``NUMBA_NUM_THREADS=1``).
 
 ``groundtruth.npz`` serves only the scores. Scored: frames 1 .. T-1 (frame 0 is eetrack's start)
 and the 14 joints that every system gives (BlazePose has no head top, so the triangulations have
@@ -81,7 +98,7 @@ SEQUENCES = {
     "cmu07_3cams_distorted": ("007_08.bvh", 3, 25, True),
     "procedural_4cams": (None, 4, 26, False),
 }
-DEFAULT_SEQUENCES = ("cmu02_3cams", "cmu07_2cams", "cmu05_4cams_distorted", "procedural_3cams")
+DEFAULT_SEQUENCES = tuple(SEQUENCES)
 J = {name: j for j, name in enumerate(JOINT_NAMES)}
 #: the joints every system gives from BlazePose keypoints
 SCORED = tuple(j for j, name in enumerate(JOINT_NAMES) if name != "head")
@@ -414,8 +431,9 @@ def run_real(data: Path, out: Path, python: Path, frames: int, undistort: str) -
     cameras = [c.scaled(1.0 / seq.image_scale) for c in seq.cameras]
     run = SequenceRun("pose2sim_balancing (real)", min(T, frames), len(cameras), True,
                       real=True)
-    run.notes["keypoints"] = f"the trial's OpenPose {keypoints.layout} JSON; reference: " \
-                             "Pose2Sim's published result, not motion capture"
+    run.notes["keypoints"] = f"the trial's OpenPose {keypoints.layout} JSON"
+    run.notes["reference"] = ("Pose2Sim's published result (reference/*_filt_butterworth.trc), "
+                              "not motion capture")
     reference, _ = joints_from_trc(next((data / "reference").glob("*filt*.trc")),
                                    keypoints.layout)
     start = time.perf_counter()
@@ -461,7 +479,7 @@ def sequence_table(run: SequenceRun) -> list[str]:
              ("Frames per view whose 2D keypoints are left/right mirrored against the truth: "
               + ", ".join(f"{k} {v}" for k, v in run.notes["detector_mirrored_views"].items()))
              if run.notes.get("detector_mirrored_views")
-             else "Reference: " + run.notes["keypoints"],
+             else "Scored against " + run.notes.get("reference", "the ground truth"),
              "",
              "| system | scored frames | missing frames | MPJPE 14 (mm) | 15 joints | worst frame "
              "(mm @ frame) | offset removed (mm) | frames > 100 mm | L/R mirrored frames | "
