@@ -80,7 +80,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import pose2sim_project as p2s
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.keypoint_layouts import LAYOUTS
-from eetrack.io.keypoints import KEYPOINTS_FILE, to_joints15
+from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, to_joints15
+from eetrack.io.pose2sim import import_pose2sim, joints_from_trc
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.detectors import detect_and_save
 from eetrack.observation.people import triangulate_sequence
@@ -353,8 +354,6 @@ def mirrored_views(xy15: np.ndarray, truth: np.ndarray, cameras) -> dict:
 
 def to_joints15_arrays(xy: np.ndarray, confidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`eetrack.io.keypoints.to_joints15` of bare BlazePose arrays."""
-    from eetrack.io.keypoints import Keypoints2D
-
     names = LAYOUTS[p2s.LAYOUT]
     keypoints = Keypoints2D(xy, confidence, p2s.LAYOUT, names,
                             tuple(p2s.camera_folder_names(xy.shape[1])), "benchmark")
@@ -408,9 +407,6 @@ def run_real(data: Path, out: Path, python: Path, frames: int, undistort: str) -
     first ``frames`` frames; Pose2Sim runs ``personAssociation()`` first (bystanders are
     detected in two views) at full resolution, as the reference was made.
     """
-    from eetrack.io.keypoints import load_keypoints
-    from eetrack.io.pose2sim import import_pose2sim, joints_from_trc
-
     seq_path = out / "sequence"
     if not (seq_path / "sequence.toml").is_file():
         links = out / "import_project"

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -154,7 +155,6 @@ def write_project(project, cameras: list[Camera], xy: np.ndarray, confidence: np
     """A Pose2Sim trial folder (module docstring) for these cameras and detections."""
     project = Path(project)
     if project.exists():
-        import shutil
         shutil.rmtree(project)
     write_calib(project / "calibration" / "Calib.toml", cameras)
     write_openpose_json(project / "pose", xy, confidence)
