@@ -15,7 +15,9 @@ nav:
   - Commands: commands.md
   - Methods: methods.md
   - File formats: formats.md
-  - Results: results.md
+  - Results:
+      - Results: results.md
+      - Against Pose2Sim: compare_pose2sim.md
   - Performance: performance.md
   - Datasets:
       - HumanEva-I: datasets.md
