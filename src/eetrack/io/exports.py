@@ -50,7 +50,7 @@ from eetrack.io.safe_write import (
     check_target,
     read_json,
 )
-from eetrack.io.sequence import SequenceError, sequence_frame_rate
+from eetrack.io.sequence import SequenceError, body_shape_for, sequence_frame_rate
 from eetrack.io.trc import write_trc
 
 __all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "calibration_digest",
@@ -124,18 +124,31 @@ class TrackedOutput:
         T = self.joints.shape[0]
         return np.concatenate([self.joints, self.end_effectors.reshape(T, -1, 3)], axis=1)
 
-    def body_lengths(self) -> dict[str, float]:
-        """Segment lengths (metres): ``report.json``'s ``body_lengths_m``, else measured."""
-        lengths = self.report.get("body_lengths_m")
+    def body(self, sequence=None) -> BodyShape:
+        """The run's body: ``report.json``'s lengths and radii, else measured on the joints.
+
+        Parameters
+        ----------
+        sequence : SequenceFolder, optional
+            Its ``sequence.toml [body]`` applies to a measured body
+            (:func:`eetrack.io.sequence.body_shape_for`).
+
+        Raises
+        ------
+        ExportError
+            If ``report.json``'s body is malformed, or no frame has all 15 joints to measure.
+        """
+        lengths, radii = (self.report.get(k) for k in ("body_lengths_m", "body_radii_m"))
         if lengths:
             try:
-                return BodyShape(lengths=dict(lengths)).lengths
-            except (TypeError, ValueError) as err:
-                raise ExportError(f"{self.path / 'report.json'}: body_lengths_m: {err}") from None
-        try:
-            return BodyShape.from_joints(self.joints).lengths
-        except ValueError as err:
-            raise ExportError(f"{self.path / 'joints.npz'}: {err}") from None
+                return BodyShape(lengths=dict(lengths),
+                                 radii={k: tuple(v) for k, v in (radii or {}).items()})
+            except (TypeError, ValueError, AttributeError) as err:
+                raise ExportError(f"{self.path / 'report.json'}: body: {err}") from None
+        finite = np.isfinite(self.joints).all(axis=(1, 2))
+        if not finite.any():
+            raise ExportError(f"{self.path / 'joints.npz'}: no frame has all 15 joints")
+        return body_shape_for(sequence, self.joints[finite])
 
 
 def _read_report(path: Path) -> dict:
@@ -375,7 +388,7 @@ def export_bvh(tracked: TrackedOutput, path=None) -> tuple[Path, float]:
     """
     target = _target(tracked, "bvh", path)
     return target, write_skeleton_bvh(target, tracked.joints, tracked.fps,
-                                      tracked.body_lengths())
+                                      tracked.body().lengths)
 
 
 def check_replaceable(target: Path, tracked: TrackedOutput, overwrite: bool) -> None:

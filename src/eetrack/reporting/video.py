@@ -27,17 +27,15 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-from eetrack.geometry.body import BodyShape
 from eetrack.geometry.projection import NEAR_M, default_template, project_parts
 from eetrack.io.exports import (
     ExportError,
-    TrackedOutput,
     check_replaceable,
     check_same_sequence,
     load_output,
 )
 from eetrack.io.safe_write import check_target, public_mode
-from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
+from eetrack.io.sequence import SequenceError, SequenceFolder
 from eetrack.reporting.overlays import (
     GROUNDTRUTH_COLOR,
     OVERLAY_PX_PER_LINE_PX,
@@ -89,20 +87,6 @@ def _pixels(camera, joints: np.ndarray) -> np.ndarray:
     px, depth = camera.project(np.nan_to_num(joints), return_depth=True)
     seen = (depth > NEAR_M) & np.isfinite(joints).all(axis=-1)
     return np.where(seen[:, None], px, np.nan)
-
-
-def _body(tracked: TrackedOutput, sequence: SequenceFolder) -> BodyShape:
-    """The cone radii's body: ``report.json``'s lengths and radii, else measured."""
-    lengths, radii = (tracked.report.get(k) for k in ("body_lengths_m", "body_radii_m"))
-    if lengths and radii:
-        try:
-            return BodyShape(lengths=dict(lengths), radii={k: tuple(v) for k, v in radii.items()})
-        except (TypeError, ValueError, AttributeError) as err:
-            raise ExportError(f"{tracked.path / 'report.json'}: body: {err}") from None
-    finite = np.flatnonzero(np.isfinite(tracked.joints).all(axis=(1, 2)))
-    if finite.size == 0:
-        raise ExportError(f"{tracked.path / 'joints.npz'}: no frame has all 15 joints")
-    return body_shape_for(sequence, tracked.joints[finite[0]])
 
 
 def _grid(sequence: SequenceFolder, frame: int, joints: np.ndarray, radius_m: np.ndarray,
@@ -199,7 +183,7 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
         if tracked.frames[-1] >= seq.n_frames:
             raise ExportError(f"{tracked.path / 'joints.npz'}: frames up to {tracked.frames[-1]} "
                               f"but {seq.path} has {seq.n_frames}")
-        radius_m = _body(tracked, seq).radii_array()
+        radius_m = tracked.body(seq).radii_array()
         template = default_template(OVERLAY_TEMPLATE_DENSITY)
         gt = seq.groundtruth if groundtruth else None
         writer, temporary, written, codec = None, None, target, ""

@@ -71,20 +71,6 @@ def _flat(values: np.ndarray, decimals: int = 4) -> list:
     return [float(v) if np.isfinite(v) else None for v in flat]
 
 
-def _shape(tracked: TrackedOutput) -> BodyShape:
-    """The body of the run: ``report.json``'s lengths and radii, else measured on the joints."""
-    lengths, radii = (tracked.report.get(k) for k in ("body_lengths_m", "body_radii_m"))
-    if lengths and radii:
-        try:
-            return BodyShape(lengths=dict(lengths), radii={k: tuple(v) for k, v in radii.items()})
-        except (TypeError, ValueError, AttributeError) as err:
-            raise ExportError(f"{tracked.path / 'report.json'}: body: {err}") from None
-    finite = np.isfinite(tracked.joints).all(axis=(1, 2))
-    if not finite.any():
-        raise ExportError(f"{tracked.path / 'joints.npz'}: no frame has all 15 joints")
-    return BodyShape.from_joints(tracked.joints[finite])
-
-
 def _person(tracked: TrackedOutput, shape: BodyShape, index: int) -> dict:
     """One person's entry of the page data: joints (T, 15, 3), cone ends (T, S, 2, 3), radii."""
     radius_m = shape.radii_array()
@@ -212,7 +198,7 @@ def viewer_data(tracked: TrackedOutput, sequence: SequenceFolder | None = None,
         T JPEG ``data:`` URLs, or None).
     """
     T = len(tracked.frames)
-    shape = _shape(tracked)
+    shape = tracked.body()
     gt = None
     if sequence is not None and sequence.groundtruth is not None:
         truth = sequence.groundtruth
