@@ -39,9 +39,9 @@ from bench_tracking import frame_observation  # the script's folder is on sys.pa
 from eetrack.geometry.projection import project_parts
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.sequence import SequenceFolder
-from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
-from eetrack.observation.cuda_backend import chamfer_errors_cuda, cuda_problem
-from eetrack.observation.silhouette import SilhouetteConfig
+from eetrack.observation.image.chamfer import ChamferConfig, chamfer_errors
+from eetrack.observation.image.cuda_backend import chamfer_errors_cuda, cuda_problem
+from eetrack.observation.image.silhouette import SilhouetteConfig
 from eetrack.synthetic.sequences import synthesize
 
 

@@ -12,7 +12,7 @@ with the seed; 2, 3 or 4 cameras; lens distortion or not):
 2. ``eetrack track SEQ --out OUT --init auto --no-figures`` runs with the defaults (the ground
    truth is not used to start; ``--no-figures`` changes no result);
 3. eetrack's own triangulation of the keypoints
-   (:func:`eetrack.observation.people.triangulate_sequence`);
+   (:func:`eetrack.observation.keypoints.people.triangulate_sequence`);
 4. Pose2Sim's ``triangulation()`` and ``filtering()`` run on the same keypoints, written as a
    Pose2Sim project (:mod:`pose2sim_project`: OpenPose JSON, Calib.toml, Config.toml) in a
    virtual environment the script creates once (``--pose2sim-env``; ``pip install
@@ -78,13 +78,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pose2sim_project as p2s
+from eetrack.datasets.pose2sim import import_pose2sim, joints_from_trc
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.keypoint_layouts import LAYOUTS
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, to_joints15
-from eetrack.io.pose2sim import import_pose2sim, joints_from_trc
 from eetrack.io.sequence import SequenceFolder
-from eetrack.observation.detectors import detect_and_save
-from eetrack.observation.people import triangulate_sequence
+from eetrack.observation.keypoints.detectors import detect_and_save
+from eetrack.observation.keypoints.people import triangulate_sequence
 from eetrack.synthetic.sequences import synthesize, synthesize_from_mocap
 
 ROOT = Path(__file__).resolve().parents[1]

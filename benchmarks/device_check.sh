@@ -35,7 +35,7 @@ export PYTHONPATH="$PWD/src${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERED=1
     "$python" -c "import numba_cuda; print('numba-cuda', numba_cuda.__version__)" \
         || echo "numba-cuda: not installed"
 } 2>&1 | tee "$out/gpu.txt"
-problem=$("$python" -c "import eetrack.observation.cuda_backend as b; print(b.cuda_problem() or '')" 2>&1)
+problem=$("$python" -c "import eetrack.observation.image.cuda_backend as b; print(b.cuda_problem() or '')" 2>&1)
 echo "GPU: ${problem:-usable}" | tee -a "$out/gpu.txt"
 
 timeout 180 "$python" -m pytest -q -rs -p no:cacheprovider -k "not simulated" \

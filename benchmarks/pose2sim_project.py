@@ -46,10 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.datasets.pose2sim import joints_from_trc
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import write_calibration_toml
 from eetrack.io.keypoint_layouts import LAYOUTS
-from eetrack.io.pose2sim import joints_from_trc
 from eetrack.io.trc import read_trc, write_trc
 
 POSE2SIM_VERSION = "0.10.49"
@@ -256,7 +256,7 @@ def trc_joints(path, skeleton_ids: dict[str, int], fps: float, n_frames: int,
 
     The markers are renamed from Pose2Sim's names to BlazePose's through ``skeleton_ids`` and
     written beside the file (``*_eetrack_names.trc``), which
-    :func:`eetrack.io.pose2sim.joints_from_trc` reads (Y up to Z up, the 15 joints of
+    :func:`eetrack.datasets.pose2sim.joints_from_trc` reads (Y up to Z up, the 15 joints of
     ``layout``). Rows are placed at ``round(time * fps)``. A marker at exactly
     ``(0, 0, 0)`` is missing: Pose2Sim fills the gaps it cannot interpolate with the last value,
     and a keypoint it never triangulated with zeros (``fill_large_gaps_with``).

@@ -5,7 +5,7 @@
 
 The simulator (``NUMBA_ENABLE_CUDASIM=1``, read when numba is imported) runs a kernel as Python,
 one thread per CUDA thread, and hands it its arrays wrapped in objects that numba's compiled
-functions cannot take. The kernels of :mod:`eetrack.observation.cuda_backend` call such
+functions cannot take. The kernels of :mod:`eetrack.observation.image.cuda_backend` call such
 functions (the per-view functions of the CPU kernels), so :func:`hand_over_arrays` makes the
 simulator hand over the arrays themselves. The simulated threads then run the CPU's compiled
 code: values equal the CPU kernels' to the bit, and what the simulator checks is the rest (the

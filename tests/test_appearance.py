@@ -14,8 +14,8 @@ from eetrack.geometry.limbs import (
 )
 from eetrack.geometry.projection import project_parts, visible_fraction
 from eetrack.io.sequence import SequenceFolder, body_shape_for
-from eetrack.observation import patches as patches_module
-from eetrack.observation.appearance import (
+from eetrack.observation.limbs import patches as patches_module
+from eetrack.observation.limbs.appearance import (
     AppearanceError,
     AppearanceModel,
     fit_eigen_template,

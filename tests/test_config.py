@@ -8,8 +8,8 @@ import pytest
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.configfile import ConfigError, from_dict, load_config, save_config, to_dict
 from eetrack.motion.random_walk import RandomWalkConfig
-from eetrack.observation.chamfer import ChamferConfig
-from eetrack.observation.features import FeatureConfig
+from eetrack.observation.image.chamfer import ChamferConfig
+from eetrack.observation.image.features import FeatureConfig
 
 
 def test_from_dict_fills_nested_dataclasses_and_keeps_defaults():

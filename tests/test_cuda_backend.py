@@ -28,8 +28,8 @@ from eetrack.geometry.projection import (
     project_view,
 )
 from eetrack.inference.tracker import TrackConfig, check_backend, track
-from eetrack.observation.chamfer import ChamferConfig, chamfer_errors
-from eetrack.observation.cuda_backend import (
+from eetrack.observation.image.chamfer import ChamferConfig, chamfer_errors
+from eetrack.observation.image.cuda_backend import (
     MAX_EDGE_POINTS,
     MAX_FOREGROUND_POINTS,
     MAX_SAMPLES,
@@ -39,8 +39,12 @@ from eetrack.observation.cuda_backend import (
     self_check,
     silhouette_errors_cuda,
 )
-from eetrack.observation.features import distance_map
-from eetrack.observation.silhouette import SilhouetteConfig, interior_template, silhouette_errors
+from eetrack.observation.image.features import distance_map
+from eetrack.observation.image.silhouette import (
+    SilhouetteConfig,
+    interior_template,
+    silhouette_errors,
+)
 from test_likelihoods import (
     MAX_D,
     OBSERVED,
@@ -74,9 +78,9 @@ from eetrack.geometry.body import N_DOF, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import default_template, project_parts
 from eetrack.geometry.projection import camera_arrays, part_ends
-from eetrack.observation import cuda_backend
-from eetrack.observation.chamfer import frame_arguments
-from eetrack.observation.silhouette import interior_arguments, interior_template
+from eetrack.observation.image import cuda_backend
+from eetrack.observation.image.chamfer import frame_arguments
+from eetrack.observation.image.silhouette import interior_arguments, interior_template
 
 shape = BodyShape()
 cams = [Camera.look_at("c", (64, 48), 50.0, [4.0, 0.0, 1.3], [0.0, 0.0, 0.9])]
@@ -113,9 +117,9 @@ hand_over_arrays()
 from test_cuda_backend import gpu_and_cpu_values
 from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.sequence import SequenceFolder
-from eetrack.observation import cuda_backend
-from eetrack.observation.chamfer import ChamferConfig
-from eetrack.observation.features import FeatureConfig
+from eetrack.observation.image import cuda_backend
+from eetrack.observation.image.chamfer import ChamferConfig
+from eetrack.observation.image.features import FeatureConfig
 
 assert cuda_backend.cuda_problem() is None and numba.config.BOUNDSCHECK
 for name, gpu, cpu in gpu_and_cpu_values(200):

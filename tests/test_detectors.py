@@ -16,7 +16,7 @@ from eetrack.geometry.body import J
 from eetrack.io.keypoint_layouts import LAYOUTS
 from eetrack.io.keypoints import KEYPOINTS_FILE, load_keypoints, to_joints15
 from eetrack.io.sequence import SequenceFolder
-from eetrack.observation.detectors import (
+from eetrack.observation.keypoints.detectors import (
     BlazePoseDetector,
     DetectorUnavailable,
     detect_sequence,

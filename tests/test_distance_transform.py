@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from eetrack.observation import distance_transform
-from eetrack.observation.distance_transform import truncated_distance
-from eetrack.observation.features import distance_map
+from eetrack.observation.image import distance_transform
+from eetrack.observation.image.distance_transform import truncated_distance
+from eetrack.observation.image.features import distance_map
 
 
 @pytest.mark.parametrize("density", [0.0005, 0.01, 0.2, 0.7])

@@ -35,10 +35,10 @@ from eetrack.motion.limb_dynamics import (
     limb_covariances,
     propagate_limb,
 )
-from eetrack.observation.chamfer import chamfer_errors
-from eetrack.observation.features import FeatureExtractor, FrameFeatures, distance_map
-from eetrack.observation.keypoint_term import KeypointConfig, KeypointObservation
-from eetrack.observation.limb_energy import limb_edge_points, limb_energy
+from eetrack.observation.image.chamfer import chamfer_errors
+from eetrack.observation.image.features import FeatureExtractor, FrameFeatures, distance_map
+from eetrack.observation.keypoints.keypoint_term import KeypointConfig, KeypointObservation
+from eetrack.observation.limbs.limb_energy import limb_edge_points, limb_energy
 from eetrack.training.appearance import train_appearance
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}

@@ -34,8 +34,8 @@ from eetrack.geometry.projection import (
     part_ends,
     project_parts,
 )
-from eetrack.observation.chamfer import MIN_VISIBLE, chamfer_errors
-from eetrack.observation.point_grid import cell_range, pack_points, point_grid
+from eetrack.observation.image.chamfer import MIN_VISIBLE, chamfer_errors
+from eetrack.observation.image.point_grid import cell_range, pack_points, point_grid
 from poses import make_pose
 
 SHAPE = BodyShape()
@@ -423,7 +423,7 @@ def test_parallel_forward_kinematics_and_projection_same_bits(two_threads):
 
 def test_parallel_chamfer_errors_same_bits(two_threads):
     """Many particles are scored in chunks in numba's threads, few in the calling thread."""
-    from eetrack.observation import chamfer
+    from eetrack.observation.image import chamfer
 
     rng = np.random.default_rng(21)
     cams, template = cameras(), default_template()

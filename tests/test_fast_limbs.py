@@ -17,11 +17,11 @@ from eetrack.geometry.body import BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.limbs import LIMB_JOINTS, LIMB_NAMES, LIMB_PART_INDEX, limb_projection
 from eetrack.geometry.projection import contour_points, default_template, project_parts
-from eetrack.observation import patches as patches_module
-from eetrack.observation.appearance import EigenTemplate, fit_eigen_template
-from eetrack.observation.limb_energy import appearance_energies, limb_edge_points
-from eetrack.observation.patch_energy import raw_patch_energies
-from eetrack.observation.patches import (
+from eetrack.observation.limbs import patches as patches_module
+from eetrack.observation.limbs.appearance import EigenTemplate, fit_eigen_template
+from eetrack.observation.limbs.limb_energy import appearance_energies, limb_edge_points
+from eetrack.observation.limbs.patch_energy import raw_patch_energies
+from eetrack.observation.limbs.patches import (
     _REMAP_MAX_ROWS,
     grey_image,
     limb_patches,

@@ -11,7 +11,7 @@ import pytest
 from scipy import ndimage
 
 from eetrack.io.person_masks import PersonMasks
-from eetrack.observation.features import (
+from eetrack.observation.image.features import (
     FeatureConfig,
     FeatureExtractor,
     _colour_change,

@@ -11,9 +11,8 @@ import pytest
 import scipy.io
 from scipy.optimize import minimize
 
-from eetrack.geometry.body import JOINT_NAMES
-from eetrack.io.humaneva.convert import convert
-from eetrack.io.humaneva.joints import (
+from eetrack.datasets.humaneva.convert import convert
+from eetrack.datasets.humaneva.joints import (
     ENDPOINT_NAMES,
     endpoints_from_joints,
     joints_from_endpoints,
@@ -21,12 +20,13 @@ from eetrack.io.humaneva.joints import (
     official_terms_mm,
     torso_offset,
 )
-from eetrack.io.humaneva.layout import HumanEvaError, frame_range, locate, read_calibration
-from eetrack.io.humaneva.measurements import read_measurements
-from eetrack.io.humaneva.mocap import Mocap, read_mocap
-from eetrack.io.humaneva.pose import PHYSICAL_MARKERS, SEGMENTS
-from eetrack.io.humaneva.sync import SyncOffsets, read_ofs, synchronise
-from eetrack.io.humaneva.trial import HumanEvaTrial
+from eetrack.datasets.humaneva.layout import HumanEvaError, frame_range, locate, read_calibration
+from eetrack.datasets.humaneva.measurements import read_measurements
+from eetrack.datasets.humaneva.mocap import Mocap, read_mocap
+from eetrack.datasets.humaneva.pose import PHYSICAL_MARKERS, SEGMENTS
+from eetrack.datasets.humaneva.sync import SyncOffsets, read_ofs, synchronise
+from eetrack.datasets.humaneva.trial import HumanEvaTrial
+from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.evaluation import joint_errors_mm
 

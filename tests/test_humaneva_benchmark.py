@@ -11,16 +11,16 @@ import shutil
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import JOINT_NAMES
-from eetrack.inference.tracker import TrackConfig
-from eetrack.io.humaneva.joints import (
+from eetrack.datasets.humaneva.joints import (
     endpoints_from_joints,
     joints_from_endpoints,
     official_error_mm,
     official_terms_mm,
 )
-from eetrack.io.humaneva.layout import HumanEvaError
-from eetrack.io.humaneva.trial import HumanEvaTrial
+from eetrack.datasets.humaneva.layout import HumanEvaError
+from eetrack.datasets.humaneva.trial import HumanEvaTrial
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.inference.tracker import TrackConfig
 from eetrack.motion.prior import load_prior
 from eetrack.reporting.evaluation import joint_errors_mm
 from eetrack.reporting.humaneva_benchmark import TERM_POINTS, prior_training_clips, run_benchmark

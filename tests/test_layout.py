@@ -12,8 +12,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "eetrack"
 
 #: lowest first: a module may import its own layer and those before it, never those after
-LAYERS = ("fixed_order", "linalg", "geometry", "io", "synthetic", "observation", "motion",
-          "inference", "training", "reporting", "pipeline", "config", "cli")
+LAYERS = ("fixed_order", "linalg", "geometry", "io", "datasets", "synthetic", "observation",
+          "motion", "inference", "training", "reporting", "pipeline", "config", "cli")
 MAX_LINES = 600
 
 

@@ -21,14 +21,14 @@ from eetrack.geometry.projection import (
     label_image,
     project_parts,
 )
-from eetrack.observation.chamfer import (
+from eetrack.observation.image.chamfer import (
     MIN_VISIBLE,
     chamfer_error_reference,
     chamfer_errors,
     log_likelihood,
     select_edge_points,
 )
-from eetrack.observation.features import distance_map
+from eetrack.observation.image.features import distance_map
 from poses import make_pose
 
 SHAPE = BodyShape()

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from eetrack.cli import main
+from eetrack.datasets.pose2sim import Pose2SimError, import_pose2sim, joints_from_trc
 from eetrack.io.keypoints import to_joints15
-from eetrack.io.pose2sim import Pose2SimError, import_pose2sim, joints_from_trc
 from eetrack.io.sequence import SequenceFolder
 
 #: cam01 and cam02 decode 8 columns narrower than calibrated (PROVENANCE.md): padded, with a warning

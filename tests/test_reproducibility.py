@@ -26,9 +26,9 @@ from eetrack.inference import filters
 from eetrack.geometry.body import BodyShape, N_DOF, forward_kinematics, pose_limits
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.kinematics import pose_from_joints
-from eetrack.observation.features import FeatureConfig, distance_map, edge_map
-from eetrack.observation.keypoint_term import KeypointConfig, KeypointObservation
-from eetrack.observation.triangulation import triangulate_points
+from eetrack.observation.image.features import FeatureConfig, distance_map, edge_map
+from eetrack.observation.keypoints.keypoint_term import KeypointConfig, KeypointObservation
+from eetrack.observation.keypoints.triangulation import triangulate_points
 
 rng = np.random.default_rng(1)
 shape = BodyShape()

@@ -177,7 +177,7 @@ def test_a_read_only_sequence_keeps_its_detections_for_the_run(
     def refuse(path, *args):
         raise PermissionError(13, "Permission denied", str(path))
 
-    monkeypatch.setattr("eetrack.observation.detectors.save_masks", refuse)
+    monkeypatch.setattr("eetrack.observation.keypoints.detectors.save_masks", refuse)
     config = TrackConfig(particles=60, layers=2, seed=3)
     config = dataclasses.replace(config, features=dataclasses.replace(config.features,
                                                                       foreground="mask"))

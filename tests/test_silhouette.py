@@ -5,8 +5,8 @@ import numpy as np
 from eetrack.geometry.body import BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import label_image, project_parts
-from eetrack.observation.chamfer import select_edge_points
-from eetrack.observation.silhouette import (
+from eetrack.observation.image.chamfer import select_edge_points
+from eetrack.observation.image.silhouette import (
     interior_points,
     interior_template,
     silhouette_error_reference,

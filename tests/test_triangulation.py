@@ -5,8 +5,12 @@ import pytest
 
 from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
-from eetrack.observation.people import select_person, triangulate_sequence
-from eetrack.observation.triangulation import SWAPS, triangulate_joints, triangulate_points
+from eetrack.observation.keypoints.people import select_person, triangulate_sequence
+from eetrack.observation.keypoints.triangulation import (
+    SWAPS,
+    triangulate_joints,
+    triangulate_points,
+)
 from poses import make_pose
 
 DIST = np.array([-0.21, 0.07, 0.0012, -0.0009, -0.012])

@@ -26,7 +26,7 @@ _PUBLIC = {
     "SequenceFolder": "eetrack.io.sequence",
     "TrackConfig": "eetrack.inference.tracker",
     "evaluate_result": "eetrack.reporting.outputs",
-    "load_appearance": "eetrack.observation.appearance",
+    "load_appearance": "eetrack.observation.limbs.appearance",
     "load_config": "eetrack.io.configfile",
     "load_joints": "eetrack.reporting.outputs",
     "load_prior": "eetrack.motion.prior",

@@ -98,7 +98,7 @@ def cmd_track(args) -> None:
 
 def cmd_import_pose2sim(args) -> None:
     """``eetrack import pose2sim``: a Pose2Sim project as a sequence folder."""
-    from eetrack.io.pose2sim import import_pose2sim
+    from eetrack.datasets.pose2sim import import_pose2sim
 
     out = import_pose2sim(args.project, args.out, calibration=args.calibration,
                           as_groundtruth=args.reference_as_groundtruth, link=args.link,
@@ -113,7 +113,7 @@ def cmd_detect(args) -> None:
     from eetrack.io.person_masks import MASKS_FILE, save_masks
     from eetrack.io.safe_write import check_target
     from eetrack.io.sequence import SequenceFolder
-    from eetrack.observation.detectors import DetectorUnavailable, detect_sequence
+    from eetrack.observation.keypoints.detectors import DetectorUnavailable, detect_sequence
 
     out = Path(args.out) if args.out else Path(args.sequence) / KEYPOINTS_FILE
     with SequenceFolder.open(args.sequence) as seq:
@@ -257,7 +257,7 @@ def cmd_train_appearance(args) -> None:
 
 def cmd_humaneva_convert(args) -> None:
     """``eetrack humaneva convert``: a HumanEva-I trial as a sequence folder."""
-    from eetrack.io.humaneva.convert import convert
+    from eetrack.datasets.humaneva.convert import convert
 
     path = convert(args.root, subject=args.subject, action=args.action, trial=args.trial,
                    cameras=names(args.cameras), frames=args.frames, out=args.out)

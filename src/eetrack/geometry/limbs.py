@@ -37,7 +37,7 @@ of the cones of the limb and of its parent (upper arm, thigh) overlap around the
 there the parent does not count as an occluder, so that an unoccluded limb has ``v = 1``.
 
 The dynamics of eq. (9) are in :mod:`eetrack.motion.limb_dynamics`, the image energies of
-eqs. (4), (10) and (11) in :mod:`eetrack.observation.limb_energy`.
+eqs. (4), (10) and (11) in :mod:`eetrack.observation.limbs.limb_energy`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Compiled primitives on the projected cones of one pose in one camera.
 
-The likelihood kernels (:mod:`eetrack.observation.chamfer`, :mod:`eetrack.observation.silhouette`)
+The likelihood kernels (:mod:`eetrack.observation.image.chamfer`,
+:mod:`eetrack.observation.image.silhouette`)
 and the label images of :mod:`eetrack.geometry.projection` evaluate many points against the same
 ten projected parts. :func:`part_table` gathers everything they need about a part into one row
 of a small ``(S, TABLE_SIZE)`` table, once per pose and camera; the point primitives then read

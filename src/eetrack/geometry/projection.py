@@ -20,7 +20,8 @@ parts, gives the filled, occlusion-aware label image (:func:`label_image`) used 
 visibility (Fig. 4) and overlays.
 
 The contour template (which part, which side, where along the axis) is fixed for the model, so
-the hot kernels in :mod:`eetrack.observation.chamfer` generate contour points on the fly from the
+the hot kernels in :mod:`eetrack.observation.image.chamfer` generate contour points on the fly from
+the
 projected parts, with no per-particle Python loop.
 """
 
@@ -132,7 +133,7 @@ class ContourTemplate:
         """Whether the side-line samples of every part are evenly spaced in increasing ``t``.
 
         The samples of a side line are then equally spaced along a straight line, which lets
-        :func:`eetrack.observation.chamfer.chamfer_errors` find the nearest outline segment
+        :func:`eetrack.observation.image.chamfer.chamfer_errors` find the nearest outline segment
         without visiting all of them.
         """
         for s in np.unique(self.part):
@@ -300,7 +301,7 @@ def project_view(ends, p, R, t, dist, K, focal, r_m, centres, depth, radius_px):
     Every end by :func:`eetrack.geometry.cameras.project_point` (``Camera.project``'s
     arithmetic), and its pixel radius ``(f r) / max(z, NEAR_M)`` in NumPy's order; a NaN
     depth gives a NaN radius, as ``np.maximum`` does. The CPU kernel runs it for every view,
-    and each thread of the GPU kernels (:mod:`eetrack.observation.cuda_backend`) for its own.
+    and each thread of the GPU kernels (:mod:`eetrack.observation.image.cuda_backend`) for its own.
 
     Parameters
     ----------

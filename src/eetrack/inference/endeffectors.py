@@ -3,7 +3,7 @@ r"""The end-effector trackers of the paper (section 3.2) and their coupling to t
 Four particle filters, one per limb of :data:`eetrack.geometry.limbs.LIMB_NAMES`, track the limb
 states ``g_i = (p_i, alpha_i, beta_i)`` (:mod:`eetrack.geometry.limbs` defines the state and the
 visibility of Fig. 4, :mod:`eetrack.motion.limb_dynamics` the dynamics of eq. (9) and
-:mod:`eetrack.observation.limb_energy` the energies of eqs. (4), (10) and (11)). One frame of
+:mod:`eetrack.observation.limbs.limb_energy` the energies of eqs. (4), (10) and (11)). One frame of
 :meth:`EndEffectorTracker.step`, for each limb:
 
 1. resample and propagate the particles with eq. (9), the covariances turned into the heading of
@@ -23,7 +23,8 @@ visibility of Fig. 4, :mod:`eetrack.motion.limb_dynamics` the dynamics of eq. (9
 3. the estimate is the weighted mean position and the normalised weighted mean direction.
 
 The image edges each limb's chamfer term measures are those nearest to that limb's outline in the
-predicted pose (:func:`eetrack.observation.limb_energy.limb_edge_points`); the predicted pose is
+predicted pose (:func:`eetrack.observation.limbs.limb_energy.limb_edge_points`); the predicted pose
+is
 the pose tracker's prediction with the four limbs placed at their own previous estimates.
 
 Left/right confusion. The two shins (and, less often, the forearms) look alike, and the paper notes
@@ -61,12 +62,12 @@ from eetrack.geometry.limbs import (
 from eetrack.inference import filters
 from eetrack.linalg import psd_sqrt
 from eetrack.motion.limb_dynamics import limb_covariances, propagate_limb
-from eetrack.observation.appearance import AppearanceModel, grey_image
-from eetrack.observation.chamfer import chamfer_errors
-from eetrack.observation.features import FrameFeatures
-from eetrack.observation.keypoint_term import KeypointObservation
-from eetrack.observation.limb_energy import appearance_energies, limb_edge_points, limb_energy
-from eetrack.observation.point_grid import PointGrid, point_grid
+from eetrack.observation.image.chamfer import chamfer_errors
+from eetrack.observation.image.features import FrameFeatures
+from eetrack.observation.image.point_grid import PointGrid, point_grid
+from eetrack.observation.keypoints.keypoint_term import KeypointObservation
+from eetrack.observation.limbs.appearance import AppearanceModel, grey_image
+from eetrack.observation.limbs.limb_energy import appearance_energies, limb_edge_points, limb_energy
 
 __all__ = ["EndEffectorConfig", "EndEffectorTracker", "LimbEstimate", "trust_region"]
 
@@ -496,8 +497,8 @@ class EndEffectorTracker:
         visibility : ndarray of shape (C,)
             ``v_ik`` of the limb.
         edge_points : list of C ndarrays of shape (M_k, 2), or PointGrid
-            The limb's image edges (:func:`eetrack.observation.limb_energy.limb_edge_points`),
-            or a grid of them (:func:`eetrack.observation.point_grid.point_grid`).
+            The limb's image edges (:func:`eetrack.observation.limbs.limb_energy.limb_edge_points`),
+            or a grid of them (:func:`eetrack.observation.image.point_grid.point_grid`).
 
         Returns
         -------

@@ -32,8 +32,8 @@ from eetrack.geometry.body import BodyShape
 from eetrack.geometry.limbs import LIMB_JOINTS, LIMB_NAMES, limb_visibility
 from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker, LimbEstimate
 from eetrack.inference.fusion import fuse_end_effectors, joint_spread
-from eetrack.observation.features import FrameFeatures
-from eetrack.observation.keypoint_term import KeypointObservation
+from eetrack.observation.image.features import FrameFeatures
+from eetrack.observation.keypoints.keypoint_term import KeypointObservation
 
 __all__ = ["EndEffectorLoop", "LimbFrame", "kinematic_log_likelihood", "limb_weights"]
 

@@ -3,7 +3,8 @@
 A particle filter that has lost the subject cannot find it again by itself: its particles sit
 where the likelihood has a local maximum (the lab's edges, the other leg) and the diffusion of one
 frame is far smaller than the error. The triangulated keypoints
-(:mod:`eetrack.observation.triangulation`) are an independent estimate of the joints in every frame
+(:mod:`eetrack.observation.keypoints.triangulation`) are an independent estimate of the joints in
+every frame
 they cover, so they give both a health measure and a way back:
 
 - health: :func:`disagreement_mm`, the mean distance between the tracker's joints and the

@@ -12,7 +12,8 @@ joints as the starting point and solves one robust least-squares problem over al
       + \sum_{t,j} \frac{|X_{t+1,j} - 2X_{tj} + X_{t-1,j}|^2}{(a\,\Delta t^2)^2}
       + \sum_{t,j} \frac{|X_{tj} - \hat X_{tj}|^2}{\sigma_0^2},
 
-- the keypoint term of :mod:`eetrack.observation.keypoint_term` (the same detections ``u``, the
+- the keypoint term of :mod:`eetrack.observation.keypoints.keypoint_term` (the same detections
+``u``, the
   same confidences ``c``, Cauchy's ``rho`` so that a wrong detection costs a bounded amount);
 - fixed segment lengths ``L_ab`` (the filter's body model, whose segments are rigid: the median
   over the trial of the filter's joints);
@@ -136,7 +137,7 @@ def refine_trajectory(joints: np.ndarray, xy: np.ndarray, confidence: np.ndarray
         The filter's joints, metres: the start and the anchor.
     xy : ndarray of shape (T, C, 15, 2)
         The subject's 15 joints in every camera, pixels, NaN where not detected (the tracked
-        subject's :class:`eetrack.observation.keypoint_term.SubjectKeypoints`).
+        subject's :class:`eetrack.observation.keypoints.keypoint_term.SubjectKeypoints`).
     confidence : ndarray of shape (T, C, 15)
     cameras : list of Camera
         C cameras.

@@ -2,7 +2,7 @@
 
 ``init = "groundtruth"`` (the HumanEva protocol) measures the body on the ground truth of the first
 tracked frame and starts the pose there. ``init = "auto"`` needs no ground truth: the 2D keypoints
-of every camera are triangulated (:mod:`eetrack.observation.triangulation`), then
+of every camera are triangulated (:mod:`eetrack.observation.keypoints.triangulation`), then
 
 1. the segment lengths are the medians over the first ``start_frames`` frames of the
    triangulated joints (:func:`measure_body`), the cone radii anthropometric values scaled by the

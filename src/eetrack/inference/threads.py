@@ -2,7 +2,7 @@
 
 The tracker's parallel work is numba's: its kernels are parallel over particles, and the
 features of the cameras are computed in as many threads as numba has
-(:mod:`eetrack.observation.features`). OpenBLAS and OpenCV keep pools of their own, sized to
+(:mod:`eetrack.observation.image.features`). OpenBLAS and OpenCV keep pools of their own, sized to
 every core. Inside a frame they get only small calls (the eigen-template projections of the
 limb patches, ``cv2.remap`` and Canny on one image), and their threads then compete with
 numba's for the same cores: OpenBLAS's threads spin while they wait for work. On the 2-core

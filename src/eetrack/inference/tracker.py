@@ -2,7 +2,8 @@
 
 One frame (eq. 2 without the end-effector term): resample the previous particle set, propagate it
 with the random-walk dynamics (:mod:`eetrack.motion`), weight it by the chamfer observation model
-of eqs. (3)-(4) (:mod:`eetrack.observation.chamfer`) and take the weighted mean as the estimate.
+of eqs. (3)-(4) (:mod:`eetrack.observation.image.chamfer`) and take the weighted mean as the
+estimate.
 ``pf`` is sequential importance resampling with one weighting per frame; ``apf`` is the annealed
 particle filter (L layers). Every likelihood call is counted per particle and camera, so that
 methods can be compared at an equal budget.
@@ -56,12 +57,16 @@ from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import body_shape_for
 from eetrack.motion.prior import MotionPrior, load_prior
 from eetrack.motion.random_walk import RandomWalk, RandomWalkConfig
-from eetrack.observation.appearance import appearance_from_frame, load_appearance
-from eetrack.observation.chamfer import ChamferConfig
-from eetrack.observation.features import FeatureConfig, FeatureExtractor
-from eetrack.observation.image_model import ImageObservation
-from eetrack.observation.keypoint_term import KeypointConfig, SubjectKeypoints, subject_keypoints
-from eetrack.observation.silhouette import SilhouetteConfig, interior_template
+from eetrack.observation.image.chamfer import ChamferConfig
+from eetrack.observation.image.features import FeatureConfig, FeatureExtractor
+from eetrack.observation.image.image_model import ImageObservation
+from eetrack.observation.image.silhouette import SilhouetteConfig, interior_template
+from eetrack.observation.keypoints.keypoint_term import (
+    KeypointConfig,
+    SubjectKeypoints,
+    subject_keypoints,
+)
+from eetrack.observation.limbs.appearance import appearance_from_frame, load_appearance
 
 __all__ = ["TrackConfig", "TrackResult", "check_backend", "state_model", "track"]
 
@@ -97,7 +102,8 @@ class TrackConfig:
     appearance : str
         Eigen-templates of the limb filters of ``ee``: the path of a model
         (``eetrack train-appearance``), "initial" (learned from the initialisation frame,
-        :func:`eetrack.observation.appearance.appearance_from_frame`) or "none" (edges alone, which
+        :func:`eetrack.observation.limbs.appearance.appearance_from_frame`) or "none" (edges alone,
+        which
         lets the limbs drift).
     resample : str
         Resampling scheme (:data:`eetrack.inference.filters.RESAMPLERS`).
@@ -337,7 +343,7 @@ def check_backend(config: TrackConfig) -> None:
     """Refuse ``[chamfer] backend = "cuda"`` in one line where it cannot run.
 
     Nothing to check for ``cpu``. For ``cuda``: a usable GPU (numba-cuda, driver, device), the
-    kernels' start-up check on it (:func:`eetrack.observation.cuda_backend.self_check`, once
+    kernels' start-up check on it (:func:`eetrack.observation.image.cuda_backend.self_check`, once
     per process), then the per-thread buffers against the template and the point counts.
     :func:`track` calls it first; the command line calls it before anything else.
 
@@ -348,7 +354,7 @@ def check_backend(config: TrackConfig) -> None:
     """
     if config.chamfer.backend != "cuda":
         return
-    from eetrack.observation.cuda_backend import check_sizes  # numba.cuda: a second to import
+    from eetrack.observation.image.cuda_backend import check_sizes  # numba.cuda: a second to import
 
     problem = _gpu_problem()
     if problem is not None:
@@ -363,7 +369,7 @@ def check_backend(config: TrackConfig) -> None:
 @cache
 def _gpu_problem() -> str | None:
     """Why the GPU cannot be used, or None (asked once per process: the check runs kernels)."""
-    from eetrack.observation.cuda_backend import cuda_problem, self_check
+    from eetrack.observation.image.cuda_backend import cuda_problem, self_check
 
     return cuda_problem() or self_check()
 

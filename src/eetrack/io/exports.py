@@ -62,7 +62,7 @@ DEFAULT_FPS = 60.0
 #: the formats :func:`export` writes, and the file each is written to by default
 FILE_FORMATS = {"trc": "joints.trc", "c3d": "joints.c3d", "bvh": "joints.bvh",
                 "csv": "joints.csv"}
-#: (X, Y, Z)_trc = (y, z, x)_world, as Pose2Sim writes (eetrack.io.pose2sim.joints_from_trc)
+#: (X, Y, Z)_trc = (y, z, x)_world, as Pose2Sim writes (eetrack.datasets.pose2sim.joints_from_trc)
 TRC_FROM_WORLD = [1, 2, 0]
 
 

@@ -1,8 +1,9 @@
 """Person masks of a sequence: the detector's segmentation of every image, stored as ``masks.npz``.
 
-BlazePose (:mod:`eetrack.observation.detectors`) segments the person it finds. The masks serve as
+BlazePose (:mod:`eetrack.observation.keypoints.detectors`) segments the person it finds. The masks
+serve as
 a foreground where a median background cannot (a subject who stands still is part of the median):
-:class:`eetrack.observation.features.FeatureExtractor` gates the edges with them and the
+:class:`eetrack.observation.image.features.FeatureExtractor` gates the edges with them and the
 silhouette term measures them (``[features] foreground = "mask"``, or ``"auto"``).
 
 Storage. A mask is kept at a reduced resolution, its long side at most :data:`MASK_LONG_SIDE`

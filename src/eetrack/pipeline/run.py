@@ -27,7 +27,7 @@ from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.configfile import to_dict
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
 from eetrack.io.sequence import SequenceFolder
-from eetrack.observation.detectors import detect_and_save
+from eetrack.observation.keypoints.detectors import detect_and_save
 from eetrack.reporting.outputs import check_output_folder, release_output_folder, write_outputs
 
 __all__ = ["given_keypoints", "needs_detection", "run_sequence"]

@@ -20,12 +20,12 @@ tracking output folder per method.
 
 Protocol
 --------
-1. The trial is converted into ``OUT/sequence`` (:func:`eetrack.io.humaneva.convert.convert`;
+1. The trial is converted into ``OUT/sequence`` (:func:`eetrack.datasets.humaneva.convert.convert`;
    reused when it is already there and holds the same trial, cameras and frames).
 2. The motion prior (eqs. 6-8, K = 6) and the end-effector dynamics (eq. 9) are trained on every
    *other* mocap file of the subject in ``Mocap_Data`` (``<Action>_<trial>.mat`` of the other
    trials and actions; never the tracked file, whose frames include the tracked ones): the
-   official 15 joints of every mocap row (:func:`eetrack.io.humaneva.pose.pose_endpoints`),
+   official 15 joints of every mocap row (:func:`eetrack.datasets.humaneva.pose.pose_endpoints`),
    invalid rows cut out, each valid run resampled from 120 Hz to 60 Hz and retargeted to the body
    measured on the sequence's first valid frame. Without other mocap the random walk is used and
    the report says so.
@@ -36,11 +36,12 @@ Protocol
    truth. With ``particles_budget`` every method gets ``particles x layers = particles_budget``
    (``pf`` one layer, ``apf`` its annealing layers); otherwise each keeps its default, which
    :data:`eetrack.inference.methods.DEFAULT_PARTICLES` makes equal.
-5. Errors are HumanEva's official ones (:func:`eetrack.io.humaneva.joints.official_error_mm`),
+5. Errors are HumanEva's official ones (:func:`eetrack.datasets.humaneva.joints.official_error_mm`),
    absolute and pelvis-relative, in millimetres, on the 20 official end points of the mocap, over
    the tracked frames with valid ground truth (the initialisation frame excluded). A method's 15
    joints are turned into 20 end points as the official construction makes them
-   (:func:`eetrack.io.humaneva.joints.endpoints_from_joints`: every end point at its joint except
+   (:func:`eetrack.datasets.humaneva.joints.endpoints_from_joints`: every end point at its joint
+   except
    the thorax's two, placed on either side of it as the construction does for that pelvis,
    thorax and head top and the subject's torso radius). Per term the report gives the official
    term (:data:`TERM_POINTS` names the ground-truth point(s) it measures), the 15-joint error of
@@ -64,26 +65,26 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.geometry.body import JOINT_NAMES
-from eetrack.inference.methods import METHODS
-from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.humaneva.convert import convert, parse_frames
-from eetrack.io.humaneva.joints import (
+from eetrack.datasets.humaneva.convert import convert, parse_frames
+from eetrack.datasets.humaneva.joints import (
     JOINT_ENDPOINTS,
     endpoints_from_joints,
     joints_from_endpoints,
     official_error_mm,
     official_terms_mm,
 )
-from eetrack.io.humaneva.layout import ACTIONS, TRIALS, HumanEvaError, frame_range
-from eetrack.io.humaneva.mocap import read_mocap
-from eetrack.io.humaneva.pose import pose_endpoints
-from eetrack.io.humaneva.trial import HumanEvaTrial
+from eetrack.datasets.humaneva.layout import ACTIONS, TRIALS, HumanEvaError, frame_range
+from eetrack.datasets.humaneva.mocap import read_mocap
+from eetrack.datasets.humaneva.pose import pose_endpoints
+from eetrack.datasets.humaneva.trial import HumanEvaTrial
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.inference.methods import METHODS
+from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.mocap import resample, split_at_jumps
 from eetrack.io.safe_write import write_text
 from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.motion.prior import fit_prior, save_prior
-from eetrack.observation.appearance import AppearanceError
+from eetrack.observation.limbs.appearance import AppearanceError
 from eetrack.reporting import plots
 from eetrack.reporting.evaluation import joint_errors_mm
 from eetrack.reporting.outputs import write_outputs
@@ -322,7 +323,7 @@ def evaluate(joints: np.ndarray, truth: np.ndarray, valid: np.ndarray, torso_rad
     ----------
     joints : ndarray of shape (T, 15, 3)
         The estimate, metres; turned into end points by
-        :func:`eetrack.io.humaneva.joints.endpoints_from_joints`.
+        :func:`eetrack.datasets.humaneva.joints.endpoints_from_joints`.
     truth : ndarray of shape (T, 20, 3)
         The ground truth's official end points, metres.
     valid : ndarray of shape (T,) of bool
@@ -412,7 +413,7 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
     cameras : sequence of str
     frames : str or None
         ``validate``, ``train``, ``test``, ``A:B`` (synced frames, inclusive) or None (all), as
-        :func:`eetrack.io.humaneva.convert.convert`.
+        :func:`eetrack.datasets.humaneva.convert.convert`.
     out : str or Path
         Output folder: ``sequence/`` (the converted trial), ``prior.npz``, ``appearance.npz``,
         one tracking output folder per method, ``benchmark.json``, ``benchmark.md``,

@@ -4,7 +4,7 @@ The paper labels about 30 patches per limb type by hand; eetrack cuts them from 
 is known (ground truth), in the cameras where the limb is mostly unoccluded: visibility
 ``v = A_ik / A_i0 >= 0.8`` (the ratio of Fig. 4, :func:`eetrack.geometry.limbs.limb_visibility`).
 :func:`collect_patches` cuts them, :func:`train_appearance` fits and saves the model
-(:mod:`eetrack.observation.appearance`, ``eetrack train-appearance``) and
+(:mod:`eetrack.observation.limbs.appearance`, ``eetrack train-appearance``) and
 :func:`save_eigen_figure` draws the paper's Fig. 3.
 """
 
@@ -22,7 +22,7 @@ from eetrack.geometry.limbs import LIMB_PARENT_INDEX, LIMB_PART_INDEX, LIMB_TYPE
 from eetrack.geometry.projection import project_parts, visible_fraction
 from eetrack.io.safe_write import atomic_path, check_not_input, check_target
 from eetrack.io.sequence import SequenceFolder, body_shape_for
-from eetrack.observation.appearance import (
+from eetrack.observation.limbs.appearance import (
     N_COMPONENTS,
     N_PATCHES,
     PATCH_MARGIN,

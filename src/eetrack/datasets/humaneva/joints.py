@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from eetrack.datasets.humaneva.pose import HEAD_LENGTH_M, TORSO_OFFSET_M
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import heading_yaw
-from eetrack.io.humaneva.pose import HEAD_LENGTH_M, TORSO_OFFSET_M
 
 __all__ = [
     "ENDPOINT_NAMES",
@@ -218,7 +218,7 @@ def torso_offset(pelvis: np.ndarray, thorax: np.ndarray, head: np.ndarray, torso
     pelvis, thorax, head : ndarray of shape (T, 3)
         The joints, metres.
     torso_radius : float
-        ``r`` (:func:`eetrack.io.humaneva.measurements.torso_radius_m`), metres.
+        ``r`` (:func:`eetrack.datasets.humaneva.measurements.torso_radius_m`), metres.
     forward : ndarray of shape (T, 3) or (3,)
         The subject's forward direction, which turns the pelvis about the torso; need not be
         unit or orthogonal to the torso.
@@ -302,7 +302,7 @@ def endpoints_from_joints(joints: np.ndarray, torso_radius: float) -> np.ndarray
     joints : ndarray of shape (T, 15, 3)
         Metres.
     torso_radius : float
-        The subject's ``r`` (:attr:`eetrack.io.humaneva.trial.HumanEvaTrial.torso_radius`),
+        The subject's ``r`` (:attr:`eetrack.datasets.humaneva.trial.HumanEvaTrial.torso_radius`),
         metres.
 
     Returns

@@ -131,7 +131,7 @@ def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps,
         Scratch for the :func:`cv2.remap` maps.
     normalise : bool
         Normalise the patches (:func:`normalise_patches`); False leaves the raw grey levels
-        (0 for a limb that is not finite), for :func:`eetrack.observation.patch_energy.
+        (0 for a limb that is not finite), for :func:`eetrack.observation.limbs.patch_energy.
         raw_patch_energies`.
 
     Returns

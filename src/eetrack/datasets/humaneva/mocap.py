@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from eetrack.io.humaneva.layout import HumanEvaError, require_file
+from eetrack.datasets.humaneva.layout import HumanEvaError, require_file
 
 __all__ = ["Mocap", "is_missing", "read_mocap"]
 

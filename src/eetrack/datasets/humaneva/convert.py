@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.datasets.humaneva.joints import ENDPOINT_NAMES
+from eetrack.datasets.humaneva.layout import VIDEO_FPS, HumanEvaError, first_frame, frame_range
+from eetrack.datasets.humaneva.trial import HumanEvaTrial
 from eetrack.geometry.body import BodyShape
-from eetrack.io.humaneva.joints import ENDPOINT_NAMES
-from eetrack.io.humaneva.layout import VIDEO_FPS, HumanEvaError, first_frame, frame_range
-from eetrack.io.humaneva.trial import HumanEvaTrial
 from eetrack.io.safe_write import atomic_path
 from eetrack.io.sequence import GroundTruth, write_sequence
 

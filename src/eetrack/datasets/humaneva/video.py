@@ -1,7 +1,8 @@
 """HumanEva-I's AVI videos, read with OpenCV: frame counts and frames in increasing order.
 
-Frames are 640x480 BGR (:data:`eetrack.io.humaneva.layout.IMAGE_SIZE`) and indexed from 0, as
-:meth:`eetrack.io.humaneva.sync.Synchronisation.video_index` gives them; :func:`read_video` grabs
+Frames are 640x480 BGR (:data:`eetrack.datasets.humaneva.layout.IMAGE_SIZE`) and indexed from 0, as
+:meth:`eetrack.datasets.humaneva.sync.Synchronisation.video_index` gives them; :func:`read_video`
+grabs
 forward to each requested frame instead of seeking.
 """
 
@@ -12,7 +13,7 @@ from collections.abc import Iterator
 import cv2
 import numpy as np
 
-from eetrack.io.humaneva.layout import IMAGE_SIZE, HumanEvaError
+from eetrack.datasets.humaneva.layout import IMAGE_SIZE, HumanEvaError
 
 __all__ = ["read_video", "video_frame_count"]
 

@@ -14,15 +14,15 @@ import numpy as np
 
 from eetrack.geometry.body import BodyShape
 from eetrack.geometry.projection import ContourTemplate, contour_points, project_parts
-from eetrack.observation.chamfer import (
+from eetrack.observation.image.chamfer import (
     ChamferConfig,
     chamfer_errors,
     log_likelihood,
     select_edge_points,
 )
-from eetrack.observation.features import FrameFeatures
-from eetrack.observation.point_grid import PointGrid, point_grid
-from eetrack.observation.silhouette import (
+from eetrack.observation.image.features import FrameFeatures
+from eetrack.observation.image.point_grid import PointGrid, point_grid
+from eetrack.observation.image.silhouette import (
     GRID_CELL_PX,
     InteriorTemplate,
     SilhouetteConfig,
@@ -102,10 +102,10 @@ class ImageObservation:
         """
         radii = self.shape.radii_array()
         if self.chamfer.backend == "cuda":  # imported here: numba.cuda takes a second
-            from eetrack.observation.cuda_backend import (
+            from eetrack.observation.image.cuda_backend import (
                 chamfer_errors_cuda as chamfer,
             )
-            from eetrack.observation.cuda_backend import (
+            from eetrack.observation.image.cuda_backend import (
                 silhouette_errors_cuda as silhouette,
             )
             poses = (joints, radii, self.cameras)  # projected on the GPU

@@ -31,7 +31,8 @@ networks see fixed-size crops, and on 1088x1920 video a frame costs about 60 ms 
 Caveats:
 
 - BlazePose sometimes swaps left and right for the whole body (it takes the back for the front);
-  :func:`eetrack.observation.triangulation.triangulate_joints` detects and undoes such swaps
+  :func:`eetrack.observation.keypoints.triangulation.triangulate_joints` detects and undoes such
+  swaps
   against the other views.
 - There is no head top: the 15-joint head is missing from these detections
   (:func:`eetrack.io.keypoints.to_joints15`) and is completed downstream.

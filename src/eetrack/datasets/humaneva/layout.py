@@ -8,7 +8,8 @@ Section numbers (§) refer to ``docs/humaneva-format.md``. Tree (§1)::
     <root>/S1/Mocap_Data/<Action>_<trial>.mat  Static.mat  S1.mp
 
 :func:`locate` finds the files of a trial (:class:`TrialFiles`). The dataset's partitions
-(:func:`frame_range`, §8) are ranges of synced frames (:mod:`eetrack.io.humaneva.sync`): trial 1
+(:func:`frame_range`, §8) are ranges of synced frames (:mod:`eetrack.datasets.humaneva.sync`):
+trial 1
 is split into validate and train, trial 2 is the test set and trial 3 is for training. Because the
 XVID decoder repeated the first video frames, synced frames 1-5 of trials 1 and 2 are never used
 (:data:`XVID_SKIP`, :func:`first_frame`). Every module of the package raises

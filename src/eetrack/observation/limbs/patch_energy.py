@@ -1,7 +1,8 @@
 r"""The eigen-template energy ``d_a`` of raw limb patches, in one compiled pass per patch.
 
-:meth:`eetrack.observation.appearance.EigenTemplate.energy` scores *normalised* patches
-(:func:`eetrack.observation.patches.normalise_patches`: zero mean, unit norm) by the distance in
+:meth:`eetrack.observation.limbs.appearance.EigenTemplate.energy` scores *normalised* patches
+(:func:`eetrack.observation.limbs.patches.normalise_patches`: zero mean, unit norm) by the distance
+in
 and from feature space of Moghaddam and Pentland, ``d_a = (DIFS + DFFS) / D``, with ``x_c = x_n -
 mu`` and ``y = Phi^T x_c``::
 
@@ -11,7 +12,7 @@ The limb filters score thousands of patches a frame, and writing the normalised,
 the reconstructed patches costs more than the arithmetic. :func:`raw_patch_energies` computes the
 same from the raw grey levels ``x`` of a patch, without writing any of them. With ``z = x -
 mean(x)`` and ``n = |z|`` (``x_n = z / n``, or 0 for a patch without contrast, ``n`` below
-:data:`eetrack.observation.patches.MIN_CONTRAST`), and since the columns of ``Phi`` are
+:data:`eetrack.observation.limbs.patches.MIN_CONTRAST`), and since the columns of ``Phi`` are
 orthonormal::
 
     y = Phi^T z / n - Phi^T mu,
@@ -32,8 +33,8 @@ import weakref
 import numpy as np
 from numba import njit
 
-from eetrack.observation.appearance import EigenTemplate
-from eetrack.observation.patches import MIN_CONTRAST
+from eetrack.observation.limbs.appearance import EigenTemplate
+from eetrack.observation.limbs.patches import MIN_CONTRAST
 
 __all__ = ["raw_patch_energies"]
 

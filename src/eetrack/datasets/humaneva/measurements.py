@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.datasets.humaneva.layout import HumanEvaError, require_file
+from eetrack.datasets.humaneva.mocap import Mocap, is_missing
 from eetrack.geometry.body import REFERENCE_RADII_M
-from eetrack.io.humaneva.layout import HumanEvaError, require_file
-from eetrack.io.humaneva.mocap import Mocap, is_missing
 
 __all__ = ["body_radii_m", "lookup_measurement", "read_measurements", "torso_radius_m"]
 

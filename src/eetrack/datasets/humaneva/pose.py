@@ -1,7 +1,8 @@
 """HumanEva-I's 20 limb end points from the mocap at fractional rows (§5-6).
 
 Section numbers (§) refer to ``docs/humaneva-format.md``. The 20 limb end points
-(:data:`eetrack.io.humaneva.joints.ENDPOINT_NAMES`) are built from the Plug-in-Gait virtual points
+(:data:`eetrack.datasets.humaneva.joints.ENDPOINT_NAMES`) are built from the Plug-in-Gait virtual
+points
 exactly as ``mocap_stream/cur_frame`` does, with one deliberate difference: a segment rotation
 between two mocap rows is interpolated with a standard (shortest-path) slerp, not the toolbox
 slerp that can take the long way round (§5.2); at integer rows both agree. A frame is invalid
@@ -9,7 +10,7 @@ slerp that can take the long way round (§5.2); at integer rows both agree. A fr
 ``ceil(t)``; where the official code would warn (a needed virtual point missing: identity axes)
 or stop (axes not orthogonal, "Bad marker data", tested here on |dot|) the frame is invalid too
 and its end points are NaN. ``r``, the torso radius that tilts the torso, is
-:func:`eetrack.io.humaneva.measurements.torso_radius_m`.
+:func:`eetrack.datasets.humaneva.measurements.torso_radius_m`.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from eetrack.io.humaneva.layout import HumanEvaError
-from eetrack.io.humaneva.mocap import Mocap, is_missing
+from eetrack.datasets.humaneva.layout import HumanEvaError
+from eetrack.datasets.humaneva.mocap import Mocap, is_missing
 
 __all__ = ["PHYSICAL_MARKERS", "SEGMENTS", "pose_endpoints"]
 
@@ -155,14 +156,14 @@ def pose_endpoints(mocap: Mocap, t, torso_radius: float, shoulder_offsets_m: tup
     t : ndarray of shape (T,)
         1-based fractional mocap rows, ``1 <= t`` and ``ceil(t) <= F``.
     torso_radius : float
-        ``r`` of :func:`eetrack.io.humaneva.measurements.torso_radius_m`, metres.
+        ``r`` of :func:`eetrack.datasets.humaneva.measurements.torso_radius_m`, metres.
     shoulder_offsets_m : (float, float)
         Left and right ``ShoulderOffset`` of the ``.mp``, metres.
 
     Returns
     -------
     endpoints : ndarray of shape (T, 20, 3)
-        Metres, :data:`eetrack.io.humaneva.joints.ENDPOINT_NAMES` order; NaN where they cannot
+        Metres, :data:`eetrack.datasets.humaneva.joints.ENDPOINT_NAMES` order; NaN where they cannot
         be computed.
     valid : ndarray of shape (T,) of bool
     """

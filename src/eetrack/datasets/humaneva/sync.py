@@ -8,7 +8,7 @@ fractional, 1-based mocap row ``t_k = T0 + (k - 1) S`` and at the 1-based video 
 convention), with ``T0, S, start_c`` from the official multi-camera rule over every camera whose
 ``.ofs`` is present (:func:`synchronise`, :class:`Synchronisation`). Because the XVID decoder
 repeated the first video frames, synced frames 1-5 of trials 1 and 2 are never used
-(:data:`eetrack.io.humaneva.layout.XVID_SKIP`).
+(:data:`eetrack.datasets.humaneva.layout.XVID_SKIP`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eetrack.io.humaneva.layout import CAMERAS, HumanEvaError, require_file
+from eetrack.datasets.humaneva.layout import CAMERAS, HumanEvaError, require_file
 
 __all__ = ["SyncOffsets", "Synchronisation", "read_ofs", "synchronise"]
 
@@ -106,7 +106,7 @@ def synchronise(offsets: Mapping[str, SyncOffsets]) -> Synchronisation:
     Parameters
     ----------
     offsets : mapping of str to SyncOffsets
-        Per camera; used in :data:`eetrack.io.humaneva.layout.CAMERAS` order (C1, C2, C3,
+        Per camera; used in :data:`eetrack.datasets.humaneva.layout.CAMERAS` order (C1, C2, C3,
         BW1..BW4). Give every camera of the trial to reproduce the dataset's frame numbers.
 
     Returns

@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from eetrack.io.configfile import check_fields
-from eetrack.observation.distance_transform import truncated_distance
+from eetrack.observation.image.distance_transform import truncated_distance
 
 __all__ = ["FOREGROUNDS", "FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map",
            "edge_map", "median_uint8"]

@@ -11,7 +11,7 @@ most views wins, then the one with the most triangulated joints, then the lowest
 
 Sequences (:func:`triangulate_sequence`): per frame, the person selection with the previous
 frame's joints as the reference (afresh when they are too few), then
-:func:`eetrack.observation.triangulation.triangulate_joints`.
+:func:`eetrack.observation.keypoints.triangulation.triangulate_joints`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES, J
 from eetrack.geometry.cameras import Camera
-from eetrack.observation.triangulation import (
+from eetrack.observation.keypoints.triangulation import (
     MAX_ERROR_PX,
     MIN_CONFIDENCE,
     MIN_LABELLED,

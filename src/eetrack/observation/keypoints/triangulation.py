@@ -30,7 +30,7 @@ project to nearly the same pixels, as in a side view) stay under the margin. The
 of the views defines left and right: a limb swapped in half of the views is ambiguous (swapping
 every view only mirrors the labels in 3D) and may be resolved either way.
 
-People and sequences: :mod:`eetrack.observation.people`.
+People and sequences: :mod:`eetrack.observation.keypoints.people`.
 
 Shapes use the letters of docs/conventions.md; M is the number of people detected per view.
 """

@@ -1,6 +1,7 @@
 r"""The end-effectors' image energies, eqs. (4), (10) and (11).
 
-``d_c(g_i^k)`` is the chamfer error of eq. (4) (:func:`eetrack.observation.chamfer.chamfer_errors`)
+``d_c(g_i^k)`` is the chamfer error of eq. (4)
+(:func:`eetrack.observation.image.chamfer.chamfer_errors`)
 restricted to the limb's own projected outline: the limb is projected as a one-part model
 (:func:`eetrack.geometry.limbs.limb_projection`, :func:`eetrack.geometry.limbs.limb_template`),
 with no occlusion (occlusion enters through the visibility ``v_ik``,
@@ -30,9 +31,9 @@ from eetrack.geometry.projection import (
     default_template,
     project_parts,
 )
-from eetrack.observation.appearance import EigenTemplate
-from eetrack.observation.patch_energy import raw_patch_energies
-from eetrack.observation.patches import cut_patches
+from eetrack.observation.limbs.appearance import EigenTemplate
+from eetrack.observation.limbs.patch_energy import raw_patch_energies
+from eetrack.observation.limbs.patches import cut_patches
 
 __all__ = ["appearance_energies", "limb_edge_points", "limb_energy"]
 
@@ -203,7 +204,7 @@ def appearance_energies(proj: ProjectedParts, greys: list[np.ndarray], template:
     proj : ProjectedParts
         One limb, N particles, C cameras (:func:`limb_projection`).
     greys : list of C ndarrays of shape (H, W) float32
-        Grey frames (:func:`eetrack.observation.appearance.grey_image`).
+        Grey frames (:func:`eetrack.observation.limbs.appearance.grey_image`).
     template : EigenTemplate
         The model of the limb's type; patches are cut with its size and margin.
     max_energy : float

@@ -22,7 +22,7 @@ depth buffer, rasterised model edge map, exact Euclidean distance transform) use
 The kernel skips only work that cannot change a value, so its result is that of a visit of
 everything: samples are tested for occlusion only against the parts that can hide them
 (:func:`eetrack.geometry.part_table.hide_samples`); the image edge points are bucketed on a
-grid (:mod:`eetrack.observation.point_grid`) and each run of visible samples visits only the
+grid (:mod:`eetrack.observation.image.point_grid`) and each run of visible samples visits only the
 cells within the truncation distance of its box; the visible samples of a side line lie on one
 straight segment, so the distance to their polyline is one point-segment distance
 (:func:`_line_segments`; equal to a visit of the pieces up to rounding).
@@ -47,7 +47,7 @@ from eetrack.geometry.part_table import (
 )
 from eetrack.geometry.projection import NEAR_M, ContourTemplate, ProjectedParts
 from eetrack.io.configfile import check_fields
-from eetrack.observation.point_grid import PointGrid, cell_range, point_grid
+from eetrack.observation.image.point_grid import PointGrid, cell_range, point_grid
 
 __all__ = [
     "ChamferConfig",
@@ -93,7 +93,7 @@ class ChamferConfig:
     backend : str
         Where the pose filter's image likelihood (eq. 4, the silhouette term and the projection
         they need) is computed: ``cpu`` (numba's threads) or ``cuda`` (an NVIDIA GPU,
-        :mod:`eetrack.observation.cuda_backend`; the ``cuda`` extra, ``pip install -e
+        :mod:`eetrack.observation.image.cuda_backend`; the ``cuda`` extra, ``pip install -e
         ".[cuda]"``). The limb filters' short outlines stay on the CPU.
     """
 
@@ -316,7 +316,7 @@ def _chamfer_kernel(centres, rho, depth, r_m, part, kind, param, trig, follows, 
 def view_error(view, outline, grid, dist, max_d, max_d2, part_weight, c, work):
     """The eps of eq. (4) of one pose in camera ``c``: one camera-view evaluation.
 
-    The CPU kernel and the CUDA one (:mod:`eetrack.observation.cuda_backend`) both call it, so
+    The CPU kernel and the CUDA one (:mod:`eetrack.observation.image.cuda_backend`) both call it, so
     it allocates nothing and uses only scalar ``math``: the work buffers come from the caller
     (NumPy arrays on the CPU, per-thread local arrays on the GPU).
 
@@ -331,7 +331,7 @@ def view_error(view, outline, grid, dist, max_d, max_d2, part_weight, c, work):
         template (:class:`eetrack.geometry.projection.ContourTemplate`).
     grid : tuple
         ``(points, counts, origin, cells, cell_px, start, order)``: every camera's image edge
-        points (:class:`eetrack.observation.point_grid.PointGrid`).
+        points (:class:`eetrack.observation.image.point_grid.PointGrid`).
     dist : ndarray of shape (C, H, W) float32
         D^I of every camera.
     max_d, max_d2 : float
@@ -443,7 +443,7 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
         Image distance transforms D^I.
     edge_points : list of C ndarrays of shape (M_k, 2), or PointGrid
         Image edge points near the predicted body (second term); a :class:`PointGrid` of
-        them (:func:`eetrack.observation.point_grid.point_grid`) saves bucketing them again
+        them (:func:`eetrack.observation.image.point_grid.point_grid`) saves bucketing them again
         when the same points score many particle sets.
     max_distance_px : float
         Truncation of the first term (model contour to image edges).
@@ -481,7 +481,7 @@ def frame_arguments(template: ContourTemplate, distance: np.ndarray,
     """The kernels' arguments after the poses: template, distance maps, edge points, weights.
 
     Parameters are those of :func:`chamfer_errors`; ``n_parts`` is the body's S. The CPU
-    kernel and the CUDA one (:mod:`eetrack.observation.cuda_backend`) both take them: the
+    kernel and the CUDA one (:mod:`eetrack.observation.image.cuda_backend`) both take them: the
     template's arrays, D^I as float32, the edge points' grid, the two truncations and the
     part weights.
     """

@@ -3,7 +3,8 @@
 Edges alone are weak where the subject's clothing has strong texture or where two limbs of the
 same colour overlap: the chamfer error of a limb drawn across the textured torso, or of a shin
 swung into empty floor next to the other leg, can stay small. When a foreground mask ``F`` of the
-subject is available (:mod:`eetrack.observation.features`), the bidirectional silhouette mismatch
+subject is available (:mod:`eetrack.observation.image.features`), the bidirectional silhouette
+mismatch
 used by the HumanEva baseline trackers (Sigal, Balan and Black) adds the missing evidence:
 
     s_k(x) = 1/2 [ mean_{u in I(x)} (1 - F(u))  +  mean_{q in Q^F_k} (1 - S_x(q)) ]
@@ -40,7 +41,7 @@ from eetrack.geometry.part_table import (
 )
 from eetrack.geometry.projection import ProjectedParts
 from eetrack.io.configfile import check_fields
-from eetrack.observation.point_grid import PointGrid, cell_range, point_grid
+from eetrack.observation.image.point_grid import PointGrid, cell_range, point_grid
 
 __all__ = [
     "InteriorTemplate",
@@ -70,7 +71,8 @@ class SilhouetteConfig:
         Foreground pixels per camera in ``Q^F``.
     band_px : float
         Foreground pixels within this distance of the predicted model (its contour and interior
-        samples) form ``Q^F`` (:func:`eetrack.observation.chamfer.select_edge_points` selects them).
+        samples) form ``Q^F`` (:func:`eetrack.observation.image.chamfer.select_edge_points` selects
+        them).
     """
 
     weight_px: float = 30.0
@@ -150,8 +152,8 @@ def _silhouette_kernel(centres, rho, depth, r_m, part, t, lateral, fg, fg_xy, n_
 def view_silhouette_error(view, interior, fg, grid, c, table, covered):
     """The silhouette mismatch s_c of one pose in camera ``c``.
 
-    Like :func:`eetrack.observation.chamfer.view_error`, it allocates nothing and uses scalar
-    ``math``, so that the CUDA kernel (:mod:`eetrack.observation.cuda_backend`) runs it too.
+    Like :func:`eetrack.observation.image.chamfer.view_error`, it allocates nothing and uses scalar
+    ``math``, so that the CUDA kernel (:mod:`eetrack.observation.image.cuda_backend`) runs it too.
 
     Parameters
     ----------
@@ -164,7 +166,7 @@ def view_silhouette_error(view, interior, fg, grid, c, table, covered):
         Foreground masks.
     grid : tuple
         ``(points, counts, origin, cells, cell_px, start, order)``: the foreground points Q^F
-        of every camera (:class:`eetrack.observation.point_grid.PointGrid`).
+        of every camera (:class:`eetrack.observation.image.point_grid.PointGrid`).
     c : int
         Camera.
     table : ndarray of shape (S, TABLE_SIZE)
@@ -248,7 +250,7 @@ def interior_arguments(template: InteriorTemplate, foreground: np.ndarray,
                        foreground_points: list[np.ndarray] | PointGrid) -> tuple:
     """The kernels' arguments after the poses: interior template, masks, foreground points.
 
-    The CPU kernel and the CUDA one (:mod:`eetrack.observation.cuda_backend`) both take them.
+    The CPU kernel and the CUDA one (:mod:`eetrack.observation.image.cuda_backend`) both take them.
     """
     grid = (foreground_points if isinstance(foreground_points, PointGrid)
             else point_grid(foreground_points, GRID_CELL_PX))

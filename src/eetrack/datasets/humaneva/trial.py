@@ -1,7 +1,7 @@
 """One HumanEva-I trial, opened: its files, cameras, synchronisation, mocap and measurements.
 
 :meth:`HumanEvaTrial.open` reads everything a trial needs (the other modules of
-:mod:`eetrack.io.humaneva`); the trial then gives the ground truth
+:mod:`eetrack.datasets.humaneva`); the trial then gives the ground truth
 (:meth:`HumanEvaTrial.groundtruth`, metres) and the video frames (:meth:`HumanEvaTrial.images`) at
 synced frames, and the actor's cone radii (:meth:`HumanEvaTrial.body_radii`).
 """
@@ -12,19 +12,19 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 
-from eetrack.geometry.cameras import Camera
-from eetrack.io.humaneva.joints import joints_from_endpoints
-from eetrack.io.humaneva.layout import HumanEvaError, TrialFiles, locate, read_calibration
-from eetrack.io.humaneva.measurements import (
+from eetrack.datasets.humaneva.joints import joints_from_endpoints
+from eetrack.datasets.humaneva.layout import HumanEvaError, TrialFiles, locate, read_calibration
+from eetrack.datasets.humaneva.measurements import (
     body_radii_m,
     lookup_measurement,
     read_measurements,
     torso_radius_m,
 )
-from eetrack.io.humaneva.mocap import Mocap, read_mocap
-from eetrack.io.humaneva.pose import pose_endpoints
-from eetrack.io.humaneva.sync import Synchronisation, read_ofs, synchronise
-from eetrack.io.humaneva.video import read_video, video_frame_count
+from eetrack.datasets.humaneva.mocap import Mocap, read_mocap
+from eetrack.datasets.humaneva.pose import pose_endpoints
+from eetrack.datasets.humaneva.sync import Synchronisation, read_ofs, synchronise
+from eetrack.datasets.humaneva.video import read_video, video_frame_count
+from eetrack.geometry.cameras import Camera
 
 __all__ = ["HumanEvaTrial"]
 
@@ -98,7 +98,7 @@ class HumanEvaTrial:
     def pose_at(self, t) -> tuple[np.ndarray, np.ndarray]:
         """End points at fractional 1-based mocap rows.
 
-        See :func:`eetrack.io.humaneva.pose.pose_endpoints`.
+        See :func:`eetrack.datasets.humaneva.pose.pose_endpoints`.
 
         Returns
         -------
@@ -139,5 +139,5 @@ class HumanEvaTrial:
         yield from (list(views) for views in zip(*streams, strict=True))
 
     def body_radii(self) -> dict[str, tuple[float, float]]:
-        """The actor's cone radii (:func:`eetrack.io.humaneva.measurements.body_radii_m`)."""
+        """The actor's cone radii (:func:`eetrack.datasets.humaneva.measurements.body_radii_m`)."""
         return body_radii_m(self._shape_mocap, self.measurements, self.torso_radius)

@@ -3,8 +3,8 @@
 Eq. (4) and the silhouette term of the pose filter, one CUDA thread per particle and camera,
 from the poses' cone ends: each thread projects its pose's cones into its camera
 (:func:`eetrack.geometry.projection.project_view`) and runs the function that the CPU kernel
-runs for one camera view (:func:`eetrack.observation.chamfer.view_error`,
-:func:`eetrack.observation.silhouette.view_silhouette_error`), compiled by numba for the GPU,
+runs for one camera view (:func:`eetrack.observation.image.chamfer.view_error`,
+:func:`eetrack.observation.image.silhouette.view_silhouette_error`), compiled by numba for the GPU,
 with its work buffers in the thread's local memory. There is no second copy of the likelihood
 to keep in step: the CPU tests check the arithmetic that the GPU runs, and
 ``tests/test_cuda_backend.py`` compiles these kernels to PTX (with NVIDIA's compiler from the
@@ -46,9 +46,9 @@ from eetrack.geometry.projection import (
     project_parts,
     project_view,
 )
-from eetrack.observation.chamfer import chamfer_errors, frame_arguments, view_error
-from eetrack.observation.point_grid import PointGrid
-from eetrack.observation.silhouette import (
+from eetrack.observation.image.chamfer import chamfer_errors, frame_arguments, view_error
+from eetrack.observation.image.point_grid import PointGrid
+from eetrack.observation.image.silhouette import (
     InteriorTemplate,
     interior_arguments,
     interior_template,
@@ -233,7 +233,7 @@ def chamfer_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: list[
                         edge_points: list[np.ndarray] | PointGrid, max_distance_px: float,
                         edge_max_distance_px: float | None = None,
                         parts: np.ndarray | None = None) -> np.ndarray:
-    """:func:`eetrack.observation.chamfer.chamfer_errors` of poses, projected on the GPU.
+    """:func:`eetrack.observation.image.chamfer.chamfer_errors` of poses, projected on the GPU.
 
     Parameters
     ----------
@@ -264,7 +264,9 @@ def chamfer_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: list[
 def silhouette_errors_cuda(joints: np.ndarray, radius_m: np.ndarray, cameras: list[Camera],
                            template: InteriorTemplate, foreground: np.ndarray,
                            foreground_points: list[np.ndarray] | PointGrid) -> np.ndarray:
-    """:func:`eetrack.observation.silhouette.silhouette_errors` of poses, projected on the GPU.
+    """The silhouette errors of poses, projected on the GPU.
+
+    :func:`eetrack.observation.image.silhouette.silhouette_errors`, computed on the GPU.
 
     The poses are given as in :func:`chamfer_errors_cuda`.
 

@@ -8,7 +8,7 @@ subspace. Left and right limbs share a model, so there are two limb types
 (:data:`eetrack.geometry.limbs.LIMB_TYPES`): ``forearm`` (``l_forearm``, ``r_forearm``) and
 ``shin`` (``l_shin``, ``r_shin``).
 
-Patches: :mod:`eetrack.observation.patches` cuts them along the projected limb, rotated to the
+Patches: :mod:`eetrack.observation.limbs.patches` cuts them along the projected limb, rotated to the
 limb's axis, zero mean and unit norm.
 
 Eigen-templates (:class:`EigenTemplate`, :func:`fit_eigen_template`). From N training patches
@@ -48,7 +48,7 @@ from eetrack.geometry.limbs import LIMB_PART_INDEX, LIMB_TYPE_OF, LIMB_TYPES, li
 from eetrack.geometry.projection import project_parts
 from eetrack.io.npzfile import read_npz, write_npz
 from eetrack.linalg import principal_components
-from eetrack.observation.patches import (
+from eetrack.observation.limbs.patches import (
     PATCH_MARGIN,
     PATCH_SIZE,
     check_patch_size,
@@ -218,7 +218,7 @@ class EigenTemplate:
         """Appearance energy ``d_a = (DIFS + DFFS) / D`` (about 1 for patches of the model).
 
         The reference; the limb filters score raw patches with
-        :func:`eetrack.observation.patch_energy.raw_patch_energies`, the same up to rounding.
+        :func:`eetrack.observation.limbs.patch_energy.raw_patch_energies`, the same up to rounding.
 
         Parameters
         ----------

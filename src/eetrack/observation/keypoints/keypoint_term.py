@@ -41,7 +41,7 @@ from numba import get_num_threads, njit, prange
 from eetrack.geometry.cameras import PARALLEL_MIN_POINTS, Camera, project_point
 from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import KeypointError, Keypoints2D, to_joints15
-from eetrack.observation.people import triangulate_sequence
+from eetrack.observation.keypoints.people import triangulate_sequence
 
 __all__ = ["KeypointConfig", "KeypointObservation", "SubjectKeypoints", "subject_keypoints"]
 

@@ -1,0 +1,1 @@
+"""The image likelihood: features, distance transforms, the chamfer and silhouette terms."""
