@@ -53,6 +53,8 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.bvh import Bvh, read_bvh
+from eetrack.io.plausibility import STATURE_RANGE_M
+from eetrack.io.plausibility import UNITS_M as SEQUENCE_UNITS_M
 
 __all__ = [
     "CMU_UNIT_M",
@@ -77,13 +79,11 @@ MAX_JOINT_SPEED_M_S = 25.0
 #: The CMU mocap length unit in metres: ASF ``length 0.45`` means file value = inches * 0.45.
 CMU_UNIT_M = 0.0254 / 0.45
 #: Metres per file unit for the named units.
-UNITS_M: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "cmu": CMU_UNIT_M}
+UNITS_M: dict[str, float] = {**SEQUENCE_UNITS_M, "cmu": CMU_UNIT_M}
 #: Head top above the skull-base joint, in leg lengths (hip to ankle), where a skeleton has no top.
 HEAD_TOP_LEG_RATIO = 0.2
 #: Leg length (hip to ankle joint) over stature (Drillis and Contini), for the unit guess.
 LEG_STATURE_RATIO = 0.49
-#: Statures (metres) that ``units="auto"`` accepts.
-STATURE_RANGE_M = (0.6, 2.5)
 #: Ankle joint height over stature, for ``floor=True``.
 ANKLE_STATURE_RATIO = 0.039
 #: The rotation taking Y-up coordinates to Z-up ones: (x, y, z) -> (x, -z, y).
