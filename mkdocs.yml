@@ -4,6 +4,7 @@ site_description: Markerless 3D human motion capture from calibrated multi-view 
 docs_dir: docs
 site_dir: site
 strict: true
+use_directory_urls: false   # site/index.html and its links work opened from disk
 theme:
   name: material
   font: false            # no web fonts: the site works offline

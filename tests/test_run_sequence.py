@@ -270,3 +270,26 @@ def test_detected_masks_cover_the_rendered_person(mediapipe, small_sequence, tmp
 def test_a_missing_sequence_is_still_one_line():
     with pytest.raises(SequenceError, match="no such directory"):
         SequenceFolder.open("/nonexistent/eetrack/sequence")
+
+
+def test_an_output_inside_the_sequences_frames_is_refused(small_sequence, tmp_path, capsys):
+    seq = shutil.copytree(small_sequence, tmp_path / "seq")
+    camera = sorted((seq / "images").iterdir())[0]
+    for out in (seq / "images" / "C9", camera / "run"):
+        assert main(["track", str(seq), "--out", str(out), *RUN]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "inside the sequence's images/ folder" in err
+        assert not out.exists()
+    with SequenceFolder.open(seq) as opened:  # still a sequence of its cameras
+        assert len(opened.cameras) == 3
+
+
+def test_detect_keeps_existing_keypoints_without_overwrite(small_sequence, tmp_path, capsys):
+    seq = shutil.copytree(small_sequence, tmp_path / "seq")
+    imported = seq / KEYPOINTS_FILE
+    imported.write_bytes(b"an import's keypoints")
+    assert main(["detect", str(seq)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "pass --overwrite" in err and str(imported) in err
+    assert imported.read_bytes() == b"an import's keypoints"
+    assert not (seq / MASKS_FILE).exists()

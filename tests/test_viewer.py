@@ -226,6 +226,37 @@ def test_eetrack_view_writes_the_page(run, tmp_path, capsys):
     assert "--size must look like 1280x720" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("target", ["{out}/report.json", "{out}/joints.npz",
+                                    "{seq}/calibration.toml", "{tmp}/page.txt"])
+def test_eetrack_view_never_writes_over_a_results_or_input_file(target, run, tmp_path, capsys):
+    seq, out, _ = run
+    path = Path(target.format(out=out, seq=seq, tmp=tmp_path))
+    if not path.exists():
+        path.write_text("the user's")
+    before = path.read_bytes()
+    assert main(["view", str(out), "--out", str(path), "--overwrite"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "needs the suffix .html" in err
+    assert path.read_bytes() == before
+
+
+def test_eetrack_view_keeps_a_users_page_without_overwrite(run, tmp_path, capsys):
+    seq, out, _ = run
+    mine = tmp_path / "notes.html"
+    mine.write_text("<p>my notes</p>")
+    assert main(["view", str(out), "--out", str(mine)]) == 2
+    assert "exists; pass --overwrite" in capsys.readouterr().err
+    assert mine.read_text() == "<p>my notes</p>"
+    assert main(["view", str(out), "--out", str(mine), "--overwrite"]) == 0
+    assert "eetrack" in mine.read_text(encoding="utf-8")
+    inside = seq / "view.html"  # the sequence is an input: never written
+    assert main(["view", str(out), "--out", str(inside), "--sequence", str(seq),
+                 "--overwrite"]) == 2
+    assert not inside.exists()
+    assert main(["view", str(out)]) == 0 and (out / "view.html").is_file()  # its own folder
+    assert main(["view", str(out)]) == 0  # replaced freely there
+
+
 # ------------------------------------------------------------------------ in Chromium
 @pytest.fixture(scope="module")
 def browser():

@@ -120,6 +120,10 @@ def cmd_detect(args) -> None:
         if not out.parent.is_dir():
             raise ValueError(f"--out {out}: no such folder {out.parent}")
         check_target(out)  # before the detection: no link written through
+        for kept in (out, out.parent / MASKS_FILE):
+            if kept.exists() and not args.overwrite:
+                raise ValueError(f"{kept}: exists (an earlier detection or an import's "
+                                 "keypoints); pass --overwrite to replace it, or give --out")
         start = time.perf_counter()
         try:
             found = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
@@ -231,10 +235,12 @@ def cmd_view(args) -> None:
         size = ()
     if len(size) != 2 or min(size) < 64:
         raise ValueError(f"--size must look like 1280x720 (at least 64x64), got {args.size!r}")
-    path = write_viewer(args.output, args.out, args.sequence)
+    path = write_viewer(args.output, args.out, args.sequence, overwrite=args.overwrite)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): open it in a web browser")
     if args.screenshot:
-        print(f"wrote {screenshot(path, args.screenshot, frame=args.frame, size=size)}")
+        shot = screenshot(path, args.screenshot, frame=args.frame, size=size,
+                          overwrite=args.overwrite)
+        print(f"wrote {shot}")
 
 
 def cmd_train_appearance(args) -> None:

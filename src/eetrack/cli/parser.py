@@ -70,6 +70,8 @@ def _add_view_command(sub) -> None:
                                       "every frame with the projected model (default: only "
                                       "report.json's sequence's cameras and ground truth)")
     p.add_argument("--out", help="HTML file to write (default: view.html in the output folder)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --out outside the output folder")
     p.add_argument("--screenshot", help="also write a PNG screenshot of the page (needs "
                                         "chromium)")
     p.add_argument("--frame", type=int, default=0,
@@ -152,6 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector", default="mediapipe",
                    help="the 2D detector: mediapipe (default, the only one so far)")
     p.add_argument("--out", help="keypoint file to write (default: SEQ/keypoints2d.npz)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing keypoints (an import's OpenPose JSON, say) and masks")
     p.add_argument("--scale", type=float, default=1.0,
                    help="downscale the images by S in (0, 1] before detection (default 1)")
     p.set_defaults(func=cmd_detect)

@@ -317,9 +317,9 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     if len(frames) < 2:
         raise ValueError(f"need at least two frames to track, got {len(frames)}")
     check_backend(config)
-    with tracking_threads():
+    with tracking_threads():  # the refinement too: its bits must not depend on BLAS's threads
         result = _track(sequence, config, frames, progress, keypoints, checkpoint)
-    return _refined(result, sequence, config, keypoints)
+        return _refined(result, sequence, config, keypoints)
 
 
 def _refined(result: TrackResult, sequence, config: TrackConfig,

@@ -19,6 +19,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -28,7 +30,12 @@ from eetrack.io.configfile import to_dict
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
-from eetrack.reporting.outputs import check_output_folder, release_output_folder, write_outputs
+from eetrack.reporting.outputs import (
+    OutputError,
+    check_output_folder,
+    release_output_folder,
+    write_outputs,
+)
 
 __all__ = ["given_keypoints", "needs_detection", "run_sequence"]
 
@@ -60,6 +67,20 @@ def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoi
     keypoints = (read_openpose_folder(path, sequence.camera_names) if path.is_dir()
                  else load_keypoints(path))
     return sequence.fitting_keypoints(keypoints, path)
+
+
+def _check_not_in_frames(out: Path, sequence: Path) -> None:
+    """Refuse an output folder inside the sequence's ``images/`` or ``videos/``.
+
+    Every folder there is read as a camera (and every video as one): an output in it would make
+    the sequence unreadable for the next run.
+    """
+    where = Path(os.path.realpath(out))
+    for sub in ("images", "videos"):
+        frames = Path(os.path.realpath(sequence / sub))
+        if where == frames or frames in where.parents:
+            raise OutputError(f"{out}: inside the sequence's {sub}/ folder, whose folders are "
+                              "read as cameras; choose another --out")
 
 
 def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
@@ -110,6 +131,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
     """
     out = Path(out)
     check_backend(config)  # before the keypoint detection and any output
+    _check_not_in_frames(out, Path(sequence))
     models = [m for m in (config.prior, config.appearance) if m not in ("none", "initial")]
     check_output_folder(out, overwrite, inputs=[
         Path(p) for p in (sequence, keypoints, *inputs, *models) if p])
@@ -119,11 +141,20 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
             given = given_keypoints(keypoints, seq)
             if needs_detection(seq, config, selected[0], given):
                 given = detect_and_save(seq, progress=progress)
+                if progress and (seq.path / KEYPOINTS_FILE).is_file():
+                    print(f"keypoints and person masks of all {seq.n_frames} frames saved in "
+                          f"{seq.path} (later runs use them)", file=sys.stderr)
             out.parent.mkdir(parents=True, exist_ok=True)
             saving = checkpoint_beside(out, to_dict(config), seq.path, selected, resume,
                                        keypoints=keypoints)
-            result = track(seq, config, selected, progress=progress, keypoints=given,
-                           checkpoint=saving)
+            try:
+                result = track(seq, config, selected, progress=progress, keypoints=given,
+                               checkpoint=saving)
+            except KeyboardInterrupt:
+                if progress and saving.path.is_file():
+                    print(f"the run's checkpoint is kept in {saving.path}: the same command "
+                          "with --resume continues it", file=sys.stderr)
+                raise
             report = write_outputs(out, seq, config, result, figures=figures)
         saving.remove()
     finally:

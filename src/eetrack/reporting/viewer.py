@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import re
 from importlib import resources
 from pathlib import Path
@@ -35,7 +36,8 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES, PART_JOINTS, PART_NAMES, BodyShape
 from eetrack.geometry.projection import NEAR_M, default_template, part_ends, project_parts
-from eetrack.io.exports import ExportError, TrackedOutput, load_output
+from eetrack.io.exports import ExportError, TrackedOutput, check_replaceable, load_output
+from eetrack.io.safe_write import WriteError, write_bytes, write_text
 from eetrack.io.sequence import SequenceError, SequenceFolder
 from eetrack.reporting.overlays import (
     GROUNDTRUTH_COLOR,
@@ -283,7 +285,8 @@ def render_page(data: dict) -> str:
     return re.sub(r"@@([A-Z_]+)@@", lambda m: parts[m.group(1)], _asset("viewer.html"))
 
 
-def write_viewer(output, path=None, sequence=None, images: bool | None = None) -> Path:
+def write_viewer(output, path=None, sequence=None, images: bool | None = None,
+                 overwrite: bool = True) -> Path:
     """Write the 3D viewer page of a tracking output folder (module docstring).
 
     Parameters
@@ -296,6 +299,10 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None) -
         The sequence folder; default ``report.json``'s ``"sequence"`` (where it exists).
     images : bool, optional
         Inline the camera images; default: when ``sequence`` is given.
+    overwrite : bool
+        Replace an existing file outside the output folder (the command line's ``--overwrite``;
+        :func:`eetrack.io.exports.check_replaceable`). The page must end in ``.html``, so that
+        nothing else of the output folder can be written over, and never lies in the sequence.
 
     Returns
     -------
@@ -311,8 +318,11 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None) -
     tracked = load_output(output, sequence)
     images = sequence is not None if images is None else images
     target = tracked.path / "view.html" if path is None else Path(path)
+    if target.suffix.lower() != ".html":
+        raise ExportError(f"{target}: the viewer page needs the suffix .html")
     if not target.parent.is_dir():
         raise ExportError(f"{target}: no such folder {target.parent}")
+    check_replaceable(target, tracked, overwrite)
     seq = None
     if tracked.sequence is not None and (sequence is not None or tracked.sequence.is_dir()):
         try:
@@ -331,11 +341,14 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None) -
     finally:
         if seq is not None:
             seq.close()
-    target.write_text(render_page(data), encoding="utf-8")
-    return target
+    try:
+        return write_text(target, render_page(data))
+    except WriteError as err:
+        raise ExportError(str(err)) from None
 
 
-def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720)) -> Path:
+def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720),
+               overwrite: bool = True) -> Path:
     """A PNG screenshot of a viewer page in headless Chromium (:mod:`eetrack.reporting.browser`).
 
     Parameters
@@ -348,6 +361,8 @@ def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720)) -
         The row of the page's frames to show (clipped to the last).
     size : (int, int)
         Width and height of the browser's viewport, pixels.
+    overwrite : bool
+        Replace an existing ``png``.
 
     Returns
     -------
@@ -357,11 +372,17 @@ def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720)) -
     Raises
     ------
     ExportError
-        If no Chromium is found or the page does not load.
+        If ``png`` does not end in ``.png``, exists and ``overwrite`` is not set, no Chromium is
+        found or the page does not load.
     """
     from eetrack.reporting.browser import BrowserError, Chromium
 
     png = Path(png)
+    if png.suffix.lower() != ".png":
+        raise ExportError(f"{png}: the screenshot needs the suffix .png")
+    if os.path.lexists(png) and not overwrite:
+        raise ExportError(f"{png}: exists; pass --overwrite to replace it, or choose another "
+                          "--screenshot")
     try:
         with Chromium(*size) as browser:
             browser.open(page)
@@ -369,7 +390,11 @@ def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720)) -
             image = browser.screenshot()
     except BrowserError as err:
         raise ExportError(f"{png}: {err}") from None
-    if not cv2.imwrite(str(png), np.ascontiguousarray(image[:, :, ::-1]),
-                       [cv2.IMWRITE_PNG_COMPRESSION, 9]):
-        raise ExportError(f"{png}: OpenCV could not write the screenshot")
-    return png
+    ok, encoded = cv2.imencode(".png", np.ascontiguousarray(image[:, :, ::-1]),
+                               [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:
+        raise ExportError(f"{png}: OpenCV could not encode the screenshot")
+    try:
+        return write_bytes(png, encoded.tobytes())
+    except WriteError as err:
+        raise ExportError(str(err)) from None
