@@ -136,7 +136,8 @@ def import_pose2sim(project, out, calibration=None, as_groundtruth: bool = False
     if not project.is_dir():
         raise Pose2SimError(f"{project}: no such project folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise Pose2SimError(f"{out}: exists and is not an empty folder")
+        raise Pose2SimError(f"{out}: exists and is not an empty folder (an earlier import?): "
+                            "choose another --out, or remove that folder yourself")
     lo, hi = STATURE_RANGE_M
     if stature_m is not None and not lo <= stature_m <= hi:
         raise Pose2SimError(f"--stature is the subject's height in metres, in [{lo}, {hi}]; got "
