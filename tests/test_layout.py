@@ -5,15 +5,24 @@ one. The layers, lowest first, are those of ``docs/data-flow.md``.
 """
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "eetrack"
 
+DATA_FLOW = PACKAGE.parents[1] / "docs" / "data-flow.md"
+
+
+def _documented_layers() -> tuple[str, ...]:
+    """The layers, lowest first, as the one table of ``docs/data-flow.md`` lists them."""
+    rows = re.findall(r"^\| `([a-z_]+)(?:/|\.py)` \|", DATA_FLOW.read_text(), flags=re.M)
+    return tuple(rows)
+
+
 #: lowest first: a module may import its own layer and those before it, never those after
-LAYERS = ("fixed_order", "linalg", "geometry", "io", "datasets", "synthetic", "observation",
-          "motion", "inference", "training", "reporting", "pipeline", "config", "cli")
+LAYERS = _documented_layers()
 MAX_LINES = 600
 
 
@@ -51,6 +60,13 @@ def graph() -> dict[str, set[str]]:
     modules = _modules()
     return {name: _imports(name, path, set(modules)) for name, path in modules.items()
             if name != "eetrack"}
+
+
+def test_the_documented_layers_are_the_package_folders():
+    folders = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}
+    modules = {p.stem for p in PACKAGE.glob("*.py") if p.name != "__init__.py"}
+    assert len(LAYERS) == len(set(LAYERS)) >= 10
+    assert set(LAYERS) == folders | modules, sorted(set(LAYERS) ^ (folders | modules))
 
 
 def test_every_module_belongs_to_a_layer(graph):

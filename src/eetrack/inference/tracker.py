@@ -1,21 +1,23 @@
-"""Pose tracking over a sequence: the particle-filter baseline of the paper's comparison.
+"""Pose tracking over a sequence: the particle filters of the paper, frame by frame, then offline.
 
-One frame (eq. 2 without the end-effector term): resample the previous particle set, propagate it
-with the random-walk dynamics (:mod:`eetrack.motion`), weight it by the chamfer observation model
-of eqs. (3)-(4) (:mod:`eetrack.observation.image.chamfer`) and take the weighted mean as the
-estimate.
-``pf`` is sequential importance resampling with one weighting per frame; ``apf`` is the annealed
-particle filter (L layers). Every likelihood call is counted per particle and camera, so that
-methods can be compared at an equal budget.
+One frame (eq. 2): resample the previous particle set, propagate it with the motion model (the
+random walk or the PCA prior, :mod:`eetrack.motion`), weight it by the image terms (the chamfer
+model of eqs. (3)-(4), :mod:`eetrack.observation.image.chamfer`, and the silhouette term) and,
+where there are 2D keypoints, the keypoint term (:mod:`eetrack.observation.keypoints`), and take
+the weighted mean as the estimate. ``pf`` is sequential importance resampling with one weighting
+per frame; ``apf`` is the annealed particle filter (L layers). Every likelihood call is counted
+per particle and camera, so that methods can be compared at an equal budget.
 
 With ``ee`` the limb filters run first in every frame, the pose particles are weighted by
 ``P(z|x) P(g|x)`` (eq. 2), and the frame's output joints are the pose filter's estimate fused with
 the limb estimates (:mod:`eetrack.inference.limb_constraint`; ``endeffectors.fuse = false``
 returns the pose filter's estimate alone, as the paper does).
 
-The tracker is initialised from the ground truth of its first frame (the HumanEva protocol): the
-body's segment lengths are measured on that frame, the pose is fitted to it by inverse
-kinematics, and that frame is not counted in the error.
+The run starts (:func:`_start`, :mod:`eetrack.inference.start`) from the ground truth of its first
+frame where the sequence has it (the HumanEva protocol; that frame is not counted in the error),
+else from the triangulated keypoints. Where there are keypoints the loss of the subject is
+detected and the filter restarted (:mod:`eetrack.inference.recovery`), and after the last frame
+the whole trajectory is refined at once (:mod:`eetrack.inference.refine`).
 """
 
 from __future__ import annotations
