@@ -46,6 +46,7 @@ from eetrack.inference.methods import (
 )
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.refine import RefineConfig, refine_trajectory
+from eetrack.inference.run_state import RunState
 from eetrack.inference.start import (
     INIT_MODES,
     Start,
@@ -396,41 +397,33 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         interior = interior_template()
         rng = np.random.default_rng(config.seed)
         P = config.n_particles
-        particles = np.repeat(x0[None], P, axis=0)
-        logw = np.full(P, -np.log(P))
-
-        poses = [x0]
-        joints = [model.joints(x0[None])[0]]
-        pose_joints = joints[-1]  # the pose filter's own estimate (joints[-1] may be fused)
-        seconds, evaluations, limb_evaluations, health, recovered = [], [], [], [], []
+        first = model.joints(x0[None])[0]
+        # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
+        state = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
+                             [first], first)
         # the limb filters and their templates start at the measured pose, not at its projection
         # onto the pose model (a prior's subspace misses the limbs by centimetres)
         limbs = _end_effector_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
                                    extractor.images(t0))
         use_keypoints = subject is not None and config.keypoints.weight > 0
         recover = subject is not None and config.recovery.enabled
-        names = ("particles", "logw", "poses", "joints", "pose_joints", "seconds", "evaluations",
-                 "limb_evaluations", "health", "recovered", "rng", "limbs")
         saved = checkpoint.load() if checkpoint is not None else None
         if saved is not None:  # resume: the state after the last saved frame
-            (particles, logw, poses, joints, pose_joints, seconds, evaluations, limb_evaluations,
-             health, recovered) = (saved[k] for k in names[:-2])
-            rng.bit_generator.state = saved["rng"]  # in place: the limb filters share it
-            if limbs is not None:
-                limbs.restore(saved["limbs"])
-        for t in tqdm(frames[len(poses):], disable=not progress, initial=len(poses) - 1,
+            state = RunState.from_checkpoint(saved, rng, limbs)
+        for t in tqdm(frames[len(state.poses):], disable=not progress, initial=state.tracked,
                       total=len(frames) - 1, desc=f"tracking ({config.method})", unit="frame"):
             start_time = time.perf_counter()
             feats = extractor(t)
             if t + frames.step in frames:  # decoded and filtered while this frame is tracked
                 extractor.prefetch(t + frames.step)
             image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
-                                               joints[-1], config.chamfer, config.silhouette,
+                                               state.joints[-1], config.chamfer, config.silhouette,
                                                config.features.max_distance_px)
             seen = subject.observation(t, cameras, config.keypoints) if use_keypoints else None
             # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
-            frame = (limbs.step(feats, extractor.images(t), joints[-1], pose_joints, seen)
-                     if limbs is not None else None)
+            frame = (None if limbs is None else
+                     limbs.step(feats, extractor.images(t), state.joints[-1], state.pose_joints,
+                                seen))
 
             def observe(particles, image=image, frame=frame, seen=seen):
                 pose_joints = model.joints(particles)
@@ -447,42 +440,40 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                 return filters.sir_step(particles, logw, model.propagate, observe, rng,
                                         resample=config.resample)
 
-            step = run(particles, logw)
+            step = run(state.particles, state.logw)
             if recover:
                 triangulated = subject.joints[subject.row(t)]
                 estimate = model.joints(step.estimate[None])[0]
                 h = disagreement_mm(estimate, triangulated, config.recovery.min_joints)
                 if h > config.recovery.lost_mm:  # lost: restart part of the filter, eq. (2) again
                     target, _ = complete_joints(subject.joints, subject.row(t), shape, estimate)
-                    step = run(*reseed(particles, logw, model.initial_state(target),
+                    step = run(*reseed(state.particles, state.logw, model.initial_state(target),
                                        config.recovery.reseed_fraction))
-                    recovered.append(t)
-                health.append(h)
-            particles, logw = step.particles, step.logw
-            poses.append(step.estimate)
-            pose_joints = model.joints(step.estimate[None])[0]
+                    state.recovered.append(t)
+                state.health.append(h)
+            state.particles, state.logw = step.particles, step.logw
+            state.poses.append(step.estimate)
+            state.pose_joints = model.joints(step.estimate[None])[0]
             limb_cost = 0
             if frame is not None:
-                joints.append(limbs.output(frame, pose_joints, model.joints, particles, logw))
+                state.joints.append(limbs.output(frame, state.pose_joints, model.joints,
+                                                 state.particles, state.logw))
                 limb_cost = frame.estimate.evaluations
             else:
-                joints.append(pose_joints)
-            seconds.append(time.perf_counter() - start_time)
-            limb_evaluations.append(limb_cost)
-            evaluations.append(image.evaluations + limb_cost)
-            if checkpoint is not None and checkpoint.due(len(poses) - 1):
-                values = (particles, logw, poses, joints, pose_joints, seconds, evaluations,
-                          limb_evaluations, health, recovered, rng.bit_generator.state,
-                          None if limbs is None else limbs.state())
-                checkpoint.save(dict(zip(names, values, strict=True)))
-        return TrackResult(frames=np.array(list(frames)), poses=np.array(poses),
-                           joints=np.array(joints), seconds_per_frame=np.array(seconds),
-                           evaluations_per_frame=np.array(evaluations),
-                           limb_evaluations_per_frame=np.array(limb_evaluations), shape=shape,
+                state.joints.append(state.pose_joints)
+            state.seconds.append(time.perf_counter() - start_time)
+            state.limb_evaluations.append(limb_cost)
+            state.evaluations.append(image.evaluations + limb_cost)
+            if checkpoint is not None and checkpoint.due(state.tracked):
+                checkpoint.save(state.to_checkpoint(rng, limbs))
+        return TrackResult(frames=np.array(list(frames)), poses=np.array(state.poses),
+                           joints=np.array(state.joints), seconds_per_frame=np.array(state.seconds),
+                           evaluations_per_frame=np.array(state.evaluations),
+                           limb_evaluations_per_frame=np.array(state.limb_evaluations), shape=shape,
                            foreground=extractor.source, start=start.report(),
                            keypoints=None if subject is None else subject.report(),
-                           health_mm=np.array(health) if recover else None,
-                           recovered_frames=recovered, threads=numba.get_num_threads(),
+                           health_mm=np.array(state.health) if recover else None,
+                           recovered_frames=state.recovered, threads=numba.get_num_threads(),
                            **(limbs.result_fields() if limbs is not None else {}))
 
 
