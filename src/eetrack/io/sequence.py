@@ -314,13 +314,19 @@ class SequenceFolder:
         KeypointError
             Naming ``source``, if the keypoints are of other cameras or another frame count.
         """
-        if list(keypoints.camera_names) != self.camera_names:
-            raise KeypointError(f"{source}: keypoints of cameras {list(keypoints.camera_names)}, "
-                                f"but the calibration has {self.camera_names}")
-        if keypoints.n_frames != self.n_frames:
-            raise KeypointError(f"{source}: keypoints of {keypoints.n_frames} frames, but the "
-                                f"sequence has {self.n_frames}")
+        self._check_fit(source, "keypoints", keypoints.camera_names, keypoints.n_frames,
+                        KeypointError)
         return self.at_image_scale(keypoints)
+
+    def _check_fit(self, source, what: str, camera_names, n_frames: int,
+                   error: type[Exception]) -> None:
+        """Raise ``error`` naming ``source`` unless its cameras and frame count are this one's."""
+        if list(camera_names) != self.camera_names:
+            raise error(f"{source}: {what} of cameras {list(camera_names)}, but the calibration "
+                        f"has {self.camera_names}")
+        if n_frames != self.n_frames:
+            raise error(f"{source}: {what} of {n_frames} frames, but the sequence has "
+                        f"{self.n_frames}")
 
     @property
     def person_masks(self) -> PersonMasks | None:
@@ -338,12 +344,7 @@ class SequenceFolder:
         if not path.exists():
             return None
         masks = load_masks(path)
-        if list(masks.camera_names) != self.camera_names:
-            raise MaskError(f"{path}: masks of cameras {list(masks.camera_names)}, but the "
-                            f"calibration has {self.camera_names}")
-        if masks.n_frames != self.n_frames:
-            raise MaskError(f"{path}: masks of {masks.n_frames} frames, but the sequence has "
-                            f"{self.n_frames}")
+        self._check_fit(path, "masks", masks.camera_names, masks.n_frames, MaskError)
         for name, size, cam in zip(self.camera_names, masks.image_sizes, self.cameras,
                                    strict=True):
             recorded = tuple(round(v / self.image_scale) for v in cam.size)
