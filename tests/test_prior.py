@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import _LENGTH_JOINTS, DOF_INDEX, BodyShape, J, forward_kinematics, rot_z
+from eetrack.geometry.body import DOF_INDEX, LENGTH_JOINTS, BodyShape, J, forward_kinematics, rot_z
 from eetrack.geometry.kinematics import retarget
 from eetrack.io.mocap import resample, split_at_jumps
 from eetrack.motion.prior import (
@@ -228,7 +228,7 @@ def test_state_model_reproduces_joints_with_the_body_lengths(training):
     # any state gives the body's segment lengths
     states = model.propagate(np.repeat(x[None], 200, axis=0), 5.0, np.random.default_rng(0))
     joints = model.joints(states)
-    for name, (a, b) in _LENGTH_JOINTS.items():
+    for name, (a, b) in LENGTH_JOINTS.items():
         np.testing.assert_allclose(np.linalg.norm(joints[:, J[a]] - joints[:, J[b]], axis=-1),
                                    shape.lengths[name], rtol=0, atol=1e-9)
     # another subject: the prior's poses on that subject's lengths

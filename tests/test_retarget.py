@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from eetrack.geometry.body import (
-    _LENGTH_JOINTS,
     DOF_INDEX,
+    LENGTH_JOINTS,
     BodyShape,
     J,
     forward_kinematics,
@@ -34,7 +34,7 @@ def unit(v):
 
 def lengths_of(joints):
     return {name: np.linalg.norm(joints[..., J[a], :] - joints[..., J[b], :], axis=-1)
-            for name, (a, b) in _LENGTH_JOINTS.items()}
+            for name, (a, b) in LENGTH_JOINTS.items()}
 
 
 def gait_joints(seed=3, n_frames=120, fps=60.0):

@@ -46,6 +46,7 @@ from eetrack.fixed_order import matmul3
 __all__ = [
     "DOFS",
     "JOINT_NAMES",
+    "LENGTH_JOINTS",
     "N_DOF",
     "PARTS",
     "PART_NAMES",
@@ -183,7 +184,7 @@ REFERENCE_LENGTHS_M: dict[str, float] = {
 }
 LENGTH_NAMES = tuple(REFERENCE_LENGTHS_M)
 #: joint pairs whose distance defines each length
-_LENGTH_JOINTS = {
+LENGTH_JOINTS = {
     "hip_width": ("l_hip", "r_hip"), "torso": ("pelvis", "thorax"), "head": ("thorax", "head"),
     "l_clavicle": ("thorax", "l_shoulder"), "r_clavicle": ("thorax", "r_shoulder"),
     "l_upperarm": ("l_shoulder", "l_elbow"), "r_upperarm": ("r_shoulder", "r_elbow"),
@@ -269,7 +270,7 @@ class BodyShape:
         if joints.shape[1:] != (15, 3):
             raise ValueError(f"joints must have shape (T, 15, 3), got {joints.shape}")
         lengths = {}
-        for name, (a, b) in _LENGTH_JOINTS.items():
+        for name, (a, b) in LENGTH_JOINTS.items():
             d = np.linalg.norm(joints[:, J[a]] - joints[:, J[b]], axis=-1)
             d = d[np.isfinite(d)]
             if d.size == 0:

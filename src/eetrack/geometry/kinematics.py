@@ -6,7 +6,7 @@ Retargeting
 The paper (section 3.1) learns its motion prior on training motion "retargeted to the body model of
 the subject to be tracked". With 15 joint positions in place of joint angles, retargeting keeps the
 direction of every segment of the training skeleton and imposes the subject's segment lengths,
-walking the skeleton tree from the pelvis (:data:`eetrack.geometry.body._LENGTH_JOINTS` names the
+walking the skeleton tree from the pelvis (:data:`eetrack.geometry.body.LENGTH_JOINTS` names the
 lengths):
 
 - the pelvis keeps its position; the hips go to ``pelvis +- hip_width / 2 * u`` with ``u`` the unit
@@ -49,8 +49,8 @@ import numpy as np
 from numba import njit
 
 from eetrack.geometry.body import (
-    _LENGTH_JOINTS,
     DOF_INDEX,
+    LENGTH_JOINTS,
     N_DOF,
     BodyShape,
     J,
@@ -139,7 +139,7 @@ def retarget(joints: np.ndarray, shape: BodyShape) -> np.ndarray:
         If the joints are not finite or a segment has zero length (no direction to keep).
     """
     joints = _checked(joints)
-    for name, (a, b) in _LENGTH_JOINTS.items():
+    for name, (a, b) in LENGTH_JOINTS.items():
         d = np.linalg.norm(joints[..., J[a], :] - joints[..., J[b], :], axis=-1)
         if np.any(d < 1e-9):
             frame = int(np.argmax(np.atleast_1d(d) < 1e-9))

@@ -35,19 +35,15 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from eetrack.geometry.body import JOINT_NAMES, J
+from eetrack.geometry.body import JOINT_NAMES, LENGTH_JOINTS, J
 from eetrack.geometry.cameras import Camera
 from eetrack.io.configfile import check_fields
 
 __all__ = ["BONES", "RefineConfig", "refine_trajectory"]
 
-#: joint pairs whose distance the body model keeps fixed
-BONES = np.array([[J[a], J[b]] for a, b in (
-    ("pelvis", "thorax"), ("thorax", "head"), ("thorax", "l_shoulder"),
-    ("thorax", "r_shoulder"), ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"),
-    ("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist"), ("pelvis", "l_hip"), ("pelvis", "r_hip"),
-    ("l_hip", "r_hip"), ("l_hip", "l_knee"), ("l_knee", "l_ankle"), ("r_hip", "r_knee"),
-    ("r_knee", "r_ankle"))], dtype=np.int64)
+#: joint pairs whose distance the body model keeps fixed: its lengths', and pelvis to each hip
+BONES = np.array([[J[a], J[b]] for a, b in (*LENGTH_JOINTS.values(), ("pelvis", "l_hip"),
+                                            ("pelvis", "r_hip"))], dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -93,13 +89,14 @@ def _keypoint_rows(xy: np.ndarray, confidence: np.ndarray, min_confidence: float
     return t, k, j, xy[t, k, j], np.sqrt(confidence[t, k, j])
 
 
-def _sparsity(T: int, n_keypoints: tuple[np.ndarray, np.ndarray], n_bones: int) -> coo_matrix:
-    """Which variables (t, j, axis) each residual depends on."""
+def _sparsity(T: int, keypoint_rows: tuple[np.ndarray, np.ndarray], n_bones: int
+              ) -> coo_matrix:
+    """Which variables (t, j, axis) each residual depends on (``keypoint_rows``: t and j)."""
     n_joints = len(JOINT_NAMES)
     var = np.arange(T * n_joints * 3).reshape(T, n_joints, 3)
     rows, cols = [], []
     start = 0
-    kt, kj = n_keypoints
+    kt, kj = keypoint_rows
     for axis in range(2):  # keypoint residuals: x and y of each detection, its joint's 3 axes
         r = start + axis * len(kt) + np.arange(len(kt))
         rows.append(np.repeat(r, 3))

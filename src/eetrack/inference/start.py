@@ -23,9 +23,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eetrack.geometry.body import JOINT_NAMES, REFERENCE_LENGTHS_M, BodyShape, J
+from eetrack.geometry.body import (
+    JOINT_NAMES,
+    LENGTH_JOINTS,
+    REFERENCE_LENGTHS_M,
+    BodyShape,
+    J,
+)
 from eetrack.geometry.kinematics import impose_lengths
 from eetrack.io.sequence import SequenceFolder, body_shape_for
+from eetrack.observation.keypoints.triangulation import SWAPS
 
 __all__ = ["INIT_MODES", "Start", "complete_joints", "measure_body"]
 
@@ -39,13 +46,11 @@ MIN_POOLED_JOINTS = 8
 #: the joints that place the trunk: pelvis, hips and thorax
 ROOT_JOINTS = [J["pelvis"], J["l_hip"], J["r_hip"], J["thorax"]]
 #: (parent joint, joint, segment): where a limb joint that no frame triangulates hangs
-HANGING = tuple((J[f"{side}_{a}"], J[f"{side}_{b}"], f"{side}_{segment}")
-                for side in ("l", "r") for a, b, segment in (
-                    ("shoulder", "elbow", "upperarm"), ("elbow", "wrist", "forearm"),
-                    ("hip", "knee", "thigh"), ("knee", "ankle", "shin")))
+#: (the body's length table, parents before children)
+HANGING = tuple((J[a], J[b], name) for name, (a, b) in LENGTH_JOINTS.items()
+                if name[2:] in ("upperarm", "forearm", "thigh", "shin"))
 #: joint order with left and right exchanged
-MIRROR = np.array([J[n.replace("l_", "#").replace("r_", "l_").replace("#", "r_")]
-                   for n in JOINT_NAMES])
+MIRROR = SWAPS["all"]
 
 
 @dataclass(frozen=True, eq=False)

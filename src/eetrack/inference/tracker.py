@@ -321,22 +321,22 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
         raise ValueError(f"need at least two frames to track, got {len(frames)}")
     check_backend(config)
     with tracking_threads():  # the refinement too: its bits must not depend on BLAS's threads
-        result = _track(sequence, config, frames, progress, keypoints, checkpoint)
-        return _refined(result, sequence, config, keypoints)
+        keypoints = keypoints if keypoints is not None else sequence.keypoints
+        subject = (None if keypoints is None else subject_keypoints(
+            keypoints, sequence.cameras, frames, config.keypoints.min_confidence))
+        result = _track(sequence, config, frames, progress, subject, checkpoint)
+        return _refined(result, sequence, config, subject)
 
 
 def _refined(result: TrackResult, sequence, config: TrackConfig,
-             keypoints: Keypoints2D | None) -> TrackResult:
+             subject: SubjectKeypoints | None) -> TrackResult:
     """The result with its joints refined over the whole trial (:mod:`eetrack.inference.refine`).
 
-    Only where there are 2D keypoints (given, or the sequence's) and ``[refine] enabled``; the
-    poses stay the filter's.
+    Only where there are 2D keypoints (the subject's, over the tracked frames) and
+    ``[refine] enabled``; the poses stay the filter's.
     """
-    keypoints = keypoints if keypoints is not None else sequence.keypoints
-    if not config.refine.enabled or keypoints is None:
+    if not config.refine.enabled or subject is None:
         return result
-    subject = subject_keypoints(keypoints, sequence.cameras, result.frames,
-                                config.keypoints.min_confidence)
     joints, info = refine_trajectory(result.joints, subject.xy, subject.confidence,
                                      sequence.cameras, sequence.fps, config.refine)
     return dataclasses.replace(result, joints=joints, refinement=info)
@@ -378,12 +378,9 @@ def _gpu_problem() -> str | None:
 
 
 def _track(sequence, config: TrackConfig, frames: range, progress: bool,
-           keypoints: Keypoints2D | None, checkpoint: Checkpoint | None) -> TrackResult:
-    """:func:`track` of at least two frames."""
+           subject: SubjectKeypoints | None, checkpoint: Checkpoint | None) -> TrackResult:
+    """:func:`track` of at least two frames, with the subject's keypoints over them, if any."""
     cameras = sequence.cameras
-    keypoints = keypoints if keypoints is not None else sequence.keypoints
-    subject = (None if keypoints is None else
-               subject_keypoints(keypoints, cameras, frames, config.keypoints.min_confidence))
     start = _start(sequence, config, frames, subject)
     t0, shape = start.frame, start.shape
     prior = None if config.prior == "none" else load_prior(config.prior)

@@ -141,9 +141,6 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
             given = given_keypoints(keypoints, seq)
             if needs_detection(seq, config, selected[0], given):
                 given = detect_and_save(seq, progress=progress)
-                if progress and (seq.path / KEYPOINTS_FILE).is_file():
-                    print(f"keypoints and person masks of all {seq.n_frames} frames saved in "
-                          f"{seq.path} (later runs use them)", file=sys.stderr)
             out.parent.mkdir(parents=True, exist_ok=True)
             saving = checkpoint_beside(out, to_dict(config), seq.path, selected, resume,
                                        keypoints=keypoints)

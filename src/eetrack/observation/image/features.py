@@ -192,7 +192,6 @@ class FeatureExtractor:
         self._margin = cv2.getStructuringElement(  # grows and shrinks the foreground mask
             cv2.MORPH_ELLIPSE, (2 * self.config.foreground_margin_px + 1,) * 2)
         self._clean = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))  # opens and closes it
-        self.background: list[np.ndarray] | None = None
         self.masks = None
         mode = self.config.foreground
         if mode in ("auto", "mask"):
@@ -200,18 +199,30 @@ class FeatureExtractor:
             if mode == "mask" and self.masks is None:
                 raise ValueError(f'[features] foreground = "mask": {getattr(sequence, "path", "")}'
                                  " has no masks.npz (eetrack detect writes it)")
-        if mode in ("auto", "median"):
-            self.background = self._median_background()
-        self.source = ("mask" if mode == "mask" else
-                       "median" if self.background is not None else None)
+        self._median_allowed = mode in ("auto", "median")
+        self._median: list[np.ndarray] | None = None
+        self._median_lock = threading.Lock()
+        self.source = {"mask": "mask", "none": None}.get(mode, "median")
         self._nearest_mask = None if self.masks is None else _nearest_present(self.masks.present)
 
     # ------------------------------------------------------------------ background
-    def _median_background(self) -> list[np.ndarray]:
+    @property
+    def background(self) -> list[np.ndarray] | None:
         """Per-camera temporal median of frames spread over the sequence: C arrays (H, W, 3).
 
-        One camera at a time (memory: ``background_frames`` images), each read in one pass.
+        None unless ``foreground`` is "median" or "auto". Computed on first use (an "auto" run
+        that takes the person masks never reads its frames), one camera at a time (memory:
+        ``background_frames`` images), each read in one pass.
         """
+        if not self._median_allowed:
+            return None
+        with self._median_lock:  # the prefetch thread may ask at the same time
+            if self._median is None:
+                self._median = self._median_background()
+        return self._median
+
+    def _median_background(self) -> list[np.ndarray]:
+        """:attr:`background`'s frames read and their medians taken."""
         n = self.sequence.n_frames
         picks = np.unique(np.linspace(0, n - 1, min(n, self.config.background_frames)).round())
         backgrounds = []
@@ -288,7 +299,7 @@ class FeatureExtractor:
         if self.config.foreground != "auto":
             return self.source
         candidates = [s for s, have in (("mask", self.masks is not None),
-                                        ("median", self.background is not None)) if have]
+                                        ("median", self._median_allowed)) if have]
         chosen = next((s for s in candidates if self.foreground_usable(t, model_masks, s)), None)
         if chosen != self.source:
             self._collect_all()  # computed with the old foreground

@@ -297,8 +297,9 @@ def detect_and_save(sequence: SequenceFolder, progress: bool = True) -> Keypoint
 
     Runs :func:`detect_sequence` (MediaPipe), saves ``keypoints2d.npz`` and ``masks.npz`` (as
     ``eetrack detect`` does) and returns the keypoints at the sequence's ``image_scale``, as
-    :attr:`SequenceFolder.keypoints` would. A sequence folder that cannot be written keeps the
-    masks in memory for this run (a warning says so).
+    :attr:`SequenceFolder.keypoints` would; with ``progress``, a line on the standard error says
+    where they were saved. A sequence folder that cannot be written keeps the masks in memory for
+    this run (a warning says so).
 
     Raises
     ------
@@ -314,6 +315,9 @@ def detect_and_save(sequence: SequenceFolder, progress: bool = True) -> Keypoint
     try:
         save_masks(sequence.path / MASKS_FILE, found.masks)
         save_keypoints(sequence.path / KEYPOINTS_FILE, found.keypoints)
+        if progress:
+            print(f"keypoints and person masks of all {sequence.n_frames} frames saved in "
+                  f"{sequence.path} (later runs use them)", file=sys.stderr)
     except OSError as err:  # a read-only sequence: the detections serve this run only
         warnings.warn(f"{sequence.path}: the detections cannot be saved there "
                       f"({err.strerror or err}); they are used for this run only", stacklevel=2)
