@@ -10,7 +10,8 @@ tested; a z-buffer keeps the nearest hit. The surface normal ``M^T p`` gives Lam
 noise evaluated in segment-fixed coordinates, so the texture moves with the body.
 
 :func:`render_frame` composites the body (:func:`eetrack.synthetic.subject.body_ellipsoids`) over
-a background image such as :func:`eetrack.synthetic.room.room_background`;
+a background image such as :func:`eetrack.synthetic.room.room_background` (:func:`render_people`
+several bodies, nearest first);
 :func:`sensor_effects` then blurs it mildly and adds Gaussian sensor noise.
 """
 
@@ -30,7 +31,7 @@ from eetrack.synthetic.subject import (
     body_ellipsoids,
 )
 
-__all__ = ["pixel_rays", "render_frame", "sensor_effects"]
+__all__ = ["pixel_rays", "render_frame", "render_people", "sensor_effects"]
 
 #: Direction towards the light (world, Z up) and the ambient and diffuse shares.
 LIGHT_DIRECTION = np.array([0.35, 0.25, 1.0]) / np.linalg.norm([0.35, 0.25, 1.0])
@@ -166,6 +167,29 @@ def render_frame(joints: np.ndarray, camera: Camera, subject: SubjectAppearance,
     ndarray of shape (H, W, 3), uint8
         BGR image.
     """
+    return render_people([joints], camera, [subject], background, rays)
+
+
+def render_people(people, camera: Camera, subjects, background: np.ndarray,
+                  rays: np.ndarray | None = None) -> np.ndarray:
+    """Render several subjects in one image: each pixel shows the nearest body (a z-buffer).
+
+    Parameters
+    ----------
+    people : sequence of ndarray of shape (15, 3)
+        Each person's joints (:func:`render_frame`); a person whose joints are not finite is
+        not drawn (out of the scene in this frame).
+    camera : Camera
+    subjects : sequence of SubjectAppearance
+        One per person.
+    background : ndarray of shape (H, W, 3), uint8
+    rays : ndarray of shape (H, W, 3), optional
+
+    Returns
+    -------
+    ndarray of shape (H, W, 3), uint8
+        With one person, exactly :func:`render_frame`'s image.
+    """
     w, h = camera.size
     if background.shape != (h, w, 3) or background.dtype != np.uint8:
         raise ValueError(f"background must be uint8 of shape {(h, w, 3)} for camera "
@@ -173,11 +197,19 @@ def render_frame(joints: np.ndarray, camera: Camera, subject: SubjectAppearance,
     rays = pixel_rays(camera) if rays is None else rays
     if rays.shape != (h, w, 3):
         raise ValueError(f"rays must have shape {(h, w, 3)}, got {rays.shape}")
-    ell = body_ellipsoids(joints, subject)
-    depth, index, to_unit = _cast(ell, camera, rays)
-    pixels, colour = _shade(ell, to_unit, subject, camera.centre, rays, depth, index)
+    casts = []
+    for joints, subject in zip(people, subjects, strict=True):
+        if np.all(np.isfinite(joints)):
+            ell = body_ellipsoids(joints, subject)
+            casts.append((ell, subject, *_cast(ell, camera, rays)))
     image = background.copy()
-    image[pixels[:, 0], pixels[:, 1]] = np.clip(colour + 0.5, 0, 255).astype(np.uint8)
+    if not casts:
+        return image
+    nearest = np.argmin(np.stack([cast[2] for cast in casts]), axis=0)
+    for p, (ell, subject, depth, index, to_unit) in enumerate(casts):
+        index = np.where(nearest == p, index, -1)  # hidden by a nearer person
+        pixels, colour = _shade(ell, to_unit, subject, camera.centre, rays, depth, index)
+        image[pixels[:, 0], pixels[:, 1]] = np.clip(colour + 0.5, 0, 255).astype(np.uint8)
     return image
 
 
