@@ -33,7 +33,8 @@ from eetrack.observation.keypoints.triangulation import (
     triangulate_points,
 )
 
-__all__ = ["PersonSelection", "SequenceTriangulation", "select_person", "triangulate_sequence"]
+__all__ = ["PersonSelection", "SequenceTriangulation", "person_distances", "select_person",
+           "triangulate_sequence"]
 
 
 #: person gate: this fraction of the projected body size (the larger side of its bounding box)
@@ -103,6 +104,45 @@ def _row_median(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.where(k > 0, 0.5 * (lo + hi), np.nan)
 
 
+def person_distances(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera],
+                     reference: np.ndarray, min_confidence: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """How far every candidate of every view lies from the projected reference.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (C, M, J, 2)
+    confidence : ndarray of shape (C, M, J)
+    cameras : list of Camera
+    reference : ndarray of shape (J, 3)
+        NaN where unknown.
+    min_confidence : float
+
+    Returns
+    -------
+    median : ndarray of shape (C, M)
+        Median pixel distance of the candidate's joints to the reference's projections; inf
+        where fewer than :data:`MIN_LABELLED` joints are labelled (or the view sees fewer than
+        two reference joints).
+    size : ndarray of shape (C,)
+        The projected reference's body size (the larger side of its bounding box), pixels.
+    """
+    median = np.full(confidence.shape[:2], np.inf)
+    size = np.zeros(len(cameras))
+    known = np.all(np.isfinite(reference), axis=-1)
+    for c, cam in enumerate(cameras):
+        predicted, depth = cam.project(reference, return_depth=True)
+        seen = known & (depth > 0)
+        if seen.sum() < 2:
+            continue
+        size[c] = np.ptp(predicted[seen], axis=0).max()
+        labelled = np.all(np.isfinite(xy[c]), axis=-1) & (confidence[c] >= min_confidence) & seen
+        distance = np.linalg.norm(xy[c] - predicted, axis=-1)
+        median[c] = np.where(labelled.sum(axis=1) >= MIN_LABELLED,
+                             _row_median(distance, labelled), np.inf)
+    return median, size
+
+
 def _nearest_people(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera],
                     reference: np.ndarray, min_confidence: float, gate: float) -> np.ndarray:
     """Per view, the candidate (of (C, M, J, 2) detections) nearest to the reference (J, 3).
@@ -113,19 +153,10 @@ def _nearest_people(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera
         -1 where no candidate with :data:`MIN_LABELLED` joints lies within the gate.
     """
     person = np.full(len(cameras), -1)
-    known = np.all(np.isfinite(reference), axis=-1)
-    for c, cam in enumerate(cameras):
-        predicted, depth = cam.project(reference, return_depth=True)
-        seen = known & (depth > 0)
-        if seen.sum() < 2:
-            continue
-        size = np.ptp(predicted[seen], axis=0).max()
-        labelled = np.all(np.isfinite(xy[c]), axis=-1) & (confidence[c] >= min_confidence) & seen
-        distance = np.linalg.norm(xy[c] - predicted, axis=-1)
-        median = np.where(labelled.sum(axis=1) >= MIN_LABELLED,
-                          _row_median(distance, labelled), np.inf)
-        best = int(np.argmin(median))
-        if median[best] <= gate * size:
+    median, size = person_distances(xy, confidence, cameras, reference, min_confidence)
+    for c in range(len(cameras)):
+        best = int(np.argmin(median[c]))
+        if median[c, best] <= gate * size[c]:
             person[c] = best
     return person
 

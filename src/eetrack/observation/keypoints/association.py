@@ -1,0 +1,252 @@
+"""Several people: which detection in which view belongs to which person, frame after frame.
+
+:class:`PeopleAssociation` takes one frame at a time (the 15 joints of every detected person in
+every view, :func:`eetrack.io.keypoints.to_joints15`) and keeps a set of tracked people, each
+with an identity that never changes:
+
+1. **Tracked people, over time.** Each tracked person's joints of its last triangulated frame are
+   projected into every view; the cost of a detection is its median pixel distance to them over
+   the body's projected size (:func:`eetrack.observation.keypoints.people.person_distances`).
+   In each view one assignment of detections to people minimises the summed cost (SciPy's
+   ``linear_sum_assignment``), within ``gate``. Each person's assigned detections are then
+   triangulated together (:func:`eetrack.observation.keypoints.triangulation.triangulate_joints`,
+   which drops views that disagree with the others): a view whose detection is someone else's
+   (the person in front, when one hides the other) is rejected by the other views and loses
+   its assignment, so a person's identity is carried by the views that do see them.
+2. **New people, across views.** The detections no tracked person took are matched across
+   views by the consistency of their rays (every pair of views and candidates triangulated, a
+   plausible trunk required: :func:`eetrack.observation.keypoints.people.select_person`), one
+   person after another. Such a person is *pending* until it has been found in at least
+   ``min_views`` views in ``confirm_frames`` consecutive frames (within ``link_m`` of itself from
+   frame to frame, and not within ``separation_m`` of a tracked person); it then becomes a
+   tracked person from its first pending frame on.
+3. **Leaving.** A person not triangulated from ``min_views`` views for more than
+   ``lost_frames`` frames ends at its last triangulated frame.
+
+Detections that no tracked or new person explains (someone seen by one camera only, noise) are
+counted per frame in :attr:`PeopleAssociation.unexplained`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from eetrack.geometry.body import J
+from eetrack.geometry.cameras import Camera
+from eetrack.io.configfile import check_fields
+from eetrack.observation.keypoints.people import MIN_JOINTS, person_distances, select_person
+from eetrack.observation.keypoints.triangulation import (
+    MIN_CONFIDENCE,
+    MIN_LABELLED,
+    triangulate_joints,
+)
+
+__all__ = ["AssociationConfig", "PeopleAssociation", "PersonTrack"]
+
+#: the joints whose mean places a person (pelvis, hips, shoulders, thorax)
+PLACE = [J["pelvis"], J["l_hip"], J["r_hip"], J["l_shoulder"], J["r_shoulder"], J["thorax"]]
+
+
+@dataclass(frozen=True)
+class AssociationConfig:
+    """Parameters of the association (``[people]`` of a configuration file).
+
+    Attributes
+    ----------
+    gate : float
+        A detection is assigned to a tracked person only within this fraction of the person's
+        projected body size (median joint distance).
+    min_views : int
+        Views a person must be triangulated from (to start, and to stay tracked).
+    confirm_frames : int
+        Consecutive frames a new person must be found in before it is tracked.
+    lost_frames : int
+        Frames a tracked person may go untriangulated before it ends.
+    link_m : float
+        Largest move of a pending person from one frame to the next, metres.
+    separation_m : float
+        A new person nearer than this to a tracked one is that person, metres.
+    """
+
+    gate: float = 0.35
+    min_views: int = 2
+    confirm_frames: int = 3
+    lost_frames: int = 10
+    link_m: float = 0.3
+    separation_m: float = 0.35
+
+    def __post_init__(self):
+        check_fields(self, positive=("gate", "link_m", "separation_m"),
+                     counts=("confirm_frames", "min_views"), nonnegative=("lost_frames",))
+        if self.min_views < 2:
+            raise ValueError(f"[people] min_views must be at least 2, got {self.min_views}")
+
+
+@dataclass
+class PersonTrack:
+    """One person's identity and detections.
+
+    Attributes
+    ----------
+    id : int
+        Identity, from 1 in the order people were confirmed.
+    first_frame, last_frame : int
+        The first and last frame where the person was triangulated.
+    detections : dict of int to ndarray of shape (C,) int
+        Per frame, the detection index taken in every view (-1: none).
+    joints : ndarray of shape (15, 3)
+        The last triangulated joints (NaN where never triangulated).
+    """
+
+    id: int
+    first_frame: int
+    last_frame: int
+    detections: dict = field(default_factory=dict)
+    joints: np.ndarray | None = None
+    misses: int = 0
+
+
+def _place(joints: np.ndarray) -> np.ndarray:
+    """The mean of the trunk joints of joints (15, 3) that are known (NaN when none is)."""
+    trunk = joints[PLACE]
+    known = np.all(np.isfinite(trunk), axis=-1)
+    return trunk[known].mean(axis=0) if known.any() else np.full(3, np.nan)
+
+
+def _triangulated(xy, confidence, cameras, views, min_views):
+    """Joints (15, 3) of one person from its detection per view (C,), and the views kept.
+
+    Returns ``(None, views)`` with no view kept when fewer than :data:`MIN_JOINTS` joints
+    triangulate from ``min_views`` views.
+    """
+    C = len(cameras)
+    pick = np.maximum(views, 0)
+    taken = views >= 0
+    sel_xy = np.where(taken[:, None, None], xy[np.arange(C), pick], np.nan)
+    sel_conf = np.where(taken[:, None], confidence[np.arange(C), pick], 0.0)
+    tri = triangulate_joints(sel_xy, sel_conf, cameras, MIN_CONFIDENCE, min_views=min_views)
+    known = np.all(np.isfinite(tri.points), axis=-1)
+    kept = np.where(tri.used.sum(axis=1) >= MIN_LABELLED, views, -1)
+    if known.sum() < MIN_JOINTS or (kept >= 0).sum() < min_views:
+        return None, np.full(C, -1)
+    return tri.points, kept
+
+
+class PeopleAssociation:
+    """The association of :mod:`this module <eetrack.observation.keypoints.association>`.
+
+    Parameters
+    ----------
+    cameras : list of Camera
+    config : AssociationConfig, optional
+
+    Attributes
+    ----------
+    people : list of PersonTrack
+        Every person confirmed so far, ended or not, in the order of their ids.
+    unexplained : dict of int to int
+        Per frame, the views with a detection (of at least :data:`MIN_LABELLED` confident
+        joints) that no person took.
+    """
+
+    def __init__(self, cameras: list[Camera], config: AssociationConfig | None = None):
+        self.cameras = list(cameras)
+        self.config = config or AssociationConfig()
+        self.people: list[PersonTrack] = []
+        self.unexplained: dict[int, int] = {}
+        self._pending: list[PersonTrack] = []
+
+    @property
+    def active(self) -> list[PersonTrack]:
+        """The people still tracked (not ended)."""
+        return [p for p in self.people if p.misses <= self.config.lost_frames]
+
+    def step(self, t: int, xy: np.ndarray, confidence: np.ndarray) -> None:
+        """Associate frame ``t``'s detections.
+
+        Parameters
+        ----------
+        t : int
+            Frame index; frames come in increasing order.
+        xy : ndarray of shape (C, M, 15, 2)
+            Every detected person's joints in every view, NaN where absent.
+        confidence : ndarray of shape (C, M, 15)
+        """
+        xy = np.asarray(xy, dtype=np.float64)
+        confidence = np.where(np.all(np.isfinite(xy), axis=-1), confidence, 0.0)
+        free = (confidence >= MIN_CONFIDENCE).sum(axis=-1) >= MIN_LABELLED  # (C, M)
+        for person, views in zip(self.active, self._assign(xy, confidence, free), strict=True):
+            joints, kept = _triangulated(xy, confidence, self.cameras, views,
+                                         self.config.min_views)
+            if joints is None:
+                person.misses += 1
+                continue
+            free[np.flatnonzero(kept >= 0), kept[kept >= 0]] = False
+            person.joints = np.where(np.isfinite(joints), joints, person.joints)
+            person.detections[t], person.last_frame, person.misses = kept, t, 0
+        self._new_people(t, xy, confidence, free)
+        if free.any():
+            self.unexplained[t] = int(free.any(axis=1).sum())
+
+    def _assign(self, xy, confidence, free) -> list[np.ndarray]:
+        """Per active person, the detection of every view, (C,) int, one assignment per view."""
+        people = self.active
+        C, M = confidence.shape[:2]
+        views = [np.full(C, -1) for _ in people]
+        if not people or M == 0:
+            return views
+        cost = np.full((len(people), C, M), np.inf)
+        for k, person in enumerate(people):
+            median, size = person_distances(xy, confidence, self.cameras, person.joints,
+                                            MIN_CONFIDENCE)
+            cost[k] = np.where(free & (median <= self.config.gate * size[:, None]),
+                               median / np.maximum(size[:, None], 1e-9), np.inf)
+        for c in range(C):
+            finite = np.isfinite(cost[:, c])
+            if not finite.any():
+                continue
+            rows, cols = linear_sum_assignment(np.where(finite, cost[:, c], 1e6))
+            for k, m in zip(rows, cols, strict=True):
+                if finite[k, m]:
+                    views[k][c] = m
+        return views
+
+    def _new_people(self, t: int, xy, confidence, free) -> None:
+        """Find the untaken people seen consistently in several views; confirm the pending."""
+        found = []
+        while (free.sum(axis=1) > 0).sum() >= self.config.min_views:
+            masked = np.where(free[..., None], confidence, 0.0)
+            views = select_person(xy, masked, self.cameras).person
+            joints, kept = _triangulated(xy, masked, self.cameras, views, self.config.min_views)
+            if joints is None:
+                break
+            free[np.flatnonzero(kept >= 0), kept[kept >= 0]] = False
+            place = _place(joints)
+            near = [np.linalg.norm(_place(p.joints) - place) for p in self.active]
+            if min(near, default=np.inf) >= self.config.separation_m:
+                found.append((joints, kept, place))
+        pending = []
+        for joints, kept, place in found:
+            link = [np.linalg.norm(_place(p.joints) - place) for p in self._pending]
+            k = int(np.argmin(link)) if link else -1
+            if k >= 0 and link[k] <= self.config.link_m:
+                person = self._pending.pop(k)
+            else:
+                person = PersonTrack(id=0, first_frame=t, last_frame=t)
+            person.joints, person.last_frame = joints, t
+            person.detections[t] = kept
+            pending.append(person)
+        self._pending = []
+        for person in pending:
+            if len(person.detections) >= self.config.confirm_frames:
+                person.id = len(self.people) + 1
+                self.people.append(person)
+            else:
+                self._pending.append(person)
+
+    def predicted(self) -> list[tuple[int, np.ndarray]]:
+        """``(id, joints (15, 3))`` of every active person: where to look in the next frame."""
+        return [(p.id, p.joints) for p in self.active]

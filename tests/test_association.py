@@ -1,0 +1,98 @@
+"""The association of several people across views and over time, on simulated detections."""
+
+import numpy as np
+import pytest
+
+from eetrack.geometry.body import JOINT_NAMES, forward_kinematics
+from eetrack.observation.keypoints.association import AssociationConfig, PeopleAssociation
+from eetrack.synthetic.crowd import crossing_walks
+from eetrack.synthetic.gait import GaitParameters, walking_poses
+from eetrack.synthetic.sequences import default_cameras
+
+PELVIS = JOINT_NAMES.index("pelvis")
+
+
+def _walks(n_people, n_frames, seed):
+    rng = np.random.default_rng(seed)
+    walks = []
+    for _ in range(n_people):
+        poses, shape = walking_poses(GaitParameters.random(rng), n_frames + 40, 60.0, rng)
+        walks.append(forward_kinematics(poses, shape))
+    return walks
+
+
+def _detections(people, cameras, rng, noise_px=1.5):
+    """Per frame (C, M, 15, 2) detections in shuffled order; the farther of two people whose
+    pelvises project within 60 px of each other is not detected (hidden)."""
+    P, T = people.shape[:2]
+    C = len(cameras)
+    out_xy = np.full((T, C, P, 15, 2), np.nan)
+    out_conf = np.zeros((T, C, P, 15))
+    owner = np.full((T, C, P), -1)
+    for t in range(T):
+        for c, cam in enumerate(cameras):
+            shown = [p for p in range(P) if np.isfinite(people[p, t]).all()]
+            pix = {p: cam.project(people[p, t], return_depth=True) for p in shown}
+            hidden = {q for p in shown for q in shown if p != q
+                      and np.linalg.norm(pix[p][0][PELVIS] - pix[q][0][PELVIS]) < 60
+                      and pix[q][1][PELVIS] > pix[p][1][PELVIS]}
+            seen = [p for p in shown if p not in hidden]
+            for m, p in enumerate(rng.permutation(seen)):
+                out_xy[t, c, m] = pix[p][0] + rng.normal(0, noise_px, (15, 2))
+                out_conf[t, c, m] = 0.9
+                owner[t, c, m] = p
+    return out_xy, out_conf, owner
+
+
+def _run(people, cameras, seed, config=None):
+    xy, conf, owner = _detections(people, cameras, np.random.default_rng(seed))
+    association = PeopleAssociation(cameras, config)
+    for t in range(len(xy)):
+        association.step(t, xy[t], conf[t])
+    return association, owner
+
+
+@pytest.mark.parametrize(("n_people", "seed"), [(2, 3), (3, 4)])
+def test_crossing_people_keep_their_identities(n_people, seed):
+    cameras = default_cameras(4)
+    people = crossing_walks(_walks(n_people, 60, seed), 60)
+    association, owner = _run(people, cameras, seed)
+    assert len(association.people) == n_people
+    for person in association.people:
+        truths = {int(owner[t, c, m]) for t, views in person.detections.items()
+                  for c, m in enumerate(views) if m >= 0}
+        assert len(truths) == 1  # every detection it took is one person's: no switch
+        assert person.first_frame <= association.config.confirm_frames
+        assert person.last_frame == 59
+    taken = [next(iter({int(owner[t, c, m]) for t, v in p.detections.items()
+                        for c, m in enumerate(v) if m >= 0})) for p in association.people]
+    assert sorted(taken) == list(range(n_people))
+
+
+def test_a_person_entering_late_starts_late_and_one_seen_by_one_camera_never():
+    cameras = default_cameras(4)
+    people = crossing_walks(_walks(2, 60, 5), 60)
+    people[1, :40] = np.nan  # enters at frame 40
+    association, owner = _run(people, cameras, 5)
+    assert [p.first_frame for p in association.people] == [0, 40]
+    alone = crossing_walks(_walks(1, 30, 6), 30)
+    xy, conf, _ = _detections(alone, cameras, np.random.default_rng(6))
+    xy[:, 1:], conf[:, 1:] = np.nan, 0.0  # only the first camera sees them
+    association = PeopleAssociation(cameras)
+    for t in range(30):
+        association.step(t, xy[t], conf[t])
+    assert association.people == []
+    assert association.unexplained == {t: 1 for t in range(30)}
+
+
+def test_nobody_and_a_person_who_leaves():
+    cameras = default_cameras(3)
+    association = PeopleAssociation(cameras, AssociationConfig(lost_frames=2))
+    for t in range(5):
+        association.step(t, np.full((3, 0, 15, 2), np.nan), np.zeros((3, 0, 15)))
+    assert association.people == [] and association.unexplained == {}
+    people = crossing_walks(_walks(1, 30, 7), 30)
+    people[0, 20:] = np.nan
+    association, _ = _run(people, cameras, 7, AssociationConfig(lost_frames=2))
+    assert len(association.people) == 1 and association.people[0].last_frame == 19
+    assert association.active == []
