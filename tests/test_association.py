@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from eetrack.geometry.body import JOINT_NAMES, forward_kinematics
-from eetrack.observation.keypoints.association import AssociationConfig, PeopleAssociation
+from eetrack.observation.keypoints.association import PLACE, AssociationConfig, PeopleAssociation
 from eetrack.synthetic.crowd import crossing_walks
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 from eetrack.synthetic.sequences import default_cameras
@@ -58,15 +58,21 @@ def test_crossing_people_keep_their_identities(n_people, seed):
     people = crossing_walks(_walks(n_people, 60, seed), 60)
     association, owner = _run(people, cameras, seed)
     assert len(association.people) == n_people
+    matched = []
     for person in association.people:
-        truths = {int(owner[t, c, m]) for t, views in person.detections.items()
-                  for c, m in enumerate(views) if m >= 0}
-        assert len(truths) == 1  # every detection it took is one person's: no switch
-        assert person.first_frame <= association.config.confirm_frames
-        assert person.last_frame == 59
-    taken = [next(iter({int(owner[t, c, m]) for t, v in p.detections.items()
-                        for c, m in enumerate(v) if m >= 0})) for p in association.people]
-    assert sorted(taken) == list(range(n_people))
+        trunk = {t: np.linalg.norm(people[:, t, PLACE].mean(axis=1) - place, axis=1)
+                 for t, place in person.places.items()}
+        nearest = {int(np.argmin(d)) for d in trunk.values()}
+        assert len(nearest) == 1  # the same true person in every frame: no identity switch
+        truth = nearest.pop()
+        assert max(d[truth] for d in trunk.values()) < 0.1
+        matched.append(truth)
+        taken = [int(owner[t, c, m]) for t, views in person.detections.items()
+                 for c, m in enumerate(views) if m >= 0]
+        # another person's detection only where the two stand on one line with the camera
+        assert np.mean(np.array(taken) == truth) > 0.95
+        assert person.first_frame <= 10 and person.last_frame == 59
+    assert sorted(matched) == list(range(n_people))
 
 
 def test_a_person_entering_late_starts_late_and_one_seen_by_one_camera_never():
@@ -96,3 +102,20 @@ def test_nobody_and_a_person_who_leaves():
     association, _ = _run(people, cameras, 7, AssociationConfig(lost_frames=2))
     assert len(association.people) == 1 and association.people[0].last_frame == 19
     assert association.active == []
+
+
+def test_simulated_detections_hide_the_person_behind():
+    from eetrack.synthetic.detections import simulated_people_keypoints
+    from eetrack.synthetic.sequences import default_cameras as cams
+
+    camera = cams(1)[0]
+    direction = camera.centre / np.linalg.norm(camera.centre)
+    walks = _walks(1, 5, 8)[0][:5]
+    centre = walks[:, PELVIS].mean(axis=0) * np.array([1, 1, 0])
+    near = walks - centre + np.array([*(direction[:2] * 1.0), 0.0])
+    far = walks - centre - np.array([*(direction[:2] * 1.0), 0.0])  # straight behind it
+    keypoints = simulated_people_keypoints(np.stack([near, far]), [camera],
+                                           np.random.default_rng(0))
+    assert (keypoints.confidence[:, 0].max(axis=-1) > 0).sum(axis=1).tolist() == [1] * 5
+    alone = simulated_people_keypoints(far[None], [camera], np.random.default_rng(0))
+    assert (alone.confidence > 0).sum(axis=-1).min() >= 13  # all but the BODY_25B pelvis/head

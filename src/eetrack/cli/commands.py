@@ -92,8 +92,30 @@ def cmd_track(args) -> None:
     report = run_sequence(args.sequence, _track_config(args), args.out,
                           frames=partial(frame_range, args.frames), keypoints=args.keypoints,
                           figures=not args.no_figures, resume=args.resume,
-                          overwrite=args.overwrite, inputs=[args.config])
-    _print_report(report, Path(args.out))
+                          overwrite=args.overwrite, inputs=[args.config], people=args.people)
+    if args.people == "all":
+        _print_people(report, Path(args.out))
+    else:
+        _print_report(report, Path(args.out))
+
+
+def _print_people(report: dict, out: Path) -> None:
+    """The lines of a run of several people (:mod:`eetrack.pipeline.people`)."""
+    people = report["people"]
+    print(f"{report['method']}: {len(people)} people, {len(report['frames'])} frames, "
+          f"{report['seconds_per_frame']:.3f} s/frame "
+          f"({report['seconds_per_person_frame']:.3f} s per person and frame)")
+    scores = {s["id"]: s for s in report.get("scores", [])}
+    for person in people:
+        score = scores.get(person["id"], {})
+        error = (f", mean joint error {score['mean_error_mm']:.1f} mm against truth person "
+                 f"{score['truth_id']}" if score.get("truth_id") is not None else "")
+        where = f" -> {out / person['folder']}" if "folder" in person else ""
+        print(f"person {person['id']}: frames {person['first_frame']}-{person['last_frame']}"
+              f"{error}{where}")
+    for note in report["notes"]:
+        print(note)
+    print(f"results in {out}")
 
 
 def cmd_import_pose2sim(args) -> None:

@@ -32,7 +32,7 @@ from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
 
 __all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints",
-           "release_output_folder", "write_outputs"]
+           "release_output_folder", "write_files", "write_outputs"]
 
 
 class OutputError(WriteError):
@@ -120,7 +120,7 @@ def evaluate_result(joints: np.ndarray, frames: np.ndarray, groundtruth) -> dict
 
 
 def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
-                  figures: bool = True) -> dict:
+                  figures: bool = True, write=None) -> dict:
     """Write the output folder of a tracking run and return the report.
 
     ``out`` is replaced only as :func:`check_output_folder` checked it (and only if it is still
@@ -136,6 +136,10 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     result : TrackResult
     figures : bool
         Also draw the per-joint error bars, the error over time and the overlays.
+    write : callable, optional
+        ``write(folder, sequence, config, result, figures) -> report`` writes the files into
+        the new folder (default :func:`write_files`, one person's run; the runs of several
+        people: :mod:`eetrack.pipeline.people`).
 
     Returns
     -------
@@ -160,7 +164,7 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
         work = claim.new_folder()
         mark_folder(work, "track")
         try:
-            report = _write_into(work, sequence, config, result, figures)
+            report = (write or write_files)(work, sequence, config, result, figures)
         except OSError as err:  # a full disk, a file too large: name the folder
             if err.filename is not None:
                 raise
@@ -172,9 +176,9 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     return report
 
 
-def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
+def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
                 figures: bool) -> dict:
-    """Every file of the output folder, ``report.json`` (status complete) last."""
+    """Every file of one run's output folder into ``out``, ``report.json`` (status complete) last."""
     extra = {} if result.limbs is None else {"end_effectors": result.limbs}
     np.savez(out / "joints.npz", joints=result.joints, frames=result.frames,
              joint_names=np.array(JOINT_NAMES), poses=result.poses, **extra)

@@ -17,11 +17,17 @@ with an identity that never changes:
    views by the consistency of their rays (every pair of views and candidates triangulated, a
    plausible trunk required: :func:`eetrack.observation.keypoints.people.select_person`), one
    person after another. Such a person is *pending* until it has been found in at least
-   ``min_views`` views in ``confirm_frames`` consecutive frames (within ``link_m`` of itself from
+   ``start_views`` views (two views can agree on a point between two people standing on one
+   line with both cameras) in ``confirm_frames`` consecutive frames (within ``link_m`` of itself from
    frame to frame, and not within ``separation_m`` of a tracked person); it then becomes a
    tracked person from its first pending frame on.
+   A tracked person the per-view assignment missed in this frame (hidden in some views, off its
+   predicted place) and found this way within ``separation_m`` of its predicted place takes
+   these detections: it is re-acquired, with its identity.
 3. **Leaving.** A person not triangulated from ``min_views`` views for more than
-   ``lost_frames`` frames ends at its last triangulated frame.
+   ``lost_frames`` frames ends at its last triangulated frame. Where a person is expected is
+   its last joints moved at the speed of its trunk over the last :data:`VELOCITY_FRAMES`
+   triangulated frames (on the floor).
 
 Detections that no tracked or new person explains (someone seen by one camera only, noise) are
 counted per frame in :attr:`PeopleAssociation.unexplained`.
@@ -37,6 +43,7 @@ from scipy.optimize import linear_sum_assignment
 from eetrack.geometry.body import J
 from eetrack.geometry.cameras import Camera
 from eetrack.io.configfile import check_fields
+from eetrack.io.keypoints import Keypoints2D, to_joints15
 from eetrack.observation.keypoints.people import MIN_JOINTS, person_distances, select_person
 from eetrack.observation.keypoints.triangulation import (
     MIN_CONFIDENCE,
@@ -44,8 +51,10 @@ from eetrack.observation.keypoints.triangulation import (
     triangulate_joints,
 )
 
-__all__ = ["AssociationConfig", "PeopleAssociation", "PersonTrack"]
+__all__ = ["AssociationConfig", "PeopleAssociation", "PersonTrack", "associate", "person_keypoints"]
 
+#: frames over which a person's speed is measured, for the prediction of where it is
+VELOCITY_FRAMES = 5
 #: the joints whose mean places a person (pelvis, hips, shoulders, thorax)
 PLACE = [J["pelvis"], J["l_hip"], J["r_hip"], J["l_shoulder"], J["r_shoulder"], J["thorax"]]
 
@@ -60,7 +69,11 @@ class AssociationConfig:
         A detection is assigned to a tracked person only within this fraction of the person's
         projected body size (median joint distance).
     min_views : int
-        Views a person must be triangulated from (to start, and to stay tracked).
+        Views a person must be triangulated from to stay tracked.
+    start_views : int
+        Views a new person must be triangulated from (at most the number of cameras): two
+        views can agree on a point between two people who stand on one line with both
+        cameras, a third tells them apart.
     confirm_frames : int
         Consecutive frames a new person must be found in before it is tracked.
     lost_frames : int
@@ -73,16 +86,19 @@ class AssociationConfig:
 
     gate: float = 0.35
     min_views: int = 2
+    start_views: int = 3
     confirm_frames: int = 3
-    lost_frames: int = 10
+    lost_frames: int = 30
     link_m: float = 0.3
     separation_m: float = 0.35
 
     def __post_init__(self):
         check_fields(self, positive=("gate", "link_m", "separation_m"),
-                     counts=("confirm_frames", "min_views"), nonnegative=("lost_frames",))
-        if self.min_views < 2:
-            raise ValueError(f"[people] min_views must be at least 2, got {self.min_views}")
+                     counts=("confirm_frames", "min_views", "start_views"),
+                     nonnegative=("lost_frames",))
+        if min(self.min_views, self.start_views) < 2:
+            raise ValueError(f"[people] min_views and start_views must be at least 2, got "
+                             f"{self.min_views} and {self.start_views}")
 
 
 @dataclass
@@ -99,6 +115,10 @@ class PersonTrack:
         Per frame, the detection index taken in every view (-1: none).
     joints : ndarray of shape (15, 3)
         The last triangulated joints (NaN where never triangulated).
+    places : dict of int to ndarray of shape (3,)
+        Per triangulated frame, the mean of the known trunk joints (metres).
+    misses : int
+        Frames since the last triangulated one.
     """
 
     id: int
@@ -106,7 +126,27 @@ class PersonTrack:
     last_frame: int
     detections: dict = field(default_factory=dict)
     joints: np.ndarray | None = None
+    places: dict = field(default_factory=dict)
     misses: int = 0
+
+    def update(self, t: int, joints: np.ndarray, views: np.ndarray) -> None:
+        """Frame ``t`` triangulated ``joints`` (15, 3) from the detections ``views`` (C,)."""
+        self.joints = joints if self.joints is None else np.where(np.isfinite(joints), joints,
+                                                                  self.joints)
+        self.detections[t], self.places[t] = views, _place(joints)
+        self.last_frame, self.misses = t, 0
+
+    def predicted(self, t: int) -> np.ndarray:
+        """The joints (15, 3) expected at frame ``t``: the last ones moved at the trunk's speed.
+
+        The speed is that of the last :data:`VELOCITY_FRAMES` triangulated frames.
+        """
+        seen = sorted(self.places)[-VELOCITY_FRAMES:]
+        if len(seen) < 2 or not np.isfinite(self.places[seen[0]]).all():
+            return self.joints
+        velocity = (self.places[seen[-1]] - self.places[seen[0]]) / (seen[-1] - seen[0])
+        velocity[2] = 0.0  # people walk on the floor
+        return self.joints + velocity * (t - self.last_frame)
 
 
 def _place(joints: np.ndarray) -> np.ndarray:
@@ -178,20 +218,20 @@ class PeopleAssociation:
         xy = np.asarray(xy, dtype=np.float64)
         confidence = np.where(np.all(np.isfinite(xy), axis=-1), confidence, 0.0)
         free = (confidence >= MIN_CONFIDENCE).sum(axis=-1) >= MIN_LABELLED  # (C, M)
-        for person, views in zip(self.active, self._assign(xy, confidence, free), strict=True):
+        active = self.active
+        for person, views in zip(active, self._assign(t, xy, confidence, free), strict=True):
             joints, kept = _triangulated(xy, confidence, self.cameras, views,
                                          self.config.min_views)
-            if joints is None:
-                person.misses += 1
-                continue
-            free[np.flatnonzero(kept >= 0), kept[kept >= 0]] = False
-            person.joints = np.where(np.isfinite(joints), joints, person.joints)
-            person.detections[t], person.last_frame, person.misses = kept, t, 0
+            if joints is not None:
+                free[np.flatnonzero(kept >= 0), kept[kept >= 0]] = False
+                person.update(t, joints, kept)
         self._new_people(t, xy, confidence, free)
+        for person in active:
+            person.misses = t - person.last_frame
         if free.any():
             self.unexplained[t] = int(free.any(axis=1).sum())
 
-    def _assign(self, xy, confidence, free) -> list[np.ndarray]:
+    def _assign(self, t: int, xy, confidence, free) -> list[np.ndarray]:
         """Per active person, the detection of every view, (C,) int, one assignment per view."""
         people = self.active
         C, M = confidence.shape[:2]
@@ -200,7 +240,7 @@ class PeopleAssociation:
             return views
         cost = np.full((len(people), C, M), np.inf)
         for k, person in enumerate(people):
-            median, size = person_distances(xy, confidence, self.cameras, person.joints,
+            median, size = person_distances(xy, confidence, self.cameras, person.predicted(t),
                                             MIN_CONFIDENCE)
             cost[k] = np.where(free & (median <= self.config.gate * size[:, None]),
                                median / np.maximum(size[:, None], 1e-9), np.inf)
@@ -217,17 +257,24 @@ class PeopleAssociation:
     def _new_people(self, t: int, xy, confidence, free) -> None:
         """Find the untaken people seen consistently in several views; confirm the pending."""
         found = []
+        start_views = max(min(self.config.start_views, len(self.cameras)), self.config.min_views)
         while (free.sum(axis=1) > 0).sum() >= self.config.min_views:
             masked = np.where(free[..., None], confidence, 0.0)
             views = select_person(xy, masked, self.cameras).person
             joints, kept = _triangulated(xy, masked, self.cameras, views, self.config.min_views)
             if joints is None:
                 break
+            if (kept >= 0).sum() < start_views:  # too few views to tell it from a mix of two
+                free[np.flatnonzero(kept >= 0), kept[kept >= 0]] = False
+                continue
             free[np.flatnonzero(kept >= 0), kept[kept >= 0]] = False
             place = _place(joints)
-            near = [np.linalg.norm(_place(p.joints) - place) for p in self.active]
-            if min(near, default=np.inf) >= self.config.separation_m:
+            near = [np.linalg.norm(_place(p.predicted(t)) - place) for p in self.active]
+            k = int(np.argmin(near)) if near else -1
+            if k < 0 or near[k] >= self.config.separation_m:
                 found.append((joints, kept, place))
+            elif self.active[k].last_frame < t:  # a tracked person the assignment missed
+                self.active[k].update(t, joints, kept)
         pending = []
         for joints, kept, place in found:
             link = [np.linalg.norm(_place(p.joints) - place) for p in self._pending]
@@ -236,8 +283,7 @@ class PeopleAssociation:
                 person = self._pending.pop(k)
             else:
                 person = PersonTrack(id=0, first_frame=t, last_frame=t)
-            person.joints, person.last_frame = joints, t
-            person.detections[t] = kept
+            person.update(t, joints, kept)
             pending.append(person)
         self._pending = []
         for person in pending:
@@ -247,6 +293,44 @@ class PeopleAssociation:
             else:
                 self._pending.append(person)
 
-    def predicted(self) -> list[tuple[int, np.ndarray]]:
-        """``(id, joints (15, 3))`` of every active person: where to look in the next frame."""
-        return [(p.id, p.joints) for p in self.active]
+    def predicted(self, t: int) -> list[tuple[int, np.ndarray]]:
+        """``(id, joints (15, 3))`` of every active and pending person (id 0): where to look in
+        frame ``t``."""
+        return [(p.id, p.predicted(t)) for p in self.active + self._pending]
+
+
+def associate(keypoints: Keypoints2D, cameras: list[Camera],
+              config: AssociationConfig | None = None) -> PeopleAssociation:
+    """The association of every frame of a sequence's detections (M people per view).
+
+    Parameters
+    ----------
+    keypoints : Keypoints2D
+        Of the cameras ``cameras``, in their order, at their image scale.
+    cameras : list of Camera
+    config : AssociationConfig, optional
+
+    Returns
+    -------
+    PeopleAssociation
+        After the last frame.
+    """
+    xy, confidence = to_joints15(keypoints)
+    association = PeopleAssociation(cameras, config)
+    for t in range(keypoints.n_frames):
+        association.step(t, xy[t], confidence[t])
+    return association
+
+
+def person_keypoints(keypoints: Keypoints2D, person: PersonTrack) -> Keypoints2D:
+    """One person's detections: ``xy`` (T, C, 1, K, 2), absent where the person took none."""
+    T, C = keypoints.confidence.shape[:2]
+    K = keypoints.confidence.shape[-1]
+    xy = np.full((T, C, 1, K, 2), np.nan)
+    confidence = np.zeros((T, C, 1, K))
+    for t, views in person.detections.items():
+        for c in np.flatnonzero(views >= 0):
+            xy[t, c, 0], confidence[t, c, 0] = (keypoints.xy[t, c, views[c]],
+                                                keypoints.confidence[t, c, views[c]])
+    return Keypoints2D(xy, confidence, keypoints.layout, keypoints.names,
+                       keypoints.camera_names, keypoints.detector)

@@ -112,6 +112,9 @@ class BlazePoseDetector:
     scale : float
         Downscale factor in (0, 1] applied to every image before detection; the results are in
         full-resolution pixels.
+    static : bool
+        Run the person detector on every image (MediaPipe's ``static_image_mode``: images that
+        are not a video's frames in order, such as the regions of several people).
 
     Raises
     ------
@@ -123,14 +126,14 @@ class BlazePoseDetector:
 
     n_keypoints = len(LAYOUTS[LAYOUT])
 
-    def __init__(self, scale: float = 1.0):
+    def __init__(self, scale: float = 1.0, static: bool = False):
         if not 0 < scale <= 1:
             raise ValueError(f"scale must lie in (0, 1], got {scale}")
         self.scale = float(scale)
         pose = _mediapipe_pose()
         with _quiet_native_stderr():
             self._pose = pose.Pose(
-                static_image_mode=False,  # video: track from frame to frame
+                static_image_mode=static,  # False, a video: track from frame to frame
                 model_complexity=1,  # the bundled model; 0 and 2 would download theirs
                 smooth_landmarks=True,
                 enable_segmentation=True,

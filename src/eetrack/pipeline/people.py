@@ -1,0 +1,224 @@
+"""Every person in view, each with its identity: what ``eetrack track --people all`` does.
+
+:func:`track_people` runs inside :func:`eetrack.pipeline.run.run_sequence` (which checks the
+output folder and opens the sequence first):
+
+1. the detections of several people: the keypoints given (OpenPose / Pose2Sim JSON holds
+   ``people[]``), else the sequence's ``keypoints2d_people.npz``, else the built-in detector run
+   per person's region (:func:`eetrack.observation.keypoints.people_detector.detect_people`),
+   saved into the sequence for the next run;
+2. their association across views and over time
+   (:func:`eetrack.observation.keypoints.association.associate`): the people, their identities,
+   first and last frames, and in every frame and view the detection of each;
+3. one run of the tracker per person (:func:`eetrack.inference.tracker.track`, unchanged) on
+   that person's own detections, from its own automatic start (the body measured on its own
+   frames, :mod:`eetrack.inference.start`), from its first frame whose keypoints triangulate the
+   trunk to its last frame.
+
+The image likelihood of a person's run does not mask out the other people: an arm hidden behind
+another person still counts against the pose there (the keypoints of that view are absent, the
+edges are the other person's). The foreground is the median background's (``[features]
+foreground = "auto"`` becomes ``"median"``: a sequence's ``masks.npz`` holds one person's masks).
+
+:func:`write_people` writes the output folder: ``joints.npz`` with ``joints`` (P, T, 15, 3), NaN
+where a person is not tracked, ``frames`` (T,) and ``person_ids`` (P,); ``report.json`` with
+``"people": [{"id", "first_frame", "last_frame", "folder", ...}]``; and per person a folder
+``person_<id>/`` that is a complete one-person output (joints, report, configuration, overlays),
+which ``eetrack export``, ``view`` and ``evaluate`` take as any other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.inference.start import first_rooted
+from eetrack.inference.tracker import TrackConfig, TrackResult, track
+from eetrack.io.exports import calibration_digest
+from eetrack.io.configfile import save_config, to_dict
+from eetrack.io.keypoints import Keypoints2D, load_keypoints, save_keypoints
+from eetrack.io.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
+from eetrack.observation.keypoints.association import (
+    PeopleAssociation,
+    PersonTrack,
+    associate,
+    person_keypoints,
+)
+from eetrack.observation.keypoints.detectors import DetectorUnavailable
+from eetrack.observation.keypoints.keypoint_term import subject_keypoints
+from eetrack.observation.keypoints.people_detector import PEOPLE_KEYPOINTS_FILE, detect_people
+from eetrack.reporting.outputs import write_files
+from eetrack.reporting.people_evaluation import score_people
+
+__all__ = ["PEOPLE", "PeopleResult", "people_keypoints", "track_people", "write_people"]
+
+#: The values of ``--people``: the most prominent person (the default run), or everyone.
+PEOPLE = ("one", "all")
+
+
+@dataclass(frozen=True, eq=False)
+class PeopleResult:
+    """The runs of every person of a sequence.
+
+    Attributes
+    ----------
+    frames : ndarray of shape (T,) int
+        The frames asked for.
+    people : list of PersonTrack
+        Every person the association found, in the order of their ids.
+    runs : list of TrackResult or None
+        Per person, its run (None: not tracked, ``notes`` says why).
+    notes : list of str
+        What was not tracked and why.
+    association : PeopleAssociation
+    seconds : float
+        Wall time of the runs (detection and association not included).
+    """
+
+    frames: np.ndarray
+    people: list
+    runs: list
+    notes: list
+    association: PeopleAssociation
+    seconds: float
+
+    @property
+    def joints(self) -> np.ndarray:
+        """Every person's joints over ``frames``, (P, T, 15, 3), NaN where not tracked."""
+        out = np.full((len(self.people), len(self.frames), len(JOINT_NAMES), 3), np.nan)
+        row = {int(t): r for r, t in enumerate(self.frames)}
+        for p, run in enumerate(self.runs):
+            if run is not None:
+                out[p, [row[int(t)] for t in run.frames]] = run.joints
+        return out
+
+
+def people_keypoints(sequence, given: Keypoints2D | None, progress: bool) -> Keypoints2D:
+    """The detections of several people (step 1 of the module docstring), at image scale."""
+    if given is not None:
+        return given
+    path = sequence.path / PEOPLE_KEYPOINTS_FILE
+    if path.exists():
+        return sequence.fitting_keypoints(load_keypoints(path), path)
+    try:
+        found = detect_people(sequence, progress=progress)
+    except DetectorUnavailable as err:
+        raise ValueError(f"{sequence.path}: --people all needs 2D keypoints of every person and "
+                         f"{err}; or give --keypoints (OpenPose/Pose2Sim JSON)") from None
+    try:
+        save_keypoints(path, found)
+    except OSError as err:
+        print(f"{path}: cannot be saved ({err.strerror or err}); the detections serve this "
+              "run only", file=sys.stderr)
+    return sequence.at_image_scale(found)
+
+
+def _person_config(config: TrackConfig) -> TrackConfig:
+    """The configuration of each person's run (its own start; the median foreground)."""
+    if config.init == "groundtruth":
+        raise ValueError("--people all starts every person from their own keypoints: "
+                         "--init groundtruth is for one person")
+    features = config.features
+    if features.foreground == "auto":
+        features = dataclasses.replace(features, foreground="median")
+    return dataclasses.replace(config, init="auto", features=features)
+
+
+def _frames_of(person: PersonTrack, keypoints: Keypoints2D, sequence, selected: range,
+               config: TrackConfig) -> tuple[range | None, str]:
+    """The frames to track a person over, from its first frame that triangulates the trunk."""
+    inside = [t for t in selected if person.first_frame <= t <= person.last_frame]
+    if len(inside) < 2:
+        return None, "fewer than two of the frames asked for"
+    subject = subject_keypoints(keypoints, sequence.cameras, inside,
+                                config.keypoints.min_confidence)
+    row = first_rooted(subject.joints)
+    if row is None or len(inside) - row < 2:
+        return None, "the keypoints never triangulate the pelvis, hips and thorax"
+    return range(inside[row], inside[-1] + 1, selected.step), ""
+
+
+def track_people(sequence, config: TrackConfig, selected: range,
+                 given: Keypoints2D | None = None, progress: bool = False) -> PeopleResult:
+    """Detect, associate and track every person of a sequence (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        ``--init groundtruth``, or no detector and no keypoints given.
+    """
+    person_config = _person_config(config)
+    keypoints = people_keypoints(sequence, given, progress)
+    association = associate(keypoints, sequence.cameras)
+    runs, notes = [], []
+    start = time.perf_counter()
+    for person in association.people:
+        own = person_keypoints(keypoints, person)
+        frames, why = _frames_of(person, own, sequence, selected, person_config)
+        if frames is None:
+            runs.append(None)
+            notes.append(f"person {person.id} not tracked: {why}")
+            continue
+        runs.append(track(sequence, person_config, frames, progress=progress, keypoints=own))
+    if association.unexplained:
+        notes.append(f"in {len(association.unexplained)} frames a detection was explained by "
+                     "no person seen in two or more views (someone seen by one camera only, or "
+                     "a false detection): not tracked")
+    return PeopleResult(np.array(list(selected)), association.people, runs, notes, association,
+                        time.perf_counter() - start)
+
+
+def _person_entry(person: PersonTrack, run: TrackResult | None) -> dict:
+    entry = {"id": person.id, "first_frame": int(person.first_frame),
+             "last_frame": int(person.last_frame), "detected_frames": len(person.detections)}
+    if run is not None:
+        entry.update({"folder": f"person_{person.id}",
+                      "tracked_frames": [int(run.frames[0]), int(run.frames[-1])],
+                      "seconds_per_frame": float(np.mean(run.seconds_per_frame)),
+                      "lost_frames": [int(f) for f in run.recovered_frames]})
+    return entry
+
+
+def write_people(out: Path, sequence, config: TrackConfig, result: PeopleResult,
+                 figures: bool) -> dict:
+    """The output folder of a run of several people (see the module docstring) into ``out``."""
+    tracked = [(p, r) for p, r in zip(result.people, result.runs, strict=True) if r is not None]
+    person_config = _person_config(config)
+    for person, run in tracked:
+        (out / f"person_{person.id}").mkdir()
+        write_files(out / f"person_{person.id}", sequence, person_config, run, figures)
+    ids = np.array([p.id for p in result.people], dtype=np.int64)
+    np.savez(out / "joints.npz", joints=result.joints, frames=result.frames, person_ids=ids,
+             joint_names=np.array(JOINT_NAMES))
+    save_config(config, out / "config.toml")
+    tracked_frames = sum(len(r.frames) - 1 for _, r in tracked)
+    report = {
+        "method": config.method, "sequence": str(sequence.path), "people_mode": "all",
+        "configuration": to_dict(config), "frames": [int(t) for t in result.frames],
+        "sequence_frames": int(sequence.n_frames), "cameras": sequence.camera_names,
+        "calibration_sha256": calibration_digest(sequence.path),
+        "people": [_person_entry(p, r) for p, r in zip(result.people, result.runs, strict=True)],
+        "notes": result.notes,
+        "seconds_per_frame": result.seconds / max(len(result.frames) - 1, 1),
+        "seconds_per_person_frame": result.seconds / max(tracked_frames, 1),
+        "likelihood_evaluations_per_frame": float(sum(
+            np.sum(r.evaluations_per_frame) for _, r in tracked) / max(len(result.frames) - 1, 1)),
+    }
+    truth_path = sequence.path / PEOPLE_TRUTH_FILE
+    if truth_path.is_file():
+        report["scores"] = score_people(result.joints, result.frames, ids,
+                                        PeopleTruth.load(truth_path))
+    elif sequence.groundtruth is not None:
+        one = sequence.groundtruth
+        report["scores"] = score_people(result.joints, result.frames, ids,
+                                        PeopleTruth(one.joints[None], valid=one.valid[None]))
+    report["status"] = "complete"
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    return report
