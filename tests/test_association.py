@@ -79,7 +79,7 @@ def test_a_person_entering_late_starts_late_and_one_seen_by_one_camera_never():
     cameras = default_cameras(4)
     people = crossing_walks(_walks(2, 60, 5), 60)
     people[1, :40] = np.nan  # enters at frame 40
-    association, owner = _run(people, cameras, 5)
+    association, _ = _run(people, cameras, 5)
     assert [p.first_frame for p in association.people] == [0, 40]
     alone = crossing_walks(_walks(1, 30, 6), 30)
     xy, conf, _ = _detections(alone, cameras, np.random.default_rng(6))

@@ -100,7 +100,7 @@ class PeopleTruth:
             raise SequenceError(f"{path}: {err}") from None
 
     def save(self, path) -> Path:
-        """Write the file (joints to the nanometre, as :func:`eetrack.io.sequence.write_sequence`)."""
+        """Write the file, joints to the nanometre as a sequence's ground truth."""
         path = Path(path)
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.savez(f, joints=np.round(self.joints, 9), person_ids=self.person_ids,

@@ -41,8 +41,8 @@ import numpy as np
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.inference.start import first_rooted
 from eetrack.inference.tracker import TrackConfig, TrackResult, track
-from eetrack.io.exports import calibration_digest
 from eetrack.io.configfile import save_config, to_dict
+from eetrack.io.exports import calibration_digest
 from eetrack.io.keypoints import Keypoints2D, load_keypoints, save_keypoints
 from eetrack.io.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.observation.keypoints.association import (

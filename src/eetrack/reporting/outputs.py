@@ -178,7 +178,7 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
 
 def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
                 figures: bool) -> dict:
-    """Every file of one run's output folder into ``out``, ``report.json`` (status complete) last."""
+    """Every file of one run's output folder into ``out``; ``report.json`` (complete) last."""
     extra = {} if result.limbs is None else {"end_effectors": result.limbs}
     np.savez(out / "joints.npz", joints=result.joints, frames=result.frames,
              joint_names=np.array(JOINT_NAMES), poses=result.poses, **extra)

@@ -5,7 +5,8 @@ array) in the capture volume of :func:`eetrack.synthetic.sequences.default_camer
 walk in opposite directions on parallel lines ``separation_m`` apart and pass each other at the
 middle frame (from a camera on the line through them, one hides the other); a third walks across
 both lines at x = -0.9 m (crossing them while the others are 1.4 m away, and hiding them from the
-cameras on the far side), a fourth the other way at x = 0.9 m; more are placed on a circle. :func:`synthesize_people` renders them with their own looks (a z-buffer over all bodies,
+cameras on the far side), a fourth the other way at x = 0.9 m; more are placed on a circle.
+:func:`synthesize_people` renders them with their own looks (a z-buffer over all bodies,
 :func:`eetrack.synthetic.render.render_people`) and writes the sequence folder with
 ``groundtruth_people.npz`` (:mod:`eetrack.io.people_truth`); ``alone = p`` renders the same
 scene (room, looks, cameras) with person ``p`` only, as a single-person sequence with its

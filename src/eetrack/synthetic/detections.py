@@ -4,10 +4,10 @@ Not a detector: it gives tests and experiments detections of several people whos
 known, in the BODY_25B layout (OpenPose as Pose2Sim runs it, one ``people[]`` entry per person),
 so that the association and the per-person tracking can be measured apart from a detector's
 mistakes. A joint is absent in a view where another person's body, nearer to the camera, covers
-its pixel (each body drawn as the 10 segments of the cone model, lines as thick as :data:`LIMB_WIDTH_M` at their
-depth); a person with fewer than :data:`MIN_SEEN` joints left is not detected in that view. The
-people are listed in a random order per view and frame, as a detector would; pixel noise is
-Gaussian.
+its pixel (each body drawn as the 10 segments of the cone model, lines as thick as
+:data:`LIMB_WIDTH_M` at their depth); a person with fewer than :data:`MIN_SEEN` joints left
+is not detected in that view. The people are listed in a random order per view and frame, as a
+detector would; pixel noise is Gaussian.
 """
 
 from __future__ import annotations

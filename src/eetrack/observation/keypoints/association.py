@@ -18,8 +18,8 @@ with an identity that never changes:
    plausible trunk required: :func:`eetrack.observation.keypoints.people.select_person`), one
    person after another. Such a person is *pending* until it has been found in at least
    ``start_views`` views (two views can agree on a point between two people standing on one
-   line with both cameras) in ``confirm_frames`` consecutive frames (within ``link_m`` of itself from
-   frame to frame, and not within ``separation_m`` of a tracked person); it then becomes a
+   line with both cameras) in ``confirm_frames`` consecutive frames (within ``link_m`` of itself
+   from frame to frame, and not within ``separation_m`` of a tracked person); it then becomes a
    tracked person from its first pending frame on.
    A tracked person the per-view assignment missed in this frame (hidden in some views, off its
    predicted place) and found this way within ``separation_m`` of its predicted place takes
@@ -294,8 +294,10 @@ class PeopleAssociation:
                 self._pending.append(person)
 
     def predicted(self, t: int) -> list[tuple[int, np.ndarray]]:
-        """``(id, joints (15, 3))`` of every active and pending person (id 0): where to look in
-        frame ``t``."""
+        """``(id, joints (15, 3))`` of every active and pending (id 0) person at frame ``t``.
+
+        Where the detector should look for them.
+        """
         return [(p.id, p.predicted(t)) for p in self.active + self._pending]
 
 
