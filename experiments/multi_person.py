@@ -1,0 +1,168 @@
+"""Several people: identities, per-person errors against each person tracked alone, speed.
+
+    python experiments/multi_person.py [--out runs/multi_person] [--frames 50]
+        [--detectors simulated blazepose]
+
+Renders scenes of two and three people whose paths cross (CMU walks of different subjects from
+``../shared/data/mocap/cmu-walks``, :mod:`eetrack.synthetic.crowd`, four cameras), and each
+person of each scene alone (the same room, looks, cameras and frames). Every run is
+:func:`eetrack.pipeline.run_sequence` with the tracking defaults and ``init = "auto"``; the truth
+is used only for the scores. Per detector:
+
+- ``simulated``: the true joints projected with 1.5 px noise, occluded joints removed
+  (:mod:`eetrack.synthetic.detections`), given as ``--keypoints`` (the path of a user's
+  OpenPose / Pose2Sim JSON with ``people[]``);
+- ``blazepose``: nothing given, the built-in detector (per person's region,
+  :mod:`eetrack.observation.keypoints.people_detector`; alone: the one-person detector).
+
+Prints one row per scene, detector and person: the people found, the truth person matched,
+frames with the identity of another person, the mean joint error of ``--people all`` and of the
+person's single-person run over the same frames, and their difference; then seconds per frame
+against the number of people, and ``--people all`` on the single-person sequences (people
+found). The scenes' seeds were not used while the association was written (it was tuned on
+CMU 002_01, 005_01 and 007_03 with seed 5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from eetrack.inference.tracker import TrackConfig
+from eetrack.io.keypoints import save_keypoints
+from eetrack.io.mocap import load_mocap
+from eetrack.io.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
+from eetrack.pipeline.run import run_sequence
+from eetrack.synthetic.crowd import crossing_walks, synthesize_people
+from eetrack.synthetic.detections import simulated_people_keypoints
+from eetrack.synthetic.sequences import centre_walk, default_cameras
+
+MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap" / "cmu-walks"
+FPS = 60.0
+#: name -> (clips, seed)
+SCENES = {
+    "two_a": (("002_02.bvh", "007_01.bvh"), 301),
+    "two_b": (("005_01.bvh", "007_05.bvh"), 302),
+    "three": (("002_02.bvh", "007_06.bvh", "005_01.bvh"), 303),
+}
+
+
+def render(out: Path, name: str, frames: int) -> tuple[Path, list[Path]]:
+    """The scene and each of its people alone (rendered once)."""
+    clips, seed = SCENES[name]
+    walks = [centre_walk(load_mocap(MOCAP / c, fps=FPS, floor=True).joints, FPS) for c in clips]
+    people = crossing_walks(walks, frames)
+    cameras = default_cameras(4)
+    scene = out / name / "scene"
+    alone = [out / name / f"alone_{p}" for p in range(len(clips))]
+    if not (scene / PEOPLE_TRUTH_FILE).is_file():
+        shutil.rmtree(out / name, ignore_errors=True)
+        synthesize_people(scene, people, FPS, cameras, seed)
+        for p, path in enumerate(alone):
+            synthesize_people(path, people, FPS, cameras, seed, alone=p)
+    return scene, alone
+
+
+def _keypoints(path: Path, people: np.ndarray, seed: int) -> Path:
+    """Simulated detections of ``people`` (P, T, 15, 3) in the sequence's cameras, saved."""
+    cameras = default_cameras(4)
+    file = path.parent / f"{path.name}_simulated.npz"
+    if not file.is_file():
+        save_keypoints(file, simulated_people_keypoints(people, cameras,
+                                                        np.random.default_rng(seed)))
+    return file
+
+
+def _per_frame(report: dict) -> dict[int, float]:
+    return {t: e for t, e in zip(report["evaluated_frames"], report["per_frame_error_mm"],
+                                 strict=True) if e is not None}
+
+
+def run_scene(out: Path, name: str, frames: int, detector: str, config: TrackConfig) -> dict:
+    """The scene with ``--people all`` and each person alone; rows of the table."""
+    scene, alone = render(out, name, frames)
+    truth = PeopleTruth.load(scene / PEOPLE_TRUTH_FILE)
+    seed = SCENES[name][1]
+    runs = out / name / f"runs_{detector}"
+    shutil.rmtree(runs, ignore_errors=True)
+    kp = None if detector == "blazepose" else _keypoints(scene, truth.joints, seed)
+    if detector == "blazepose":  # detections of earlier runs are kept in the sequence folders
+        for path in (scene, *alone):
+            for f in ("keypoints2d_people.npz", "keypoints2d.npz", "masks.npz"):
+                (path / f).unlink(missing_ok=True)
+    report = run_sequence(scene, config, runs / "all", keypoints=kp, people="all",
+                          progress=False, figures=False)
+    scores = {s["id"]: s for s in report["scores"]}
+    rows, alone_seconds, single_people = [], [], []
+    for p, path in enumerate(alone):
+        kp_p = None if kp is None else _keypoints(path, truth.joints[p:p + 1], seed + 1 + p)
+        single = run_sequence(path, config, runs / f"alone_{p}", keypoints=kp_p,
+                              progress=False, figures=False)
+        alone_seconds.append(single["seconds_per_frame"])
+        again = run_sequence(path, config, runs / f"alone_{p}_all", keypoints=kp_p,
+                             people="all", progress=False, figures=False)
+        single_people.append(len(again["people"]))
+        match = [s for s in scores.values() if s["truth_id"] == int(truth.person_ids[p])]
+        row = {"scene": name, "detector": detector, "person": p, "found": len(report["people"])}
+        if match:
+            own = _per_frame_all(runs / "all", match[0]["id"], truth, p)
+            ref = _per_frame(single)
+            common = sorted(set(ref) & set(own))
+            row.update({"id": match[0]["id"], "switch_frames": match[0]["identity_switch_frames"],
+                        "all_mm": float(np.mean([own[t] for t in common])) if common else None,
+                        "alone_mm": float(np.mean([ref[t] for t in common])) if common else None,
+                        "frames": len(common)})
+        rows.append(row)
+    return {"rows": rows, "seconds_all": report["seconds_per_frame"],
+            "people": len(truth.person_ids), "seconds_alone": alone_seconds,
+            "single_people": single_people}
+
+
+def _per_frame_all(out: Path, person_id: int, truth: PeopleTruth, p: int) -> dict[int, float]:
+    """Per tracked frame of a ``--people all`` person (its first left out), the mean joint
+    error (mm) against true person ``p``."""
+    arrays = np.load(out / "joints.npz")
+    joints = arrays["joints"][list(arrays["person_ids"]).index(person_id)]
+    rows = np.flatnonzero(np.isfinite(joints).all(axis=(1, 2)))[1:]
+    frames = arrays["frames"][rows]
+    errors = np.linalg.norm(joints[rows] - truth.joints[p, frames], axis=-1).mean(axis=-1)
+    return {int(t): float(e) * 1000 for t, e in zip(frames, errors, strict=True)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/multi_person"))
+    parser.add_argument("--frames", type=int, default=50)
+    parser.add_argument("--detectors", nargs="+", default=["simulated", "blazepose"])
+    parser.add_argument("--scenes", nargs="+", default=list(SCENES))
+    args = parser.parse_args()
+    config = TrackConfig(init="auto")
+    results = [run_scene(args.out, name, args.frames, detector, config)
+               for detector in args.detectors for name in args.scenes]
+    print("| scene | detector | person | people found | id | identity-switch frames | "
+          "error, --people all (mm) | error, alone (mm) | difference (mm) | frames |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for result in results:
+        for r in result["rows"]:
+            if r.get("all_mm") is None:
+                print(f"| {r['scene']} | {r['detector']} | {r['person']} | {r['found']} | "
+                      "not tracked | | | | | |")
+                continue
+            print(f"| {r['scene']} | {r['detector']} | {r['person']} | {r['found']} | {r['id']} "
+                  f"| {r['switch_frames']} | {r['all_mm']:.1f} | {r['alone_mm']:.1f} | "
+                  f"{r['all_mm'] - r['alone_mm']:+.1f} | {r['frames']} |")
+    print("\n| scene | detector | people | s/frame, --people all | s/frame per person alone "
+          "(mean) | --people all on each alone sequence: people found |")
+    print("|---|---|---|---|---|---|")
+    for result in results:
+        r = result["rows"][0]
+        print(f"| {r['scene']} | {r['detector']} | {result['people']} | "
+              f"{result['seconds_all']:.2f} | {np.mean(result['seconds_alone']):.2f} | "
+              f"{result['single_people']} |")
+
+
+if __name__ == "__main__":
+    main()
