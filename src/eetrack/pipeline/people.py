@@ -15,10 +15,16 @@ output folder and opens the sequence first):
    frames, :mod:`eetrack.inference.start`), from its first frame whose keypoints triangulate the
    trunk to its last frame.
 
-The image likelihood of a person's run does not mask out the other people: an arm hidden behind
-another person still counts against the pose there (the keypoints of that view are absent, the
-edges are the other person's). The foreground is the median background's (``[features]
-foreground = "auto"`` becomes ``"median"``: a sequence's ``masks.npz`` holds one person's masks).
+The other people are not masked out of a person's image likelihood: an arm hidden behind
+another person has no keypoints in that view (the association gives that view's detection to
+the person in front), but the edges there are the other person's. Occluder masks drawn from the
+other people's triangulated joints (no edges, distance 0 and foreground behind them) were
+tried and made a person's error larger, not smaller (docs/multi-person.md).
+
+The foreground is chosen per person at its start as in a one-person run (``[features]
+foreground = "auto"``): a sequence's ``masks.npz`` holds one person's masks, which that choice
+refuses for another person (:meth:`eetrack.observation.image.features.FeatureExtractor.
+choose_foreground`).
 
 :func:`write_people` writes the output folder: ``joints.npz`` with ``joints`` (P, T, 15, 3), NaN
 where a person is not tracked, ``frames`` (T,) and ``person_ids`` (P,); ``report.json`` with
@@ -121,14 +127,11 @@ def people_keypoints(sequence, given: Keypoints2D | None, progress: bool) -> Key
 
 
 def _person_config(config: TrackConfig) -> TrackConfig:
-    """The configuration of each person's run (its own start; the median foreground)."""
+    """The configuration of each person's run: its own automatic start."""
     if config.init == "groundtruth":
         raise ValueError("--people all starts every person from their own keypoints: "
                          "--init groundtruth is for one person")
-    features = config.features
-    if features.foreground == "auto":
-        features = dataclasses.replace(features, foreground="median")
-    return dataclasses.replace(config, init="auto", features=features)
+    return dataclasses.replace(config, init="auto")
 
 
 def _frames_of(person: PersonTrack, keypoints: Keypoints2D, sequence, selected: range,

@@ -4,18 +4,17 @@ Not a detector: it gives tests and experiments detections of several people whos
 known, in the BODY_25B layout (OpenPose as Pose2Sim runs it, one ``people[]`` entry per person),
 so that the association and the per-person tracking can be measured apart from a detector's
 mistakes. A joint is absent in a view where another person's body, nearer to the camera, covers
-its pixel (each body drawn as the 10 segments of the cone model, lines as thick as
-:data:`LIMB_WIDTH_M` at their depth); a person with fewer than :data:`MIN_SEEN` joints left
-is not detected in that view. The people are listed in a random order per view and frame, as a
-detector would; pixel noise is Gaussian.
+its pixel (:func:`eetrack.geometry.body_mask.body_mask`, segments :data:`LIMB_WIDTH_M` wide); a
+person with fewer than :data:`MIN_SEEN` joints left is not detected in that view. The people are
+listed in a random order per view and frame, as a detector would; pixel noise is Gaussian.
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
-from eetrack.geometry.body import JOINT_NAMES, PART_JOINTS
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.geometry.body_mask import body_mask
 from eetrack.geometry.cameras import Camera
 from eetrack.io.keypoint_layouts import JOINT_SOURCES, LAYOUTS
 from eetrack.io.keypoints import Keypoints2D
@@ -31,18 +30,6 @@ MIN_SEEN = 6
 CONFIDENCE = 0.9
 
 
-def _body_mask(pixels: np.ndarray, depth: float, camera: Camera) -> np.ndarray:
-    """The segments of one person's projected joints (15, 2) as a (H, W) bool mask."""
-    mask = np.zeros((camera.height, camera.width), np.uint8)
-    width = max(int(round(LIMB_WIDTH_M * camera.K[0, 0] / max(depth, 0.1))), 1)
-    for a, b in PART_JOINTS:
-        pa, pb = pixels[a], pixels[b]
-        if np.isfinite(pa).all() and np.isfinite(pb).all():
-            cv2.line(mask, tuple(int(v) for v in np.round(pa)),
-                     tuple(int(v) for v in np.round(pb)), 1, width)
-    return mask > 0
-
-
 def _visible(people_t: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (P, 15, 2) and visibility (P, 15) of every person in one view and frame."""
     P = len(people_t)
@@ -55,13 +42,15 @@ def _visible(people_t: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarr
     inside = shown[:, None] & (depth > 0) & (pixels[..., 0] >= 0) & (pixels[..., 0] < w) \
         & (pixels[..., 1] >= 0) & (pixels[..., 1] < h)
     visible = inside.copy()
-    distance = np.where(shown, np.nanmedian(np.where(shown[:, None], depth, 0.0), axis=1), np.inf)
     u = np.clip(np.round(np.nan_to_num(pixels[..., 0])).astype(int), 0, w - 1)
     v = np.clip(np.round(np.nan_to_num(pixels[..., 1])).astype(int), 0, h - 1)
+    bodies = [body_mask(people_t[q], camera, LIMB_WIDTH_M) if shown[q] else (None, np.inf)
+              for q in range(P)]
     for q in np.flatnonzero(shown):
-        body = _body_mask(pixels[q], float(distance[q]), camera)
-        for p in np.flatnonzero(shown & (distance > distance[q])):  # the people behind q
-            visible[p] &= ~body[v[p], u[p]]
+        body, distance = bodies[q]
+        for p in np.flatnonzero(shown):
+            if bodies[p][1] > distance:  # the people behind q
+                visible[p] &= ~body[v[p], u[p]]
     return pixels, visible
 
 

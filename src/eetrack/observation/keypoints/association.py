@@ -11,8 +11,11 @@ with an identity that never changes:
    ``linear_sum_assignment``), within ``gate``. Each person's assigned detections are then
    triangulated together (:func:`eetrack.observation.keypoints.triangulation.triangulate_joints`,
    which drops views that disagree with the others): a view whose detection is someone else's
-   (the person in front, when one hides the other) is rejected by the other views and loses
-   its assignment, so a person's identity is carried by the views that do see them.
+   is rejected by the other views and loses its assignment, so a person's identity is carried
+   by the views that do see them. Where a nearer person's predicted box covers
+   :data:`HIDDEN_OVERLAP` of a person's box, the person takes no detection in that view: the
+   one there is the nearer person's, and lying on the same rays, the triangulation could not
+   reject it.
 2. **New people, across views.** The detections no tracked person took are matched across
    views by the consistency of their rays (every pair of views and candidates triangulated, a
    plausible trunk required: :func:`eetrack.observation.keypoints.people.select_person`), one
@@ -53,6 +56,8 @@ from eetrack.observation.keypoints.triangulation import (
 
 __all__ = ["AssociationConfig", "PeopleAssociation", "PersonTrack", "associate", "person_keypoints"]
 
+#: a person is hidden in a view where a nearer person's box covers this share of its box
+HIDDEN_OVERLAP = 0.6
 #: frames over which a person's speed is measured, for the prediction of where it is
 VELOCITY_FRAMES = 5
 #: the joints whose mean places a person (pelvis, hips, shoulders, thorax)
@@ -156,6 +161,38 @@ def _place(joints: np.ndarray) -> np.ndarray:
     return trunk[known].mean(axis=0) if known.any() else np.full(3, np.nan)
 
 
+def _box(joints: np.ndarray, camera: Camera) -> tuple[np.ndarray, float] | None:
+    """The projected bounding box ``(u0, v0, u1, v1)`` of joints (15, 3) and their median depth."""
+    known = np.all(np.isfinite(joints), axis=1)
+    if known.sum() < 2:
+        return None
+    pixels, depth = camera.project(joints[known], return_depth=True)
+    if np.median(depth) <= 0:
+        return None
+    return np.concatenate([pixels.min(axis=0), pixels.max(axis=0)]), float(np.median(depth))
+
+
+def _behind(cameras: list[Camera], predicted: list[np.ndarray]) -> np.ndarray:
+    """(P, C) bool: the views where a nearer person hides this one.
+
+    There another person's predicted body, nearer to the camera, covers at least
+    :data:`HIDDEN_OVERLAP` of this person's projected box: the detection there is the other's,
+    which the triangulation cannot tell (both lie on the same rays).
+    """
+    hidden = np.zeros((len(predicted), len(cameras)), dtype=bool)
+    for c, camera in enumerate(cameras):
+        boxes = [_box(joints, camera) for joints in predicted]
+        for k, own in enumerate(boxes):
+            for other in boxes:
+                if own is None or other is None or other is own or other[1] >= own[1]:
+                    continue
+                lo, hi = np.maximum(own[0][:2], other[0][:2]), np.minimum(own[0][2:], other[0][2:])
+                area = np.prod(np.maximum(own[0][2:] - own[0][:2], 1e-9))
+                if np.prod(np.maximum(hi - lo, 0.0)) >= HIDDEN_OVERLAP * area:
+                    hidden[k, c] = True
+    return hidden
+
+
 def _triangulated(xy, confidence, cameras, views, min_views):
     """Joints (15, 3) of one person from its detection per view (C,), and the views kept.
 
@@ -244,6 +281,7 @@ class PeopleAssociation:
                                             MIN_CONFIDENCE)
             cost[k] = np.where(free & (median <= self.config.gate * size[:, None]),
                                median / np.maximum(size[:, None], 1e-9), np.inf)
+        cost[_behind(self.cameras, [p.predicted(t) for p in people])] = np.inf
         for c in range(C):
             finite = np.isfinite(cost[:, c])
             if not finite.any():
