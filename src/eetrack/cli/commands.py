@@ -166,7 +166,11 @@ def cmd_evaluate(args) -> None:
     from eetrack.io.exports import check_same_sequence
     from eetrack.io.sequence import SequenceFolder
     from eetrack.reporting.outputs import evaluate_result, load_joints
+    from eetrack.reporting.people_evaluation import people_run
 
+    if people_run(args.output) is not None:
+        _evaluate_people(args)
+        return
     joints, frames = load_joints(Path(args.output))
     try:
         report = json.loads((Path(args.output) / "report.json").read_text())
@@ -186,8 +190,35 @@ def cmd_evaluate(args) -> None:
                       if k in summary}, indent=2))
 
 
+def _evaluate_people(args) -> None:
+    """``eetrack evaluate`` of a run of several people: each against the truth it matches."""
+    from eetrack.io.exports import check_same_sequence
+    from eetrack.io.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.reporting.people_evaluation import load_people, people_run, score_people
+
+    joints, frames, ids = load_people(Path(args.output))
+    with SequenceFolder.open(args.sequence) as seq:
+        check_same_sequence(people_run(args.output), Path(args.output) / "report.json",
+                            seq.camera_names, seq.path)
+        if (seq.path / PEOPLE_TRUTH_FILE).is_file():
+            truth = PeopleTruth.load(seq.path / PEOPLE_TRUTH_FILE)
+        elif seq.groundtruth is not None:
+            truth = PeopleTruth(seq.groundtruth.joints[None], valid=seq.groundtruth.valid[None])
+        else:
+            raise ValueError(f"{args.sequence} has no groundtruth.npz or {PEOPLE_TRUTH_FILE} "
+                             "to evaluate against")
+        if frames.max() >= truth.n_frames:
+            raise ValueError(f"{args.output} has frames up to {frames.max()} but "
+                             f"{args.sequence} has {truth.n_frames}")
+        print(json.dumps({"people": score_people(joints, frames, ids, truth)}, indent=2))
+
+
 def cmd_export(args) -> None:
     """``eetrack export``: an output folder as TRC, C3D, BVH, CSV or a video."""
+    from eetrack.reporting.people_evaluation import refuse_people
+
+    refuse_people(Path(args.output), "eetrack export")
     if args.format == "video":
         from eetrack.reporting.video import export_video
 
@@ -249,7 +280,10 @@ def _demo(args, out: Path) -> None:
 
 def cmd_view(args) -> None:
     """``eetrack view``: the 3D viewer page of an output folder (and its screenshot)."""
+    from eetrack.reporting.people_evaluation import refuse_people
     from eetrack.reporting.viewer import screenshot, write_viewer
+
+    refuse_people(Path(args.output), "eetrack view")
 
     try:
         size = tuple(int(v) for v in args.size.lower().split("x"))

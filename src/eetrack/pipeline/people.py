@@ -155,11 +155,16 @@ def track_people(sequence, config: TrackConfig, selected: range,
     Raises
     ------
     ValueError
-        ``--init groundtruth``, or no detector and no keypoints given.
+        ``--init groundtruth``, no detector and no keypoints given, or nobody found.
     """
     person_config = _person_config(config)
     keypoints = people_keypoints(sequence, given, progress)
     association = associate(keypoints, sequence.cameras)
+    if not association.people:
+        config_views = association.config
+        raise ValueError(f"{sequence.path}: nobody was seen in {config_views.start_views} views "
+                         f"(or all, with fewer cameras) in {config_views.confirm_frames} "
+                         "consecutive frames: nobody to track")
     runs, notes = [], []
     start = time.perf_counter()
     for person in association.people:
@@ -170,6 +175,9 @@ def track_people(sequence, config: TrackConfig, selected: range,
             notes.append(f"person {person.id} not tracked: {why}")
             continue
         runs.append(track(sequence, person_config, frames, progress=progress, keypoints=own))
+    for person in association.pending:
+        notes.append(f"someone was seen from frame {person.first_frame} on, in fewer than "
+                     f"{association.config.confirm_frames} frames before the end: not tracked")
     if association.unexplained:
         notes.append(f"in {len(association.unexplained)} frames a detection was explained by "
                      "no person seen in two or more views (someone seen by one camera only, or "

@@ -1,4 +1,4 @@
-"""Scores of a run of several people against the ground truth of several (or one) people.
+"""A run of several people's output folder: its joints, and its scores against the truth.
 
 :func:`score_people` matches every tracked person to the truth person it is nearest to (the
 assignment of least total mean joint error over the frames both hold, SciPy's
@@ -10,13 +10,18 @@ and counts **identity switches**: the frames where the truth person nearest to t
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from eetrack.geometry.body import JOINT_NAMES
+from eetrack.io.npzfile import read_arrays
 from eetrack.io.people_truth import PeopleTruth
-from eetrack.reporting.outputs import evaluate_result
+from eetrack.reporting.outputs import OutputError, evaluate_result
 
-__all__ = ["score_people"]
+__all__ = ["load_people", "people_run", "refuse_people", "score_people"]
 
 
 def _nan_mean(values: np.ndarray) -> np.ndarray:
@@ -74,3 +79,42 @@ def score_people(joints: np.ndarray, frames: np.ndarray, person_ids, truth: Peop
             "evaluated_frames": len(both) - 1,
             "identity_switch_frames": int((nearest != q).sum())})
     return scores
+
+
+def people_run(out: Path) -> dict | None:
+    """The ``report.json`` of ``out`` when it is a run of several people (else None)."""
+    try:
+        report = json.loads((Path(out) / "report.json").read_text())
+    except (OSError, ValueError, RecursionError):
+        return None
+    return report if isinstance(report, dict) and report.get("people_mode") == "all" else None
+
+
+def load_people(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``joints`` (P, T, 15, 3), ``frames`` (T,) and ``person_ids`` (P,) of a run of people.
+
+    Raises
+    ------
+    OutputError
+        Naming ``joints.npz`` when it is missing, unreadable or of other shapes.
+    """
+    path = Path(out) / "joints.npz"
+    if not path.is_file():
+        raise OutputError(f"{path} does not exist: is {out} an eetrack output folder?")
+    arrays = read_arrays(path, OutputError)
+    joints, frames, ids = (arrays.get(k) for k in ("joints", "frames", "person_ids"))
+    if joints is None or frames is None or ids is None or joints.ndim != 4 \
+            or joints.shape[1:] != (len(frames), len(JOINT_NAMES), 3) \
+            or ids.shape != (len(joints),):
+        raise OutputError(f"{path}: not the joints.npz of `eetrack track --people all` "
+                          "(joints (P, T, 15, 3), frames (T,), person_ids (P,))")
+    return joints, frames, ids
+
+
+def refuse_people(out: Path, command: str) -> None:
+    """Raise for a run of several people given to a command that takes one person's run."""
+    report = people_run(out)
+    if report is not None:
+        folders = [f"{out}/{p['folder']}" for p in report.get("people", []) if "folder" in p]
+        raise OutputError(f"{out}: a run of several people; {command} takes one person's "
+                          f"folder: {', '.join(folders) or '(none was tracked)'}")

@@ -237,6 +237,11 @@ class PeopleAssociation:
         self._pending: list[PersonTrack] = []
 
     @property
+    def pending(self) -> list[PersonTrack]:
+        """The people found in the last frames but not yet in ``confirm_frames`` of them."""
+        return list(self._pending)
+
+    @property
     def active(self) -> list[PersonTrack]:
         """The people still tracked (not ended)."""
         return [p for p in self.people if p.misses <= self.config.lost_frames]
