@@ -19,6 +19,7 @@ nav:
   - Results:
       - Results: results.md
       - Against Pose2Sim: compare_pose2sim.md
+  - Several people: multi-person.md
   - Performance: performance.md
   - Datasets:
       - HumanEva-I: datasets.md

@@ -41,7 +41,7 @@ def scene(tmp_path_factory):
 
 
 def test_two_people_are_tracked_with_their_identities(scene, tmp_path, capsys):
-    path, people, keypoints, _ = scene
+    path, _, keypoints, _ = scene
     report = run_sequence(path, CONFIG, tmp_path / "out", keypoints=keypoints, people="all",
                           figures=False, progress=False)
     assert [p["id"] for p in report["people"]] == [1, 2]
