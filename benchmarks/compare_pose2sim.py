@@ -1,12 +1,14 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--sequences NAME ...] [--frames 50] [--size 640x480] [--check] [--real]
-        [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
+        [--set tuning|heldout] [--sequences NAME ...] [--frames 50] [--size 640x480] [--check]
+        [--real] [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
 
-For every sequence of :data:`SEQUENCES` (rendered once by eetrack's renderer from the shared CMU
-mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait; the body, clothing and room vary
-with the seed; 2, 3 or 4 cameras; lens distortion or not):
+For every sequence of the set (``--set``: ``tuning``, the six of :data:`SEQUENCES` that eetrack's
+defaults were chosen on, or ``heldout``, the six of :data:`HELDOUT`, other clips, bodies, rooms
+and seeds of the same kinds, kept for the final check; rendered once by eetrack's renderer from
+the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait; the body,
+clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
 
 1. the default detector runs once (``eetrack detect``: BlazePose, ``SEQ/keypoints2d.npz``);
 2. ``eetrack track SEQ --out OUT --init auto --no-figures`` runs with the defaults (the ground
@@ -99,7 +101,19 @@ SEQUENCES = {
     "cmu07_3cams_distorted": ("007_08.bvh", 3, 25, True),
     "procedural_4cams": (None, 4, 26, False),
 }
-DEFAULT_SEQUENCES = tuple(SEQUENCES)
+#: the same kinds of sequence with other clips, bodies, rooms and seeds, kept apart from every
+#: choice of eetrack's defaults (``--set heldout``): what the defaults were tuned on is the set
+#: above (``--set tuning``)
+HELDOUT = {
+    "ho_cmu02b_3cams": ("002_02.bvh", 3, 41, False),
+    "ho_cmu07a_4cams_distorted": ("007_01.bvh", 4, 42, True),
+    "ho_cmu05_2cams": ("005_01.bvh", 2, 43, False),
+    "ho_cmu07e_3cams": ("007_05.bvh", 3, 44, False),
+    "ho_procedural_3cams_distorted": (None, 3, 45, True),
+    "ho_cmu07g_4cams": ("007_07.bvh", 4, 46, False),
+}
+SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT)}
+SEQUENCES.update(HELDOUT)
 J = {name: j for j, name in enumerate(JOINT_NAMES)}
 #: the joints every system gives from BlazePose keypoints
 SCORED = tuple(j for j, name in enumerate(JOINT_NAMES) if name != "head")
@@ -589,7 +603,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "compare_pose2sim")
     parser.add_argument("--sequences", nargs="+", choices=list(SEQUENCES),
-                        default=list(DEFAULT_SEQUENCES))
+                        help="the sequences to run (default: those of --set)")
+    parser.add_argument("--set", choices=list(SETS), default="tuning",
+                        help="tuning: the sequences eetrack's defaults were chosen on; heldout: "
+                             "others of the same kinds, for the final check")
     parser.add_argument("--frames", type=int, default=50)
     parser.add_argument("--size", default="640x480", help="image size WxH")
     parser.add_argument("--check", action="store_true",
@@ -607,7 +624,8 @@ def main() -> None:
     python = p2s.ensure_pose2sim(args.pose2sim_env)
     mode = "check" if args.check else "compare"
     runs = []
-    for name in args.sequences:
+    names = args.sequences or list(SETS[args.set])
+    for name in names:
         tag = f"{name}_{args.frames}f_{width}x{height}"
         folder = render(args.out / "sequences" / tag, name, args.frames, (width, height))
         print(f"{name}: {mode} ...", flush=True)
@@ -634,7 +652,7 @@ def main() -> None:
                  "notes: " + json.dumps(run.notes, default=str), ""]
     text = "\n".join(header + body)
     print("\n".join(header + body[: body.index("## Per sequence")]))
-    suffix = "_check" if args.check else ""
+    suffix = ("_check" if args.check else "") + ("_heldout" if args.set == "heldout" else "")
     (args.out / f"compare_pose2sim{suffix}.md").write_text(text + "\n")
     (args.out / f"compare_pose2sim{suffix}.json").write_text(json.dumps(
         [{"name": r.name, "scores": r.scores, "missing_frames": r.missing,

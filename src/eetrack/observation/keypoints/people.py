@@ -23,12 +23,15 @@ import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES, J
 from eetrack.geometry.cameras import Camera
+from eetrack.observation.keypoints.mirror import unmirror_sequence
 from eetrack.observation.keypoints.triangulation import (
     MAX_ERROR_PX,
     MIN_CONFIDENCE,
     MIN_LABELLED,
     MIN_VIEWS,
     checked_detections,
+    labelled_joints,
+    relabelled,
     triangulate_joints,
     triangulate_points,
 )
@@ -251,6 +254,9 @@ def triangulate_sequence(xy, confidence, cameras: list[Camera],
     person = np.full((T, C), -1)
     chosen_xy = np.full((T, C, J, 2), np.nan)
     chosen_confidence = np.zeros((T, C, J))
+    given_xy = np.full((T, C, J, 2), np.nan)
+    given_confidence = np.zeros((T, C, J))
+    swapped = []
     reference = None
     for t in range(T):
         selection = None
@@ -265,7 +271,16 @@ def triangulate_sequence(xy, confidence, cameras: list[Camera],
         joints[t], error_px[t], n_views[t] = tri.points, tri.error_px, tri.n_views
         person[t] = selection.person
         chosen_xy[t], chosen_confidence[t] = tri.xy, tri.confidence
+        given_xy[t], given_confidence[t] = selection.xy, selection.confidence
+        swapped.append(tri.swapped)
         enough = np.all(np.isfinite(tri.points), axis=-1).sum() >= MIN_JOINTS
         reference = tri.points if enough else None
+    labels = unmirror_sequence(given_xy, given_confidence, cameras, swapped, min_confidence,
+                               max_error_px, min_views)
+    for t in np.flatnonzero([a != b for a, b in zip(labels, swapped, strict=True)]):
+        tri = labelled_joints(*relabelled(given_xy[t], given_confidence[t], labels[t]), cameras,
+                              labels[t], min_confidence, max_error_px, min_views)
+        joints[t], error_px[t], n_views[t] = tri.points, tri.error_px, tri.n_views
+        chosen_xy[t], chosen_confidence[t] = tri.xy, tri.confidence
     return SequenceTriangulation(joints=joints, error_px=error_px, n_views=n_views, person=person,
                                  xy=chosen_xy, confidence=chosen_confidence)

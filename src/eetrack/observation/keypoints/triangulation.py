@@ -50,6 +50,8 @@ __all__ = [
     "JointTriangulation",
     "Triangulation",
     "checked_detections",
+    "labelled_joints",
+    "relabelled",
     "triangulate_joints",
     "triangulate_points",
 ]
@@ -365,10 +367,32 @@ def triangulate_joints(xy, confidence, cameras: list[Camera],
         perm = SWAPS[found[c][0]]
         xy[c], confidence[c] = xy[c, perm], confidence[c, perm]
         swapped[c] = found[c][0]
+    return labelled_joints(xy, confidence, cameras, sorted(swapped.items()), min_confidence,
+                           max_error_px, min_views)
+
+
+def relabelled(xy: np.ndarray, confidence: np.ndarray,
+               swapped: list[tuple[int, str]]) -> tuple[np.ndarray, np.ndarray]:
+    """Detections (C, J, 2) and confidences (C, J) with the views' labels swapped as listed."""
+    xy, confidence = xy.copy(), confidence.copy()
+    for c, kind in swapped:
+        xy[c], confidence[c] = xy[c, SWAPS[kind]], confidence[c, SWAPS[kind]]
+    return xy, confidence
+
+
+def labelled_joints(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera],
+                    swapped: list[tuple[int, str]], min_confidence: float = MIN_CONFIDENCE,
+                    max_error_px: float = MAX_ERROR_PX,
+                    min_views: int = MIN_VIEWS) -> JointTriangulation:
+    """The joints of detections (C, J, 2) whose labels are final (``swapped`` says how).
+
+    The joints are triangulated by :func:`triangulate_points`; the detections of the views it
+    rejects as outliers are removed from the result's ``xy`` and ``confidence``.
+    """
     tri = triangulate_points(xy, confidence, cameras, min_confidence, max_error_px, min_views)
     outlier = ~tri.used & (tri.n_views > 0)[None, :]  # (C, J): rejected views of solved joints
     return JointTriangulation(points=tri.points, used=tri.used, error_px=tri.error_px,
-                              n_views=tri.n_views, swapped=sorted(swapped.items()),
+                              n_views=tri.n_views, swapped=swapped,
                               xy=np.where(outlier[..., None], np.nan, xy),
                               confidence=np.where(outlier, 0.0, confidence))
 

@@ -1,0 +1,91 @@
+"""Tests of the mirrored-view correction: the body's own left/right checks, over a sequence."""
+
+import numpy as np
+
+from eetrack.geometry.body import BodyShape, forward_kinematics
+from eetrack.geometry.cameras import Camera
+from eetrack.observation.keypoints.mirror import label_checks, unmirror_sequence
+from eetrack.observation.keypoints.people import triangulate_sequence
+from eetrack.observation.keypoints.triangulation import SWAPS, triangulate_joints
+from poses import make_pose
+
+SIZE = (1280, 960)
+
+
+def walk(n_frames=40) -> np.ndarray:
+    """(T, 15, 3) joints of a body stepping along +x, knees bent by 15-60 degrees."""
+    frames = []
+    for t in range(n_frames):
+        phase = 2 * np.pi * t / 20
+        pose = make_pose(l_hip_flexion=25 * np.sin(phase), r_hip_flexion=-25 * np.sin(phase),
+                         l_knee_flexion=37 + 23 * np.cos(phase),
+                         r_knee_flexion=37 - 23 * np.cos(phase),
+                         l_elbow_flexion=20, r_elbow_flexion=20,
+                         l_shoulder_abduction=10, r_shoulder_abduction=10)
+        pose[0] = 0.02 * t
+        frames.append(forward_kinematics(pose, BodyShape()))
+    return np.stack(frames)
+
+
+def cameras() -> list[Camera]:
+    """Two cameras seeing the walk from its left side, one from behind (it sees left and right)."""
+    target = (0.4, 0.0, 1.0)
+    return [Camera.look_at("side_a", SIZE, 1000.0, (0.0, 5.0, 1.2), target),
+            Camera.look_at("side_b", SIZE, 1000.0, (1.0, 5.0, 1.2), target),
+            Camera.look_at("behind", SIZE, 1000.0, (-5.0, 0.0, 1.3), target)]
+
+
+def detections(joints, cams, rng, mirrored=()):
+    """(T, C, 1, 15, 2) projections with 1 px noise, the views ``mirrored`` labelled L for R."""
+    xy = np.stack([cam.project(joints.reshape(-1, 3)).reshape(*joints.shape[:2], 2)
+                   for cam in cams], axis=1)
+    xy = xy + rng.normal(scale=1.0, size=xy.shape)
+    for c in mirrored:
+        xy[:, c] = xy[:, c][:, SWAPS["all"]]
+    return xy[:, :, None], np.ones(xy.shape[:3])[:, :, None]
+
+
+def test_the_checks_are_positive_for_a_body_and_negative_for_its_mirror_images():
+    joints = walk()
+    checks = label_checks(joints)
+    assert checks.shape == (len(joints), 2)
+    assert np.all(checks[:, 0] > 0.03) and np.all(checks[:, 1] > 0.9)
+    legs = label_checks(joints[:, SWAPS["legs"]])
+    arms = label_checks(joints[:, SWAPS["arms"]])
+    assert np.all(legs[:, 0] < -0.03) and np.all(arms[:, 1] < -0.9)
+    assert np.allclose(arms[:, 0], checks[:, 0])  # the arms' labels do not move the legs' check
+    assert np.all(np.isnan(label_checks(np.full((15, 3), np.nan))))
+
+
+def test_a_mirrored_view_that_reprojection_accepts_is_relabelled():
+    rng = np.random.default_rng(3)
+    joints, cams = walk(), cameras()
+    xy, conf = detections(joints, cams, rng, mirrored=[2])
+    per_frame = np.stack([triangulate_joints(xy[t, :, 0], conf[t, :, 0], cams).points
+                          for t in range(len(joints))])
+    before = 1000 * np.linalg.norm(per_frame - joints, axis=-1).mean()
+    assert before > 50.0  # the side views cannot reject the mirrored view's lateral positions
+    tri = triangulate_sequence(xy, conf, cams)
+    after = 1000 * np.linalg.norm(tri.joints - joints, axis=-1)
+    assert after.mean() < 10.0 and after.max() < 40.0
+    # the detections handed on to the tracker carry the corrected labels
+    assert np.allclose(tri.xy[:, 2], xy[:, 2, 0][:, SWAPS["all"]], equal_nan=True)
+
+
+def test_views_labelled_right_keep_their_labels():
+    rng = np.random.default_rng(4)
+    joints, cams = walk(), cameras()
+    xy, conf = detections(joints, cams, rng)
+    swapped = [triangulate_joints(xy[t, :, 0], conf[t, :, 0], cams).swapped
+               for t in range(len(joints))]
+    assert unmirror_sequence(xy[:, :, 0], conf[:, :, 0], cams, swapped) == swapped
+    tri = triangulate_sequence(xy, conf, cams)
+    assert 1000 * np.linalg.norm(tri.joints - joints, axis=-1).mean() < 10.0
+
+
+def test_every_view_mirrored_is_relabelled_as_a_whole():
+    rng = np.random.default_rng(5)
+    joints, cams = walk(), cameras()
+    xy, conf = detections(joints, cams, rng, mirrored=[0, 1, 2])
+    tri = triangulate_sequence(xy, conf, cams)
+    assert 1000 * np.linalg.norm(tri.joints - joints, axis=-1).mean() < 10.0
