@@ -1,12 +1,14 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--set tuning|heldout] [--sequences NAME ...] [--frames 50] [--size 640x480] [--check]
+        [--set tuning|heldout|final] [--sequences NAME ...] [--frames 50] [--size 640x480] [--check]
         [--real] [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
 
 For every sequence of the set (``--set``: ``tuning``, the six of :data:`SEQUENCES` that eetrack's
-defaults were chosen on, or ``heldout``, the six of :data:`HELDOUT`, other clips, bodies, rooms
-and seeds of the same kinds, kept for the final check; rendered once by eetrack's renderer from
+defaults were chosen on; ``heldout``, the six of :data:`HELDOUT`, other clips, bodies, rooms and
+seeds of the same kinds, which the mirrored-view step of
+:mod:`eetrack.observation.keypoints.mirror` was checked on while it was developed; ``final``,
+six more of :data:`FINAL`, looked at only once a default was fixed; rendered once by eetrack's renderer from
 the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait; the body,
 clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
 
@@ -112,8 +114,18 @@ HELDOUT = {
     "ho_procedural_3cams_distorted": (None, 3, 45, True),
     "ho_cmu07g_4cams": ("007_07.bvh", 4, 46, False),
 }
-SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT)}
+#: a third set, never looked at while a default was chosen (``--set final``)
+FINAL = {
+    "fi_cmu07b_3cams": ("007_02.bvh", 3, 61, False),
+    "fi_cmu07c_4cams": ("007_04.bvh", 4, 62, False),
+    "fi_cmu02a_2cams": ("002_01.bvh", 2, 63, True),
+    "fi_cmu07f_3cams_distorted": ("007_06.bvh", 3, 64, True),
+    "fi_procedural_4cams": (None, 4, 65, False),
+    "fi_cmu05_3cams": ("005_01.bvh", 3, 66, False),
+}
+SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT), "final": tuple(FINAL)}
 SEQUENCES.update(HELDOUT)
+SEQUENCES.update(FINAL)
 J = {name: j for j, name in enumerate(JOINT_NAMES)}
 #: the joints every system gives from BlazePose keypoints
 SCORED = tuple(j for j, name in enumerate(JOINT_NAMES) if name != "head")
@@ -605,8 +617,8 @@ def main() -> None:
     parser.add_argument("--sequences", nargs="+", choices=list(SEQUENCES),
                         help="the sequences to run (default: those of --set)")
     parser.add_argument("--set", choices=list(SETS), default="tuning",
-                        help="tuning: the sequences eetrack's defaults were chosen on; heldout: "
-                             "others of the same kinds, for the final check")
+                        help="tuning: the sequences eetrack's defaults were chosen on; heldout, "
+                             "final: others of the same kinds (see the docstring)")
     parser.add_argument("--frames", type=int, default=50)
     parser.add_argument("--size", default="640x480", help="image size WxH")
     parser.add_argument("--check", action="store_true",
@@ -652,7 +664,7 @@ def main() -> None:
                  "notes: " + json.dumps(run.notes, default=str), ""]
     text = "\n".join(header + body)
     print("\n".join(header + body[: body.index("## Per sequence")]))
-    suffix = ("_check" if args.check else "") + ("_heldout" if args.set == "heldout" else "")
+    suffix = ("_check" if args.check else "") + ("" if args.set == "tuning" else f"_{args.set}")
     (args.out / f"compare_pose2sim{suffix}.md").write_text(text + "\n")
     (args.out / f"compare_pose2sim{suffix}.json").write_text(json.dumps(
         [{"name": r.name, "scores": r.scores, "missing_frames": r.missing,

@@ -209,8 +209,12 @@ def ensure_pose2sim(env: Path) -> Path:
 
 
 def run_pose2sim(python: Path, project, fps: float, undistort: bool, layout: str = LAYOUT,
-                 steps: tuple[str, ...] = STEPS) -> dict:
+                 steps: tuple[str, ...] = STEPS, prefix: tuple[str, ...] = (),
+                 env: dict | None = None) -> dict:
     """``triangulation()`` then ``filtering()`` (``steps``) in the Pose2Sim environment.
+
+    ``prefix`` goes before the command (``taskset -c 0`` to pin it), ``env`` replaces the
+    environment (this process's by default).
 
     Returns
     -------
@@ -222,10 +226,11 @@ def run_pose2sim(python: Path, project, fps: float, undistort: bool, layout: str
     project = Path(project).resolve()
     result = project / "pose2sim_result.json"
     log = project / "pose2sim_output.log"
-    env = {**os.environ, "MPLBACKEND": "Agg", "QT_QPA_PLATFORM": "offscreen"}
+    env = {**(os.environ if env is None else env), "MPLBACKEND": "Agg",
+           "QT_QPA_PLATFORM": "offscreen"}
     start = time.perf_counter()
     with log.open("w") as out:
-        done = subprocess.run([str(python), "-c", RUNNER, str(project),
+        done = subprocess.run([*prefix, str(python), "-c", RUNNER, str(project),
                                json.dumps(config_overrides(project, fps, undistort, layout)),
                                str(result), json.dumps(list(steps))],
                               stdout=out, stderr=subprocess.STDOUT, env=env, cwd=project)

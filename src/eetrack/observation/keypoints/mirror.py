@@ -37,7 +37,9 @@ labels swapped (:data:`~eetrack.observation.keypoints.triangulation.SWAPS` ``"le
   :data:`TOLERANCE_PX`: what reprojection can tell, that function has decided; here it only
   vetoes labels that fit the views clearly worse;
 
-and a view whose labels change from one frame to the next costs ``switch_cost_px``; the least
+and a view whose labels change from one frame to the next costs ``switch_cost_px``, or
+:data:`FOLLOW_COST_PX` where the reprojection test of ``triangulate_joints`` changed them there
+too (a detector's swap of one frame, clearly seen); the least
 costly labels over the sequence are found by dynamic programming (Viterbi). Swapping every view
 only relabels the joints in 3D and reprojects as well: it is chosen where every camera sees the
 subject from behind.
@@ -78,6 +80,8 @@ EXCESS_WEIGHT = 2.0
 SWAP_COST_PX = 1.0
 #: cost of a view whose labels change between consecutive frames, pixels
 SWITCH_COST_PX = 8.0
+#: ... or only this much where triangulate_joints changed that view's labels there too
+FOLLOW_COST_PX = 1.0
 #: with more views than this only sets of at most two views and their complements are tried
 MAX_ALL_SUBSETS = 6
 
@@ -146,22 +150,22 @@ def _masks(n_views: int) -> np.ndarray:
     return every[(count <= 2) | (count >= n_views - 2)]
 
 
-def _popcount(values: np.ndarray) -> np.ndarray:
-    return np.array([bin(int(v)).count("1") for v in values.ravel()]).reshape(values.shape)
-
-
 def _frame_costs(xy, confidence, cameras, base, part, masks, min_confidence, max_error_px,
                  min_views, swap_cost_px):
     """Cost of every set of views (M,) with ``part`` swapped, for one frame (module docstring).
 
-    ``base`` (C, 2) bool: whether each view's legs and arms are swapped before the search.
+    A set (a bit mask over the views) says whose ``part`` labels differ from the detector's.
+    ``base`` (C, 2) bool: whether each view's legs and arms are swapped as the search starts:
+    the other part keeps its labels, and this part's are the reference of the reprojection
+    error.
     """
     C, n_joints = confidence.shape
     side = list(PARTS).index(part)
+    other = [name for name in PARTS if name != part]
     labels = np.repeat(np.arange(n_joints)[None], C, axis=0)
     for c in range(C):
         for k, name in enumerate(PARTS):
-            if base[c, k]:
+            if name in other and base[c, k]:
                 labels[c] = labels[c][SWAPS[name]]
     given = np.take_along_axis(xy, labels[..., None], axis=1)
     given_conf = np.take_along_axis(confidence, labels, axis=1)
@@ -169,23 +173,24 @@ def _frame_costs(xy, confidence, cameras, base, part, masks, min_confidence, max
     has_labels = labelled.sum(axis=1) >= MIN_LABELLED
     if has_labels.sum() < min_views:  # nothing to triangulate: every set costs the same
         return np.zeros(masks.size)
-    bits = (masks[:, None] >> np.arange(C)[None]) & 1  # (M, C)
-    flip = bits.astype(bool) & has_labels[None]
+    start = int(np.sum(base[:, side] << np.arange(C)))  # the labels as the search starts
+    tried = np.append(masks, start)
+    flip = (((tried[:, None] >> np.arange(C)[None]) & 1) == 1) & has_labels[None]  # (M + 1, C)
     trial_xy = np.where(flip[..., None, None], given[:, SWAPS[part]][None], given[None])
     trial_conf = np.where(flip[..., None], given_conf[:, SWAPS[part]][None], given_conf[None])
-    M = masks.size
+    M = tried.size
     points = triangulate_points(
         trial_xy.transpose(1, 0, 2, 3).reshape(C, M * n_joints, 2),
         trial_conf.transpose(1, 0, 2).reshape(C, M * n_joints), cameras, min_confidence,
         max_error_px, min_views).points.reshape(M, n_joints, 3)
     error = _mean_error(points, trial_xy, labelled, cameras, 2.0 * max_error_px)
-    checks = label_checks(points)
+    checks = label_checks(points[:-1])
     if labelled[:, [J["l_shoulder"], J["r_shoulder"]]].sum(axis=0).min() < ARMS_MIN_VIEWS:
         checks[:, CHECKS.index("arms")] = np.nan
     checks = checks[:, list(PARTS[part])]
     shortfall = np.nan_to_num(np.maximum(MARGINS[list(PARTS[part])] - checks, 0.0))
-    net = ((base[None, :, side] != flip) & has_labels[None]).sum(axis=1)
-    excess = error - error[0]  # masks[0]: the labels as given
+    net = flip[:-1].sum(axis=1)
+    excess = error[:-1] - error[-1]
     if has_labels.sum() < 3:  # two views triangulate any labels: only a clear misfit counts
         excess = np.maximum(excess - TOLERANCE_PX, 0.0)
     return (swap_cost_px * net + (WEIGHTS[list(PARTS[part])] * shortfall).sum(axis=1)
@@ -193,12 +198,15 @@ def _frame_costs(xy, confidence, cameras, base, part, masks, min_confidence, max
 
 
 def _viterbi(costs: np.ndarray, switch: np.ndarray) -> np.ndarray:
-    """The path (T,) of least total cost through costs (T, M) with switch costs (M, M)."""
+    """The path (T,) of least total cost through costs (T, M) with switch costs (T, M, M).
+
+    ``switch[t, a, b]``: the cost of set ``a`` at frame ``t - 1`` followed by ``b`` at ``t``.
+    """
     T, M = costs.shape
     total = costs[0].copy()
     back = np.zeros((T, M), dtype=np.int64)
     for t in range(1, T):
-        step = total[:, None] + switch  # from (rows) -> to (columns)
+        step = total[:, None] + switch[t]  # from (rows) -> to (columns)
         back[t] = np.argmin(step, axis=0)
         total = step[back[t], np.arange(M)] + costs[t]
     path = np.empty(T, dtype=np.int64)
@@ -241,13 +249,16 @@ def unmirror_sequence(xy, confidence, cameras: list[Camera], swapped,
         for c, kind in swaps:
             base[t, c] = [kind in (name, "all") for name in PARTS]
     masks = _masks(C)
-    switch = switch_cost_px * _popcount(masks[:, None] ^ masks[None, :])
+    differ = ((masks[:, None, None] ^ masks[None, :, None]) >> np.arange(C)) & 1  # (M, M, C)
     for side, part in enumerate(PARTS):
         costs = np.stack([_frame_costs(xy[t], confidence[t], cameras, base[t], part, masks,
                                        min_confidence, max_error_px, min_views, swap_cost_px)
                           for t in range(T)])
-        path = masks[_viterbi(costs, switch)]
-        base[..., side] ^= ((path[:, None] >> np.arange(C)[None]) & 1).astype(bool)
+        # a change of a view's labels that triangulate_joints made too (a swap it saw) is cheap
+        followed = np.vstack([np.zeros((1, C), bool), base[1:, :, side] != base[:-1, :, side]])
+        weights = np.where(followed, FOLLOW_COST_PX, switch_cost_px)  # (T, C)
+        path = masks[_viterbi(costs, np.einsum("abc,tc->tab", differ, weights))]
+        base[..., side] = ((path[:, None] >> np.arange(C)[None]) & 1) == 1
     kinds = {(True, True): "all", (True, False): "legs", (False, True): "arms"}
     return [[(c, kinds[tuple(base[t, c])]) for c in range(C) if base[t, c].any()]
             for t in range(T)]
