@@ -1,16 +1,16 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--set tuning|heldout|final] [--sequences NAME ...] [--frames 50] [--size 640x480] [--check]
-        [--real] [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
+        [--set tuning|heldout|final] [--sequences NAME ...] [--frames 50] [--size 640x480]
+        [--check] [--real] [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
 
 For every sequence of the set (``--set``: ``tuning``, the six of :data:`SEQUENCES` that eetrack's
 defaults were chosen on; ``heldout``, the six of :data:`HELDOUT`, other clips, bodies, rooms and
 seeds of the same kinds, which the mirrored-view step of
 :mod:`eetrack.observation.keypoints.mirror` was checked on while it was developed; ``final``,
-six more of :data:`FINAL`, looked at only once a default was fixed; rendered once by eetrack's renderer from
-the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait; the body,
-clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
+six more of :data:`FINAL`, looked at only once a default was fixed; rendered once by eetrack's
+renderer from the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait;
+the body, clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
 
 1. the default detector runs once (``eetrack detect``: BlazePose, ``SEQ/keypoints2d.npz``);
 2. ``eetrack track SEQ --out OUT --init auto --no-figures`` runs with the defaults (the ground
