@@ -69,6 +69,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import shutil
 import subprocess
 import sys
@@ -275,10 +276,15 @@ def truth_keypoints(seq: SequenceFolder) -> tuple[np.ndarray, np.ndarray]:
     return xy, confidence
 
 
+#: options added to every ``eetrack track`` (``--track-args``: an ablation, never the defaults)
+TRACK_ARGS: list[str] = []
+
+
 def eetrack_command(seq: Path, out: Path, frames: int | None = None) -> list[str]:
     runner = "import sys; from eetrack.cli import main; sys.argv[0] = 'eetrack'; sys.exit(main())"
     return [sys.executable, "-c", runner, "track", str(seq), "--out", str(out), "--init", "auto",
-            "--no-figures", "--overwrite", *(["--frames", f"0:{frames}"] if frames else [])]
+            "--no-figures", "--overwrite", *(["--frames", f"0:{frames}"] if frames else []),
+            *TRACK_ARGS]
 
 
 def run_eetrack(seq: Path, out: Path, n_frames: int,
@@ -631,7 +637,11 @@ def main() -> None:
     parser.add_argument("--undistort", choices=("auto", "yes", "no"), default="auto",
                         help="Pose2Sim's [triangulation] undistort_points (auto: where the "
                              "calibration has distortion)")
+    parser.add_argument("--track-args", default="",
+                        help="options added to eetrack track, for an ablation (use another "
+                             "--out: eetrack's runs are cached there)")
     args = parser.parse_args()
+    TRACK_ARGS[:] = shlex.split(args.track_args)
     width, height = (int(v) for v in args.size.lower().split("x"))
     python = p2s.ensure_pose2sim(args.pose2sim_env)
     mode = "check" if args.check else "compare"
