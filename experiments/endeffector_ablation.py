@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.config.configfile import from_dict
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.configfile import from_dict
 from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.evaluation import summarise
 

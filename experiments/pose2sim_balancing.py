@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.config.configfile import load_config
 from eetrack.datasets.pose2sim import import_pose2sim, joints_from_trc
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.configfile import load_config
 from eetrack.io.sequence import GroundTruth, SequenceFolder
 from eetrack.pipeline.run import run_sequence
 from eetrack.reporting import plots

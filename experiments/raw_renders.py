@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.config.configfile import load_config
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.configfile import load_config
 from eetrack.io.keypoints import KEYPOINTS_FILE
 from eetrack.io.person_masks import MASKS_FILE
 from eetrack.pipeline.run import run_sequence

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eetrack.io.bvh import BvhError, read_bvh
+from eetrack.mocap.bvh import BvhError, read_bvh
 
 POS = ("Xposition", "Yposition", "Zposition")
 

@@ -5,10 +5,10 @@ import os
 import numpy as np
 import pytest
 
+from eetrack.config.configfile import to_dict
 from eetrack.inference import tracker
 from eetrack.inference.checkpoint import Checkpoint, CheckpointError, run_fingerprint
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.configfile import to_dict
 from eetrack.io.sequence import SequenceFolder
 
 

@@ -5,8 +5,8 @@ import tomllib
 
 import pytest
 
+from eetrack.config.configfile import ConfigError, from_dict, load_config, save_config, to_dict
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.configfile import ConfigError, from_dict, load_config, save_config, to_dict
 from eetrack.motion.random_walk import RandomWalkConfig
 from eetrack.observation.image.chamfer import ChamferConfig
 from eetrack.observation.image.features import FeatureConfig

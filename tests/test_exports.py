@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from eetrack.cli import main
+from eetrack.export.exports import ExportError, export, load_output
+from eetrack.export.video import CODECS, export_video
 from eetrack.geometry.body import DOF_INDEX, JOINT_NAMES, N_DOF, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.limbs import LIMB_NAMES
-from eetrack.io.exports import ExportError, export, load_output
 from eetrack.io.sequence import GroundTruth, write_sequence
 from eetrack.io.trc import read_trc
-from eetrack.reporting.video import CODECS, export_video
 from poses import make_pose
 
 SHAPE = BodyShape(lengths={**BodyShape().lengths, "l_thigh": 0.45, "r_upperarm": 0.31})
@@ -167,7 +167,7 @@ def test_c3d_reads_back(output, truth, tmp_path):
 
 
 def read_bvh_by_hand(path):
-    """A minimal BVH reader and forward kinematics, independent of eetrack.io.bvh.
+    """A minimal BVH reader and forward kinematics, independent of eetrack.mocap.bvh.
 
     Returns {joint or "<parent>/End Site": (T, 3) world positions}, the frame time, the motion.
     """

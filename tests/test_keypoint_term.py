@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from eetrack.config.configfile import load_config
 from eetrack.geometry.body import BodyShape, J, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.configfile import load_config
 from eetrack.observation.keypoints.keypoint_term import KeypointConfig, KeypointObservation
 from poses import make_pose
 

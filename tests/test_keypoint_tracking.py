@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
+from eetrack.config.configfile import load_config
 from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.configfile import load_config
 from eetrack.io.keypoint_layouts import JOINT_SOURCES, LAYOUTS
 from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import SequenceFolder

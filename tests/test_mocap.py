@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from eetrack.geometry.body import JOINT_NAMES
-from eetrack.io.bvh import read_bvh
-from eetrack.io.mocap import (
+from eetrack.mocap.bvh import read_bvh
+from eetrack.mocap.joints import (
     CMU_UNIT_M,
     HEAD_TOP_LEG_RATIO,
     JointMap,

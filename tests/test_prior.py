@@ -7,7 +7,7 @@ import pytest
 
 from eetrack.geometry.body import DOF_INDEX, LENGTH_JOINTS, BodyShape, J, forward_kinematics, rot_z
 from eetrack.geometry.kinematics import retarget
-from eetrack.io.mocap import resample, split_at_jumps
+from eetrack.mocap.joints import resample, split_at_jumps
 from eetrack.motion.prior import (
     CLIP_SIGMA,
     MotionPrior,

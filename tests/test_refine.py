@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from eetrack.config.configfile import load_config
 from eetrack.inference.refine import BONES, RefineConfig, _sparsity, refine_trajectory
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.configfile import load_config
 from eetrack.io.sequence import SequenceFolder
 
 

@@ -18,7 +18,7 @@ from eetrack.geometry.kinematics import (
     root_from_joints,
     rpy_from_rotation,
 )
-from eetrack.io.mocap import load_mocap
+from eetrack.mocap.joints import load_mocap
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 
 #: (joint, parent) of every segment but the hips, whose directions retargeting keeps

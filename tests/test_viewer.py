@@ -1,6 +1,6 @@
 """The 3D viewer page (eetrack view): its data read back in Python, and the page in Chromium.
 
-The browser tests open the page in headless Chromium (eetrack.reporting.browser; `make test`
+The browser tests open the page in headless Chromium (eetrack.export.browser; `make test`
 installs Debian's chromium with tools/install_chromium.sh) and check from screenshots that the
 skeleton is drawn where the page's camera projects the joints, that moving the slider changes
 the picture and that the page requests nothing from the network.
@@ -16,6 +16,17 @@ import numpy as np
 import pytest
 
 from eetrack.cli import main
+from eetrack.export.browser import Chromium, find_chromium
+from eetrack.export.exports import ExportError, load_output
+from eetrack.export.viewer import (
+    IMAGE_WIDTH,
+    MAX_PAGE_BYTES,
+    PERSON_COLORS,
+    page_data,
+    render_page,
+    viewer_data,
+    write_viewer,
+)
 from eetrack.geometry.body import (
     DOF_INDEX,
     JOINT_NAMES,
@@ -26,18 +37,7 @@ from eetrack.geometry.body import (
 )
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import part_ends
-from eetrack.io.exports import ExportError, load_output
 from eetrack.io.sequence import GroundTruth, SequenceFolder, write_sequence
-from eetrack.reporting.browser import Chromium, find_chromium
-from eetrack.reporting.viewer import (
-    IMAGE_WIDTH,
-    MAX_PAGE_BYTES,
-    PERSON_COLORS,
-    page_data,
-    render_page,
-    viewer_data,
-    write_viewer,
-)
 from poses import make_pose
 
 SHAPE = BodyShape()

@@ -5,7 +5,7 @@
 # script needs another) and OrbitControls are bundled by esbuild into one minified classic script
 # that defines the global THREE (THREE.OrbitControls included), so that the viewer page inlines it in
 # a plain <script> and opens from file:// with no module loading and no request. The bundle, the
-# licence of three.js and the version (VERSION) go to src/eetrack/reporting/viewer_assets/.
+# licence of three.js and the version (VERSION) go to src/eetrack/export/viewer_assets/.
 #
 #   tools/vendor_three.sh            # the version pinned below
 #   THREE_VERSION=0.189.0 tools/vendor_three.sh
@@ -15,7 +15,7 @@ set -eu
 THREE_VERSION="${THREE_VERSION:-0.188.0}"
 ESBUILD_VERSION="${ESBUILD_VERSION:-0.28.2}"
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
-ASSETS="$ROOT/src/eetrack/reporting/viewer_assets"
+ASSETS="$ROOT/src/eetrack/export/viewer_assets"
 WORK="$(mktemp -d)"
 trap 'rm -rf "$WORK"' EXIT
 cd "$WORK"

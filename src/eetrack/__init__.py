@@ -27,7 +27,7 @@ _PUBLIC = {
     "TrackConfig": "eetrack.inference.tracker",
     "evaluate_result": "eetrack.reporting.outputs",
     "load_appearance": "eetrack.observation.limbs.appearance",
-    "load_config": "eetrack.io.configfile",
+    "load_config": "eetrack.config.configfile",
     "load_joints": "eetrack.reporting.outputs",
     "load_prior": "eetrack.motion.prior",
     "run_sequence": "eetrack.pipeline.run",
@@ -36,7 +36,7 @@ _PUBLIC = {
     "train_appearance": "eetrack.training.appearance",
     "train_prior": "eetrack.training.prior",
     "write_outputs": "eetrack.reporting.outputs",
-    "write_viewer": "eetrack.reporting.viewer",
+    "write_viewer": "eetrack.export.viewer",
 }
 
 __all__ = sorted(_PUBLIC)

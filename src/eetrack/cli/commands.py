@@ -17,8 +17,8 @@ __all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
 
 
 def _track_config(args):
+    from eetrack.config.configfile import load_config
     from eetrack.inference.tracker import TrackConfig
-    from eetrack.io.configfile import load_config
 
     overrides = {k: v for k, v in (("method", args.method), ("particles", args.particles),
                                    ("layers", args.layers), ("seed", args.seed),
@@ -141,7 +141,7 @@ def cmd_detect(args) -> None:
 
 def cmd_evaluate(args) -> None:
     """``eetrack evaluate``: the HumanEva errors of an output folder."""
-    from eetrack.io.exports import check_same_sequence
+    from eetrack.export.exports import check_same_sequence
     from eetrack.io.sequence import SequenceFolder
     from eetrack.reporting.outputs import evaluate_result, load_joints
 
@@ -167,14 +167,14 @@ def cmd_evaluate(args) -> None:
 def cmd_export(args) -> None:
     """``eetrack export``: an output folder as TRC, C3D, BVH, CSV or a video."""
     if args.format == "video":
-        from eetrack.reporting.video import export_video
+        from eetrack.export.video import export_video
 
         result = export_video(args.output, args.out, args.sequence, args.fps,
                               groundtruth=not args.no_groundtruth, overwrite=args.overwrite)
         print(f"wrote {result['path']}: {result['frames']} frames at {result['fps']:g} fps, "
               f"codec {result['codec']}")
         return
-    from eetrack.io.exports import export
+    from eetrack.export.exports import export
 
     result = export(args.output, args.format, args.out, args.sequence, args.fps,
                     overwrite=args.overwrite)
@@ -197,11 +197,11 @@ def cmd_demo(args) -> None:
 
 def _demo(args, out: Path) -> None:
     """The steps of :func:`cmd_demo` into the new folder ``out``."""
+    from eetrack.export.viewer import write_viewer
     from eetrack.inference.tracker import TrackConfig
     from eetrack.io.sequence import SequenceFolder, body_shape_for
     from eetrack.motion.prior import save_prior
     from eetrack.pipeline.run import run_sequence
-    from eetrack.reporting.viewer import write_viewer
     from eetrack.synthetic.sequences import synthesize
     from eetrack.training.prior import procedural_prior
 
@@ -227,7 +227,7 @@ def _demo(args, out: Path) -> None:
 
 def cmd_view(args) -> None:
     """``eetrack view``: the 3D viewer page of an output folder (and its screenshot)."""
-    from eetrack.reporting.viewer import screenshot, write_viewer
+    from eetrack.export.viewer import screenshot, write_viewer
 
     try:
         size = tuple(int(v) for v in args.size.lower().split("x"))

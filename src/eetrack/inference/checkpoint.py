@@ -86,7 +86,7 @@ def run_fingerprint(configuration: dict, sequence: Path, frames, keypoints=None)
     Parameters
     ----------
     configuration : dict
-        The resolved configuration (:func:`eetrack.io.configfile.to_dict`).
+        The resolved configuration (:func:`eetrack.config.configfile.to_dict`).
     sequence : Path
         The sequence folder.
     frames : iterable of int

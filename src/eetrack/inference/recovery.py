@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eetrack.io.configfile import check_fields
+from eetrack.config.configfile import check_fields
 
 __all__ = ["RecoveryConfig", "disagreement_mm", "reseed"]
 

@@ -35,9 +35,9 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
+from eetrack.config.configfile import check_fields
 from eetrack.geometry.body import JOINT_NAMES, LENGTH_JOINTS, J
 from eetrack.geometry.cameras import Camera
-from eetrack.io.configfile import check_fields
 
 __all__ = ["BONES", "RefineConfig", "refine_trajectory"]
 

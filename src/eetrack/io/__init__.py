@@ -1,1 +1,1 @@
-"""Reading and writing: sequence folders, calibrations, configuration, models, mocap, HumanEva."""
+"""Reading and writing: sequence folders, calibrations, keypoint files, masks, safe writes."""

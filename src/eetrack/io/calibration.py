@@ -22,6 +22,7 @@ Qualisys ``.qca.txt`` (XML export of QTM)
 
 from __future__ import annotations
 
+import hashlib
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
@@ -332,3 +333,9 @@ def read_calibration(path) -> list[Camera]:
         return read_qualisys_qca(path)
     raise CalibrationError(
         f"{path}: unknown calibration format (expected .toml, .cal or Qualisys .qca.txt)")
+
+
+def calibration_digest(sequence: Path) -> str | None:
+    """The SHA-256 of a sequence's ``calibration.toml`` (recorded in ``report.json``), or None."""
+    path = Path(sequence) / "calibration.toml"
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None

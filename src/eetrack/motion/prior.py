@@ -46,9 +46,9 @@ from scipy.linalg import block_diag
 
 from eetrack.geometry.body import JOINT_NAMES, BodyShape, root_rotation
 from eetrack.geometry.kinematics import impose_lengths, retarget, root_frame, rpy_from_rotation
-from eetrack.io.mocap import resample
 from eetrack.io.npzfile import read_npz, write_npz
 from eetrack.linalg import floor_std, principal_components, psd_sqrt
+from eetrack.mocap.joints import resample
 from eetrack.motion.limb_dynamics import fit_limb_dynamics
 
 __all__ = [

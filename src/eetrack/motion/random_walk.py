@@ -14,9 +14,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from eetrack.config.configfile import check_fields
 from eetrack.geometry.body import DOF_NAMES, N_DOF, BodyShape, forward_kinematics, pose_limits
 from eetrack.geometry.kinematics import pose_from_joints
-from eetrack.io.configfile import check_fields
 
 __all__ = ["RandomWalk", "RandomWalkConfig"]
 

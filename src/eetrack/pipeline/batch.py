@@ -41,8 +41,8 @@ from pathlib import Path
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
+from eetrack.config.configfile import to_dict
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.configfile import to_dict
 from eetrack.io.owned_folder import protected_reason
 from eetrack.io.safe_write import read_json, write_text
 from eetrack.pipeline.run import run_sequence

@@ -24,9 +24,9 @@ import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from eetrack.config.configfile import to_dict
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, check_backend, track
-from eetrack.io.configfile import to_dict
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save

@@ -80,9 +80,9 @@ from eetrack.datasets.humaneva.trial import HumanEvaTrial
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.inference.methods import METHODS
 from eetrack.inference.tracker import TrackConfig, track
-from eetrack.io.mocap import resample, split_at_jumps
 from eetrack.io.safe_write import write_text
 from eetrack.io.sequence import SequenceFolder, body_shape_for
+from eetrack.mocap.joints import resample, split_at_jumps
 from eetrack.motion.prior import fit_prior, save_prior
 from eetrack.observation.limbs.appearance import AppearanceError
 from eetrack.reporting import plots
@@ -164,7 +164,7 @@ def prior_training_clips(trial: HumanEvaTrial) -> tuple[list[np.ndarray], list[d
     Every ``<Action>_<trial>.mat`` in the trial's ``Mocap_Data`` folder except the trial's own
     (and ``Static.mat``) is read; the joints of every mocap row are built with the subject's
     torso radius and shoulder offsets, the rows are cut at invalid rows and at discontinuities
-    (:func:`eetrack.io.mocap.split_at_jumps`), and every piece of 3 rows or more is
+    (:func:`eetrack.mocap.joints.split_at_jumps`), and every piece of 3 rows or more is
     resampled from 120 Hz to 60 Hz.
 
     Parameters

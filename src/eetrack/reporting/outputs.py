@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.config.configfile import save_config, to_dict
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.inference.tracker import TrackConfig, TrackResult
-from eetrack.io.configfile import save_config, to_dict
-from eetrack.io.exports import calibration_digest
+from eetrack.io.calibration import calibration_digest
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
 from eetrack.io.safe_write import WriteError

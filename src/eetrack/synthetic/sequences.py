@@ -17,8 +17,8 @@ from tqdm import tqdm
 
 from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
-from eetrack.io.mocap import load_mocap, split_at_jumps
 from eetrack.io.sequence import GroundTruth, write_sequence
+from eetrack.mocap.joints import load_mocap, split_at_jumps
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 from eetrack.synthetic.render import pixel_rays, render_frame, sensor_effects
 from eetrack.synthetic.room import room_background
@@ -176,7 +176,7 @@ def synthesize(out, n_frames: int = 100, n_cameras: int = 3, seed: int = 0, fps:
 def centre_walk(joints: np.ndarray, fps: float, radius_m: float = 1.3) -> np.ndarray:
     """A mocap walk moved into the capture volume of :func:`default_cameras`.
 
-    The longest piece without discontinuities (:func:`eetrack.io.mocap.split_at_jumps`) is
+    The longest piece without discontinuities (:func:`eetrack.mocap.joints.split_at_jumps`) is
     shifted horizontally so that the middle of its pelvis path lies at the origin, then cut to the
     longest run of frames whose pelvis stays within ``radius_m`` of the origin (the default
     cameras see the whole body there; a 4 m straight walk keeps its middle 2.6 m).
@@ -211,7 +211,7 @@ def synthesize_from_mocap(out, motion, n_frames: int | None = None, n_cameras: i
                           progress: bool = False) -> Path:
     """A synthetic sequence driven by a BVH file (``eetrack synth --motion FILE.bvh``).
 
-    The mocap is read as 15 joints (:func:`eetrack.io.mocap.load_mocap`, feet put on the
+    The mocap is read as 15 joints (:func:`eetrack.mocap.joints.load_mocap`, feet put on the
     floor), resampled to ``fps``, moved into the capture volume (:func:`centre_walk`) and rendered
     with the synthetic subject, room and cameras of :func:`synthesize`.
 

@@ -1,7 +1,7 @@
 """Training motion priors: the library side of ``eetrack train-prior`` and the demo's prior.
 
-``train-prior`` reads mocap files (:func:`eetrack.io.mocap.load_mocap`), cuts each clip at
-discontinuities (:func:`eetrack.io.mocap.split_at_jumps`, such as the T-pose frame some
+``train-prior`` reads mocap files (:func:`eetrack.mocap.joints.load_mocap`), cuts each clip at
+discontinuities (:func:`eetrack.mocap.joints.split_at_jumps`, such as the T-pose frame some
 converters put before the motion: the differences across a cut would corrupt the learned
 dynamics), chooses the body to retarget to and fits the prior of
 :mod:`eetrack.motion.prior`.
@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.body import REFERENCE_STATURE_M, BodyShape, forward_kinematics
-from eetrack.io.mocap import load_mocap, split_at_jumps
 from eetrack.io.safe_write import check_not_input, check_target
+from eetrack.mocap.joints import load_mocap, split_at_jumps
 from eetrack.motion.prior import MotionPrior, fit_prior, save_prior
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 
@@ -147,7 +147,7 @@ def train_prior(mocap_paths, out, components: int = 6, fps: float | None = None,
         A sequence folder (the body is measured on its first valid ground-truth frame, with its
         ``sequence.toml [body]``) or a body TOML file; by default the first clip's own body.
     joint_map : str or Path, optional
-        A joint map TOML file (:mod:`eetrack.io.mocap`).
+        A joint map TOML file (:mod:`eetrack.mocap.joints`).
 
     Returns
     -------

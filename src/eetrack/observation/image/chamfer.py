@@ -38,6 +38,7 @@ import numpy as np
 from numba import get_num_threads, njit, prange
 from scipy import ndimage
 
+from eetrack.config.configfile import check_fields
 from eetrack.geometry.part_table import (
     TABLE_SIZE,
     contour_point,
@@ -46,7 +47,6 @@ from eetrack.geometry.part_table import (
     part_table,
 )
 from eetrack.geometry.projection import NEAR_M, ContourTemplate, ProjectedParts
-from eetrack.io.configfile import check_fields
 from eetrack.observation.image.point_grid import PointGrid, cell_range, point_grid
 
 __all__ = [

@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from eetrack.io.configfile import check_fields
+from eetrack.config.configfile import check_fields
 from eetrack.observation.image.distance_transform import truncated_distance
 
 __all__ = ["FOREGROUNDS", "FeatureConfig", "FeatureExtractor", "FrameFeatures", "distance_map",

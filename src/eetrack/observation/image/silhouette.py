@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from eetrack.config.configfile import check_fields
 from eetrack.geometry.body import PART_NAMES
 from eetrack.geometry.part_table import (
     C0X,
@@ -40,7 +41,6 @@ from eetrack.geometry.part_table import (
     part_table,
 )
 from eetrack.geometry.projection import ProjectedParts
-from eetrack.io.configfile import check_fields
 from eetrack.observation.image.point_grid import PointGrid, cell_range, point_grid
 
 __all__ = [

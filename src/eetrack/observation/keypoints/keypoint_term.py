@@ -38,8 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import get_num_threads, njit, prange
 
+from eetrack.config.configfile import check_fields
 from eetrack.geometry.cameras import PARALLEL_MIN_POINTS, Camera, project_point
-from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import KeypointError, Keypoints2D, to_joints15
 from eetrack.observation.keypoints.people import triangulate_sequence
 

@@ -19,29 +19,29 @@ is a missing value in every format, never a zero:
 format   axes                                                                        missing
 =======  ==========================================================================  =========
 TRC      OpenSim / Pose2Sim Y up, ``(X, Y, Z)_trc = (y, z, x)_world``, metres        empty cell
-C3D      the Z-up world as is, millimetres (:mod:`eetrack.io.c3d`)                   residual -1
+C3D      the Z-up world as is, millimetres (:mod:`eetrack.export.c3d`)                   residual -1
 CSV      the Z-up world as is, metres; header ``frame, time_s, pelvis_x, ...``       empty cell
 BVH      Y up, ``(X, Y, Z)_bvh = (x, z, -y)_world``, centimetres                     last pose
-         (:mod:`eetrack.io.export_bvh`)                                              held
+         (:mod:`eetrack.export.skeleton_bvh`)                                              held
 =======  ==========================================================================  =========
 
-The overlay video is :func:`eetrack.reporting.video.export_video`.
+The overlay video is :func:`eetrack.export.video.export_video`.
 """
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from eetrack.export.c3d import write_c3d
+from eetrack.export.skeleton_bvh import write_skeleton_bvh
 from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.limbs import LIMB_NAMES
-from eetrack.io.c3d import write_c3d
-from eetrack.io.export_bvh import write_skeleton_bvh
+from eetrack.io.calibration import calibration_digest
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.safe_write import (
     WriteError,
@@ -53,7 +53,7 @@ from eetrack.io.safe_write import (
 from eetrack.io.sequence import SequenceError, body_shape_for, sequence_frame_rate
 from eetrack.io.trc import write_trc
 
-__all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput", "calibration_digest",
+__all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput",
            "check_replaceable", "check_same_sequence", "export", "export_bvh", "export_c3d",
            "export_csv", "export_trc", "load_output"]
 
@@ -215,12 +215,6 @@ def _frame_rate(sequence: Path | None, fps: float | None) -> tuple[float, str]:
     return DEFAULT_FPS, f"the default {DEFAULT_FPS:g} ({where}; pass --fps)"
 
 
-def calibration_digest(sequence: Path) -> str | None:
-    """The SHA-256 of a sequence's ``calibration.toml`` (recorded in ``report.json``), or None."""
-    path = Path(sequence) / "calibration.toml"
-    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
-
-
 def check_same_sequence(report: dict, where: Path, cameras: list[str] | None,
                         sequence: Path) -> None:
     """Refuse to use an output with a sequence of other cameras or another calibration.
@@ -352,7 +346,7 @@ def export_csv(tracked: TrackedOutput, path=None) -> Path:
 
 
 def export_c3d(tracked: TrackedOutput, path=None) -> Path:
-    """Write the markers as a C3D file (Z-up world, millimetres; :mod:`eetrack.io.c3d`).
+    """Write the markers as a C3D file (Z-up world, millimetres; :mod:`eetrack.export.c3d`).
 
     Parameters
     ----------
@@ -371,7 +365,7 @@ def export_c3d(tracked: TrackedOutput, path=None) -> Path:
 
 
 def export_bvh(tracked: TrackedOutput, path=None) -> tuple[Path, float]:
-    """Write the tracked skeleton as BVH (:mod:`eetrack.io.export_bvh`).
+    """Write the tracked skeleton as BVH (:mod:`eetrack.export.skeleton_bvh`).
 
     Parameters
     ----------

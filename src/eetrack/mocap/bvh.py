@@ -16,7 +16,7 @@ where the local translation ``t_j`` is the joint's ``OFFSET`` plus its position 
 ``shared/data/mocap/cmu-walks`` follow (a root ``OFFSET 0 105.2 0`` and ``Yposition`` near 0). Some
 exporters (Blender) write instead the whole local translation in the position channels; read those
 with ``translation="replace"``. Positions stay in the file's units and axes;
-:mod:`eetrack.io.mocap` converts them to metres and Z up.
+:mod:`eetrack.mocap.joints` converts them to metres and Z up.
 
 End sites become joints named ``<parent>_end`` with no channels, so their world positions (often the
 top of the head, the finger tips or the toes) come out of the same forward kinematics.

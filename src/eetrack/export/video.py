@@ -1,6 +1,6 @@
 """The overlay video of a tracking output folder (``eetrack export OUT --format video``).
 
-One video frame per frame of the output (:func:`eetrack.io.exports.load_output`: from the first
+One video frame per frame of the output (:func:`eetrack.export.exports.load_output`: from the first
 to the last tracked frame): every camera's image of the sequence, tiled
 (:func:`eetrack.reporting.overlays.tile_images`), with the estimated cone model
 (:func:`eetrack.reporting.overlays.draw_cones`, the part colours' legend in the first view), the
@@ -27,13 +27,13 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-from eetrack.geometry.projection import NEAR_M, default_template, project_parts
-from eetrack.io.exports import (
+from eetrack.export.exports import (
     ExportError,
     check_replaceable,
     check_same_sequence,
     load_output,
 )
+from eetrack.geometry.projection import NEAR_M, default_template, project_parts
 from eetrack.io.safe_write import check_target, public_mode
 from eetrack.io.sequence import SequenceError, SequenceFolder
 from eetrack.reporting.overlays import (
@@ -148,7 +148,7 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
         Show a progress bar.
     overwrite : bool
         Replace an existing video outside the output folder
-        (:func:`eetrack.io.exports.check_replaceable`).
+        (:func:`eetrack.export.exports.check_replaceable`).
 
     Returns
     -------
@@ -159,7 +159,7 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
     Raises
     ------
     ExportError
-        If the output folder cannot be exported (:func:`eetrack.io.exports.load_output`), the
+        If the output folder cannot be exported (:func:`eetrack.export.exports.load_output`), the
         sequence is not reachable, or no codec opens.
     """
     tracked = load_output(output, sequence, fps)

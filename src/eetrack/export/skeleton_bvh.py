@@ -32,11 +32,11 @@ Rotations (the twist convention). A bone's direction does not fix its twist, so:
   axis perpendicular to the rest direction).
 
 Axes, units, channels. BVH is Y up: ``(X, Y, Z)_bvh = (x, z, -y)_world``, the inverse of the
-conversion eetrack applies to Y-up files (``up_axis = "y"``, :mod:`eetrack.io.mocap`), so
-:func:`eetrack.io.mocap.load_mocap` reads the file back into eetrack's world. Lengths are in
+conversion eetrack applies to Y-up files (``up_axis = "y"``, :mod:`eetrack.mocap.joints`), so
+:func:`eetrack.mocap.joints.load_mocap` reads the file back into eetrack's world. Lengths are in
 centimetres. The root has ``Xposition Yposition Zposition Zrotation Xrotation Yrotation``, the
 other joints ``Zrotation Xrotation Yrotation`` (ZXY, the Biovision order): degrees, applied in the
-listed order as intrinsic rotations, ``R = Rz Rx Ry`` (:mod:`eetrack.io.bvh`). The root's
+listed order as intrinsic rotations, ``R = Rz Rx Ry`` (:mod:`eetrack.mocap.bvh`). The root's
 ``OFFSET`` is 0, so its position channels are its position whether a reader adds them to the
 offset (Biovision) or replaces it (Blender). Every angle is unwrapped over time (no 360 degree
 jumps). ``Frame Time`` is ``1 / fps``.
@@ -59,9 +59,9 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
-from eetrack.io.bvh import read_bvh
 from eetrack.io.safe_write import atomic_path
 from eetrack.io.sequence import ZUP_FROM_YUP
+from eetrack.mocap.bvh import read_bvh
 
 __all__ = ["BVH_JOINTS", "write_skeleton_bvh"]
 
@@ -229,7 +229,7 @@ def write_skeleton_bvh(path, joints: np.ndarray, fps: float, lengths: dict[str, 
     -------
     float
         The largest distance (metres) between a joint of the written file's forward kinematics
-        (read back with :func:`eetrack.io.bvh.read_bvh`) and the tracked joint, over the tracked
+        (read back with :func:`eetrack.mocap.bvh.read_bvh`) and the tracked joint, over the tracked
         frames.
     """
     path = Path(path)

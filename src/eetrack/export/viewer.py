@@ -34,9 +34,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from eetrack.export.exports import ExportError, TrackedOutput, check_replaceable, load_output
 from eetrack.geometry.body import JOINT_NAMES, PART_JOINTS, PART_NAMES, BodyShape
 from eetrack.geometry.projection import NEAR_M, default_template, part_ends, project_parts
-from eetrack.io.exports import ExportError, TrackedOutput, check_replaceable, load_output
 from eetrack.io.safe_write import WriteError, write_bytes, write_text
 from eetrack.io.sequence import SequenceError, SequenceFolder
 from eetrack.reporting.overlays import (
@@ -179,7 +179,7 @@ def viewer_data(tracked: TrackedOutput, sequence: SequenceFolder | None = None,
     Parameters
     ----------
     tracked : TrackedOutput
-        :func:`eetrack.io.exports.load_output` of the output folder: T frames.
+        :func:`eetrack.export.exports.load_output` of the output folder: T frames.
     sequence : SequenceFolder, optional
         Its cameras (frusta), ground truth and, with ``images``, images; without it the page
         shows the skeleton, the cones and ``report.json``'s per-frame errors only.
@@ -233,7 +233,7 @@ def viewer_data(tracked: TrackedOutput, sequence: SequenceFolder | None = None,
 
 
 def _asset(name: str) -> str:
-    return resources.files("eetrack.reporting").joinpath(_ASSETS, name).read_text("utf-8")
+    return resources.files("eetrack.export").joinpath(_ASSETS, name).read_text("utf-8")
 
 
 def _script_safe(code: str) -> str:
@@ -301,7 +301,7 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None,
         Inline the camera images; default: when ``sequence`` is given.
     overwrite : bool
         Replace an existing file outside the output folder (the command line's ``--overwrite``;
-        :func:`eetrack.io.exports.check_replaceable`). The page must end in ``.html``, so that
+        :func:`eetrack.export.exports.check_replaceable`). The page must end in ``.html``, so that
         nothing else of the output folder can be written over, and never lies in the sequence.
 
     Returns
@@ -349,7 +349,7 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None,
 
 def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720),
                overwrite: bool = True) -> Path:
-    """A PNG screenshot of a viewer page in headless Chromium (:mod:`eetrack.reporting.browser`).
+    """A PNG screenshot of a viewer page in headless Chromium (:mod:`eetrack.export.browser`).
 
     Parameters
     ----------
@@ -375,7 +375,7 @@ def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720),
         If ``png`` does not end in ``.png``, exists and ``overwrite`` is not set, no Chromium is
         found or the page does not load.
     """
-    from eetrack.reporting.browser import BrowserError, Chromium
+    from eetrack.export.browser import BrowserError, Chromium
 
     png = Path(png)
     if png.suffix.lower() != ".png":

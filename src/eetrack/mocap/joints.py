@@ -1,6 +1,6 @@
 """Motion capture to the 15 joints of eetrack: joint-name maps, units, axes and frame rate.
 
-A BVH skeleton (:mod:`eetrack.io.bvh`) is reduced to the 15 joints of docs/conventions.md, with
+A BVH skeleton (:mod:`eetrack.mocap.bvh`) is reduced to the 15 joints of docs/conventions.md, with
 the HumanEva-I definitions, in metres, world Z up:
 
 - the 12 limb joints (shoulders, elbows, wrists, hips, knees, ankles) are skeleton joints, named by
@@ -52,9 +52,9 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
-from eetrack.io.bvh import Bvh, read_bvh
 from eetrack.io.plausibility import STATURE_RANGE_M
 from eetrack.io.plausibility import UNITS_M as SEQUENCE_UNITS_M
+from eetrack.mocap.bvh import Bvh, read_bvh
 
 __all__ = [
     "CMU_UNIT_M",

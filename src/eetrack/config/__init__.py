@@ -1,0 +1,1 @@
+"""The run configuration: the TOML file of a run, read back into the components' configs."""

@@ -1,0 +1,1 @@
+"""Motion capture files: BVH reading and mocap reduced to the 15 joints of eetrack."""
