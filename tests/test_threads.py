@@ -6,9 +6,9 @@ import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from eetrack.inference import tracker as tracker_module
-from eetrack.inference.threads import tracking_threads
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.sequence import SequenceFolder
+from eetrack.threads import tracking_threads
 
 
 def _blas_threads() -> list[int]:

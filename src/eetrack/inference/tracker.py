@@ -31,6 +31,7 @@ import numba
 import numpy as np
 from tqdm.auto import tqdm
 
+from eetrack.config.configfile import check_fields
 from eetrack.geometry.body import PART_NAMES, BodyShape
 from eetrack.geometry.kinematics import impose_lengths
 from eetrack.geometry.projection import default_template, label_image, project_parts
@@ -54,8 +55,6 @@ from eetrack.inference.start import (
     first_rooted,
     measure_body,
 )
-from eetrack.inference.threads import tracking_threads
-from eetrack.io.configfile import check_fields
 from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import body_shape_for
 from eetrack.motion.prior import MotionPrior, load_prior
@@ -70,6 +69,7 @@ from eetrack.observation.keypoints.keypoint_term import (
     subject_keypoints,
 )
 from eetrack.observation.limbs.appearance import appearance_from_frame, load_appearance
+from eetrack.threads import tracking_threads
 
 __all__ = ["TrackConfig", "TrackResult", "check_backend", "state_model", "track"]
 
@@ -314,7 +314,7 @@ def track(sequence, config: TrackConfig, frames: range | None = None, progress: 
     Notes
     -----
     A run uses numba's threads (``NUMBA_NUM_THREADS``) and no others: BLAS and OpenCV run on
-    one thread meanwhile (:func:`eetrack.inference.threads.tracking_threads`).
+    one thread meanwhile (:func:`eetrack.threads.tracking_threads`).
     """
     frames = range(sequence.n_frames) if frames is None else frames
     if len(frames) < 2:
