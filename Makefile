@@ -29,7 +29,7 @@ docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 # the viewer's browser tests need chromium: installed here when absent (never fails; without it
-# tests/test_viewer.py skips them and says why)
+# tests/export/test_viewer.py skips them and says why)
 chromium:
 	sh tools/install_chromium.sh
 

@@ -4,7 +4,7 @@
 #     bash benchmarks/device_check.sh [OUT_DIR]        (default: $OUT, else device_check_out)
 #
 # 1. the GPU, the driver and the numba / numba-cuda versions (gpu.txt);
-# 2. tests/test_cuda_backend.py without its simulator test (which runs anywhere, in CI): on a
+# 2. tests/observation/image/test_cuda_backend.py without its simulator test (which runs anywhere, in CI): on a
 #    GPU, its values against the CPU kernels' and the start-up check (tests.log);
 # 3. benchmarks/bench_cuda.py at its full sizes: the kernels on the GPU against the CPU, what
 #    stays on the CPU, and the tracker at 4 x 1920x1080 (bench.log; docs/performance.md takes its
@@ -39,7 +39,7 @@ problem=$("$python" -c "import eetrack.observation.image.cuda_backend as b; prin
 echo "GPU: ${problem:-usable}" | tee -a "$out/gpu.txt"
 
 timeout 180 "$python" -m pytest -q -rs -p no:cacheprovider -k "not simulated" \
-    tests/test_cuda_backend.py 2>&1 | tee "$out/tests.log"
+    tests/observation/image/test_cuda_backend.py 2>&1 | tee "$out/tests.log"
 tests=${PIPESTATUS[0]}
 timeout 360 "$python" benchmarks/bench_cuda.py 2>&1 | tee "$out/bench.log"
 bench=${PIPESTATUS[0]}

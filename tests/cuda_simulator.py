@@ -1,7 +1,8 @@
 """Run eetrack's CUDA kernels in numba-cuda's simulator, without a GPU.
 
     NUMBA_ENABLE_CUDASIM=1 python tests/cuda_simulator.py benchmarks/bench_cuda.py --quick
-    NUMBA_ENABLE_CUDASIM=1 python tests/cuda_simulator.py -m pytest tests/test_cuda_backend.py
+    NUMBA_ENABLE_CUDASIM=1 python tests/cuda_simulator.py \
+        -m pytest tests/observation/image/test_cuda_backend.py
 
 The simulator (``NUMBA_ENABLE_CUDASIM=1``, read when numba is imported) runs a kernel as Python,
 one thread per CUDA thread, and hands it its arrays wrapped in objects that numba's compiled
@@ -9,8 +10,8 @@ functions cannot take. The kernels of :mod:`eetrack.observation.image.cuda_backe
 functions (the per-view functions of the CPU kernels), so :func:`hand_over_arrays` makes the
 simulator hand over the arrays themselves. The simulated threads then run the CPU's compiled
 code: values equal the CPU kernels' to the bit, and what the simulator checks is the rest (the
-kernels as launched, the host side). ``tests/test_cuda_backend.py`` uses it; run by hand as
-above, it runs a script or a module (``-m``) with its arguments under the simulator.
+kernels as launched, the host side). ``tests/observation/image/test_cuda_backend.py`` uses it;
+run by hand as above, it runs a script or a module (``-m``) with its arguments under the simulator.
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """The package's layout: imports flow downwards through the layers, no module imports in a circle.
 
 Every import counts, also those inside functions (call-time imports), so a cycle cannot hide in
-one. The layers, lowest first, are those of ``docs/data-flow.md``.
+one. The layers, lowest first, are those of ``docs/data-flow.md``. Folders stay small (at most
+12 modules, ``io/`` under 3,500 lines) and ``tests/`` mirrors the package.
 """
 
 import ast
@@ -11,6 +12,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "eetrack"
+TESTS = Path(__file__).resolve().parent
 
 DATA_FLOW = PACKAGE.parents[1] / "docs" / "data-flow.md"
 
@@ -24,6 +26,11 @@ def _documented_layers() -> tuple[str, ...]:
 #: lowest first: a module may import its own layer and those before it, never those after
 LAYERS = _documented_layers()
 MAX_LINES = 600
+MAX_FOLDER_MODULES = 12
+MAX_IO_LINES = 3500
+#: the cross-cutting tests at ``tests/``'s root: whole runs through several layers, the layout
+END_TO_END = {"test_golden", "test_reproducibility", "test_bad_input", "test_user_data",
+              "test_layout", "test_compare_pose2sim"}
 
 
 def _modules() -> dict[str, Path]:
@@ -119,3 +126,56 @@ def test_small_modules_and_a_thin_top_level():
     assert len(top) <= 4, top
     subpackages = [p for p in PACKAGE.iterdir() if (p / "__init__.py").exists()]
     assert len(subpackages) >= 5
+
+
+def _packages() -> list[Path]:
+    return [p.parent for p in PACKAGE.rglob("__init__.py")]
+
+
+def test_no_folder_has_more_than_12_modules():
+    counts = {p.relative_to(PACKAGE.parent).as_posix(): len(
+        [m for m in p.glob("*.py") if m.name != "__init__.py"]) for p in _packages()}
+    assert {k: v for k, v in counts.items() if v > MAX_FOLDER_MODULES} == {}
+
+
+def test_io_holds_under_3500_lines():
+    lines = sum(len(p.read_text().splitlines()) for p in (PACKAGE / "io").rglob("*.py"))
+    assert lines < MAX_IO_LINES, lines
+
+
+def _tested_name_exists(folder: Path, stem: str) -> bool:
+    """``test_<name>`` or ``test_<name>_<aspect>``, where ``<name>`` is a module or package of
+    ``folder``."""
+    name = stem.removeprefix("test_")
+    names = {p.stem for p in folder.glob("*.py") if p.name != "__init__.py"}
+    names |= {p.name for p in folder.iterdir() if (p / "__init__.py").exists()}
+    return any(name == n or name.startswith(f"{n}_") for n in names)
+
+
+def test_the_tests_mirror_the_package():
+    misplaced = []
+    for path in TESTS.rglob("test_*.py"):
+        where = path.parent.relative_to(TESTS)
+        folder = PACKAGE / where
+        if where == Path(".") and path.stem in END_TO_END:
+            continue
+        if not (folder / "__init__.py").exists() or not _tested_name_exists(folder, path.stem):
+            misplaced.append(path.relative_to(TESTS).as_posix())
+    assert misplaced == []
+    assert {p.stem for p in TESTS.glob("test_*.py")} >= END_TO_END
+
+
+def test_test_folders_are_packages():
+    """Same-named test files in two folders stay two modules (``tests.motion.test_prior``...)."""
+    folders = {p.parent for p in TESTS.rglob("test_*.py")}
+    assert sorted(str(f) for f in folders if not (f / "__init__.py").exists()) == []
+
+
+def test_the_mirror_rule_sees_a_misplaced_test(tmp_path):
+    (tmp_path / "a.py").write_text("")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "__init__.py").write_text("")
+    assert _tested_name_exists(tmp_path, "test_a") and _tested_name_exists(tmp_path, "test_a_fast")
+    assert _tested_name_exists(tmp_path, "test_sub")
+    assert not _tested_name_exists(tmp_path, "test_b")
+    assert not _tested_name_exists(tmp_path, "test_ab")

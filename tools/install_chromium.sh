@@ -1,5 +1,5 @@
 #!/bin/sh
-# Install Debian's chromium for the viewer's browser tests (tests/test_viewer.py), if absent.
+# Install Debian's chromium for the viewer's browser tests (tests/export/test_viewer.py), if absent.
 #
 # Called by `make test`. As root on Debian/Ubuntu it runs apt-get; elsewhere it only says what
 # is missing. It never fails: without chromium the browser tests are skipped with the reason.
@@ -16,6 +16,6 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
         exit 0
     fi
 fi
-echo "chromium is not installed (and could not be): tests/test_viewer.py skips its browser" \
+echo "chromium is not installed (and could not be): tests/export/test_viewer.py skips its browser" \
      "tests; install it with: apt-get install chromium" >&2
 exit 0

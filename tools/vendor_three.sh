@@ -1,5 +1,5 @@
 #!/bin/sh
-# Re-vendor three.js for the 3D viewer (eetrack.reporting.viewer) from the npm registry.
+# Re-vendor three.js for the 3D viewer (eetrack.export.viewer) from the npm registry.
 #
 # The classes of three.js the viewer uses (the list in entry.js below: add to it when the viewer's
 # script needs another) and OrbitControls are bundled by esbuild into one minified classic script

@@ -1,4 +1,4 @@
-// eetrack's 3D viewer: the page's script (eetrack.reporting.viewer). Runs after three.js's
+// eetrack's 3D viewer: the page's script (eetrack.export.viewer). Runs after three.js's
 // bundle, which defines the global THREE. The data is the JSON of viewer_data(); the world is
 // Z-up, metres. window.eetrackViewer is the page's interface to tests and screenshots.
 (function () {

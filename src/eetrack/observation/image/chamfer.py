@@ -118,7 +118,7 @@ def select_edge_points(edges: np.ndarray, contour_xy: np.ndarray, band_px: float
 
     A pixel is near when it is closer than ``band_px`` to one of the contour samples (the
     criterion of a k-d tree query with ``distance_upper_bound=band_px``, which
-    ``tests/test_likelihoods.py`` compares it with).
+    ``tests/observation/image/test_chamfer.py`` compares it with).
 
     Parameters
     ----------

@@ -7,11 +7,11 @@ runs for one camera view (:func:`eetrack.observation.image.chamfer.view_error`,
 :func:`eetrack.observation.image.silhouette.view_silhouette_error`), compiled by numba for the GPU,
 with its work buffers in the thread's local memory. There is no second copy of the likelihood
 to keep in step: the CPU tests check the arithmetic that the GPU runs, and
-``tests/test_cuda_backend.py`` compiles these kernels to PTX (with NVIDIA's compiler from the
-wheels of ``numba-cuda[cu12]``, no GPU needed), runs them in numba-cuda's simulator (no GPU
-either: the kernels as launched, the host side and the tracker's GPU path give the CPU's
-values to the bit) and, where a GPU is present, compares their values with the CPU kernels'.
-The ``cuda`` extra (``pip install -e ".[cuda]"``) installs the wheels.
+``tests/observation/image/test_cuda_backend.py`` compiles these kernels to PTX (with NVIDIA's
+compiler from the wheels of ``numba-cuda[cu12]``, no GPU needed), runs them in numba-cuda's
+simulator (no GPU either: the kernels as launched, the host side and the tracker's GPU path
+give the CPU's values to the bit) and, where a GPU is present, compares their values with the
+CPU kernels'. The ``cuda`` extra (``pip install -e ".[cuda]"``) installs the wheels.
 
 Why numba's CUDA target and not CuPy or PyTorch: the likelihood is numba code, written per
 view with early outs (occlusion candidates, runs of visible samples, grid cells) that array

@@ -29,7 +29,7 @@ from eetrack.observation.image.chamfer import (
     select_edge_points,
 )
 from eetrack.observation.image.features import distance_map
-from poses import make_pose
+from tests.poses import make_pose
 
 SHAPE = BodyShape()
 RADII = SHAPE.radii_array()

@@ -15,7 +15,7 @@ from eetrack.geometry.projection import (
     part_ends,
     project_parts,
 )
-from poses import make_pose
+from tests.poses import make_pose
 
 SHAPE = BodyShape()
 RADII = SHAPE.radii_array()

@@ -17,7 +17,7 @@ from eetrack.io.keypoint_layouts import JOINT_SOURCES, LAYOUTS
 from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.evaluation import joint_errors_mm
-from simulated_keypoints import simulated_keypoints
+from tests.simulated_keypoints import simulated_keypoints
 
 QUICK = {"particles": 150, "layers": 4, "chamfer": {"edge_points": 40}, "seed": 1}
 

@@ -24,7 +24,13 @@ from eetrack.inference.tracker import TrackConfig
 from eetrack.motion.prior import load_prior
 from eetrack.reporting.evaluation import joint_errors_mm
 from eetrack.reporting.humaneva_benchmark import TERM_POINTS, prior_training_clips, run_benchmark
-from test_humaneva import R_M, known_joints, markers_from_joints, write_mat, write_walking_trial
+from tests.datasets.test_humaneva import (
+    R_M,
+    known_joints,
+    markers_from_joints,
+    write_mat,
+    write_walking_trial,
+)
 
 FRAMES = "6:13"  # 8 synced frames; frame 11 (GT frame 9 of test_humaneva) is made invalid
 OTHER_ROWS = 160  # mocap rows of the training trial (120 Hz)

@@ -45,7 +45,7 @@ from eetrack.observation.image.silhouette import (
     interior_template,
     silhouette_errors,
 )
-from test_likelihoods import (
+from tests.observation.image.test_chamfer import (
     MAX_D,
     OBSERVED,
     RADII,
@@ -112,9 +112,9 @@ import numba
 import numpy as np
 
 sys.path.insert(0, sys.argv[1])
-from cuda_simulator import hand_over_arrays
+from tests.cuda_simulator import hand_over_arrays
 hand_over_arrays()
-from test_cuda_backend import gpu_and_cpu_values
+from tests.observation.image.test_cuda_backend import gpu_and_cpu_values
 from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.image import cuda_backend
@@ -313,8 +313,9 @@ def test_kernels_as_simulated_give_the_cpu_values_and_tracks(small_sequence, tmp
     # holds code without them, which numba would load)
     env = {**os.environ, "NUMBA_ENABLE_CUDASIM": "1", "NUMBA_BOUNDSCHECK": "1",
            "NUMBA_CACHE_DIR": str(tmp_path / "numba_cache")}
-    run = subprocess.run([sys.executable, "-c", SIMULATOR_SCRIPT, str(Path(__file__).parent),
-                          str(small_sequence)], capture_output=True, text=True, timeout=900,
+    root = Path(__file__).resolve().parents[3]
+    run = subprocess.run([sys.executable, "-c", SIMULATOR_SCRIPT, str(root), str(small_sequence)],
+                         capture_output=True, text=True, timeout=900,
                          env=env)
     assert run.returncode == 0, run.stderr[-3000:]
     assert run.stdout.splitlines() == [

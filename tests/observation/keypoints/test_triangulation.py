@@ -11,7 +11,7 @@ from eetrack.observation.keypoints.triangulation import (
     triangulate_joints,
     triangulate_points,
 )
-from poses import make_pose
+from tests.poses import make_pose
 
 DIST = np.array([-0.21, 0.07, 0.0012, -0.0009, -0.012])
 TARGET = np.array([0.0, 0.0, 1.5])

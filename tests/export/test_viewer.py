@@ -38,7 +38,7 @@ from eetrack.geometry.body import (
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.projection import part_ends
 from eetrack.io.sequence import GroundTruth, SequenceFolder, write_sequence
-from poses import make_pose
+from tests.poses import make_pose
 
 SHAPE = BodyShape()
 T, FIRST, SIZE = 12, 3, (160, 120)

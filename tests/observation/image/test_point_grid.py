@@ -36,7 +36,7 @@ from eetrack.geometry.projection import (
 )
 from eetrack.observation.image.chamfer import MIN_VISIBLE, chamfer_errors
 from eetrack.observation.image.point_grid import cell_range, pack_points, point_grid
-from poses import make_pose
+from tests.poses import make_pose
 
 SHAPE = BodyShape()
 RADII = SHAPE.radii_array()

@@ -27,7 +27,7 @@ from eetrack.observation.limbs.patches import (
     limb_patches,
     normalise_patches,
 )
-from poses import make_pose
+from tests.poses import make_pose
 
 SHAPE = BodyShape()
 

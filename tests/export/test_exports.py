@@ -16,7 +16,7 @@ from eetrack.geometry.cameras import Camera
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.io.sequence import GroundTruth, write_sequence
 from eetrack.io.trc import read_trc
-from poses import make_pose
+from tests.poses import make_pose
 
 SHAPE = BodyShape(lengths={**BodyShape().lengths, "l_thigh": 0.45, "r_upperarm": 0.31})
 FIRST, T, FPS = 10, 12, 25.0

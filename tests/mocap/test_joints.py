@@ -15,7 +15,7 @@ from eetrack.mocap.joints import (
     load_mocap,
     resample,
 )
-from test_bvh import POS, write_bvh
+from tests.mocap.test_bvh import POS, write_bvh
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 ROT = ("Zrotation", "Xrotation", "Yrotation")

@@ -8,7 +8,7 @@ from eetrack.geometry.kinematics import impose_lengths
 from eetrack.geometry.limbs import LIMB_JOINTS, limb_joints, limb_states_from_joints
 from eetrack.inference.endeffectors import LimbEstimate
 from eetrack.inference.fusion import fuse_end_effectors, joint_spread
-from poses import make_pose
+from tests.poses import make_pose
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
 SHAPE = BodyShape()

@@ -107,7 +107,7 @@ def test_track_refines_only_with_keypoints_and_the_section_loads(small_sequence,
 
 
 def test_track_with_keypoints_refines_its_joints(small_sequence):
-    from simulated_keypoints import simulated_keypoints
+    from tests.simulated_keypoints import simulated_keypoints
 
     with SequenceFolder.open(small_sequence) as seq:
         keypoints = simulated_keypoints(seq.cameras, seq.groundtruth.joints,

@@ -11,7 +11,7 @@ from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import read_calibration_toml, write_calibration_toml
 from eetrack.io.sequence import GroundTruth, SequenceError, SequenceFolder, write_sequence
-from poses import make_pose
+from tests.poses import make_pose
 
 W, H = 32, 24
 

@@ -12,7 +12,7 @@ from eetrack.observation.image.silhouette import (
     silhouette_error_reference,
     silhouette_errors,
 )
-from poses import make_pose
+from tests.poses import make_pose
 
 SHAPE = BodyShape()
 SIZE = (320, 240)

@@ -8,7 +8,7 @@ from eetrack.geometry.body import BodyShape, J, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.inference.tracker import TrackConfig
 from eetrack.observation.keypoints.keypoint_term import KeypointConfig, KeypointObservation
-from poses import make_pose
+from tests.poses import make_pose
 
 
 def _cameras():

@@ -7,7 +7,7 @@ import pytest
 
 from eetrack.geometry.body import JOINT_NAMES, BodyShape, J, forward_kinematics
 from eetrack.inference.start import complete_joints, measure_body
-from poses import make_pose
+from tests.poses import make_pose
 
 
 def _walk(shape, n=20, rng=None, jitter_rad=0.05):
