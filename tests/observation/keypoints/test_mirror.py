@@ -7,7 +7,7 @@ from eetrack.geometry.cameras import Camera
 from eetrack.observation.keypoints.mirror import label_checks, unmirror_sequence
 from eetrack.observation.keypoints.people import triangulate_sequence
 from eetrack.observation.keypoints.triangulation import SWAPS, triangulate_joints
-from poses import make_pose
+from tests.poses import make_pose
 
 SIZE = (1280, 960)
 
