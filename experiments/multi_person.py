@@ -35,8 +35,8 @@ import numpy as np
 
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.keypoints import save_keypoints
-from eetrack.io.mocap import load_mocap
-from eetrack.io.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
+from eetrack.mocap.joints import load_mocap
+from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.pipeline.run import run_sequence
 from eetrack.synthetic.crowd import crossing_walks, synthesize_people
 from eetrack.synthetic.detections import simulated_people_keypoints

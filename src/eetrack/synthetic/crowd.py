@@ -8,7 +8,7 @@ both lines at x = -0.9 m (crossing them while the others are 1.4 m away, and hid
 cameras on the far side), a fourth the other way at x = 0.9 m; more are placed on a circle.
 :func:`synthesize_people` renders them with their own looks (a z-buffer over all bodies,
 :func:`eetrack.synthetic.render.render_people`) and writes the sequence folder with
-``groundtruth_people.npz`` (:mod:`eetrack.io.people_truth`); ``alone = p`` renders the same
+``groundtruth_people.npz`` (:mod:`eetrack.datasets.people_truth`); ``alone = p`` renders the same
 scene (room, looks, cameras) with person ``p`` only, as a single-person sequence with its
 ``groundtruth.npz``: the reference a multi-person run is compared with.
 """
@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.cameras import Camera
-from eetrack.io.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
+from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.io.sequence import write_sequence
 from eetrack.synthetic.render import pixel_rays, render_people, sensor_effects
 from eetrack.synthetic.room import room_background
