@@ -33,10 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.keypoints import save_keypoints
 from eetrack.mocap.joints import load_mocap
-from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.pipeline.run import run_sequence
 from eetrack.synthetic.crowd import crossing_walks, synthesize_people
 from eetrack.synthetic.detections import simulated_people_keypoints

@@ -110,9 +110,10 @@ def _print_people(report: dict, out: Path) -> None:
         score = scores.get(person["id"], {})
         error = (f", mean joint error {score['mean_error_mm']:.1f} mm against truth person "
                  f"{score['truth_id']}" if score.get("truth_id") is not None else "")
-        where = f" -> {out / person['folder']}" if "folder" in person else ""
-        print(f"person {person['id']}: frames {person['first_frame']}-{person['last_frame']}"
-              f"{error}{where}")
+        if "folder" not in person:
+            continue  # said in the notes
+        first, last = person["tracked_frames"]
+        print(f"person {person['id']}: frames {first}-{last}{error} -> {out / person['folder']}")
     for note in report["notes"]:
         print(note)
     print(f"results in {out}")

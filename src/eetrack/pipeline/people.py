@@ -4,7 +4,8 @@
 output folder and opens the sequence first):
 
 1. the detections of several people: the keypoints given (OpenPose / Pose2Sim JSON holds
-   ``people[]``), else the sequence's ``keypoints2d_people.npz``, else the built-in detector run
+   ``people[]``), else the sequence's ``keypoints2d_people.npz``, else its ``keypoints2d.npz``
+   unless the one-person BlazePose wrote it (an import's JSON), else the built-in detector run
    per person's region (:func:`eetrack.observation.keypoints.people_detector.detect_people`),
    saved into the sequence for the next run;
 2. their association across views and over time
@@ -44,13 +45,13 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.config.configfile import save_config, to_dict
+from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.inference.start import first_rooted
 from eetrack.inference.tracker import TrackConfig, TrackResult, track
-from eetrack.config.configfile import save_config, to_dict
 from eetrack.io.calibration import calibration_digest
 from eetrack.io.keypoints import Keypoints2D, load_keypoints, save_keypoints
-from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.observation.keypoints.association import (
     PeopleAssociation,
     PersonTrack,
@@ -113,6 +114,9 @@ def people_keypoints(sequence, given: Keypoints2D | None, progress: bool) -> Key
     path = sequence.path / PEOPLE_KEYPOINTS_FILE
     if path.exists():
         return sequence.fitting_keypoints(load_keypoints(path), path)
+    own = sequence.keypoints  # an import's OpenPose JSON holds everybody; BlazePose's one person
+    if own is not None and own.detector != "mediapipe":
+        return own
     try:
         found = detect_people(sequence, progress=progress)
     except DetectorUnavailable as err:

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from eetrack.datasets.people_truth import PeopleTruth
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.npzfile import read_arrays
-from eetrack.datasets.people_truth import PeopleTruth
 from eetrack.reporting.outputs import OutputError, evaluate_result
 
 __all__ = ["load_people", "people_run", "refuse_people", "score_people"]

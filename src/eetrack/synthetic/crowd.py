@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.cameras import Camera
-from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.io.sequence import write_sequence
 from eetrack.synthetic.render import pixel_rays, render_people, sensor_effects
 from eetrack.synthetic.room import room_background

@@ -43,9 +43,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from eetrack.config.configfile import check_fields
 from eetrack.geometry.body import J
 from eetrack.geometry.cameras import Camera
-from eetrack.config.configfile import check_fields
 from eetrack.io.keypoints import Keypoints2D, to_joints15
 from eetrack.observation.keypoints.people import MIN_JOINTS, person_distances, select_person
 from eetrack.observation.keypoints.triangulation import (
