@@ -126,3 +126,27 @@ def test_a_person_entering_in_the_last_frames_is_not_tracked_but_reported(scene,
                           figures=False, progress=False)
     assert len(report["people"]) == 1
     assert any(f"from frame {FRAMES - 2} on" in note for note in report["notes"])
+
+
+def test_an_imports_keypoints_of_everybody_are_taken_and_blazeposes_one_person_not(scene,
+                                                                                  tmp_path):
+    import shutil
+
+    from eetrack.io.keypoints import KEYPOINTS_FILE
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.pipeline.people import people_keypoints
+
+    path, _, _, keypoints = scene
+    copy = shutil.copytree(path, tmp_path / "seq")
+    save_keypoints(copy / KEYPOINTS_FILE, keypoints)  # as `eetrack import pose2sim` writes JSON
+    with SequenceFolder.open(copy) as seq:
+        np.testing.assert_array_equal(people_keypoints(seq, None, False).xy, keypoints.xy)
+    one = Keypoints2D(keypoints.xy[:, :, :1], keypoints.confidence[:, :, :1], keypoints.layout,
+                      keypoints.names, keypoints.camera_names, "mediapipe")
+    save_keypoints(copy / KEYPOINTS_FILE, one)
+    with SequenceFolder.open(copy) as seq, pytest.MonkeyPatch.context() as patch:
+        patch.setattr("eetrack.pipeline.people.detect_people",
+                      lambda sequence, progress: keypoints)  # the region detector runs instead
+        np.testing.assert_array_equal(people_keypoints(seq, None, False).xy, keypoints.xy)
+    saved = np.load(copy / "keypoints2d_people.npz")  # for the next run
+    np.testing.assert_array_equal(saved["xy"], keypoints.xy)
