@@ -184,8 +184,9 @@ def track_people(sequence, config: TrackConfig, selected: range,
                      f"{association.config.confirm_frames} frames before the end: not tracked")
     if association.unexplained:
         notes.append(f"in {len(association.unexplained)} frames a detection was explained by "
-                     "no person seen in two or more views (someone seen by one camera only, or "
-                     "a false detection): not tracked")
+                     "no person seen in two or more views (someone seen by one camera only, a "
+                     "person's detection where a nearer one hides it, or a false detection): "
+                     "not tracked")
     return PeopleResult(np.array(list(selected)), association.people, runs, notes, association,
                         time.perf_counter() - start)
 
