@@ -232,13 +232,13 @@ def test_a_file_saved_into_out_during_the_run_is_kept(small_sequence, result, tm
     out = tmp_path / "run"
     out.mkdir()
     check_output_folder(out)
-    real = outputs._write_into
+    real = outputs.write_files
 
     def meanwhile(*args, **kwargs):  # the user saves a file into the empty --out
         (out / "mine.txt").write_text("mine")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(outputs, "_write_into", meanwhile)
+    monkeypatch.setattr(outputs, "write_files", meanwhile)
     with SequenceFolder.open(small_sequence) as seq, pytest.raises(WriteError) as err:
         write_outputs(out, seq, result[0], result[1], figures=False)
     assert snapshot(out) == {"mine.txt": b"mine"}
