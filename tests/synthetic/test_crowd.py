@@ -74,7 +74,7 @@ def test_a_render_of_two_people_holds_their_truth_and_each_alone(tmp_path):
         assert two.groundtruth is None
         assert not np.array_equal(one.image(1, 0), two.image(1, 0))
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
-    with pytest.raises(SequenceError, match="bad.npz"):
+    with pytest.raises(SequenceError, match=r"bad\.npz"):
         PeopleTruth.load(tmp_path / "bad.npz")
     with pytest.raises(ValueError, match="person_ids"):
         PeopleTruth(people, person_ids=[3, 3])
