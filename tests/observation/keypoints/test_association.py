@@ -119,3 +119,19 @@ def test_simulated_detections_hide_the_person_behind():
     assert (keypoints.confidence[:, 0].max(axis=-1) > 0).sum(axis=1).tolist() == [1] * 5
     alone = simulated_people_keypoints(far[None], [camera], np.random.default_rng(0))
     assert (alone.confidence > 0).sum(axis=-1).min() >= 13  # all but the BODY_25B pelvis/head
+
+
+@pytest.mark.filterwarnings("ignore:.*decodes as 1080x1920:UserWarning")
+def test_the_real_one_person_trial_is_one_person_despite_false_detections(shared_data, tmp_path):
+    from eetrack.datasets.pose2sim import import_pose2sim
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.observation.keypoints.association import associate
+    from tests.datasets.test_pose2sim import _project
+
+    project = _project(shared_data / "pose2sim-balancing", tmp_path / "project")
+    seq = import_pose2sim(project, tmp_path / "seq", link=True, image_scale=0.5)
+    with SequenceFolder.open(seq) as sequence:
+        keypoints = sequence.keypoints
+        assert (keypoints.confidence > 0).any(axis=-1).sum(axis=-1).max() >= 2  # OpenPose's extras
+        association = associate(keypoints, sequence.cameras)
+    assert [(p.first_frame, p.last_frame) for p in association.people] == [(0, 99)]
