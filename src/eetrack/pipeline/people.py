@@ -222,8 +222,13 @@ def write_people(out: Path, sequence, config: TrackConfig, result: PeopleResult,
         "calibration_sha256": calibration_digest(sequence.path),
         "people": [_person_entry(p, r) for p, r in zip(result.people, result.runs, strict=True)],
         "notes": result.notes,
-        "seconds_per_frame": result.seconds / max(len(result.frames) - 1, 1),
-        "seconds_per_person_frame": result.seconds / max(tracked_frames, 1),
+        # as one run's: the filters' seconds per tracked frame (start and refinement apart),
+        # all people together; the wall time of the runs (starts and refinements included)
+        "seconds_per_frame": float(sum(np.sum(r.seconds_per_frame) for _, r in tracked)
+                                   / max(len(result.frames) - 1, 1)),
+        "seconds_per_person_frame": float(sum(np.sum(r.seconds_per_frame) for _, r in tracked)
+                                          / max(tracked_frames, 1)),
+        "seconds_wall": result.seconds,
         "likelihood_evaluations_per_frame": float(sum(
             np.sum(r.evaluations_per_frame) for _, r in tracked) / max(len(result.frames) - 1, 1)),
     }
