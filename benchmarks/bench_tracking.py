@@ -26,7 +26,8 @@ from eetrack.geometry.projection import default_template, project_parts
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.sequence import SequenceFolder, body_shape_for
 from eetrack.motion.random_walk import RandomWalk
-from eetrack.observation.image.chamfer import chamfer_error_reference, chamfer_errors
+from eetrack.observation.image.chamfer import chamfer_errors
+from eetrack.observation.image.chamfer_reference import chamfer_error_reference
 from eetrack.observation.image.features import FeatureExtractor
 from eetrack.observation.image.image_model import ImageObservation
 from eetrack.observation.image.silhouette import interior_template

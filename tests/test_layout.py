@@ -2,7 +2,8 @@
 
 Every import counts, also those inside functions (call-time imports), so a cycle cannot hide in
 one. The layers, lowest first, are those of ``docs/data-flow.md``. Folders stay small (at most
-12 modules, ``io/`` under 3,500 lines) and ``tests/`` mirrors the package.
+12 modules, ``io/`` under 3,500 lines), functions too (at most 80 lines), and ``tests/`` mirrors
+the package.
 """
 
 import ast
@@ -28,6 +29,7 @@ LAYERS = _documented_layers()
 MAX_LINES = 600
 MAX_FOLDER_MODULES = 12
 MAX_IO_LINES = 3500
+MAX_FUNCTION_LINES = 80
 #: the cross-cutting tests at ``tests/``'s root: whole runs through several layers, the layout
 END_TO_END = {"test_golden", "test_reproducibility", "test_bad_input", "test_user_data",
               "test_layout", "test_compare_pose2sim"}
@@ -126,6 +128,28 @@ def test_small_modules_and_a_thin_top_level():
     assert len(top) <= 4, top
     subpackages = [p for p in PACKAGE.iterdir() if (p / "__init__.py").exists()]
     assert len(subpackages) >= 5
+
+
+def _long_functions(source: str) -> dict[str, int]:
+    """The functions and methods (at any depth) of ``source`` over ``MAX_FUNCTION_LINES`` lines,
+    from ``def`` to their last line, with their lengths."""
+    return {node.name: node.end_lineno - node.lineno + 1 for node in ast.walk(ast.parse(source))
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES}
+
+
+def test_no_function_over_80_lines():
+    long = {f"{p.relative_to(PACKAGE).as_posix()}:{name}": n for p in PACKAGE.rglob("*.py")
+            for name, n in _long_functions(p.read_text()).items()}
+    assert long == {}
+
+
+def test_the_function_rule_sees_a_long_function():
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES - 1))
+    assert _long_functions(f"def short():\n{body}") == {}
+    nested = f"class A:\n    def long(self):\n    {body}        y = 0\n"
+    assert _long_functions(nested.replace("\n    x", "\n        x")) == {
+        "long": MAX_FUNCTION_LINES + 1}
 
 
 def _packages() -> list[Path]:

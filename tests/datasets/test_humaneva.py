@@ -20,7 +20,7 @@ from eetrack.datasets.humaneva.joints import (
     official_terms_mm,
     torso_offset,
 )
-from eetrack.datasets.humaneva.layout import HumanEvaError, frame_range, locate, read_calibration
+from eetrack.datasets.humaneva.layout import HumanEvaError, locate, partition_frames, read_camera
 from eetrack.datasets.humaneva.measurements import read_measurements
 from eetrack.datasets.humaneva.mocap import Mocap, read_mocap
 from eetrack.datasets.humaneva.pose import PHYSICAL_MARKERS, SEGMENTS
@@ -266,7 +266,7 @@ def tree(tmp_path_factory):
 
 # ------------------------------------------------------------------------------------ tests
 def test_calibration_projects_like_bouguet(tree):
-    cam = read_calibration(tree / "S1" / "Calibration_Data" / "C1.cal")
+    cam = read_camera(tree / "S1" / "Calibration_Data" / "C1.cal")
     np.testing.assert_allclose(cam.t, np.array(EXTRINSICS["C1"][1]) / 1000, atol=1e-12)
     np.testing.assert_allclose(cam.centre, [4.0622, 0.6632, 1.5284], atol=1e-4)
     X = np.array([120.0, -250.0, 1100.0])  # mm
@@ -483,15 +483,15 @@ def test_official_terms_and_joint_errors_agree_where_they_name_the_same_point(tr
 
 
 def test_partitions_and_measurements(tree):
-    assert frame_range("S1", "Walking", 1, "validate") == (6, 590)
-    assert frame_range("S1", "Walking", 1, "train") == (591, 1203)
-    assert frame_range("S3", "Box", 2, "test") == (6, 753)
-    assert frame_range("S2", "Jog", 3, "train") == (1, 1573)
-    assert frame_range("S4", "Combo", 2, "test") == (6, 1102)
+    assert partition_frames("S1", "Walking", 1, "validate") == (6, 590)
+    assert partition_frames("S1", "Walking", 1, "train") == (591, 1203)
+    assert partition_frames("S3", "Box", 2, "test") == (6, 753)
+    assert partition_frames("S2", "Jog", 3, "train") == (1, 1573)
+    assert partition_frames("S4", "Combo", 2, "test") == (6, 1102)
     with pytest.raises(HumanEvaError, match="no 'validate' partition"):
-        frame_range("S4", "Walking", 1, "validate")
+        partition_frames("S4", "Walking", 1, "validate")
     with pytest.raises(HumanEvaError, match="trial 2 has no 'train'"):
-        frame_range("S1", "Walking", 2, "train")
+        partition_frames("S1", "Walking", 2, "train")
     trial = HumanEvaTrial.open(tree, "S1", "Walking", 1)
     assert trial.measurements["LShoulderOffset"] == 46.0
     radii = trial.body_radii()
@@ -536,7 +536,7 @@ def test_errors(tree, tmp_path):
         read_measurements(tmp_path / "S1.mp")
     write_numbers(tmp_path / "C9.cal", INTRINSICS)
     with pytest.raises(HumanEvaError, match=r"C9\.cal: HumanEva \.cal must hold 22 numbers"):
-        read_calibration(tmp_path / "C9.cal")
+        read_camera(tmp_path / "C9.cal")
 
 
 def test_convert_writes_a_sequence(tree, tmp_path):

@@ -81,14 +81,8 @@ def _add_view_command(sub) -> None:
     p.set_defaults(func=cmd_view)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``eetrack`` command's parser: every command, its options and its ``func``."""
-    parser = Parser(prog="eetrack", description=__doc__,
-                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--debug", action="store_true",
-                        help="show the traceback of an error instead of one line")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_demo_and_synth_commands(sub) -> None:
+    """``eetrack demo`` and ``eetrack synth``: synthetic walks."""
     p = sub.add_parser("demo", help="synthesise a walk, track it, evaluate and plot")
     p.add_argument("--out", default="demo_output", help="output folder (default demo_output)")
     p.add_argument("--frames", type=track_length, default=100,
@@ -111,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
     p.set_defaults(func=cmd_synth)
 
+
+def _add_training_commands(sub) -> None:
+    """``eetrack train-prior`` and ``eetrack train-appearance``."""
     p = sub.add_parser("train-prior", help="learn the PCA motion prior (eqs. 6-8) from mocap")
     p.add_argument("mocap", nargs="+", help="BVH files")
     p.add_argument("--out", required=True, help="prior file to write (.npz)")
@@ -131,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--components", type=count, default=15)
     p.set_defaults(func=cmd_train_appearance)
 
+
+def _add_tracking_commands(sub) -> None:
+    """``eetrack track``, ``eetrack detect`` and ``eetrack evaluate``."""
     p = sub.add_parser("track", help="track a sequence folder")
     p.add_argument("sequence")
     p.add_argument("--out", required=True)
@@ -165,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sequence")
     p.set_defaults(func=cmd_evaluate)
 
+
+def _add_export_command(sub) -> None:
+    """``eetrack export``: an output folder as TRC, C3D, BVH, CSV or video."""
     p = sub.add_parser("export", help="write an output folder as TRC, C3D, BVH, CSV or an overlay "
                                       "video")
     p.add_argument("output", help="the output folder of eetrack track")
@@ -181,8 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace an existing --out file (outside the output folder)")
     p.set_defaults(func=cmd_export)
 
-    _add_view_command(sub)
 
+def _add_import_commands(sub) -> None:
+    """``eetrack import pose2sim`` and ``eetrack humaneva convert|benchmark``."""
     importer = sub.add_parser("import", help="make a sequence folder from another tool's project"
                               ).add_subparsers(dest="import_command", required=True)
     p = importer.add_parser("pose2sim", help="a Pose2Sim trial folder (calibration, videos, "
@@ -216,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_humaneva_benchmark)
 
+
+def _add_batch_command(sub) -> None:
+    """``eetrack batch``: many sequences and configurations on Dask."""
     p = sub.add_parser("batch", help="track many sequences and/or configurations on a Dask "
                                      "cluster (exit status 1 if a trial failed)",
                        description="Every sequence under every --configs file, each as "
@@ -234,4 +241,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="TOML configuration files; every sequence runs under each")
     _add_tracking_options(p)
     p.set_defaults(func=cmd_batch)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``eetrack`` command's parser: every command, its options and its ``func``."""
+    parser = Parser(prog="eetrack", description=__doc__,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error instead of one line")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_demo_and_synth_commands(sub)
+    _add_training_commands(sub)
+    _add_tracking_commands(sub)
+    _add_export_command(sub)
+    _add_view_command(sub)
+    _add_import_commands(sub)
+    _add_batch_command(sub)
     return parser

@@ -19,8 +19,6 @@ is padded to even numbers of pixels, which H.264 needs.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -34,7 +32,7 @@ from eetrack.export.exports import (
     load_output,
 )
 from eetrack.geometry.projection import NEAR_M, default_template, project_parts
-from eetrack.io.safe_write import check_target, public_mode
+from eetrack.io.safe_write import atomic_path, check_target
 from eetrack.io.sequence import SequenceError, SequenceFolder
 from eetrack.reporting.overlays import (
     GROUNDTRUTH_COLOR,
@@ -55,31 +53,71 @@ TRACKED_COLOR: tuple[int, int, int] = (255, 255, 255)
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
-def _open_writer(path: Path, fps: float, size: tuple[int, int]
-                 ) -> tuple[cv2.VideoWriter, Path, Path, str]:
-    """The first codec of :data:`CODECS` that OpenCV opens (only MJPG for an .avi target).
+class _CodecUnavailable(Exception):
+    """OpenCV cannot open a writer of this codec: try the next one."""
 
-    Returns the writer, the temporary file it writes (created exclusively beside the target),
-    the target of that codec's suffix and the FourCC.
+
+def _write_video(grids, path: Path, fps: float, frames: int) -> tuple[Path, str]:
+    """Write the video frames ``grids`` with the first codec of :data:`CODECS` that OpenCV opens.
+
+    Only MJPG for an .avi target. The video is written atomically
+    (:func:`eetrack.io.safe_write.atomic_path`) and, before it replaces anything, read back
+    whole: OpenCV's writer reports no write error (a full disk gives a cut, unplayable file).
+
+    Parameters
+    ----------
+    grids : iterator of ndarray of shape (H, W, 3) uint8
+        The frames, one size (even numbers of pixels).
+    path : Path
+        The target; its suffix becomes that of the codec used.
+    fps : float
+    frames : int
+        How many frames ``grids`` yields.
+
+    Returns
+    -------
+    (Path, str)
+        The file written and the codec's FourCC.
+
+    Raises
+    ------
+    ExportError
+        If no codec opens, or fewer than ``frames`` frames can be read back.
     """
     codecs = CODECS if path.suffix.lower() == ".mp4" else CODECS[-1:]
+    first = next(grids)
+    size = first.shape[1::-1]
+    for fourcc, codec_suffix in codecs:
+        target = check_target(path.with_suffix(codec_suffix))
+        try:
+            with atomic_path(target) as temporary:
+                writer = _open_writer(temporary, fourcc, fps, size)
+                try:
+                    writer.write(first)
+                    for grid in grids:
+                        writer.write(grid)
+                finally:
+                    writer.release()
+                _check_readable(temporary, target, frames)
+        except _CodecUnavailable:
+            continue
+        return target, fourcc
+    raise ExportError(f"{path}: OpenCV could not open a video writer for "
+                      f"{', '.join(c for c, _ in codecs)}")
+
+
+def _open_writer(path: Path, fourcc: str, fps: float, size: tuple[int, int]) -> cv2.VideoWriter:
+    """OpenCV's writer of ``fourcc`` into ``path``; :class:`_CodecUnavailable` if none opens."""
     level = cv2.utils.logging.getLogLevel()
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # failed tries are normal
     try:
-        for fourcc, codec_suffix in codecs:
-            target = check_target(path.with_suffix(codec_suffix))
-            fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=codec_suffix,
-                                        dir=target.parent)
-            os.close(fd)
-            writer = cv2.VideoWriter(name, cv2.VideoWriter_fourcc(*fourcc), fps, size)
-            if writer.isOpened():
-                return writer, Path(name), target, fourcc
-            writer.release()
-            os.unlink(name)
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, size)
     finally:
         cv2.utils.logging.setLogLevel(level)
-    raise ExportError(f"{path}: OpenCV could not open a video writer for "
-                      f"{', '.join(c for c, _ in codecs)}")
+    if not writer.isOpened():
+        writer.release()
+        raise _CodecUnavailable(fourcc)
+    return writer
 
 
 def _pixels(camera, joints: np.ndarray) -> np.ndarray:
@@ -186,38 +224,23 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
         radius_m = tracked.body(seq).radii_array()
         template = default_template(OVERLAY_TEMPLATE_DENSITY)
         gt = seq.groundtruth if groundtruth else None
-        writer, temporary, written, codec = None, None, target, ""
-        try:
-            for row, frame in enumerate(tqdm(tracked.frames.tolist(), desc="overlay video",
-                                             unit="frame", disable=not progress)):
-                truth = gt.joints[frame] if gt is not None and gt.valid[frame] else None
-                grid = _grid(seq, frame, tracked.joints[row], radius_m, template, truth,
-                             max_width)
-                if writer is None:
-                    writer, temporary, written, codec = _open_writer(target, tracked.fps,
-                                                                     grid.shape[1::-1])
-                writer.write(grid)
-            writer.release()
-            _put_in_place(temporary, written, int(tracked.frames.size))
-        finally:
-            if writer is not None:
-                writer.release()
-            if temporary is not None:
-                temporary.unlink(missing_ok=True)
+        grids = (_grid(seq, frame, tracked.joints[row], radius_m, template,
+                       gt.joints[frame] if gt is not None and gt.valid[frame] else None,
+                       max_width)
+                 for row, frame in enumerate(tqdm(tracked.frames.tolist(), desc="overlay video",
+                                                  unit="frame", disable=not progress)))
+        written, codec = _write_video(grids, target, tracked.fps, int(tracked.frames.size))
     return {"path": written, "codec": codec, "frames": int(tracked.frames.size),
             "fps": tracked.fps}
 
 
-def _put_in_place(temporary: Path, target: Path, frames: int) -> None:
-    """Reopen the written video, count its frames, and only if all are there move it to target.
-
-    OpenCV's writer reports no write error (a full disk gives a cut, unplayable file), so the
-    file is read back whole before it replaces anything.
+def _check_readable(temporary: Path, target: Path, frames: int) -> None:
+    """Reopen the written video and check that all its ``frames`` frames can be read.
 
     Raises
     ------
     ExportError
-        If fewer than ``frames`` frames can be read back.
+        If fewer than ``frames`` frames can be read back (``target`` is left as it was).
     """
     capture = cv2.VideoCapture(str(temporary))
     readable = 0
@@ -229,5 +252,3 @@ def _put_in_place(temporary: Path, target: Path, frames: int) -> None:
     if readable != frames:
         raise ExportError(f"{target}: the video written holds {readable} readable frames of "
                           f"{frames} (a full disk, or a codec failure); nothing was written")
-    os.chmod(temporary, public_mode())
-    os.replace(temporary, target)

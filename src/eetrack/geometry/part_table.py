@@ -324,62 +324,83 @@ def hide_samples(table, occluders, counts, param, groups, members, even, xs, ys,
             if n == 0:
                 continue
             side = 1.0 if g == 0 else -1.0  # the line of contour_point, written as A + B t
-            ax = table[s, C0X] + side * table[s, RHO0] * nx
-            ay = table[s, C0Y] + side * table[s, RHO0] * ny
-            bx = (table[s, C1X] - table[s, C0X]) + side * (table[s, RHO1] - table[s, RHO0]) * nx
-            by = (table[s, C1Y] - table[s, C0Y]) + side * (table[s, RHO1] - table[s, RHO0]) * ny
-            az, bz = table[s, Z0], table[s, Z1] - table[s, Z0]
-            finite = (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(bx)
-                      and math.isfinite(by) and math.isfinite(az) and math.isfinite(bz))
-            slack = _MARGIN * (1.0 + abs(ax) + abs(ay) + abs(bx) + abs(by))
-            zslack = _MARGIN * (1.0 + abs(az) + abs(bz))
-            t_first = param[members[first]]
-            step = param[members[first + 1]] - t_first if n > 1 else 1.0
-            t_lo, t_hi = t_first, t_first  # the samples' range of t: no slab starts wider
-            for i in range(first + 1, first + n):
-                t_lo, t_hi = min(t_lo, param[members[i]]), max(t_hi, param[members[i]])
-            # the line's reciprocals, once for all its occluders' slabs
-            inv_x = 1.0 / bx if abs(bx) >= 1e-12 else 0.0
-            inv_y = 1.0 / by if abs(by) >= 1e-12 else 0.0
-            inv_z = 1.0 / bz if abs(bz) >= 1e-12 else 0.0
-            for c in range(counts[s]):
-                j = occluders[s, c]
-                t0, t1 = t_lo, t_hi
-                if finite:  # each slab only where the ones before left some t
-                    t0, t1 = _slab_inv(ax, bx, inv_x, table[j, XMIN] - slack,
-                                       table[j, XMAX] + slack, t0, t1)
-                    if t0 <= t1:
-                        t0, t1 = _slab_inv(ay, by, inv_y, table[j, YMIN] - slack,
-                                           table[j, YMAX] + slack, t0, t1)
-                    if t0 <= t1 and math.isfinite(table[j, ZMIN]):  # only behind j's nearest point
-                        t0, t1 = _slab_inv(az, bz, inv_z, table[j, ZMIN] - zslack, math.inf, t0,
-                                           t1)
-                    if t0 <= t1:
-                        t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
-                if not t0 <= t1:
-                    continue
-                lo, hi = 0, n - 1
-                if even and n > 1 and step > 0:  # the indices whose t may lie in [t0, t1]
-                    lo = int(max((t0 - t_first) / step - 1.0, 0.0))
-                    hi = int(min((t1 - t_first) / step + 1.0, n - 1.0))
-                for i in range(first + lo, first + hi + 1):
-                    k = members[i]
-                    if keep[k] and not hidden[k] and t0 <= param[k] <= t1:
-                        hidden[k] = _hides(table, j, xs[k], ys[k], zs[k])
+            _hide_side(table, occluders, counts, s, side, nx, ny, first, n, param, members, even,
+                       xs, ys, zs, keep, hidden)
         first, n = groups[s, 2, 0], groups[s, 2, 1]  # cap samples: on a circle around c1
         if n == 0:
             continue
-        cx, cy, rho, z = table[s, C1X], table[s, C1Y], table[s, RHO1], table[s, Z1]
-        reach = rho * (1.0 + _MARGIN) + _MARGIN * (1.0 + abs(cx) + abs(cy))
-        for c in range(counts[s]):
-            j = occluders[s, c]
-            if (z <= table[j, ZMIN] or cx + reach < table[j, XMIN] or cx - reach > table[j, XMAX]
-                    or cy + reach < table[j, YMIN] or cy - reach > table[j, YMAX]):
-                continue  # written as exclusions, so that NaN keeps j as a candidate
-            t0, t1 = _capsule_slabs(table, j, cx, cy, 0.0, 0.0, reach, 0.0, 0.0, 0.0)
-            if not t0 <= t1:
-                continue
-            for i in range(first, first + n):
-                k = members[i]
-                if keep[k] and not hidden[k]:
-                    hidden[k] = _hides(table, j, xs[k], ys[k], zs[k])
+        _hide_cap(table, occluders, counts, s, first, n, members, xs, ys, zs, keep, hidden)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _hide_side(table, occluders, counts, s, side, nx, ny, first, n, param, members, even, xs,
+               ys, zs, keep, hidden):
+    """:func:`hide_samples` for one side line of part ``s``.
+
+    Its ``n`` samples are ``members[first:first + n]``, offset by ``side`` (+1 or -1) times the
+    radius along the normal (nx, ny).
+    """
+    ax = table[s, C0X] + side * table[s, RHO0] * nx
+    ay = table[s, C0Y] + side * table[s, RHO0] * ny
+    bx = (table[s, C1X] - table[s, C0X]) + side * (table[s, RHO1] - table[s, RHO0]) * nx
+    by = (table[s, C1Y] - table[s, C0Y]) + side * (table[s, RHO1] - table[s, RHO0]) * ny
+    az, bz = table[s, Z0], table[s, Z1] - table[s, Z0]
+    finite = (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(bx)
+              and math.isfinite(by) and math.isfinite(az) and math.isfinite(bz))
+    slack = _MARGIN * (1.0 + abs(ax) + abs(ay) + abs(bx) + abs(by))
+    zslack = _MARGIN * (1.0 + abs(az) + abs(bz))
+    t_first = param[members[first]]
+    step = param[members[first + 1]] - t_first if n > 1 else 1.0
+    t_lo, t_hi = t_first, t_first  # the samples' range of t: no slab starts wider
+    for i in range(first + 1, first + n):
+        t_lo, t_hi = min(t_lo, param[members[i]]), max(t_hi, param[members[i]])
+    # the line's reciprocals, once for all its occluders' slabs
+    inv_x = 1.0 / bx if abs(bx) >= 1e-12 else 0.0
+    inv_y = 1.0 / by if abs(by) >= 1e-12 else 0.0
+    inv_z = 1.0 / bz if abs(bz) >= 1e-12 else 0.0
+    for c in range(counts[s]):
+        j = occluders[s, c]
+        t0, t1 = t_lo, t_hi
+        if finite:  # each slab only where the ones before left some t
+            t0, t1 = _slab_inv(ax, bx, inv_x, table[j, XMIN] - slack,
+                               table[j, XMAX] + slack, t0, t1)
+            if t0 <= t1:
+                t0, t1 = _slab_inv(ay, by, inv_y, table[j, YMIN] - slack,
+                                   table[j, YMAX] + slack, t0, t1)
+            if t0 <= t1 and math.isfinite(table[j, ZMIN]):  # only behind j's nearest point
+                t0, t1 = _slab_inv(az, bz, inv_z, table[j, ZMIN] - zslack, math.inf, t0,
+                                   t1)
+            if t0 <= t1:
+                t0, t1 = _capsule_slabs(table, j, ax, ay, bx, by, 0.0, slack, t0, t1)
+        if not t0 <= t1:
+            continue
+        lo, hi = 0, n - 1
+        if even and n > 1 and step > 0:  # the indices whose t may lie in [t0, t1]
+            lo = int(max((t0 - t_first) / step - 1.0, 0.0))
+            hi = int(min((t1 - t_first) / step + 1.0, n - 1.0))
+        for i in range(first + lo, first + hi + 1):
+            k = members[i]
+            if keep[k] and not hidden[k] and t0 <= param[k] <= t1:
+                hidden[k] = _hides(table, j, xs[k], ys[k], zs[k])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _hide_cap(table, occluders, counts, s, first, n, members, xs, ys, zs, keep, hidden):
+    """:func:`hide_samples` for the cap of part ``s``.
+
+    Its ``n`` samples ``members[first:first + n]`` lie on a circle around its end c1.
+    """
+    cx, cy, rho, z = table[s, C1X], table[s, C1Y], table[s, RHO1], table[s, Z1]
+    reach = rho * (1.0 + _MARGIN) + _MARGIN * (1.0 + abs(cx) + abs(cy))
+    for c in range(counts[s]):
+        j = occluders[s, c]
+        if (z <= table[j, ZMIN] or cx + reach < table[j, XMIN] or cx - reach > table[j, XMAX]
+                or cy + reach < table[j, YMIN] or cy - reach > table[j, YMAX]):
+            continue  # written as exclusions, so that NaN keeps j as a candidate
+        t0, t1 = _capsule_slabs(table, j, cx, cy, 0.0, 0.0, reach, 0.0, 0.0, 0.0)
+        if not t0 <= t1:
+            continue
+        for i in range(first, first + n):
+            k = members[i]
+            if keep[k] and not hidden[k]:
+                hidden[k] = _hides(table, j, xs[k], ys[k], zs[k])

@@ -73,7 +73,7 @@ from eetrack.datasets.humaneva.joints import (
     official_error_mm,
     official_terms_mm,
 )
-from eetrack.datasets.humaneva.layout import ACTIONS, TRIALS, HumanEvaError, frame_range
+from eetrack.datasets.humaneva.layout import ACTIONS, TRIALS, HumanEvaError, partition_frames
 from eetrack.datasets.humaneva.mocap import read_mocap
 from eetrack.datasets.humaneva.pose import pose_endpoints
 from eetrack.datasets.humaneva.trial import HumanEvaTrial
@@ -231,7 +231,7 @@ def _train_appearance(trial: HumanEvaTrial, root, tracked: tuple[int, int], out:
     """Eigen-templates from the action's training partition (trial 1); the report's entry."""
     files = trial.files
     try:
-        first, last = frame_range(files.subject, files.action, 1, "train")
+        first, last = partition_frames(files.subject, files.action, 1, "train")
         source = HumanEvaTrial.open(root, files.subject, files.action, 1, files.cameras)
         last = min(last, first + APPEARANCE_FRAMES - 1, source.last_frame())
         if last < first:
@@ -397,6 +397,125 @@ def _markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _synced_endpoints(seq_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The converted sequence's synced frames, (T,), and ground-truth end points, (T, 20, 3)."""
+    with np.load(seq_path / "humaneva.npz") as extra:
+        return extra["frames"], extra["endpoints"]
+
+
+def _tracked_frames(seq_path: Path, valid: np.ndarray, n_frames: int,
+                    synced: np.ndarray) -> tuple[range, np.ndarray]:
+    """The frames to track and which of them have valid ground truth to evaluate.
+
+    Returns the range from the first frame with valid ground truth to the last and, (T-1,) bool,
+    which of the tracked frames after the first have valid ground truth.
+
+    Raises
+    ------
+    HumanEvaError
+        No valid ground truth to start from, nothing after it to track, none to evaluate.
+    """
+    if not valid.any():
+        raise HumanEvaError(f"{seq_path}: no frame with valid ground truth to start from")
+    t0 = int(np.argmax(valid))
+    tracked = range(t0, n_frames)
+    if len(tracked) < 2:
+        raise HumanEvaError(f"{seq_path}: the first valid frame is the last one: nothing "
+                            "to track")
+    evaluated = np.asarray(valid[t0 + 1:])
+    if not evaluated.any():
+        raise HumanEvaError(f"{seq_path}: no tracked frame after {synced[t0]} has valid "
+                            "ground truth to evaluate")
+    return tracked, evaluated
+
+
+def _trained_configs(trial_data: HumanEvaTrial, root, body_shape, frames: tuple[int, int],
+                     methods: Sequence[str], seed: int, particles_budget: int | None, out: Path,
+                     progress: bool, notes: list[str]) -> tuple[dict, dict, dict]:
+    """The configuration of every runnable method, with the prior and appearance they use.
+
+    Trains the motion prior on the subject's other mocap (``out/prior.npz``) and, for ``ee``,
+    the limb appearance on the synced ``frames`` (first, last); appends a note to ``notes`` for
+    every fallback. Returns (method -> configuration, the prior's record, the appearance's
+    record), the records as :func:`run_benchmark`'s ``prior`` and ``appearance``.
+    """
+    _say(progress, "training the motion prior on the subject's other mocap")
+    prior = _train_prior(trial_data, body_shape, out / "prior.npz")
+    if "note" in prior:
+        notes.append(prior["note"])
+    configs = _runnable(methods, seed, prior["path"], notes)
+    appearance = {"path": None}
+    if "ee" in configs:
+        appearance = _train_appearance(trial_data, root, frames, out, progress)
+        if "note" in appearance:
+            notes.append(appearance["note"])
+        configs["ee"] = _with_appearance(configs["ee"], appearance, notes)
+    return _with_budget(configs, particles_budget, notes), prior, appearance
+
+
+def _track_methods(seq, configs: dict, tracked: range, truth: np.ndarray,
+                   evaluated: np.ndarray, torso_radius: float, out: Path,
+                   progress: bool) -> dict:
+    """Track ``seq`` with every configuration, write each output folder and evaluate it.
+
+    Returns
+    -------
+    dict
+        Method -> the errors of :func:`evaluate` of its joints against ``truth`` (the tracked
+        frames after the first, (T-1, 20, 3) end points) on ``evaluated`` frames, with its
+        timings, budget and output folder (:func:`run_benchmark`'s ``methods``).
+    """
+    results = {}
+    for method, config in configs.items():
+        _say(progress, f"tracking with {method} ({config.n_particles} particles x "
+                       f"{config.n_layers} layers)")
+        result = track(seq, config, tracked, progress=progress)
+        write_outputs(out / method, seq, config, result)
+        results[method] = {
+            **evaluate(result.joints[1:], truth, evaluated, torso_radius),
+            "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
+            "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
+            "particles": config.n_particles, "layers": config.n_layers,
+            "likelihood_budget": config.weightings_per_frame,
+            "output": str(out / method),
+        }
+    return results
+
+
+def _frames_record(synced: np.ndarray, tracked: range, truth: np.ndarray,
+                   evaluated: np.ndarray, torso_radius: float) -> dict:
+    """The frames of :func:`run_benchmark`'s report and the errors of the exact 15 joints.
+
+    ``synced``: (T,) the sequence's synced frames; ``truth``: (T-1, 20, 3) the end points of the
+    tracked frames after the first; ``evaluated``: (T-1,) bool.
+    """
+    return {"frames": [int(synced[0]), int(synced[-1])],
+            "initial_frame": int(synced[tracked.start]),
+            "evaluated_frames": int(evaluated.sum()),
+            "tracked_frames": [int(k) for k in synced[tracked.start + 1:]],
+            "term_points": TERM_POINTS,
+            "exact_joints": evaluate(joints_from_endpoints(truth), truth, evaluated,
+                                     torso_radius)}
+
+
+def _write_report(out: Path, report: dict, frames: np.ndarray, title: str) -> None:
+    """Write ``benchmark.json``, ``benchmark.md`` and the two figures of ``report`` in ``out``.
+
+    ``frames``: the synced frames evaluated, (T-1,).
+    """
+    results = report["methods"]
+    write_text(out / "benchmark.json", json.dumps(report, indent=2))
+    write_text(out / "benchmark.md", _markdown(report))
+    plots.per_joint_error_bars({m: r["per_joint_error_mm"] for m, r in results.items()},
+                               out / "per_joint_error.png",
+                               title=f"{title}: averaged joint error (Fig. 5)")
+    plots.error_over_time(frames,
+                          {m: np.array(r["per_frame_error_mm"], dtype=float)
+                           for m, r in results.items()},
+                          out / "error_over_time.png", threshold_mm=150.0,
+                          title=f"{title}: official error per frame")
+
+
 def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int = 1,
                   cameras: Sequence[str] = ("C1", "C2", "C3"), frames: str | None = "validate",
                   out="humaneva_benchmark", methods: Sequence[str] = METHODS,
@@ -430,7 +549,7 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
     Returns
     -------
     dict
-        The content of ``benchmark.json``: ``methods`` maps each method run to its
+        The content of ``benchmark.json``: ``methods`` maps each method run to
         the errors of :func:`evaluate` (``official_error_mm``, ``official_relative_error_mm``,
         ``per_joint_error_mm``: the official terms, ``joint_error_mm``: the 15-joint errors,
         ...), ``seconds_per_frame``, ``likelihood_evaluations_per_frame``, ``particles``,
@@ -447,8 +566,7 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
     ValueError
         An unknown method, or a budget too small for a method.
     """
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
+    if not methods or any(m not in METHODS for m in methods):
         raise ValueError(f"methods must be among {METHODS}, got {list(methods)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -456,72 +574,25 @@ def run_benchmark(root, subject: str = "S1", action: str = "Walking", trial: int
     files = trial_data.files
     _say(progress, f"converting {subject} {action} {files.trial} into {out / 'sequence'}")
     seq_path = _sequence(trial_data, root, frames, out / "sequence")
-    with np.load(seq_path / "humaneva.npz") as extra:
-        synced, endpoints = extra["frames"], extra["endpoints"]
+    synced, endpoints = _synced_endpoints(seq_path)
     notes: list[str] = []
     with SequenceFolder.open(seq_path) as seq:
-        gt = seq.groundtruth
-        if not gt.valid.any():
-            raise HumanEvaError(f"{seq_path}: no frame with valid ground truth to start from")
-        t0 = int(np.argmax(gt.valid))
-        tracked = range(t0, seq.n_frames)
-        if len(tracked) < 2:
-            raise HumanEvaError(f"{seq_path}: the first valid frame is the last one: nothing "
-                                "to track")
-        _say(progress, "training the motion prior on the subject's other mocap")
-        prior = _train_prior(trial_data, body_shape_for(seq, gt.joints[t0]), out / "prior.npz")
-        if "note" in prior:
-            notes.append(prior["note"])
-        configs = _runnable(methods, seed, prior["path"], notes)
-        appearance = {"path": None}
-        if "ee" in configs:
-            appearance = _train_appearance(trial_data, root, (int(synced[0]), int(synced[-1])),
-                                           out, progress)
-            if "note" in appearance:
-                notes.append(appearance["note"])
-            configs["ee"] = _with_appearance(configs["ee"], appearance, notes)
-        configs = _with_budget(configs, particles_budget, notes)
-        evaluated = np.asarray(gt.valid[tracked.start + 1:])
-        if not evaluated.any():
-            raise HumanEvaError(f"{seq_path}: no tracked frame after {synced[t0]} has valid "
-                                "ground truth to evaluate")
+        tracked, evaluated = _tracked_frames(seq_path, seq.groundtruth.valid, seq.n_frames,
+                                             synced)
+        configs, prior, appearance = _trained_configs(
+            trial_data, root, body_shape_for(seq, seq.groundtruth.joints[tracked.start]),
+            (int(synced[0]), int(synced[-1])), methods, seed, particles_budget, out, progress,
+            notes)
         truth = endpoints[tracked.start + 1:]
-        results = {}
-        for method, config in configs.items():
-            _say(progress, f"tracking with {method} ({config.n_particles} particles x "
-                           f"{config.n_layers} layers)")
-            result = track(seq, config, tracked, progress=progress)
-            write_outputs(out / method, seq, config, result)
-            results[method] = {
-                **evaluate(result.joints[1:], truth, evaluated, trial_data.torso_radius),
-                "seconds_per_frame": float(np.mean(result.seconds_per_frame)),
-                "likelihood_evaluations_per_frame": float(np.mean(result.evaluations_per_frame)),
-                "particles": config.n_particles, "layers": config.n_layers,
-                "likelihood_budget": config.weightings_per_frame,
-                "output": str(out / method),
-            }
+        results = _track_methods(seq, configs, tracked, truth, evaluated,
+                                 trial_data.torso_radius, out, progress)
     if not results:
         raise ValueError(f"none of the methods {list(methods)} can run: {'; '.join(notes)}")
     report = {
-        "subject": subject, "action": action, "trial": files.trial,
-        "cameras": list(files.cameras), "frames": [int(synced[0]), int(synced[-1])],
-        "initial_frame": int(synced[t0]), "evaluated_frames": int(evaluated.sum()),
-        "tracked_frames": [int(k) for k in synced[tracked.start + 1:]],
-        "term_points": TERM_POINTS,
-        "exact_joints": evaluate(joints_from_endpoints(truth), truth, evaluated,
-                                 trial_data.torso_radius),
+        "subject": subject, "action": action, "trial": files.trial, "cameras": list(files.cameras),
+        **_frames_record(synced, tracked, truth, evaluated, trial_data.torso_radius),
         "sequence": str(seq_path), "prior": prior, "appearance": appearance,
-        "methods": results, "notes": notes,
-    }
-    write_text(out / "benchmark.json", json.dumps(report, indent=2))
-    write_text(out / "benchmark.md", _markdown(report))
-    title = f"HumanEva-I {subject} {action} {files.trial}"
-    plots.per_joint_error_bars({m: r["per_joint_error_mm"] for m, r in results.items()},
-                               out / "per_joint_error.png",
-                               title=f"{title}: averaged joint error (Fig. 5)")
-    plots.error_over_time(synced[tracked.start + 1:],
-                          {m: np.array(r["per_frame_error_mm"], dtype=float)
-                           for m, r in results.items()},
-                          out / "error_over_time.png", threshold_mm=150.0,
-                          title=f"{title}: official error per frame")
+        "methods": results, "notes": notes}
+    _write_report(out, report, synced[tracked.start + 1:],
+                  f"HumanEva-I {subject} {action} {files.trial}")
     return report

@@ -271,6 +271,52 @@ def _smooth_jitter(n_frames: int, fps: float, n_angles: int, rng: np.random.Gene
     return np.sum(amp * np.sin(2 * np.pi * freq_hz * t[:, None, None] + phase), axis=1)
 
 
+def _add(poses: np.ndarray, name: str, value) -> None:
+    """Add ``value`` (scalar or (T,)) to the angle ``name`` of every pose, (T, 36) in place."""
+    poses[:, DOF_INDEX[name]] += value
+
+
+def _add_limb_swings(poses: np.ndarray, params: GaitParameters, L: dict, sides: tuple,
+                     roll: np.ndarray, turn_rad_s: float) -> None:
+    """Add the legs' and arms' swings to ``poses`` (T, 36) in place.
+
+    ``sides``: (side, phase (T,), lateral) of each side; ``roll``: (T,) the pelvis roll.
+    """
+    for side, phase, lateral in sides:
+        # the hip on the outside of the circle moves faster, and so must the leg
+        hip_y_m = lateral * 0.5 * L["hip_width"]
+        hip, knee = _leg_angles(phase, params, L[f"{side}_shin"] / (
+            L[f"{side}_thigh"] + L[f"{side}_shin"]), 1.0 - turn_rad_s * hip_y_m / params.speed_m_s)
+        _add(poses, f"{side}_hip_flexion", hip)
+        _add(poses, f"{side}_knee_flexion", knee)
+        # the legs stay vertical in the frontal plane while the pelvis rolls
+        _add(poses, f"{side}_hip_abduction", np.deg2rad(1.5) - lateral * roll)
+        shoulder, elbow = _arm_angles(phase, params)
+        _add(poses, f"{side}_shoulder_flexion", shoulder)
+        _add(poses, f"{side}_elbow_flexion", elbow)
+        _add(poses, f"{side}_shoulder_abduction", params.shoulder_abduction_rad)
+        _add(poses, f"{side}_elbow_carrying", np.deg2rad(6.0))
+
+
+def _add_planted_legs(poses: np.ndarray, shape: BodyShape, sides: tuple, t: np.ndarray,
+                      f_hz: float, yaw) -> None:
+    """Keep each stance leg's swing plane fixed in the world while the pelvis turns over it.
+
+    The foot moves sideways in the pelvis frame by -x sin(yaw - yaw at mid stance); ``yaw``
+    maps times (T,) to the pelvis yaw; ``poses`` (T, 36) change in place.
+    """
+    L = shape.lengths
+    joints = forward_kinematics(poses, shape)
+    forward = root_rotation(poses[:, 3:6])[:, :, 0]
+    for side, phase, lateral in sides:
+        x_m = np.sum((joints[:, J[f"{side}_ankle"]] - joints[:, J[f"{side}_hip"]]) * forward, -1)
+        to_mid = (phase - 0.25 + 0.5) % 1.0 - 0.5  # cycles since mid stance
+        turned = yaw(t) - yaw(t - to_mid / f_hz)
+        weight = np.clip((0.3 - np.abs(to_mid)) / 0.1, 0.0, 1.0)
+        leg_m = L[f"{side}_thigh"] + L[f"{side}_shin"]
+        _add(poses, f"{side}_hip_abduction", -lateral * weight * x_m * np.sin(turned) / leg_m)
+
+
 def walking_poses(params: GaitParameters, n_frames: int, fps: float, rng: np.random.Generator
                   ) -> tuple[np.ndarray, BodyShape]:
     """Poses of a subject walking along a circle around the world origin.
@@ -303,9 +349,6 @@ def walking_poses(params: GaitParameters, n_frames: int, fps: float, rng: np.ran
     poses = np.zeros((n_frames, N_DOF))
     poses[:, 6:] = _smooth_jitter(n_frames, fps, N_DOF - 6, rng)
 
-    def add(name: str, value) -> None:
-        poses[:, DOF_INDEX[name]] += value
-
     # root: position on the circle, heading tangent to it, pelvis yaw and roll oscillations
     direction = 1.0 if params.counter_clockwise else -1.0
     turn_rad_s = direction * params.speed_m_s / params.circle_radius_m
@@ -321,38 +364,14 @@ def walking_poses(params: GaitParameters, n_frames: int, fps: float, rng: np.ran
     roll = -params.pelvis_roll_rad * np.sin(2 * np.pi * phase_r)  # swing side drops
     poses[:, 3] = roll
     poses[:, 5] = yaw(t)
-    add("waist_twist", -(params.pelvis_yaw_rad + params.torso_twist_rad)
-        * np.cos(2 * np.pi * phase_r))
-    add("waist_flexion", params.trunk_lean_rad)
-    add("neck_flexion", -0.7 * params.trunk_lean_rad)
+    _add(poses, "waist_twist", -(params.pelvis_yaw_rad + params.torso_twist_rad)
+         * np.cos(2 * np.pi * phase_r))
+    _add(poses, "waist_flexion", params.trunk_lean_rad)
+    _add(poses, "neck_flexion", -0.7 * params.trunk_lean_rad)
 
     sides = (("l", phase_r + 0.5, 1.0), ("r", phase_r, -1.0))
-    for side, phase, lateral in sides:
-        # the hip on the outside of the circle moves faster, and so must the leg
-        hip_y_m = lateral * 0.5 * L["hip_width"]
-        hip, knee = _leg_angles(phase, params, L[f"{side}_shin"] / (
-            L[f"{side}_thigh"] + L[f"{side}_shin"]), 1.0 - turn_rad_s * hip_y_m / params.speed_m_s)
-        add(f"{side}_hip_flexion", hip)
-        add(f"{side}_knee_flexion", knee)
-        # the legs stay vertical in the frontal plane while the pelvis rolls
-        add(f"{side}_hip_abduction", np.deg2rad(1.5) - lateral * roll)
-        shoulder, elbow = _arm_angles(phase, params)
-        add(f"{side}_shoulder_flexion", shoulder)
-        add(f"{side}_elbow_flexion", elbow)
-        add(f"{side}_shoulder_abduction", params.shoulder_abduction_rad)
-        add(f"{side}_elbow_carrying", np.deg2rad(6.0))
-
-    # while the pelvis turns over a stance foot, the leg swings in a plane fixed in the world:
-    # the foot moves sideways in the pelvis frame by -x sin(yaw - yaw at mid stance)
-    joints = forward_kinematics(poses, shape)
-    forward = root_rotation(poses[:, 3:6])[:, :, 0]
-    for side, phase, lateral in sides:
-        x_m = np.sum((joints[:, J[f"{side}_ankle"]] - joints[:, J[f"{side}_hip"]]) * forward, -1)
-        to_mid = (phase - 0.25 + 0.5) % 1.0 - 0.5  # cycles since mid stance
-        turned = yaw(t) - yaw(t - to_mid / f_hz)
-        weight = np.clip((0.3 - np.abs(to_mid)) / 0.1, 0.0, 1.0)
-        leg_m = L[f"{side}_thigh"] + L[f"{side}_shin"]
-        add(f"{side}_hip_abduction", -lateral * weight * x_m * np.sin(turned) / leg_m)
+    _add_limb_swings(poses, params, L, sides, roll, turn_rad_s)
+    _add_planted_legs(poses, shape, sides, t, f_hz, yaw)
 
     # root height: the lower ankle at the ankle height (plus the lift at double support)
     joints = forward_kinematics(poses, shape)

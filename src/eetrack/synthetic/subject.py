@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES, REFERENCE_STATURE_M, J
+from eetrack.shapes import check_shape
 
 __all__ = ["REGIONS", "REGION_INDEX", "Ellipsoids", "SubjectAppearance", "body_ellipsoids"]
 
@@ -194,6 +195,46 @@ def _limb(b: _Builder, proximal, distal, forward, kind: str, regions: tuple[str,
               proximal, frame)
 
 
+def _add_side(b: _Builder, P: dict, side: str, lat: float, axes: tuple, frames: tuple,
+              walk: np.ndarray, forearm_region: str) -> None:
+    """The ellipsoids of one side's leg, arm, hand and foot (:func:`body_ellipsoids`).
+
+    ``side`` ``l`` or ``r`` (``lat`` +1 or -1); ``axes``: the pelvis's forward axis, the chest's
+    forward and sideways axes; ``frames``: the pelvis and waist frames (3, 3); ``walk``: the
+    walking direction, horizontal unit.
+    """
+    s, g = b.s, b.g
+    up = np.array([0.0, 0.0, 1.0])
+    x_pelvis, x_chest, y_chest = axes
+    pelvis_f, waist_f = frames
+    sh, el, wr = P[f"{side}_shoulder"], P[f"{side}_elbow"], P[f"{side}_wrist"]
+    hip, kn, an = P[f"{side}_hip"], P[f"{side}_knee"], P[f"{side}_ankle"]
+    _limb(b, hip, kn, x_pelvis, "thigh", ("trousers",) * 4)
+    _limb(b, kn, an, x_pelvis, "shin", ("trousers",) * 4)
+    b.add(kn, np.eye(3), (0.052 * s * g,) * 3, "trousers", hip, pelvis_f)
+    _limb(b, sh, el, x_chest, "upperarm", ("shirt", "shirt", forearm_region))
+    _limb(b, el, wr, x_chest, "forearm", (forearm_region,) * 3)
+    upper = _unit(el - sh)
+    fwd = _orthogonal(x_chest, upper, up)
+    b.add(sh + upper * 0.02 * s - y_chest * lat * 0.01 * s,
+          np.stack([fwd, np.cross(upper, fwd), upper], axis=1),
+          (0.05 * s * g, 0.05 * s * g, 0.065 * s), "shirt", P["pelvis"], waist_f)
+    b.add(el, np.eye(3), (0.036 * s * g,) * 3, forearm_region)
+    # hand: palm facing the body, thumb forward
+    fore = _unit(wr - el)
+    fwd = _orthogonal(x_chest, fore, up)
+    b.add(wr + fore * 0.075 * s, np.stack([fwd, np.cross(fore, fwd), fore], axis=1),
+          (0.04 * s, 0.02 * s, 0.085 * s), "skin")
+    # foot and heel: along the walking direction turned out by 7 degrees, down to the floor
+    toe_out = np.deg2rad(7.0) * lat
+    foot_dir = np.cos(toe_out) * walk + np.sin(toe_out) * np.cross(up, walk)
+    foot_f = np.stack([foot_dir, np.cross(up, foot_dir), up], axis=1)
+    b.add(an + foot_dir * 0.06 * s - up * 0.042 * s, foot_f,
+          (0.125 * s, 0.048 * s * g, 0.042 * s), "shoes", an, foot_f)
+    b.add(an - foot_dir * 0.03 * s - up * 0.04 * s, foot_f,
+          (0.05 * s, 0.042 * s * g, 0.045 * s), "shoes", an, foot_f)
+
+
 def body_ellipsoids(joints: np.ndarray, subject: SubjectAppearance) -> Ellipsoids:
     """The subject's ellipsoids for one pose.
 
@@ -208,8 +249,7 @@ def body_ellipsoids(joints: np.ndarray, subject: SubjectAppearance) -> Ellipsoid
     Ellipsoids
     """
     joints = np.asarray(joints, dtype=np.float64)
-    if joints.shape != (len(JOINT_NAMES), 3) or not np.all(np.isfinite(joints)):
-        raise ValueError(f"joints must be finite with shape (15, 3), got {joints.shape}")
+    check_shape(joints, (len(JOINT_NAMES), 3), "joints", finite=True)
     P = {name: joints[i] for name, i in J.items()}
     b = _Builder(subject)
     s, g = b.s, b.g
@@ -249,30 +289,6 @@ def body_ellipsoids(joints: np.ndarray, subject: SubjectAppearance) -> Ellipsoid
     walk = walk - up * (walk @ up)
     walk = _unit(walk) if np.linalg.norm(walk) > 1e-3 else _orthogonal(x_pelvis, up, up)
     for side, lat in (("l", 1.0), ("r", -1.0)):
-        sh, el, wr = P[f"{side}_shoulder"], P[f"{side}_elbow"], P[f"{side}_wrist"]
-        hip, kn, an = P[f"{side}_hip"], P[f"{side}_knee"], P[f"{side}_ankle"]
-        _limb(b, hip, kn, x_pelvis, "thigh", ("trousers",) * 4)
-        _limb(b, kn, an, x_pelvis, "shin", ("trousers",) * 4)
-        b.add(kn, np.eye(3), (0.052 * s * g,) * 3, "trousers", hip, pelvis_f)
-        _limb(b, sh, el, x_chest, "upperarm", ("shirt", "shirt", forearm_region))
-        _limb(b, el, wr, x_chest, "forearm", (forearm_region,) * 3)
-        upper = _unit(el - sh)
-        fwd = _orthogonal(x_chest, upper, up)
-        b.add(sh + upper * 0.02 * s - y_chest * lat * 0.01 * s,
-              np.stack([fwd, np.cross(upper, fwd), upper], axis=1),
-              (0.05 * s * g, 0.05 * s * g, 0.065 * s), "shirt", P["pelvis"], waist_f)
-        b.add(el, np.eye(3), (0.036 * s * g,) * 3, forearm_region)
-        # hand: palm facing the body, thumb forward
-        fore = _unit(wr - el)
-        fwd = _orthogonal(x_chest, fore, up)
-        b.add(wr + fore * 0.075 * s, np.stack([fwd, np.cross(fore, fwd), fore], axis=1),
-              (0.04 * s, 0.02 * s, 0.085 * s), "skin")
-        # foot and heel: along the walking direction turned out by 7 degrees, down to the floor
-        toe_out = np.deg2rad(7.0) * lat
-        foot_dir = np.cos(toe_out) * walk + np.sin(toe_out) * np.cross(up, walk)
-        foot_f = np.stack([foot_dir, np.cross(up, foot_dir), up], axis=1)
-        b.add(an + foot_dir * 0.06 * s - up * 0.042 * s, foot_f,
-              (0.125 * s, 0.048 * s * g, 0.042 * s), "shoes", an, foot_f)
-        b.add(an - foot_dir * 0.03 * s - up * 0.04 * s, foot_f,
-              (0.05 * s, 0.042 * s * g, 0.045 * s), "shoes", an, foot_f)
+        _add_side(b, P, side, lat, (x_pelvis, x_chest, y_chest), (pelvis_f, waist_f), walk,
+                  forearm_region)
     return b.build()

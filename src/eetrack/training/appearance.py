@@ -120,7 +120,55 @@ def _spread_order(n: int) -> np.ndarray:
     return np.argsort(keys, kind="stable")
 
 
-def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None = None,
+def _sequence_patches(path: Path, frames: list[int] | slice | None, quota: int | None,
+                      visibility_min: float, size: tuple[int, int], margin: float
+                      ) -> tuple[dict, dict]:
+    """One sequence's training patches (:func:`train_appearance`) and where they come from.
+
+    The candidate ``frames`` (default all) with valid ground truth, in an evenly spread order,
+    until ``quota`` patches per limb type; as :func:`collect_patches` with
+    ``return_sources=True``.
+
+    Raises
+    ------
+    AppearanceError
+        No valid ground truth, or frames outside the sequence.
+    """
+    with SequenceFolder.open(path) as seq:
+        gt = seq.groundtruth
+        if gt is None or not gt.valid.any():
+            raise AppearanceError(f"{path}: no valid ground truth to train appearance on")
+        candidates = (np.arange(seq.n_frames)[frames or slice(None)]
+                      if frames is None or isinstance(frames, slice)
+                      else np.asarray(frames, dtype=np.int64))
+        bad = candidates[(candidates < 0) | (candidates >= seq.n_frames)]
+        if bad.size:
+            raise AppearanceError(f"{path}: frames {bad.tolist()} out of range "
+                                  f"0..{seq.n_frames - 1}")
+        candidates = candidates[gt.valid[candidates]]
+        return collect_patches(
+            seq, candidates[_spread_order(len(candidates))],
+            body_shape_for(seq, gt.joints[gt.valid]), visibility_min, size, margin,
+            max_patches=quota, return_sources=True)
+
+
+def _report(model: AppearanceModel, size: tuple[int, int], margin: float, visibility_min: float,
+            out) -> str:
+    """:func:`train_appearance`'s few lines: patches, components, explained variance."""
+    lines = [f"appearance model from {len(model.sequences)} sequence(s), patches "
+             f"{size[0]}x{size[1]} px, margin {margin}, visibility >= {visibility_min}"]
+    for t, m in model.items():
+        src = model.sources[t]
+        explained = m.eigenvalues.sum() / (m.eigenvalues.sum() + (m.D - m.K) * m.rho)
+        lines.append(f"  {t}: {m.n_training} patches from {len(np.unique(src[:, :2], axis=0))} "
+                     f"frames (frames {src[:, 1].min()}-{src[:, 1].max()}), K = {m.K} components "
+                     f"explain {100 * explained:.1f}% of the variance, rho = {m.rho:.3g}")
+    lines.append(f"saved to {out}")
+    return "\n".join(lines)
+
+
+def train_appearance(sequence_paths: Iterable, out,
+                     frames: Iterable[int] | slice | None = None,
                      n_patches: int | None = N_PATCHES, components: int = N_COMPONENTS,
                      size: tuple[int, int] = PATCH_SIZE, margin: float = PATCH_MARGIN,
                      visibility_min: float = VISIBILITY_MIN) -> tuple[AppearanceModel, str]:
@@ -137,8 +185,9 @@ def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None
         Sequence folders with ``groundtruth.npz``.
     out : str or Path
         The ``.npz`` to write (:func:`save_appearance`).
-    frames : iterable of int, optional
-        Candidate frames, the same for every sequence.
+    frames : iterable of int or slice, optional
+        Candidate frames, the same for every sequence; a slice of each sequence's frames
+        (``--frames A:B``, :func:`eetrack.cli.arguments.frame_slice`).
     n_patches : int or None
         Training patches per limb type; None: every visible limb of every candidate frame.
     components : int
@@ -163,25 +212,11 @@ def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None
         raise ValueError(f"n_patches must be at least 3, got {n_patches}")
     quotas = ([len(q) for q in np.array_split(np.arange(n_patches), len(paths))]
               if n_patches is not None else [None] * len(paths))
-    frames = None if frames is None else [int(t) for t in frames]
+    frames = None if frames is None or isinstance(frames, slice) else [int(t) for t in frames]
     patches: dict[str, list] = {t: [] for t in LIMB_TYPES}
     sources: dict[str, list] = {t: [] for t in LIMB_TYPES}
     for i, (path, quota) in enumerate(zip(paths, quotas, strict=True)):
-        with SequenceFolder.open(path) as seq:
-            gt = seq.groundtruth
-            if gt is None or not gt.valid.any():
-                raise AppearanceError(f"{path}: no valid ground truth to train appearance on")
-            candidates = np.arange(seq.n_frames) if frames is None else np.asarray(
-                frames, dtype=np.int64)
-            bad = candidates[(candidates < 0) | (candidates >= seq.n_frames)]
-            if bad.size:
-                raise AppearanceError(f"{path}: frames {bad.tolist()} out of range "
-                                      f"0..{seq.n_frames - 1}")
-            candidates = candidates[gt.valid[candidates]]
-            cut, where = collect_patches(
-                seq, candidates[_spread_order(len(candidates))],
-                body_shape_for(seq, gt.joints[gt.valid]), visibility_min, size, margin,
-                max_patches=quota, return_sources=True)
+        cut, where = _sequence_patches(path, frames, quota, visibility_min, size, margin)
         for t in LIMB_TYPES:
             patches[t].append(cut[t])
             sources[t].append(np.column_stack([np.full(len(where[t]), i), where[t]]))
@@ -196,16 +231,7 @@ def train_appearance(sequence_paths: Iterable, out, frames: Iterable[int] | None
     model = AppearanceModel(templates, tuple(str(p) for p in paths),
                             {t: np.concatenate(sources[t]) for t in LIMB_TYPES})
     save_appearance(model, out)
-    lines = [f"appearance model from {len(paths)} sequence(s), patches {size[0]}x{size[1]} px, "
-             f"margin {margin}, visibility >= {visibility_min}"]
-    for t, m in model.items():
-        src = model.sources[t]
-        explained = m.eigenvalues.sum() / (m.eigenvalues.sum() + (m.D - m.K) * m.rho)
-        lines.append(f"  {t}: {m.n_training} patches from {len(np.unique(src[:, :2], axis=0))} "
-                     f"frames (frames {src[:, 1].min()}-{src[:, 1].max()}), K = {m.K} components "
-                     f"explain {100 * explained:.1f}% of the variance, rho = {m.rho:.3g}")
-    lines.append(f"saved to {out}")
-    return model, "\n".join(lines)
+    return model, _report(model, size, margin, visibility_min, out)
 
 
 def save_eigen_figure(model: AppearanceModel, path, n_components: int = N_COMPONENTS,

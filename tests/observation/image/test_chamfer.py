@@ -23,11 +23,11 @@ from eetrack.geometry.projection import (
 )
 from eetrack.observation.image.chamfer import (
     MIN_VISIBLE,
-    chamfer_error_reference,
     chamfer_errors,
     log_likelihood,
     select_edge_points,
 )
+from eetrack.observation.image.chamfer_reference import chamfer_error_reference
 from eetrack.observation.image.features import distance_map
 from tests.poses import make_pose
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.datasets.humaneva.joints import ENDPOINT_NAMES
-from eetrack.datasets.humaneva.layout import VIDEO_FPS, HumanEvaError, first_frame, frame_range
+from eetrack.datasets.humaneva.layout import VIDEO_FPS, HumanEvaError, first_frame, partition_frames
 from eetrack.datasets.humaneva.trial import HumanEvaTrial
 from eetrack.geometry.body import BodyShape
 from eetrack.io.safe_write import atomic_path
@@ -45,7 +45,7 @@ def parse_frames(frames: str | None, subject: str, action: str, trial: int, last
     if frames is None:
         a, b = lowest, last
     elif frames in PARTITIONS:
-        a, b = frame_range(subject, action, trial, frames)
+        a, b = partition_frames(subject, action, trial, frames)
         if b > last:
             warnings.warn(f"{subject} {action} {trial}: the {frames} partition ends at synced "
                           f"frame {b} but the files end at {last}; converting {a}-{last}",

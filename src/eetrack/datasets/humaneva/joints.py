@@ -182,6 +182,40 @@ def _start(v: np.ndarray, h: np.ndarray, q: float, forward: np.ndarray, samples:
     return w[np.arange(T), best]
 
 
+def _newton_step(w: np.ndarray, lam: np.ndarray, v: np.ndarray, h: np.ndarray, q: float,
+                 forward: np.ndarray) -> np.ndarray:
+    """(N, 5): Newton's step of (w, λ1, λ2) on the Lagrange conditions of :func:`torso_offset`.
+
+    ``w``, ``v`` (thorax - pelvis), ``h`` (head - thorax), ``forward``: (N, 3); ``lam``: (N, 2).
+    """
+    g, n = _torso_constraint(w, v, q, forward)
+    hessian = _torso_hessian(w, v, q, forward)
+    s = w - h
+    residual = np.concatenate([w - lam[:, :1] * n - lam[:, 1:] * s, g[:, None],
+                               (np.sum(s * s, -1, keepdims=True) - HEAD_LENGTH_M**2) / 2],
+                              axis=-1)
+    jacobian = np.zeros((len(w), 5, 5))
+    jacobian[:, :3, :3] = ((1.0 - lam[:, 1, None, None]) * np.eye(3)
+                           - lam[:, 0, None, None] * hessian)
+    jacobian[:, :3, 3], jacobian[:, :3, 4] = -n, -s
+    jacobian[:, 3, :3], jacobian[:, 4, :3] = n, s
+    return _solve(jacobian, -residual)
+
+
+def _lagrangian_curvature(w: np.ndarray, lam: np.ndarray, v: np.ndarray, h: np.ndarray, q: float,
+                          forward: np.ndarray) -> np.ndarray:
+    """(T,): the Lagrangian's curvature along the curve of solutions at ``w``.
+
+    Its second derivative times the squared tangent length: positive at a minimum of
+    :func:`torso_offset`.
+    """
+    _, n = _torso_constraint(w, v, q, forward)
+    tangent = np.cross(n, w - h)
+    return (np.sum(tangent**2, -1) * (1.0 - lam[:, 1])
+            - lam[:, 0] * np.einsum("ti,tij,tj->t", tangent,
+                                    _torso_hessian(w, v, q, forward), tangent))
+
+
 def torso_offset(pelvis: np.ndarray, thorax: np.ndarray, head: np.ndarray, torso_radius: float,
                  forward: np.ndarray, tol: float = 1e-13, max_iterations: int = 20
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -240,7 +274,6 @@ def torso_offset(pelvis: np.ndarray, thorax: np.ndarray, head: np.ndarray, torso
     forward = np.broadcast_to(np.asarray(forward, dtype=np.float64), thorax.shape)
     forward = forward / np.linalg.norm(forward, axis=-1, keepdims=True)
     v, h, q = thorax - pelvis, head - thorax, torso_radius / 2.0
-    eye = np.eye(3)
     with np.errstate(invalid="ignore", divide="ignore"):
         w = _start(v, h, q, forward)
         active = np.isfinite(w).all(axis=-1)
@@ -253,29 +286,13 @@ def torso_offset(pelvis: np.ndarray, thorax: np.ndarray, head: np.ndarray, torso
             index = np.flatnonzero(active)
             if not index.size:
                 break
-            wa, la, va, ha, fa = w[index], lam[index], v[index], h[index], forward[index]
-            g, n = _torso_constraint(wa, va, q, fa)
-            hessian = _torso_hessian(wa, va, q, fa)
-            s = wa - ha
-            residual = np.concatenate([wa - la[:, :1] * n - la[:, 1:] * s, g[:, None],
-                                       (np.sum(s * s, -1, keepdims=True) - HEAD_LENGTH_M**2) / 2],
-                                      axis=-1)
-            jacobian = np.zeros((len(index), 5, 5))
-            jacobian[:, :3, :3] = ((1.0 - la[:, 1, None, None]) * eye
-                                   - la[:, 0, None, None] * hessian)
-            jacobian[:, :3, 3], jacobian[:, :3, 4] = -n, -s
-            jacobian[:, 3, :3], jacobian[:, 4, :3] = n, s
-            step = _solve(jacobian, -residual)
-            w[index], lam[index] = wa + step[:, :3], la + step[:, 3:]
+            step = _newton_step(w[index], lam[index], v[index], h[index], q, forward[index])
+            w[index], lam[index] = w[index] + step[:, :3], lam[index] + step[:, 3:]
             done = np.abs(step[:, :3]).max(axis=-1) < tol
             converged[index[done]] = True
             active[index[done | ~np.isfinite(step).all(axis=-1)]] = False
         # a minimum, not the farthest point: the Lagrangian curves upwards along the curve
-        _, n = _torso_constraint(w, v, q, forward)
-        tangent = np.cross(n, w - h)
-        curvature = (np.sum(tangent**2, -1) * (1.0 - lam[:, 1])
-                     - lam[:, 0] * np.einsum("ti,tij,tj->t", tangent,
-                                             _torso_hessian(w, v, q, forward), tangent))
+        curvature = _lagrangian_curvature(w, lam, v, h, q, forward)
     solved = converged & (curvature > 0)
     w[~solved] = 0.0
     return w, solved

@@ -8,7 +8,7 @@ Section numbers (§) refer to ``docs/humaneva-format.md``. Tree (§1)::
     <root>/S1/Mocap_Data/<Action>_<trial>.mat  Static.mat  S1.mp
 
 :func:`locate` finds the files of a trial (:class:`TrialFiles`). The dataset's partitions
-(:func:`frame_range`, §8) are ranges of synced frames (:mod:`eetrack.datasets.humaneva.sync`):
+(:func:`partition_frames`, §8) are ranges of synced frames (:mod:`eetrack.datasets.humaneva.sync`):
 trial 1
 is split into validate and train, trial 2 is the test set and trial 3 is for training. Because the
 XVID decoder repeated the first video frames, synced frames 1-5 of trials 1 and 2 are never used
@@ -36,9 +36,9 @@ __all__ = [
     "HumanEvaError",
     "TrialFiles",
     "first_frame",
-    "frame_range",
     "locate",
-    "read_calibration",
+    "partition_frames",
+    "read_camera",
     "require_file",
 ]
 
@@ -101,7 +101,7 @@ def first_frame(trial: int) -> int:
     return XVID_SKIP + 1 if trial in (1, 2) else 1
 
 
-def frame_range(subject: str, action: str, trial: int, partition: str) -> tuple[int, int]:
+def partition_frames(subject: str, action: str, trial: int, partition: str) -> tuple[int, int]:
     """The dataset's synced-frame range of a partition (§8).
 
     Parameters
@@ -222,7 +222,7 @@ def locate(root, subject: str, action: str, trial: int,
     )
 
 
-def read_calibration(path, name: str | None = None) -> Camera:
+def read_camera(path, name: str | None = None) -> Camera:
     """A HumanEva ``.cal`` camera (§9), metres, 640x480.
 
     Parameters

@@ -13,7 +13,7 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 
 from eetrack.datasets.humaneva.joints import joints_from_endpoints
-from eetrack.datasets.humaneva.layout import HumanEvaError, TrialFiles, locate, read_calibration
+from eetrack.datasets.humaneva.layout import HumanEvaError, TrialFiles, locate, read_camera
 from eetrack.datasets.humaneva.measurements import (
     body_radii_m,
     lookup_measurement,
@@ -75,7 +75,7 @@ class HumanEvaTrial:
         files = locate(root, subject, action, trial, cameras)
         offsets = {c: read_ofs(p) for c, p in files.sync.items()}
         static = read_mocap(files.static) if files.static is not None else None
-        return cls(files, [read_calibration(files.calibration[c], c) for c in files.cameras],
+        return cls(files, [read_camera(files.calibration[c], c) for c in files.cameras],
                    read_mocap(files.mocap), static, read_measurements(files.measurements),
                    synchronise(offsets) if offsets else None)
 

@@ -16,8 +16,9 @@ feet, hands, hair). The observation model of eq. (3) sums over cameras:
     log P(z | x) = - sum_k eps_k(x)^2 / sigma_z^2
 
 :func:`chamfer_errors` evaluates P particles x C cameras in one compiled call, parallel over
-particles; :func:`chamfer_error_reference` is a slow, independent implementation (per-pixel
-depth buffer, rasterised model edge map, exact Euclidean distance transform) used by the tests.
+particles; :func:`eetrack.observation.image.chamfer_reference.chamfer_error_reference` is a
+slow, independent implementation (per-pixel depth buffer, rasterised model edge map, exact
+Euclidean distance transform) used by the tests.
 
 The kernel skips only work that cannot change a value, so its result is that of a visit of
 everything: samples are tested for occlusion only against the parts that can hide them
@@ -33,10 +34,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-from numba import get_num_threads, njit, prange
-from scipy import ndimage
+from numba import njit, prange
 
 from eetrack.config.configfile import check_fields
 from eetrack.geometry.part_table import (
@@ -48,10 +47,10 @@ from eetrack.geometry.part_table import (
 )
 from eetrack.geometry.projection import NEAR_M, ContourTemplate, ProjectedParts
 from eetrack.observation.image.point_grid import PointGrid, cell_range, point_grid
+from eetrack.threads import parallel_chunks
 
 __all__ = [
     "ChamferConfig",
-    "chamfer_error_reference",
     "chamfer_errors",
     "frame_arguments",
     "log_likelihood",
@@ -353,22 +352,37 @@ def view_error(view, outline, grid, dist, max_d, max_d2, part_weight, c, work):
     """
     centres, rho, depth, r_m = view
     part, kind, param, trig, follows, even_sides, groups, members = outline
-    edge_xy, n_edge, origin, cells, cell_px, start, order = grid
     (table, occluders, n_occluders, buf, run_a, run_b, run_line, run_box, seg, best, xs, ys, zs,
      keep, hidden) = work
     S = centres.shape[0]
-    N = part.shape[0]
     H, W = dist.shape[1], dist.shape[2]
     for s in range(S):
         if part_weight[s] > 0 and (depth[s, 0] <= NEAR_M or depth[s, 1] <= NEAR_M):
             return 2.0 * max_d
     part_table(centres, rho, depth, r_m, table)
     occluder_lists(table, part_weight, occluders, n_occluders)
-    count = 0
-    n_runs = 0
-    total = 0.0
-    last = -2  # template index of the last visible sample
-    for k in range(N):
+    _place_samples(table, part, kind, param, trig, part_weight, W, H, xs, ys, zs, keep)
+    hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs, ys, zs,
+                 keep, hidden)
+    total, count, n_runs = _visible_runs(dist, c, max_d, kind, follows, xs, ys, keep, hidden,
+                                         buf, run_a, run_b, run_line, run_box)
+    if count < MIN_VISIBLE:
+        return 2.0 * max_d
+    e = total / count
+    n_edge = grid[1]
+    if n_edge[c] > 0:  # D^M . E^I: distance of the image edge points to the visible outline
+        e += _edge_term(grid, c, max_d2, buf, run_a, run_b, run_line, run_box, n_runs, seg, best)
+    return e
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _place_samples(table, part, kind, param, trig, part_weight, W, H, xs, ys, zs, keep):
+    """Place the template samples of the weighted parts in the image (:func:`view_error`).
+
+    Writes the image position and depth (xs, ys, zs) of every such sample and ``keep``: whether
+    it lies inside the W x H image (False for the samples of the other parts).
+    """
+    for k in range(part.shape[0]):
         s = part[k]
         keep[k] = False
         if part_weight[s] <= 0:
@@ -376,10 +390,22 @@ def view_error(view, outline, grid, dist, max_d, max_d2, part_weight, c, work):
         x, y, z, _ = contour_point(table, s, kind[k], param[k], trig[0, k], trig[1, k])
         xs[k], ys[k], zs[k] = x, y, z
         keep[k] = not (x < 0.0 or y < 0.0 or x > W - 1.0 or y > H - 1.0)
-    hide_samples(table, occluders, n_occluders, param, groups, members, even_sides, xs, ys, zs,
-                 keep, hidden)
-    # runs of consecutive visible samples of one side or cap: buf[run_a[r]..run_b[r]]
-    for k in range(N):
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _visible_runs(dist, c, max_d, kind, follows, xs, ys, keep, hidden, buf, run_a, run_b,
+                  run_line, run_box):
+    """The first term's sum over the visible samples (D^I . E^M) and their runs.
+
+    The visible samples go to ``buf[:count]``; run r of consecutive visible samples of one side
+    or cap is ``buf[run_a[r]..run_b[r]]``, a line when ``run_line[r]``, in the box
+    ``run_box[r]`` (x min, x max, y min, y max). Returns (the sum, count, the number of runs).
+    """
+    count = 0
+    n_runs = 0
+    total = 0.0
+    last = -2  # template index of the last visible sample
+    for k in range(kind.shape[0]):
         if not keep[k] or hidden[k]:
             continue
         x, y = xs[k], ys[k]
@@ -399,33 +425,39 @@ def view_error(view, outline, grid, dist, max_d, max_d2, part_weight, c, work):
             n_runs += 1
         last = k
         count += 1
-    if count < MIN_VISIBLE:
-        return 2.0 * max_d
-    e = total / count
+    return total, count, n_runs
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _edge_term(grid, c, max_d2, buf, run_a, run_b, run_line, run_box, n_runs, seg, best):
+    """The second term of eq. (4) in camera ``c`` (D^M . E^I).
+
+    The mean distance, truncated at ``max_d2``, of the camera's image edge points (at least one)
+    to the runs of :func:`_visible_runs`.
+    """
+    edge_xy, n_edge, origin, cells, cell_px, start, order = grid
     M = n_edge[c]
-    if M > 0:  # D^M . E^I: distance of the image edge points to the visible outline
-        nx = cells[c, 0]
-        for m in range(M):
-            best[m] = max_d2 * max_d2  # squared distance of every edge point to the outline
-        _line_segments(buf, run_a, run_b, run_line, n_runs, seg)
-        for r in range(n_runs):  # only the points within max_d2 of a run's box
-            ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c, run_box[r, 0] - max_d2,
-                                            run_box[r, 1] + max_d2, run_box[r, 2] - max_d2,
-                                            run_box[r, 3] + max_d2)
-            for iy in range(iy0, iy1 + 1):
-                for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
-                    m = order[c, i]
-                    qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
-                    if run_line[r]:
-                        best[m] = min(best[m], _line_distance2(seg, r, qx, qy))
-                    else:
-                        best[m] = _arc_distance2(buf, run_box, r, run_a[r], run_b[r], qx, qy,
-                                                 best[m])
-        acc = 0.0
-        for m in range(M):
-            acc += math.sqrt(best[m])
-        e += acc / M
-    return e
+    nx = cells[c, 0]
+    for m in range(M):
+        best[m] = max_d2 * max_d2  # squared distance of every edge point to the outline
+    _line_segments(buf, run_a, run_b, run_line, n_runs, seg)
+    for r in range(n_runs):  # only the points within max_d2 of a run's box
+        ix0, ix1, iy0, iy1 = cell_range(origin, cells, cell_px, c, run_box[r, 0] - max_d2,
+                                        run_box[r, 1] + max_d2, run_box[r, 2] - max_d2,
+                                        run_box[r, 3] + max_d2)
+        for iy in range(iy0, iy1 + 1):
+            for i in range(start[c, iy * nx + ix0], start[c, iy * nx + ix1 + 1]):
+                m = order[c, i]
+                qx, qy = edge_xy[c, m, 0], edge_xy[c, m, 1]
+                if run_line[r]:
+                    best[m] = min(best[m], _line_distance2(seg, r, qx, qy))
+                else:
+                    best[m] = _arc_distance2(buf, run_box, r, run_a[r], run_b[r], qx, qy,
+                                             best[m])
+    acc = 0.0
+    for m in range(M):
+        acc += math.sqrt(best[m])
+    return acc / M
 
 
 def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np.ndarray,
@@ -466,9 +498,9 @@ def chamfer_errors(proj: ProjectedParts, template: ContourTemplate, distance: np
     args = (proj.centres, proj.radius_px, proj.depth, proj.radius_m,
             *frame_arguments(template, distance, edge_points, max_distance_px,
                              edge_max_distance_px, parts, proj.radius_m.shape[0]))
-    threads = get_num_threads()
-    if threads > 1 and P * C * template.n_points >= PARALLEL_MIN_SAMPLES:
-        _chamfer_parallel(*args, min(P, 4 * threads), out)
+    chunks = parallel_chunks(P * C * template.n_points, PARALLEL_MIN_SAMPLES, P, per_thread=4)
+    if chunks:
+        _chamfer_parallel(*args, chunks, out)
     else:  # a limb filter's few short outlines: a parallel launch would cost more
         _chamfer_kernel(*args, 0, P, out)
     return out
@@ -509,79 +541,3 @@ def log_likelihood(eps: np.ndarray, sigma_z_px: float) -> np.ndarray:
         ``-sum_k eps_k^2 / sigma_z^2``.
     """
     return -np.sum(eps ** 2, axis=1) / sigma_z_px ** 2
-
-
-# ---------------------------------------------------------------------------- reference
-def _front_depth_image(proj: ProjectedParts, p: int, c: int, exclude: int,
-                       shape: tuple[int, int]) -> np.ndarray:
-    """Per-pixel front-surface depth of all parts but ``exclude`` (numpy, no shared kernel)."""
-    H, W = shape
-    ys, xs = np.mgrid[0:H, 0:W].astype(np.float64)
-    zbuf = np.full((H, W), np.inf)
-    for j in range(proj.radius_m.shape[0]):
-        if j == exclude:
-            continue
-        (x0, y0), (x1, y1) = proj.centres[p, c, j]
-        rho, z, rm = proj.radius_px[p, c, j], proj.depth[p, c, j], proj.radius_m[j]
-        axis = np.array([x1 - x0, y1 - y0])
-        length2 = max(axis @ axis, 1e-18)
-        t = np.clip(((xs - x0) * axis[0] + (ys - y0) * axis[1]) / length2, 0.0, 1.0)
-        dx, dy = xs - (x0 + t * axis[0]), ys - (y0 + t * axis[1])
-        r = rho[0] + t * (rho[1] - rho[0])
-        d2 = dx * dx + dy * dy
-        inside = d2 < r * r
-        bulge = np.sqrt(np.clip(1.0 - d2 / np.maximum(r * r, 1e-12), 0.0, 1.0))
-        front = z[0] + t * (z[1] - z[0]) - bulge * (rm[0] + t * (rm[1] - rm[0]))
-        zbuf = np.where(inside & (front < zbuf), front, zbuf)
-    return zbuf
-
-
-def chamfer_error_reference(proj: ProjectedParts, template: ContourTemplate, p: int, c: int,
-                            distance: np.ndarray, edge_points: np.ndarray,
-                            max_distance_px: float,
-                            edge_max_distance_px: float | None = None) -> float:
-    """Slow reference of :func:`chamfer_errors` for one particle ``p`` in camera ``c``.
-
-    Visibility comes from per-pixel depth buffers of the other parts, the model edge map
-    E^M is rasterised from the visible contour samples and the lines joining consecutive ones,
-    and D^M is scipy's exact Euclidean distance transform of it.
-
-    Parameters
-    ----------
-    distance : ndarray of shape (H, W)
-        D^I of camera ``c``.
-    edge_points : ndarray of shape (M, 2)
-    """
-    H, W = distance.shape
-    zbufs = {}
-    lookups, model_edges = [], np.zeros((H, W), dtype=np.uint8)
-    follows, previous = template.follows, None
-    table = np.empty((proj.radius_m.shape[0], TABLE_SIZE))
-    part_table(proj.centres[p, c], proj.radius_px[p, c], proj.depth[p, c], proj.radius_m, table)
-    for k in range(template.n_points):
-        s = template.part[k]
-        x, y, z, _ = contour_point(table, s, template.kind[k], template.param[k],
-                                   *template.trig[:, k])
-        if not (0 <= x <= W - 1 and 0 <= y <= H - 1):
-            previous = None
-            continue
-        if s not in zbufs:
-            zbufs[s] = _front_depth_image(proj, p, c, s, (H, W))
-        if zbufs[s][round(y), round(x)] < z:
-            previous = None
-            continue
-        lookups.append(ndimage.map_coordinates(distance, [[y], [x]], order=1)[0])
-        here = (round(x), round(y))
-        model_edges[here[1], here[0]] = 1
-        if follows[k] and previous is not None:  # the outline between consecutive samples
-            cv2.line(model_edges, previous, here, 1)
-        previous = here
-    if len(lookups) < MIN_VISIBLE:
-        return 2.0 * max_distance_px
-    eps = float(np.mean(np.minimum(lookups, max_distance_px)))
-    if len(edge_points):
-        dm = ndimage.distance_transform_edt(model_edges == 0)
-        q = np.round(edge_points).astype(int)
-        eps += float(np.mean(np.minimum(dm[q[:, 1], q[:, 0]],
-                                        edge_max_distance_px or max_distance_px)))
-    return eps

@@ -45,6 +45,7 @@ import numpy as np
 from eetrack.fixed_order import least_singular_vectors
 from eetrack.geometry.body import JOINT_NAMES, J
 from eetrack.geometry.cameras import Camera
+from eetrack.shapes import check_shape
 
 __all__ = [
     "JointTriangulation",
@@ -207,8 +208,7 @@ def triangulate_points(xy, confidence, cameras: list[Camera],
         See the module docstring for the rules.
     """
     xy, confidence = checked_detections(xy, confidence, cameras, 0)
-    if xy.ndim != 3:
-        raise ValueError(f"xy must have shape (C, N, 2), got {xy.shape}")
+    check_shape(xy, ("C", "N", 2), "xy")
     if min_views < 2:
         raise ValueError(f"min_views must be at least 2, got {min_views}")
     C, N = confidence.shape

@@ -120,11 +120,23 @@ def _band_candidates(edges, model, part, limbs, ends, reach):
         Pixel (x, y) positions of the candidates, in row-major order.
     """
     H, W = edges.shape
+    box, frame, oriented = _limb_boxes(model, part, limbs, ends, reach, W, H)
+    return _pixels_in_boxes(edges, box, frame, oriented)
+
+
+@njit(cache=True, nogil=True)
+def _limb_boxes(model, part, limbs, ends, reach, W, H):
+    """Every limb's two boxes of :func:`_band_candidates`, widened by ``reach``.
+
+    Returns ``box`` (L, 4) int: x0, x1, y0, y1, half-open and clipped to the W x H image (empty,
+    x0 >= x1, for a limb without samples; the whole image when not finite); ``frame`` (L, 6):
+    ux, uy, lo and hi along, lo and hi across the limb's axis; ``oriented`` (L,) bool: whether
+    the second box applies.
+    """
     L = limbs.shape[0]
     box = np.zeros((L, 4), dtype=np.int64)  # x0, x1, y0, y1 (half-open); empty: x0 >= x1
     frame = np.zeros((L, 6))  # ux, uy, lo and hi along, lo and hi across
     oriented = np.zeros(L, dtype=np.bool_)
-    X0, X1, Y0, Y1 = W, 0, H, 0
     for k in range(L):
         ax, ay = ends[k, 1, 0] - ends[k, 0, 0], ends[k, 1, 1] - ends[k, 0, 1]
         length = np.sqrt(ax * ax + ay * ay)
@@ -164,6 +176,19 @@ def _band_candidates(edges, model, part, limbs, ends, reach):
             oriented[k] = True
         else:
             box[k, 0], box[k, 1], box[k, 2], box[k, 3] = 0, W, 0, H
+    return box, frame, oriented
+
+
+@njit(cache=True, nogil=True)
+def _pixels_in_boxes(edges, box, frame, oriented):
+    """The edge pixels inside both boxes of some limb (:func:`_limb_boxes`).
+
+    Returns their (K, 2) positions x, y in row-major order.
+    """
+    H, W = edges.shape
+    L = box.shape[0]
+    X0, X1, Y0, Y1 = W, 0, H, 0
+    for k in range(L):
         if box[k, 0] < box[k, 1] and box[k, 2] < box[k, 3]:
             X0, X1 = min(X0, box[k, 0]), max(X1, box[k, 1])
             Y0, Y1 = min(Y0, box[k, 2]), max(Y1, box[k, 3])
