@@ -68,6 +68,7 @@ from eetrack.observation.image.point_grid import PointGrid, point_grid
 from eetrack.observation.keypoints.keypoint_term import KeypointObservation
 from eetrack.observation.limbs.appearance import AppearanceModel, grey_image
 from eetrack.observation.limbs.limb_energy import appearance_energies, limb_edge_points, limb_energy
+from eetrack.shapes import check_shape
 
 __all__ = ["EndEffectorConfig", "EndEffectorTracker", "LimbEstimate", "trust_region"]
 
@@ -325,8 +326,7 @@ class EndEffectorTracker:
         joints : ndarray of shape (15, 3)
         """
         joints = np.asarray(joints, dtype=np.float64)
-        if joints.shape != (15, 3) or not np.all(np.isfinite(joints)):
-            raise ValueError(f"joints must be finite with shape (15, 3), got {joints.shape}")
+        check_shape(joints, (15, 3), "joints", finite=True)
         states = limb_states_from_joints(joints)  # (4, 5)
         P = self.config.particles
         self.particles = np.repeat(states[:, None], P, axis=1)
@@ -338,13 +338,9 @@ class EndEffectorTracker:
             raise RuntimeError("EndEffectorTracker.step before initialise")
         C = len(self.cameras)
         visibility = np.asarray(visibility, dtype=np.float64)
-        if visibility.shape != (len(LIMB_NAMES), C) or not np.all(np.isfinite(visibility)):
-            raise ValueError(f"visibility must be finite with shape (4, {C}), got "
-                             f"{visibility.shape}")
+        check_shape(visibility, (len(LIMB_NAMES), C), "visibility", finite=True)
         predicted = np.asarray(predicted_joints, dtype=np.float64)
-        if predicted.shape != (15, 3) or not np.all(np.isfinite(predicted)):
-            raise ValueError(f"predicted_joints must be finite with shape (15, 3), got "
-                             f"{predicted.shape}")
+        check_shape(predicted, (15, 3), "predicted_joints", finite=True)
         if features.distance.shape[0] != C or (self.appearance is not None
                                                and len(images) != C):
             raise ValueError(f"features and images must cover the {C} cameras")
@@ -393,7 +389,6 @@ class EndEffectorTracker:
                           for i in range(len(LIMB_NAMES))]  # once per frame, not per layer
         evaluations = 0
         for i in range(len(LIMB_NAMES)):
-            counter = [0]
 
             def propagate(states, scale, rng, i=i):
                 states = propagate_limb(states, self._sqrt_p[i], self._sqrt_dir[i], yaw, scale,
@@ -401,8 +396,7 @@ class EndEffectorTracker:
                 return trust_region(states, prediction[i], cfg.trust_radius_m,
                                     cfg.trust_angle_rad)
 
-            def log_likelihood(states, i=i, counter=counter):
-                counter[0] += states.shape[0] * len(self.cameras)
+            def log_likelihood(states, i=i):
                 return self.log_likelihood(i, states, features, greys, visibility[i], edges[i],
                                            limb_keypoints[i])
 
@@ -410,9 +404,8 @@ class EndEffectorTracker:
                                            log_likelihood, self.rng, layers=cfg.layers,
                                            survival=cfg.survival, resample=cfg.resample)
             self.particles[i], self.logw[i] = result.particles, result.logw
-            evaluations += counter[0]
-        swapped = self._resolve_swaps(predicted)
-        summaries = [_summary(self.particles[i], self.logw[i]) for i in range(len(LIMB_NAMES))]
+            evaluations += result.n_evaluations * len(self.cameras)  # every particle in every view
+        swapped, summaries = self._resolve_swaps(predicted)
         states = np.array([s[0] for s in summaries])
         self._estimate = states
         proximal, distal = limb_joints(states, self.shape)
@@ -515,7 +508,7 @@ class EndEffectorTracker:
                                   cfg.appearance_max)
         return limb_energy(d_c, visibility, d_a, cfg.alpha_a)
 
-    def _resolve_swaps(self, predicted: np.ndarray) -> tuple[str, ...]:
+    def _resolve_swaps(self, predicted: np.ndarray) -> tuple[tuple[str, ...], list[tuple]]:
         """Exchange left/right particle sets whose swapped assignment fits the prediction better.
 
         Parameters
@@ -524,11 +517,13 @@ class EndEffectorTracker:
 
         Returns
         -------
-        tuple of str
+        swapped : tuple of str
             The pairs swapped.
+        summaries : list of tuple
+            :func:`_summary` of every limb filter after the swaps.
         """
-        states = np.array([_summary(self.particles[i], self.logw[i])[0]
-                           for i in range(len(LIMB_NAMES))])
+        summaries = [_summary(self.particles[i], self.logw[i]) for i in range(len(LIMB_NAMES))]
+        states = np.array([s[0] for s in summaries])
         proximal, distal = limb_joints(states, self.shape)
         ends = np.stack([proximal, distal], axis=1)  # (4, 2, 3)
         target = predicted[LIMB_JOINTS]  # (4, 2, 3)
@@ -543,9 +538,10 @@ class EndEffectorTracker:
             if crossed + self.config.swap_margin_m < direct:
                 self.particles[[left, right]] = self.particles[[right, left]]
                 self.logw[[left, right]] = self.logw[[right, left]]
+                summaries[left], summaries[right] = summaries[right], summaries[left]
                 self.swap_counts[name] += 1
                 swapped.append(name)
-        return tuple(swapped)
+        return tuple(swapped), summaries
 
 
 def trust_region(states: np.ndarray, predicted: np.ndarray, radius_m: float, angle_rad: float

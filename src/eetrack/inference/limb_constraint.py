@@ -34,8 +34,10 @@ from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker
 from eetrack.inference.fusion import fuse_end_effectors, joint_spread
 from eetrack.observation.image.features import FrameFeatures
 from eetrack.observation.keypoints.keypoint_term import KeypointObservation
+from eetrack.shapes import check_shape
 
-__all__ = ["EndEffectorLoop", "LimbFrame", "kinematic_log_likelihood", "limb_weights"]
+__all__ = ["EndEffectorLoop", "LimbFrame", "NoLimbFrame", "NoLimbLoop",
+           "kinematic_log_likelihood", "limb_weights"]
 
 
 def limb_weights(visibility: np.ndarray, full_views: float = 2.0) -> np.ndarray:
@@ -89,8 +91,7 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
     ndarray of shape (P,)
     """
     joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 3 or joints.shape[1:] != (15, 3):
-        raise ValueError(f"joints must have shape (P, 15, 3), got {joints.shape}")
+    check_shape(joints, ("P", 15, 3), "joints")
     if not (sigma_p_m > 0 and sigma_dir_rad > 0):
         raise ValueError("sigma_p_m and sigma_dir_rad must be positive")
     proximal = joints[:, LIMB_JOINTS[:, 0]]  # (P, 4, 3), f(x) of eq. (5)
@@ -103,8 +104,7 @@ def kinematic_log_likelihood(joints: np.ndarray, estimate: LimbEstimate, sigma_p
     m2 = np.minimum(dp2 / var_p + angle**2 / var_d, gate**2)
     log_n = -0.5 * m2 - 2.5 * np.log(2 * np.pi) - 1.5 * np.log(var_p) - np.log(var_d)
     w = np.ones(len(LIMB_NAMES)) if weights is None else np.asarray(weights, dtype=np.float64)
-    if w.shape != (len(LIMB_NAMES),):
-        raise ValueError(f"weights must have shape (4,), got {w.shape}")
+    check_shape(w, (len(LIMB_NAMES),), "weights")
     return log_n @ w  # eq. (5), summed over the limbs
 
 
@@ -131,6 +131,23 @@ class LimbFrame:
         return kinematic_log_likelihood(joints, self.estimate, cfg.kinematic_sigma_p_m,
                                         cfg.kinematic_sigma_dir_rad, self.weights,
                                         cfg.kinematic_gate)
+
+    @property
+    def terms(self) -> tuple:
+        """The frame's terms of the pose filter's posterior (eq. 2): ``P(g | x)``."""
+        return (self.log_likelihood,)
+
+    @property
+    def evaluations(self) -> int:
+        """The limb filters' likelihood evaluations of the frame (particles x cameras)."""
+        return self.estimate.evaluations
+
+
+class NoLimbFrame:
+    """The frame of :class:`NoLimbLoop`: no term of the posterior, no evaluation."""
+
+    terms: tuple = ()
+    evaluations: int = 0
 
 
 class EndEffectorLoop:
@@ -170,7 +187,8 @@ class EndEffectorLoop:
         Parameters
         ----------
         features : FrameFeatures
-        images : list of C ndarrays of shape (H, W, 3)
+        images : callable
+            Returns the frame's C images (H, W, 3) (read only by a loop that uses them).
         previous_joints : ndarray of shape (15, 3)
             The last output; gives the visibilities of Fig. 4.
         predicted_joints : ndarray of shape (15, 3)
@@ -186,7 +204,7 @@ class EndEffectorLoop:
         LimbFrame
         """
         visibility = limb_visibility(previous_joints, self.shape, self.cameras)  # Fig. 4
-        estimate = self.tracker.step(features, images, visibility, predicted_joints, keypoints)
+        estimate = self.tracker.step(features, images(), visibility, predicted_joints, keypoints)
         self.history.append(np.stack([estimate.proximal, estimate.distal], axis=1))
         return LimbFrame(estimate, limb_weights(visibility, self.config.full_views), self.config)
 
@@ -231,3 +249,33 @@ class EndEffectorLoop:
         """The ``ee`` fields of :class:`eetrack.inference.tracker.TrackResult`."""
         return {"limbs": np.array(self.history), "swaps": dict(self.tracker.swap_counts),
                 "limbs_fused": np.array(self.fused) if self.fused else None}
+
+
+class NoLimbLoop:
+    """The limb loop of the methods without limb filters (``pf``, ``apf``).
+
+    It has :class:`EndEffectorLoop`'s methods: its frames add no term to the posterior, its
+    output is the pose filter's estimate, it has no state to save and no result fields.
+    """
+
+    def step(self, features: FrameFeatures, images, previous_joints: np.ndarray,
+             predicted_joints: np.ndarray, keypoints: KeypointObservation | None = None
+             ) -> NoLimbFrame:
+        """The frame, with nothing tracked (the images are not read)."""
+        return NoLimbFrame()
+
+    def output(self, frame: NoLimbFrame, pose_joints: np.ndarray, joints_of,
+               particles: np.ndarray, logw: np.ndarray) -> np.ndarray:
+        """The pose filter's joints (15, 3), as they are."""
+        return pose_joints
+
+    def state(self) -> None:
+        """Nothing to save (a checkpoint's ``limbs`` is None)."""
+        return None
+
+    def restore(self, state: None) -> None:
+        """Nothing to restore."""
+
+    def result_fields(self) -> dict:
+        """No ``ee`` fields of :class:`eetrack.inference.tracker.TrackResult`."""
+        return {}

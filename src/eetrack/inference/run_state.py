@@ -57,16 +57,14 @@ class RunState:
         return len(self.poses) - 1
 
     def to_checkpoint(self, rng: np.random.Generator, limbs) -> dict:
-        """The mapping a checkpoint saves: every field, ``rng`` and ``limbs`` (or None)."""
+        """The mapping a checkpoint saves: every field, ``rng`` and the limb loop's state."""
         return {**{f.name: getattr(self, f.name) for f in fields(self)},
-                "rng": rng.bit_generator.state,
-                "limbs": None if limbs is None else limbs.state()}
+                "rng": rng.bit_generator.state, "limbs": limbs.state()}
 
     @classmethod
     def from_checkpoint(cls, saved: dict, rng: np.random.Generator, limbs) -> RunState:
         """The state of :meth:`to_checkpoint`; ``rng`` and ``limbs`` are restored in place."""
         state = cls(**{f.name: saved[f.name] for f in fields(cls)})
         rng.bit_generator.state = saved["rng"]  # in place: the limb filters share it
-        if limbs is not None:
-            limbs.restore(saved["limbs"])
+        limbs.restore(saved["limbs"])
         return state

@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, partial
 
 import numba
 import numpy as np
@@ -38,7 +39,7 @@ from eetrack.geometry.projection import default_template, label_image, project_p
 from eetrack.inference import filters
 from eetrack.inference.checkpoint import Checkpoint
 from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker
-from eetrack.inference.limb_constraint import EndEffectorLoop
+from eetrack.inference.limb_constraint import EndEffectorLoop, NoLimbLoop
 from eetrack.inference.methods import (
     ANNEALED,
     DEFAULT_CONTOUR_DENSITY,
@@ -71,7 +72,8 @@ from eetrack.observation.keypoints.keypoint_term import (
 from eetrack.observation.limbs.appearance import appearance_from_frame, load_appearance
 from eetrack.threads import tracking_threads
 
-__all__ = ["TrackConfig", "TrackResult", "check_backend", "state_model", "track"]
+__all__ = ["FramePosterior", "TrackConfig", "TrackResult", "check_backend", "state_model",
+           "track"]
 
 
 
@@ -377,6 +379,116 @@ def _gpu_problem() -> str | None:
     return cuda_problem() or self_check()
 
 
+@dataclass(frozen=True, eq=False)
+class FramePosterior:
+    """``log P(z | x) P(g | x)`` of eq. (2) for one frame's pose particles: its terms' sum.
+
+    Attributes
+    ----------
+    joints_of : callable
+        The state model's particles (P, D) -> their joints (P, 15, 3).
+    terms : tuple of callables
+        Joints (P, 15, 3) -> log-likelihood (P,), summed in this order: the image term
+        ``P(z | x)`` first, then the keypoint term where the frame has one, then the limbs'
+        ``P(g | x)`` (eq. 5) for ``ee``.
+    """
+
+    joints_of: Callable
+    terms: tuple
+
+    def __call__(self, particles: np.ndarray) -> np.ndarray:
+        """The log posterior (up to a constant) of particles (P, D); returns (P,)."""
+        pose_joints = self.joints_of(particles)
+        loglik = self.terms[0](pose_joints)
+        for term in self.terms[1:]:
+            loglik = loglik + term(pose_joints)
+        return loglik
+
+
+class _FrameLoop:
+    """The frames of a run one after another: what stays fixed over the run, and one frame.
+
+    Parameters
+    ----------
+    config : TrackConfig
+    model : RandomWalk or a prior's state model
+    shape : BodyShape
+    cameras : list of Camera
+    extractor : FeatureExtractor
+    rng : numpy.random.Generator
+    limbs : EndEffectorLoop or NoLimbLoop
+    subject : SubjectKeypoints or None
+    """
+
+    def __init__(self, config: TrackConfig, model, shape: BodyShape, cameras, extractor,
+                 rng: np.random.Generator, limbs, subject: SubjectKeypoints | None):
+        self.config, self.model, self.shape, self.cameras = config, model, shape, cameras
+        self.extractor, self.rng, self.limbs, self.subject = extractor, rng, limbs, subject
+        self.template = default_template(config.contour_density)
+        self.interior = interior_template()
+        self.use_keypoints = subject is not None and config.keypoints.weight > 0
+        self.recover = subject is not None and config.recovery.enabled
+
+    def filter_step(self, particles: np.ndarray, logw: np.ndarray,
+                    posterior: FramePosterior) -> filters.StepResult:
+        """One step of the method's pose filter (annealed or SIR) weighted by ``posterior``."""
+        config = self.config
+        if config.method in ANNEALED:
+            return filters.annealed_step(particles, logw, self.model.propagate, posterior,
+                                         self.rng, layers=config.layers,
+                                         survival=config.survival, resample=config.resample)
+        return filters.sir_step(particles, logw, self.model.propagate, posterior, self.rng,
+                                resample=config.resample)
+
+    def track_frame(self, t: int, state: RunState, following: int | None) -> None:
+        """Track frame ``t`` and append it to ``state``; ``following``: the frame to prefetch."""
+        config, model, cameras = self.config, self.model, self.cameras
+        start_time = time.perf_counter()
+        feats = self.extractor(t)
+        if following is not None:  # decoded and filtered while this frame is tracked
+            self.extractor.prefetch(following)
+        image = ImageObservation.for_frame(cameras, self.shape, self.template, self.interior,
+                                           feats, state.joints[-1], config.chamfer,
+                                           config.silhouette, config.features.max_distance_px)
+        seen = (self.subject.observation(t, cameras, config.keypoints) if self.use_keypoints
+                else None)
+        # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
+        frame = self.limbs.step(feats, partial(self.extractor.images, t), state.joints[-1],
+                                state.pose_joints, seen)
+        keypoint_terms = (seen,) if seen is not None and seen.active else ()
+        posterior = FramePosterior(model.joints, (image, *keypoint_terms, *frame.terms))
+        step = self.filter_step(state.particles, state.logw, posterior)
+        if self.recover:
+            step = self._recovered(t, state, step, posterior)
+        state.particles, state.logw = step.particles, step.logw
+        state.poses.append(step.estimate)
+        state.pose_joints = model.joints(step.estimate[None])[0]
+        state.joints.append(self.limbs.output(frame, state.pose_joints, model.joints,
+                                              state.particles, state.logw))
+        state.seconds.append(time.perf_counter() - start_time)
+        state.limb_evaluations.append(frame.evaluations)
+        state.evaluations.append(image.evaluations + frame.evaluations)
+
+    def _recovered(self, t: int, state: RunState, step: filters.StepResult,
+                   posterior: FramePosterior) -> filters.StepResult:
+        """The step, or, where the subject is lost, the step again from a partly restarted filter.
+
+        :mod:`eetrack.inference.recovery`; appends the frame's disagreement to ``state.health``.
+        """
+        subject, model, config = self.subject, self.model, self.config
+        triangulated = subject.joints[subject.row(t)]
+        estimate = model.joints(step.estimate[None])[0]
+        h = disagreement_mm(estimate, triangulated, config.recovery.min_joints)
+        if h > config.recovery.lost_mm:  # lost: restart part of the filter, eq. (2) again
+            target, _ = complete_joints(subject.joints, subject.row(t), self.shape, estimate)
+            step = self.filter_step(*reseed(state.particles, state.logw,
+                                            model.initial_state(target),
+                                            config.recovery.reseed_fraction), posterior)
+            state.recovered.append(t)
+        state.health.append(h)
+        return step
+
+
 def _track(sequence, config: TrackConfig, frames: range, progress: bool,
            subject: SubjectKeypoints | None, checkpoint: Checkpoint | None) -> TrackResult:
     """:func:`track` of at least two frames, with the subject's keypoints over them, if any."""
@@ -390,77 +502,23 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
     with FeatureExtractor(sequence, config.features) as extractor:
         if config.features.foreground == "auto" and extractor.source is not None:
             extractor.choose_foreground(t0, _model_masks(model.joints(x0[None]), shape, cameras))
-        template = default_template(config.contour_density)
-        interior = interior_template()
         rng = np.random.default_rng(config.seed)
         P = config.n_particles
         first = model.joints(x0[None])[0]
         # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
         state = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
-                             [first], first)
+                         [first], first)
         # the limb filters and their templates start at the measured pose, not at its projection
         # onto the pose model (a prior's subspace misses the limbs by centimetres)
-        limbs = _end_effector_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
-                                   extractor.images(t0))
-        use_keypoints = subject is not None and config.keypoints.weight > 0
-        recover = subject is not None and config.recovery.enabled
+        limbs = _limb_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
+                           extractor.images(t0))
+        loop = _FrameLoop(config, model, shape, cameras, extractor, rng, limbs, subject)
         saved = checkpoint.load() if checkpoint is not None else None
         if saved is not None:  # resume: the state after the last saved frame
             state = RunState.from_checkpoint(saved, rng, limbs)
         for t in tqdm(frames[len(state.poses):], disable=not progress, initial=state.tracked,
                       total=len(frames) - 1, desc=f"tracking ({config.method})", unit="frame"):
-            start_time = time.perf_counter()
-            feats = extractor(t)
-            if t + frames.step in frames:  # decoded and filtered while this frame is tracked
-                extractor.prefetch(t + frames.step)
-            image = ImageObservation.for_frame(cameras, shape, template, interior, feats,
-                                               state.joints[-1], config.chamfer, config.silhouette,
-                                               config.features.max_distance_px)
-            seen = subject.observation(t, cameras, config.keypoints) if use_keypoints else None
-            # the end-effectors g of the frame, then P(z|x) P(g|x), eq. (2)
-            frame = (None if limbs is None else
-                     limbs.step(feats, extractor.images(t), state.joints[-1], state.pose_joints,
-                                seen))
-
-            def observe(particles, image=image, frame=frame, seen=seen):
-                pose_joints = model.joints(particles)
-                loglik = image(pose_joints)
-                if seen is not None and seen.active:
-                    loglik = loglik + seen(pose_joints)
-                return loglik if frame is None else loglik + frame.log_likelihood(pose_joints)
-
-            def run(particles, logw, observe=observe):
-                if config.method in ANNEALED:
-                    return filters.annealed_step(particles, logw, model.propagate, observe, rng,
-                                                 layers=config.layers, survival=config.survival,
-                                                 resample=config.resample)
-                return filters.sir_step(particles, logw, model.propagate, observe, rng,
-                                        resample=config.resample)
-
-            step = run(state.particles, state.logw)
-            if recover:
-                triangulated = subject.joints[subject.row(t)]
-                estimate = model.joints(step.estimate[None])[0]
-                h = disagreement_mm(estimate, triangulated, config.recovery.min_joints)
-                if h > config.recovery.lost_mm:  # lost: restart part of the filter, eq. (2) again
-                    target, _ = complete_joints(subject.joints, subject.row(t), shape, estimate)
-                    step = run(*reseed(state.particles, state.logw, model.initial_state(target),
-                                       config.recovery.reseed_fraction))
-                    state.recovered.append(t)
-                state.health.append(h)
-            state.particles, state.logw = step.particles, step.logw
-            state.poses.append(step.estimate)
-            state.pose_joints = model.joints(step.estimate[None])[0]
-            limb_cost = 0
-            if frame is not None:
-                state.joints.append(limbs.output(frame, state.pose_joints, model.joints,
-                                                 state.particles, state.logw))
-                limb_cost = frame.estimate.evaluations
-            else:
-                state.joints.append(state.pose_joints)
-            state.seconds.append(time.perf_counter() - start_time)
-            state.limb_evaluations.append(limb_cost)
-            state.evaluations.append(image.evaluations + limb_cost)
+            loop.track_frame(t, state, t + frames.step if t + frames.step in frames else None)
             if checkpoint is not None and checkpoint.due(state.tracked):
                 checkpoint.save(state.to_checkpoint(rng, limbs))
         return TrackResult(frames=np.array(list(frames)), poses=np.array(state.poses),
@@ -469,21 +527,21 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            limb_evaluations_per_frame=np.array(state.limb_evaluations), shape=shape,
                            foreground=extractor.source, start=start.report(),
                            keypoints=None if subject is None else subject.report(),
-                           health_mm=np.array(state.health) if recover else None,
+                           health_mm=np.array(state.health) if loop.recover else None,
                            recovered_frames=state.recovered, threads=numba.get_num_threads(),
-                           **(limbs.result_fields() if limbs is not None else {}))
+                           **limbs.result_fields())
 
 
-def _end_effector_loop(config: TrackConfig, prior: MotionPrior | None, shape: BodyShape,
+def _limb_loop(config: TrackConfig, prior: MotionPrior | None, shape: BodyShape,
                        cameras, fps: float, rng: np.random.Generator,
-                       initial_joints: np.ndarray, initial_images) -> EndEffectorLoop | None:
-    """The limb filters of ``ee`` (None for the other methods).
+                       initial_joints: np.ndarray, initial_images) -> EndEffectorLoop | NoLimbLoop:
+    """The limb filters of ``ee`` (:class:`NoLimbLoop` for the other methods).
 
     Their dynamics (eq. 9) come from the motion prior where it has them; their eigen-templates
     from ``config.appearance``.
     """
     if config.method != "ee":
-        return None
+        return NoLimbLoop()
     dynamics = (prior.limb_dynamics or None) if prior is not None else None
     if config.appearance == "initial":
         appearance = appearance_from_frame(initial_images, initial_joints, shape, cameras, rng)
