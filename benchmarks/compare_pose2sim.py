@@ -90,7 +90,7 @@ from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, to
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
 from eetrack.observation.keypoints.people import triangulate_sequence
-from eetrack.synthetic.sequences import synthesize, synthesize_from_mocap
+from eetrack.synthetic.sequences import synthesize_once
 
 ROOT = Path(__file__).resolve().parents[1]
 MOCAP = ROOT / ".." / "shared" / "data" / "mocap" / "cmu-walks"
@@ -227,14 +227,8 @@ class SequenceRun:
 def render(folder: Path, name: str, frames: int, size: tuple[int, int]) -> Path:
     """The sequence ``name`` of :data:`SEQUENCES`, rendered once into ``folder``."""
     motion, cameras, seed, distortion = SEQUENCES[name]
-    if not (folder / "groundtruth.npz").is_file():
-        shutil.rmtree(folder, ignore_errors=True)
-        common = dict(n_cameras=cameras, seed=seed, distortion=distortion, size=size)
-        if motion is None:
-            synthesize(folder, n_frames=frames, **common)
-        else:
-            synthesize_from_mocap(folder, MOCAP / motion, n_frames=frames, **common)
-    return folder
+    return synthesize_once(folder, None if motion is None else MOCAP / motion, n_frames=frames,
+                           n_cameras=cameras, seed=seed, distortion=distortion, size=size)
 
 
 def detections(seq: SequenceFolder) -> tuple[np.ndarray, np.ndarray, float]:

@@ -15,7 +15,6 @@ foreground the run used, frames lost and seconds per frame, then the mean per fo
 from __future__ import annotations
 
 import argparse
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ from eetrack.inference.tracker import TrackConfig
 from eetrack.io.keypoints import KEYPOINTS_FILE
 from eetrack.io.person_masks import MASKS_FILE
 from eetrack.pipeline.run import run_sequence
-from eetrack.synthetic.sequences import synthesize, synthesize_from_mocap
+from eetrack.synthetic.sequences import synthesize_once
 
 MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap" / "cmu-walks"
 #: name -> (motion file or None for a procedural gait, cameras, seed, distortion)
@@ -40,15 +39,9 @@ SEQUENCES = {
 def render(out: Path, name: str, frames: int) -> Path:
     """The sequence ``name`` of :data:`SEQUENCES`, rendered once (no keypoints, no masks)."""
     motion, cameras, seed, distortion = SEQUENCES[name]
-    path = out / name
-    if not (path / "groundtruth.npz").is_file():
-        shutil.rmtree(path, ignore_errors=True)
-        common = dict(n_cameras=cameras, seed=seed, distortion=distortion, progress=True)
-        if motion is None:
-            synthesize(path, n_frames=frames, **common)
-        else:
-            synthesize_from_mocap(path, MOCAP / motion, n_frames=frames, **common)
-    return path
+    return synthesize_once(out / name, None if motion is None else MOCAP / motion,
+                           n_frames=frames, n_cameras=cameras, seed=seed, distortion=distortion,
+                           progress=True)
 
 
 def main() -> None:

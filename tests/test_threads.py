@@ -59,3 +59,17 @@ def test_track_runs_with_one_thread_pools(two_thread_pools, small_sequence, monk
         track(seq, TrackConfig(method="apf", particles=20, layers=2), range(3))
     assert len(seen) >= 2 and all(cv == 1 and set(blas) == {1} for cv, blas in seen)
     assert cv2.getNumThreads() == 2
+
+
+def test_the_chunk_policy_is_serial_with_one_thread_or_little_work(monkeypatch):
+    import numba
+
+    from eetrack import threads
+
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 1)
+    assert threads.parallel_chunks(10**6, 100) == 0  # one thread: never in chunks
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 3)
+    assert threads.parallel_chunks(99, 100) == 0  # too little work for a launch
+    assert threads.parallel_chunks(100, 100) == 3  # one chunk per thread
+    assert threads.parallel_chunks(100, 100, items=50, per_thread=4) == 12
+    assert threads.parallel_chunks(100, 100, items=5, per_thread=4) == 5  # no empty chunks

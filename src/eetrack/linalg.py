@@ -12,7 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["floor_std", "principal_components", "psd_sqrt"]
+__all__ = ["MIN_ANGLE_STD_RAD_PER_S", "MIN_POSITION_STD_M_PER_S", "floor_std",
+           "principal_components", "psd_sqrt"]
+
+#: The absolute floors of the motion models' standard deviations per second of motion (divided
+#: by the sequence's fps), so that a motion that barely moved in training cannot freeze the
+#: tracker: positions 30 mm/s (0.5 mm per frame at 60 fps) and angles 3 deg/s (0.05 deg). The
+#: pose prior (:data:`eetrack.motion.prior.MIN_STD_PER_S`) and the limb dynamics
+#: (:data:`eetrack.motion.limb_dynamics.MIN_STD_PER_S`) take theirs from here.
+MIN_POSITION_STD_M_PER_S = 0.03
+MIN_ANGLE_STD_RAD_PER_S = float(np.deg2rad(3.0))
 
 
 def psd_sqrt(sigma: np.ndarray) -> np.ndarray:

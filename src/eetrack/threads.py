@@ -13,6 +13,11 @@ slower than with the other pools at one thread (CHANGELOG.md, the speed work).
 :func:`tracking_threads` therefore runs BLAS and OpenCV on one thread for the duration of a run
 and gives them back their previous sizes afterwards: numba's thread count (``NUMBA_NUM_THREADS``,
 :func:`numba.set_num_threads`) is then the number of cores a run uses.
+
+:func:`parallel_chunks` is the one policy of the compiled kernels that split their items among
+numba's threads (poses, points, particles): in chunks only with two threads or more and enough
+work to pay for a parallel launch, else serially. Each chunk computes its items alone, so the
+values do not depend on the chunks.
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import cv2
+import numba
 from threadpoolctl import threadpool_limits
 
-__all__ = ["tracking_threads"]
+__all__ = ["parallel_chunks", "tracking_threads"]
 
 
 @contextmanager
@@ -40,3 +46,31 @@ def tracking_threads() -> Iterator[None]:
             yield
     finally:
         cv2.setNumThreads(previous)
+
+
+def parallel_chunks(work: int, minimum: int, items: int | None = None,
+                    per_thread: int = 1) -> int:
+    """How many chunks a compiled kernel splits its items into; 0: run it serially.
+
+    Parameters
+    ----------
+    work : int
+        The call's work, in the kernel's unit (poses, points, samples).
+    minimum : int
+        The least work, in that unit, that pays for a parallel launch.
+    items : int, optional
+        The items the chunks split (with ``per_thread`` > 1: no more chunks than items).
+    per_thread : int
+        Chunks per thread (more than one balances uneven items).
+
+    Returns
+    -------
+    int
+        0 with one numba thread or less work than ``minimum``; else numba's threads times
+        ``per_thread``, at most ``items``.
+    """
+    threads = numba.get_num_threads()
+    if threads < 2 or work < minimum:
+        return 0
+    chunks = per_thread * threads
+    return chunks if items is None else min(items, chunks)

@@ -11,7 +11,12 @@ from eetrack.io.sequence import SequenceFolder
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 from eetrack.synthetic.render import pixel_rays, render_frame, sensor_effects
 from eetrack.synthetic.room import room_background
-from eetrack.synthetic.sequences import default_cameras, synthesize, synthesize_from_joints
+from eetrack.synthetic.sequences import (
+    default_cameras,
+    synthesize,
+    synthesize_from_joints,
+    synthesize_once,
+)
 from eetrack.synthetic.subject import SubjectAppearance, body_ellipsoids
 
 SMALL = (160, 120)
@@ -313,3 +318,16 @@ def test_synth_from_bvh_renders_real_mocap(shared_data, tmp_path):
         assert 1.5 < gt.joints[:, 14, 2].max() < 2.1  # head top of an adult
         for cam in seq.cameras:
             assert cam.in_image(cam.project(gt.joints[0])).all(), cam.name
+
+
+def test_synthesize_once_renders_a_sequence_only_where_it_is_missing(tmp_path):
+    path = synthesize_once(tmp_path / "walk", n_frames=2, n_cameras=2, seed=4, size=SMALL)
+    truth = path / "groundtruth.npz"
+    stamp = truth.stat().st_mtime_ns
+    reference = synthesize(tmp_path / "ref", n_frames=2, n_cameras=2, seed=4, size=SMALL)
+    with SequenceFolder.open(path) as a, SequenceFolder.open(reference) as b:
+        assert np.array_equal(a.groundtruth.joints, b.groundtruth.joints)
+        assert np.array_equal(a.image(1, 0), b.image(1, 0))
+    # a second call (even with other options) leaves the rendered sequence as it was
+    assert synthesize_once(path, n_frames=5, n_cameras=2, seed=9, size=SMALL) == path
+    assert truth.stat().st_mtime_ns == stamp

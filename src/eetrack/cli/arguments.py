@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["Parser", "UsageError", "count", "fraction", "frame_range", "names", "number",
-           "positive", "seed", "threads"]
+__all__ = ["Parser", "UsageError", "count", "fraction", "frame_range", "frame_slice", "names",
+           "number", "positive", "seed", "threads"]
 
 
 class UsageError(Exception):
@@ -70,18 +70,29 @@ def fraction(text: str) -> float:
     return number(text, float, lambda v: 0 < v <= 1, "a number in (0, 1]")
 
 
-def frame_range(text: str | None, n_frames: int) -> range:
-    """Parse ``A:B`` (Python slice semantics, either end optional) into a range of frames."""
-    if text is None:
-        return range(n_frames)
+def frame_slice(text: str) -> slice:
+    """Parse ``--frames A:B``: Python slice semantics (B excluded), either end optional.
+
+    The one reading of a sequence's ``A:B`` (``track``, ``batch``, ``train-appearance``);
+    HumanEva's ``A:B`` counts the dataset's synced frames, inclusive, as its tables do
+    (:func:`eetrack.datasets.humaneva.convert.parse_frames`).
+    """
     try:
         a, b = text.split(":")
-        start = int(a) if a else 0
-        stop = int(b) if b else n_frames
+        return slice(int(a) if a else 0, int(b) if b else None)
     except ValueError:
         raise ValueError(f"--frames must look like A:B (A: or :B also work), got {text!r}"
                          ) from None
-    frames = range(n_frames)[start:stop]
+
+
+def frame_range(text: str | None, n_frames: int) -> range:
+    """The frames of ``--frames A:B`` (:func:`frame_slice`) in a sequence of ``n_frames``.
+
+    All of them without ``A:B``; at least two.
+    """
+    if text is None:
+        return range(n_frames)
+    frames = range(n_frames)[frame_slice(text)]
     if len(frames) < 2:
         raise ValueError(f"--frames {text} selects {len(frames)} frame(s) of {n_frames}; "
                          "tracking needs at least 2")

@@ -9,7 +9,7 @@ import time
 from functools import partial
 from pathlib import Path
 
-from eetrack.cli.arguments import frame_range, names
+from eetrack.cli.arguments import frame_range, frame_slice, names
 
 __all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
            "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_synth",
@@ -247,13 +247,7 @@ def cmd_train_appearance(args) -> None:
     """``eetrack train-appearance``: the limbs' eigen-templates."""
     from eetrack.training.appearance import save_eigen_figure, train_appearance
 
-    frames = None
-    if args.frames:
-        a, _, b = args.frames.partition(":")
-        try:
-            frames = range(int(a or 0), int(b))
-        except ValueError:
-            raise ValueError(f"--frames must look like A:B, got {args.frames!r}") from None
+    frames = frame_slice(args.frames) if args.frames else None
     model, report = train_appearance(args.sequences, args.out, frames=frames,
                                      n_patches=args.patches, components=args.components)
     figure = save_eigen_figure(model, Path(args.out).with_suffix(".png"))

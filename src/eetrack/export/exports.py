@@ -42,7 +42,6 @@ from eetrack.export.skeleton_bvh import write_skeleton_bvh
 from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.io.calibration import calibration_digest
-from eetrack.io.npzfile import read_arrays
 from eetrack.io.safe_write import (
     WriteError,
     atomic_path,
@@ -52,6 +51,7 @@ from eetrack.io.safe_write import (
 )
 from eetrack.io.sequence import SequenceError, body_shape_for, sequence_frame_rate
 from eetrack.io.trc import write_trc
+from eetrack.reporting.outputs import read_joints
 
 __all__ = ["DEFAULT_FPS", "FILE_FORMATS", "ExportError", "TrackedOutput",
            "check_replaceable", "check_same_sequence", "export", "export_bvh", "export_c3d",
@@ -163,37 +163,6 @@ def _read_report(path: Path) -> dict:
     return report
 
 
-def _read_joints(path: Path) -> dict[str, np.ndarray]:
-    if not path.is_file():
-        raise ExportError(f"{path}: no such file: is {path.parent} an eetrack output folder?")
-    arrays = read_arrays(path, ExportError)  # shapes checked before anything is allocated
-    missing = sorted({"joints", "frames"} - set(arrays))
-    if missing:
-        raise ExportError(f"{path}: missing arrays {missing} (found {sorted(arrays)})")
-    joints, frames = np.asarray(arrays["joints"], dtype=np.float64), arrays["frames"]
-    T = joints.shape[0] if joints.ndim == 3 else -1
-    if joints.shape != (T, len(JOINT_NAMES), 3) or T < 1:
-        raise ExportError(f"{path}: joints must have shape (T >= 1, 15, 3), got {joints.shape}")
-    if frames.shape != (T,) or not np.issubdtype(frames.dtype, np.integer):
-        raise ExportError(f"{path}: frames must be {T} integer frame numbers, got {frames.dtype} "
-                          f"{frames.shape}")
-    if np.any(np.diff(frames) <= 0) or frames[0] < 0:
-        raise ExportError(f"{path}: frames must be increasing and non-negative")
-    names = tuple(str(n) for n in arrays.get("joint_names", JOINT_NAMES))
-    if sorted(names) != sorted(JOINT_NAMES):
-        raise ExportError(f"{path}: joint_names must be the 15 joints {list(JOINT_NAMES)} in "
-                          f"any order, got {list(names)}")
-    out = {"frames": frames.astype(np.int64),
-           "joints": joints[:, [names.index(n) for n in JOINT_NAMES]]}
-    if "end_effectors" in arrays:
-        ends = np.asarray(arrays["end_effectors"], dtype=np.float64)
-        if ends.shape != (T, len(LIMB_NAMES), 2, 3):
-            raise ExportError(f"{path}: end_effectors must have shape ({T}, 4, 2, 3), got "
-                              f"{ends.shape}")
-        out["end_effectors"] = ends
-    return out
-
-
 def _on_grid(frames: np.ndarray, values: np.ndarray) -> np.ndarray:
     """Rows of ``values`` (T, ...) for frames ``frames[0] .. frames[-1]``, NaN for absent ones."""
     grid = np.full((frames[-1] - frames[0] + 1, *values.shape[1:]), np.nan)
@@ -274,7 +243,7 @@ def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutpu
     if not path.is_dir():
         raise ExportError(f"{path}: no such output folder")
     report = _read_report(path / "report.json")
-    arrays = _read_joints(path / "joints.npz")
+    arrays = read_joints(path / "joints.npz", ExportError)
     if sequence is not None and not Path(sequence).is_dir():  # the user's word, not report's
         raise ExportError(f"--sequence {sequence}: no such sequence folder")
     if sequence is not None:  # its frame rate is used: it must be the tracked sequence

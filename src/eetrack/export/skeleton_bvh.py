@@ -62,6 +62,7 @@ from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.safe_write import atomic_path
 from eetrack.io.sequence import ZUP_FROM_YUP
 from eetrack.mocap.bvh import read_bvh
+from eetrack.shapes import check_shape
 
 __all__ = ["BVH_JOINTS", "write_skeleton_bvh"]
 
@@ -234,8 +235,7 @@ def write_skeleton_bvh(path, joints: np.ndarray, fps: float, lengths: dict[str, 
     """
     path = Path(path)
     joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 3 or joints.shape[1:] != (len(JOINT_NAMES), 3):
-        raise ValueError(f"{path}: joints must have shape (T, 15, 3), got {joints.shape}")
+    check_shape(joints, ("T", len(JOINT_NAMES), 3), "joints", where=str(path))
     if not 0 < fps < np.inf:
         raise ValueError(f"{path}: fps must be positive, got {fps}")
     tracked = np.isfinite(joints).all(axis=(1, 2))

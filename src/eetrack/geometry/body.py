@@ -39,9 +39,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import njit, prange
 
 from eetrack.fixed_order import matmul3
+from eetrack.threads import parallel_chunks
 
 __all__ = [
     "DOFS",
@@ -422,9 +423,9 @@ def forward_kinematics(pose: np.ndarray, shape: BodyShape) -> np.ndarray:
     lengths = np.array([shape.lengths[name] for name in _LENGTH_ORDER], dtype=np.float64)
     P = pose.shape[0]
     out = np.empty((P, len(JOINT_NAMES), 3))
-    threads = get_num_threads()
-    if threads > 1 and P >= PARALLEL_MIN_POSES:
-        _fk_parallel(pose, _ROTATION_COLUMN, _ROTATION_SIGN, lengths, out, threads)
+    chunks = parallel_chunks(P, PARALLEL_MIN_POSES)
+    if chunks:
+        _fk_parallel(pose, _ROTATION_COLUMN, _ROTATION_SIGN, lengths, out, chunks)
     else:
         _fk_kernel(pose, _ROTATION_COLUMN, _ROTATION_SIGN, lengths, out, 0, P)
     return out[0] if single else out

@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import njit, prange
 
 from eetrack.fixed_order import transform_points
+from eetrack.threads import parallel_chunks
 
 __all__ = ["Camera", "project_point"]
 
@@ -225,9 +226,9 @@ class Camera:
         pix = np.empty((flat.shape[0], 2))
         N = flat.shape[0]
         z = np.empty(N)
-        threads = get_num_threads()
-        if threads > 1 and N >= PARALLEL_MIN_POINTS:  # the same bits in chunks
-            _project_parallel(flat, self.R, self.t, self.dist, self.K, pix, z, threads)
+        chunks = parallel_chunks(N, PARALLEL_MIN_POINTS)
+        if chunks:  # the same bits in chunks
+            _project_parallel(flat, self.R, self.t, self.dist, self.K, pix, z, chunks)
         else:
             _project_points(flat, self.R, self.t, self.dist, self.K, pix, z, 0, N)
         pix = pix.reshape(*points.shape[:-1], 2)

@@ -57,6 +57,7 @@ from eetrack.geometry.body import (
     forward_kinematics,
     pose_limits,
 )
+from eetrack.shapes import check_shape
 
 __all__ = [
     "impose_lengths",
@@ -250,8 +251,7 @@ def pose_from_joints(joints: np.ndarray, shape: BodyShape, initial: np.ndarray |
         Root-mean-square joint distance of the fit, metres.
     """
     joints = np.asarray(joints, dtype=np.float64)
-    if joints.shape != (15, 3) or not np.all(np.isfinite(joints)):
-        raise ValueError(f"joints must be finite with shape (15, 3), got {joints.shape}")
+    check_shape(joints, (15, 3), "joints", finite=True)
     lo, hi = pose_limits()
     if initial is None:
         initial = np.zeros(N_DOF)

@@ -54,6 +54,7 @@ from eetrack.geometry.projection import (
     project_parts,
     visible_fraction,
 )
+from eetrack.shapes import check_shape
 
 __all__ = [
     "LIMB_JOINTS",
@@ -226,8 +227,7 @@ def limb_visibility(joints: np.ndarray, shape: BodyShape, cameras: list[Camera])
         is behind the camera or entirely outside the image.
     """
     joints = np.asarray(joints, dtype=np.float64)
-    if joints.shape != (15, 3):
-        raise ValueError(f"joints must have shape (15, 3), got {joints.shape}")
+    check_shape(joints, (15, 3), "joints")
     proj = project_parts(joints[None], shape.radii_array(), cameras)
     out = np.zeros((len(LIMB_NAMES), len(cameras)))
     for i, (s, parent) in enumerate(zip(LIMB_PART_INDEX, LIMB_PARENT_INDEX, strict=True)):

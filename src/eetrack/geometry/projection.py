@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import njit, prange
 
 from eetrack.geometry.body import PART_JOINTS, PART_NAMES
 from eetrack.geometry.cameras import PARALLEL_MIN_POINTS, Camera, project_point
@@ -48,6 +48,7 @@ from eetrack.geometry.part_table import (
     part_table,
     point_hidden,
 )
+from eetrack.threads import parallel_chunks
 
 __all__ = [
     "ContourTemplate",
@@ -272,10 +273,10 @@ def project_ends(ends: np.ndarray, radius_m: np.ndarray, cameras: list[Camera]
     depth = np.empty((P, C, S, 2))
     radius_px = np.empty((P, C, S, 2))
     R, t, dist, K, focal = camera_arrays(cameras)
-    threads = get_num_threads()
-    if threads > 1 and P * S * 2 >= PARALLEL_MIN_POINTS:  # the same bits in chunks
+    chunks = parallel_chunks(P * S * 2, PARALLEL_MIN_POINTS)
+    if chunks:  # the same bits in chunks
         _project_ends_parallel(ends, R, t, dist, K, focal, radius_m, centres, depth, radius_px,
-                               threads)
+                               chunks)
     else:  # a parallel launch costs more than a few hundred ends
         _project_ends_kernel(ends, R, t, dist, K, focal, radius_m, centres, depth, radius_px,
                              0, P)

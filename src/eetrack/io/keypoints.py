@@ -30,6 +30,7 @@ from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.keypoint_layouts import LAYOUTS, joint_sources
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.safe_write import atomic_path, read_json
+from eetrack.shapes import check_shape
 
 __all__ = [
     "KEYPOINTS_FILE",
@@ -94,8 +95,7 @@ class Keypoints2D:
     def __post_init__(self):
         xy = np.array(self.xy, dtype=np.float64)
         confidence = np.array(self.confidence, dtype=np.float64)
-        if xy.ndim != 5 or xy.shape[-1] != 2:
-            raise KeypointError(f"keypoint xy must have shape (T, C, M, K, 2), got {xy.shape}")
+        check_shape(xy, ("T", "C", "M", "K", 2), "keypoint xy", error=KeypointError)
         if confidence.shape != xy.shape[:-1]:
             raise KeypointError(
                 f"keypoint confidence must have shape {xy.shape[:-1]}, got {confidence.shape}")

@@ -31,14 +31,14 @@ import shutil
 import stat
 import tempfile
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from eetrack.io.safe_write import WriteError, check_name, public_mode
 
 __all__ = ["MARKER", "FolderClaim", "claim_folder", "is_eetrack_output", "mark_folder",
-           "protected_reason", "replacing_folder"]
+           "protected_reason", "replacing_folder", "scanned_reason"]
 
 #: the file that marks a folder as eetrack's own output
 MARKER = ".eetrack-output.json"
@@ -83,6 +83,20 @@ def protected_reason(out: Path, inputs: Iterable[Path] = ()) -> str | None:
             return f"it is {what}"
         if path.is_relative_to(target):
             return f"it holds {what}"
+    return None
+
+
+def scanned_reason(out: Path, scanned: Mapping[str, Path]) -> str | None:
+    """Why ``out`` cannot lie where it is, or None: inside a folder whose every entry is read.
+
+    ``scanned`` names such folders (a sequence's ``images/``, whose folders are read as cameras,
+    and ``videos/``): an output folder in one would be read as an input by the next run.
+    """
+    where = Path(os.path.realpath(out))
+    for what, folder in scanned.items():
+        folder = Path(os.path.realpath(folder))
+        if where == folder or folder in where.parents:
+            return f"inside {what}"
     return None
 
 

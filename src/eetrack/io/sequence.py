@@ -58,6 +58,7 @@ from eetrack.io.person_masks import MASKS_FILE, MaskError, PersonMasks, load_mas
 from eetrack.io.plausibility import UNITS_M, check_body, check_groundtruth
 from eetrack.io.safe_write import atomic_path
 from eetrack.io.tomlfile import format_toml
+from eetrack.shapes import check_shape
 
 __all__ = ["GroundTruth", "SequenceError", "SequenceFolder", "body_shape_for",
            "sequence_frame_rate", "write_sequence"]
@@ -91,12 +92,10 @@ class GroundTruth:
 
     def __post_init__(self):
         joints = np.array(self.joints, dtype=np.float64)
-        if joints.ndim != 3 or joints.shape[1:] != (len(JOINT_NAMES), 3):
-            raise ValueError(f"ground truth joints must have shape (T, 15, 3), got {joints.shape}")
+        check_shape(joints, ("T", len(JOINT_NAMES), 3), "ground truth joints")
         T = joints.shape[0]
         valid = np.ones(T, bool) if self.valid is None else np.asarray(self.valid)
-        if valid.shape != (T,):
-            raise ValueError(f"ground truth valid must have shape ({T},), got {valid.shape}")
+        check_shape(valid, (T,), "ground truth valid")
         if valid.dtype != bool and not np.isin(valid, (0, 1)).all():
             raise ValueError("ground truth valid must be booleans (or 0/1)")
         names = tuple(str(n) for n in self.joint_names)

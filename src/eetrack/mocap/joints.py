@@ -60,7 +60,7 @@ __all__ = [
     "CMU_UNIT_M",
     "HEAD_TOP_LEG_RATIO",
     "JOINT_MAPS",
-    "UNITS_M",
+    "MOCAP_UNITS_M",
     "Z_UP_FROM_Y_UP",
     "JointMap",
     "MocapClip",
@@ -78,8 +78,9 @@ MAX_JOINT_SPEED_M_S = 25.0
 
 #: The CMU mocap length unit in metres: ASF ``length 0.45`` means file value = inches * 0.45.
 CMU_UNIT_M = 0.0254 / 0.45
-#: Metres per file unit for the named units.
-UNITS_M: dict[str, float] = {**SEQUENCE_UNITS_M, "cmu": CMU_UNIT_M}
+#: Metres per file unit for the named units of a mocap file: a sequence's
+#: (:data:`eetrack.io.plausibility.UNITS_M`) and CMU's.
+MOCAP_UNITS_M: dict[str, float] = {**SEQUENCE_UNITS_M, "cmu": CMU_UNIT_M}
 #: Head top above the skull-base joint, in leg lengths (hip to ankle), where a skeleton has no top.
 HEAD_TOP_LEG_RATIO = 0.2
 #: Leg length (hip to ankle joint) over stature (Drillis and Contini), for the unit guess.
@@ -253,16 +254,16 @@ def _metres_per_unit(units, leg: float, source) -> float:
             raise MocapError(f"{source}: units must be positive metres per file unit, not {units}")
         return float(units)
     if units == "auto":
-        fits = [u for u, m in UNITS_M.items()
+        fits = [u for u, m in MOCAP_UNITS_M.items()
                 if STATURE_RANGE_M[0] <= leg * m / LEG_STATURE_RATIO <= STATURE_RANGE_M[1]]
         if len(fits) != 1:
             raise MocapError(f"{source}: cannot tell the units from a leg length of {leg:g} file "
-                             "units; pass units= one of " + ", ".join(UNITS_M))
-        return UNITS_M[fits[0]]
-    if units not in UNITS_M:
-        raise MocapError(f"{source}: unknown units {units!r}; use auto, {', '.join(UNITS_M)} or "
-                         "metres per unit")
-    return UNITS_M[units]
+                             "units; pass units= one of " + ", ".join(MOCAP_UNITS_M))
+        return MOCAP_UNITS_M[fits[0]]
+    if units not in MOCAP_UNITS_M:
+        raise MocapError(f"{source}: unknown units {units!r}; use auto, "
+                         f"{', '.join(MOCAP_UNITS_M)} or metres per unit")
+    return MOCAP_UNITS_M[units]
 
 
 def resample(joints: np.ndarray, src_fps: float, dst_fps: float) -> np.ndarray:

@@ -25,7 +25,8 @@ from eetrack.geometry.limbs import (
     rotate_xy,
     tilt_from_direction,
 )
-from eetrack.linalg import floor_std
+from eetrack.linalg import MIN_ANGLE_STD_RAD_PER_S, MIN_POSITION_STD_M_PER_S, floor_std
+from eetrack.shapes import check_shape
 
 __all__ = [
     "MIN_STD_PER_S",
@@ -36,8 +37,9 @@ __all__ = [
 ]
 
 #: Minimum standard deviations of the dynamics per second of motion (divided by the sequence
-#: fps): position 30 mm/s, direction 3 deg/s, so a limb that barely moved in training cannot freeze.
-MIN_STD_PER_S = {"p": 0.03, "dir": float(np.deg2rad(3.0))}
+#: fps), the floors of :mod:`eetrack.linalg`: the position as a position, the direction as an
+#: angle, so a limb that barely moved in training cannot freeze.
+MIN_STD_PER_S = {"p": MIN_POSITION_STD_M_PER_S, "dir": MIN_ANGLE_STD_RAD_PER_S}
 #: Standard deviations of eq. (9) at 60 fps in the heading frame, measured by
 #: :func:`fit_limb_dynamics` on the 11 shared CMU walks (rounded): position (forward, left, up)
 #: metres and direction (forward, left tilt) radians per frame, per limb type.
@@ -75,9 +77,7 @@ def fit_limb_dynamics(clips, fps: float) -> dict[str, np.ndarray | float]:
     increments = []
     for i, joints in enumerate(clips):
         joints = np.asarray(joints, dtype=np.float64)
-        if joints.ndim != 3 or joints.shape[1:] != (15, 3) or not np.all(np.isfinite(joints)):
-            raise ValueError(f"clip {i}: joints must be finite with shape (T, 15, 3), got "
-                             f"{joints.shape}")
+        check_shape(joints, ("T", 15, 3), "joints", where=f"clip {i}", finite=True)
         if joints.shape[0] < 2:
             continue
         states = limb_states_from_joints(joints)  # (T, 4, 5)
@@ -137,9 +137,7 @@ def limb_covariances(dynamics: dict | None, fps: float) -> tuple[np.ndarray, np.
     for key, n, floor in (("sigma_p", 3, MIN_STD_PER_S["p"]), ("sigma_dir", 2,
                                                                 MIN_STD_PER_S["dir"])):
         sigma = np.asarray(dynamics[key], dtype=np.float64)
-        if sigma.shape != (4, n, n) or not np.all(np.isfinite(sigma)):
-            raise ValueError(f"limb dynamics {key} must be finite with shape (4, {n}, {n}), got "
-                             f"{sigma.shape}")
+        check_shape(sigma, (4, n, n), f"limb dynamics {key}", finite=True)
         out.append(floor_std(sigma * (rate / fps) ** 2, floor / fps))
     return out[0], out[1]
 

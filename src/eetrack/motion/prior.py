@@ -47,9 +47,16 @@ from scipy.linalg import block_diag
 from eetrack.geometry.body import JOINT_NAMES, BodyShape, root_rotation
 from eetrack.geometry.kinematics import impose_lengths, retarget, root_frame, rpy_from_rotation
 from eetrack.io.npzfile import read_npz, write_npz
-from eetrack.linalg import floor_std, principal_components, psd_sqrt
+from eetrack.linalg import (
+    MIN_ANGLE_STD_RAD_PER_S,
+    MIN_POSITION_STD_M_PER_S,
+    floor_std,
+    principal_components,
+    psd_sqrt,
+)
 from eetrack.mocap.joints import resample
 from eetrack.motion.limb_dynamics import fit_limb_dynamics
+from eetrack.shapes import check_shape
 
 __all__ = [
     "CLIP_SIGMA",
@@ -71,9 +78,10 @@ N_Y = 3 * len(JOINT_NAMES)
 CLIP_SIGMA = 3.5
 #: Each standard deviation of the dynamics is at least this fraction of its block's RMS one.
 STD_FLOOR_FRACTION = 0.2
-#: Absolute minimum standard deviations per second of motion (divided by the sequence fps):
-#: r 30 mm/s, o 3 deg/s, y~ 30 mm/s (0.5 mm, 0.05 deg and 0.5 mm per frame at 60 fps).
-MIN_STD_PER_S = {"r": 0.03, "o": float(np.deg2rad(3.0)), "y": 0.03}
+#: Absolute minimum standard deviations per second of motion (divided by the sequence fps), the
+#: floors of :mod:`eetrack.linalg`: r and y~ (metres of joint motion) as positions, o as angles.
+MIN_STD_PER_S = {"r": MIN_POSITION_STD_M_PER_S, "o": MIN_ANGLE_STD_RAD_PER_S,
+                 "y": MIN_POSITION_STD_M_PER_S}
 _ARRAYS = ("mean", "components", "explained_variance_ratio", "coefficient_std", "sigma_r",
            "sigma_o", "sigma_y")
 _LIMB_PREFIX = "limb_dynamics__"
@@ -264,9 +272,7 @@ def _checked_clips(clips, fps: float | None) -> tuple[list[np.ndarray], float]:
     arrays, rates = [], []
     for i, (joints, clip_fps) in enumerate(clips):
         joints = np.asarray(joints, dtype=np.float64)
-        if joints.ndim != 3 or joints.shape[1:] != (15, 3) or not np.all(np.isfinite(joints)):
-            raise ValueError(f"clip {i}: joints must be finite with shape (T, 15, 3), got "
-                             f"{joints.shape}")
+        check_shape(joints, ("T", 15, 3), "joints", where=f"clip {i}", finite=True)
         if not (np.isfinite(clip_fps) and clip_fps > 0):
             raise ValueError(f"clip {i}: fps must be positive, got {clip_fps}")
         arrays.append(joints)

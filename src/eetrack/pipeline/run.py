@@ -19,7 +19,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -28,6 +27,7 @@ from eetrack.config.configfile import to_dict
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
+from eetrack.io.owned_folder import scanned_reason
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
 from eetrack.reporting.outputs import (
@@ -73,14 +73,12 @@ def _check_not_in_frames(out: Path, sequence: Path) -> None:
     """Refuse an output folder inside the sequence's ``images/`` or ``videos/``.
 
     Every folder there is read as a camera (and every video as one): an output in it would make
-    the sequence unreadable for the next run.
+    the sequence unreadable for the next run (:func:`eetrack.io.owned_folder.scanned_reason`).
     """
-    where = Path(os.path.realpath(out))
-    for sub in ("images", "videos"):
-        frames = Path(os.path.realpath(sequence / sub))
-        if where == frames or frames in where.parents:
-            raise OutputError(f"{out}: inside the sequence's {sub}/ folder, whose folders are "
-                              "read as cameras; choose another --out")
+    reason = scanned_reason(out, {f"the sequence's {sub}/ folder, whose folders are read as "
+                                  "cameras": sequence / sub for sub in ("images", "videos")})
+    if reason is not None:
+        raise OutputError(f"{out}: {reason}; choose another --out")
 
 
 def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,

@@ -30,8 +30,9 @@ from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
 from eetrack.io.safe_write import WriteError
 from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
+from eetrack.shapes import check_shape
 
-__all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints",
+__all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints", "read_joints",
            "release_output_folder", "write_outputs"]
 
 
@@ -234,8 +235,66 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
     return report
 
 
+def read_joints(path, error: type[Exception] = OutputError) -> dict[str, np.ndarray]:
+    """The arrays of a ``joints.npz`` of ``eetrack track``, checked: the one reader of the file.
+
+    The file holds the initialisation frame and at least one tracked frame (T >= 2), at
+    increasing frames >= 0; ``joint_names``, where present, are the 15 joints of
+    docs/conventions.md in any order (the joints are returned in that order).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``joints.npz``.
+    error : type of Exception
+        The error raised (the caller's user-facing type).
+
+    Returns
+    -------
+    dict
+        ``frames`` (T,) int64, ``joints`` (T, 15, 3) float64 and, where the file has them, the
+        limb filters' ``end_effectors`` (T, 4, 2, 3) float64.
+
+    Raises
+    ------
+    error
+        Naming the file when it is missing, unreadable or not of a tracking run.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{path} does not exist: is {path.parent} an eetrack output folder?")
+    arrays = read_arrays(path, error)  # shapes checked before anything is allocated
+    missing = [k for k in ("joints", "frames") if k not in arrays]
+    if missing:
+        raise error(f"{path}: missing array(s) {missing} (found {sorted(arrays)}): not "
+                    "the joints.npz of `eetrack track`")
+    joints, frames = arrays["joints"], arrays["frames"]
+    T = len(frames)
+    if (frames.shape != (T,) or T < 2 or not np.issubdtype(frames.dtype, np.integer)
+            or joints.shape != (T, len(JOINT_NAMES), 3)
+            or not np.issubdtype(joints.dtype, np.floating)):
+        raise error(f"{path}: joints {joints.dtype} {joints.shape} and frames "
+                    f"{frames.dtype} {frames.shape}: expected floats (T, 15, 3) and "
+                    "integers (T,), T >= 2")
+    if frames.min() < 0 or np.any(np.diff(frames) <= 0):
+        raise error(f"{path}: frames must be increasing and >= 0, got "
+                    f"{frames[:10].tolist()}{' ...' if T > 10 else ''}")
+    names = tuple(str(n) for n in arrays.get("joint_names", JOINT_NAMES))
+    if sorted(names) != sorted(JOINT_NAMES):
+        raise error(f"{path}: joint_names must be the 15 joints {list(JOINT_NAMES)} of "
+                    f"docs/conventions.md in any order, got {list(names)}")
+    out = {"frames": frames.astype(np.int64),
+           "joints": np.asarray(joints, dtype=np.float64)[:, [names.index(n)
+                                                              for n in JOINT_NAMES]]}
+    if "end_effectors" in arrays:
+        out["end_effectors"] = check_shape(
+            np.asarray(arrays["end_effectors"], dtype=np.float64), (T, len(LIMB_NAMES), 2, 3),
+            "end_effectors", where=str(path), error=error)
+    return out
+
+
 def load_joints(out: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Joints and frames of an output folder.
+    """Joints and frames of an output folder (:func:`read_joints` of its ``joints.npz``).
 
     Returns
     -------
@@ -248,27 +307,5 @@ def load_joints(out: Path) -> tuple[np.ndarray, np.ndarray]:
     OutputError
         Naming ``joints.npz`` when it is missing, unreadable or not of a tracking run.
     """
-    path = Path(out) / "joints.npz"
-    if not path.is_file():
-        raise OutputError(f"{path} does not exist: is {out} an eetrack output folder?")
-    arrays = read_arrays(path, OutputError)
-    missing = [k for k in ("joints", "frames") if k not in arrays]
-    if missing:
-        raise OutputError(f"{path}: missing array(s) {missing} (found {sorted(arrays)}): not "
-                          "the joints.npz of `eetrack track`")
-    joints, frames = arrays["joints"], arrays["frames"]
-    names = arrays.get("joint_names")
-    if names is not None and tuple(str(n) for n in names) != JOINT_NAMES:
-        raise OutputError(f"{path}: joint_names {names.tolist()} are not the 15 joints of "
-                          "docs/conventions.md in their order")
-    T = len(frames)
-    if (frames.shape != (T,) or T < 2 or not np.issubdtype(frames.dtype, np.integer)
-            or joints.shape != (T, len(JOINT_NAMES), 3)
-            or not np.issubdtype(joints.dtype, np.floating)):
-        raise OutputError(f"{path}: joints {joints.dtype} {joints.shape} and frames "
-                          f"{frames.dtype} {frames.shape}: expected floats (T, 15, 3) and "
-                          "integers (T,), T >= 2")
-    if frames.min() < 0 or np.any(np.diff(frames) <= 0):
-        raise OutputError(f"{path}: frames must be increasing and >= 0, got "
-                          f"{frames[:10].tolist()}{' ...' if T > 10 else ''}")
-    return joints, frames
+    arrays = read_joints(Path(out) / "joints.npz")
+    return arrays["joints"], arrays["frames"]

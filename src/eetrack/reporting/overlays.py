@@ -32,6 +32,7 @@ from eetrack.geometry.projection import (
 from eetrack.io.safe_write import atomic_path
 from eetrack.io.sequence import GroundTruth, SequenceFolder
 from eetrack.reporting.plots import skeleton_3d_image
+from eetrack.shapes import check_shape
 
 __all__ = [
     "GROUNDTRUTH_COLOR",
@@ -225,9 +226,7 @@ def draw_skeleton(image: np.ndarray, joints_px: np.ndarray,
     """
     out = _check_image(image, "draw_skeleton").copy()
     joints_px = np.asarray(joints_px, dtype=np.float64)
-    if joints_px.shape != (len(JOINT_NAMES), 2):
-        raise ValueError(f"draw_skeleton: joints_px must have shape ({len(JOINT_NAMES)}, 2), "
-                         f"got {joints_px.shape}")
+    check_shape(joints_px, (len(JOINT_NAMES), 2), "joints_px", where="draw_skeleton")
     ok = np.isfinite(joints_px).all(axis=1)
     bones = SKELETON_BONES[ok[SKELETON_BONES].all(axis=1)]
     pts = _fixed(np.where(ok[:, None], joints_px, 0.0))
@@ -319,8 +318,7 @@ def _check_result(sequence: SequenceFolder, result_joints, frames, groundtruth, 
     """Validated joints (T, 15, 3), frames (T,) and ground truth rows (T, 15, 3) or None."""
     joints = np.asarray(result_joints, dtype=np.float64)
     frames = np.asarray(frames)
-    if joints.ndim != 3 or joints.shape[1:] != (len(JOINT_NAMES), 3):
-        raise ValueError(f"{where}: result joints must have shape (T, 15, 3), got {joints.shape}")
+    check_shape(joints, ("T", len(JOINT_NAMES), 3), "result joints", where=str(where))
     if frames.shape != joints.shape[:1] or not np.issubdtype(frames.dtype, np.integer):
         raise ValueError(f"{where}: frames must be {joints.shape[0]} integer frame numbers, got "
                          f"{frames.dtype} {frames.shape}")

@@ -26,6 +26,7 @@ from matplotlib.figure import Figure
 
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.safe_write import atomic_path
+from eetrack.shapes import check_shape
 
 __all__ = ["error_over_time", "per_joint_error_bars", "skeleton_3d_image"]
 
@@ -152,8 +153,7 @@ def error_over_time(frames: np.ndarray, errors_mm: Mapping[str, np.ndarray], pat
         On no methods, ``frames`` not one-dimensional, or a curve whose shape is not ``(T,)``.
     """
     frames = np.asarray(frames)
-    if frames.ndim != 1:
-        raise ValueError(f"error_over_time: frames must have shape (T,), got {frames.shape}")
+    check_shape(frames, ("T",), "frames", where="error_over_time")
     if not errors_mm:
         raise ValueError("error_over_time: no errors given")
     curves = {name: np.asarray(e, dtype=np.float64) for name, e in errors_mm.items()}

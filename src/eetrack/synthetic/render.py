@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from eetrack.geometry.cameras import Camera
+from eetrack.shapes import check_shape
 from eetrack.synthetic.subject import (
     REGION_INDEX,
     REGIONS,
@@ -171,8 +172,7 @@ def render_frame(joints: np.ndarray, camera: Camera, subject: SubjectAppearance,
         raise ValueError(f"background must be uint8 of shape {(h, w, 3)} for camera "
                          f"{camera.name!r}, got {background.dtype} {background.shape}")
     rays = pixel_rays(camera) if rays is None else rays
-    if rays.shape != (h, w, 3):
-        raise ValueError(f"rays must have shape {(h, w, 3)}, got {rays.shape}")
+    check_shape(rays, (h, w, 3), "rays")
     ell = body_ellipsoids(joints, subject)
     depth, index, to_unit = _cast(ell, camera, rays)
     pixels, colour = _shade(ell, to_unit, subject, camera.centre, rays, depth, index)

@@ -5,7 +5,8 @@ subject of :mod:`eetrack.synthetic.subject`, rendered (:mod:`eetrack.synthetic.r
 room of :mod:`eetrack.synthetic.room` into a HumanEva-like rig (:func:`default_cameras`) and
 written as a sequence folder with the ground-truth joints
 (:func:`eetrack.io.sequence.write_sequence`): :func:`synthesize` from a seed alone,
-:func:`synthesize_from_mocap` from a BVH file, :func:`synthesize_from_joints` from any joints.
+:func:`synthesize_from_mocap` from a BVH file, :func:`synthesize_from_joints` from any joints;
+:func:`synthesize_once` renders a benchmark's sequence only where it is not there yet.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.io.sequence import GroundTruth, write_sequence
 from eetrack.mocap.joints import load_mocap, split_at_jumps
+from eetrack.shapes import check_shape
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 from eetrack.synthetic.render import pixel_rays, render_frame, sensor_effects
 from eetrack.synthetic.room import room_background
@@ -30,6 +32,7 @@ __all__ = [
     "synthesize",
     "synthesize_from_joints",
     "synthesize_from_mocap",
+    "synthesize_once",
 ]
 
 #: Focal length of the default cameras for 640-pixel-wide images (HumanEva C1: fx ~ 765).
@@ -109,8 +112,7 @@ def synthesize_from_joints(out, joints: np.ndarray, fps: float, cameras: list[Ca
         The sequence folder; sequence.toml's ``[body]`` holds only ``stature_m``.
     """
     joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 3 or joints.shape[1:] != (len(JOINT_NAMES), 3):
-        raise ValueError(f"joints must have shape (T, 15, 3), got {joints.shape}")
+    check_shape(joints, ("T", len(JOINT_NAMES), 3), "joints")
     if not np.all(np.isfinite(joints)):
         raise ValueError("joints contain non-finite values")
     cameras = list(cameras)
@@ -228,3 +230,32 @@ def synthesize_from_mocap(out, motion, n_frames: int | None = None, n_cameras: i
     joints = centre_walk(clip.joints, clip.fps)[:n_frames]
     cameras = default_cameras(n_cameras, distortion=distortion, size=size)
     return synthesize_from_joints(out, joints, clip.fps, cameras, seed=seed, progress=progress)
+
+
+def synthesize_once(out, motion=None, n_frames: int | None = 100, **options) -> Path:
+    """``out`` rendered by :func:`synthesize` (``motion`` None) or :func:`synthesize_from_mocap`.
+
+    Nothing is rendered where ``out`` already holds a sequence (its ``groundtruth.npz``): the
+    benchmarks and experiments render each of their sequences once. The folder is written whole
+    or not at all (:func:`eetrack.io.sequence.write_sequence`).
+
+    Parameters
+    ----------
+    out : str or Path
+    motion : str or Path, optional
+        A BVH file; None: a procedural gait of the seed.
+    n_frames : int or None
+        Frames (None with ``motion``: all that stay in view).
+    **options
+        ``n_cameras``, ``seed``, ``distortion``, ``size``, ``progress``, as both functions take.
+
+    Returns
+    -------
+    Path
+    """
+    out = Path(out)
+    if (out / "groundtruth.npz").is_file():
+        return out
+    if motion is None:
+        return synthesize(out, n_frames=n_frames, **options)
+    return synthesize_from_mocap(out, motion, n_frames=n_frames, **options)

@@ -36,12 +36,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import get_num_threads, njit, prange
+from numba import njit, prange
 
 from eetrack.config.configfile import check_fields
 from eetrack.geometry.cameras import PARALLEL_MIN_POINTS, Camera, project_point
 from eetrack.io.keypoints import KeypointError, Keypoints2D, to_joints15
 from eetrack.observation.keypoints.people import triangulate_sequence
+from eetrack.threads import parallel_chunks
 
 __all__ = ["KeypointConfig", "KeypointObservation", "SubjectKeypoints", "subject_keypoints"]
 
@@ -160,9 +161,9 @@ class KeypointObservation:
                 np.ascontiguousarray(self.xy, dtype=np.float64),
                 np.ascontiguousarray(self.weights, dtype=np.float64), self.sigma_px,
                 float(self.config.weight), out)
-        threads = get_num_threads()
-        if threads > 1 and P * joints.shape[1] >= PARALLEL_MIN_POINTS:  # the same bits
-            _log_likelihoods_parallel(*args, threads)
+        chunks = parallel_chunks(P * joints.shape[1], PARALLEL_MIN_POINTS)
+        if chunks:  # the same bits
+            _log_likelihoods_parallel(*args, chunks)
         else:  # a limb filter's 100 x 2 joints: a parallel launch would cost more
             _log_likelihoods(*args, 0, P)
         return out

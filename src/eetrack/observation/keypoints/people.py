@@ -35,6 +35,7 @@ from eetrack.observation.keypoints.triangulation import (
     triangulate_joints,
     triangulate_points,
 )
+from eetrack.shapes import check_shape
 
 __all__ = ["PersonSelection", "SequenceTriangulation", "select_person", "triangulate_sequence"]
 
@@ -205,9 +206,7 @@ def select_person(xy, confidence, cameras: list[Camera], reference=None,
         person = _seed_people(xy, confidence, cameras, min_confidence, max_error_px, gate)
     else:
         reference = np.asarray(reference, dtype=np.float64)
-        if reference.shape != (len(JOINT_NAMES), 3):
-            raise ValueError(f"reference must have shape ({len(JOINT_NAMES)}, 3), got "
-                             f"{reference.shape}")
+        check_shape(reference, (len(JOINT_NAMES), 3), "reference")
         person = _nearest_people(xy, confidence, cameras, reference, min_confidence, gate)
     views = np.arange(len(cameras))
     chosen = person >= 0
@@ -245,8 +244,7 @@ def triangulate_sequence(xy, confidence, cameras: list[Camera],
     SequenceTriangulation
     """
     xy, confidence = checked_detections(xy, confidence, cameras, 1)
-    if xy.ndim != 5:
-        raise ValueError(f"xy must have shape (T, C, M, J, 2), got {xy.shape}")
+    check_shape(xy, ("T", "C", "M", "J", 2), "xy")
     T, C, _, J = confidence.shape
     joints = np.full((T, J, 3), np.nan)
     error_px = np.full((T, J), np.nan)

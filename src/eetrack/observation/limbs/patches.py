@@ -28,6 +28,8 @@ import cv2
 import numpy as np
 from numba import njit
 
+from eetrack.shapes import check_shape
+
 __all__ = ["MIN_CONTRAST", "PATCH_MARGIN", "PATCH_SIZE", "check_patch_size", "cut_patches",
            "grey_image", "limb_patches", "normalise_patches"]
 
@@ -148,9 +150,7 @@ def cut_patches(image, proximal, distal, radius_px, size, margin, out, maps,
     if proximal.ndim != 2 or proximal.shape[1] != 2 or distal.shape != proximal.shape:
         raise ValueError(f"proximal and distal must both have shape (N, 2), got "
                          f"{proximal.shape} and {distal.shape}")
-    if radius_px.shape != proximal.shape[:1]:
-        raise ValueError(f"radius_px must have shape ({proximal.shape[0]},), got "
-                         f"{radius_px.shape}")
+    check_shape(radius_px, proximal.shape[:1], "radius_px")
     if not margin > 0:
         raise ValueError(f"margin must be positive, got {margin}")
     N = proximal.shape[0]
