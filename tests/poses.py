@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from eetrack.geometry.body import DOF_INDEX, N_DOF
+from eetrack.geometry.body import DOF_INDEX, N_DOF, pose_limits
 
 
 def make_pose(**angles_deg) -> np.ndarray:
@@ -16,4 +16,13 @@ def make_pose(**angles_deg) -> np.ndarray:
     pose[2] = 0.95
     for name, value in angles_deg.items():
         pose[DOF_INDEX[name]] = np.deg2rad(value)
+    return pose
+
+
+def random_poses(rng, n):
+    """Poses with every joint angle uniform in its limits and a random heading."""
+    lo, hi = pose_limits()
+    pose = rng.uniform(np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi),
+                       size=(n, len(lo)))
+    pose[:, :3] = rng.normal(0, 1, (n, 3)) + np.array([0, 0, 1])
     return pose

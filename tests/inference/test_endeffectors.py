@@ -4,14 +4,13 @@ import cv2
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics, pose_limits
+from eetrack.geometry.body import JOINT_NAMES, BodyShape, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.geometry.limbs import (
     LIMB_JOINTS,
     LIMB_NAMES,
     LIMB_PART_INDEX,
     direction_from_tilt,
-    heading_yaw,
     limb_joints,
     limb_projection,
     limb_states_from_joints,
@@ -28,97 +27,19 @@ from eetrack.inference.endeffectors import (
 )
 from eetrack.inference.limb_constraint import kinematic_log_likelihood, limb_weights
 from eetrack.io.sequence import SequenceFolder, body_shape_for
-from eetrack.linalg import psd_sqrt
 from eetrack.motion.limb_dynamics import (
     default_limb_dynamics,
     fit_limb_dynamics,
     limb_covariances,
-    propagate_limb,
 )
 from eetrack.observation.image.chamfer import chamfer_errors
 from eetrack.observation.image.features import FeatureExtractor, FrameFeatures, distance_map
 from eetrack.observation.keypoints.keypoint_term import KeypointConfig, KeypointObservation
 from eetrack.observation.limbs.limb_energy import limb_edge_points, limb_energy
 from eetrack.training.appearance import train_appearance
+from tests.poses import random_poses
 
 J = {name: i for i, name in enumerate(JOINT_NAMES)}
-
-
-def random_poses(rng, n):
-    """Poses with every joint angle uniform in its limits and a random heading."""
-    lo, hi = pose_limits()
-    pose = rng.uniform(np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi),
-                       size=(n, len(lo)))
-    pose[:, :3] = rng.normal(0, 1, (n, 3)) + np.array([0, 0, 1])
-    return pose
-
-
-# --------------------------------------------------------------------------------- limb state
-def test_tilt_coordinates_of_known_directions():
-    down, up = [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]
-    forward_30 = [np.sin(np.pi / 6), 0.0, -np.cos(np.pi / 6)]
-    left_horizontal = [0.0, 1.0, 0.0]
-    tilt = tilt_from_direction(np.array([down, up, forward_30, left_horizontal]))
-    np.testing.assert_allclose(tilt, [[0, 0], [np.pi, 0], [np.pi / 6, 0], [0, np.pi / 2]],
-                               atol=1e-12)
-    # regular at straight down: a small tilt is the direction's horizontal component
-    np.testing.assert_allclose(direction_from_tilt(np.array([1e-4, -2e-4])),
-                               [1e-4, -2e-4, -1.0], atol=1e-7)
-    t = np.random.default_rng(0).uniform(-2.2, 2.2, (500, 2))
-    np.testing.assert_allclose(tilt_from_direction(direction_from_tilt(t)), t, atol=1e-9)
-
-
-def test_limb_states_round_trip_to_joints():
-    rng = np.random.default_rng(1)
-    shape = BodyShape()
-    joints = forward_kinematics(random_poses(rng, 200), shape).reshape(10, 20, 15, 3)
-    states = limb_states_from_joints(joints)
-    assert states.shape == (10, 20, 4, 5)
-    assert np.all(np.hypot(states[..., 3], states[..., 4]) <= np.pi + 1e-12)
-    proximal, distal = limb_joints(states, shape)
-    np.testing.assert_allclose(proximal, joints[..., LIMB_JOINTS[:, 0], :], atol=1e-12)
-    np.testing.assert_allclose(distal, joints[..., LIMB_JOINTS[:, 1], :], atol=1e-9)
-    with pytest.raises(ValueError, match=r"\(\.\.\., 15, 3\)"):
-        limb_states_from_joints(joints[..., :14, :])
-
-
-# ----------------------------------------------------------------------------------- dynamics
-def _random_walk_clips(rng, yaw, std_p, std_dir, n_clips=40, T=100):
-    """Clips whose four limbs random-walk with heading-frame std ``std_p`` and ``std_dir``."""
-    shape = BodyShape()
-    base = forward_kinematics(np.concatenate([[0, 0, 1, 0, 0, yaw], np.zeros(30)]), shape)
-    lengths = np.array([shape.lengths[name] for name in LIMB_NAMES])
-    c, s = np.cos(yaw), np.sin(yaw)
-    turn = np.array([[c, -s], [s, c]])
-    clips = []
-    for _ in range(n_clips):
-        dp = rng.normal(0, std_p, (T, 4, 3))
-        dp[..., :2] = dp[..., :2] @ turn.T
-        dd = rng.normal(0, std_dir, (T, 4, 2)) @ turn.T
-        p = base[LIMB_JOINTS[:, 0]] + np.cumsum(dp, axis=0)
-        tilt = np.array([0.2, -0.1]) + np.cumsum(dd, axis=0)
-        joints = np.repeat(base[None], T, axis=0)
-        joints[:, LIMB_JOINTS[:, 0]] = p
-        joints[:, LIMB_JOINTS[:, 1]] = p + lengths[:, None] * direction_from_tilt(tilt)
-        clips.append(joints)
-    return clips
-
-
-def test_fit_limb_dynamics_recovers_a_known_random_walk_in_the_heading_frame():
-    rng = np.random.default_rng(2)
-    std_p, std_dir = np.array([0.02, 0.006, 0.003]), np.array([0.04, 0.01])
-    clips = _random_walk_clips(rng, yaw=2.0, std_p=std_p, std_dir=std_dir)
-    assert np.allclose(heading_yaw(clips[0]), 2.0)
-    dynamics = fit_limb_dynamics(clips, fps=60.0)
-    assert dynamics["fps"] == 60.0
-    for i in range(4):  # axes forward, left, up whatever the walking direction
-        np.testing.assert_allclose(np.sqrt(np.diag(dynamics["sigma_p"][i])), std_p, rtol=0.05)
-        np.testing.assert_allclose(np.sqrt(np.diag(dynamics["sigma_dir"][i])), std_dir,
-                                   rtol=0.05)
-    # at twice the frame rate the steps are half as long
-    sigma_p, sigma_dir = limb_covariances(dynamics, 120.0)
-    np.testing.assert_allclose(sigma_p, dynamics["sigma_p"] / 4, rtol=1e-9)
-    np.testing.assert_allclose(sigma_dir, dynamics["sigma_dir"] / 4, rtol=1e-9)
 
 
 def test_dynamics_defaults_floors_and_bad_input():
@@ -137,60 +58,6 @@ def test_dynamics_defaults_floors_and_bad_input():
         limb_covariances({**default, "sigma_p": np.zeros((3, 3))}, 60.0)
     with pytest.raises(ValueError, match="clip 0"):
         fit_limb_dynamics([np.zeros((5, 14, 3))], 60.0)
-
-
-def test_propagation_noise_is_turned_into_the_heading():
-    rng = np.random.default_rng(3)
-    sqrt_p = psd_sqrt(np.diag([0.02, 0.0, 0.0]) ** 2)  # forward only
-    sqrt_dir = psd_sqrt(np.diag([0.05, 0.0]) ** 2)
-    states = np.zeros((20000, 5))
-    moved = propagate_limb(states, sqrt_p, sqrt_dir, np.pi / 2, 1.0, rng)  # facing world +y
-    np.testing.assert_allclose(moved[:, [0, 2, 3]], 0.0, atol=1e-12)
-    assert moved[:, 1].std() == pytest.approx(0.02, rel=0.03)
-    assert moved[:, 4].std() == pytest.approx(0.05, rel=0.03)
-    assert propagate_limb(states, sqrt_p, sqrt_dir, 0.0, 0.5, rng)[:, 0].std() == pytest.approx(
-        0.01, rel=0.03)
-    # states stay canonical (|tilt| <= pi) and the direction is continuous across straight up
-    near_up = np.tile([0.0, 0.0, 0.0, np.pi - 0.01, 0.0], (2000, 1))
-    out = propagate_limb(near_up, np.zeros((3, 3)), psd_sqrt(np.eye(2) * 0.1**2), 0.0, 1.0, rng)
-    assert np.all(np.hypot(out[:, 3], out[:, 4]) <= np.pi + 1e-12)
-    assert np.all(direction_from_tilt(out[:, 3:])[:, 2] > np.cos(0.6))
-
-
-# --------------------------------------------------------------------------------- visibility
-def _arm_across_the_belly():
-    """Standing subject facing +x, the left forearm horizontal across the front of the torso."""
-    joints = np.zeros((15, 3))
-    joints[J["pelvis"]], joints[J["thorax"]], joints[J["head"]] = [0, 0, 1.0], [0, 0, 1.5], [
-        0, 0, 1.78]
-    joints[J["l_shoulder"]], joints[J["r_shoulder"]] = [0, 0.19, 1.45], [0, -0.19, 1.45]
-    joints[J["l_elbow"]], joints[J["l_wrist"]] = [0.2, 0.09, 1.2], [0.2, -0.09, 1.2]
-    joints[J["r_elbow"]], joints[J["r_wrist"]] = [0, -0.26, 1.16], [0, -0.28, 0.9]
-    for side, y in (("l", 0.1), ("r", -0.1)):
-        joints[J[f"{side}_hip"]] = [0, y, 1.0]
-        joints[J[f"{side}_knee"]] = [0, y, 0.55]
-        joints[J[f"{side}_ankle"]] = [0, y, 0.1]
-    return joints
-
-
-def test_visibility_of_an_unoccluded_and_of_a_hidden_limb():
-    joints = _arm_across_the_belly()
-    shape = BodyShape.from_joints(joints)
-    cameras = [Camera.look_at("front", (320, 240), 400.0, (4, 0, 1.2), (0, 0, 1.2)),
-               Camera.look_at("back", (320, 240), 400.0, (-4, 0, 1.2), (0, 0, 1.2)),
-               Camera.look_at("away", (320, 240), 400.0, (4, 0, 1.2), (8, 0, 1.2)),
-               Camera.look_at("up", (320, 240), 400.0, (4, 0, 1.2), (0, 0, 1.6))]
-    v = limb_visibility(joints, shape, cameras)
-    assert v.shape == (4, 4)
-    l_forearm, r_forearm, l_shin, r_shin = range(4)
-    assert v[l_forearm, 0] == 1.0  # in front of everything
-    assert v[l_forearm, 1] < 0.02  # behind the torso seen from the back
-    assert v[r_forearm, 1] == 1.0 and v[l_shin, 1] == 1.0 and v[r_shin, 0] == 1.0
-    assert np.all(v[:, 2] == 0.0)  # behind the camera
-    # the bottom of an upward-looking camera's image cuts the shins (measured 0.34)
-    np.testing.assert_allclose(v[[l_shin, r_shin], 3], 0.34, atol=0.05)
-    assert np.all(v[[l_forearm, r_forearm], 3] == 1.0)
-    assert np.all((v >= 0) & (v <= 1))
 
 
 # ----------------------------------------------------------------------------------- energies
