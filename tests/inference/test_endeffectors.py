@@ -19,8 +19,8 @@ from eetrack.geometry.limbs import (
     tilt_from_direction,
 )
 from eetrack.geometry.projection import contour_points, default_template, project_parts
+from eetrack.inference.endeffector_config import EndEffectorConfig
 from eetrack.inference.endeffectors import (
-    EndEffectorConfig,
     EndEffectorTracker,
     LimbEstimate,
     trust_region,
@@ -189,7 +189,7 @@ def test_crossed_shins_are_swapped_back_against_the_prediction(small_sequence):
         [J["r_knee"], J["r_ankle"], J["l_knee"], J["l_ankle"]]]
     # no reseeding from the prediction and no trust region around it: the swap test alone must
     # put the shins back
-    config = EndEffectorConfig(particles=20, layers=1, reseed_fraction=0.0,
+    config = EndEffectorConfig.flat(particles=20, layers=1, reseed_fraction=0.0,
                                trust_radius_m=10.0, trust_angle_rad=np.pi)
     tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(1), config)
     tracker.initialise(crossed)
@@ -216,9 +216,9 @@ def test_tracker_rejects_bad_use(small_sequence):
     with pytest.raises(ValueError, match=r"visibility must be finite with shape \(4, 3\)"):
         tracker.step(features, [], np.zeros((4, 2)), gt)
     with pytest.raises(ValueError, match="alpha_a"):
-        EndEffectorConfig(alpha_a=1.5)
+        EndEffectorConfig.flat(alpha_a=1.5)
     with pytest.raises(ValueError, match="layers"):
-        EndEffectorConfig(layers=0)
+        EndEffectorConfig.flat(layers=0)
 
 
 # ---------------------------------------------------------------------------------- eq. (5)
@@ -265,7 +265,7 @@ def test_reseeding_gives_a_lost_limb_filter_the_way_back(small_sequence):
     lost = gt.copy()
     lost[[J["l_elbow"], J["l_wrist"]]] += np.array([0.0, 0.0, 0.5])  # half a metre off
     # no trust region: it alone would pull the lost particles back (tested on its own)
-    config = EndEffectorConfig(particles=40, layers=1, reseed_fraction=0.25,
+    config = EndEffectorConfig.flat(particles=40, layers=1, reseed_fraction=0.25,
                                trust_radius_m=10.0, trust_angle_rad=np.pi)
     tracker = EndEffectorTracker(cameras, shape, 60.0, np.random.default_rng(2), config)
     tracker.initialise(lost)
@@ -287,7 +287,7 @@ def test_keypoints_hold_a_limb_filter_that_the_edges_cannot(small_sequence):
     seen = KeypointObservation(cameras, xy, np.full((len(cameras), 15), 0.9), KeypointConfig())
     errors = {}
     for use in (True, False):
-        config = EndEffectorConfig(particles=60, layers=4, reseed_fraction=0.0, keypoints=use)
+        config = EndEffectorConfig.flat(particles=60, layers=4, reseed_fraction=0.0, keypoints=use)
         # 15 fps: the dynamics can move the elbow by centimetres a frame
         tracker = EndEffectorTracker(cameras, shape, 15.0, np.random.default_rng(3), config)
         tracker.initialise(off)

@@ -71,10 +71,10 @@ def test_unknown_method_is_rejected():
 
 
 def test_end_effector_method_counts_pose_and_limb_budgets(small_sequence):
-    from eetrack.inference.endeffectors import EndEffectorConfig
+    from eetrack.inference.endeffector_config import EndEffectorConfig
 
     config = TrackConfig(method="ee", particles=100, layers=3,
-                         endeffectors=EndEffectorConfig(particles=30, layers=2))
+                         endeffectors=EndEffectorConfig.flat(particles=30, layers=2))
     with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth
         result = track(seq, config, range(10))
@@ -91,13 +91,13 @@ def test_end_effector_method_counts_pose_and_limb_budgets(small_sequence):
 
 def test_end_effector_output_is_the_pose_fused_with_the_limbs(small_sequence):
     from eetrack.geometry.limbs import LIMB_JOINTS
-    from eetrack.inference.endeffectors import EndEffectorConfig
+    from eetrack.inference.endeffector_config import EndEffectorConfig
     from eetrack.inference.tracker import state_model
 
     runs = {}
     for fuse in (True, False):
         config = TrackConfig(method="ee", particles=60, layers=2,
-                             endeffectors=EndEffectorConfig(particles=20, layers=2, fuse=fuse))
+                             endeffectors=EndEffectorConfig.flat(particles=20, layers=2, fuse=fuse))
         with SequenceFolder.open(small_sequence) as seq:
             result = track(seq, config, range(5))
             model = state_model(config, result.shape, seq.fps)

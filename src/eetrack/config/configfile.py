@@ -9,6 +9,7 @@ next to every output (:func:`to_dict`, :func:`save_config`). Numbers must be fin
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import numbers
@@ -28,8 +29,37 @@ class ConfigError(ValueError):
 
 
 def to_dict(config) -> dict:
-    """A nested plain dict of a (nested) configuration dataclass."""
-    return dataclasses.asdict(config)
+    """A nested plain dict of a (nested) configuration dataclass.
+
+    The keys of a dataclass's ``FLAT_SECTIONS`` (sub-dataclasses) stand in its own table, as a
+    configuration file holds them (:func:`from_dict` reads them back).
+    """
+    flat = getattr(config, "FLAT_SECTIONS", ())
+    out = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value) and f.name in flat:
+            out.update(to_dict(value))
+        elif dataclasses.is_dataclass(value):
+            out[f.name] = to_dict(value)
+        else:
+            out[f.name] = copy.deepcopy(value)
+    return out
+
+
+def _sectioned(cls, values: dict, where: str) -> dict:
+    """``values`` of a table with flat sections (``cls.FLAT_SECTIONS``) grouped by section."""
+    hints = typing.get_type_hints(cls)
+    owner = {f.name: name for name in cls.FLAT_SECTIONS
+             for f in dataclasses.fields(hints[name])}
+    unknown = sorted(set(values) - set(owner))
+    if unknown:
+        raise ConfigError(f"unknown configuration key(s) {unknown} in {where}; "
+                          f"known: {sorted(owner)}")
+    grouped: dict = {}
+    for key, value in values.items():
+        grouped.setdefault(owner[key], {})[key] = value
+    return grouped
 
 
 def from_dict(cls, values: dict, section: str = ""):
@@ -38,7 +68,8 @@ def from_dict(cls, values: dict, section: str = ""):
     Parameters
     ----------
     cls : type
-        A dataclass; fields that are dataclasses are filled from sub-tables.
+        A dataclass; fields that are dataclasses are filled from sub-tables, those of its
+        ``FLAT_SECTIONS`` from the keys of its own table.
     values : dict
     section : str
         Name of the table, for error messages.
@@ -50,8 +81,12 @@ def from_dict(cls, values: dict, section: str = ""):
     """
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
     where = f"[{section}]" if section else "the top level"
+    flat = getattr(cls, "FLAT_SECTIONS", ())
+    if flat:  # the sections' keys stand in this table; errors name it
+        return cls(**{name: from_dict(hints[name], part, section)
+                      for name, part in _sectioned(cls, values, where).items()})
+    unknown = sorted(set(values) - set(fields))
     if unknown:
         raise ConfigError(f"unknown configuration key(s) {unknown} in {where}; "
                           f"known: {sorted(fields)}")

@@ -60,6 +60,7 @@ from eetrack.geometry.limbs import (
     tilt_from_direction,
 )
 from eetrack.inference import filters
+from eetrack.inference.endeffector_config import EndEffectorConfig
 from eetrack.linalg import psd_sqrt
 from eetrack.motion.limb_dynamics import limb_covariances, propagate_limb
 from eetrack.observation.image.chamfer import chamfer_errors
@@ -70,131 +71,10 @@ from eetrack.observation.limbs.appearance import AppearanceModel, grey_image
 from eetrack.observation.limbs.limb_energy import appearance_energies, limb_edge_points, limb_energy
 from eetrack.shapes import check_shape
 
-__all__ = ["EndEffectorConfig", "EndEffectorTracker", "LimbEstimate", "trust_region"]
+__all__ = ["EndEffectorTracker", "LimbEstimate", "trust_region"]
 
 #: the left/right pairs tested for swaps: (name, left limb index, right limb index)
 PAIRS: tuple[tuple[str, int, int], ...] = (("forearm", 0, 1), ("shin", 2, 3))
-
-
-@dataclass(frozen=True)
-class EndEffectorConfig:
-    """Parameters of the four limb filters and of the kinematic constraint.
-
-    Attributes
-    ----------
-    particles : int
-        Particles per limb filter (100).
-    layers : int
-        Annealing layers per frame (6); 1 is SIR with an adaptively tempered likelihood. On the
-        synthetic walks 100 particles x 6 layers track better than 200 x 3 or 400 x 2.
-    survival : float
-        Target survival rate ``ESS / P`` of every layer, which sets the temperature of eq. (10)
-        (0.5).
-    resample : str
-        Resampling scheme (:data:`eetrack.inference.filters.RESAMPLERS`).
-    noise_scale : float
-        Multiplies the standard deviations of the dynamics of eq. (9) (1.0).
-    alpha_a : float
-        Weight of the appearance energy in eq. (10), in [0, 1] (0.5); used only when the tracker
-        has an appearance model, otherwise the edge energy alone weights the particles.
-    appearance_max : float
-        Truncation of ``d_a``, also the energy of a particle whose patch is mostly outside the
-        image or behind the camera (100; ``d_a`` is about 1 for a patch of the model, a few units
-        for a limb at its place, tens to hundreds for background with a model trained on few
-        patches).
-    contour_density : float
-        Outline samples of the limb relative to :func:`eetrack.geometry.projection.default_template`
-        (2.0: 24 samples on a forearm, 32 on a shin).
-    max_distance_px : float
-        Truncation of the first term of eq. (4), model outline to image edges (15).
-    edge_max_distance_px : float
-        Truncation of the second term, image edges to model outline (10).
-    edge_points : int
-        Image edge points per limb and camera for the second term (40).
-    band_px : float
-        Image edges within this distance of the predicted outline can belong to a limb (12).
-    swap_margin_m : float
-        A left/right pair is swapped when the swapped assignment is nearer the prediction by
-        more than this (0.05 m).
-    reseed_fraction : float
-        Fraction of every limb filter's particles restarted each frame at the pose tracker's
-        predicted limb (0.5; see :meth:`EndEffectorTracker._reseed`).
-    kinematic_sigma_p_m : float
-        ``sigma_p`` of ``Sigma_g`` in eq. (5), proximal joint (0.03 m: the limb filters' error
-        on synthetic walks with eigen-templates of another subject).
-    kinematic_sigma_dir_rad : float
-        ``sigma_dir`` of ``Sigma_g`` in eq. (5), limb direction (0.1 rad, about twice their
-        direction error there).
-    full_views : float
-        With visibility weighting, a limb whose visibilities sum to this many views weighs fully
-        in eq. (5) (2.0: the paper finds that a limb must be seen by at least two cameras).
-    kinematic_gate : float
-        Robust eq. (5): the Mahalanobis distance of a pose's limb to ``g`` is truncated at this
-        many standard deviations, so that a limb filter that lost its limb cannot push the pose
-        particles away from what the image shows (4.0).
-    fuse : bool
-        Return the pose filter's joints fused with the end-effectors
-        (:mod:`eetrack.inference.fusion`) rather than the pose filter's estimate alone (True).
-    fusion_sigma_pose_m : float
-        The pose model's own error per joint in the fusion (0.08 m: the order of a K = 6 PCA
-        prior's representation error at the elbows and wrists of a subject it has not seen).
-    fusion_gate : float
-        A limb further than this many RMS standard deviations per axis from the pose filter's is
-        left out of the fusion (3.0).
-    trust_radius_m, trust_angle_rad : float
-        The trust region of :func:`trust_region` around the pose tracker's predicted limb:
-        proximal joint within 0.15 m, direction within 0.8 rad (46 deg).
-    keypoints : bool
-        Where the sequence has 2D keypoints and the keypoint term is on, weight every limb's
-        particles also by its two joints' detections, with the keypoint term's weight and
-        residual (:meth:`EndEffectorTracker.log_likelihood`; True).
-    """
-
-    particles: int = 100
-    layers: int = 6
-    survival: float = 0.5
-    resample: str = "systematic"
-    noise_scale: float = 1.0
-    alpha_a: float = 0.5
-    appearance_max: float = 100.0
-    contour_density: float = 2.0
-    max_distance_px: float = 15.0
-    edge_max_distance_px: float = 10.0
-    edge_points: int = 40
-    band_px: float = 12.0
-    swap_margin_m: float = 0.05
-    reseed_fraction: float = 0.5
-    kinematic_sigma_p_m: float = 0.03
-    kinematic_sigma_dir_rad: float = 0.1
-    full_views: float = 2.0
-    kinematic_gate: float = 4.0
-    fuse: bool = True
-    fusion_sigma_pose_m: float = 0.08
-    fusion_gate: float = 3.0
-    trust_radius_m: float = 0.15
-    trust_angle_rad: float = 0.8
-    keypoints: bool = True
-
-    def __post_init__(self):
-        if self.particles < 2 or self.layers < 1 or self.edge_points < 0:
-            raise ValueError("particles must be >= 2, layers >= 1 and edge_points >= 0")
-        if not 0.0 < self.survival <= 1.0:
-            raise ValueError(f"survival must be in (0, 1], got {self.survival}")
-        if not 0.0 <= self.reseed_fraction < 1.0:
-            raise ValueError(f"reseed_fraction must be in [0, 1), got {self.reseed_fraction}")
-        if not 0.0 <= self.alpha_a <= 1.0:
-            raise ValueError(f"alpha_a must be in [0, 1], got {self.alpha_a}")
-        if self.resample not in filters.RESAMPLERS:
-            raise ValueError(f"unknown resampling scheme {self.resample!r}; choose one of "
-                             f"{sorted(filters.RESAMPLERS)}")
-        positive = ("noise_scale", "appearance_max", "contour_density", "max_distance_px",
-                    "edge_max_distance_px", "band_px", "kinematic_sigma_p_m",
-                    "kinematic_sigma_dir_rad", "full_views", "kinematic_gate",
-                    "fusion_sigma_pose_m", "fusion_gate", "trust_radius_m",
-                    "trust_angle_rad")
-        bad = [name for name in positive if not getattr(self, name) > 0]
-        if bad or self.swap_margin_m < 0:
-            raise ValueError(f"{', '.join(bad) or 'swap_margin_m'} must be positive")
 
 
 @dataclass(frozen=True, eq=False)
@@ -308,9 +188,9 @@ class EndEffectorTracker:
                 raise ValueError(f"the appearance model lacks eigen-templates for {missing}")
         self.appearance = appearance
         sigma_p, sigma_dir = limb_covariances(dynamics, fps)
-        self._sqrt_p = self.config.noise_scale * psd_sqrt(sigma_p)
-        self._sqrt_dir = self.config.noise_scale * psd_sqrt(sigma_dir)
-        self._templates = [limb_template(i, self.config.contour_density)
+        self._sqrt_p = self.config.filters.noise_scale * psd_sqrt(sigma_p)
+        self._sqrt_dir = self.config.filters.noise_scale * psd_sqrt(sigma_dir)
+        self._templates = [limb_template(i, self.config.observation.contour_density)
                            for i in range(len(LIMB_NAMES))]
         self._radii = shape.radii_array()[LIMB_PART_INDEX]  # (4, 2)
         self.particles: np.ndarray | None = None
@@ -328,7 +208,7 @@ class EndEffectorTracker:
         joints = np.asarray(joints, dtype=np.float64)
         check_shape(joints, (15, 3), "joints", finite=True)
         states = limb_states_from_joints(joints)  # (4, 5)
-        P = self.config.particles
+        P = self.config.filters.particles
         self.particles = np.repeat(states[:, None], P, axis=1)
         self.logw = np.full((len(LIMB_NAMES), P), -np.log(P))
         self._estimate = states
@@ -372,19 +252,19 @@ class EndEffectorTracker:
         LimbEstimate
         """
         visibility, predicted = self._check_step(features, images, visibility, predicted_joints)
-        cfg = self.config
+        filt, obs = self.config.filters, self.config.observation
         yaw = float(heading_yaw(predicted))
         around = predicted.copy()  # the limbs at their own previous estimates
         proximal, distal = limb_joints(self._estimate, self.shape)
         around[LIMB_JOINTS[:, 0]], around[LIMB_JOINTS[:, 1]] = proximal, distal
-        edges = [point_grid(limb, cfg.edge_max_distance_px)  # bucketed once for all layers
+        edges = [point_grid(limb, obs.edge_max_distance_px)  # bucketed once for all layers
                  for limb in limb_edge_points(features.edges, around, self.shape, self.cameras,
-                                              cfg.band_px, cfg.edge_points)]
+                                              obs.band_px, obs.edge_points)]
         greys = ([grey_image(image) for image in images] if self.appearance is not None
-                 and cfg.alpha_a > 0 else None)
+                 and obs.alpha_a > 0 else None)
         prediction = limb_states_from_joints(predicted)  # (4, 5)
         self._reseed(prediction)
-        use = keypoints is not None and cfg.keypoints and keypoints.active
+        use = keypoints is not None and obs.keypoints and keypoints.active
         limb_keypoints = [keypoints.subset(LIMB_JOINTS[i]) if use else None
                           for i in range(len(LIMB_NAMES))]  # once per frame, not per layer
         evaluations = 0
@@ -393,16 +273,16 @@ class EndEffectorTracker:
             def propagate(states, scale, rng, i=i):
                 states = propagate_limb(states, self._sqrt_p[i], self._sqrt_dir[i], yaw, scale,
                                         rng)
-                return trust_region(states, prediction[i], cfg.trust_radius_m,
-                                    cfg.trust_angle_rad)
+                return trust_region(states, prediction[i], filt.trust_radius_m,
+                                    filt.trust_angle_rad)
 
             def log_likelihood(states, i=i):
                 return self.log_likelihood(i, states, features, greys, visibility[i], edges[i],
                                            limb_keypoints[i])
 
             result = filters.annealed_step(self.particles[i], self.logw[i], propagate,
-                                           log_likelihood, self.rng, layers=cfg.layers,
-                                           survival=cfg.survival, resample=cfg.resample)
+                                           log_likelihood, self.rng, layers=filt.layers,
+                                           survival=filt.survival, resample=filt.resample)
             self.particles[i], self.logw[i] = result.particles, result.logw
             evaluations += result.n_evaluations * len(self.cameras)  # every particle in every view
         swapped, summaries = self._resolve_swaps(predicted)
@@ -429,7 +309,7 @@ class EndEffectorTracker:
         predicted_states : ndarray of shape (4, 5)
         """
         P = self.particles.shape[1]
-        k = round(self.config.reseed_fraction * P)
+        k = round(self.config.filters.reseed_fraction * P)
         if k == 0:
             return
         for i in range(len(LIMB_NAMES)):
@@ -497,16 +377,16 @@ class EndEffectorTracker:
         -------
         ndarray of shape (N,)
         """
-        cfg = self.config
+        obs = self.config.observation
         proximal, distal = self._limb_ends(limb, states)
         proj = limb_projection(proximal, distal, self._radii[limb], self.cameras)
         d_c = chamfer_errors(proj, self._templates[limb], features.distance, edge_points,
-                             cfg.max_distance_px, cfg.edge_max_distance_px)  # eq. (4)
+                             obs.max_distance_px, obs.edge_max_distance_px)  # eq. (4)
         if greys is None:
             return limb_energy(d_c, visibility)
         d_a = appearance_energies(proj, greys, self.appearance[LIMB_TYPE_OF[limb]],
-                                  cfg.appearance_max)
-        return limb_energy(d_c, visibility, d_a, cfg.alpha_a)
+                                  obs.appearance_max)
+        return limb_energy(d_c, visibility, d_a, obs.alpha_a)
 
     def _resolve_swaps(self, predicted: np.ndarray) -> tuple[tuple[str, ...], list[tuple]]:
         """Exchange left/right particle sets whose swapped assignment fits the prediction better.
@@ -535,7 +415,7 @@ class EndEffectorTracker:
         for name, left, right in PAIRS:
             direct = cost(left, left) + cost(right, right)
             crossed = cost(left, right) + cost(right, left)
-            if crossed + self.config.swap_margin_m < direct:
+            if crossed + self.config.filters.swap_margin_m < direct:
                 self.particles[[left, right]] = self.particles[[right, left]]
                 self.logw[[left, right]] = self.logw[[right, left]]
                 summaries[left], summaries[right] = summaries[right], summaries[left]

@@ -30,7 +30,8 @@ import numpy as np
 
 from eetrack.geometry.body import BodyShape
 from eetrack.geometry.limbs import LIMB_JOINTS, LIMB_NAMES, limb_visibility
-from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker, LimbEstimate
+from eetrack.inference.endeffector_config import LimbCouplingConfig
+from eetrack.inference.endeffectors import EndEffectorTracker, LimbEstimate
 from eetrack.inference.fusion import fuse_end_effectors, joint_spread
 from eetrack.observation.image.features import FrameFeatures
 from eetrack.observation.keypoints.keypoint_term import KeypointObservation
@@ -117,13 +118,13 @@ class LimbFrame:
     estimate : LimbEstimate
     weights : ndarray of shape (4,)
         :func:`limb_weights` of the visibilities the estimate was made with.
-    config : EndEffectorConfig
+    config : LimbCouplingConfig
         Gives ``Sigma_g`` and the truncation of eq. (5).
     """
 
     estimate: LimbEstimate
     weights: np.ndarray
-    config: EndEffectorConfig
+    config: LimbCouplingConfig
 
     def log_likelihood(self, joints: np.ndarray) -> np.ndarray:
         """``log P(g | x)`` (eq. 5) of P poses' joints (P, 15, 3); returns (P,)."""
@@ -173,7 +174,7 @@ class EndEffectorLoop:
     def __init__(self, tracker: EndEffectorTracker, shape: BodyShape, cameras,
                  initial_joints: np.ndarray):
         self.tracker, self.shape, self.cameras = tracker, shape, cameras
-        self.config = tracker.config
+        self.config = tracker.config.coupling
         tracker.initialise(initial_joints)
         self.history = [np.stack([initial_joints[LIMB_JOINTS[:, 0]],
                                   initial_joints[LIMB_JOINTS[:, 1]]], axis=1)]

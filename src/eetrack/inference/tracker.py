@@ -10,7 +10,7 @@ per particle and camera, so that methods can be compared at an equal budget.
 
 With ``ee`` the limb filters run first in every frame, the pose particles are weighted by
 ``P(z|x) P(g|x)`` (eq. 2), and the frame's output joints are the pose filter's estimate fused with
-the limb estimates (:mod:`eetrack.inference.limb_constraint`; ``endeffectors.fuse = false``
+the limb estimates (:mod:`eetrack.inference.limb_constraint`; ``[endeffectors] fuse = false``
 returns the pose filter's estimate alone, as the paper does).
 
 The run starts (:func:`_start`, :mod:`eetrack.inference.start`) from the ground truth of its first
@@ -38,7 +38,8 @@ from eetrack.geometry.kinematics import impose_lengths
 from eetrack.geometry.projection import default_template, label_image, project_parts
 from eetrack.inference import filters
 from eetrack.inference.checkpoint import Checkpoint
-from eetrack.inference.endeffectors import EndEffectorConfig, EndEffectorTracker
+from eetrack.inference.endeffector_config import EndEffectorConfig
+from eetrack.inference.endeffectors import EndEffectorTracker
 from eetrack.inference.limb_constraint import EndEffectorLoop, NoLimbLoop
 from eetrack.inference.methods import (
     ANNEALED,
@@ -173,7 +174,7 @@ class TrackConfig:
         """Limb-particle weightings per frame of the four limb filters (``ee``; else 0)."""
         if self.method != "ee":
             return 0
-        return 4 * self.endeffectors.particles * self.endeffectors.layers
+        return 4 * self.endeffectors.filters.particles * self.endeffectors.filters.layers
 
     @property
     def weightings_per_frame(self) -> int:

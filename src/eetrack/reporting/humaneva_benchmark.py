@@ -287,9 +287,10 @@ def _with_budget(configs: dict[str, TrackConfig], particles_budget: int | None,
             if config.limb_weightings:  # the limb filters keep their default share
                 share = config.limb_weightings / config.weightings_per_frame
                 limb_particles = max(2, round(particles_budget * share
-                                              / (4 * config.endeffectors.layers)))
-                config = replace(config, endeffectors=replace(config.endeffectors,
-                                                              particles=limb_particles))
+                                              / (4 * config.endeffectors.filters.layers)))
+                limbs = config.endeffectors
+                config = replace(config, endeffectors=replace(
+                    limbs, filters=replace(limbs.filters, particles=limb_particles)))
             particles = (particles_budget - config.limb_weightings) // config.n_layers
             if particles < 2:
                 raise ValueError(f"particles_budget {particles_budget} gives {method} fewer than "
