@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from eetrack.geometry.cameras import Camera
+from eetrack.shapes import check_shape
 from eetrack.synthetic.subject import (
     REGION_INDEX,
     REGIONS,
@@ -195,8 +196,7 @@ def render_people(people, camera: Camera, subjects, background: np.ndarray,
         raise ValueError(f"background must be uint8 of shape {(h, w, 3)} for camera "
                          f"{camera.name!r}, got {background.dtype} {background.shape}")
     rays = pixel_rays(camera) if rays is None else rays
-    if rays.shape != (h, w, 3):
-        raise ValueError(f"rays must have shape {(h, w, 3)}, got {rays.shape}")
+    check_shape(rays, (h, w, 3), "rays")
     casts = []
     for joints, subject in zip(people, subjects, strict=True):
         if np.all(np.isfinite(joints)):
