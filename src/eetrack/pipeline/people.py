@@ -64,7 +64,8 @@ from eetrack.observation.keypoints.people_detector import PEOPLE_KEYPOINTS_FILE,
 from eetrack.reporting.outputs import write_files
 from eetrack.reporting.people_evaluation import score_people
 
-__all__ = ["PEOPLE", "PeopleResult", "people_keypoints", "track_people", "write_people"]
+__all__ = ["PEOPLE", "PeopleResult", "check_people", "people_keypoints", "track_people",
+           "write_people"]
 
 #: The values of ``--people``: the most prominent person (the default run), or everyone.
 PEOPLE = ("one", "all")
@@ -128,6 +129,14 @@ def people_keypoints(sequence, given: Keypoints2D | None, progress: bool) -> Key
         print(f"{path}: cannot be saved ({err.strerror or err}); the detections serve this "
               "run only", file=sys.stderr)
     return sequence.at_image_scale(found)
+
+
+def check_people(people: str, resume: bool) -> None:
+    """Refuse a ``--people`` outside :data:`PEOPLE`, and ``--resume`` with ``all``."""
+    if people not in PEOPLE:
+        raise ValueError(f"--people must be one of {list(PEOPLE)}, got {people!r}")
+    if people == "all" and resume:
+        raise ValueError("--resume continues one person's run; --people all keeps no checkpoint")
 
 
 def _person_config(config: TrackConfig) -> TrackConfig:

@@ -30,7 +30,7 @@ from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, re
 from eetrack.io.owned_folder import scanned_reason
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
-from eetrack.pipeline.people import PEOPLE, track_people, write_people
+from eetrack.pipeline.people import check_people, track_people, write_people
 from eetrack.reporting.outputs import (
     OutputError,
     check_output_folder,
@@ -116,8 +116,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
         Other files the run reads (a configuration file), which ``out`` must not be or hold;
         the sequence, the keypoints, the prior and the appearance model are added here.
     people : {"one", "all"}
-        "one": the most prominent person (this docstring's run); "all": every person, each with
-        its identity (:mod:`eetrack.pipeline.people`; no checkpoint, no ``resume``).
+        All: every person, each with its identity (:func:`eetrack.pipeline.people.track_people`).
 
     Returns
     -------
@@ -132,10 +131,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
         checkpoint, the backend).
     """
     out = Path(out)
-    if people not in PEOPLE:
-        raise ValueError(f"--people must be one of {list(PEOPLE)}, got {people!r}")
-    if people == "all" and resume:
-        raise ValueError("--resume continues one person's run; --people all keeps no checkpoint")
+    check_people(people, resume)
     check_backend(config)  # before the keypoint detection and any output
     _check_not_in_frames(out, Path(sequence))
     models = [m for m in (config.prior, config.appearance) if m not in ("none", "initial")]
@@ -146,9 +142,8 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
             selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
             given = given_keypoints(keypoints, seq)
             if people == "all":
-                result = track_people(seq, config, selected, given, progress)
-                return write_outputs(out, seq, config, result, figures=figures,
-                                     write=write_people)
+                return write_outputs(out, seq, config, track_people(
+                    seq, config, selected, given, progress), figures=figures, write=write_people)
             if needs_detection(seq, config, selected[0], given):
                 given = detect_and_save(seq, progress=progress)
             out.parent.mkdir(parents=True, exist_ok=True)
