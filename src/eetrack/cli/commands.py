@@ -12,7 +12,8 @@ from pathlib import Path
 from eetrack.cli.arguments import frame_range, names
 
 __all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
-           "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_synth",
+           "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_sync",
+           "cmd_synth",
            "cmd_track", "cmd_train_appearance", "cmd_train_prior", "cmd_view"]
 
 
@@ -92,8 +93,20 @@ def cmd_track(args) -> None:
     report = run_sequence(args.sequence, _track_config(args), args.out,
                           frames=partial(frame_range, args.frames), keypoints=args.keypoints,
                           figures=not args.no_figures, resume=args.resume,
-                          overwrite=args.overwrite, inputs=[args.config])
+                          overwrite=args.overwrite, inputs=[args.config], offsets=args.offsets)
     _print_report(report, Path(args.out))
+
+
+def cmd_sync(args) -> None:
+    """``eetrack sync``: the cameras' time offsets from the keypoints."""
+    from eetrack.pipeline.sync import sync_sequence
+
+    result = sync_sequence(args.sequence, args.out, keypoints=args.keypoints,
+                           max_offset=args.max_offset, overwrite=args.overwrite)
+    for name, offset, sigma in zip(result.camera_names, result.offsets, result.uncertainty,
+                                   strict=True):
+        print(f"{name}: offset {offset:+.2f} frames (+- {sigma:.2f})")
+    print(f"offsets written to {args.out}")
 
 
 def cmd_import_pose2sim(args) -> None:

@@ -21,6 +21,7 @@ from eetrack.cli.commands import (
     cmd_humaneva_benchmark,
     cmd_humaneva_convert,
     cmd_import_pose2sim,
+    cmd_sync,
     cmd_synth,
     cmd_track,
     cmd_train_appearance,
@@ -79,6 +80,22 @@ def _add_view_command(sub) -> None:
     p.add_argument("--size", default="1280x720", help="the screenshot's size WxH (default "
                                                       "1280x720)")
     p.set_defaults(func=cmd_view)
+
+
+def _add_sync_command(sub) -> None:
+    """``eetrack sync``: the cameras' time offsets from the keypoints."""
+    p = sub.add_parser("sync", help="time offsets of unsynchronised cameras (sub-frame, the "
+                                    "first camera the reference) from the keypoints' motion")
+    p.add_argument("sequence", help="the sequence folder (its calibration is used)")
+    p.add_argument("--out", required=True, help="offsets file to write (offsets.toml)")
+    p.add_argument("--keypoints",
+                   help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim JSON folder "
+                        "(default: the sequence's keypoints2d.npz, else detected)")
+    p.add_argument("--max-offset", type=count,
+                   help="largest offset searched between two cameras, frames (default: 2 s, "
+                        "at most a third of the frames)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.set_defaults(func=cmd_sync)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -147,7 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=threads,
                    help="CPU threads (cores) to use (default: all, or NUMBA_NUM_THREADS); the "
                         "results do not depend on it")
+    p.add_argument("--offsets", help="the cameras' time offsets (an offsets.toml of eetrack "
+                                     "sync): camera c's image of frame t is its own frame "
+                                     "t - o_c; --frames count the first camera's frames")
     p.set_defaults(func=cmd_track)
+
+    _add_sync_command(sub)
 
     p = sub.add_parser("detect", help="2D keypoints of every frame (MediaPipe BlazePose)")
     p.add_argument("sequence")

@@ -1,5 +1,10 @@
 """Where a sequence's frames come from: one image folder or one video file per camera.
 
+Unsynchronised cameras (:class:`Shifted`, :func:`own_frames`): with a time offset ``o`` (frames)
+camera c's own frame ``k`` is the same instant as the reference camera's frame ``k + o``, so its
+image for reference frame ``t`` is its own frame ``s = t - o``; a fractional ``s`` blends the two
+neighbouring frames linearly (docs/sync.md).
+
 Frames are read on demand and never all loaded: a video is decoded sequentially (a seek only
 when frames are skipped), so memory does not grow with the sequence's length. A frame that
 decodes a few pixels smaller than calibrated (some codecs drop the last columns) is padded at the
@@ -20,7 +25,8 @@ import numpy as np
 from eetrack.geometry.cameras import Camera
 
 __all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "ImageFolder", "Resized", "SequenceError",
-           "VideoFile", "check_numbering", "fit_image", "frame_sources"]
+           "Shifted", "VideoFile", "check_numbering", "checked_offsets", "common_frames",
+           "fit_image", "frame_sources", "own_frames"]
 
 
 class SequenceError(ValueError):
@@ -292,3 +298,156 @@ class Resized:
     def close(self) -> None:
         """Release the underlying source."""
         self.source.close()
+
+
+#: a time this close to a whole frame is that frame (no blend of a neighbour with weight ~0)
+WHOLE_FRAME = 1e-6
+
+
+def own_frames(times, offset: float, n_frames: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A shifted camera's own frames at reference frames ``times``, for linear interpolation.
+
+    Own time ``s = t - offset``; the value at ``s`` is ``(1 - w) v[lo] + w v[hi]``.
+
+    Parameters
+    ----------
+    times : array_like of shape (N,)
+        Reference frames t.
+    offset : float
+        The camera's offset o, frames (its frame k is reference frame k + o).
+    n_frames : int
+        The camera's own frame count (at least 1).
+
+    Returns
+    -------
+    lo, hi : ndarray of shape (N,), int
+        Own frames around ``s``, clamped to ``0 .. n_frames - 1``.
+    w : ndarray of shape (N,)
+        The weight of ``hi`` (0 at a whole frame).
+    inside : ndarray of shape (N,), bool
+        Whether ``s`` lies within the camera's frames (outside, ``lo = hi`` is the nearest end).
+    """
+    s = np.asarray(times, dtype=np.float64) - float(offset)
+    inside = (s >= -WHOLE_FRAME) & (s <= n_frames - 1 + WHOLE_FRAME)
+    s = np.clip(s, 0.0, n_frames - 1)
+    nearest = np.round(s)
+    s = np.where(np.abs(s - nearest) < WHOLE_FRAME, nearest, s)
+    lo = np.floor(s).astype(np.int64)
+    w = s - lo
+    hi = np.minimum(lo + 1, n_frames - 1)
+    return lo, hi, np.where(hi == lo, 0.0, w), inside
+
+
+class Shifted:
+    """Frames of an unsynchronised camera in the reference camera's time (see the module).
+
+    Reference frame ``t`` is the source's own frame ``t - offset``, a linear blend of its two
+    neighbours for a fractional offset. Frames before the source's first or after its last are
+    its first or last (:attr:`SequenceFolder.covered_frames` says where every camera has real
+    frames).
+
+    Parameters
+    ----------
+    source : ImageFolder, VideoFile or Resized
+    offset : float
+        Frames; positive for a camera started late.
+    """
+
+    def __init__(self, source, offset: float):
+        self.source, self.offset = source, float(offset)
+        self.camera = source.camera
+        self.n_frames = source.n_frames
+
+    def _plan(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        lo, hi, w, _ = own_frames(times, self.offset, self.n_frames)
+        return lo, hi, w
+
+    @staticmethod
+    def _blend(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
+        return a if w == 0.0 else cv2.addWeighted(a, 1.0 - w, b, w, 0.0)
+
+    def read(self, t: int) -> np.ndarray:
+        """Reference frame ``t``."""
+        lo, hi, w = self._plan([t])
+        first = self.source.read(int(lo[0]))
+        return first if w[0] == 0.0 else self._blend(first, self.source.read(int(hi[0])),
+                                                     float(w[0]))
+
+    def sample(self, frames) -> list[np.ndarray]:
+        """The given reference frames (increasing), the source's decoded in one pass."""
+        lo, hi, w = self._plan(list(frames))
+        wanted = sorted(set(lo.tolist()) | set(hi[w > 0].tolist()))
+        decoded = dict(zip(wanted, self.source.sample(wanted), strict=True))
+        return [self._blend(decoded[a], decoded.get(b), f)
+                for a, b, f in zip(lo.tolist(), hi.tolist(), w.tolist(), strict=True)]
+
+    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
+        """Reference frames ``start`` to ``stop - 1`` in order, the source read sequentially."""
+        if stop <= start:
+            return
+        lo, hi, w = self._plan(range(start, stop))
+        stream = self.source.iterate(int(lo.min()), int(hi.max()) + 1)
+        held: dict[int, np.ndarray] = {}
+        position = int(lo.min())
+        for a, b, f in zip(lo.tolist(), hi.tolist(), w.tolist(), strict=True):
+            need = b if f > 0 else a
+            while position <= need:
+                held[position] = next(stream)
+                position += 1
+            yield self._blend(held[a], held.get(b), f)
+            for k in [k for k in held if k < a]:
+                del held[k]
+
+    def close(self) -> None:
+        """Release the underlying source."""
+        self.source.close()
+
+
+def checked_offsets(offsets: dict, names: list[str], path: Path) -> dict[str, float]:
+    """``offsets`` of exactly the cameras ``names``, as finite floats in camera order.
+
+    Raises
+    ------
+    SequenceError
+        Naming ``path``, for a missing or extra camera or an offset that is not a number.
+    """
+    missing = [n for n in names if n not in offsets]
+    extra = sorted(set(offsets) - set(names))
+    if missing or extra:
+        raise SequenceError(
+            f"{path}: the time offsets are of cameras {sorted(offsets)}, but the calibration has "
+            f"{names}" + (f" (missing {missing})" if missing else "")
+            + (f" (not cameras: {extra})" if extra else ""))
+    checked = {}
+    for n in names:
+        value = offsets[n]
+        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(
+                value):
+            raise SequenceError(f"{path}: camera {n!r}'s time offset must be a number of "
+                                f"frames, got {value!r}")
+        checked[n] = float(value)
+    return checked
+
+
+def common_frames(offsets, n_frames: int) -> range:
+    """The reference frames at which every shifted camera has its own frames.
+
+    Parameters
+    ----------
+    offsets : sequence of float
+        Every camera's offset, frames (empty: all frames).
+    n_frames : int
+        The frame count T of every camera.
+
+    Returns
+    -------
+    range
+        ``max(0, ceil(max o)) .. min(T - 1, floor(T - 1 + min o))``, empty when the offsets
+        leave no common instant.
+    """
+    inside = np.ones(n_frames, bool)
+    for offset in offsets:
+        inside &= own_frames(np.arange(n_frames), offset, n_frames)[3]
+    found = np.flatnonzero(inside)
+    return range(int(found[0]), int(found[-1]) + 1) if len(found) else range(0)

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.geometry.body import JOINT_NAMES
+from eetrack.io.frame_sources import own_frames
 from eetrack.io.keypoint_layouts import LAYOUTS, joint_sources
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.safe_write import atomic_path, read_json
@@ -142,6 +143,34 @@ class Keypoints2D:
         """
         return Keypoints2D((self.xy + 0.5) * factor - 0.5, self.confidence, self.layout,
                            self.names, self.camera_names, self.detector)
+
+    def shifted(self, offsets) -> Keypoints2D:
+        """The detections in the reference camera's time (see :mod:`eetrack.io.frame_sources`).
+
+        Camera c's keypoints at reference frame t are its own at ``t - offsets[c]``, linearly
+        interpolated between the two neighbouring frames (position and confidence); a keypoint
+        absent in either neighbour, or a time outside the camera's frames, is absent.
+
+        Parameters
+        ----------
+        offsets : sequence of float of length C
+            Frames, camera order.
+        """
+        offsets = np.asarray(offsets, dtype=np.float64)
+        if offsets.shape != (self.n_cameras,):
+            raise KeypointError(f"{len(offsets)} time offsets for {self.n_cameras} cameras")
+        xy, confidence = np.empty_like(self.xy), np.empty_like(self.confidence)
+        times = np.arange(self.n_frames)
+        for c, offset in enumerate(offsets):
+            lo, hi, w, inside = own_frames(times, offset, self.n_frames)
+            hi = np.where(w > 0, hi, lo)  # no NaN of an unused neighbour
+            wk = w[:, None, None]
+            confidence[:, c] = (1 - wk) * self.confidence[lo, c] + wk * self.confidence[hi, c]
+            xy[:, c] = (1 - wk[..., None]) * self.xy[lo, c] + wk[..., None] * self.xy[hi, c]
+            absent = ~inside[:, None, None] | ~np.isfinite(xy[:, c]).all(axis=-1)
+            xy[:, c][absent], confidence[:, c][absent] = np.nan, 0.0
+        return Keypoints2D(xy, confidence, self.layout, self.names, self.camera_names,
+                           self.detector)
 
     def most_confident_person(self) -> Keypoints2D:
         """Per frame and camera, the person of the highest mean keypoint confidence.

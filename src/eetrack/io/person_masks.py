@@ -27,6 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from eetrack.io.frame_sources import own_frames
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.safe_write import atomic_path
 
@@ -89,6 +90,26 @@ class PersonMasks:
     def n_frames(self) -> int:
         """Number of frames T."""
         return self.bits.shape[0]
+
+    def shifted(self, offsets) -> PersonMasks:
+        """The masks in the reference camera's time (see :mod:`eetrack.io.frame_sources`).
+
+        Camera c's mask at reference frame t is that of its own frame nearest ``t - offsets[c]``;
+        none outside its frames.
+
+        Parameters
+        ----------
+        offsets : sequence of float of length C
+            Frames, camera order.
+        """
+        bits, present = np.empty_like(self.bits), np.empty_like(self.present)
+        times = np.arange(self.n_frames)
+        for c, offset in enumerate(offsets):
+            lo, hi, w, inside = own_frames(times, offset, self.n_frames)
+            nearest = np.where(w > 0.5, hi, lo)
+            bits[:, c], present[:, c] = self.bits[nearest, c], self.present[nearest, c] & inside
+        return PersonMasks(bits, present, self.mask_size, self.image_sizes, self.camera_names,
+                           self.detector)
 
     def stored(self, t: int, c: int) -> np.ndarray:
         """The mask of frame ``t``, camera ``c`` at the stored size: (h, w) bool."""

@@ -50,7 +50,15 @@ from eetrack.io.calibration import (
     read_calibration_toml,
     write_calibration_toml,
 )
-from eetrack.io.frame_sources import IMAGE_SUFFIXES, Resized, SequenceError, frame_sources
+from eetrack.io.frame_sources import (
+    IMAGE_SUFFIXES,
+    Resized,
+    SequenceError,
+    Shifted,
+    checked_offsets,
+    common_frames,
+    frame_sources,
+)
 from eetrack.io.keypoints import KEYPOINTS_FILE, KeypointError, Keypoints2D, load_keypoints
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.owned_folder import replacing_folder
@@ -137,8 +145,6 @@ class GroundTruth:
             np.savez(f, joints=self.joints, valid=self.valid, joint_names=np.array(JOINT_NAMES))
 
 
-
-
 # ----------------------------------------------------------------------------------- settings
 def sequence_frame_rate(folder) -> float:
     """The frame rate of a sequence folder, from its ``sequence.toml`` alone (nothing decoded).
@@ -206,13 +212,16 @@ class SequenceFolder:
     image_scale : float
         ``sequence.toml image_scale``: frames, cameras and keypoints are scaled by it (1: the
         recorded resolution).
+    time_offsets : dict or None
+        Per camera name its time offset, frames, when opened with offsets (:meth:`open`).
     """
 
     def __init__(self, path: Path, cameras: list[Camera], sources: list, fps: float,
                  groundtruth: GroundTruth | None, body: dict, world_from_file: np.ndarray,
-                 image_scale: float = 1.0):
+                 image_scale: float = 1.0, time_offsets: dict | None = None):
         self.path = path
         self.image_scale = image_scale
+        self.time_offsets = time_offsets
         self.cameras = cameras
         self._sources = sources
         self.fps = fps
@@ -222,12 +231,15 @@ class SequenceFolder:
         self._person_masks: PersonMasks | None = None
 
     @classmethod
-    def open(cls, path) -> SequenceFolder:
+    def open(cls, path, offsets: dict | None = None) -> SequenceFolder:
         """Open and validate a sequence folder.
 
         Parameters
         ----------
         path : str or Path
+        offsets : dict, optional
+            Every camera's time offset by name, frames: its frames, keypoints and masks are
+            then its own at ``t - offsets[c]`` (:class:`~eetrack.io.frame_sources.Shifted`).
 
         Returns
         -------
@@ -278,8 +290,11 @@ class SequenceFolder:
             check_groundtruth(groundtruth, cameras, path, settings["units"], settings["body"])
         world_from_file = np.eye(4)
         world_from_file[:3, :3] = scale * A
+        if offsets is not None:
+            offsets = checked_offsets(offsets, [c.name for c in cameras], path)
+            sources = [Shifted(s, offsets[c.name]) for s, c in zip(sources, cameras, strict=True)]
         return cls(path, cameras, sources, settings["fps"], groundtruth, settings["body"],
-                   world_from_file, factor)
+                   world_from_file, factor, offsets)
 
     # ------------------------------------------------------------------------------ properties
     @property
@@ -291,6 +306,17 @@ class SequenceFolder:
     def n_frames(self) -> int:
         """Number of frames T (every camera has them all)."""
         return self._sources[0].n_frames
+
+    @property
+    def covered_frames(self) -> range:
+        """The frames where every camera has its own (:func:`.frame_sources.common_frames`)."""
+        return common_frames(self._offsets if self.time_offsets else [], self.n_frames)
+
+    def in_reference_time(self, keypoints: Keypoints2D) -> Keypoints2D:
+        """Keypoints of the cameras' own frames in the reference camera's (with offsets)."""
+        return keypoints.shifted(self._offsets) if self.time_offsets else keypoints
+
+    _offsets = property(lambda self: [self.time_offsets[n] for n in self.camera_names])
 
     @property
     def keypoints(self) -> Keypoints2D | None:
@@ -316,7 +342,7 @@ class SequenceFolder:
         """
         self._check_fit(source, "keypoints", keypoints.camera_names, keypoints.n_frames,
                         KeypointError)
-        return self.at_image_scale(keypoints)
+        return self.in_reference_time(self.at_image_scale(keypoints))
 
     def _check_fit(self, source, what: str, camera_names, n_frames: int,
                    error: type[Exception]) -> None:
@@ -351,7 +377,7 @@ class SequenceFolder:
             if tuple(size) != recorded:
                 raise MaskError(f"{path}: camera {name!r}'s masks are of {size[0]}x{size[1]} "
                                 f"images, but its images are {recorded[0]}x{recorded[1]}")
-        return masks
+        return masks.shifted(self._offsets) if self.time_offsets else masks
 
     def use_person_masks(self, masks: PersonMasks) -> None:
         """Masks for this open folder only (detections that could not be saved into it)."""

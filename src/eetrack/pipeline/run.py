@@ -15,15 +15,22 @@
    (``.<out name>.checkpoint``, :func:`eetrack.inference.checkpoint.checkpoint_beside`), from which
    ``resume`` continues an interrupted run bitwise;
 5. the outputs (:func:`eetrack.reporting.outputs.write_outputs`), then the checkpoint removed.
+
+With time offsets (``eetrack track --offsets``, :mod:`eetrack.calibration.offsets`) the sequence
+is opened in the first camera's time (:meth:`SequenceFolder.open`); the tracked frames are those
+that every camera sees (:attr:`SequenceFolder.covered_frames`), and a detection runs on the
+cameras' own frames before its keypoints are shifted.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from eetrack.calibration.offsets import read_offsets
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.configfile import to_dict
@@ -37,7 +44,8 @@ from eetrack.reporting.outputs import (
     write_outputs,
 )
 
-__all__ = ["given_keypoints", "needs_detection", "run_sequence"]
+__all__ = ["check_not_in_frames", "covered_selection", "given_keypoints", "needs_detection",
+           "run_sequence", "sequence_keypoints"]
 
 
 def needs_detection(sequence: SequenceFolder, config: TrackConfig, first_frame: int,
@@ -69,7 +77,41 @@ def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoi
     return sequence.fitting_keypoints(keypoints, path)
 
 
-def _check_not_in_frames(out: Path, sequence: Path) -> None:
+def sequence_keypoints(sequence: SequenceFolder, path: str | Path | None = None,
+                       progress: bool = True) -> Keypoints2D:
+    """The keypoints a run would use: those of ``path``, else the sequence's own, else detected.
+
+    Detection (:func:`eetrack.observation.keypoints.detectors.detect_and_save`) saves them into
+    the sequence folder for the next command.
+    """
+    given = given_keypoints(path, sequence)
+    if given is None:
+        given = sequence.keypoints
+    return given if given is not None else detect_and_save(sequence, progress=progress)
+
+
+def covered_selection(selected: range, sequence: SequenceFolder) -> range:
+    """The selected frames that every camera sees (with time offsets), with a warning if fewer.
+
+    Raises
+    ------
+    ValueError
+        If fewer than two selected frames are seen by every camera.
+    """
+    covered = sequence.covered_frames
+    kept = [t for t in selected if t in covered]
+    if len(kept) < 2:
+        raise ValueError(f"the time offsets {sequence.time_offsets} leave {len(kept)} of the "
+                         f"selected frames {selected.start}:{selected.stop} seen by every camera "
+                         f"(frames {covered.start}:{covered.stop}); tracking needs at least 2")
+    if len(kept) < len(selected):
+        warnings.warn(f"tracking frames {kept[0]}:{kept[-1] + 1} of the selected "
+                      f"{selected.start}:{selected.stop}: the others are outside a camera's "
+                      f"video under the time offsets", stacklevel=2)
+    return range(kept[0], kept[-1] + 1, selected.step)
+
+
+def check_not_in_frames(out: Path, sequence: Path) -> None:
     """Refuse an output folder inside the sequence's ``images/`` or ``videos/``.
 
     Every folder there is read as a camera (and every video as one): an output in it would make
@@ -87,7 +129,8 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
                  frames: Callable[[int], range] | None = None,
                  keypoints: str | Path | None = None, figures: bool = True,
                  resume: bool = False, overwrite: bool = False, progress: bool = True,
-                 inputs: Iterable[str | Path | None] = ()) -> dict:
+                 inputs: Iterable[str | Path | None] = (),
+                 offsets: str | Path | dict | None = None) -> dict:
     """Track a sequence folder into an output folder, as ``eetrack track`` does.
 
     Parameters
@@ -116,6 +159,10 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
     inputs : iterable of str or Path
         Other files the run reads (a configuration file), which ``out`` must not be or hold;
         the sequence, the keypoints, the prior and the appearance model are added here.
+    offsets : str, Path or dict, optional
+        The cameras' time offsets: an offsets file (``eetrack sync``) or camera name to frames.
+        Frame t of camera c is then its own frame ``t - o_c`` (interpolated), ``frames`` count
+        the first camera's frames, and only the frames every camera sees are tracked.
 
     Returns
     -------
@@ -131,18 +178,25 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
     """
     out = Path(out)
     check_backend(config)  # before the keypoint detection and any output
-    _check_not_in_frames(out, Path(sequence))
+    check_not_in_frames(out, Path(sequence))
     models = [m for m in (config.prior, config.appearance) if m not in ("none", "initial")]
+    offsets_file = offsets if isinstance(offsets, str | Path) else None
     check_output_folder(out, overwrite, inputs=[
-        Path(p) for p in (sequence, keypoints, *inputs, *models) if p])
+        Path(p) for p in (sequence, keypoints, offsets_file, *inputs, *models) if p])
+    time_offsets = read_offsets(offsets_file) if offsets_file else offsets
     try:  # the claim (and lock) of out is released also when the run stops early
-        with SequenceFolder.open(sequence) as seq:
+        with SequenceFolder.open(sequence, time_offsets) as seq:
             selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
+            if seq.time_offsets:
+                selected = covered_selection(selected, seq)
             given = given_keypoints(keypoints, seq)
             if needs_detection(seq, config, selected[0], given):
-                given = detect_and_save(seq, progress=progress)
+                with SequenceFolder.open(sequence) as own:  # in the cameras' own frames
+                    given = seq.in_reference_time(detect_and_save(own, progress=progress))
             out.parent.mkdir(parents=True, exist_ok=True)
-            saving = checkpoint_beside(out, to_dict(config), seq.path, selected, resume,
+            fingerprint = to_dict(config) | ({"time_offsets": seq.time_offsets}
+                                             if seq.time_offsets else {})
+            saving = checkpoint_beside(out, fingerprint, seq.path, selected, resume,
                                        keypoints=keypoints)
             try:
                 result = track(seq, config, selected, progress=progress, keypoints=given,

@@ -212,6 +212,10 @@ def _write_into(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "keypoints": result.keypoints,
         "lost_frames": [int(f) for f in result.recovered_frames],
     }
+    if getattr(sequence, "time_offsets", None):  # eetrack track --offsets
+        covered = sequence.covered_frames
+        report["time_offsets"] = {"offsets": dict(sequence.time_offsets),
+                                  "frames_every_camera_sees": [covered.start, covered.stop]}
     if result.health_mm is not None:
         report["keypoint_disagreement_mm"] = [None if not np.isfinite(h) else float(h)
                                               for h in result.health_mm]

@@ -27,6 +27,7 @@ from eetrack.synthetic.subject import SubjectAppearance
 __all__ = [
     "centre_walk",
     "default_cameras",
+    "shifted_walk",
     "synthesize",
     "synthesize_from_joints",
     "synthesize_from_mocap",
@@ -83,7 +84,8 @@ def default_cameras(n_cameras: int = 3, distortion: bool = False,
 
 def synthesize_from_joints(out, joints: np.ndarray, fps: float, cameras: list[Camera], seed: int,
                            stature_m: float | None = None, progress: bool = False,
-                           image_format: str = "png") -> Path:
+                           image_format: str = "png",
+                           camera_joints: np.ndarray | None = None) -> Path:
     """Render a 15-joint motion with the synthetic subject and write a sequence folder.
 
     Parameters
@@ -102,6 +104,9 @@ def synthesize_from_joints(out, joints: np.ndarray, fps: float, cameras: list[Ca
         Show a progress bar.
     image_format : str
         ``png`` (default) or another format of :func:`eetrack.io.sequence.write_sequence`.
+    camera_joints : ndarray of shape (C, T, 15, 3), optional
+        What each camera sees, when it differs from ``joints`` (unsynchronised cameras,
+        :func:`shifted_walk`); ``joints`` is then only the ground truth.
 
     Returns
     -------
@@ -116,6 +121,11 @@ def synthesize_from_joints(out, joints: np.ndarray, fps: float, cameras: list[Ca
     cameras = list(cameras)
     if not cameras:
         raise ValueError("synthesize_from_joints needs at least one camera")
+    seen = (np.broadcast_to(joints, (len(cameras), *joints.shape)) if camera_joints is None
+            else np.asarray(camera_joints, dtype=np.float64))
+    if seen.shape != (len(cameras), *joints.shape):
+        raise ValueError(f"camera_joints must have shape {(len(cameras), *joints.shape)}, "
+                         f"got {seen.shape}")
     if stature_m is None:
         stature_m = BodyShape.from_joints(joints).stature_m
     rng = np.random.default_rng(seed)
@@ -130,8 +140,9 @@ def synthesize_from_joints(out, joints: np.ndarray, fps: float, cameras: list[Ca
         if progress:
             steps = tqdm(steps, desc="rendering", unit="frame")
         for t in steps:
-            yield [sensor_effects(render_frame(joints[t], cam, subject, bg, r), rng)
-                   for cam, bg, r in zip(cameras, backgrounds, rays, strict=True)]
+            yield [sensor_effects(render_frame(seen[c, t], cam, subject, bg, r), rng)
+                   for c, (cam, bg, r) in enumerate(zip(cameras, backgrounds, rays,
+                                                        strict=True))]
 
     groundtruth = GroundTruth(joints, np.ones(joints.shape[0], dtype=bool))
     return write_sequence(out, cameras, frames(), groundtruth=groundtruth, fps=fps,
@@ -171,6 +182,47 @@ def synthesize(out, n_frames: int = 100, n_cameras: int = 3, seed: int = 0, fps:
     cameras = default_cameras(n_cameras, distortion=distortion, size=size)
     return synthesize_from_joints(out, joints, fps, cameras, seed=int(rng.integers(2**63)),
                                   stature_m=params.stature_m, progress=progress)
+
+
+def shifted_walk(n_frames: int, offsets, seed: int = 0, fps: float = 60.0,
+                 oversample: int = 4) -> tuple[np.ndarray, np.ndarray, float]:
+    """A procedural walk as unsynchronised cameras see it (docs/sync.md's sign).
+
+    The walk is drawn at ``oversample`` times the frame rate; camera c's own frame k is the
+    reference camera's frame ``k + offsets[c]``, so fractional offsets in steps of
+    ``1 / oversample`` frame are exact.
+
+    Parameters
+    ----------
+    n_frames : int
+    offsets : sequence of float of length C
+        Frames, multiples of ``1 / oversample``.
+    seed : int
+    fps : float
+    oversample : int
+
+    Returns
+    -------
+    reference : ndarray of shape (T, 15, 3)
+        The joints at the reference camera's frames (the ground truth).
+    camera_joints : ndarray of shape (C, T, 15, 3)
+        The joints at each camera's own frames.
+    stature_m : float
+    """
+    offsets = np.asarray(offsets, dtype=np.float64)
+    steps = offsets * oversample
+    if not np.allclose(steps, np.round(steps), atol=1e-9):
+        raise ValueError(f"offsets {offsets.tolist()} are not multiples of 1/{oversample} frame")
+    margin = int(np.ceil(np.abs(offsets).max(initial=0.0)))
+    rng = np.random.default_rng(seed)
+    params = GaitParameters.random(rng)
+    poses, shape = walking_poses(params, (n_frames + 2 * margin) * oversample, fps * oversample,
+                                 rng)
+    fine = forward_kinematics(poses, shape)
+    own = np.arange(n_frames) + margin
+    reference = fine[own * oversample]
+    camera_joints = np.stack([fine[own * oversample + int(round(s))] for s in steps])
+    return reference, camera_joints, params.stature_m
 
 
 def centre_walk(joints: np.ndarray, fps: float, radius_m: float = 1.3) -> np.ndarray:
