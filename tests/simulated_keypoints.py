@@ -36,3 +36,12 @@ def simulated_keypoints(cameras, joints, rng, noise_px=1.5, head=True) -> Keypoi
             xy[:, c, 0, k] = cam.project(joints[:, j]) + rng.normal(0, noise_px, (T, 2))
             conf[:, c, 0, k] = 0.9
     return Keypoints2D(xy, conf, LAYOUT, names, tuple(c.name for c in cameras), "simulated")
+
+
+def unsynchronised_keypoints(cameras, camera_joints, rng, noise_px=1.5) -> Keypoints2D:
+    """Detections (T, C, 1, 25) of each camera's own joints (C, T, 15, 3): cameras out of step."""
+    parts = [simulated_keypoints([cam], joints, rng, noise_px)
+             for cam, joints in zip(cameras, camera_joints, strict=True)]
+    return Keypoints2D(np.concatenate([p.xy for p in parts], axis=1),
+                       np.concatenate([p.confidence for p in parts], axis=1), LAYOUT,
+                       LAYOUTS[LAYOUT], tuple(c.name for c in cameras), "simulated")

@@ -14,8 +14,8 @@ both views see:
 1. coarse: every whole offset ``|d| <= max_offset``;
 2. fine: a grid of :data:`FINE_STEP` frames within 1.5 frames of the coarse minimum, the minimum
    refined by a parabola through its neighbours;
-3. uncertainty: the same minimum under a block bootstrap of the frames (the standard deviation of
-   :data:`BOOTSTRAP` resamples).
+3. uncertainty: the same minimum under a Bayesian block bootstrap of the frames (exponential
+   weights per block of :data:`BLOCK_FRAMES`; the standard deviation of :data:`BOOTSTRAP` draws).
 
 A pair is used when both views share at least :data:`MIN_SHARED` confident joint detections at
 the offset found, the cost rises by at least :data:`MIN_CONTRAST` a frame away (there is motion
@@ -168,7 +168,6 @@ def pair_cost(xa: np.ndarray, xb: np.ndarray, E: np.ndarray, focal_px: float, of
     """
     T = xa.shape[0]
     lo, hi, w, inside = own_frames(np.arange(T), offset, T)
-    hi = np.where(w > 0, hi, lo)
     wk = w[:, None, None]
     moved = (1 - wk) * xb[lo] + wk * xb[hi]
     options = []
@@ -237,9 +236,9 @@ def _pair(xa, xb, E, focal_px, max_offset: int, rng: np.random.Generator) -> _Pa
     blocks = np.arange(T) // BLOCK_FRAMES
     draws = []
     for _ in range(BOOTSTRAP):
-        weight = rng.poisson(1.0, blocks.max() + 1)[blocks].astype(np.float64)
+        weight = rng.exponential(1.0, blocks.max() + 1)[blocks]  # Bayesian bootstrap
         n = counts @ weight
-        draws.append(_parabola_min(grid, np.where(n >= 1, (sums @ weight) / np.maximum(n, 1),
+        draws.append(_parabola_min(grid, np.where(n > 0, (sums @ weight) / np.maximum(n, 1e-12),
                                                   np.nan)))
     return _Pair(best, max(float(np.std(draws)), MIN_SIGMA), int(shared), float(contrast))
 

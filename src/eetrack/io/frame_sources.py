@@ -322,7 +322,7 @@ def own_frames(times, offset: float, n_frames: int
     Returns
     -------
     lo, hi : ndarray of shape (N,), int
-        Own frames around ``s``, clamped to ``0 .. n_frames - 1``.
+        Own frames around ``s``, clamped to ``0 .. n_frames - 1`` (equal at a whole frame).
     w : ndarray of shape (N,)
         The weight of ``hi`` (0 at a whole frame).
     inside : ndarray of shape (N,), bool
@@ -335,7 +335,7 @@ def own_frames(times, offset: float, n_frames: int
     s = np.where(np.abs(s - nearest) < WHOLE_FRAME, nearest, s)
     lo = np.floor(s).astype(np.int64)
     w = s - lo
-    hi = np.minimum(lo + 1, n_frames - 1)
+    hi = np.where(w > 0, np.minimum(lo + 1, n_frames - 1), lo)
     return lo, hi, np.where(hi == lo, 0.0, w), inside
 
 

@@ -163,7 +163,6 @@ class Keypoints2D:
         times = np.arange(self.n_frames)
         for c, offset in enumerate(offsets):
             lo, hi, w, inside = own_frames(times, offset, self.n_frames)
-            hi = np.where(w > 0, hi, lo)  # no NaN of an unused neighbour
             wk = w[:, None, None]
             confidence[:, c] = (1 - wk) * self.confidence[lo, c] + wk * self.confidence[hi, c]
             xy[:, c] = (1 - wk[..., None]) * self.xy[lo, c] + wk[..., None] * self.xy[hi, c]
