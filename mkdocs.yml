@@ -16,6 +16,7 @@ nav:
   - Commands: commands.md
   - Methods: methods.md
   - File formats: formats.md
+  - Synchronisation: sync.md
   - Results:
       - Results: results.md
       - Against Pose2Sim: compare_pose2sim.md

@@ -5,7 +5,8 @@ stays fast):
 
 - reading data: :class:`SequenceFolder` (a sequence folder), :func:`load_config`;
 - tracking: :class:`TrackConfig`, :func:`track`, :data:`METHODS`; a whole run as ``eetrack track``
-  does it (detection, start, checkpoints, outputs): :func:`run_sequence`;
+  does it (detection, start, checkpoints, outputs): :func:`run_sequence`; the time offsets of
+  cameras out of step, as ``eetrack sync``: :func:`sync_sequence`;
 - models: :func:`load_prior`, :func:`load_appearance`, :func:`train_prior`,
   :func:`train_appearance`;
 - results: :func:`write_outputs`, :func:`load_joints`, :func:`evaluate_result`,
@@ -31,6 +32,7 @@ _PUBLIC = {
     "load_joints": "eetrack.reporting.outputs",
     "load_prior": "eetrack.motion.prior",
     "run_sequence": "eetrack.pipeline.run",
+    "sync_sequence": "eetrack.pipeline.sync",
     "synthesize": "eetrack.synthetic.sequences",
     "track": "eetrack.inference.tracker",
     "train_appearance": "eetrack.training.appearance",

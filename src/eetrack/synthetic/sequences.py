@@ -185,7 +185,8 @@ def synthesize(out, n_frames: int = 100, n_cameras: int = 3, seed: int = 0, fps:
 
 
 def shifted_walk(n_frames: int, offsets, seed: int = 0, fps: float = 60.0,
-                 oversample: int = 4) -> tuple[np.ndarray, np.ndarray, float]:
+                 oversample: int = 4, margin: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
     """A procedural walk as unsynchronised cameras see it (docs/sync.md's sign).
 
     The walk is drawn at ``oversample`` times the frame rate; camera c's own frame k is the
@@ -200,6 +201,10 @@ def shifted_walk(n_frames: int, offsets, seed: int = 0, fps: float = 60.0,
     seed : int
     fps : float
     oversample : int
+    margin : int, optional
+        Frames of the walk before the reference's first frame (and after its last), at least
+        the largest offset (the default): the same margin gives the same reference joints
+        whatever the offsets.
 
     Returns
     -------
@@ -213,7 +218,10 @@ def shifted_walk(n_frames: int, offsets, seed: int = 0, fps: float = 60.0,
     steps = offsets * oversample
     if not np.allclose(steps, np.round(steps), atol=1e-9):
         raise ValueError(f"offsets {offsets.tolist()} are not multiples of 1/{oversample} frame")
-    margin = int(np.ceil(np.abs(offsets).max(initial=0.0)))
+    needed = int(np.ceil(np.abs(offsets).max(initial=0.0)))
+    margin = needed if margin is None else margin
+    if margin < needed:
+        raise ValueError(f"margin {margin} is below the largest offset {needed}")
     rng = np.random.default_rng(seed)
     params = GaitParameters.random(rng)
     poses, shape = walking_poses(params, (n_frames + 2 * margin) * oversample, fps * oversample,
