@@ -11,10 +11,10 @@ from pathlib import Path
 
 from eetrack.cli.arguments import frame_range, names
 
-__all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
-           "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_sync",
-           "cmd_synth",
-           "cmd_track", "cmd_train_appearance", "cmd_train_prior", "cmd_view"]
+__all__ = ["cmd_batch", "cmd_calibrate_keypoints", "cmd_demo", "cmd_detect", "cmd_evaluate",
+           "cmd_export", "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim",
+           "cmd_sync", "cmd_synth", "cmd_track", "cmd_train_appearance", "cmd_train_prior",
+           "cmd_view"]
 
 
 def _track_config(args):
@@ -95,6 +95,20 @@ def cmd_track(args) -> None:
                           figures=not args.no_figures, resume=args.resume,
                           overwrite=args.overwrite, inputs=[args.config], offsets=args.offsets)
     _print_report(report, Path(args.out))
+
+
+def cmd_calibrate_keypoints(args) -> None:
+    """``eetrack calibrate keypoints``: extrinsics from the person's keypoints."""
+    from eetrack.pipeline.keypoint_calibration import calibrate_sequence
+
+    result = calibrate_sequence(args.sequence, args.out, intrinsics=args.intrinsics,
+                                stature_m=args.stature, keypoints=args.keypoints,
+                                overwrite=args.overwrite)
+    for cam in result.cameras:
+        x, y, z = cam.centre
+        print(f"{cam.name}: RMS {result.rms_px[cam.name]:.2f} px, centre ({x:.3f}, {y:.3f}, "
+              f"{z:.3f}) m")
+    print(f"calibration of {len(result.frames)} frames written to {args.out}")
 
 
 def cmd_sync(args) -> None:

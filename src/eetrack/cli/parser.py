@@ -14,6 +14,7 @@ import argparse
 from eetrack.cli.arguments import Parser, count, fraction, positive, seed, threads, track_length
 from eetrack.cli.commands import (
     cmd_batch,
+    cmd_calibrate_keypoints,
     cmd_demo,
     cmd_detect,
     cmd_evaluate,
@@ -98,6 +99,24 @@ def _add_sync_command(sub) -> None:
     p.set_defaults(func=cmd_sync)
 
 
+def _add_calibrate_command(sub) -> None:
+    """``eetrack calibrate``: making a calibration."""
+    calibrate = sub.add_parser("calibrate", help="make a calibration.toml"
+                               ).add_subparsers(dest="calibrate_command", required=True)
+    p = calibrate.add_parser("keypoints", help="the cameras' extrinsics from the person's 2D "
+                                               "keypoints alone (a few seconds of walking)")
+    p.add_argument("sequence", help="the sequence folder (frames, optional keypoints)")
+    p.add_argument("--out", required=True, help="calibration to write (e.g. SEQ/calibration.toml)")
+    p.add_argument("--intrinsics", help="a calibration file whose intrinsics are used (default: "
+                                        "the sequence's calibration.toml)")
+    p.add_argument("--stature", type=positive,
+                   help="the subject's height, metres: the scale (default sequence.toml's)")
+    p.add_argument("--keypoints", help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim "
+                                       "JSON folder (default: the sequence's, else detected)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.set_defaults(func=cmd_calibrate_keypoints)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``eetrack`` command's parser: every command, its options and its ``func``."""
     parser = Parser(prog="eetrack", description=__doc__,
@@ -170,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_track)
 
     _add_sync_command(sub)
+    _add_calibrate_command(sub)
 
     p = sub.add_parser("detect", help="2D keypoints of every frame (MediaPipe BlazePose)")
     p.add_argument("sequence")

@@ -1,0 +1,156 @@
+"""Calibration from the person's keypoints: `eetrack calibrate keypoints` on renders and real video.
+
+Renders. Per seed a procedural walk (150 frames at 60 fps) is rendered into 4 cameras
+(640x480, :func:`eetrack.synthetic.sequences.default_cameras`); the extrinsics are calibrated
+from the default detector's keypoints (BlazePose) with the true intrinsics and the subject's
+stature, and compared with the true cameras after a similarity alignment of the camera centres
+(Umeyama): centre errors, rotation errors. Both calibrations are then tracked as `eetrack track`
+does (default configuration, started from the ground truth, the estimated one in its own world
+with the ground truth carried into it by the same similarity) and scored.
+
+Real trial. Pose2Sim's balancing trial, its OpenPose JSON and its Qualisys intrinsics: the camera
+centres and rotations against its Qualisys calibration after the same alignment.
+
+    python experiments/calibrate_keypoints.py [--out runs/calibrate] [--renders 2]
+        [--track-frames 100] [--skip-renders] [--skip-real] [--data ../shared/data/...]
+
+Prints one markdown table per part and writes everything under OUT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from eetrack.datasets.pose2sim import import_pose2sim
+from eetrack.geometry.cameras import Camera
+from eetrack.inference.tracker import TrackConfig
+from eetrack.io.calibration import read_calibration, write_calibration_toml
+from eetrack.io.configfile import load_config
+from eetrack.io.sequence import GroundTruth, SequenceFolder
+from eetrack.pipeline.keypoint_calibration import calibrate_sequence
+from eetrack.pipeline.run import run_sequence
+from eetrack.synthetic.sequences import synthesize
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pose2sim_balancing import DATA, STATURE_M, assemble_project
+
+
+def similarity(A: np.ndarray, B: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(s, R, t)`` with ``B ~ s R A + t`` in least squares (Umeyama), A and B (N, 3)."""
+    ma, mb = A.mean(axis=0), B.mean(axis=0)
+    U, S, Vt = np.linalg.svd((B - mb).T @ (A - ma))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum())
+    return s, R, mb - s * R @ ma
+
+
+def compare(estimated: list[Camera], true: list[Camera]):
+    """Centre errors (mm) and rotation errors (degrees) after the alignment, and the alignment."""
+    A = np.array([c.centre for c in estimated])
+    B = np.array([c.centre for c in true])
+    s, R, t = similarity(A, B)
+    centre_mm = np.linalg.norm(s * A @ R.T + t - B, axis=1) * 1000
+    rotation_deg = []
+    for e, g in zip(estimated, true, strict=True):
+        relative = g.R @ (e.R @ R.T).T
+        rotation_deg.append(np.degrees(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1, 1))))
+    return centre_mm, np.array(rotation_deg), (s, R, t)
+
+
+def _fmt(values) -> str:
+    return ", ".join(f"{v:.1f}" for v in values)
+
+
+def _track(seq: Path, out: Path, n_frames: int) -> float:
+    config = load_config(TrackConfig, None, {"seed": 0})
+    report = run_sequence(seq, config, out, frames=lambda n: range(min(n, n_frames)),
+                          overwrite=True, figures=False, progress=False)
+    return report["mean_error_mm"]
+
+
+def _in_estimated_world(seq: Path, estimated: Path, folder: Path, alignment) -> Path:
+    """The sequence with the estimated calibration and its ground truth carried into it."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    (folder / "images").symlink_to((seq / "images").resolve())
+    shutil.copy(seq / "sequence.toml", folder / "sequence.toml")
+    for name in ("keypoints2d.npz", "masks.npz"):  # the detector's, saved by the calibration
+        if (seq / name).is_file():
+            shutil.copy(seq / name, folder / name)
+    write_calibration_toml(folder / "calibration.toml", read_calibration(estimated))
+    s, R, t = alignment
+    with SequenceFolder.open(seq) as truth:
+        joints = ((truth.groundtruth.joints - t) @ R) / s  # X_est = R^T (X_true - t) / s
+        GroundTruth(joints, truth.groundtruth.valid).save(folder / "groundtruth.npz")
+    return folder
+
+
+def renders(out: Path, n_renders: int, track_frames: int) -> None:
+    print("| seed | centre error (mm) | rotation error (deg) | scale | RMS (px) |"
+          " tracked, true calibration (mm) | tracked, from keypoints (mm) |")
+    print("|---|---|---|---|---|---|---|")
+    for seed in range(n_renders):
+        folder = out / f"seed{seed}"
+        if folder.exists():
+            shutil.rmtree(folder)
+        seq = synthesize(folder / "sequence", n_frames=150, n_cameras=4, seed=seed)
+        with SequenceFolder.open(seq) as s:
+            true, stature = s.cameras, s.body["stature_m"]
+        result = calibrate_sequence(seq, folder / "estimated.toml", stature_m=stature,
+                                    progress=False)
+        centre, rotation, alignment = compare(result.cameras, true)
+        moved = _in_estimated_world(seq, folder / "estimated.toml", folder / "estimated_seq",
+                                    alignment)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            errors = [_track(p, folder / f"track_{name}", track_frames)
+                      for name, p in (("true", seq), ("estimated", moved))]
+        print(f"| {seed} | {_fmt(centre)} | {_fmt(rotation)} | {alignment[0]:.3f} | "
+              f"{_fmt(result.rms_px.values())} | {errors[0]:.1f} | {errors[1]:.1f} |",
+              flush=True)
+
+
+def real(out: Path, data: Path) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the videos' 8 missing pixel columns
+        project = assemble_project(data.resolve(), out / "project")
+        seq = out / "sequence"
+        if seq.exists():
+            shutil.rmtree(seq)
+        import_pose2sim(project, seq, link=True, image_scale=0.5, stature_m=STATURE_M)
+        result = calibrate_sequence(seq, out / "estimated.toml", stature_m=STATURE_M,
+                                    overwrite=True, progress=False)
+    true = read_calibration(seq / "calibration.toml")
+    centre, rotation, alignment = compare(result.cameras, true)
+    print("| camera | centre error (mm) | rotation error (deg) | RMS (px, 1088x1920) |")
+    print("|---|---|---|---|")
+    for cam, c, r in zip(true, centre, rotation, strict=True):
+        print(f"| {cam.name} | {c:.1f} | {r:.2f} | {result.rms_px[cam.name]:.2f} |")
+    print(f"scale of the alignment {alignment[0]:.4f} (1: the stature gave the metric scale)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("runs/calibrate"))
+    parser.add_argument("--renders", type=int, default=2)
+    parser.add_argument("--track-frames", type=int, default=100)
+    parser.add_argument("--data", type=Path, default=DATA)
+    parser.add_argument("--skip-renders", action="store_true")
+    parser.add_argument("--skip-real", action="store_true")
+    args = parser.parse_args()
+    if not args.skip_real:
+        real(args.out / "real", args.data)
+    if not args.skip_renders:
+        renders(args.out / "renders", args.renders, args.track_frames)
+
+
+if __name__ == "__main__":
+    main()

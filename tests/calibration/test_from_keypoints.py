@@ -1,0 +1,99 @@
+"""Calibration from the person's keypoints: extrinsics recovered from a walk seen by 4 cameras.
+
+The simulated detector projects the true joints with pixel noise; the cameras recovered from the
+keypoints must match the true ones after a similarity alignment, with the scale from the stature.
+"""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from eetrack.calibration.from_keypoints import KeypointCalibrationError, calibrate_from_keypoints
+from eetrack.cli import main
+from eetrack.geometry.body import J
+from eetrack.io.calibration import read_calibration
+from eetrack.io.keypoints import save_keypoints
+from eetrack.io.sequence import SequenceFolder
+from eetrack.synthetic.sequences import default_cameras, shifted_walk
+from simulated_keypoints import simulated_keypoints, unsynchronised_keypoints
+
+
+def similarity(A, B):
+    """``(s, R, t)`` with ``B ~ s R A + t`` (Umeyama)."""
+    ma, mb = A.mean(axis=0), B.mean(axis=0)
+    U, S, Vt = np.linalg.svd((B - mb).T @ (A - ma))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    return float(np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum()), R, mb - (
+        np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum()) * R @ ma
+
+
+def errors(estimated, true):
+    A = np.array([c.centre for c in estimated])
+    B = np.array([c.centre for c in true])
+    s, R, t = similarity(A, B)
+    centre_mm = np.linalg.norm(s * A @ R.T + t - B, axis=1) * 1000
+    rotation_deg = [np.degrees(np.arccos(np.clip((np.trace(g.R @ (e.R @ R.T).T) - 1) / 2, -1, 1)))
+                    for e, g in zip(estimated, true, strict=True)]
+    return centre_mm, np.array(rotation_deg), s, R
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_cameras_from_a_walk(seed):
+    cameras = default_cameras(4)
+    _, seen, stature = shifted_walk(120, [0.0] * 4, seed=seed)
+    keypoints = unsynchronised_keypoints(cameras, seen, np.random.default_rng(seed), 1.5)
+    # the intrinsics only: the extrinsics given are wrong on purpose
+    intrinsics = [type(c)(c.name, c.size, c.K, c.dist, np.eye(3), np.zeros(3)) for c in cameras]
+    result = calibrate_from_keypoints(keypoints, intrinsics, stature)
+    centre_mm, rotation_deg, scale, R = errors(result.cameras, cameras)
+    assert centre_mm.max() < 30 and rotation_deg.max() < 1.0, (centre_mm, rotation_deg)
+    assert abs(scale - 1) < 0.05  # metres from the stature
+    assert np.degrees(np.arccos(R[2, 2])) < 5  # Z up
+    assert max(result.rms_px.values()) < 3.0
+    ankles = result.points[:, [J["l_ankle"], J["r_ankle"]], 2]  # above the floor z = 0
+    assert abs(np.nanpercentile(ankles, 10) - 0.045 * stature) < 0.05
+    np.testing.assert_allclose([c.K for c in result.cameras], [c.K for c in cameras])
+
+
+def test_a_camera_that_sees_too_little_is_named():
+    cameras = default_cameras(3)
+    _, seen, stature = shifted_walk(60, [0.0] * 3, seed=1)
+    keypoints = unsynchronised_keypoints(cameras, seen, np.random.default_rng(1))
+    xy, conf = keypoints.xy.copy(), keypoints.confidence.copy()
+    xy[2:, 2], conf[2:, 2] = np.nan, 0.0  # C3 sees the subject in two frames
+    sparse = type(keypoints)(xy, conf, keypoints.layout, keypoints.names,
+                             keypoints.camera_names, keypoints.detector)
+    with pytest.raises(KeypointCalibrationError, match=r"camera 'C3': sees .* need 50"):
+        calibrate_from_keypoints(sparse, cameras, stature)
+    with pytest.raises(KeypointCalibrationError, match="keypoints of cameras"):
+        calibrate_from_keypoints(keypoints, cameras[::-1], stature)
+
+
+def test_calibrate_keypoints_command(small_sequence, tmp_path, capsys):
+    with SequenceFolder.open(small_sequence) as seq:
+        cameras, truth = seq.cameras, seq.groundtruth.joints
+    npz = save_keypoints(tmp_path / "keypoints2d.npz", simulated_keypoints(
+        cameras, truth, np.random.default_rng(0), noise_px=1.0))
+    out = tmp_path / "calibration.toml"
+    args = ["calibrate", "keypoints", str(small_sequence), "--out", str(out), "--keypoints",
+            str(npz)]
+    assert main(args) == 0, capsys.readouterr().err
+    printed = capsys.readouterr().out
+    assert all(f"{c.name}: RMS " in printed for c in cameras)
+    centre_mm, rotation_deg, _, _ = errors(read_calibration(out), cameras)
+    assert centre_mm.max() < 60 and rotation_deg.max() < 2.0, (centre_mm, rotation_deg)
+    assert main(args) == 2 and "exists; pass --overwrite" in capsys.readouterr().err
+    bare = shutil.copytree(small_sequence, tmp_path / "bare")
+    (bare / "calibration.toml").unlink()
+    (bare / "sequence.toml").write_text("fps = 60.0\n")
+    args = ["calibrate", "keypoints", str(bare), "--out", str(bare / "calibration.toml"),
+            "--keypoints", str(npz)]
+    assert main(args) == 2 and "needs the subject's height" in capsys.readouterr().err
+    assert main([*args, "--stature", "1.7"]) == 2
+    assert "give --intrinsics FILE" in capsys.readouterr().err
+    assert main([*args, "--stature", "1.7", "--intrinsics",
+                 str(small_sequence / "calibration.toml")]) == 0
+    with SequenceFolder.open(bare) as seq:  # now a sequence that can be tracked
+        assert seq.camera_names == [c.name for c in cameras]
