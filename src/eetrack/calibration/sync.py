@@ -285,10 +285,14 @@ def _refusal(names, unreached: list[int], tried: dict[tuple[int, int], _Pair]) -
         if shared < MIN_SHARED:
             reasons.append(f"camera {names[c]!r}: too few valid keypoints shared with another "
                            f"camera ({shared} joint detections at best, need {MIN_SHARED})")
-        else:
+        elif max(p.contrast for p in mine) < MIN_CONTRAST:
             reasons.append(f"camera {names[c]!r}: too little motion (the epipolar cost changes "
                            f"by at most {max(p.contrast for p in mine):.3f} a frame away, need "
                            f"{MIN_CONTRAST})")
+        else:
+            reasons.append(f"camera {names[c]!r}: too little motion to tell the offset (+- "
+                           f"{min(p.sigma for p in mine):.2f} frames at best, need "
+                           f"{MAX_PAIR_SIGMA})")
     return SyncError("cannot synchronise: " + "; ".join(reasons))
 
 
