@@ -17,6 +17,7 @@ nav:
   - Methods: methods.md
   - File formats: formats.md
   - Synchronisation: sync.md
+  - Calibration from the person: keypoint-calibration.md
   - Results:
       - Results: results.md
       - Against Pose2Sim: compare_pose2sim.md

@@ -6,7 +6,8 @@ stays fast):
 - reading data: :class:`SequenceFolder` (a sequence folder), :func:`load_config`;
 - tracking: :class:`TrackConfig`, :func:`track`, :data:`METHODS`; a whole run as ``eetrack track``
   does it (detection, start, checkpoints, outputs): :func:`run_sequence`; the time offsets of
-  cameras out of step, as ``eetrack sync``: :func:`sync_sequence`;
+  cameras out of step, as ``eetrack sync``: :func:`sync_sequence`; the extrinsics from the
+  person's keypoints, as ``eetrack calibrate keypoints``: :func:`calibrate_sequence`;
 - models: :func:`load_prior`, :func:`load_appearance`, :func:`train_prior`,
   :func:`train_appearance`;
 - results: :func:`write_outputs`, :func:`load_joints`, :func:`evaluate_result`,
@@ -26,6 +27,7 @@ _PUBLIC = {
     "METHODS": "eetrack.inference.methods",
     "SequenceFolder": "eetrack.io.sequence",
     "TrackConfig": "eetrack.inference.tracker",
+    "calibrate_sequence": "eetrack.pipeline.keypoint_calibration",
     "evaluate_result": "eetrack.reporting.outputs",
     "load_appearance": "eetrack.observation.limbs.appearance",
     "load_config": "eetrack.io.configfile",
