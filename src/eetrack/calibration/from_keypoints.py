@@ -31,10 +31,11 @@ import cv2
 import numpy as np
 
 from eetrack.calibration.bundle import PointObservations, bundle_adjust
+from eetrack.calibration.sync import subject_joints
 from eetrack.geometry.body import LENGTH_JOINTS, REFERENCE_STATURE_M, BodyShape, J
 from eetrack.geometry.cameras import Camera
-from eetrack.io.keypoints import Keypoints2D, to_joints15
-from eetrack.observation.keypoints.triangulation import MIN_CONFIDENCE, triangulate_points
+from eetrack.io.keypoints import Keypoints2D
+from eetrack.observation.keypoints.triangulation import triangulate_points
 
 __all__ = ["KeypointCalibration", "KeypointCalibrationError", "calibrate_from_keypoints"]
 
@@ -82,14 +83,6 @@ class KeypointCalibration:
     scale_m: float
 
 
-def _detections(keypoints: Keypoints2D) -> tuple[np.ndarray, np.ndarray]:
-    """The most confident person's 15 joints: pixels (T, C, 15, 2), NaN where not confident."""
-    xy, confidence = to_joints15(keypoints.most_confident_person())
-    xy, confidence = xy[:, :, 0], confidence[:, :, 0]
-    seen = (confidence >= MIN_CONFIDENCE) & np.isfinite(xy).all(axis=-1)
-    return np.where(seen[..., None], xy, np.nan), np.where(seen, confidence, 0.0)
-
-
 def _relative_pose(a: Camera, b: Camera, xa: np.ndarray, xb: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Camera b's ``(R, t)`` in camera a's frame from shared pixels (N, 2), ``|t| = 1``."""
@@ -114,7 +107,7 @@ def _triangulated(xy: np.ndarray, conf: np.ndarray, cameras: list[Camera | None]
     T, _, K, _ = xy.shape
     flat = xy[:, used].transpose(1, 0, 2, 3).reshape(len(used), T * K, 2)
     weights = conf[:, used].transpose(1, 0, 2).reshape(len(used), T * K)
-    result = triangulate_points(np.nan_to_num(flat, nan=np.nan), weights,
+    result = triangulate_points(flat, weights,
                                 [cameras[c] for c in used], max_error_px=4 * RANSAC_PX)
     return result.points.reshape(T, K, 3)
 
@@ -251,7 +244,7 @@ def calibrate_from_keypoints(keypoints: Keypoints2D, intrinsics: list[Camera],
     if list(keypoints.camera_names) != names:
         raise KeypointCalibrationError(f"keypoints of cameras {list(keypoints.camera_names)}, "
                                        f"intrinsics of {names}")
-    xy, conf = _detections(keypoints)
+    xy, conf = subject_joints(keypoints)
     frames = np.unique(np.linspace(0, keypoints.n_frames - 1,
                                    min(MAX_FRAMES, keypoints.n_frames)).round().astype(int))
     xy, conf = xy[frames], conf[frames]

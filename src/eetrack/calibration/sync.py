@@ -41,7 +41,7 @@ from eetrack.io.frame_sources import own_frames
 from eetrack.io.keypoints import Keypoints2D, to_joints15
 from eetrack.observation.keypoints.triangulation import MIN_CONFIDENCE, SWAPS
 
-__all__ = ["SyncError", "SyncResult", "estimate_offsets", "pair_cost"]
+__all__ = ["SyncError", "SyncResult", "estimate_offsets", "pair_cost", "subject_joints"]
 
 #: scale of the Cauchy loss of the Sampson distance, pixels
 LOSS_SCALE_PX = 3.0
@@ -93,18 +93,33 @@ class SyncResult:
 
 
 # ------------------------------------------------------------------------------------ inputs
+def subject_joints(keypoints: Keypoints2D) -> tuple[np.ndarray, np.ndarray]:
+    """Per image the most confident person's 15 joints, those below ``MIN_CONFIDENCE`` absent.
+
+    Returns
+    -------
+    xy : ndarray of shape (T, C, 15, 2)
+        Pixels, NaN where absent.
+    confidence : ndarray of shape (T, C, 15)
+        0 where absent.
+    """
+    xy, confidence = to_joints15(keypoints.most_confident_person())
+    xy, confidence = xy[:, :, 0], confidence[:, :, 0]
+    seen = (confidence >= MIN_CONFIDENCE) & np.isfinite(xy).all(axis=-1)
+    return np.where(seen[..., None], xy, np.nan), np.where(seen, confidence, 0.0)
+
+
 def _normalised(keypoints: Keypoints2D, cameras: list[Camera]) -> np.ndarray:
-    """The subject's 15 joints as undistorted normalised points, NaN where not confident.
+    """The subject's joints as undistorted normalised points, smoothed, NaN where absent.
 
     Returns
     -------
     ndarray of shape (T, C, 15, 2)
     """
-    xy, confidence = to_joints15(keypoints.most_confident_person())
-    xy, confidence = xy[:, :, 0], confidence[:, :, 0]
+    xy, _ = subject_joints(keypoints)
     out = np.full(xy.shape, np.nan)
     for c, cam in enumerate(cameras):
-        seen = (confidence[:, c] >= MIN_CONFIDENCE) & np.isfinite(xy[:, c]).all(axis=-1)
+        seen = np.isfinite(xy[:, c]).all(axis=-1)
         if seen.any():
             out[:, c][seen] = cam.undistort_pixels(xy[:, c][seen])
     return _smoothed(out)
