@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.config.configfile import load_config
 from eetrack.datasets.pose2sim import import_pose2sim
 from eetrack.geometry.cameras import Camera
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.calibration import read_calibration, write_calibration_toml
-from eetrack.io.configfile import load_config
 from eetrack.io.sequence import GroundTruth, SequenceFolder
 from eetrack.pipeline.keypoint_calibration import calibrate_sequence
 from eetrack.pipeline.run import run_sequence

@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.calibration.offsets import read_offsets
+from eetrack.config.configfile import load_config
 from eetrack.datasets.pose2sim import import_pose2sim, joints_from_trc
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.configfile import load_config
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, save_keypoints
 from eetrack.io.sequence import GroundTruth, SequenceFolder, write_sequence
 from eetrack.pipeline.run import run_sequence

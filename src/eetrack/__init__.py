@@ -30,7 +30,7 @@ _PUBLIC = {
     "calibrate_sequence": "eetrack.pipeline.keypoint_calibration",
     "evaluate_result": "eetrack.reporting.outputs",
     "load_appearance": "eetrack.observation.limbs.appearance",
-    "load_config": "eetrack.io.configfile",
+    "load_config": "eetrack.config.configfile",
     "load_joints": "eetrack.reporting.outputs",
     "load_prior": "eetrack.motion.prior",
     "run_sequence": "eetrack.pipeline.run",
@@ -40,7 +40,7 @@ _PUBLIC = {
     "train_appearance": "eetrack.training.appearance",
     "train_prior": "eetrack.training.prior",
     "write_outputs": "eetrack.reporting.outputs",
-    "write_viewer": "eetrack.reporting.viewer",
+    "write_viewer": "eetrack.export.viewer",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -16,7 +16,7 @@ from eetrack.io.calibration import read_calibration
 from eetrack.io.keypoints import save_keypoints
 from eetrack.io.sequence import SequenceFolder
 from eetrack.synthetic.sequences import default_cameras, shifted_walk
-from simulated_keypoints import simulated_keypoints, unsynchronised_keypoints
+from tests.simulated_keypoints import simulated_keypoints, unsynchronised_keypoints
 
 
 def similarity(A, B):

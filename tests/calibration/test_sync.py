@@ -11,7 +11,7 @@ import pytest
 from eetrack.calibration.offsets import OffsetsError, read_offsets, write_offsets
 from eetrack.calibration.sync import SyncError, estimate_offsets
 from eetrack.synthetic.sequences import default_cameras, shifted_walk
-from simulated_keypoints import unsynchronised_keypoints
+from tests.simulated_keypoints import unsynchronised_keypoints
 
 CASES = [(0, [0.0, 3.0, -2.0, 5.0]), (1, [0.0, 2.25, -1.5, 4.75]), (2, [0.0, -6.5, 0.25, 1.0])]
 

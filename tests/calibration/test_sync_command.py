@@ -9,7 +9,7 @@ from eetrack.calibration.offsets import read_offsets
 from eetrack.cli import main
 from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
 from eetrack.synthetic.sequences import default_cameras, shifted_walk, synthesize_from_joints
-from simulated_keypoints import unsynchronised_keypoints
+from tests.simulated_keypoints import unsynchronised_keypoints
 
 TRUTH = [0.0, 2.0, -1.5]
 N_FRAMES = 40
