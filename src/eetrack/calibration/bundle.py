@@ -355,20 +355,21 @@ class BundleProblem:
         x0 = self.x0
         if self.n_params == 0 or len(self.p_cam) + len(self.b_cam) == 0:
             return self.result(x0, True, "nothing to refine", 0)
-        # solved in y = x / scale: f, cx and cy in units of the start focal length, so that all
-        # columns of the Jacobian are of one magnitude; LSMR solved to full accuracy in every
-        # trust-region step (its default tolerances stall on a bundle adjustment's conditioning)
-        scale = np.ones(self.n_params)
-        for c, cam in enumerate(self.cameras):
-            cols = self.intr_col[c, :3]
-            scale[cols[cols >= 0]] = cam.K[0, 0]
-        sol = least_squares(lambda y: self.residuals(y * scale), x0 / scale,
-                            jac_sparsity=self.sparsity(), method="trf", loss=loss,
-                            f_scale=f_scale, ftol=ftol, xtol=ftol, max_nfev=max_nfev,
-                            tr_solver="lsmr",
-                            tr_options={"atol": 1e-12, "btol": 1e-12,
-                                        "maxiter": max(1000, 4 * self.n_params)})
-        return self.result(sol.x * scale, bool(sol.success), str(sol.message), int(sol.nfev))
+        # columns scaled by the Jacobian's norms and LSMR solved to full accuracy in every
+        # trust-region step: SciPy's default LSMR tolerances stall on a bundle adjustment's
+        # conditioning (thousands of evaluations where 15 do)
+        focal = self.intr_col[:, 0][self.intr_col[:, 0] >= 0]
+        bad = np.full(2 * (len(self.p_cam) + len(self.b_cam)), 1e6)
+
+        def residuals(x):  # a step to a focal length <= 0 is refused by a huge cost
+            return bad if np.any(x[focal] <= 0) else self.residuals(x)
+
+        sol = least_squares(residuals, x0, jac_sparsity=self.sparsity(), method="trf",
+                            loss=loss, f_scale=f_scale, x_scale="jac", ftol=ftol, xtol=ftol,
+                            max_nfev=max_nfev, tr_solver="lsmr",
+                            tr_options={"atol": 1e-10, "btol": 1e-10,
+                                        "maxiter": max(1000, 2 * self.n_params)})
+        return self.result(sol.x, bool(sol.success), str(sol.message), int(sol.nfev))
 
     def result(self, x: np.ndarray, success: bool, message: str, nfev: int) -> BundleResult:
         """A :class:`BundleResult` at the parameters ``x``."""

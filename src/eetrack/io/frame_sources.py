@@ -20,7 +20,7 @@ import numpy as np
 from eetrack.geometry.cameras import Camera
 
 __all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "ImageFolder", "Resized", "SequenceError",
-           "VideoFile", "check_numbering", "fit_image", "frame_sources"]
+           "VideoFile", "check_numbering", "fit_image", "frame_sources", "uncalibrated_source"]
 
 
 class SequenceError(ValueError):
@@ -122,9 +122,9 @@ class ImageFolder:
         """The given frames (increasing indices)."""
         return [self.read(int(t)) for t in frames]
 
-    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
-        """Frames ``start`` to ``stop - 1`` in order."""
-        for t in range(start, stop):
+    def iterate(self, start: int, stop: int, step: int = 1) -> Iterator[np.ndarray]:
+        """Frames ``start``, ``start + step``, ... before ``stop``, in order."""
+        for t in range(start, stop, step):
             yield self.read(t)
 
     def close(self) -> None:
@@ -205,14 +205,21 @@ class VideoFile:
             cap.release()
         return out
 
-    def iterate(self, start: int, stop: int) -> Iterator[np.ndarray]:
-        """Frames ``start`` to ``stop - 1`` in order, from a capture of their own."""
+    def iterate(self, start: int, stop: int, step: int = 1) -> Iterator[np.ndarray]:
+        """Frames ``start``, ``start + step``, ... before ``stop``, from a capture of their own.
+
+        The frames in between are grabbed, not decoded.
+        """
         cap = self._open()
         try:
             if start:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, start)
             for t in range(start, stop):
-                yield self._decode(cap, t)
+                if (t - start) % step == 0:
+                    yield self._decode(cap, t)
+                elif not cap.grab():
+                    raise SequenceError(f"{self.path}: frame {t} could not be decoded "
+                                        f"({self.n_frames} frames expected)")
         finally:
             cap.release()
 
@@ -221,6 +228,41 @@ class VideoFile:
         if self._cap is not None:
             self._cap.release()
             self._cap = None
+
+
+def uncalibrated_source(path: Path, name: str) -> ImageFolder | VideoFile:
+    """The frames of a camera that has no calibration yet: an image folder or a video file.
+
+    The source's :attr:`camera` is a placeholder (named ``name``, of the first frame's size,
+    focal length = width); every frame must have that size.
+
+    Raises
+    ------
+    SequenceError
+        A path that is neither a folder nor a video (:data:`VIDEO_SUFFIXES`), a folder without
+        images, an unreadable first image or a video OpenCV cannot open or decode.
+    """
+    path = Path(path)
+    if path.is_dir():
+        files = sorted((p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                       key=natural_key)
+        if not files:
+            raise SequenceError(f"{path}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        first = cv2.imread(str(files[0]), cv2.IMREAD_COLOR)
+        if first is None:
+            raise SequenceError(f"{files[0]}: unreadable image")
+    elif path.suffix.lower() in VIDEO_SUFFIXES and path.is_file():
+        cap = cv2.VideoCapture(str(path))
+        ok, first = cap.read() if cap.isOpened() else (False, None)
+        cap.release()
+        if not ok:
+            raise SequenceError(f"{path}: unreadable video (OpenCV cannot open or decode it)")
+    else:
+        raise SequenceError(f"{path}: neither a folder of images nor a video file "
+                            f"({', '.join(VIDEO_SUFFIXES)})")
+    h, w = first.shape[:2]
+    camera = Camera(name, (w, h), [[w, 0, w / 2], [0, w, h / 2], [0, 0, 1]])
+    return ImageFolder(camera, path) if path.is_dir() else VideoFile(camera, path)
 
 
 def frame_sources(path: Path, cameras: list[Camera]) -> list[ImageFolder | VideoFile]:
