@@ -11,7 +11,8 @@ from pathlib import Path
 
 from eetrack.cli.arguments import frame_range, names
 
-__all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
+__all__ = ["cmd_batch", "cmd_calibrate_board", "cmd_demo", "cmd_detect", "cmd_evaluate",
+           "cmd_export",
            "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_synth",
            "cmd_track", "cmd_train_appearance", "cmd_train_prior", "cmd_view"]
 
@@ -105,6 +106,60 @@ def cmd_import_pose2sim(args) -> None:
                           image_scale=args.image_scale, stature_m=args.stature,
                           fps=args.fps)
     print(f"sequence folder written to {out}")
+
+
+def _check_output(path, inputs, overwrite: bool, option: str) -> Path:
+    """A new output file ``path``: writable, not an input, not there unless ``overwrite``."""
+    from eetrack.io.safe_write import check_not_input, check_target
+
+    path = check_target(path)
+    check_not_input(path, inputs)
+    if path.exists() and not overwrite:
+        raise ValueError(f"{option} {path}: exists; pass --overwrite to replace it")
+    return path
+
+
+def cmd_calibrate_board(args) -> None:
+    """``eetrack calibrate board``: cameras from a calibration board in their frames."""
+    from eetrack.calibration.board import calibrate_board
+    from eetrack.calibration.detect import CalibrationFailed, detect_camera
+    from eetrack.calibration.report import calibration_metadata, report_text, summary_lines
+    from eetrack.geometry.boards import parse_board
+    from eetrack.io.calibration import (
+        calibration_format,
+        write_calibration_toml,
+        write_pose2sim_toml,
+    )
+    from eetrack.io.frame_sources import uncalibrated_source
+    from eetrack.io.safe_write import write_text
+
+    board = parse_board(args.board)
+    kind = calibration_format(args.out, args.format)
+    out = _check_output(args.out, args.inputs, args.overwrite, "--out")
+    report = (_check_output(args.report, args.inputs, args.overwrite, "--report")
+              if args.report else None)
+    if report is not None and report.resolve() == out.resolve():
+        raise ValueError(f"--report {report}: is the --out file")
+    if len(args.inputs) < 2:
+        raise CalibrationFailed(f"{len(args.inputs)} camera given: a calibration needs at least "
+                                "two (one image folder or video per camera)")
+    for path in args.inputs:  # every input readable before any detection
+        uncalibrated_source(Path(path), Path(path).stem).close()
+    detections = []
+    for path in args.inputs:
+        found = detect_camera(path, board, step=args.frame_step)
+        print(f"{found.name}: board in {len(found.frames)} of {found.n_frames} frames",
+              flush=True)
+        detections.append(found)
+    cal = calibrate_board(detections, board, floor=args.floor)
+    if report is not None:
+        write_text(report, report_text(cal, " ".join(["eetrack", *sys.argv[1:]])))
+    if kind == "pose2sim":
+        write_pose2sim_toml(out, cal.cameras, error_px=cal.bundle.rms)
+    else:
+        write_calibration_toml(out, cal.cameras, calibration_metadata(cal))
+    print("\n".join(summary_lines(cal)))
+    print(f"calibration ({kind}) written to {out}" + (f", report to {report}" if report else ""))
 
 
 def cmd_detect(args) -> None:

@@ -34,12 +34,15 @@ from eetrack.io.safe_write import write_text
 from eetrack.io.tomlfile import format_toml
 
 __all__ = [
+    "WRITE_FORMATS",
     "CalibrationError",
+    "calibration_format",
     "read_calibration",
     "read_calibration_toml",
     "read_humaneva_cal",
     "read_qualisys_qca",
     "write_calibration_toml",
+    "write_pose2sim_toml",
 ]
 
 _CAMERA_KEYS = ("name", "size", "matrix", "distortions", "rotation", "translation", "fisheye")
@@ -161,14 +164,18 @@ def _significant(values: np.ndarray, digits: int = 12) -> list:
     return np.vectorize(lambda v: float(f"{v:.{digits}g}"))(np.asarray(values, float)).tolist()
 
 
-def write_calibration_toml(path, cameras: Sequence[Camera]) -> None:
-    """Write cameras to an anipose / Pose2Sim calibration TOML file, one table per camera.
+def write_calibration_toml(path, cameras: Sequence[Camera], metadata: Mapping | None = None
+                           ) -> None:
+    """Write cameras to eetrack's ``calibration.toml`` (anipose / Pose2Sim TOML), atomically.
 
     Parameters
     ----------
     path : str or Path
     cameras : sequence of Camera
         Written as tables named after the cameras, with 5 distortion coefficients.
+    metadata : mapping, optional
+        Written as a ``[metadata]`` table after the cameras (how the calibration was made, its
+        world frame, its errors); readers ignore it. Its keys must not be camera keys.
     """
     path = Path(path)
     if not cameras:
@@ -186,7 +193,71 @@ def write_calibration_toml(path, cameras: Sequence[Camera]) -> None:
         }
         for cam in cameras
     }
+    if metadata:
+        clash = sorted(set(metadata) & set(_CAMERA_KEYS))
+        if clash or "metadata" in tables:
+            raise CalibrationError(f"{path}: metadata keys {clash} or a camera named metadata "
+                                   "would be read as a camera")
+        tables["metadata"] = dict(metadata)
     write_text(path, format_toml(tables))
+
+
+def write_pose2sim_toml(path, cameras: Sequence[Camera], error_px: float = 0.0) -> None:
+    """Write cameras as Pose2Sim writes its ``Calib_*.toml``, atomically.
+
+    Pose2Sim's layout: a table per camera with ``name``, ``size`` (floats), ``matrix``, four
+    ``distortions`` ``[k1, k2, p1, p2]``, ``rotation``, ``translation`` (metres) and
+    ``fisheye = false``, then ``[metadata]`` with ``adjusted = false`` and ``error`` (its
+    reprojection error, pixels).
+
+    Raises
+    ------
+    CalibrationError
+        No cameras, duplicate names, a skewed matrix or ``k3 != 0`` (Pose2Sim keeps neither).
+    """
+    path = Path(path)
+    if not cameras:
+        raise CalibrationError(f"{path}: no cameras to write")
+    _check_unique_names(cameras, str(path))
+    tables = {}
+    for cam in cameras:
+        if cam.dist[4] != 0.0 or cam.K[0, 1] != 0.0:
+            raise CalibrationError(f"{path}: camera {cam.name} has k3 = {cam.dist[4]:g} and "
+                                   f"skew {cam.K[0, 1]:g}; Pose2Sim's TOML holds neither "
+                                   "(write eetrack's format instead)")
+        tables[cam.name] = {"name": cam.name, "size": [float(v) for v in cam.size],
+                            "matrix": _significant(cam.K),
+                            "distortions": _significant(cam.dist[:4]),
+                            "rotation": _significant(cam.rvec),
+                            "translation": _significant(cam.t), "fisheye": False}
+    tables["metadata"] = {"adjusted": False, "error": float(error_px)}
+    write_text(path, format_toml(tables))
+
+
+#: the calibration file formats eetrack writes
+WRITE_FORMATS = ("eetrack", "pose2sim")
+
+
+def calibration_format(path, given: str | None = None) -> str:
+    """The format to write ``path`` in: ``given``, else by name.
+
+    ``Calib*.toml`` (Pose2Sim's names) is ``pose2sim``, any other ``*.toml`` ``eetrack``.
+
+    Raises
+    ------
+    CalibrationError
+        An unknown format, or a name that is not ``.toml`` without a format.
+    """
+    path = Path(path)
+    if given is not None:
+        if given not in WRITE_FORMATS:
+            raise CalibrationError(f"unknown calibration format {given!r} (known: "
+                                   f"{', '.join(WRITE_FORMATS)})")
+        return given
+    if path.suffix.lower() != ".toml":
+        raise CalibrationError(f"{path}: calibrations are written as .toml (eetrack's "
+                               "calibration.toml or Pose2Sim's Calib_*.toml)")
+    return "pose2sim" if path.name.lower().startswith("calib_") else "eetrack"
 
 
 # ---------------------------------------------------------------------------------- HumanEva

@@ -43,6 +43,57 @@ def subpixel_rays(camera: Camera) -> np.ndarray:
     return np.stack(shifted)
 
 
+def _screen_box(camera: Camera, board: Board, pose: np.ndarray):
+    """The pixels ``(u0, u1, v0, v1)`` (half-open) the printed board may cover; None: none."""
+    w, h = board.size_m
+    m = 0.5 * board.square_m
+    edge = np.linspace(0.0, 1.0, 33)[:, None]
+    a, b = np.array([-m, -m]), np.array([w + m, h + m])
+    outline = np.concatenate([a + edge * [b[0] - a[0], 0], a + edge * [0, b[1] - a[1]],
+                              b - edge * [b[0] - a[0], 0], b - edge * [0, b[1] - a[1]]])
+    world = np.concatenate([outline, np.zeros((len(outline), 1))], 1) @ pose[:3, :3].T + pose[:3, 3]
+    pix, depth = camera.project(world, return_depth=True)
+    W, H = camera.size
+    if (camera.centre - pose[:3, 3]) @ pose[:3, 2] >= 0:
+        return None  # its back faces the camera
+    xy = camera.world_to_camera(world)
+    radius = np.hypot(xy[:, 0], xy[:, 1]) / np.maximum(xy[:, 2], 1e-9)
+    corner = np.hypot(*((np.array(camera.size) - camera.K[:2, 2]) / np.diag(camera.K)[:2]))
+    if np.any(depth <= 0.05) or np.any(radius > 1.05 * corner):
+        return 0, W, 0, H  # behind the camera or beyond the lens' fold: trace everything
+    lo = np.floor(pix.min(0)).astype(int) - 3
+    hi = np.ceil(pix.max(0)).astype(int) + 4
+    u0, v0 = max(lo[0], 0), max(lo[1], 0)
+    u1, v1 = min(hi[0], W), min(hi[1], H)
+    return (u0, u1, v0, v1) if u0 < u1 and v0 < v1 else None
+
+
+def _trace(camera: Camera, board: Board, pose: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """The mean grey level of the board along ``rays`` (S, h, w, 3) of each pixel, (h, w)."""
+    R, t = pose[:3, :3], pose[:3, 3]
+    normal = R[:, 2]
+    centre = camera.centre
+    # the texture's resolution: about two texture pixels per image pixel at the board's centre
+    centre_px = np.linalg.norm(board.corners.mean(0) @ R.T + t - centre)
+    px_per_square = int(np.clip(2 * camera.focal_px * board.square_m / centre_px, 8,
+                                TEXTURE_PX_PER_SQUARE))
+    full = board.image(TEXTURE_PX_PER_SQUARE)
+    scale = px_per_square / TEXTURE_PX_PER_SQUARE
+    texture = cv2.resize(full, (round(full.shape[1] * scale), round(full.shape[0] * scale)),
+                         interpolation=cv2.INTER_AREA).astype(np.float32)
+    margin = 0.5 * px_per_square  # the image's margin is half a square, exactly
+    mpp = board.square_m / px_per_square  # metres per texture pixel
+    denom = rays @ normal
+    s = ((t - centre) @ normal) / np.where(np.abs(denom) < 1e-12, 1e-12, denom)
+    local = (centre + s[..., None] * rays - t) @ R  # board coordinates (R^T (X - t))
+    front = (s > 0) & (denom > 0)  # the printed face looks along -z: rays that travel +z see it
+    mx = np.where(front, local[..., 0] / mpp + margin - 0.5, -1e6).astype(np.float32)
+    my = np.where(front, local[..., 1] / mpp + margin - 0.5, -1e6).astype(np.float32)
+    return np.mean([cv2.remap(texture, mx[k], my[k], cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=128.0)
+                    for k in range(len(rays))], axis=0)
+
+
 def render_board(camera: Camera, board: Board, pose: np.ndarray, rng: np.random.Generator, *,
                  rays: np.ndarray | None = None, blur_px: float = 0.6,
                  noise: float = 2.0) -> np.ndarray:
@@ -70,28 +121,11 @@ def render_board(camera: Camera, board: Board, pose: np.ndarray, rng: np.random.
     """
     if rays is None:
         rays = subpixel_rays(camera)
-    R, t = pose[:3, :3], pose[:3, 3]
-    normal = R[:, 2]
-    centre = camera.centre
-    # the texture's resolution: about two texture pixels per image pixel at the board's centre
-    centre_px = np.linalg.norm(board.corners.mean(0) @ R.T + t - centre)
-    px_per_square = int(np.clip(2 * camera.focal_px * board.square_m / centre_px, 8,
-                                TEXTURE_PX_PER_SQUARE))
-    full = board.image(TEXTURE_PX_PER_SQUARE)
-    scale = px_per_square / TEXTURE_PX_PER_SQUARE
-    texture = cv2.resize(full, (round(full.shape[1] * scale), round(full.shape[0] * scale)),
-                         interpolation=cv2.INTER_AREA).astype(np.float32)
-    margin = 0.5 * px_per_square  # the image's margin is half a square, exactly
-    mpp = board.square_m / px_per_square  # metres per texture pixel
-    denom = rays @ normal
-    s = ((t - centre) @ normal) / np.where(np.abs(denom) < 1e-12, 1e-12, denom)
-    local = (centre + s[..., None] * rays - t) @ R  # board coordinates (R^T (X - t))
-    front = (s > 0) & (denom > 0)  # the printed face looks along -z: rays that travel +z see it
-    mx = np.where(front, local[..., 0] / mpp + margin - 0.5, -1e6).astype(np.float32)
-    my = np.where(front, local[..., 1] / mpp + margin - 0.5, -1e6).astype(np.float32)
-    image = np.mean([cv2.remap(texture, mx[k], my[k], cv2.INTER_LINEAR,
-                               borderMode=cv2.BORDER_CONSTANT, borderValue=128.0)
-                     for k in range(len(rays))], axis=0)
+    image = np.full(rays.shape[1:3], 128.0, np.float32)
+    box = _screen_box(camera, board, pose)
+    if box is not None:
+        u0, u1, v0, v1 = box
+        image[v0:v1, u0:u1] = _trace(camera, board, pose, rays[:, v0:v1, u0:u1])
     if blur_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), blur_px)
     image = image + noise * rng.standard_normal(image.shape)
@@ -130,9 +164,9 @@ def _facing_pose(board: Board, target: np.ndarray, towards: np.ndarray,
     view = towards - target
     z = -view / np.linalg.norm(view)  # the board's z points away from the viewer
     up = np.array([0.0, 0.0, 1.0])
-    x = np.cross(up, z)
+    x = np.cross(z, up)  # the printed rows level,
     x /= np.linalg.norm(x)
-    y = np.cross(z, x)  # board y points down as printed
+    y = np.cross(z, x)  # board y (down as printed) down
     R = np.stack([x, y, z], axis=1)
     axis_angle = rng.uniform(0, 2 * np.pi)
     tilt = np.deg2rad(rng.uniform(*tilt_deg))
