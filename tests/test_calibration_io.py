@@ -9,11 +9,13 @@ import pytest
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import (
     CalibrationError,
+    calibration_format,
     read_calibration,
     read_calibration_toml,
     read_humaneva_cal,
     read_qualisys_qca,
     write_calibration_toml,
+    write_pose2sim_toml,
 )
 from eetrack.io.tomlfile import format_toml
 from eetrack.io.trc import TRCError, read_trc, write_trc
@@ -81,6 +83,48 @@ def test_project_agrees_with_opencv():
         ours = cam.project(points)
         theirs = cv2.projectPoints(points, cam.rvec, cam.t, cam.K, cam.dist)[0].reshape(-1, 2)
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-6)
+
+
+def test_metadata_is_written_and_ignored_by_the_reader(tmp_path):
+    cams = random_cameras(np.random.default_rng(2))
+    path = tmp_path / "calibration.toml"
+    meta = {"method": "board", "rms_px": 0.12, "rms_camera_px": {"cam_0": 0.1}}
+    write_calibration_toml(path, cams, meta)
+    assert tomllib.loads(path.read_text())["metadata"] == meta
+    assert_same_cameras(read_calibration_toml(path), cams)
+    with pytest.raises(CalibrationError, match="would be read as a camera"):
+        write_calibration_toml(path, cams, {"size": 3})
+
+
+def test_pose2sim_writer_layout_and_round_trip(tmp_path, shared_data):
+    cams = [Camera(c.name, c.size, c.K, [*c.dist[:4], 0.0], c.R, c.t)
+            for c in random_cameras(np.random.default_rng(3))]
+    path = tmp_path / "Calib_board.toml"
+    write_pose2sim_toml(path, cams, error_px=0.25)
+    data = tomllib.loads(path.read_text())
+    assert data["metadata"] == {"adjusted": False, "error": 0.25}
+    assert data["cam_0"]["size"] == [640.0, 480.0] and len(data["cam_0"]["distortions"]) == 4
+    assert_same_cameras(read_calibration_toml(path), cams)
+    # the same tables and keys as a calibration Pose2Sim wrote itself
+    real = tomllib.loads((shared_data / POSE2SIM / CHARUCO).read_text())
+    assert set(data["cam_0"]) == set(next(iter(real.values())))
+    assert set(data["metadata"]) == set(real["metadata"])
+    with pytest.raises(CalibrationError, match=r"k3 = 0\.01"):
+        write_pose2sim_toml(path, [Camera("a", (9, 9), np.eye(3), [0, 0, 0, 0, 0.01])])
+
+
+@pytest.mark.parametrize("name, given, expected", [
+    ("calibration.toml", None, "eetrack"), ("Calib_board.toml", None, "pose2sim"),
+    ("calibration.toml", "pose2sim", "pose2sim"), ("x.txt", "eetrack", "eetrack")])
+def test_calibration_format(name, given, expected):
+    assert calibration_format(name, given) == expected
+
+
+def test_calibration_format_errors():
+    with pytest.raises(CalibrationError, match=r"written as \.toml"):
+        calibration_format("calib.qca.txt")
+    with pytest.raises(CalibrationError, match="unknown calibration format 'opencv'"):
+        calibration_format("a.toml", "opencv")
 
 
 def test_real_charuco_toml(shared_data):

@@ -252,3 +252,22 @@ def test_frame_step_on_a_video(rendered, tmp_path):
     stepped = detect_camera(video, scene.board, step=3)
     assert stepped.name == "cam1" and stepped.n_frames == 3
     assert stepped.frames == [f for f in every.frames if f < 8 and f % 3 == 0]
+
+
+def test_checkerboard_calibration_of_two_rendered_cameras(tmp_path):
+    """findChessboardCornersSB's corner order may turn by half between cameras: still calibrated."""
+    board = parse_board("checkerboard:8x6:0.09")
+    rng = np.random.default_rng(7)
+    scene = board_scene(board, rng, n_poses=32, size=(640, 480), radius_m=2.0)
+    keep = [k for k, wanted in enumerate(scene.intended) if set(wanted) <= {0, 1}]
+    two = type(scene)(scene.cameras[:2], board, scene.poses[keep], [scene.intended[k]
+                                                                    for k in keep])
+    folders = _write(tmp_path, two, two.poses, rng)
+    cal = calibrate_board([detect_camera(f, board) for f in folders], board)
+    assert cal.shared[("cam1", "cam2")] >= 2
+    assert max(cal.bundle.rms_camera.values()) < 0.3
+    true_a_from_b = _matrix(scene.cameras[0]) @ np.linalg.inv(_matrix(scene.cameras[1]))
+    got_a_from_b = _matrix(cal.cameras[0]) @ np.linalg.inv(_matrix(cal.cameras[1]))
+    assert np.linalg.norm(got_a_from_b[:3, 3] - true_a_from_b[:3, 3]) < 0.02
+    for got, true in zip(cal.cameras, two.cameras, strict=True):
+        assert abs(got.K[0, 0] / true.K[0, 0] - 1) < 0.01

@@ -4,7 +4,9 @@ ChArUco boards: OpenCV's ArUco markers, then :class:`cv2.aruco.CharucoDetector` 
 chessboard corners between the markers of the board (any subset of corners, sub-pixel). Markers
 of the dictionary whose ids the board does not have are counted: a camera that sees such markers
 but never the board has most likely been given the wrong ``--board``. Checkerboards:
-:func:`cv2.findChessboardCornersSB` (all corners or none).
+:func:`cv2.findChessboardCornersSB` (all corners or none) in the frames that the fast
+:func:`cv2.checkChessboard` passes (it misses about one board in ten; the sector-based detector
+alone takes about 0.3 s a frame).
 
 A camera's frames are an image folder (numbered images, in order) or a video; frame ``k`` of
 every camera is the same instant (synchronised cameras), and ``step`` keeps every ``step``-th
@@ -101,8 +103,9 @@ def find_board(grey: np.ndarray, board: Board, finder: _Finder | None = None):
     none = np.zeros(0, np.int64), np.zeros((0, 2))
     if board.kind == "checkerboard":
         pattern = (board.cols - 1, board.rows - 1)
-        found, corners = cv2.findChessboardCornersSB(
-            grey, pattern, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+        if not cv2.checkChessboard(grey, pattern):  # a fast screen: SB takes ~0.3 s an image
+            return *none, set()
+        found, corners = cv2.findChessboardCornersSB(grey, pattern, flags=cv2.CALIB_CB_ACCURACY)
         if not found:
             return *none, set()
         return np.arange(len(corners)), corners.reshape(-1, 2).astype(np.float64), set()
