@@ -14,6 +14,7 @@ theme:
 nav:
   - Home: index.md
   - Commands: commands.md
+  - Calibration: calibration.md
   - Methods: methods.md
   - File formats: formats.md
   - Results:

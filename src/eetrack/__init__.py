@@ -10,6 +10,7 @@ stays fast):
   :func:`train_appearance`;
 - results: :func:`write_outputs`, :func:`load_joints`, :func:`evaluate_result`,
   :func:`write_viewer` (the 3D viewer page);
+- calibration: :func:`calibrate_board` (cameras from a board), :func:`bundle_adjust`;
 - test data: :func:`synthesize`.
 
 The package layout and the conventions are described in ``docs/data-flow.md`` and
@@ -25,6 +26,8 @@ _PUBLIC = {
     "METHODS": "eetrack.inference.methods",
     "SequenceFolder": "eetrack.io.sequence",
     "TrackConfig": "eetrack.inference.tracker",
+    "bundle_adjust": "eetrack.calibration.bundle",
+    "calibrate_board": "eetrack.calibration.board",
     "evaluate_result": "eetrack.reporting.outputs",
     "load_appearance": "eetrack.observation.limbs.appearance",
     "load_config": "eetrack.io.configfile",
