@@ -208,6 +208,7 @@ def test_checkerboard_half_turn_is_resolved():
     ("checkerboard:7:0.04", "COLSxROWS must look like 7x5"),
     ("charuco:7x5:0.04", "expected charuco:COLSxROWS"),
     ("checkerboard:7x5:-1", "SQUARE_M must be positive"),
+    ("checkerboard:6x6:0.05", "square checkerboard looks the same turned by a quarter"),
 ])
 def test_bad_board_specs(spec, message):
     with pytest.raises(BoardError, match=message):

@@ -82,6 +82,36 @@ def _add_view_command(sub) -> None:
     p.set_defaults(func=cmd_view)
 
 
+def _add_calibrate_command(sub) -> None:
+    """``eetrack calibrate board``."""
+    calibrate = sub.add_parser("calibrate", help="make a calibration.toml"
+                               ).add_subparsers(dest="calibrate_command", required=True)
+    p = calibrate.add_parser(
+        "board", help="cameras from a ChArUco board or checkerboard in their synchronised frames",
+        description="Per camera its intrinsics (pinhole, k1, k2, p1, p2) from its views of the "
+                    "board, then every camera's pose from the frames where several see the "
+                    "board at once, refined together. The world is the board's pose in the "
+                    "first frame the first camera shares with another (docs/calibration.md).")
+    p.add_argument("inputs", nargs="+", metavar="VIDEO_OR_IMAGE_DIR",
+                   help="one video or image folder per camera, the first camera first; a camera "
+                        "is named after its folder or the video's stem")
+    p.add_argument("--board", required=True,
+                   help="charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT (e.g. charuco:7x5:0.04:0.03:"
+                        "5X5_100) or checkerboard:COLSxROWS:SQUARE_M; COLSxROWS count squares")
+    p.add_argument("--out", required=True, help="the calibration file to write (.toml)")
+    p.add_argument("--format", choices=("eetrack", "pose2sim"),
+                   help="eetrack's calibration.toml or Pose2Sim's TOML (default: pose2sim for "
+                        "Calib_*.toml, else eetrack)")
+    p.add_argument("--report", help="also write a text reprojection report here")
+    p.add_argument("--floor", action="store_true",
+                   help="the board lies on the floor in the reference frame: its plane is z = 0, "
+                        "Z up")
+    p.add_argument("--frame-step", type=count, default=1,
+                   help="look at every N-th frame only (videos)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing --out / --report")
+    p.set_defaults(func=cmd_calibrate_board)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``eetrack`` command's parser: every command, its options and its ``func``."""
     parser = Parser(prog="eetrack", description=__doc__,
@@ -200,32 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=positive, help="frame rate (default: the videos' own)")
     p.set_defaults(func=cmd_import_pose2sim)
 
-    calibrate = sub.add_parser("calibrate", help="make a calibration.toml"
-                               ).add_subparsers(dest="calibrate_command", required=True)
-    p = calibrate.add_parser(
-        "board", help="cameras from a ChArUco board or checkerboard in their synchronised frames",
-        description="Per camera its intrinsics (pinhole, k1, k2, p1, p2) from its views of the "
-                    "board, then every camera's pose from the frames where several see the "
-                    "board at once, refined together. The world is the board's pose in the "
-                    "first frame the first camera shares with another (docs/calibration.md).")
-    p.add_argument("inputs", nargs="+", metavar="VIDEO_OR_IMAGE_DIR",
-                   help="one video or image folder per camera, the first camera first; a camera "
-                        "is named after its folder or the video's stem")
-    p.add_argument("--board", required=True,
-                   help="charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT (e.g. charuco:7x5:0.04:0.03:"
-                        "5X5_100) or checkerboard:COLSxROWS:SQUARE_M; COLSxROWS count squares")
-    p.add_argument("--out", required=True, help="the calibration file to write (.toml)")
-    p.add_argument("--format", choices=("eetrack", "pose2sim"),
-                   help="eetrack's calibration.toml or Pose2Sim's TOML (default: pose2sim for "
-                        "Calib_*.toml, else eetrack)")
-    p.add_argument("--report", help="also write a text reprojection report here")
-    p.add_argument("--floor", action="store_true",
-                   help="the board lies on the floor in the reference frame: its plane is z = 0, "
-                        "Z up")
-    p.add_argument("--frame-step", type=count, default=1,
-                   help="look at every N-th frame only (videos)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing --out / --report")
-    p.set_defaults(func=cmd_calibrate_board)
+    _add_calibrate_command(sub)
 
     humaneva = sub.add_parser("humaneva", help="HumanEva-I: convert a trial to a sequence folder"
                               ).add_subparsers(dest="humaneva_command", required=True)

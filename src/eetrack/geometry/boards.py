@@ -7,7 +7,8 @@ A board is given as text, the ``--board`` option of ``eetrack calibrate board``:
     squares of ``SQUARE_M`` metres, ArUco markers of ``MARKER_M`` metres from the dictionary
     ``DICT`` (``DICT_5X5_100`` or ``5X5_100``, any OpenCV predefined dictionary).
 ``checkerboard:COLSxROWS:SQUARE_M``
-    A plain checkerboard of ``COLS x ROWS`` squares: ``(COLS - 1) x (ROWS - 1)`` inner corners.
+    A plain checkerboard of ``COLS x ROWS`` squares (``COLS != ROWS``): ``(COLS - 1) x
+    (ROWS - 1)`` inner corners.
 
 The board frame is OpenCV's: the origin at the outer corner of the first square (top left as
 printed), x along the ``COLS`` squares, y along the ``ROWS`` squares (down as printed), z into
@@ -130,7 +131,8 @@ def parse_board(spec: str) -> Board:
     Raises
     ------
     BoardError
-        A malformed text, fewer than 3 x 3 squares (a checkerboard) or 2 x 2 (ChArUco), markers
+        A malformed text, fewer than 3 x 3 squares (a checkerboard) or 2 x 2 (ChArUco), a
+        square checkerboard, markers
         not smaller than squares, an unknown dictionary or one with fewer markers than the board.
     """
     parts = spec.split(":")
@@ -147,6 +149,10 @@ def parse_board(spec: str) -> Board:
         raise BoardError(f"--board {spec}: a {kind} needs at least {least}x{least} squares")
     square = _positive(parts[2], "SQUARE_M", spec)
     if kind == "checkerboard":
+        if cols == rows:
+            raise BoardError(f"--board {spec}: a square checkerboard looks the same turned by a "
+                             "quarter: its corners cannot be matched between cameras (use "
+                             "COLS != ROWS, or a ChArUco board)")
         return Board("checkerboard", cols, rows, square)
     marker = _positive(parts[3], "MARKER_M", spec)
     if marker >= square:
