@@ -239,6 +239,9 @@ def test_bad_inputs_are_one_line_and_write_nothing(rendered, tmp_path, capsys):
     err = fails(*folders[:2], board="charuco:3x3:0.09:0.07:4X4_50")
     assert "camera cam1" in err and "--board" in err
     assert "no board found" in fails(*folders[:2], board="charuco:7x5:0.09:0.07:5X5_50")
+    # a larger board's spec: the printed markers are its first ids, the corners never fit
+    assert "though its markers were seen" in fails(*folders[:2],
+                                                   board="charuco:9x7:0.09:0.07:4X4_50")
 
 
 def test_frame_step_on_a_video(rendered, tmp_path):

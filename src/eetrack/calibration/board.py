@@ -110,6 +110,11 @@ def check_detections(detections: Sequence[CameraDetections], board: Board) -> No
                 f"camera {d.name}: no board found in {d.n_frames} frames, but markers with ids "
                 f"{ids[0]}..{ids[-1]} that a {board.spec} board does not have (its ids are 0.."
                 f"{board.n_markers - 1}): does --board match the printed board?")
+        if d.marker_frames:
+            raise CalibrationFailed(
+                f"camera {d.name}: no board found in {d.n_frames} frames, though its markers "
+                f"were seen in {d.marker_frames}: does --board {board.spec} (COLSxROWS, the "
+                "marker size) match the printed board?")
         raise CalibrationFailed(f"camera {d.name}: no board found in {d.n_frames} frames "
                                 f"(looked for {board.spec})")
 

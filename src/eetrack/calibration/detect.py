@@ -55,6 +55,8 @@ class CameraDetections:
         Frames examined.
     foreign_markers : set of int
         Ids of the dictionary's markers seen that the board does not have.
+    marker_frames : int
+        Frames in which some of the board's own markers were seen (ChArUco).
     """
 
     name: str
@@ -64,6 +66,7 @@ class CameraDetections:
     pixels: list = field(default_factory=list)
     n_frames: int = 0
     foreign_markers: set = field(default_factory=set)
+    marker_frames: int = 0
 
 
 class _Finder:
@@ -76,7 +79,7 @@ class _Finder:
             self.charuco = cv2.aruco.CharucoDetector(board.charuco_board())
             self.cv_board = self.charuco.getBoard()
 
-    def __call__(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, set]:
+    def __call__(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, set, int]:
         return find_board(grey, self.board, self)
 
 
@@ -98,34 +101,36 @@ def find_board(grey: np.ndarray, board: Board, finder: _Finder | None = None):
     pixels : ndarray of shape (n, 2)
     foreign : set of int
         Ids of markers of the dictionary that the board does not have.
+    own : int
+        How many of the board's own markers were seen (0 for a checkerboard).
     """
     finder = finder or _Finder(board)
     none = np.zeros(0, np.int64), np.zeros((0, 2))
     if board.kind == "checkerboard":
         pattern = (board.cols - 1, board.rows - 1)
         if not cv2.checkChessboard(grey, pattern):  # a fast screen: SB takes ~0.3 s an image
-            return *none, set()
+            return *none, set(), 0
         found, corners = cv2.findChessboardCornersSB(grey, pattern, flags=cv2.CALIB_CB_ACCURACY)
         if not found:
-            return *none, set()
-        return np.arange(len(corners)), corners.reshape(-1, 2).astype(np.float64), set()
+            return *none, set(), 0
+        return np.arange(len(corners)), corners.reshape(-1, 2).astype(np.float64), set(), 0
     marker_corners, marker_ids, _ = finder.markers.detectMarkers(grey)
     if marker_ids is None:
-        return *none, set()
+        return *none, set(), 0
     marker_ids = marker_ids.ravel()
     own = marker_ids < board.n_markers
     foreign = {int(i) for i in marker_ids[~own]}
     if not own.any():
-        return *none, foreign
+        return *none, foreign, 0
     kept = [c for c, keep in zip(marker_corners, own, strict=True) if keep]
     corners, ids, _, _ = finder.charuco.detectBoard(
         grey, markerCorners=kept, markerIds=marker_ids[own].reshape(-1, 1).astype(np.int32))
     if ids is None or len(ids) < MIN_CORNERS:
-        return *none, foreign
+        return *none, foreign, int(own.sum())
     ids = ids.ravel().astype(np.int64)
     if finder.cv_board.checkCharucoCornersCollinear(ids.reshape(-1, 1).astype(np.int32)):
-        return *none, foreign
-    return ids, corners.reshape(-1, 2).astype(np.float64), foreign
+        return *none, foreign, int(own.sum())
+    return ids, corners.reshape(-1, 2).astype(np.float64), foreign, int(own.sum())
 
 
 def detect_camera(path, board: Board, step: int = 1, name: str | None = None,
@@ -163,8 +168,9 @@ def detect_camera(path, board: Board, step: int = 1, name: str | None = None,
         for k, image in enumerate(source.iterate(0, source.n_frames, step)):
             frame = k * step
             grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
-            ids, pixels, foreign = finder(grey)
+            ids, pixels, foreign, own = finder(grey)
             out.foreign_markers |= foreign
+            out.marker_frames += own >= 2
             out.n_frames += 1
             if len(ids):
                 out.frames.append(frame)

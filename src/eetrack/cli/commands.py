@@ -130,7 +130,7 @@ def cmd_calibrate_board(args) -> None:
         write_calibration_toml,
         write_pose2sim_toml,
     )
-    from eetrack.io.frame_sources import uncalibrated_source
+    from eetrack.io.frame_sources import probe_source
     from eetrack.io.safe_write import write_text
 
     board = parse_board(args.board)
@@ -144,7 +144,7 @@ def cmd_calibrate_board(args) -> None:
         raise CalibrationFailed(f"{len(args.inputs)} camera given: a calibration needs at least "
                                 "two (one image folder or video per camera)")
     for path in args.inputs:  # every input readable before any detection
-        uncalibrated_source(Path(path), Path(path).stem).close()
+        probe_source(Path(path))
     detections = []
     for path in args.inputs:
         found = detect_camera(path, board, step=args.frame_step)

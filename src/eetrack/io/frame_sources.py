@@ -20,7 +20,8 @@ import numpy as np
 from eetrack.geometry.cameras import Camera
 
 __all__ = ["IMAGE_SUFFIXES", "VIDEO_SUFFIXES", "ImageFolder", "Resized", "SequenceError",
-           "VideoFile", "check_numbering", "fit_image", "frame_sources", "uncalibrated_source"]
+           "VideoFile", "check_numbering", "fit_image", "frame_sources", "probe_source",
+           "uncalibrated_source"]
 
 
 class SequenceError(ValueError):
@@ -230,11 +231,10 @@ class VideoFile:
             self._cap = None
 
 
-def uncalibrated_source(path: Path, name: str) -> ImageFolder | VideoFile:
-    """The frames of a camera that has no calibration yet: an image folder or a video file.
+def probe_source(path: Path) -> tuple[int, int]:
+    """The frame size ``(width, height)`` of an image folder or a video, from its first frame.
 
-    The source's :attr:`camera` is a placeholder (named ``name``, of the first frame's size,
-    focal length = width); every frame must have that size.
+    Cheap (one frame decoded): for checking every input before any work.
 
     Raises
     ------
@@ -243,6 +243,8 @@ def uncalibrated_source(path: Path, name: str) -> ImageFolder | VideoFile:
         images, an unreadable first image or a video OpenCV cannot open or decode.
     """
     path = Path(path)
+    if not path.exists():
+        raise SequenceError(f"{path}: no such file or folder")
     if path.is_dir():
         files = sorted((p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
                        key=natural_key)
@@ -260,7 +262,17 @@ def uncalibrated_source(path: Path, name: str) -> ImageFolder | VideoFile:
     else:
         raise SequenceError(f"{path}: neither a folder of images nor a video file "
                             f"({', '.join(VIDEO_SUFFIXES)})")
-    h, w = first.shape[:2]
+    return first.shape[1], first.shape[0]
+
+
+def uncalibrated_source(path: Path, name: str) -> ImageFolder | VideoFile:
+    """The frames of a camera that has no calibration yet: an image folder or a video file.
+
+    The source's :attr:`camera` is a placeholder (named ``name``, of the first frame's size
+    (:func:`probe_source`), focal length = width); every frame must have that size.
+    """
+    path = Path(path)
+    w, h = probe_source(path)
     camera = Camera(name, (w, h), [[w, 0, w / 2], [0, w, h / 2], [0, 0, 1]])
     return ImageFolder(camera, path) if path.is_dir() else VideoFile(camera, path)
 
