@@ -14,10 +14,10 @@ theme:
 nav:
   - Home: index.md
   - Commands: commands.md
+  - Calibration: calibration.md
   - Methods: methods.md
   - File formats: formats.md
   - Synchronisation: sync.md
-  - Calibration from the person: keypoint-calibration.md
   - Results:
       - Results: results.md
       - Against Pose2Sim: compare_pose2sim.md

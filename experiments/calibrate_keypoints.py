@@ -4,9 +4,10 @@ Renders. Per seed a procedural walk (150 frames at 60 fps) is rendered into 4 ca
 (640x480, :func:`eetrack.synthetic.sequences.default_cameras`); the extrinsics are calibrated
 from the default detector's keypoints (BlazePose) with the true intrinsics and the subject's
 stature, and compared with the true cameras after a similarity alignment of the camera centres
-(Umeyama): centre errors, rotation errors. Both calibrations are then tracked as `eetrack track`
-does (default configuration, started from the ground truth, the estimated one in its own world
-with the ground truth carried into it by the same similarity) and scored.
+(:func:`eetrack.geometry.alignment.camera_errors`): centre errors, rotation errors. Both
+calibrations are then tracked as `eetrack track` does (default configuration, started from the
+ground truth, the estimated one in its own world with the ground truth carried into it by the
+same similarity) and scored.
 
 Real trial. Pose2Sim's balancing trial, its OpenPose JSON and its Qualisys intrinsics: the camera
 centres and rotations against its Qualisys calibration after the same alignment.
@@ -29,6 +30,7 @@ import numpy as np
 
 from eetrack.config.configfile import load_config
 from eetrack.datasets.pose2sim import import_pose2sim
+from eetrack.geometry.alignment import camera_errors, similarity_transform
 from eetrack.geometry.cameras import Camera
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.calibration import read_calibration, write_calibration_toml
@@ -41,27 +43,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from pose2sim_balancing import DATA, STATURE_M, assemble_project
 
 
-def similarity(A: np.ndarray, B: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """``(s, R, t)`` with ``B ~ s R A + t`` in least squares (Umeyama), A and B (N, 3)."""
-    ma, mb = A.mean(axis=0), B.mean(axis=0)
-    U, S, Vt = np.linalg.svd((B - mb).T @ (A - ma))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = float(np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum())
-    return s, R, mb - s * R @ ma
-
-
 def compare(estimated: list[Camera], true: list[Camera]):
     """Centre errors (mm) and rotation errors (degrees) after the alignment, and the alignment."""
-    A = np.array([c.centre for c in estimated])
-    B = np.array([c.centre for c in true])
-    s, R, t = similarity(A, B)
-    centre_mm = np.linalg.norm(s * A @ R.T + t - B, axis=1) * 1000
-    rotation_deg = []
-    for e, g in zip(estimated, true, strict=True):
-        relative = g.R @ (e.R @ R.T).T
-        rotation_deg.append(np.degrees(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1, 1))))
-    return centre_mm, np.array(rotation_deg), (s, R, t)
+    found = camera_errors(estimated, true)
+    alignment = similarity_transform(np.array([c.centre for c in estimated]),
+                                     np.array([c.centre for c in true]))
+    return found["centre_mm"], found["rotation_deg"], alignment
 
 
 def _fmt(values) -> str:

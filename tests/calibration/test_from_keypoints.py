@@ -11,6 +11,7 @@ import pytest
 
 from eetrack.calibration.from_keypoints import KeypointCalibrationError, calibrate_from_keypoints
 from eetrack.cli import main
+from eetrack.geometry.alignment import camera_errors, similarity_transform
 from eetrack.geometry.body import J
 from eetrack.io.calibration import read_calibration
 from eetrack.io.keypoints import save_keypoints
@@ -19,24 +20,12 @@ from eetrack.synthetic.sequences import default_cameras, shifted_walk
 from tests.simulated_keypoints import simulated_keypoints, unsynchronised_keypoints
 
 
-def similarity(A, B):
-    """``(s, R, t)`` with ``B ~ s R A + t`` (Umeyama)."""
-    ma, mb = A.mean(axis=0), B.mean(axis=0)
-    U, S, Vt = np.linalg.svd((B - mb).T @ (A - ma))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    return float(np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum()), R, mb - (
-        np.trace(np.diag(S) @ D) / ((A - ma) ** 2).sum()) * R @ ma
-
-
 def errors(estimated, true):
-    A = np.array([c.centre for c in estimated])
-    B = np.array([c.centre for c in true])
-    s, R, t = similarity(A, B)
-    centre_mm = np.linalg.norm(s * A @ R.T + t - B, axis=1) * 1000
-    rotation_deg = [np.degrees(np.arccos(np.clip((np.trace(g.R @ (e.R @ R.T).T) - 1) / 2, -1, 1)))
-                    for e, g in zip(estimated, true, strict=True)]
-    return centre_mm, np.array(rotation_deg), s, R
+    """Centre (mm) and rotation (degrees) errors after the similarity alignment, its s and R."""
+    found = camera_errors(estimated, true)
+    s, R, _ = similarity_transform(np.array([c.centre for c in estimated]),
+                                   np.array([c.centre for c in true]))
+    return found["centre_mm"], found["rotation_deg"], s, R
 
 
 @pytest.mark.parametrize("seed", [0, 3])
