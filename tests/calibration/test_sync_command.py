@@ -1,6 +1,7 @@
 """`eetrack sync` and `eetrack track --offsets` on a rendered walk whose cameras are out of step."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ import pytest
 from eetrack.calibration.offsets import read_offsets
 from eetrack.cli import main
 from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+from eetrack.io.sequence import SequenceFolder
 from eetrack.synthetic.sequences import default_cameras, shifted_walk, synthesize_from_joints
 from tests.simulated_keypoints import unsynchronised_keypoints
 
@@ -72,3 +74,22 @@ class _nothing:
 
     def __exit__(self, *exc):
         return False
+
+
+def test_track_with_offsets_detects_on_the_cameras_own_frames(shifted, tmp_path, capsys):
+    """Without keypoints, the detector runs on each camera's own frames and saves them so."""
+    pytest.importorskip("mediapipe.python.solutions.pose")
+    raw = shutil.copytree(shifted, tmp_path / "raw")
+    (raw / KEYPOINTS_FILE).unlink()
+    config = tmp_path / "quick.toml"
+    config.write_text(QUICK)
+    offsets = tmp_path / "offsets.toml"
+    offsets.write_text("[offsets]\n" + "".join(f"C{c + 1} = {o}\n" for c, o in enumerate(TRUTH)))
+    args = ["track", str(raw), "--out", str(tmp_path / "out"), "--config", str(config),
+            "--init", "auto", "--no-figures", "--frames", "0:8", "--offsets", str(offsets)]
+    with pytest.warns(UserWarning, match="tracking frames 2:8"):
+        assert main(args) == 0, capsys.readouterr().err
+    with SequenceFolder.open(raw) as own:  # saved in the cameras' own frames: as detect does
+        assert own.keypoints.n_frames == N_FRAMES and own.person_masks is not None
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["start"]["mode"] == "auto" and report["frames"][0] == 2

@@ -380,8 +380,8 @@ class SequenceFolder:
         return masks.shifted(self._offsets) if self.time_offsets else masks
 
     def use_person_masks(self, masks: PersonMasks) -> None:
-        """Masks for this open folder only (detections that could not be saved into it)."""
-        self._person_masks = masks
+        """Masks of the cameras' own frames for this open folder only (detections not saved)."""
+        self._person_masks = masks.shifted(self._offsets) if self.time_offsets else masks
 
     def at_image_scale(self, keypoints: Keypoints2D) -> Keypoints2D:
         """Keypoints in recorded-resolution pixels, moved to this sequence's ``image_scale``."""

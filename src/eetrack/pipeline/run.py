@@ -35,6 +35,7 @@ from eetrack.config.configfile import to_dict
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
+from eetrack.io.person_masks import MASKS_FILE
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
 from eetrack.reporting.outputs import (
@@ -125,6 +126,17 @@ def check_not_in_frames(out: Path, sequence: Path) -> None:
                               "read as cameras; choose another --out")
 
 
+def _detected(seq: SequenceFolder, progress: bool) -> Keypoints2D:
+    """The detector's keypoints (and masks) of ``seq``, run on the cameras' own frames."""
+    if not seq.time_offsets:
+        return detect_and_save(seq, progress=progress)
+    with SequenceFolder.open(seq.path) as own:
+        found = seq.in_reference_time(detect_and_save(own, progress=progress))
+        if not (seq.path / MASKS_FILE).exists() and own.person_masks is not None:
+            seq.use_person_masks(own.person_masks)  # a read-only folder: kept for this run
+    return found
+
+
 def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
                  frames: Callable[[int], range] | None = None,
                  keypoints: str | Path | None = None, figures: bool = True,
@@ -191,8 +203,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
                 selected = covered_selection(selected, seq)
             given = given_keypoints(keypoints, seq)
             if needs_detection(seq, config, selected[0], given):
-                with SequenceFolder.open(sequence) as own:  # in the cameras' own frames
-                    given = seq.in_reference_time(detect_and_save(own, progress=progress))
+                given = _detected(seq, progress)
             out.parent.mkdir(parents=True, exist_ok=True)
             fingerprint = to_dict(config) | ({"time_offsets": seq.time_offsets}
                                              if seq.time_offsets else {})
