@@ -14,6 +14,8 @@ import argparse
 from eetrack.cli.arguments import Parser, count, fraction, positive, seed, threads, track_length
 from eetrack.cli.commands import (
     cmd_batch,
+    cmd_calibrate_board,
+    cmd_calibrate_keypoints,
     cmd_demo,
     cmd_detect,
     cmd_evaluate,
@@ -21,6 +23,7 @@ from eetrack.cli.commands import (
     cmd_humaneva_benchmark,
     cmd_humaneva_convert,
     cmd_import_pose2sim,
+    cmd_sync,
     cmd_synth,
     cmd_track,
     cmd_train_appearance,
@@ -79,6 +82,64 @@ def _add_view_command(sub) -> None:
     p.add_argument("--size", default="1280x720", help="the screenshot's size WxH (default "
                                                       "1280x720)")
     p.set_defaults(func=cmd_view)
+
+
+def _add_sync_command(sub) -> None:
+    """``eetrack sync``: the cameras' time offsets from the keypoints."""
+    p = sub.add_parser("sync", help="time offsets of unsynchronised cameras (sub-frame, the "
+                                    "first camera the reference) from the keypoints' motion")
+    p.add_argument("sequence", help="the sequence folder (its calibration is used)")
+    p.add_argument("--out", required=True, help="offsets file to write (offsets.toml)")
+    p.add_argument("--keypoints",
+                   help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim JSON folder "
+                        "(default: the sequence's keypoints2d.npz, else detected)")
+    p.add_argument("--max-offset", type=count,
+                   help="largest offset searched between two cameras, frames (default: 2 s, "
+                        "at most a third of the frames)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.set_defaults(func=cmd_sync)
+
+
+def _add_calibrate_command(sub) -> None:
+    """``eetrack calibrate board`` and ``eetrack calibrate keypoints``."""
+    calibrate = sub.add_parser("calibrate", help="make a calibration.toml"
+                               ).add_subparsers(dest="calibrate_command", required=True)
+    p = calibrate.add_parser(
+        "board", help="cameras from a ChArUco board or checkerboard in their synchronised frames",
+        description="Per camera its intrinsics (pinhole, k1, k2, p1, p2) from its views of the "
+                    "board, then every camera's pose from the frames where several see the "
+                    "board at once, refined together. The world is the board's pose in the "
+                    "first frame the first camera shares with another (docs/calibration.md).")
+    p.add_argument("inputs", nargs="+", metavar="VIDEO_OR_IMAGE_DIR",
+                   help="one video or image folder per camera, the first camera first; a camera "
+                        "is named after its folder or the video's stem")
+    p.add_argument("--board", required=True,
+                   help="charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT (e.g. charuco:7x5:0.04:0.03:"
+                        "5X5_100) or checkerboard:COLSxROWS:SQUARE_M; COLSxROWS count squares")
+    p.add_argument("--out", required=True, help="the calibration file to write (.toml)")
+    p.add_argument("--format", choices=("eetrack", "pose2sim"),
+                   help="eetrack's calibration.toml or Pose2Sim's TOML (default: pose2sim for "
+                        "Calib_*.toml, else eetrack)")
+    p.add_argument("--report", help="also write a text reprojection report here")
+    p.add_argument("--floor", action="store_true",
+                   help="the board lies on the floor in the reference frame: its plane is z = 0, "
+                        "Z up")
+    p.add_argument("--frame-step", type=count, default=1,
+                   help="look at every N-th frame only (videos)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing --out / --report")
+    p.set_defaults(func=cmd_calibrate_board)
+    p = calibrate.add_parser("keypoints", help="the cameras' extrinsics from the person's 2D "
+                                               "keypoints alone (a few seconds of walking)")
+    p.add_argument("sequence", help="the sequence folder (frames, optional keypoints)")
+    p.add_argument("--out", required=True, help="calibration to write (e.g. SEQ/calibration.toml)")
+    p.add_argument("--intrinsics", help="a calibration file whose intrinsics are used (default: "
+                                        "the sequence's calibration.toml)")
+    p.add_argument("--stature", type=positive,
+                   help="the subject's height, metres: the scale (default sequence.toml's)")
+    p.add_argument("--keypoints", help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim "
+                                       "JSON folder (default: the sequence's, else detected)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.set_defaults(func=cmd_calibrate_keypoints)
 
 
 def _add_demo_and_synth_commands(sub) -> None:
@@ -144,6 +205,9 @@ def _add_tracking_commands(sub) -> None:
                         "files; default: refuse a used one)")
     p.add_argument("--resume", action="store_true",
                    help="go on from the checkpoint of an interrupted run (saved every 25 frames)")
+    p.add_argument("--offsets", help="the cameras' time offsets (an offsets.toml of eetrack "
+                                     "sync): camera c's image of frame t is its own frame "
+                                     "t - o_c; --frames count the first camera's frames")
     p.add_argument("--threads", type=threads,
                    help="CPU threads (cores) to use (default: all, or NUMBA_NUM_THREADS); the "
                         "results do not depend on it")
@@ -253,8 +317,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo_and_synth_commands(sub)
     _add_training_commands(sub)
     _add_tracking_commands(sub)
+    _add_sync_command(sub)
     _add_export_command(sub)
     _add_view_command(sub)
     _add_import_commands(sub)
+    _add_calibrate_command(sub)
     _add_batch_command(sub)
     return parser
