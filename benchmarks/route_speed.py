@@ -201,7 +201,7 @@ def real_source(data: Path, folder: Path, frames: int) -> tuple[str, Path, np.nd
     if not (seq_path / "sequence.toml").is_file():
         project = assemble_project(data.resolve(), folder / "project", with_json=False)
         import_pose2sim(project, seq_path, link=True, image_scale=0.5, stature_m=1.72)
-    reference, _ = joints_from_trc(next((data / "reference").glob("*filt*.trc")), "BODY_25B")
+    reference, _ = joints_from_trc(next((data / "reference").glob("*filt*.trc")), "body_25b")
     return "pose2sim_balancing (real, videos)", seq_path, reference[:frames]
 
 
