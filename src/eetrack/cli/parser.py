@@ -99,7 +99,7 @@ def _add_calibrate_command(sub) -> None:
                    help="charuco:COLSxROWS:SQUARE_M:MARKER_M:DICT (e.g. charuco:7x5:0.04:0.03:"
                         "5X5_100) or checkerboard:COLSxROWS:SQUARE_M; COLSxROWS count squares")
     p.add_argument("--out", required=True, help="the calibration file to write (.toml)")
-    p.add_argument("--format", choices=("eetrack", "pose2sim"),
+    p.add_argument("--format", metavar="eetrack|pose2sim",
                    help="eetrack's calibration.toml or Pose2Sim's TOML (default: pose2sim for "
                         "Calib_*.toml, else eetrack)")
     p.add_argument("--report", help="also write a text reprojection report here")
