@@ -339,8 +339,8 @@ class BundleProblem:
         loss : str
             :func:`scipy.optimize.least_squares`' loss: ``"soft_l1"`` (the default, convex),
             ``"cauchy"`` (rejects gross outliers more strongly; needs a good start),
-            ``"linear"`` (plain least squares). ``"huber"`` works but its trust-region steps
-            can stall for thousands of evaluations.
+            ``"linear"`` (plain least squares); ``"huber"`` also works but needs about three
+            times the evaluations.
         f_scale : float
             Pixels at which the robust loss starts to down-weight a residual.
         max_nfev : int, optional

@@ -8,6 +8,7 @@ proper rotation. Used to compare a calibration with a ground truth that has anot
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 __all__ = ["camera_errors", "similarity_transform"]
 
@@ -67,7 +68,7 @@ def camera_errors(estimated, truth) -> dict:
     angles = []
     for e, g in zip(estimated, truth, strict=True):
         M = e.R @ R.T @ g.R.T  # camera_from_true-world, estimated, against the true one
-        angles.append(np.degrees(np.arccos(np.clip((np.trace(M) - 1) / 2, -1.0, 1.0))))
+        angles.append(np.degrees(Rotation.from_matrix(M).magnitude()))
     return {
         "focal_pct": np.array([100 * (e.K[0, 0] / g.K[0, 0] - 1)
                                for e, g in zip(estimated, truth, strict=True)]),
