@@ -5,11 +5,14 @@ stays fast):
 
 - reading data: :class:`SequenceFolder` (a sequence folder), :func:`load_config`;
 - tracking: :class:`TrackConfig`, :func:`track`, :data:`METHODS`; a whole run as ``eetrack track``
-  does it (detection, start, checkpoints, outputs): :func:`run_sequence`;
+  does it (detection, start, checkpoints, outputs): :func:`run_sequence`; the time offsets of
+  cameras out of step, as ``eetrack sync``: :func:`sync_sequence`; the extrinsics from the
+  person's keypoints, as ``eetrack calibrate keypoints``: :func:`calibrate_sequence`;
 - models: :func:`load_prior`, :func:`load_appearance`, :func:`train_prior`,
   :func:`train_appearance`;
 - results: :func:`write_outputs`, :func:`load_joints`, :func:`evaluate_result`,
   :func:`write_viewer` (the 3D viewer page);
+- calibration: :func:`calibrate_board` (cameras from a board), :func:`bundle_adjust`;
 - test data: :func:`synthesize`.
 
 The package layout and the conventions are described in ``docs/data-flow.md`` and
@@ -25,12 +28,16 @@ _PUBLIC = {
     "METHODS": "eetrack.inference.methods",
     "SequenceFolder": "eetrack.io.sequence",
     "TrackConfig": "eetrack.inference.tracker",
+    "bundle_adjust": "eetrack.calibration.bundle",
+    "calibrate_board": "eetrack.calibration.board",
+    "calibrate_sequence": "eetrack.pipeline.keypoint_calibration",
     "evaluate_result": "eetrack.reporting.outputs",
     "load_appearance": "eetrack.observation.limbs.appearance",
     "load_config": "eetrack.config.configfile",
     "load_joints": "eetrack.reporting.outputs",
     "load_prior": "eetrack.motion.prior",
     "run_sequence": "eetrack.pipeline.run",
+    "sync_sequence": "eetrack.pipeline.sync",
     "synthesize": "eetrack.synthetic.sequences",
     "track": "eetrack.inference.tracker",
     "train_appearance": "eetrack.training.appearance",

@@ -11,9 +11,10 @@ from pathlib import Path
 
 from eetrack.cli.arguments import frame_range, frame_slice, names
 
-__all__ = ["cmd_batch", "cmd_demo", "cmd_detect", "cmd_evaluate", "cmd_export",
-           "cmd_humaneva_benchmark", "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_synth",
-           "cmd_track", "cmd_train_appearance", "cmd_train_prior", "cmd_view"]
+__all__ = ["cmd_batch", "cmd_calibrate_board", "cmd_calibrate_keypoints", "cmd_demo",
+           "cmd_detect", "cmd_evaluate", "cmd_export", "cmd_humaneva_benchmark",
+           "cmd_humaneva_convert", "cmd_import_pose2sim", "cmd_sync", "cmd_synth", "cmd_track",
+           "cmd_train_appearance", "cmd_train_prior", "cmd_view"]
 
 
 def _track_config(args):
@@ -92,7 +93,8 @@ def cmd_track(args) -> None:
     report = run_sequence(args.sequence, _track_config(args), args.out,
                           frames=partial(frame_range, args.frames), keypoints=args.keypoints,
                           figures=not args.no_figures, resume=args.resume,
-                          overwrite=args.overwrite, inputs=[args.config], people=args.people)
+                          overwrite=args.overwrite, inputs=[args.config], offsets=args.offsets,
+                          people=args.people)
     if args.people == "all":
         _print_people(report, Path(args.out))
     else:
@@ -119,6 +121,32 @@ def _print_people(report: dict, out: Path) -> None:
     print(f"results in {out}")
 
 
+def cmd_calibrate_keypoints(args) -> None:
+    """``eetrack calibrate keypoints``: extrinsics from the person's keypoints."""
+    from eetrack.pipeline.keypoint_calibration import calibrate_sequence
+
+    result = calibrate_sequence(args.sequence, args.out, intrinsics=args.intrinsics,
+                                stature_m=args.stature, keypoints=args.keypoints,
+                                overwrite=args.overwrite)
+    for cam in result.cameras:
+        x, y, z = cam.centre
+        print(f"{cam.name}: RMS {result.rms_px[cam.name]:.2f} px, centre ({x:.3f}, {y:.3f}, "
+              f"{z:.3f}) m")
+    print(f"calibration of {len(result.frames)} frames written to {args.out}")
+
+
+def cmd_sync(args) -> None:
+    """``eetrack sync``: the cameras' time offsets from the keypoints."""
+    from eetrack.pipeline.sync import sync_sequence
+
+    result = sync_sequence(args.sequence, args.out, keypoints=args.keypoints,
+                           max_offset=args.max_offset, overwrite=args.overwrite)
+    for name, offset, sigma in zip(result.camera_names, result.offsets, result.uncertainty,
+                                   strict=True):
+        print(f"{name}: offset {offset:+.2f} frames (+- {sigma:.2f})")
+    print(f"offsets written to {args.out}")
+
+
 def cmd_import_pose2sim(args) -> None:
     """``eetrack import pose2sim``: a Pose2Sim project as a sequence folder."""
     from eetrack.datasets.pose2sim import import_pose2sim
@@ -128,6 +156,60 @@ def cmd_import_pose2sim(args) -> None:
                           image_scale=args.image_scale, stature_m=args.stature,
                           fps=args.fps)
     print(f"sequence folder written to {out}")
+
+
+def _check_output(path, inputs, overwrite: bool, option: str) -> Path:
+    """A new output file ``path``: writable, not an input, not there unless ``overwrite``."""
+    from eetrack.io.safe_write import check_not_input, check_target
+
+    path = check_target(path)
+    check_not_input(path, inputs)
+    if path.exists() and not overwrite:
+        raise ValueError(f"{option} {path}: exists; pass --overwrite to replace it")
+    return path
+
+
+def cmd_calibrate_board(args) -> None:
+    """``eetrack calibrate board``: cameras from a calibration board in their frames."""
+    from eetrack.calibration.board import calibrate_board
+    from eetrack.calibration.detect import CalibrationFailed, detect_camera
+    from eetrack.calibration.report import calibration_metadata, report_text, summary_lines
+    from eetrack.geometry.boards import parse_board
+    from eetrack.io.calibration import (
+        calibration_format,
+        write_calibration_toml,
+        write_pose2sim_toml,
+    )
+    from eetrack.io.frame_sources import probe_source
+    from eetrack.io.safe_write import write_text
+
+    board = parse_board(args.board)
+    kind = calibration_format(args.out, args.format)
+    out = _check_output(args.out, args.inputs, args.overwrite, "--out")
+    report = (_check_output(args.report, args.inputs, args.overwrite, "--report")
+              if args.report else None)
+    if report is not None and report.resolve() == out.resolve():
+        raise ValueError(f"--report {report}: is the --out file")
+    if len(args.inputs) < 2:
+        raise CalibrationFailed(f"{len(args.inputs)} camera given: a calibration needs at least "
+                                "two (one image folder or video per camera)")
+    for path in args.inputs:  # every input readable before any detection
+        probe_source(Path(path))
+    detections = []
+    for path in args.inputs:
+        found = detect_camera(path, board, step=args.frame_step)
+        print(f"{found.name}: board in {len(found.frames)} of {found.n_frames} frames",
+              flush=True)
+        detections.append(found)
+    cal = calibrate_board(detections, board, floor=args.floor)
+    if report is not None:
+        write_text(report, report_text(cal, " ".join(["eetrack", *sys.argv[1:]])))
+    if kind == "pose2sim":
+        write_pose2sim_toml(out, cal.cameras, error_px=cal.bundle.rms)
+    else:
+        write_calibration_toml(out, cal.cameras, calibration_metadata(cal))
+    print("\n".join(summary_lines(cal)))
+    print(f"calibration ({kind}) written to {out}" + (f", report to {report}" if report else ""))
 
 
 def cmd_detect(args) -> None:
