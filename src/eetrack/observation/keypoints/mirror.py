@@ -57,6 +57,7 @@ from eetrack.observation.keypoints.triangulation import (
     MIN_LABELLED,
     MIN_VIEWS,
     SWAPS,
+    reprojection_errors,
     triangulate_points,
 )
 
@@ -128,13 +129,12 @@ def label_checks(joints: np.ndarray) -> np.ndarray:
 def _mean_error(points: np.ndarray, xy: np.ndarray, labelled: np.ndarray,
                 cameras: list[Camera], cap: float) -> np.ndarray:
     """Mean capped reprojection error of every hypothesis: points (H, J, 3), xy (H, C, J, 2)."""
-    H = xy.shape[0]
-    error = np.full(xy.shape[:3], cap)
-    for c, cam in enumerate(cameras):
-        pix, depth = cam.project(points.reshape(-1, 3), return_depth=True)
-        e = np.linalg.norm(pix.reshape(H, -1, 2) - xy[:, c], axis=-1)
-        ok = np.isfinite(e) & (depth.reshape(H, -1) > 0)
-        error[:, c][ok] = np.minimum(e[ok], cap)
+    H, C, n_joints = xy.shape[:3]
+    error, depth = reprojection_errors(points.reshape(-1, 3),
+                                       xy.transpose(1, 0, 2, 3).reshape(C, H * n_joints, 2),
+                                       cameras)
+    error = np.where(np.isfinite(error) & (depth > 0), np.minimum(error, cap), cap)
+    error = error.reshape(C, H, n_joints).transpose(1, 0, 2)
     return error[:, labelled].mean(axis=1) if labelled.any() else np.full(H, np.inf)
 
 

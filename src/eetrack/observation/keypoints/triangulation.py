@@ -53,6 +53,7 @@ __all__ = [
     "checked_detections",
     "labelled_joints",
     "relabelled",
+    "reprojection_errors",
     "triangulate_joints",
     "triangulate_points",
 ]
@@ -144,8 +145,8 @@ def checked_detections(xy, confidence, cameras, lead: int) -> tuple[np.ndarray, 
     return xy, confidence
 
 
-def _reprojection(points: np.ndarray, xy: np.ndarray,
-                  cameras: list[Camera]) -> tuple[np.ndarray, np.ndarray]:
+def reprojection_errors(points: np.ndarray, xy: np.ndarray,
+                       cameras: list[Camera]) -> tuple[np.ndarray, np.ndarray]:
     """Pixel errors (C, N) and depths (C, N) of points (N, 3) against detections (C, N, 2)."""
     error = np.empty(xy.shape[:2])
     depth = np.empty(xy.shape[:2])
@@ -223,7 +224,7 @@ def triangulate_points(xy, confidence, cameras: list[Camera],
 
     def solve(cols, views):  # points (n, 3) and errors (C, n) of columns cols from views (C, n)
         pts = _dlt(norm[:, cols], np.where(views, weight[:, cols], 0.0), proj)
-        err, depth = _reprojection(pts, xy[:, cols], cameras)
+        err, depth = reprojection_errors(pts, xy[:, cols], cameras)
         return pts, np.where((depth > 0) & np.isfinite(err), err, np.inf)
 
     def fits(err, views):  # every used view within the threshold (and in front of its camera)
