@@ -93,21 +93,21 @@ def fresh_copy(source: Path, target: Path) -> Path:
 def pose2sim_seconds(python: Path, seq_path: Path, project: Path, cores: int) -> tuple[float,
                                                                                         dict]:
     """Pose2Sim's triangulation and filtering of the keypoints in ``seq_path``, pinned."""
-    seq = SequenceFolder.open(seq_path)
-    keypoints = load_keypoints(seq_path / KEYPOINTS_FILE).most_confident_person()
+    with SequenceFolder.open(seq_path) as seq:
+        cameras = [c.scaled(1.0 / seq.image_scale) for c in seq.cameras]
+        fps, n_frames = seq.fps, seq.n_frames
     # keypoints2d.npz holds full-resolution pixels (docs/formats.md), as the calibration file
-    cameras = [c.scaled(1.0 / seq.image_scale) for c in seq.cameras]
+    keypoints = load_keypoints(seq_path / KEYPOINTS_FILE).most_confident_person()
     shutil.rmtree(project, ignore_errors=True)
     p2s.write_project(project, cameras, keypoints.xy, keypoints.confidence)
     distortion = any(np.any(c.dist != 0) for c in cameras)
     prefix, env = pinned(cores)
     start = time.perf_counter()
-    info = p2s.run_pose2sim(python, project, seq.fps, distortion, keypoints.layout,
+    info = p2s.run_pose2sim(python, project, fps, distortion, keypoints.layout,
                             prefix=prefix, env=env)
     seconds = time.perf_counter() - start
     _, filt = p2s.result_files(project)
-    joints = p2s.trc_joints(filt, info["skeleton_ids"], seq.fps, seq.n_frames, keypoints.layout)
-    seq.close()
+    joints = p2s.trc_joints(filt, info["skeleton_ids"], fps, n_frames, keypoints.layout)
     return seconds, {"joints": joints, "steps": info["seconds"]}
 
 
@@ -123,7 +123,8 @@ def route(name: str, source: Path, truth: np.ndarray, out: Path, python: Path,
     """Both routes on one sequence with ``cores`` cores: seconds per stage, errors."""
     work = out / f"{name}_{cores}core"
     seq_path = fresh_copy(source, work / "sequence")
-    n_frames = SequenceFolder.open(seq_path).n_frames
+    with SequenceFolder.open(seq_path) as seq:
+        n_frames = seq.n_frames
     detect = timed([*EETRACK, "detect", str(seq_path)], cores, work / "detect.log")
     track = timed([*EETRACK, "track", str(seq_path), "--out", str(work / "eetrack"),
                    "--init", "auto", "--no-figures", "--overwrite"], cores, work / "track.log")
@@ -172,7 +173,8 @@ def main() -> None:
     for name in args.sequences:
         folder = cmp.render(args.out / "sources" / f"{name}_{args.frames}f_{width}x{height}",
                             name, args.frames, (width, height))
-        sources.append((name, folder, SequenceFolder.open(folder).groundtruth.joints))
+        with SequenceFolder.open(folder) as seq:
+            sources.append((name, folder, seq.groundtruth.joints))
     if args.real:
         sources.append(real_source(args.data, args.out / "sources" / "balancing", args.frames))
     warm = sources[0][1]
