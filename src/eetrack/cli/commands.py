@@ -231,7 +231,8 @@ def cmd_detect(args) -> None:
                                  "keypoints); pass --overwrite to replace it, or give --out")
         start = time.perf_counter()
         try:
-            found = detect_sequence(seq, args.detector, scale=args.scale, progress=True)
+            found = detect_sequence(seq, args.detector, scale=args.scale, progress=True,
+                                    processes=None)
         except DetectorUnavailable as err:  # a missing package: exit 2, one line
             raise ValueError(str(err)) from None
         seconds = time.perf_counter() - start

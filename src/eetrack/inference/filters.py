@@ -461,6 +461,8 @@ def annealed_step(
     survival: float = 0.5,
     diffusion_decay: float | None = None,
     resample: str = "systematic",
+    coarse: LogLikelihood | None = None,
+    coarse_layers: int = 0,
 ) -> StepResult:
     """One frame of the annealed particle filter (Deutscher, Blake and Reid, 2000).
 
@@ -487,6 +489,13 @@ def annealed_step(
         ``sqrt(survival)``: Deutscher's rule, the covariance multiplied by the survival rate.
     resample : {"systematic", "stratified", "multinomial"}, default "systematic"
         Resampling scheme (:data:`RESAMPLERS`).
+    coarse : callable, optional
+        A cheaper approximation of ``log_likelihood`` (the same signature), used instead of it
+        in the first ``coarse_layers`` layers: a coarse-to-fine search, where the early
+        layers, whose diffusion is wide, only need to find the region of the mode.
+    coarse_layers : int, default 0
+        Layers weighted by ``coarse``; the last ``layers - coarse_layers`` use
+        ``log_likelihood``, so the returned weights are always the full likelihood's.
 
     Returns
     -------
@@ -497,6 +506,8 @@ def annealed_step(
     particles, logw = _check_particles(particles, logw)
     if layers < 1:
         raise ValueError(f"layers must be at least 1, got {layers}")
+    if not 0 <= coarse_layers < layers:
+        raise ValueError(f"coarse_layers must lie in [0, {layers}), got {coarse_layers}")
     decay = np.sqrt(survival) if diffusion_decay is None else diffusion_decay
     if not 0.0 < decay <= 1.0:
         raise ValueError(f"diffusion_decay must be in (0, 1], got {diffusion_decay}")
@@ -504,7 +515,8 @@ def annealed_step(
     x = _propagate(propagate, particles[resampler(logw, rng)], 1.0, rng)
     betas: list[float] = []
     for m in range(1, layers + 1):
-        loglik = _evaluate(log_likelihood, x)
+        loglik = _evaluate(coarse if coarse is not None and m <= coarse_layers
+                           else log_likelihood, x)
         beta = max(annealing_exponent(loglik, survival), betas[-1] if betas else 0.0)
         betas.append(beta)
         layer_logw = normalise_log_weights(beta * loglik)

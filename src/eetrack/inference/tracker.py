@@ -64,7 +64,11 @@ from eetrack.motion.random_walk import RandomWalk, RandomWalkConfig
 from eetrack.observation.image.chamfer import ChamferConfig
 from eetrack.observation.image.features import FeatureConfig, FeatureExtractor
 from eetrack.observation.image.image_model import ImageObservation
-from eetrack.observation.image.silhouette import SilhouetteConfig, interior_template
+from eetrack.observation.image.silhouette import (
+    INTERIOR_PER_PART,
+    SilhouetteConfig,
+    interior_template,
+)
 from eetrack.observation.keypoints.keypoint_term import (
     KeypointConfig,
     SubjectKeypoints,
@@ -94,6 +98,15 @@ class TrackConfig:
         Annealing layers of ``apf`` and ``ee`` (``pf`` uses one weighting per frame).
     survival : float
         Target survival rate of every annealing layer.
+    coarse_layers : int
+        The first ``coarse_layers`` annealing layers weight the particles with the image term
+        computed on thinned point sets (``coarse_density``); the later layers, where the
+        diffusion is small and the particles gather at the mode, with the full ones
+        (:func:`eetrack.inference.filters.annealed_step`). 0: every layer uses the full ones.
+    coarse_density : float
+        In (0, 1]: the coarse layers' share of every point set of the image term: the contour
+        template's samples, the image edge points of eq. (4), the silhouette's interior samples
+        and foreground points.
     seed : int
         Seed of the tracker's random generator.
     init : {"default", "groundtruth", "auto"}
@@ -123,6 +136,8 @@ class TrackConfig:
     particles: int = 0
     layers: int = 10
     survival: float = 0.5
+    coarse_layers: int = 0
+    coarse_density: float = 0.4
     seed: int = 0
     init: str = "default"
     start_frames: int = 30
@@ -144,7 +159,14 @@ class TrackConfig:
         if self.init not in ("default", *INIT_MODES):
             raise ValueError(f"init must be one of {('default', *INIT_MODES)}, got "
                              f"{self.init!r}")
-        check_fields(self, counts=("layers", "start_frames"), nonnegative=("particles", "seed"))
+        check_fields(self, counts=("layers", "start_frames"), probabilities=("coarse_density",),
+                     nonnegative=("particles", "seed", "coarse_layers"))
+        if self.coarse_density == 0:
+            raise ValueError("coarse_density must lie in (0, 1], got 0")
+        if self.coarse_layers >= self.layers:
+            raise ValueError(f"coarse_layers must be below layers ({self.layers}), got "
+                             f"{self.coarse_layers}: the last layer weights with the full "
+                             "template")
         if not 0.0 < self.survival <= 1.0:
             raise ValueError(f"survival must be in (0, 1], got {self.survival}")
         if self.resample not in filters.RESAMPLERS:
@@ -427,17 +449,29 @@ class _FrameLoop:
         self.extractor, self.rng, self.limbs, self.subject = extractor, rng, limbs, subject
         self.template = default_template(config.contour_density)
         self.interior = interior_template()
+        thin = config.coarse_density  # the coarse layers' point sets (TrackConfig.coarse_layers)
+        self.coarse = (default_template(config.contour_density * thin),
+                       interior_template(max(1, round(INTERIOR_PER_PART * thin))),
+                       dataclasses.replace(config.chamfer,
+                                           edge_points=round(config.chamfer.edge_points * thin)),
+                       dataclasses.replace(config.silhouette, foreground_points=round(
+                           config.silhouette.foreground_points * thin)))
         self.use_keypoints = subject is not None and config.keypoints.weight > 0
         self.recover = subject is not None and config.recovery.enabled
 
     def filter_step(self, particles: np.ndarray, logw: np.ndarray,
-                    posterior: FramePosterior) -> filters.StepResult:
-        """One step of the method's pose filter (annealed or SIR) weighted by ``posterior``."""
+                    posterior: FramePosterior, coarse: FramePosterior | None = None
+                    ) -> filters.StepResult:
+        """One step of the method's pose filter (annealed or SIR) weighted by ``posterior``.
+
+        ``coarse``: the posterior of the first ``coarse_layers`` layers (annealed methods).
+        """
         config = self.config
         if config.method in ANNEALED:
             return filters.annealed_step(particles, logw, self.model.propagate, posterior,
                                          self.rng, layers=config.layers,
-                                         survival=config.survival, resample=config.resample)
+                                         survival=config.survival, resample=config.resample,
+                                         coarse=coarse, coarse_layers=config.coarse_layers)
         return filters.sir_step(particles, logw, self.model.propagate, posterior, self.rng,
                                 resample=config.resample)
 
@@ -458,9 +492,16 @@ class _FrameLoop:
                                 state.pose_joints, seen)
         keypoint_terms = (seen,) if seen is not None and seen.active else ()
         posterior = FramePosterior(model.joints, (image, *keypoint_terms, *frame.terms))
-        step = self.filter_step(state.particles, state.logw, posterior)
+        coarse, coarse_image = None, None
+        if config.coarse_layers and config.method in ANNEALED:  # the same terms, fewer samples
+            template, interior, chamfer, silhouette = self.coarse
+            coarse_image = ImageObservation.for_frame(
+                cameras, self.shape, template, interior, feats, state.joints[-1], chamfer,
+                silhouette, config.features.max_distance_px)
+            coarse = FramePosterior(model.joints, (coarse_image, *keypoint_terms, *frame.terms))
+        step = self.filter_step(state.particles, state.logw, posterior, coarse)
         if self.recover:
-            step = self._recovered(t, state, step, posterior)
+            step = self._recovered(t, state, step, posterior, coarse)
         state.particles, state.logw = step.particles, step.logw
         state.poses.append(step.estimate)
         state.pose_joints = model.joints(step.estimate[None])[0]
@@ -468,10 +509,12 @@ class _FrameLoop:
                                               state.particles, state.logw))
         state.seconds.append(time.perf_counter() - start_time)
         state.limb_evaluations.append(frame.evaluations)
-        state.evaluations.append(image.evaluations + frame.evaluations)
+        state.evaluations.append(image.evaluations + frame.evaluations
+                                 + (coarse_image.evaluations if coarse_image else 0))
 
     def _recovered(self, t: int, state: RunState, step: filters.StepResult,
-                   posterior: FramePosterior) -> filters.StepResult:
+                   posterior: FramePosterior, coarse: FramePosterior | None = None
+                   ) -> filters.StepResult:
         """The step, or, where the subject is lost, the step again from a partly restarted filter.
 
         :mod:`eetrack.inference.recovery`; appends the frame's disagreement to ``state.health``.
@@ -484,7 +527,7 @@ class _FrameLoop:
             target, _ = complete_joints(subject.joints, subject.row(t), self.shape, estimate)
             step = self.filter_step(*reseed(state.particles, state.logw,
                                             model.initial_state(target),
-                                            config.recovery.reseed_fraction), posterior)
+                                            config.recovery.reseed_fraction), posterior, coarse)
             state.recovered.append(t)
         state.health.append(h)
         return step

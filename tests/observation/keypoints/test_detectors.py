@@ -112,6 +112,30 @@ def test_limb_joints_lie_on_the_projected_ground_truth(detections):
     assert (worst < TOLERANCE_PX).mean() >= 0.9, np.round(worst, 1)
 
 
+def test_cameras_detected_in_worker_processes_match_one_process(small_sequence):
+    # each camera's detector sees its own frames in order in either case: the same numbers
+    _mediapipe()
+    with SequenceFolder.open(small_sequence) as seq:
+        one = detect_sequence(seq, processes=1)
+        two = detect_sequence(seq, processes=2)
+    np.testing.assert_array_equal(two.keypoints.xy, one.keypoints.xy)
+    np.testing.assert_array_equal(two.keypoints.confidence, one.keypoints.confidence)
+    np.testing.assert_array_equal(two.masks.bits, one.masks.bits)
+    np.testing.assert_array_equal(two.masks.present, one.masks.present)
+    assert one.masks.present.mean() > 0.9  # masks were found, so the comparison says something
+
+
+def test_a_worker_that_cannot_read_its_camera_stops_the_detection(small_sequence, tmp_path):
+    _mediapipe()
+    broken = shutil.copytree(small_sequence, tmp_path / "broken")
+    with SequenceFolder.open(broken) as seq:
+        camera = seq.camera_names[1]
+        for image in sorted((broken / "images" / camera).iterdir())[5:]:
+            image.write_bytes(b"not an image")
+        with pytest.raises(ValueError, match=camera):
+            detect_sequence(seq, processes=2)
+
+
 def test_cli_writes_recorded_pixels_of_a_scaled_sequence(detections, small_sequence, tmp_path,
                                                           capsys):
     # the same sequence opened at half resolution (sequence.toml image_scale)

@@ -44,6 +44,7 @@ from eetrack.geometry.projection import ProjectedParts
 from eetrack.observation.image.point_grid import PointGrid, cell_range, point_grid
 
 __all__ = [
+    "INTERIOR_PER_PART",
     "InteriorTemplate",
     "SilhouetteConfig",
     "interior_arguments",
@@ -101,7 +102,11 @@ class InteriorTemplate:
     lateral: np.ndarray
 
 
-def interior_template(per_part: int = 5) -> InteriorTemplate:
+#: interior samples per part along the axis (each at three lateral offsets)
+INTERIOR_PER_PART = 5
+
+
+def interior_template(per_part: int = INTERIOR_PER_PART) -> InteriorTemplate:
     """``per_part`` positions along every axis, each at lateral offsets -0.6, 0 and 0.6."""
     t = (np.arange(per_part) + 0.5) / per_part
     lateral = np.array([-0.6, 0.0, 0.6])

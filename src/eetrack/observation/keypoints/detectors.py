@@ -43,12 +43,16 @@ Caveats:
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
+import queue
 import sys
 import warnings
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -214,10 +218,13 @@ class Detections:
 
 
 def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale: float = 1.0,
-                    progress: bool = False) -> Detections:
+                    progress: bool = False, processes: int | None = 1) -> Detections:
     """The 2D keypoints and person masks of every frame of every camera of a sequence.
 
-    Each camera gets its own detector, which sees that camera's frames in order. The keypoints are
+    Each camera gets its own detector, which sees that camera's frames in order, so the cameras
+    are independent: with ``processes`` above 1 they are detected in that many worker processes
+    at once (MediaPipe's graph keeps one core busy), with the same results as one after another.
+    The keypoints are
     pixels of the recorded resolution, as ``keypoints2d.npz`` holds them: a sequence opened at a
     ``sequence.toml image_scale`` is detected in its scaled frames and the results are scaled back
     (:attr:`SequenceFolder.keypoints <eetrack.io.sequence.SequenceFolder.keypoints>` scales them
@@ -234,7 +241,12 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
     scale : float
         Downscale factor in (0, 1] applied before detection (see :class:`BlazePoseDetector`).
     progress : bool
-        Show a progress bar per camera.
+        Show a progress bar (per camera, or over all cameras with several processes).
+    processes : int or None
+        Worker processes (at most one per camera); None: as many as the cameras, at most numba's
+        thread count (the cores a run uses, ``--threads`` or ``NUMBA_NUM_THREADS``); 1, the
+        default, detects in this process. Several are spawned: the calling script must guard
+        its main code with ``if __name__ == "__main__":``.
 
     Returns
     -------
@@ -254,32 +266,91 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
     """
     if detector not in DETECTORS:
         raise ValueError(f"unknown detector {detector!r} (known: {list(DETECTORS)})")
-    n_frames, n_cameras = sequence.n_frames, len(sequence.cameras)
-    xy = np.full((n_frames, n_cameras, 1, BlazePoseDetector.n_keypoints, 2), np.nan)
-    confidence = np.zeros(xy.shape[:-1])
+    if not 0 < scale <= 1:
+        raise ValueError(f"scale must lie in (0, 1], got {scale}")
+    _mediapipe_pose()  # DetectorUnavailable here, not in a worker
+    n_cameras = len(sequence.cameras)
+    processes = min(n_cameras, processes or numba.get_num_threads())
+    if processes > 1:
+        cameras = _in_processes(sequence, scale, processes, progress)
+    else:
+        cameras = [_camera_detections(sequence, c, scale, progress) for c in range(n_cameras)]
+    xy = np.stack([found[0] for found in cameras], axis=1)[:, :, None]  # (T, C, 1, 33, 2)
+    confidence = np.stack([found[1] for found in cameras], axis=1)[:, :, None]
+    masks = np.stack([found[2] for found in cameras], axis=1)
+    present = np.stack([found[3] for found in cameras], axis=1)
+    _check_found(sequence, confidence)
     factor = sequence.image_scale
     recorded = [tuple(round(v / factor) for v in cam.size) for cam in sequence.cameras]
-    w, h = mask_size_for(sequence.cameras[0].size)
-    masks = np.zeros((n_frames, n_cameras, h, w), dtype=bool)
-    present = np.zeros((n_frames, n_cameras), dtype=bool)
-    for c, name in enumerate(sequence.camera_names):
-        size = mask_size_for(sequence.cameras[c].size)
-        with BlazePoseDetector(scale) as blazepose:
-            for t in tqdm(range(n_frames), disable=not progress, desc=f"detecting ({name})",
-                          unit="frame"):
-                xy[t, c, 0], confidence[t, c, 0] = blazepose.detect(sequence.image(t, c))
-                if blazepose.mask is not None:
-                    # cameras of other sizes: their masks resized to the first camera's grid
-                    masks[t, c] = (blazepose.mask if size == (w, h) else cv2.resize(
-                        blazepose.mask.astype(np.uint8), (w, h),
-                        interpolation=cv2.INTER_NEAREST) > 0)
-                    present[t, c] = True
-    _check_found(sequence, confidence)
     keypoints = Keypoints2D(xy, confidence, LAYOUT, LAYOUTS[LAYOUT], sequence.camera_names,
                             detector)
     keypoints = keypoints.scaled(1 / factor) if factor != 1.0 else keypoints
     return Detections(keypoints, PersonMasks.from_masks(masks, present, recorded,
                                                         sequence.camera_names, detector))
+
+
+def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress: bool,
+                       done=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Camera ``c``'s keypoints (T, 33, 2), confidences (T, 33), masks (T, h, w), presence (T,).
+
+    The masks are on the first camera's grid (:func:`mask_size_for`); ``done``, a queue, gets
+    a 1 for every frame detected (the progress bar of :func:`_in_processes`).
+    """
+    n_frames = sequence.n_frames
+    xy = np.full((n_frames, BlazePoseDetector.n_keypoints, 2), np.nan)
+    confidence = np.zeros(xy.shape[:-1])
+    w, h = mask_size_for(sequence.cameras[0].size)
+    size = mask_size_for(sequence.cameras[c].size)
+    masks = np.zeros((n_frames, h, w), dtype=bool)
+    present = np.zeros(n_frames, dtype=bool)
+    with BlazePoseDetector(scale) as blazepose:
+        for t in tqdm(range(n_frames), disable=not progress,
+                      desc=f"detecting ({sequence.camera_names[c]})", unit="frame"):
+            xy[t], confidence[t] = blazepose.detect(sequence.image(t, c))
+            if blazepose.mask is not None:
+                # cameras of other sizes: their masks resized to the first camera's grid
+                masks[t] = (blazepose.mask if size == (w, h) else cv2.resize(
+                    blazepose.mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0)
+                present[t] = True
+            if done is not None:
+                done.put(1)
+    return xy, confidence, masks, present
+
+
+#: a worker process's progress queue (:func:`_in_processes` sets it in every worker)
+_PROGRESS = None
+
+
+def _start_worker(progress) -> None:
+    global _PROGRESS
+    _PROGRESS = progress
+
+
+def _worker(path, offsets, c: int, scale: float):
+    """:func:`_camera_detections` in a worker process, on the sequence folder reopened there."""
+    with SequenceFolder.open(path, offsets) as sequence:
+        return _camera_detections(sequence, c, scale, False, _PROGRESS)
+
+
+def _in_processes(sequence: SequenceFolder, scale: float, processes: int, progress: bool):
+    """:func:`_camera_detections` of every camera, in ``processes`` spawned worker processes.
+
+    Spawned, not forked (this process may run threads): a script that calls it must guard its
+    main code with ``if __name__ == "__main__":``, as for any ``multiprocessing`` pool.
+    """
+    context = multiprocessing.get_context("spawn")
+    n_cameras, total = len(sequence.cameras), len(sequence.cameras) * sequence.n_frames
+    done = context.Queue()
+    with ProcessPoolExecutor(processes, context, initializer=_start_worker,
+                             initargs=(done,)) as pool:
+        jobs = [pool.submit(_worker, sequence.path, sequence.time_offsets, c, scale)
+                for c in range(n_cameras)]
+        with tqdm(total=total, disable=not progress, unit="image",
+                  desc=f"detecting ({n_cameras} cameras, {processes} processes)") as bar:
+            while not all(job.done() for job in jobs):
+                with contextlib.suppress(queue.Empty):
+                    bar.update(done.get(timeout=0.5))
+        return [job.result() for job in jobs]
 
 
 def _check_found(sequence: SequenceFolder, confidence: np.ndarray) -> None:
@@ -298,11 +369,11 @@ def _check_found(sequence: SequenceFolder, confidence: np.ndarray) -> None:
 def detect_and_save(sequence: SequenceFolder, progress: bool = True) -> Keypoints2D:
     """Detect a sequence's keypoints and masks and save them into the sequence folder.
 
-    Runs :func:`detect_sequence` (MediaPipe), saves ``keypoints2d.npz`` and ``masks.npz`` (as
-    ``eetrack detect`` does) and returns the keypoints at the sequence's ``image_scale``, as
-    :attr:`SequenceFolder.keypoints` would; with ``progress``, a line on the standard error says
-    where they were saved. A sequence folder that cannot be written keeps the masks in memory for
-    this run (a warning says so).
+    Runs :func:`detect_sequence` (MediaPipe, the cameras in parallel processes), saves
+    ``keypoints2d.npz`` and ``masks.npz`` (as ``eetrack detect`` does) and returns the keypoints
+    at the sequence's ``image_scale``, as :attr:`SequenceFolder.keypoints` would; with
+    ``progress``, a line on the standard error says where they were saved. A sequence folder
+    that cannot be written keeps the masks in memory for this run (a warning says so).
 
     Raises
     ------
@@ -311,7 +382,7 @@ def detect_and_save(sequence: SequenceFolder, progress: bool = True) -> Keypoint
         nobody is found.
     """
     try:
-        found = detect_sequence(sequence, progress=progress)
+        found = detect_sequence(sequence, progress=progress, processes=None)
     except DetectorUnavailable as err:
         raise ValueError(f"{sequence.path} has no ground truth and no 2D keypoints to start "
                          f"from, and {err}; or give --keypoints (OpenPose/Pose2Sim JSON)") from None
