@@ -313,6 +313,36 @@ def test_annealed_step_keeps_betas_non_decreasing():
     assert result.ess / 200 < 0.5
 
 
+def test_coarse_layers_use_the_coarse_likelihood_first_and_end_on_the_full_one():
+    used = []
+
+    def counted(name, loglik):
+        def call(particles):
+            used.append(name)
+            return loglik(particles)
+        return call
+
+    full = gaussian_log_likelihood(np.full(4, 0.2), 0.05)
+    coarse = gaussian_log_likelihood(np.full(4, 0.25), 0.1)
+    start = np.zeros((100, 4))
+    result = annealed_step(start, np.zeros(100), random_walk(0.3), counted("full", full),
+                           np.random.default_rng(3), layers=5, coarse=counted("coarse", coarse),
+                           coarse_layers=3)
+    assert used == ["coarse"] * 3 + ["full"] * 2
+    # the final weights are the full likelihood's, tempered by the last exponent
+    expected = normalise_log_weights(result.betas[-1] * full(result.particles))
+    np.testing.assert_allclose(result.logw, expected)
+    # without coarse layers the step is the plain annealed step, draw for draw
+    plain = annealed_step(start, np.zeros(100), random_walk(0.3), full,
+                          np.random.default_rng(3), layers=5)
+    same = annealed_step(start, np.zeros(100), random_walk(0.3), full,
+                         np.random.default_rng(3), layers=5, coarse=coarse, coarse_layers=0)
+    np.testing.assert_array_equal(same.particles, plain.particles)
+    with pytest.raises(ValueError, match="coarse_layers"):
+        annealed_step(start, np.zeros(100), random_walk(0.3), full, np.random.default_rng(3),
+                      layers=5, coarse=coarse, coarse_layers=5)
+
+
 def test_annealing_beats_sir_at_equal_budget_in_high_dimension():
     dim, sigma, spread = 20, 0.05, 0.3
     sir_errors, apf_errors = [], []

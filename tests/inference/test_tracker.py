@@ -50,6 +50,31 @@ def test_pf_spends_its_budget_and_is_reproducible(small_sequence):
     assert not np.array_equal(a.joints, c.joints)
 
 
+def test_coarse_layers_at_full_density_are_the_full_layers(small_sequence, apf_run):
+    # thinning by 1 keeps every point set: the coarse layers compute the same likelihood
+    _, full = apf_run
+    config = dataclasses.replace(FAST, coarse_fraction=0.6, coarse_density=1.0)
+    assert config.n_coarse_layers == 3
+    with SequenceFolder.open(small_sequence) as seq:
+        same = track(seq, config, range(16))
+        thinned = track(seq, dataclasses.replace(config, coarse_density=0.4), range(16))
+    np.testing.assert_array_equal(same.joints, full.joints)
+    assert not np.array_equal(thinned.joints, full.joints)
+    # every layer is still one evaluation per particle and camera
+    assert np.all(thinned.evaluations_per_frame == 150 * 5 * 3)
+
+
+@pytest.mark.parametrize(("fields", "message"), [
+    ({"coarse_fraction": 1.0}, "coarse_fraction must lie in"),
+    ({"coarse_fraction": -0.1}, "coarse_fraction"),
+    ({"coarse_density": 0.0}, "coarse_density"),
+    ({"coarse_density": 1.5}, "coarse_density"),
+])
+def test_bad_coarse_layers_are_refused(fields, message):
+    with pytest.raises(ValueError, match=message):
+        TrackConfig(layers=5, **fields)
+
+
 def test_tracking_needs_ground_truth_at_the_first_frame(small_sequence, tmp_path):
     with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth

@@ -98,10 +98,11 @@ class TrackConfig:
         Annealing layers of ``apf`` and ``ee`` (``pf`` uses one weighting per frame).
     survival : float
         Target survival rate of every annealing layer.
-    coarse_layers : int
-        The first ``coarse_layers`` annealing layers weight the particles with the image term
+    coarse_fraction : float
+        In [0, 1): the share of the annealing layers, the first ones (``floor(coarse_fraction
+        * layers)``, :attr:`n_coarse_layers`), that weight the particles with the image term
         computed on thinned point sets (``coarse_density``); the later layers, where the
-        diffusion is small and the particles gather at the mode, with the full ones
+        diffusion is small and the particles gather at the mode, use the full ones
         (:func:`eetrack.inference.filters.annealed_step`). 0: every layer uses the full ones.
     coarse_density : float
         In (0, 1]: the coarse layers' share of every point set of the image term: the contour
@@ -136,7 +137,7 @@ class TrackConfig:
     particles: int = 0
     layers: int = 10
     survival: float = 0.5
-    coarse_layers: int = 0
+    coarse_fraction: float = 0.0
     coarse_density: float = 0.4
     seed: int = 0
     init: str = "default"
@@ -159,14 +160,13 @@ class TrackConfig:
         if self.init not in ("default", *INIT_MODES):
             raise ValueError(f"init must be one of {('default', *INIT_MODES)}, got "
                              f"{self.init!r}")
-        check_fields(self, counts=("layers", "start_frames"), probabilities=("coarse_density",),
-                     nonnegative=("particles", "seed", "coarse_layers"))
-        if self.coarse_density == 0:
-            raise ValueError("coarse_density must lie in (0, 1], got 0")
-        if self.coarse_layers >= self.layers:
-            raise ValueError(f"coarse_layers must be below layers ({self.layers}), got "
-                             f"{self.coarse_layers}: the last layer weights with the full "
-                             "template")
+        check_fields(self, counts=("layers", "start_frames"),
+                     nonnegative=("particles", "seed"))
+        if not 0.0 < self.coarse_density <= 1.0:
+            raise ValueError(f"coarse_density must lie in (0, 1], got {self.coarse_density}")
+        if not 0.0 <= self.coarse_fraction < 1.0:
+            raise ValueError(f"coarse_fraction must lie in [0, 1) (the last layer weights with "
+                             f"the full point sets), got {self.coarse_fraction}")
         if not 0.0 < self.survival <= 1.0:
             raise ValueError(f"survival must be in (0, 1], got {self.survival}")
         if self.resample not in filters.RESAMPLERS:
@@ -190,6 +190,11 @@ class TrackConfig:
     def n_layers(self) -> int:
         """Weightings of the pose particles per frame: ``layers`` for ``apf`` and ``ee``."""
         return 1 if self.method == "pf" else self.layers
+
+    @property
+    def n_coarse_layers(self) -> int:
+        """The annealing layers that weight with thinned point sets (``coarse_fraction``)."""
+        return int(self.coarse_fraction * self.layers) if self.method in ANNEALED else 0
 
     @property
     def limb_weightings(self) -> int:
@@ -449,7 +454,7 @@ class _FrameLoop:
         self.extractor, self.rng, self.limbs, self.subject = extractor, rng, limbs, subject
         self.template = default_template(config.contour_density)
         self.interior = interior_template()
-        thin = config.coarse_density  # the coarse layers' point sets (TrackConfig.coarse_layers)
+        thin = config.coarse_density  # the coarse layers' point sets (coarse_fraction)
         self.coarse = (default_template(config.contour_density * thin),
                        interior_template(max(1, round(INTERIOR_PER_PART * thin))),
                        dataclasses.replace(config.chamfer,
@@ -464,14 +469,14 @@ class _FrameLoop:
                     ) -> filters.StepResult:
         """One step of the method's pose filter (annealed or SIR) weighted by ``posterior``.
 
-        ``coarse``: the posterior of the first ``coarse_layers`` layers (annealed methods).
+        ``coarse``: the posterior of the first :attr:`TrackConfig.n_coarse_layers` layers.
         """
         config = self.config
         if config.method in ANNEALED:
             return filters.annealed_step(particles, logw, self.model.propagate, posterior,
                                          self.rng, layers=config.layers,
                                          survival=config.survival, resample=config.resample,
-                                         coarse=coarse, coarse_layers=config.coarse_layers)
+                                         coarse=coarse, coarse_layers=config.n_coarse_layers)
         return filters.sir_step(particles, logw, self.model.propagate, posterior, self.rng,
                                 resample=config.resample)
 
@@ -493,7 +498,7 @@ class _FrameLoop:
         keypoint_terms = (seen,) if seen is not None and seen.active else ()
         posterior = FramePosterior(model.joints, (image, *keypoint_terms, *frame.terms))
         coarse, coarse_image = None, None
-        if config.coarse_layers and config.method in ANNEALED:  # the same terms, fewer samples
+        if config.n_coarse_layers:  # the same terms, fewer samples
             template, interior, chamfer, silhouette = self.coarse
             coarse_image = ImageObservation.for_frame(
                 cameras, self.shape, template, interior, feats, state.joints[-1], chamfer,

@@ -322,8 +322,15 @@ _PROGRESS = None
 
 
 def _start_worker(progress) -> None:
+    """Set the worker's progress queue; its native standard error goes to /dev/null.
+
+    MediaPipe's graphs talk on the standard error when they start (the worker's own errors
+    reach the caller as exceptions, not as text).
+    """
     global _PROGRESS
     _PROGRESS = progress
+    with open(os.devnull, "wb") as null:
+        os.dup2(null.fileno(), 2)
 
 
 def _worker(path, offsets, c: int, scale: float):
