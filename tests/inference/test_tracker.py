@@ -50,18 +50,13 @@ def test_pf_spends_its_budget_and_is_reproducible(small_sequence):
     assert not np.array_equal(a.joints, c.joints)
 
 
-def test_coarse_layers_at_full_density_are_the_full_layers(small_sequence, apf_run):
-    # thinning by 1 keeps every point set: the coarse layers compute the same likelihood
-    _, full = apf_run
-    config = dataclasses.replace(FAST, coarse_fraction=0.6, coarse_density=1.0)
-    assert config.n_coarse_layers == 3
-    with SequenceFolder.open(small_sequence) as seq:
-        same = track(seq, config, range(16))
-        thinned = track(seq, dataclasses.replace(config, coarse_density=0.4), range(16))
-    np.testing.assert_array_equal(same.joints, full.joints)
-    assert not np.array_equal(thinned.joints, full.joints)
-    # every layer is still one evaluation per particle and camera
-    assert np.all(thinned.evaluations_per_frame == 150 * 5 * 3)
+def test_without_keypoints_every_layer_weights_with_the_full_point_sets():
+    # the paper's image-only setting keeps its template and its full layers
+    assert FAST.coarse_fraction > 0 and FAST.coarse_layers_for(False) == 0
+    assert FAST.coarse_layers_for(True) == int(FAST.coarse_fraction * 5)
+    assert FAST.contour_density_for(False) == 1.0 and FAST.contour_density_for(True) == 0.5
+    assert TrackConfig().particles_for(False) == 800 and TrackConfig().particles_for(True) < 800
+    assert TrackConfig(particles=123).particles_for(True) == 123
 
 
 @pytest.mark.parametrize(("fields", "message"), [

@@ -52,6 +52,24 @@ def gt_stature(gt):
     return BodyShape.from_joints(gt.joints[0]).stature_m
 
 
+def test_coarse_layers_at_full_density_are_the_full_layers(small_sequence, keypoints):
+    # thinning by 1 keeps every point set: the coarse layers compute the same likelihood
+    config = _config(coarse_fraction=0.0, init="auto")
+    with SequenceFolder.open(small_sequence) as seq:
+        full = track(seq, config, range(8), keypoints=keypoints)
+        same = track(seq, _config(coarse_fraction=0.5, coarse_density=1.0, init="auto"), range(8),
+                     keypoints=keypoints)
+        thinned = track(seq, _config(coarse_fraction=0.5, coarse_density=0.4, init="auto"),
+                        range(8), keypoints=keypoints)
+        gt = seq.groundtruth
+    np.testing.assert_array_equal(same.joints, full.joints)
+    assert not np.array_equal(thinned.joints, full.joints)
+    # every layer is still one evaluation per particle and camera; the keypoint runs' count
+    assert np.all(thinned.evaluations_per_frame == 150 * 4 * 3) and thinned.particles == 150
+    # and the thinned early layers still track (simulated keypoints: a few centimetres)
+    assert _errors(thinned, gt)[1:].mean() < _errors(full, gt)[1:].mean() + 15.0
+
+
 def test_default_start_uses_ground_truth_when_present(small_sequence, keypoints):
     with SequenceFolder.open(small_sequence) as seq:
         result = track(seq, _config(), range(0, 3), keypoints=keypoints)

@@ -45,6 +45,8 @@ from eetrack.inference.methods import (
     ANNEALED,
     DEFAULT_CONTOUR_DENSITY,
     DEFAULT_PARTICLES,
+    KEYPOINT_CONTOUR_DENSITY,
+    KEYPOINT_PARTICLES,
     METHODS,
 )
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
@@ -99,11 +101,13 @@ class TrackConfig:
     survival : float
         Target survival rate of every annealing layer.
     coarse_fraction : float
-        In [0, 1): the share of the annealing layers, the first ones (``floor(coarse_fraction
-        * layers)``, :attr:`n_coarse_layers`), that weight the particles with the image term
-        computed on thinned point sets (``coarse_density``); the later layers, where the
-        diffusion is small and the particles gather at the mode, use the full ones
-        (:func:`eetrack.inference.filters.annealed_step`). 0: every layer uses the full ones.
+        In [0, 1): where 2D keypoints weight the particles, the share of the annealing layers,
+        the first ones (``floor(coarse_fraction * layers)``, :meth:`coarse_layers_for`), that
+        weight the particles with the image term computed on thinned point sets
+        (``coarse_density``); the later layers, where the diffusion is small and the particles
+        gather at the mode, use the full ones (:func:`eetrack.inference.filters.annealed_step`).
+        0: every layer uses the full ones. Without keypoints every layer does (the thinned
+        image term alone lost the subject of a test render).
     coarse_density : float
         In (0, 1]: the coarse layers' share of every point set of the image term: the contour
         template's samples, the image edge points of eq. (4), the silhouette's interior samples
@@ -137,7 +141,7 @@ class TrackConfig:
     particles: int = 0
     layers: int = 10
     survival: float = 0.5
-    coarse_fraction: float = 0.0
+    coarse_fraction: float = 0.7
     coarse_density: float = 0.4
     seed: int = 0
     init: str = "default"
@@ -175,26 +179,50 @@ class TrackConfig:
 
     @property
     def n_particles(self) -> int:
-        """Pose particles per layer: ``particles``, or the method's default."""
+        """Pose particles per layer without 2D keypoints: ``particles``, or the method's default.
+
+        Where 2D keypoints weight the particles, :meth:`particles_for` gives the count.
+        """
         return self.particles or DEFAULT_PARTICLES[self.method]
+
+    def particles_for(self, keypoints: bool) -> int:
+        """Pose particles per layer: ``particles``, or the method's default for the run.
+
+        ``keypoints``: whether 2D keypoints weight the particles (the keypoint term is on),
+        which narrows the posterior (:data:`eetrack.inference.methods.KEYPOINT_PARTICLES`).
+        """
+        return self.particles or (KEYPOINT_PARTICLES if keypoints else DEFAULT_PARTICLES)[
+            self.method]
 
     @property
     def contour_density(self) -> float:
-        """Density of the pose filter's contour template.
+        """Density of the pose filter's contour template without 2D keypoints.
 
         ``chamfer.contour_density``, or the method's default (:data:`DEFAULT_CONTOUR_DENSITY`).
         """
-        return self.chamfer.contour_density or DEFAULT_CONTOUR_DENSITY[self.method]
+        return self.contour_density_for(False)
+
+    def contour_density_for(self, keypoints: bool) -> float:
+        """Density of the pose filter's contour template; ``keypoints`` as in :meth:`particles_for`.
+
+        ``chamfer.contour_density``, or the method's default
+        (:data:`eetrack.inference.methods.KEYPOINT_CONTOUR_DENSITY` with keypoints).
+        """
+        return self.chamfer.contour_density or (
+            KEYPOINT_CONTOUR_DENSITY if keypoints else DEFAULT_CONTOUR_DENSITY)[self.method]
 
     @property
     def n_layers(self) -> int:
         """Weightings of the pose particles per frame: ``layers`` for ``apf`` and ``ee``."""
         return 1 if self.method == "pf" else self.layers
 
-    @property
-    def n_coarse_layers(self) -> int:
-        """The annealing layers that weight with thinned point sets (``coarse_fraction``)."""
-        return int(self.coarse_fraction * self.layers) if self.method in ANNEALED else 0
+    def coarse_layers_for(self, keypoints: bool) -> int:
+        """The annealing layers that weight with thinned point sets (``coarse_fraction``).
+
+        ``keypoints`` as in :meth:`particles_for`: without them, none.
+        """
+        annealed = self.method in ANNEALED and keypoints
+        return int(self.coarse_fraction * self.layers) if annealed else 0
 
     @property
     def limb_weightings(self) -> int:
@@ -245,6 +273,8 @@ class TrackResult:
     refinement : dict or None
         What the offline refinement of ``joints`` did (:func:`eetrack.inference.refine.
         refine_trajectory`'s ``info``); None when it did not run.
+    particles : int
+        Pose particles per layer of the run (:meth:`TrackConfig.particles_for`).
     """
 
     frames: np.ndarray
@@ -264,6 +294,7 @@ class TrackResult:
     recovered_frames: list = field(default_factory=list)
     threads: int = 1
     refinement: dict | None = None
+    particles: int = 0
 
 
 def state_model(config: TrackConfig, shape: BodyShape, fps: float,
@@ -452,16 +483,18 @@ class _FrameLoop:
                  rng: np.random.Generator, limbs, subject: SubjectKeypoints | None):
         self.config, self.model, self.shape, self.cameras = config, model, shape, cameras
         self.extractor, self.rng, self.limbs, self.subject = extractor, rng, limbs, subject
-        self.template = default_template(config.contour_density)
+        self.use_keypoints = subject is not None and config.keypoints.weight > 0
+        density = config.contour_density_for(self.use_keypoints)
+        self.template = default_template(density)
         self.interior = interior_template()
+        self.coarse_layers = config.coarse_layers_for(self.use_keypoints)
         thin = config.coarse_density  # the coarse layers' point sets (coarse_fraction)
-        self.coarse = (default_template(config.contour_density * thin),
+        self.coarse = (default_template(density * thin),
                        interior_template(max(1, round(INTERIOR_PER_PART * thin))),
                        dataclasses.replace(config.chamfer,
                                            edge_points=round(config.chamfer.edge_points * thin)),
                        dataclasses.replace(config.silhouette, foreground_points=round(
                            config.silhouette.foreground_points * thin)))
-        self.use_keypoints = subject is not None and config.keypoints.weight > 0
         self.recover = subject is not None and config.recovery.enabled
 
     def filter_step(self, particles: np.ndarray, logw: np.ndarray,
@@ -469,14 +502,14 @@ class _FrameLoop:
                     ) -> filters.StepResult:
         """One step of the method's pose filter (annealed or SIR) weighted by ``posterior``.
 
-        ``coarse``: the posterior of the first :attr:`TrackConfig.n_coarse_layers` layers.
+        ``coarse``: the posterior of the first ``self.coarse_layers`` layers.
         """
         config = self.config
         if config.method in ANNEALED:
             return filters.annealed_step(particles, logw, self.model.propagate, posterior,
                                          self.rng, layers=config.layers,
                                          survival=config.survival, resample=config.resample,
-                                         coarse=coarse, coarse_layers=config.n_coarse_layers)
+                                         coarse=coarse, coarse_layers=self.coarse_layers)
         return filters.sir_step(particles, logw, self.model.propagate, posterior, self.rng,
                                 resample=config.resample)
 
@@ -498,7 +531,7 @@ class _FrameLoop:
         keypoint_terms = (seen,) if seen is not None and seen.active else ()
         posterior = FramePosterior(model.joints, (image, *keypoint_terms, *frame.terms))
         coarse, coarse_image = None, None
-        if config.n_coarse_layers:  # the same terms, fewer samples
+        if self.coarse_layers:  # the same terms, fewer samples
             template, interior, chamfer, silhouette = self.coarse
             coarse_image = ImageObservation.for_frame(
                 cameras, self.shape, template, interior, feats, state.joints[-1], chamfer,
@@ -552,7 +585,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         if config.features.foreground == "auto" and extractor.source is not None:
             extractor.choose_foreground(t0, _model_masks(model.joints(x0[None]), shape, cameras))
         rng = np.random.default_rng(config.seed)
-        P = config.n_particles
+        P = config.particles_for(subject is not None and config.keypoints.weight > 0)
         first = model.joints(x0[None])[0]
         # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
         state = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
@@ -578,6 +611,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            keypoints=None if subject is None else subject.report(),
                            health_mm=np.array(state.health) if loop.recover else None,
                            recovered_frames=state.recovered, threads=numba.get_num_threads(),
+                           particles=P,
                            **limbs.result_fields())
 
 
