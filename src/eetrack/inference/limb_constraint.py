@@ -247,7 +247,7 @@ class EndEffectorLoop:
         self.history, self.fused = list(state["history"]), list(state["fused"])
 
     def result_fields(self) -> dict:
-        """The ``ee`` fields of :class:`eetrack.inference.tracker.TrackResult`."""
+        """The ``ee`` fields of :class:`eetrack.inference.run_state.TrackResult`."""
         return {"limbs": np.array(self.history), "swaps": dict(self.tracker.swap_counts),
                 "limbs_fused": np.array(self.fused) if self.fused else None}
 
@@ -278,5 +278,5 @@ class NoLimbLoop:
         """Nothing to restore."""
 
     def result_fields(self) -> dict:
-        """No ``ee`` fields of :class:`eetrack.inference.tracker.TrackResult`."""
+        """No ``ee`` fields of :class:`eetrack.inference.run_state.TrackResult`."""
         return {}

@@ -1,4 +1,6 @@
-"""The state of a tracking run between two frames: what a checkpoint saves and restores by name.
+"""The state of a tracking run between two frames, and what the run returns.
+
+:class:`TrackResult` is the output of :func:`eetrack.inference.tracker.track`.
 
 :func:`eetrack.inference.tracker.track` keeps one :class:`RunState` and updates it every frame;
 :meth:`RunState.to_checkpoint` and :meth:`RunState.from_checkpoint` turn it (with the random
@@ -12,7 +14,9 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-__all__ = ["RunState"]
+from eetrack.geometry.body import BodyShape
+
+__all__ = ["RunState", "TrackResult"]
 
 
 @dataclass
@@ -68,3 +72,63 @@ class RunState:
         rng.bit_generator.state = saved["rng"]  # in place: the limb filters share it
         limbs.restore(saved["limbs"])
         return state
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """Output of :func:`track`.
+
+    Attributes
+    ----------
+    frames : ndarray of shape (T,) int
+        Sequence frame indices; the first is the initialisation frame.
+    poses : ndarray of shape (T, D)
+        Estimated states of the pose model (the 36-DOF pose for the random walk).
+    joints : ndarray of shape (T, 15, 3)
+        The output joints: the pose model's joints of ``poses``, or for ``ee`` with
+        ``endeffectors.fuse`` those fused with the end-effectors (:mod:`eetrack.inference.fusion`).
+    seconds_per_frame : ndarray of shape (T - 1,)
+    evaluations_per_frame : ndarray of shape (T - 1,) int
+        Image likelihood evaluations (particle x camera) per tracked frame, pose and limb
+        filters together.
+    limb_evaluations_per_frame : ndarray of shape (T - 1,) int
+        The part of them spent by the limb filters (``ee``; zeros otherwise).
+    shape : BodyShape
+    foreground : {"median", "mask"} or None
+        The foreground that gated the edges and fed the silhouette term (None: none).
+    limbs : ndarray of shape (T, 4, 2, 3) or None
+        ``ee``: the end-effector estimates (proximal and distal joint of l_forearm, r_forearm,
+        l_shin, r_shin; row 0 is the initial pose's).
+    swaps : dict of str to int
+        ``ee``: left/right swaps resolved per limb pair.
+    limbs_fused : ndarray of shape (T - 1, 4) bool or None
+        ``ee`` with ``endeffectors.fuse``: the frames in which each limb's estimate entered the
+        output (:func:`eetrack.inference.fusion.fuse_end_effectors`; False where it was too far
+        from the pose or unseen).
+    threads : int
+        numba threads the run used (cores, for ``seconds_per_frame``).
+    refinement : dict or None
+        What the offline refinement of ``joints`` did (:func:`eetrack.inference.refine.
+        refine_trajectory`'s ``info``); None when it did not run.
+    particles : int
+        Pose particles per layer of the run (:meth:`TrackConfig.particles_for`).
+    """
+
+    frames: np.ndarray
+    poses: np.ndarray
+    joints: np.ndarray
+    seconds_per_frame: np.ndarray
+    evaluations_per_frame: np.ndarray
+    limb_evaluations_per_frame: np.ndarray
+    shape: BodyShape
+    foreground: str | None
+    limbs: np.ndarray | None = None
+    swaps: dict = field(default_factory=dict)
+    limbs_fused: np.ndarray | None = None
+    start: dict = field(default_factory=dict)
+    keypoints: dict | None = None
+    health_mm: np.ndarray | None = None
+    recovered_frames: list = field(default_factory=list)
+    threads: int = 1
+    refinement: dict | None = None
+    particles: int = 0

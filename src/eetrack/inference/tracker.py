@@ -51,7 +51,7 @@ from eetrack.inference.methods import (
 )
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.refine import RefineConfig, refine_trajectory
-from eetrack.inference.run_state import RunState
+from eetrack.inference.run_state import RunState, TrackResult
 from eetrack.inference.start import (
     INIT_MODES,
     Start,
@@ -79,8 +79,7 @@ from eetrack.observation.keypoints.keypoint_term import (
 from eetrack.observation.limbs.appearance import appearance_from_frame, load_appearance
 from eetrack.threads import tracking_threads
 
-__all__ = ["FramePosterior", "TrackConfig", "TrackResult", "check_backend", "state_model",
-           "track"]
+__all__ = ["FramePosterior", "TrackConfig", "check_backend", "state_model", "track"]
 
 
 
@@ -235,66 +234,6 @@ class TrackConfig:
     def weightings_per_frame(self) -> int:
         """Particle weightings per frame, pose and limbs: the budget (times the cameras)."""
         return self.n_particles * self.n_layers + self.limb_weightings
-
-
-@dataclass(frozen=True)
-class TrackResult:
-    """Output of :func:`track`.
-
-    Attributes
-    ----------
-    frames : ndarray of shape (T,) int
-        Sequence frame indices; the first is the initialisation frame.
-    poses : ndarray of shape (T, D)
-        Estimated states of the pose model (the 36-DOF pose for the random walk).
-    joints : ndarray of shape (T, 15, 3)
-        The output joints: the pose model's joints of ``poses``, or for ``ee`` with
-        ``endeffectors.fuse`` those fused with the end-effectors (:mod:`eetrack.inference.fusion`).
-    seconds_per_frame : ndarray of shape (T - 1,)
-    evaluations_per_frame : ndarray of shape (T - 1,) int
-        Image likelihood evaluations (particle x camera) per tracked frame, pose and limb
-        filters together.
-    limb_evaluations_per_frame : ndarray of shape (T - 1,) int
-        The part of them spent by the limb filters (``ee``; zeros otherwise).
-    shape : BodyShape
-    foreground : {"median", "mask"} or None
-        The foreground that gated the edges and fed the silhouette term (None: none).
-    limbs : ndarray of shape (T, 4, 2, 3) or None
-        ``ee``: the end-effector estimates (proximal and distal joint of l_forearm, r_forearm,
-        l_shin, r_shin; row 0 is the initial pose's).
-    swaps : dict of str to int
-        ``ee``: left/right swaps resolved per limb pair.
-    limbs_fused : ndarray of shape (T - 1, 4) bool or None
-        ``ee`` with ``endeffectors.fuse``: the frames in which each limb's estimate entered the
-        output (:func:`eetrack.inference.fusion.fuse_end_effectors`; False where it was too far
-        from the pose or unseen).
-    threads : int
-        numba threads the run used (cores, for ``seconds_per_frame``).
-    refinement : dict or None
-        What the offline refinement of ``joints`` did (:func:`eetrack.inference.refine.
-        refine_trajectory`'s ``info``); None when it did not run.
-    particles : int
-        Pose particles per layer of the run (:meth:`TrackConfig.particles_for`).
-    """
-
-    frames: np.ndarray
-    poses: np.ndarray
-    joints: np.ndarray
-    seconds_per_frame: np.ndarray
-    evaluations_per_frame: np.ndarray
-    limb_evaluations_per_frame: np.ndarray
-    shape: BodyShape
-    foreground: str | None
-    limbs: np.ndarray | None = None
-    swaps: dict = field(default_factory=dict)
-    limbs_fused: np.ndarray | None = None
-    start: dict = field(default_factory=dict)
-    keypoints: dict | None = None
-    health_mm: np.ndarray | None = None
-    recovered_frames: list = field(default_factory=list)
-    threads: int = 1
-    refinement: dict | None = None
-    particles: int = 0
 
 
 def state_model(config: TrackConfig, shape: BodyShape, fps: float,

@@ -48,8 +48,9 @@ import numpy as np
 from eetrack.config.configfile import save_config, to_dict
 from eetrack.datasets.people_truth import PEOPLE_TRUTH_FILE, PeopleTruth
 from eetrack.geometry.body import JOINT_NAMES
+from eetrack.inference.run_state import TrackResult
 from eetrack.inference.start import first_rooted
-from eetrack.inference.tracker import TrackConfig, TrackResult, track
+from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.calibration import calibration_digest
 from eetrack.io.keypoints import Keypoints2D, load_keypoints, save_keypoints
 from eetrack.observation.keypoints.association import (

@@ -23,7 +23,8 @@ import numpy as np
 from eetrack.config.configfile import save_config, to_dict
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import LIMB_NAMES
-from eetrack.inference.tracker import TrackConfig, TrackResult
+from eetrack.inference.run_state import TrackResult
+from eetrack.inference.tracker import TrackConfig
 from eetrack.io.calibration import calibration_digest
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
