@@ -53,8 +53,9 @@ def test_pf_spends_its_budget_and_is_reproducible(small_sequence):
 def test_without_keypoints_every_layer_weights_with_the_full_point_sets():
     # the paper's image-only setting keeps its template and its full layers
     assert FAST.coarse_fraction > 0 and FAST.coarse_layers_for(False) == 0
-    assert FAST.coarse_layers_for(True) == int(FAST.coarse_fraction * 5)
-    assert FAST.contour_density_for(False) == 1.0 and FAST.contour_density_for(True) == 0.5
+    assert FAST.coarse_layers_for(True) == min(int(FAST.coarse_fraction * 5), 3)
+    # two full layers end every frame: two layers leave none for a coarse one
+    assert dataclasses.replace(FAST, layers=2).coarse_layers_for(True) == 0
     assert TrackConfig().particles_for(False) == 800 and TrackConfig().particles_for(True) < 800
     assert TrackConfig(particles=123).particles_for(True) == 123
 

@@ -45,7 +45,6 @@ from eetrack.inference.methods import (
     ANNEALED,
     DEFAULT_CONTOUR_DENSITY,
     DEFAULT_PARTICLES,
-    KEYPOINT_CONTOUR_DENSITY,
     KEYPOINT_PARTICLES,
     METHODS,
 )
@@ -101,7 +100,8 @@ class TrackConfig:
         Target survival rate of every annealing layer.
     coarse_fraction : float
         In [0, 1): where 2D keypoints weight the particles, the share of the annealing layers,
-        the first ones (``floor(coarse_fraction * layers)``, :meth:`coarse_layers_for`), that
+        the first ones (``floor(coarse_fraction * layers)``, at most ``layers - 2``,
+        :meth:`coarse_layers_for`), that
         weight the particles with the image term computed on thinned point sets
         (``coarse_density``); the later layers, where the diffusion is small and the particles
         gather at the mode, use the full ones (:func:`eetrack.inference.filters.annealed_step`).
@@ -141,7 +141,7 @@ class TrackConfig:
     layers: int = 10
     survival: float = 0.5
     coarse_fraction: float = 0.7
-    coarse_density: float = 0.4
+    coarse_density: float = 0.3
     seed: int = 0
     init: str = "default"
     start_frames: int = 30
@@ -195,20 +195,11 @@ class TrackConfig:
 
     @property
     def contour_density(self) -> float:
-        """Density of the pose filter's contour template without 2D keypoints.
+        """Density of the pose filter's contour template.
 
         ``chamfer.contour_density``, or the method's default (:data:`DEFAULT_CONTOUR_DENSITY`).
         """
-        return self.contour_density_for(False)
-
-    def contour_density_for(self, keypoints: bool) -> float:
-        """Density of the pose filter's contour template; ``keypoints`` as in :meth:`particles_for`.
-
-        ``chamfer.contour_density``, or the method's default
-        (:data:`eetrack.inference.methods.KEYPOINT_CONTOUR_DENSITY` with keypoints).
-        """
-        return self.chamfer.contour_density or (
-            KEYPOINT_CONTOUR_DENSITY if keypoints else DEFAULT_CONTOUR_DENSITY)[self.method]
+        return self.chamfer.contour_density or DEFAULT_CONTOUR_DENSITY[self.method]
 
     @property
     def n_layers(self) -> int:
@@ -218,10 +209,12 @@ class TrackConfig:
     def coarse_layers_for(self, keypoints: bool) -> int:
         """The annealing layers that weight with thinned point sets (``coarse_fraction``).
 
-        ``keypoints`` as in :meth:`particles_for`: without them, none.
+        ``floor(coarse_fraction * layers)``, leaving at least the last two layers on the full
+        point sets; ``keypoints`` as in :meth:`particles_for`: without them, none.
         """
-        annealed = self.method in ANNEALED and keypoints
-        return int(self.coarse_fraction * self.layers) if annealed else 0
+        if self.method not in ANNEALED or not keypoints:
+            return 0
+        return max(0, min(int(self.coarse_fraction * self.layers), self.layers - 2))
 
     @property
     def limb_weightings(self) -> int:
@@ -423,7 +416,7 @@ class _FrameLoop:
         self.config, self.model, self.shape, self.cameras = config, model, shape, cameras
         self.extractor, self.rng, self.limbs, self.subject = extractor, rng, limbs, subject
         self.use_keypoints = subject is not None and config.keypoints.weight > 0
-        density = config.contour_density_for(self.use_keypoints)
+        density = config.contour_density
         self.template = default_template(density)
         self.interior = interior_template()
         self.coarse_layers = config.coarse_layers_for(self.use_keypoints)
