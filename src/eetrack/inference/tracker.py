@@ -106,7 +106,8 @@ class TrackConfig:
         (``coarse_density``); the later layers, where the diffusion is small and the particles
         gather at the mode, use the full ones (:func:`eetrack.inference.filters.annealed_step`).
         0: every layer uses the full ones. Without keypoints every layer does (the thinned
-        image term alone lost the subject of a test render).
+        image term alone lost the subject of a test render), and so does every layer of ``pf``
+        and ``ee``.
     coarse_density : float
         In (0, 1]: the coarse layers' share of every point set of the image term: the contour
         template's samples, the image edge points of eq. (4), the silhouette's interior samples
@@ -210,9 +211,10 @@ class TrackConfig:
         """The annealing layers that weight with thinned point sets (``coarse_fraction``).
 
         ``floor(coarse_fraction * layers)``, leaving at least the last two layers on the full
-        point sets; ``keypoints`` as in :meth:`particles_for`: without them, none.
+        point sets; ``keypoints`` as in :meth:`particles_for`: without them, none. Only ``apf``
+        (``ee``, whose limb filters also guide its pose filter, was not measured with them).
         """
-        if self.method not in ANNEALED or not keypoints:
+        if self.method != "apf" or not keypoints:
             return 0
         return max(0, min(int(self.coarse_fraction * self.layers), self.layers - 2))
 
