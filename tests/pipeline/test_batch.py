@@ -160,3 +160,55 @@ def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(small_sequence,
     with pytest.raises(BatchError) as refused:  # unnamed configurations: no "(None)"
         plan_trials([tmp_path / "x" / "walk", tmp_path / "y" / "walk"], [(None, TrackConfig())])
     assert "None" not in str(refused.value) and "would both write walk:" in str(refused.value)
+
+
+@pytest.fixture
+def out_of_step(small_sequence, tmp_path):
+    """A copy of the small sequence with its own offsets file (cameras 2 and 3 read shifted)."""
+    import shutil
+
+    seq = shutil.copytree(small_sequence, tmp_path / "walk")
+    (seq / "offsets.toml").write_text("[offsets]\nC1 = 0.0\nC2 = 1.5\nC3 = -0.75\n")
+    return seq
+
+
+def test_each_sequence_is_tracked_with_its_own_offsets_file(out_of_step, single, scheduler,
+                                                            tmp_path):
+    (tmp_path / "apf.toml").write_text(CONFIGS["apf"])
+    config = ["--config", str(tmp_path / "apf.toml"), *RUN]
+    assert main(["track", str(out_of_step), "--out", str(tmp_path / "track"), "--offsets",
+                 str(out_of_step / "offsets.toml"), *config]) == 0
+    out = tmp_path / "batch"
+    args = ["batch", str(out_of_step), "--out", str(out), "--scheduler", scheduler,
+            "--offsets", "offsets.toml", "--configs", *config[1:]]
+    assert main(args) == 0
+    assert trials(out) == [("walk__apf", "complete")]
+    tracked = joints(out / "walk__apf")
+    assert np.array_equal(tracked, joints(tmp_path / "track"))  # as `track --offsets` does
+    assert not np.array_equal(tracked, single["apf"])  # and not as without the offsets
+    report = json.loads((out / "walk__apf" / "report.json").read_text())
+    assert report["time_offsets"]["offsets"] == {"C1": 0.0, "C2": 1.5, "C3": -0.75}
+
+    # other offsets: the complete run is not taken for the trial's result
+    (out_of_step / "offsets.toml").write_text("[offsets]\nC1 = 0.0\nC2 = 1.0\nC3 = -0.75\n")
+    with pytest.raises(SystemExit):
+        main(args)
+    row = json.loads((out / "batch.json").read_text())["trials"][0]
+    assert row["status"] == "failed" and "another time offsets" in row["error"]
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("offsets.toml", None, "no offsets file in the sequence folder"),
+    ("offsets.toml", "[offsets]\nC1 = 'late'\n", "must be numbers of frames"),
+    ("sub/offsets.toml", "", "not a path"),
+])
+def test_a_missing_or_bad_offsets_file_stops_the_batch_before_any_trial(
+        name, content, message, out_of_step, tmp_path, capsys):
+    if content is None:
+        (out_of_step / "offsets.toml").unlink()
+    elif content:
+        (out_of_step / "offsets.toml").write_text(content)
+    code = main(["batch", str(out_of_step), "--out", str(tmp_path / "out"), "--offsets", name])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and message in err and "\n" not in err
+    assert not (tmp_path / "out").exists()

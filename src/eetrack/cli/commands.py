@@ -430,7 +430,7 @@ def cmd_batch(args) -> None:
     if args.scheduler is None:  # local workers: this machine's GPU (a cluster's is not here)
         for _, config in configs:
             check_backend(config)
-    rows = run_batch(plan_trials(args.sequences, configs), Path(args.out),
+    rows = run_batch(plan_trials(args.sequences, configs, args.offsets), Path(args.out),
                      frames=partial(frame_range, args.frames), figures=not args.no_figures,
                      scheduler=args.scheduler, workers=args.workers, progress=True)
     print("\n".join(map(row_text, rows)), f"summary in {Path(args.out) / 'batch.md'}", sep="\n")

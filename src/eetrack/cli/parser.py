@@ -306,6 +306,9 @@ def _add_batch_command(sub) -> None:
                          help="processes of the local cluster (default: one per core)")
     p.add_argument("--configs", nargs="+",
                    help="TOML configuration files; every sequence runs under each")
+    p.add_argument("--offsets", metavar="NAME",
+                   help="every sequence's own time offsets file, by its name inside the sequence "
+                        "folder (offsets.toml from `eetrack sync SEQ --out SEQ/offsets.toml`)")
     _add_tracking_options(p)
     p.set_defaults(func=cmd_batch)
 

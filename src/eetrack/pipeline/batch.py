@@ -10,6 +10,11 @@ run needs it, the automatic start, checkpoints, the outputs), so its output fold
 seed the same ``joints.npz``. A trial always resumes from its checkpoint
 (``OUT/.<trial name>.checkpoint``) when an interrupted batch left one.
 
+With time offsets (``eetrack batch --offsets NAME``) every trial reads its sequence's own offsets
+file ``SEQ/NAME`` (written by ``eetrack sync SEQ --out SEQ/NAME``) as ``eetrack track --offsets``
+does; a sequence without that file, or with one that is not an offsets file, stops the batch
+before any trial starts, in one line that names it.
+
 A failed trial is recorded with its one-line error and does not stop the others. A trial whose
 folder already holds a complete run (``report.json`` ``"status": "complete"``) of the same
 sequence, configuration and frames is skipped, so an interrupted batch can be started again; a
@@ -41,6 +46,7 @@ from pathlib import Path
 from distributed import Client, LocalCluster, as_completed
 from tqdm import tqdm
 
+from eetrack.calibration.offsets import read_offsets
 from eetrack.config.configfile import to_dict
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.owned_folder import protected_reason
@@ -69,11 +75,14 @@ class Trial:
     config_name : str or None
         Name of the configuration (a TOML file's stem), or None for a batch of one
         configuration.
+    offsets : Path or None
+        The sequence's time offsets file (``eetrack track --offsets``), or None.
     """
 
     sequence: Path
     config: TrackConfig
     config_name: str | None = None
+    offsets: Path | None = None
 
     @property
     def name(self) -> str:
@@ -82,8 +91,8 @@ class Trial:
         return stem if self.config_name is None else f"{stem}__{self.config_name}"
 
 
-def plan_trials(sequences: Iterable, configs: Iterable[tuple[str | None, TrackConfig]]
-                ) -> list[Trial]:
+def plan_trials(sequences: Iterable, configs: Iterable[tuple[str | None, TrackConfig]],
+                offsets: str | None = None) -> list[Trial]:
     """Every sequence under every configuration.
 
     Parameters
@@ -92,6 +101,9 @@ def plan_trials(sequences: Iterable, configs: Iterable[tuple[str | None, TrackCo
         Sequence folders (they are opened by the tasks, not here).
     configs : iterable of (str or None, TrackConfig)
         Named configurations; a single one may be unnamed (None).
+    offsets : str, optional
+        The name of every sequence's time offsets file inside its folder (``offsets.toml``);
+        each is read here, so that a missing or broken one stops the batch before it starts.
 
     Returns
     -------
@@ -101,10 +113,12 @@ def plan_trials(sequences: Iterable, configs: Iterable[tuple[str | None, TrackCo
     Raises
     ------
     BatchError
-        If two trials would write the same output folder.
+        If two trials would write the same output folder, or a sequence's offsets file is
+        missing or not an offsets file.
     """
     configs = list(configs)
-    trials = [Trial(Path(s), config, name) for s in sequences for name, config in configs]
+    files = {Path(s): _offsets_file(Path(s), offsets) for s in sequences}
+    trials = [Trial(s, config, name, files[s]) for s in files for name, config in configs]
     seen: dict[str, Trial] = {}
     def named(trial: Trial) -> str:
         return str(trial.sequence) + ("" if trial.config_name is None
@@ -116,6 +130,24 @@ def plan_trials(sequences: Iterable, configs: Iterable[tuple[str | None, TrackCo
             raise BatchError(f"{named(other)} and {named(trial)} would both write {trial.name}: "
                              "sequence folders and configuration files need different names")
     return trials
+
+
+def _offsets_file(sequence: Path, name: str | None) -> Path | None:
+    """``sequence / name``, checked to be a readable offsets file (None without a name)."""
+    if name is None:
+        return None
+    if Path(name).name != name:
+        raise BatchError(f"--offsets {name}: give the name of the file inside every sequence "
+                         "folder (such as offsets.toml), not a path")
+    path = sequence / name
+    if not path.is_file():
+        raise BatchError(f"{path}: no offsets file in the sequence folder {sequence} (write it "
+                         f"with `eetrack sync {sequence} --out {path}`)")
+    try:
+        read_offsets(path)
+    except ValueError as err:
+        raise BatchError(str(err)) from None
+    return path
 
 
 def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None = None,
@@ -157,7 +189,8 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
                 raise BatchError(f"{folder}: holds no complete run (report.json); remove it to "
                                  "run the trial again")
             report = run_sequence(trial.sequence, trial.config, folder, frames=frames,
-                                  figures=figures, resume=True, progress=False)
+                                  figures=figures, resume=True, progress=False,
+                                  offsets=trial.offsets)
     except Exception as err:  # a failed trial is reported, the batch goes on
         return _record(trial, "failed", error=_error_line(err))
     return _record(trial, "complete", report)
@@ -274,7 +307,8 @@ def _client(scheduler: str | None, workers: int):
 
 def _absolute(trial: Trial) -> Trial:
     """The trial with an absolute sequence path (workers may run elsewhere)."""
-    return Trial(Path(os.path.abspath(trial.sequence)), trial.config, trial.config_name)
+    return Trial(Path(os.path.abspath(trial.sequence)), trial.config, trial.config_name,
+                 None if trial.offsets is None else Path(os.path.abspath(trial.offsets)))
 
 
 def _complete_report(folder: Path) -> dict | None:
@@ -290,7 +324,8 @@ def _other_run(report: dict, trial: Trial, frames: Callable[[int], range] | None
                ) -> str | None:
     """What differs between a complete run's report and the trial, or None if it is the trial.
 
-    Returns ``"sequence"``, ``"configuration"`` or ``"frame range"``. The frames asked for are
+    Returns ``"sequence"``, ``"configuration"``, ``"time offsets"`` or ``"frame range"``. The
+    offsets are the trial's offsets file as it is now. The frames asked for are
     found from the sequence's frame count in the report (``"sequence_frames"``; a report
     without it, or a ``--frames`` that does not parse for it, counts as another run).
     """
@@ -298,6 +333,13 @@ def _other_run(report: dict, trial: Trial, frames: Callable[[int], range] | None
         return "sequence"
     if report.get("configuration") != json.loads(json.dumps(to_dict(trial.config))):
         return "configuration"
+    recorded = _as_dict(report.get("time_offsets")).get("offsets") or {}
+    try:
+        wanted = {} if trial.offsets is None else read_offsets(trial.offsets)
+    except ValueError:
+        wanted = None
+    if recorded != wanted:
+        return "time offsets"
     n = report.get("sequence_frames")
     try:
         asked = None if n is None else list(range(n) if frames is None else frames(n))
