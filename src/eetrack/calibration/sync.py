@@ -18,10 +18,29 @@ both views see:
    weights per block of :data:`BLOCK_FRAMES`; the standard deviation of :data:`BOOTSTRAP` draws).
 
 A pair is used when both views share at least :data:`MIN_SHARED` confident joint detections at
-the offset found, the cost rises by at least :data:`MIN_CONTRAST` a frame away (there is motion
-to see) and the bootstrap puts the pair's offset within :data:`MAX_PAIR_SIGMA`. The offsets of
-all cameras are then the weighted least-squares solution of ``o_j - o_i = d_ij`` over the used
-pairs with ``o_ref = 0``, and the uncertainty of each is its standard deviation there.
+the offset found and the cost rises by at least :data:`MIN_CONTRAST` a frame away (there is
+motion to see). The pairs give first offsets: the weighted least-squares solution of
+``o_j - o_i = d_ij`` over the used pairs with ``o_ref = 0`` (weights one over the bootstrap
+uncertainty).
+
+4. refinement against the other views: a detector's keypoints lie off the joints differently in
+   every view (BlazePose's by a few centimetres, depending on the view and the pose), and along
+   the direction of motion such an offset looks like a time shift to a pair's epipolar cost.
+   Around the first offsets (rounded to whole frames, within :data:`REFINE_SPAN` frames) each
+   camera's offset is measured against the other cameras alone: their joints, at their current
+   offsets and with left/right labels made consistent once
+   (:func:`~eetrack.observation.keypoints.triangulation.triangulate_joints` at the first
+   offsets), are triangulated (linear,
+   :func:`~eetrack.observation.keypoints.triangulation.weighted_dlt`) and camera c's
+   interpolated joints are compared with their projections: per joint the median residual
+   over the frames (the view's constant bias) is taken off and the rest scored with
+   the Cauchy loss. Every camera is moved to the minimum of its cost (grid of
+   :data:`REFINE_STEP`, parabola) in :data:`REFINE_SWEEPS` sweeps, the offsets then referred to
+   the first camera again. Each camera's uncertainty is the bootstrap (as in step 3) of its last
+   minimum, combined with the first camera's.
+
+A camera whose pairs share too few detections or see no motion, or whose final uncertainty
+exceeds :data:`MAX_PAIR_SIGMA`, is refused.
 Unlike a cross-correlation of the keypoints' vertical speed
 (which needs no calibration and gives whole frames), the epipolar cost uses the calibration and
 every direction of motion, and resolves fractions of a frame.
@@ -39,7 +58,12 @@ from eetrack.geometry.body import J
 from eetrack.geometry.cameras import Camera
 from eetrack.io.frame_sources import own_frames
 from eetrack.io.keypoints import Keypoints2D, to_joints15
-from eetrack.observation.keypoints.triangulation import MIN_CONFIDENCE, SWAPS
+from eetrack.observation.keypoints.triangulation import (
+    MIN_CONFIDENCE,
+    SWAPS,
+    triangulate_joints,
+    weighted_dlt,
+)
 
 __all__ = ["SyncError", "SyncResult", "estimate_offsets", "pair_cost", "subject_joints"]
 
@@ -55,8 +79,13 @@ BOOTSTRAP, BLOCK_FRAMES = 40, 10
 MIN_SHARED = 100
 #: least rise of the mean loss one frame away from the minimum (no motion: no information)
 MIN_CONTRAST = 0.005
-#: the largest bootstrap uncertainty of a pair that is used, frames
+#: the largest uncertainty of a camera's offset that is accepted, frames
 MAX_PAIR_SIGMA = 0.5
+#: the refinement (step 4): half width of its search around the first offsets, its grid step
+#: and its sweeps over the cameras, frames
+REFINE_SPAN, REFINE_STEP, REFINE_SWEEPS = 2.0, 0.05, 3
+#: fewest residuals of a camera against the others' triangulation at a candidate offset
+MIN_REFINE = 50
 #: an uncertainty is never taken below this, frames (the weights of the combination)
 MIN_SIGMA = 0.02
 
@@ -109,20 +138,29 @@ def subject_joints(keypoints: Keypoints2D) -> tuple[np.ndarray, np.ndarray]:
     return np.where(seen[..., None], xy, np.nan), np.where(seen, confidence, 0.0)
 
 
-def _normalised(keypoints: Keypoints2D, cameras: list[Camera]) -> np.ndarray:
-    """The subject's joints as undistorted normalised points, smoothed, NaN where absent.
+def _normalised(xy: np.ndarray, cameras: list[Camera]) -> np.ndarray:
+    """Joints in pixels (T, C, 15, 2) as undistorted normalised points, smoothed, NaN kept.
 
     Returns
     -------
     ndarray of shape (T, C, 15, 2)
     """
-    xy, _ = subject_joints(keypoints)
     out = np.full(xy.shape, np.nan)
     for c, cam in enumerate(cameras):
         seen = np.isfinite(xy[:, c]).all(axis=-1)
         if seen.any():
             out[:, c][seen] = cam.undistort_pixels(xy[:, c][seen])
     return _smoothed(out)
+
+
+def _at(track: np.ndarray, offset: float, times: np.ndarray) -> np.ndarray:
+    """A camera's track (T, ...) at reference frames ``times``: its own time ``t - offset``.
+
+    Linear interpolation (:func:`eetrack.io.frame_sources.own_frames`), NaN outside its frames.
+    """
+    lo, hi, w, inside = own_frames(times, offset, track.shape[0])
+    w = w.reshape(-1, *([1] * (track.ndim - 1)))
+    return np.where(inside.reshape(w.shape), (1 - w) * track[lo] + w * track[hi], np.nan)
 
 
 def _smoothed(x: np.ndarray) -> np.ndarray:
@@ -181,14 +219,11 @@ def pair_cost(xa: np.ndarray, xb: np.ndarray, E: np.ndarray, focal_px: float, of
     count : ndarray of shape (T,)
         How many joints that is.
     """
-    T = xa.shape[0]
-    lo, hi, w, inside = own_frames(np.arange(T), offset, T)
-    wk = w[:, None, None]
-    moved = (1 - wk) * xb[lo] + wk * xb[hi]
+    moved = _at(xb, offset, np.arange(xa.shape[0]))
     options = []
     for labels in (np.arange(xa.shape[1]), SWAPS["all"]):
         other = moved[:, labels]
-        seen = inside[:, None] & np.isfinite(xa).all(axis=-1) & np.isfinite(other).all(axis=-1)
+        seen = np.isfinite(xa).all(axis=-1) & np.isfinite(other).all(axis=-1)
         e = _sampson_px(E, np.where(seen[..., None], xa, 0.0),
                         np.where(seen[..., None], other, 0.0), focal_px)
         options.append((np.where(seen, np.log1p((e / LOSS_SCALE_PX) ** 2), 0.0),
@@ -227,8 +262,6 @@ def _parabola_min(grid: np.ndarray, cost: np.ndarray) -> float:
 
 def _pair(xa, xb, E, focal_px, max_offset: int, rng: np.random.Generator) -> _Pair:
     """The offset ``o_b - o_a`` of one camera pair (module docstring, steps 1-3)."""
-    T = xa.shape[0]
-
     def mean_cost(offset: float) -> tuple[float, float]:
         loss, count = pair_cost(xa, xb, E, focal_px, offset)
         n = count.sum()
@@ -248,19 +281,126 @@ def _pair(xa, xb, E, focal_px, max_offset: int, rng: np.random.Generator) -> _Pa
     best = _parabola_min(grid, fine)
     at_best, shared = mean_cost(best)
     contrast = min(mean_cost(best - 1)[0], mean_cost(best + 1)[0]) - at_best
-    blocks = np.arange(T) // BLOCK_FRAMES
+    return _Pair(best, _bootstrap_sigma(grid, sums, counts, rng), int(shared), float(contrast))
+
+
+def _bootstrap_sigma(grid: np.ndarray, sums: np.ndarray, counts: np.ndarray,
+                     rng: np.random.Generator) -> float:
+    """The spread of a cost's minimum over frames resampled in blocks (step 3).
+
+    ``sums`` and ``counts`` (G, N) are the summed loss and count per grid offset and frame; each
+    of :data:`BOOTSTRAP` draws weighs blocks of :data:`BLOCK_FRAMES` frames by exponential
+    weights (a Bayesian bootstrap). Returns their standard deviation, at least
+    :data:`MIN_SIGMA`.
+    """
+    blocks = np.arange(sums.shape[1]) // BLOCK_FRAMES
     draws = []
     for _ in range(BOOTSTRAP):
-        weight = rng.exponential(1.0, blocks.max() + 1)[blocks]  # Bayesian bootstrap
+        weight = rng.exponential(1.0, blocks.max() + 1)[blocks]
         n = counts @ weight
         draws.append(_parabola_min(grid, np.where(n > 0, (sums @ weight) / np.maximum(n, 1e-12),
                                                   np.nan)))
-    return _Pair(best, max(float(np.std(draws)), MIN_SIGMA), int(shared), float(contrast))
+    return max(float(np.std(draws)), MIN_SIGMA)
+
+
+# ------------------------------------------------------------------------------- refinement
+def _labelled(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera],
+              offsets: np.ndarray) -> np.ndarray:
+    """The joints (T, C, 15, 2) with left/right labels made consistent across the views.
+
+    Per reference frame t the views' joints at ``offsets`` are triangulated
+    (:func:`~eetrack.observation.keypoints.triangulation.triangulate_joints`); a view's swap
+    is applied to its own frame nearest ``t - o_c``, and its outlying joints there are removed.
+    """
+    T, C = xy.shape[:2]
+    times = np.arange(T)
+    at_ref = np.stack([_at(xy[:, c], offsets[c], times) for c in range(C)], axis=1)
+    conf = np.nan_to_num(np.stack([_at(confidence[:, c], offsets[c], times)
+                                   for c in range(C)], axis=1))
+    out = xy.copy()
+    for t in range(T):
+        tri = triangulate_joints(at_ref[t], conf[t], cameras)
+        own = np.round(t - offsets).astype(np.int64)
+        for c, kind in tri.swapped:
+            if 0 <= own[c] < T:
+                out[own[c], c] = xy[own[c], c, SWAPS[kind]]
+        outlier = ~tri.used & (tri.n_views > 0)[None, :]
+        for c in np.flatnonzero(outlier.any(axis=1)):
+            if 0 <= own[c] < T:
+                out[own[c], c, outlier[c]] = np.nan
+    return out
+
+
+def _others_points(x: np.ndarray, cameras: list[Camera], offsets: np.ndarray,
+                   times: np.ndarray, c: int) -> np.ndarray:
+    """The joints (N, 15, 3) at reference frames ``times`` triangulated without camera c.
+
+    ``x`` (T, C, 15, 2) are normalised points; a joint fewer than two other views see is NaN.
+    """
+    others = [k for k in range(len(cameras)) if k != c]
+    obs = np.stack([_at(x[:, k], offsets[k], times) for k in others])  # (C - 1, N, 15, 2)
+    seen = np.isfinite(obs).all(axis=-1)
+    enough = seen.sum(axis=0) >= 2
+    proj = np.stack([np.hstack([cameras[k].R, cameras[k].t[:, None]]) for k in others])
+    points = weighted_dlt(np.where(seen[..., None], obs, 0.0).reshape(len(others), -1, 2),
+                          (seen & enough).reshape(len(others), -1).astype(np.float64), proj)
+    return np.where(enough.reshape(-1, 1), points, np.nan).reshape(*enough.shape, 3)
+
+
+def _camera_loss(track: np.ndarray, camera: Camera, offset: float, times: np.ndarray,
+                 points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame of ``times`` the loss and count of one camera's joints against ``points``.
+
+    ``track`` (T, 15, 2) is the camera's normalised joints, taken at its own ``t - offset``;
+    the pixel residuals to the projections of ``points`` (N, 15, 3) less their median per
+    joint (the view's constant bias) are scored with the Cauchy loss (step 4).
+    """
+    local = points @ camera.R.T + camera.t
+    error = (_at(track, offset, times) - local[..., :2] / local[..., 2:3]) * camera.focal_px
+    seen = np.isfinite(error).all(axis=-1)
+    some = seen.any(axis=0)
+    bias = np.zeros((error.shape[1], 2))
+    bias[some] = np.nanmedian(error[:, some], axis=0)
+    distance = np.linalg.norm(error - bias, axis=-1)
+    return (np.where(seen, np.log1p((distance / LOSS_SCALE_PX) ** 2), 0.0).sum(axis=1),
+            seen.sum(axis=1).astype(np.float64))
+
+
+def _refined(x: np.ndarray, cameras: list[Camera], first: np.ndarray,
+             rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+    """Step 4: the offsets (C,) and their uncertainties (C,), or None without common frames.
+
+    ``x`` (T, C, 15, 2) are the labelled normalised joints, ``first`` the pairs' offsets.
+    """
+    T, C = x.shape[:2]
+    centre = np.round(first)
+    grid = np.arange(-REFINE_SPAN, REFINE_SPAN + REFINE_STEP / 2, REFINE_STEP)
+    lo = int(np.ceil(max(0.0, centre.max() + REFINE_SPAN))) + 1
+    hi = T - 2 - int(np.ceil(max(0.0, REFINE_SPAN - centre.min())))
+    times = np.arange(lo, hi)
+    if len(times) < 2 * BLOCK_FRAMES:
+        return None
+    offsets, sigma = centre.copy(), np.full(C, np.inf)
+    for _ in range(REFINE_SWEEPS):
+        moved = offsets.copy()
+        for c in range(C):
+            points = _others_points(x, cameras, offsets, times, c)
+            sums, counts = (np.array(v) for v in zip(*(
+                _camera_loss(x[:, c], cameras[c], centre[c] + g, times, points) for g in grid),
+                strict=True))  # (G, N) each
+            n = counts.sum(axis=1)
+            cost = np.where(n >= MIN_REFINE, sums.sum(axis=1) / np.maximum(n, 1), np.nan)
+            if np.isfinite(cost).any():
+                moved[c] = _parabola_min(centre[c] + grid, cost)
+                sigma[c] = _bootstrap_sigma(centre[c] + grid, sums, counts, rng)
+        offsets = moved - moved[0]
+    relative = np.concatenate([[0.0], np.hypot(sigma[1:], sigma[0])])
+    return offsets, relative
 
 
 # ------------------------------------------------------------------------------------ combine
 def _combine(pairs: dict[tuple[int, int], _Pair], n_cameras: int
-             ) -> tuple[np.ndarray, np.ndarray, dict[tuple[int, int], float]]:
+             ) -> tuple[np.ndarray, np.ndarray]:
     """Offsets with ``o_0 = 0`` from ``o_j - o_i = d_ij`` (weighted least squares)."""
     rows, values, weights = [], [], []
     for (i, j), p in pairs.items():
@@ -275,8 +415,7 @@ def _combine(pairs: dict[tuple[int, int], _Pair], n_cameras: int
     covariance = np.linalg.pinv(A.T @ A)
     offsets = np.concatenate([[0.0], solution])
     sigma = np.concatenate([[0.0], np.sqrt(np.maximum(np.diag(covariance), 0.0))])
-    residuals = {(i, j): float(offsets[j] - offsets[i] - p.offset) for (i, j), p in pairs.items()}
-    return offsets, sigma, residuals
+    return offsets, sigma
 
 
 def _connected(pairs, n_cameras: int) -> set[int]:
@@ -292,7 +431,7 @@ def _connected(pairs, n_cameras: int) -> set[int]:
 
 
 def _refusal(names, unreached: list[int], tried: dict[tuple[int, int], _Pair]) -> SyncError:
-    """One line: which cameras could not be synchronised, and why."""
+    """One line: which cameras no informative pair links to the others, and why."""
     reasons = []
     for c in unreached:
         mine = [p for (i, j), p in tried.items() if c in (i, j)]
@@ -300,15 +439,18 @@ def _refusal(names, unreached: list[int], tried: dict[tuple[int, int], _Pair]) -
         if shared < MIN_SHARED:
             reasons.append(f"camera {names[c]!r}: too few valid keypoints shared with another "
                            f"camera ({shared} joint detections at best, need {MIN_SHARED})")
-        elif max(p.contrast for p in mine) < MIN_CONTRAST:
+        else:
             reasons.append(f"camera {names[c]!r}: too little motion (the epipolar cost changes "
                            f"by at most {max(p.contrast for p in mine):.3f} a frame away, need "
                            f"{MIN_CONTRAST})")
-        else:
-            reasons.append(f"camera {names[c]!r}: too little motion to tell the offset (+- "
-                           f"{min(p.sigma for p in mine):.2f} frames at best, need "
-                           f"{MAX_PAIR_SIGMA})")
     return SyncError("cannot synchronise: " + "; ".join(reasons))
+
+
+def _uncertain(names, sigma: np.ndarray) -> SyncError | None:
+    """One line naming the cameras whose offsets are too uncertain, or None."""
+    reasons = [f"camera {names[c]!r}: too little motion to tell the offset (+- {sigma[c]:.2f} "
+               f"frames, need {MAX_PAIR_SIGMA})" for c in np.flatnonzero(sigma > MAX_PAIR_SIGMA)]
+    return SyncError("cannot synchronise: " + "; ".join(reasons)) if reasons else None
 
 
 def estimate_offsets(keypoints: Keypoints2D, cameras: list[Camera], max_offset: int,
@@ -334,8 +476,8 @@ def estimate_offsets(keypoints: Keypoints2D, cameras: list[Camera], max_offset: 
     Raises
     ------
     SyncError
-        Naming the cameras that share too few keypoints with the others or see too little
-        motion.
+        Naming the cameras that share too few keypoints with the others, see too little
+        motion or whose offset stays uncertain.
     """
     names = [c.name for c in cameras]
     if len(cameras) < 2:
@@ -343,18 +485,26 @@ def estimate_offsets(keypoints: Keypoints2D, cameras: list[Camera], max_offset: 
     if not 0 <= max_offset < keypoints.n_frames - 1:
         raise SyncError(f"the largest offset searched ({max_offset} frames) must be below the "
                         f"{keypoints.n_frames} frames of the keypoints less one")
-    x = _normalised(keypoints, cameras)
+    xy, confidence = subject_joints(keypoints)
+    x = _normalised(xy, cameras)
     tried = {}
     for i, j in combinations(range(len(cameras)), 2):
         focal = 0.5 * (cameras[i].focal_px + cameras[j].focal_px)
         tried[i, j] = _pair(x[:, i], x[:, j], _essential(cameras[i], cameras[j]), focal,
                             max_offset, rng)
-    used = {k: p for k, p in tried.items()
-            if p.shared >= MIN_SHARED and p.contrast >= MIN_CONTRAST and p.sigma <= MAX_PAIR_SIGMA}
+    used = {k: p for k, p in tried.items() if p.shared >= MIN_SHARED
+            and p.contrast >= MIN_CONTRAST and np.isfinite(p.sigma)}
     reached = _connected(used, len(cameras))
     if len(reached) < len(cameras):
         raise _refusal(names, sorted(set(range(len(cameras))) - reached), tried)
-    offsets, sigma, residuals = _combine(used, len(cameras))
+    offsets, sigma = _combine(used, len(cameras))
+    refined = _refined(_normalised(_labelled(xy, confidence, cameras, offsets), cameras),
+                       cameras, offsets, rng)
+    if refined is not None:
+        offsets, sigma = refined
+    if (refusal := _uncertain(names, sigma)) is not None:
+        raise refusal
+    residuals = {(i, j): float(offsets[j] - offsets[i] - p.offset) for (i, j), p in used.items()}
     pairs = {f"{names[i]}-{names[j]}": {
         "offset": round(p.offset, 4), "uncertainty": round(p.sigma, 4),
         "shared_detections": p.shared, "residual": round(residuals[i, j], 4)}

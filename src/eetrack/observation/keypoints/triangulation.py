@@ -56,6 +56,7 @@ __all__ = [
     "reprojection_errors",
     "triangulate_joints",
     "triangulate_points",
+    "weighted_dlt",
 ]
 
 #: detections below this confidence are ignored
@@ -167,7 +168,7 @@ def _rms(error: np.ndarray, used: np.ndarray) -> np.ndarray:
     return np.sqrt((np.where(used, error, 0.0) ** 2).sum(axis=0) / np.maximum(n, 1))
 
 
-def _dlt(norm: np.ndarray, weight: np.ndarray, proj: np.ndarray) -> np.ndarray:
+def weighted_dlt(norm: np.ndarray, weight: np.ndarray, proj: np.ndarray) -> np.ndarray:
     """Weighted linear triangulation, points (N, 3) (NaN at infinity).
 
     ``norm`` (C, N, 2) are undistorted normalised image coordinates (finite everywhere),
@@ -223,7 +224,7 @@ def triangulate_points(xy, confidence, cameras: list[Camera],
     used = usable & (usable.sum(axis=0) >= min_views)
 
     def solve(cols, views):  # points (n, 3) and errors (C, n) of columns cols from views (C, n)
-        pts = _dlt(norm[:, cols], np.where(views, weight[:, cols], 0.0), proj)
+        pts = weighted_dlt(norm[:, cols], np.where(views, weight[:, cols], 0.0), proj)
         err, depth = reprojection_errors(pts, xy[:, cols], cameras)
         return pts, np.where((depth > 0) & np.isfinite(err), err, np.inf)
 
