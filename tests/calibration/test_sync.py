@@ -8,6 +8,7 @@ exactly; the simulated detector projects the joints with pixel noise.
 import numpy as np
 import pytest
 
+from eetrack.calibration import sync
 from eetrack.calibration.offsets import OffsetsError, read_offsets, write_offsets
 from eetrack.calibration.sync import SyncError, estimate_offsets
 from eetrack.synthetic.sequences import default_cameras, shifted_walk
@@ -31,6 +32,25 @@ def test_offsets_within_half_a_frame(seed, truth):
     assert np.abs(result.offsets - truth).max() < 0.5, result.offsets
     assert np.isfinite(result.uncertainty).all() and (result.uncertainty[1:] > 0).all()
     assert len(result.pairs) >= 3  # enough pairs to link every camera to the first
+
+
+def test_a_constant_keypoint_bias_of_every_view_does_not_move_the_offsets(monkeypatch):
+    """Keypoints 4 px off the joints, differently per view and joint (a detector's bias).
+
+    Along the direction of motion such a bias looks like a time shift to the epipolar cost of a
+    pair: the pairs alone are off by more than half a frame; the refinement against the other
+    views, which takes each view's constant bias off, is not.
+    """
+    truth = CASES[0][1]
+    keypoints, cameras = walk_keypoints(0, truth)
+    bias = np.random.default_rng(7).normal(0, 4.0, (1, *keypoints.xy.shape[1:]))
+    biased = type(keypoints)(keypoints.xy + bias, keypoints.confidence, keypoints.layout,
+                             keypoints.names, keypoints.camera_names, keypoints.detector)
+    result = estimate_offsets(biased, cameras, 10, np.random.default_rng(0))
+    assert np.abs(result.offsets - truth).max() < 0.5, result.offsets
+    monkeypatch.setattr(sync, "_refined", lambda *args: None)  # the pairs' offsets only
+    pairs_only = estimate_offsets(biased, cameras, 10, np.random.default_rng(0))
+    assert np.abs(pairs_only.offsets - truth).max() > 0.5, pairs_only.offsets
 
 
 def test_the_reference_is_the_first_camera():

@@ -26,7 +26,8 @@ uncertainty).
 4. refinement against the other views: a detector's keypoints lie off the joints differently in
    every view (BlazePose's by a few centimetres, depending on the view and the pose), and along
    the direction of motion such an offset looks like a time shift to a pair's epipolar cost.
-   Around the first offsets (rounded to whole frames, within :data:`REFINE_SPAN` frames) each
+   With at least :data:`REFINE_CAMERAS` cameras and :data:`REFINE_FRAMES` frames that all of
+   them see, around the first offsets (rounded to whole frames, within :data:`REFINE_SPAN`) each
    camera's offset is measured against the other cameras alone: their joints, at their current
    offsets and with left/right labels made consistent once
    (:func:`~eetrack.observation.keypoints.triangulation.triangulate_joints` at the first
@@ -40,7 +41,7 @@ uncertainty).
    minimum, combined with the first camera's.
 
 A camera whose pairs share too few detections or see no motion, or whose final uncertainty
-exceeds :data:`MAX_PAIR_SIGMA`, is refused.
+exceeds :data:`MAX_SIGMA`, is refused.
 Unlike a cross-correlation of the keypoints' vertical speed
 (which needs no calibration and gives whole frames), the epipolar cost uses the calibration and
 every direction of motion, and resolves fractions of a frame.
@@ -80,12 +81,16 @@ MIN_SHARED = 100
 #: least rise of the mean loss one frame away from the minimum (no motion: no information)
 MIN_CONTRAST = 0.005
 #: the largest uncertainty of a camera's offset that is accepted, frames
-MAX_PAIR_SIGMA = 0.5
+MAX_SIGMA = 1.0
 #: the refinement (step 4): half width of its search around the first offsets, its grid step
 #: and its sweeps over the cameras, frames
 REFINE_SPAN, REFINE_STEP, REFINE_SWEEPS = 2.0, 0.05, 3
 #: fewest residuals of a camera against the others' triangulation at a candidate offset
 MIN_REFINE = 50
+#: the refinement needs this many cameras (each measured against at least three others) and
+#: reference frames that every camera sees at every candidate offset: with fewer, the constant
+#: bias it takes off would also take most of the motion's information
+REFINE_CAMERAS, REFINE_FRAMES = 4, 60
 #: an uncertainty is never taken below this, frames (the weights of the combination)
 MIN_SIGMA = 0.02
 
@@ -368,7 +373,7 @@ def _camera_loss(track: np.ndarray, camera: Camera, offset: float, times: np.nda
 
 def _refined(x: np.ndarray, cameras: list[Camera], first: np.ndarray,
              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-    """Step 4: the offsets (C,) and their uncertainties (C,), or None without common frames.
+    """Step 4: the offsets (C,) and uncertainties (C,); None for too few cameras or frames.
 
     ``x`` (T, C, 15, 2) are the labelled normalised joints, ``first`` the pairs' offsets.
     """
@@ -378,7 +383,7 @@ def _refined(x: np.ndarray, cameras: list[Camera], first: np.ndarray,
     lo = int(np.ceil(max(0.0, centre.max() + REFINE_SPAN))) + 1
     hi = T - 2 - int(np.ceil(max(0.0, REFINE_SPAN - centre.min())))
     times = np.arange(lo, hi)
-    if len(times) < 2 * BLOCK_FRAMES:
+    if C < REFINE_CAMERAS or len(times) < REFINE_FRAMES:
         return None
     offsets, sigma = centre.copy(), np.full(C, np.inf)
     for _ in range(REFINE_SWEEPS):
@@ -449,7 +454,7 @@ def _refusal(names, unreached: list[int], tried: dict[tuple[int, int], _Pair]) -
 def _uncertain(names, sigma: np.ndarray) -> SyncError | None:
     """One line naming the cameras whose offsets are too uncertain, or None."""
     reasons = [f"camera {names[c]!r}: too little motion to tell the offset (+- {sigma[c]:.2f} "
-               f"frames, need {MAX_PAIR_SIGMA})" for c in np.flatnonzero(sigma > MAX_PAIR_SIGMA)]
+               f"frames, need {MAX_SIGMA})" for c in np.flatnonzero(sigma > MAX_SIGMA)]
     return SyncError("cannot synchronise: " + "; ".join(reasons)) if reasons else None
 
 
