@@ -13,8 +13,12 @@ a_c frames later (a new sequence folder of images and keypoints): its offsets mu
 ``o_c + a_c - a_1``. With ``--track-real`` both are tracked (``--init auto``) and scored against
 Pose2Sim's 3D result.
 
-    python experiments/sync_offsets.py [--out runs/sync] [--renders 3] [--frames 80]
-        [--skip-renders] [--skip-real] [--track-real] [--data ../shared/data/pose2sim-balancing]
+    python experiments/sync_offsets.py [--out runs/sync] [--seeds 0 1 2] [--frames 80]
+        [--reuse] [--no-track] [--skip-renders] [--skip-real] [--track-real]
+        [--data ../shared/data/pose2sim-balancing]
+
+``--reuse`` keeps the renders (and their keypoints) of an earlier run into the same OUT;
+``--no-track`` only estimates the offsets.
 
 Prints one table per part (markdown) and writes everything under OUT.
 """
@@ -59,43 +63,55 @@ def _tracked(seq: Path, out: Path, frames: range, offsets=None, init="default") 
     return load_joints(out)
 
 
-def renders(out: Path, n_renders: int, n_frames: int) -> None:
+def renders(out: Path, seeds: list[int], n_frames: int, reuse: bool, track: bool) -> None:
     """The render part: one row per seed."""
     cameras = default_cameras(4)
     print("| seed | true offsets (frames) | estimated | worst error | in step: estimated |"
-          " tracked in step (mm) | out of step, estimated offsets (mm) |")
-    print("|---|---|---|---|---|---|---|")
-    for seed in range(n_renders):
+          " tracked in step (mm) | out of step, estimated offsets (mm) | true offsets (mm) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for seed in seeds:
         rng = np.random.default_rng(1000 + seed)
         truth = np.concatenate([[0.0], np.round(rng.uniform(-MAX_OFFSET, MAX_OFFSET, 3) * 4) / 4])
         folders = {}
         for name, offsets in (("in_step", np.zeros(4)), ("shifted", truth)):
             reference, seen, stature = shifted_walk(n_frames, offsets, seed=seed, margin=MARGIN)
             folder = out / f"seed{seed}" / name
-            if folder.exists():
-                shutil.rmtree(folder)
-            synthesize_from_joints(folder, reference, 60.0, cameras, seed=seed,
-                                   stature_m=stature, camera_joints=seen)
+            if not (reuse and (folder / KEYPOINTS_FILE).exists()):
+                if folder.exists():
+                    shutil.rmtree(folder)
+                synthesize_from_joints(folder, reference, 60.0, cameras, seed=seed,
+                                       stature_m=stature, camera_joints=seen)
             sync_sequence(folder, folder.parent / f"{name}_offsets.toml", overwrite=True,
                           progress=False)
             folders[name] = folder
-        estimate = _offsets(folders["shifted"].parent / "shifted_offsets.toml")
+        parent = folders["shifted"].parent
+        estimate = _offsets(parent / "shifted_offsets.toml")
         in_step = _offsets(folders["in_step"].parent / "in_step_offsets.toml")
         with SequenceFolder.open(folders["shifted"], dict(zip(
                 [c.name for c in cameras], estimate.tolist(), strict=True))) as seq:
             frames = seq.covered_frames
             truth_joints = seq.groundtruth
-        errors = []
-        for name, offsets in (("in_step", None), ("shifted", folders["shifted"].parent
-                                                  / "shifted_offsets.toml")):
+        runs = (("in_step", None, "in_step"), ("shifted", parent / "shifted_offsets.toml",
+                                                "estimated"),
+                ("shifted", _write_true(parent, cameras, truth), "true")) if track else ()
+        errors = [np.nan] * 3
+        for k, (name, offsets, label) in enumerate(runs):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                joints, tracked = _tracked(folders[name], folders[name].parent / f"track_{name}",
-                                           frames, offsets)
-            errors.append(evaluate_result(joints, tracked, truth_joints)["mean_error_mm"])
+                joints, tracked = _tracked(folders[name], parent / f"track_{label}", frames,
+                                           offsets)
+            errors[k] = evaluate_result(joints, tracked, truth_joints)["mean_error_mm"]
         print(f"| {seed} | {_fmt(truth)} | {_fmt(estimate)} | "
               f"{np.abs(estimate - truth).max():.2f} | {_fmt(in_step)} | {errors[0]:.1f} | "
-              f"{errors[1]:.1f} |", flush=True)
+              f"{errors[1]:.1f} | {errors[2]:.1f} |", flush=True)
+
+
+def _write_true(folder: Path, cameras, truth) -> Path:
+    """The true offsets as an offsets file (the tracking they allow at best)."""
+    path = folder / "true_offsets.toml"
+    path.write_text("[offsets]\n" + "".join(f"{c.name} = {o}\n"
+                                            for c, o in zip(cameras, truth, strict=True)))
+    return path
 
 
 def _fmt(values) -> str:
@@ -168,7 +184,9 @@ def _real_tracking(seq_path, folder, offsets, cut, reference) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/sync"))
-    parser.add_argument("--renders", type=int, default=3)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--reuse", action="store_true")
+    parser.add_argument("--no-track", action="store_true")
     parser.add_argument("--frames", type=int, default=80)
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--skip-renders", action="store_true")
@@ -178,7 +196,7 @@ def main() -> None:
     if not args.skip_real:
         real(args.out / "real", args.data, args.track_real)
     if not args.skip_renders:
-        renders(args.out / "renders", args.renders, args.frames)
+        renders(args.out / "renders", args.seeds, args.frames, args.reuse, not args.no_track)
 
 
 if __name__ == "__main__":

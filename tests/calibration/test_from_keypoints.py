@@ -9,6 +9,7 @@ import shutil
 import numpy as np
 import pytest
 
+from eetrack.calibration import from_keypoints
 from eetrack.calibration.from_keypoints import KeypointCalibrationError, calibrate_from_keypoints
 from eetrack.cli import main
 from eetrack.geometry.alignment import camera_errors, similarity_transform
@@ -44,6 +45,24 @@ def test_cameras_from_a_walk(seed):
     ankles = result.points[:, [J["l_ankle"], J["r_ankle"]], 2]  # above the floor z = 0
     assert abs(np.nanpercentile(ankles, 10) - 0.045 * stature) < 0.05
     np.testing.assert_allclose([c.K for c in result.cameras], [c.K for c in cameras])
+
+
+def test_a_constant_keypoint_bias_of_every_view_is_taken_off(monkeypatch):
+    """Keypoints 4 px off the joints, differently per view and joint (a detector's bias)."""
+    cameras = default_cameras(4)
+    _, seen, stature = shifted_walk(120, [0.0] * 4, seed=0)
+    keypoints = unsynchronised_keypoints(cameras, seen, np.random.default_rng(0), 1.5)
+    bias = np.random.default_rng(7).normal(0, 4.0, (1, *keypoints.xy.shape[1:]))
+    biased = type(keypoints)(keypoints.xy + bias, keypoints.confidence, keypoints.layout,
+                             keypoints.names, keypoints.camera_names, keypoints.detector)
+    intrinsics = [type(c)(c.name, c.size, c.K, c.dist, np.eye(3), np.zeros(3)) for c in cameras]
+    centre_mm, rotation_deg, _, _ = errors(
+        calibrate_from_keypoints(biased, intrinsics, stature).cameras, cameras)
+    assert centre_mm.max() < 60 and rotation_deg.max() < 1.5, (centre_mm, rotation_deg)
+    monkeypatch.setattr(from_keypoints, "BIAS_ROUNDS", 0)  # the biases left in
+    centre_mm, _, _, _ = errors(calibrate_from_keypoints(biased, intrinsics, stature).cameras,
+                                cameras)
+    assert centre_mm.max() > 80, centre_mm
 
 
 def test_a_camera_that_sees_too_little_is_named():

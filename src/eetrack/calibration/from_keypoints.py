@@ -12,7 +12,14 @@ seconds of motion (the joints of one instant are corresponding points in every v
    (:func:`eetrack.observation.keypoints.triangulation.triangulate_points`);
 3. a bundle adjustment of all cameras and all joints of all frames used, free points, a robust
    loss (:func:`eetrack.calibration.bundle.bundle_adjust`), repeated once without the
-   detections it leaves more than :data:`OUTLIER_PX` off (swapped sides, other people);
+   detections it leaves more than :data:`OUTLIER_PX` off (swapped sides, other people); then
+   the left/right labels of every view made consistent with the others at those cameras
+   (:func:`eetrack.calibration.sync.consistent_labels`: detectors swap sides, seen from
+   behind most often) and the adjustment made again;
+   :data:`BIAS_ROUNDS` times more, each view's constant keypoint bias is taken off its
+   detections and the cameras adjusted again: per camera and joint the median residual
+   (BlazePose's keypoints lie off the joint centres by a few centimetres, differently in every
+   view), less that camera's mean over the joints (which is its orientation);
 4. the world: metres from the stature (the measured segment lengths against the body model's
    at that stature, :class:`eetrack.geometry.body.BodyShape`), Z up along the body's mean
    ankle-to-thorax direction, the floor ``z = 0`` an ankle height (4.5 % of the stature) below
@@ -31,7 +38,7 @@ import cv2
 import numpy as np
 
 from eetrack.calibration.bundle import PointObservations, bundle_adjust
-from eetrack.calibration.sync import subject_joints
+from eetrack.calibration.sync import consistent_labels, subject_joints
 from eetrack.geometry.body import LENGTH_JOINTS, REFERENCE_STATURE_M, BodyShape, J
 from eetrack.geometry.cameras import Camera
 from eetrack.io.keypoints import Keypoints2D
@@ -45,6 +52,8 @@ MIN_SHARED = 50
 RANSAC_PX = 3.0
 #: a detection this far from the bundle adjustment's projection is dropped, pixels
 OUTLIER_PX = 15.0
+#: rounds of the view biases (step 3), and the fewest residuals a bias is measured on
+BIAS_ROUNDS, MIN_BIAS_RESIDUALS = 3, 10
 #: at most this many frames enter the bundle adjustment (evenly spread)
 MAX_FRAMES = 300
 #: the ankle joint's height above the floor standing, a fraction of the stature
@@ -153,7 +162,18 @@ def _initial(xy: np.ndarray, conf: np.ndarray, intrinsics: list[Camera]) -> list
 
 
 def _bundle(xy: np.ndarray, conf: np.ndarray, cameras: list[Camera]):
-    """Step 3: the bundle adjustment over the frames' joints, once more without outliers."""
+    """Step 3: the bundle adjustments, the labels made consistent, the view biases taken off."""
+    result, _ = _adjusted(xy, conf, cameras)
+    xy = consistent_labels(xy, conf, result.cameras, np.zeros(len(cameras)))
+    conf = np.where(np.isfinite(xy).all(axis=-1), conf, 0.0)
+    return _adjusted(xy, conf, result.cameras, BIAS_ROUNDS)
+
+
+def _adjusted(xy: np.ndarray, conf: np.ndarray, cameras: list[Camera], bias_rounds: int = 0):
+    """The bundle adjustment over the frames' joints, once more without outliers.
+
+    Then ``bias_rounds`` times: the view biases (step 3) taken off and adjusted again.
+    """
     points = _triangulated(xy, conf, cameras)
     keep = np.isfinite(points).all(axis=-1)  # (T, 15)
     index = -np.ones(keep.shape, int)
@@ -164,12 +184,34 @@ def _bundle(xy: np.ndarray, conf: np.ndarray, cameras: list[Camera]):
     result = bundle_adjust(cameras, points=points[keep], point_obs=obs, loss="soft_l1",
                            f_scale=RANSAC_PX)
     good = np.linalg.norm(result.point_residuals, axis=1) <= OUTLIER_PX
-    obs = PointObservations(c_[good], index[t_, j_][good], xy[t_, c_, j_][good])
-    result = bundle_adjust(result.cameras, points=result.points, point_obs=obs,
-                           loss="soft_l1", f_scale=RANSAC_PX)
+    c_, j_, pixels, points_of = c_[good], j_[good], xy[t_, c_, j_][good], index[t_, j_][good]
+    bias = np.zeros((*xy.shape[1:3], 2))  # (C, 15, 2), pixels
+    for k in range(bias_rounds + 1):
+        if k:
+            bias += _view_biases(-result.point_residuals, c_, j_, bias.shape)
+        result = bundle_adjust(result.cameras, points=result.points, point_obs=PointObservations(
+            c_, points_of, pixels - bias[c_, j_]), loss="soft_l1", f_scale=RANSAC_PX)
     joints = np.full((*keep.shape, 3), np.nan)
     joints[keep] = result.points
     return result, joints
+
+
+def _view_biases(residuals: np.ndarray, cameras: np.ndarray, joints: np.ndarray,
+                 shape: tuple[int, int, int]) -> np.ndarray:
+    """Per camera and joint (C, 15, 2) the median of ``observed - projected`` residuals (M, 2).
+
+    Less each camera's mean over its joints (a shift of all of a view's keypoints is its
+    orientation, the cameras' to find); 0 where fewer than :data:`MIN_BIAS_RESIDUALS`.
+    """
+    bias, counted = np.zeros(shape), np.zeros(shape[:2], bool)
+    for c, j in {(int(c), int(j)) for c, j in zip(cameras, joints, strict=True)}:
+        mine = (cameras == c) & (joints == j)
+        if mine.sum() >= MIN_BIAS_RESIDUALS:
+            bias[c, j], counted[c, j] = np.median(residuals[mine], axis=0), True
+    for c in range(shape[0]):
+        if counted[c].any():
+            bias[c, counted[c]] -= bias[c, counted[c]].mean(axis=0)
+    return bias
 
 
 def _scale(joints: np.ndarray, stature_m: float) -> float:

@@ -66,7 +66,8 @@ from eetrack.observation.keypoints.triangulation import (
     weighted_dlt,
 )
 
-__all__ = ["SyncError", "SyncResult", "estimate_offsets", "pair_cost", "subject_joints"]
+__all__ = ["SyncError", "SyncResult", "consistent_labels", "estimate_offsets", "pair_cost",
+           "subject_joints"]
 
 #: scale of the Cauchy loss of the Sampson distance, pixels
 LOSS_SCALE_PX = 3.0
@@ -309,11 +310,13 @@ def _bootstrap_sigma(grid: np.ndarray, sums: np.ndarray, counts: np.ndarray,
 
 
 # ------------------------------------------------------------------------------- refinement
-def _labelled(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera],
+def consistent_labels(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera],
               offsets: np.ndarray) -> np.ndarray:
     """The joints (T, C, 15, 2) with left/right labels made consistent across the views.
 
-    Per reference frame t the views' joints at ``offsets`` are triangulated
+    ``xy`` (T, C, 15, 2) pixels and ``confidence`` (T, C, 15) as :func:`subject_joints` gives
+    them, ``offsets`` (C,) each camera's, frames (zeros for synchronised cameras). Per
+    reference frame t the views' joints at ``offsets`` are triangulated
     (:func:`~eetrack.observation.keypoints.triangulation.triangulate_joints`); a view's swap
     is applied to its own frame nearest ``t - o_c``, and its outlying joints there are removed.
     """
@@ -503,7 +506,7 @@ def estimate_offsets(keypoints: Keypoints2D, cameras: list[Camera], max_offset: 
     if len(reached) < len(cameras):
         raise _refusal(names, sorted(set(range(len(cameras))) - reached), tried)
     offsets, sigma = _combine(used, len(cameras))
-    refined = _refined(_normalised(_labelled(xy, confidence, cameras, offsets), cameras),
+    refined = _refined(_normalised(consistent_labels(xy, confidence, cameras, offsets), cameras),
                        cameras, offsets, rng)
     if refined is not None:
         offsets, sigma = refined
