@@ -14,6 +14,11 @@ centres and rotations against its Qualisys calibration after the same alignment.
 
     python experiments/calibrate_keypoints.py [--out runs/calibrate] [--renders 2]
         [--track-frames 100] [--skip-renders] [--skip-real] [--data ../shared/data/...]
+        [--sequences SEQ ...]
+
+``--sequences`` calibrates given rendered sequence folders (with their ground truth and saved
+keypoints, such as the in-step renders of ``experiments/sync_offsets.py``) instead of new
+renders, without tracking: one row per folder.
 
 Prints one markdown table per part and writes everything under OUT.
 """
@@ -105,6 +110,20 @@ def renders(out: Path, n_renders: int, track_frames: int) -> None:
               flush=True)
 
 
+def given(out: Path, sequences: list[Path]) -> None:
+    """Calibrate rendered sequence folders as they are: one row per folder."""
+    print("| sequence | centre error (mm) | rotation error (deg) | scale | RMS (px) |")
+    print("|---|---|---|---|---|")
+    for k, seq in enumerate(sequences):
+        with SequenceFolder.open(seq) as s:
+            true, stature = s.cameras, s.body["stature_m"]
+        result = calibrate_sequence(seq, out / f"given{k}.toml", stature_m=stature,
+                                    overwrite=True, progress=False)
+        centre, rotation, alignment = compare(result.cameras, true)
+        print(f"| {seq} | {_fmt(centre)} | {', '.join(f'{r:.2f}' for r in rotation)} | "
+              f"{alignment[0]:.3f} | {_fmt(result.rms_px.values())} |", flush=True)
+
+
 def real(out: Path, data: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the videos' 8 missing pixel columns
@@ -132,7 +151,12 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--skip-renders", action="store_true")
     parser.add_argument("--skip-real", action="store_true")
+    parser.add_argument("--sequences", type=Path, nargs="+")
     args = parser.parse_args()
+    if args.sequences:
+        args.out.mkdir(parents=True, exist_ok=True)
+        given(args.out, args.sequences)
+        return
     if not args.skip_real:
         real(args.out / "real", args.data)
     if not args.skip_renders:

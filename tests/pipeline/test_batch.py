@@ -212,3 +212,16 @@ def test_a_missing_or_bad_offsets_file_stops_the_batch_before_any_trial(
     err = capsys.readouterr().err.strip()
     assert code == 2 and message in err and "\n" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_cameras_of_unequal_frame_counts_fail_their_trial_in_one_line(out_of_step, scheduler,
+                                                                       tmp_path):
+    (out_of_step / "images" / "C3" / "000023.png").unlink()  # C3 stopped a frame early
+    out = tmp_path / "batch"
+    with pytest.raises(SystemExit):
+        main(["batch", str(out_of_step), "--out", str(out), "--scheduler", scheduler,
+              "--offsets", "offsets.toml", *RUN])
+    row = json.loads((out / "batch.json").read_text())["trials"][0]
+    assert row["status"] == "failed" and "\n" not in row["error"]
+    assert "frame counts differ between cameras: C1 24, C2 24, C3 23" in row["error"]
+    assert "cut every camera's frames to the same count" in row["error"]

@@ -276,7 +276,9 @@ class SequenceFolder:
         counts = {cam.name: s.n_frames for cam, s in zip(cameras, sources, strict=True)}
         if len(set(counts.values())) > 1:
             listing = ", ".join(f"{name} {n}" for name, n in counts.items())
-            raise SequenceError(f"{path}: frame counts differ between cameras: {listing}")
+            raise SequenceError(f"{path}: frame counts differ between cameras: {listing} (cut "
+                                "every camera's frames to the same count; cameras started "
+                                "at different times: then eetrack sync measures their offsets)")
         groundtruth = None
         gt_path = path / "groundtruth.npz"
         if gt_path.exists():
