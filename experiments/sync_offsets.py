@@ -14,11 +14,11 @@ a_c frames later (a new sequence folder of images and keypoints): its offsets mu
 Pose2Sim's 3D result.
 
     python experiments/sync_offsets.py [--out runs/sync] [--seeds 0 1 2] [--frames 80]
-        [--reuse] [--no-track] [--skip-renders] [--skip-real] [--track-real]
+        [--reuse] [--no-track] [--skip-renders] [--skip-real] [--track-real] [--cuts 0 1 2]
         [--data ../shared/data/pose2sim-balancing]
 
 ``--reuse`` keeps the renders (and their keypoints) of an earlier run into the same OUT;
-``--no-track`` only estimates the offsets.
+``--no-track`` only estimates the offsets; ``--cuts`` picks the real trial's cuts.
 
 Prints one table per part (markdown) and writes everything under OUT.
 """
@@ -135,7 +135,7 @@ def _cut(seq_path: Path, out: Path, cut: list[int]) -> Path:
     return out
 
 
-def real(out: Path, data: Path, track: bool) -> None:
+def real(out: Path, data: Path, track: bool, cuts: list[int]) -> None:
     """The real-trial part: the trial as it is, then cut three ways."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the videos' 8 missing pixel columns
@@ -151,7 +151,8 @@ def real(out: Path, data: Path, track: bool) -> None:
         print("| cut (frames) | expected | estimated | worst error | uncertainty |"
               + (" tracked as it is (mm) | cut, estimated offsets (mm) |" if track else ""))
         print("|---|---|---|---|---|" + ("---|---|" if track else ""))
-        for k, cut in enumerate(CUTS):
+        for k in cuts:
+            cut = CUTS[k]
             folder = _cut(seq_path, out / f"cut{k}", cut)
             result = sync_sequence(folder, out / f"cut{k}_offsets.toml", overwrite=True,
                                    progress=False)
@@ -192,9 +193,10 @@ def main() -> None:
     parser.add_argument("--skip-renders", action="store_true")
     parser.add_argument("--skip-real", action="store_true")
     parser.add_argument("--track-real", action="store_true")
+    parser.add_argument("--cuts", type=int, nargs="+", default=list(range(len(CUTS))))
     args = parser.parse_args()
     if not args.skip_real:
-        real(args.out / "real", args.data, args.track_real)
+        real(args.out / "real", args.data, args.track_real, args.cuts)
     if not args.skip_renders:
         renders(args.out / "renders", args.seeds, args.frames, args.reuse, not args.no_track)
 

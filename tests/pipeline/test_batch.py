@@ -224,4 +224,4 @@ def test_cameras_of_unequal_frame_counts_fail_their_trial_in_one_line(out_of_ste
     row = json.loads((out / "batch.json").read_text())["trials"][0]
     assert row["status"] == "failed" and "\n" not in row["error"]
     assert "frame counts differ between cameras: C1 24, C2 24, C3 23" in row["error"]
-    assert "cut every camera's frames to the same count" in row["error"]
+    assert "cut them to the same count" in row["error"]

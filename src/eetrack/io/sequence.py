@@ -277,8 +277,7 @@ class SequenceFolder:
         if len(set(counts.values())) > 1:
             listing = ", ".join(f"{name} {n}" for name, n in counts.items())
             raise SequenceError(f"{path}: frame counts differ between cameras: {listing} (cut "
-                                "every camera's frames to the same count; cameras started "
-                                "at different times: then eetrack sync measures their offsets)")
+                                "them to the same count; eetrack sync measures time offsets)")
         groundtruth = None
         gt_path = path / "groundtruth.npz"
         if gt_path.exists():
