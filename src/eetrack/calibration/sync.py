@@ -42,9 +42,10 @@ uncertainty).
 
 A camera whose pairs share too few detections or see no motion, or whose final uncertainty
 exceeds :data:`MAX_SIGMA`, is refused.
-Unlike a cross-correlation of the keypoints' vertical speed
-(which needs no calibration and gives whole frames), the epipolar cost uses the calibration and
-every direction of motion, and resolves fractions of a frame.
+
+Unlike a cross-correlation of the keypoints' vertical speed (which needs no calibration and
+gives whole frames), the epipolar cost uses the calibration and every direction of motion, and
+resolves fractions of a frame.
 """
 
 from __future__ import annotations
