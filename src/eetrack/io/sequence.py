@@ -276,7 +276,8 @@ class SequenceFolder:
         counts = {cam.name: s.n_frames for cam, s in zip(cameras, sources, strict=True)}
         if len(set(counts.values())) > 1:
             listing = ", ".join(f"{name} {n}" for name, n in counts.items())
-            raise SequenceError(f"{path}: frame counts differ between cameras: {listing}")
+            raise SequenceError(f"{path}: frame counts differ between cameras: {listing} (cut "
+                                "them to the same count; eetrack sync measures time offsets)")
         groundtruth = None
         gt_path = path / "groundtruth.npz"
         if gt_path.exists():
