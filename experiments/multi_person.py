@@ -28,6 +28,7 @@ hides).
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 from pathlib import Path
 
@@ -83,28 +84,42 @@ def _per_frame(report: dict) -> dict[int, float]:
                                  strict=True) if e is not None}
 
 
-def run_scene(out: Path, name: str, frames: int, detector: str, config: TrackConfig) -> dict:
+def _alone(path: Path, config: TrackConfig, out: Path, keypoints: Path | None) -> dict:
+    """A person's single-person run, reused from ``out`` when an earlier run completed it (its
+    render and detections do not change with the multi-person code)."""
+    if (out / "report.json").is_file():
+        report = json.loads((out / "report.json").read_text())
+        if report.get("status") == "complete":
+            return report
+    shutil.rmtree(out, ignore_errors=True)
+    if keypoints is None:  # the one-person BlazePose, detected afresh
+        for f in ("keypoints2d.npz", "masks.npz"):
+            (path / f).unlink(missing_ok=True)
+    return run_sequence(path, config, out, keypoints=keypoints, progress=False, figures=False)
+
+
+def run_scene(out: Path, name: str, frames: int, detector: str, config: TrackConfig,
+              ghosts: bool = True) -> dict:
     """The scene with ``--people all`` and each person alone; rows of the table."""
     scene, alone = render(out, name, frames)
     truth = PeopleTruth.load(scene / PEOPLE_TRUTH_FILE)
     seed = SCENES[name][1]
     runs = out / name / f"runs_{detector}"
-    shutil.rmtree(runs, ignore_errors=True)
+    shutil.rmtree(runs / "all", ignore_errors=True)
     kp = None if detector == "blazepose" else _keypoints(scene, truth.joints, seed)
-    if detector == "blazepose":  # detections of earlier runs are kept in the sequence folders
-        for path in (scene, *alone):
-            for f in ("keypoints2d_people.npz", "keypoints2d.npz", "masks.npz"):
-                (path / f).unlink(missing_ok=True)
+    if detector == "blazepose":  # detections of earlier runs are kept in the sequence folder
+        (scene / "keypoints2d_people.npz").unlink(missing_ok=True)
     report = run_sequence(scene, config, runs / "all", keypoints=kp, people="all",
                           progress=False, figures=False)
     scores = {s["id"]: s for s in report["scores"]}
     rows, alone_seconds, single_people = [], [], []
     for p, path in enumerate(alone):
         kp_p = None if kp is None else _keypoints(path, truth.joints[p:p + 1], seed + 1 + p)
-        single = run_sequence(path, config, runs / f"alone_{p}", keypoints=kp_p,
-                              progress=False, figures=False)
+        single = _alone(path, config, runs / f"alone_{p}", kp_p)
         alone_seconds.append(single["seconds_per_frame"])
-        if p == 0:  # --people all on a one-person sequence: exactly one person?
+        if p == 0 and ghosts:  # --people all on a one-person sequence: exactly one person?
+            (path / "keypoints2d_people.npz").unlink(missing_ok=True)
+            shutil.rmtree(runs / f"alone_{p}_all", ignore_errors=True)
             again = run_sequence(path, config, runs / f"alone_{p}_all", keypoints=kp_p,
                                  people="all", progress=False, figures=False)
             single_people.append(len(again["people"]))
@@ -120,6 +135,7 @@ def run_scene(out: Path, name: str, frames: int, detector: str, config: TrackCon
                         "frames": len(common)})
         rows.append(row)
     return {"rows": rows, "seconds_all": report["seconds_per_frame"],
+            "seconds_person": [p.get("seconds_per_frame") for p in report["people"]],
             "people": len(truth.person_ids), "seconds_alone": alone_seconds,
             "single_people": single_people}
 
@@ -141,9 +157,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--detectors", nargs="+", default=["simulated", "blazepose"])
     parser.add_argument("--scenes", nargs="+", default=list(SCENES))
+    parser.add_argument("--no-ghosts", action="store_true",
+                        help="skip --people all on the first person's one-person render")
     args = parser.parse_args()
     config = TrackConfig(init="auto")
-    results = [run_scene(args.out, name, args.frames, detector, config)
+    results = [run_scene(args.out, name, args.frames, detector, config, not args.no_ghosts)
                for detector in args.detectors for name in args.scenes]
     print("| scene | detector | person | people found | id | identity-switch frames | "
           "error, --people all (mm) | error, alone (mm) | difference (mm) | frames |")
@@ -157,14 +175,15 @@ def main() -> None:
             print(f"| {r['scene']} | {r['detector']} | {r['person']} | {r['found']} | {r['id']} "
                   f"| {r['switch_frames']} | {r['all_mm']:.1f} | {r['alone_mm']:.1f} | "
                   f"{r['all_mm'] - r['alone_mm']:+.1f} | {r['frames']} |")
-    print("\n| scene | detector | people | s/frame, --people all | s/frame per person alone "
-          "(mean) | --people all on person 0 alone: people found |")
-    print("|---|---|---|---|---|---|")
+    print("\n| scene | detector | people | s/frame, --people all | s/frame of each person's run "
+          "| s/frame of each person alone | --people all on person 0 alone: people found |")
+    print("|---|---|---|---|---|---|---|")
     for result in results:
         r = result["rows"][0]
+        each = ", ".join(f"{s:.2f}" for s in result["seconds_person"] if s is not None)
+        alone = ", ".join(f"{s:.2f}" for s in result["seconds_alone"])
         print(f"| {r['scene']} | {r['detector']} | {result['people']} | "
-              f"{result['seconds_all']:.2f} | {np.mean(result['seconds_alone']):.2f} | "
-              f"{result['single_people']} |")
+              f"{result['seconds_all']:.2f} | {each} | {alone} | {result['single_people']} |")
 
 
 if __name__ == "__main__":

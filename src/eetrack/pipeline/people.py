@@ -31,7 +31,9 @@ choose_foreground`).
 where a person is not tracked, ``frames`` (T,) and ``person_ids`` (P,); ``report.json`` with
 ``"people": [{"id", "first_frame", "last_frame", "folder", ...}]``; and per person a folder
 ``person_<id>/`` that is a complete one-person output (joints, report, configuration, overlays),
-which ``eetrack export``, ``view`` and ``evaluate`` take as any other.
+which ``eetrack export``, ``view`` and ``evaluate`` take as any other; with figures,
+``overlays/`` with every person's skeleton in its own colour
+(:func:`eetrack.reporting.people_overlays.save_people_overlays`).
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ from eetrack.observation.keypoints.keypoint_term import subject_keypoints
 from eetrack.observation.keypoints.people_detector import PEOPLE_KEYPOINTS_FILE, detect_people
 from eetrack.reporting.outputs import write_files
 from eetrack.reporting.people_evaluation import score_people
+from eetrack.reporting.people_overlays import save_people_overlays
 
 __all__ = ["PEOPLE", "PeopleResult", "check_people", "people_keypoints", "track_people",
            "write_people"]
@@ -223,6 +226,8 @@ def write_people(out: Path, sequence, config: TrackConfig, result: PeopleResult,
     np.savez(out / "joints.npz", joints=result.joints, frames=result.frames, person_ids=ids,
              joint_names=np.array(JOINT_NAMES))
     save_config(config, out / "config.toml")
+    if figures:
+        save_people_overlays(sequence, result.joints, result.frames, ids, out / "overlays")
     tracked_frames = sum(len(r.frames) - 1 for _, r in tracked)
     report = {
         "method": config.method, "sequence": str(sequence.path), "people_mode": "all",

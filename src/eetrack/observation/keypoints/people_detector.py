@@ -6,9 +6,17 @@ runs it where each person should be, frame by frame, in step with the associatio
 
 1. **Tracked people.** Every person the association tracks is projected into every view (where
    it is expected: ``PersonTrack.predicted``); the landmark model runs on that box, enlarged by
-   :data:`REGION_MARGIN` (static mode: the detector runs in every region).
-2. **People who enter.** The whole image, with the regions of the tracked people and of everyone
-   found so far in this frame painted over (mid grey), is searched again, up to
+   :data:`REGION_MARGIN` (static mode: the detector runs in every region), with the other
+   people's predicted bodies painted over (mid grey; the 10 segments drawn
+   :data:`OTHERS_WIDTH_M` wide, :func:`eetrack.geometry.body_mask.body_mask`, and a head above
+   the thorax, which BlazePose's detector looks for): a region holding two people shows the
+   model one. A body behind the person is painted only outside the person's own body. Of what
+   the model returns, the keypoints on another person's painted body (hidden: the model
+   guessed them) and those farther than :data:`OFF_BODY` of the body's size from the person's
+   own predicted body (another's limb) are dropped; a person whose body nearer people cover
+   beyond :data:`HIDDEN_SHARE` is not looked for in that view.
+2. **People who enter.** The whole image, with the tracked people's predicted bodies and the
+   box of everyone found so far in this frame painted over, is searched again, up to
    ``max_new`` times per image: each search finds at most one more person.
 
 Detections that repeat one another (two regions that found the same person: median keypoint
@@ -21,9 +29,12 @@ association that guided the regions. No person masks are made.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
+from eetrack.geometry.body import J
+from eetrack.geometry.body_mask import body_mask
 from eetrack.io.keypoint_layouts import LAYOUTS
 from eetrack.io.keypoints import Keypoints2D, to_joints15
 from eetrack.io.sequence import SequenceFolder
@@ -36,6 +47,20 @@ __all__ = ["PEOPLE_KEYPOINTS_FILE", "detect_people"]
 PEOPLE_KEYPOINTS_FILE = "keypoints2d_people.npz"
 #: A region is the projected body's bounding box grown by this fraction of its size each side.
 REGION_MARGIN = 0.35
+#: Width of the other people's bodies painted over in a person's region, metres: a limb's
+#: width and the error of where they are expected.
+OTHERS_WIDTH_M = 0.3
+#: A region's keypoint farther than this fraction of the body's projected size from the
+#: person's predicted body is not trusted (another person's limb).
+OFF_BODY = 0.15
+#: A person whose predicted body nearer people cover beyond this share is not looked for
+#: (the landmark model would guess the hidden body).
+HIDDEN_SHARE = 0.5
+#: The box of a person found by the search, painted over before the next search, is its
+#: keypoints' box grown by this fraction of its size each side.
+FOUND_MARGIN = 0.1
+#: A missing head is placed this fraction of the pelvis-thorax length beyond the thorax.
+HEAD_ABOVE = 0.6
 #: Two detections are the same person within this fraction of the body size (median distance).
 SAME_PERSON = 0.15
 
@@ -52,14 +77,6 @@ def _box(points: np.ndarray, size: tuple[int, int], margin: float) -> tuple[int,
     return (u0, v0, u1, v1) if u1 - u0 >= 16 and v1 - v0 >= 16 else None
 
 
-def _in_region(detector: BlazePoseDetector, image: np.ndarray, box
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """The detector on the box of the image, in the image's pixels."""
-    u0, v0, u1, v1 = box
-    xy, confidence = detector.detect(np.ascontiguousarray(image[v0:v1, u0:u1]))
-    return xy + np.array([u0, v0]), confidence
-
-
 def _is_new(xy: np.ndarray, found: list[np.ndarray]) -> bool:
     """Whether detection xy (K, 2) is none of ``found``."""
     known = np.all(np.isfinite(xy), axis=1)
@@ -74,26 +91,118 @@ def _is_new(xy: np.ndarray, found: list[np.ndarray]) -> bool:
     return True
 
 
-def _detect_view(detector, image, camera, predicted, max_new: int):
-    """Every person of one image: in the predicted regions, then in the rest. Lists of arrays."""
-    found_xy, found_conf = [], []
-    boxes = []  # painted over before the search for people who enter
-    for joints in predicted:
-        pix, depth = camera.project(joints, return_depth=True)
-        box = _box(np.where((depth > 0)[:, None], pix, np.nan), camera.size, REGION_MARGIN)
-        if box is None:
+def _with_head(joints: np.ndarray) -> np.ndarray:
+    """Joints (15, 3) with a missing head placed above the thorax (BlazePose has no head top).
+
+    The head is put :data:`HEAD_ABOVE` of the pelvis-thorax length beyond the thorax, on the
+    trunk's line: enough to paint a person's head over, which BlazePose's detector looks for.
+    """
+    head, thorax, pelvis = J["head"], J["thorax"], J["pelvis"]
+    if np.isfinite(joints[head]).all() or not np.isfinite(joints[[thorax, pelvis]]).all():
+        return joints
+    out = joints.copy()
+    out[head] = joints[thorax] + HEAD_ABOVE * (joints[thorax] - joints[pelvis])
+    return out
+
+
+def _others_painted(image: np.ndarray, box, bodies: list, k: int
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The box of the image with every predicted body but the ``k``-th painted mid grey.
+
+    ``bodies`` holds per person its mask (H, W) and depth (:func:`eetrack.geometry.body_mask.
+    body_mask`). A body farther from the camera than person ``k`` is painted only outside
+    ``k``'s own body (which hides it there).
+
+    Returns
+    -------
+    crop : ndarray of shape (h, w, 3) uint8
+    painted : ndarray of shape (h, w) bool
+    """
+    u0, v0, u1, v1 = box
+    crop = image[v0:v1, u0:u1].copy()
+    painted = np.zeros(crop.shape[:2], dtype=bool)
+    own, depth = bodies[k]
+    for j, (mask, other_depth) in enumerate(bodies):
+        if j == k:
             continue
-        boxes.append(box)
-        xy, confidence = _in_region(detector, image, box)
-        if confidence.any() and _is_new(xy, found_xy):
-            found_xy.append(xy)
-            found_conf.append(confidence)
+        paint = mask[v0:v1, u0:u1]
+        if other_depth > depth:
+            paint = paint & ~own[v0:v1, u0:u1]
+        painted |= paint
+    crop[painted] = 127
+    return crop, painted
+
+
+def _trusted(xy: np.ndarray, confidence: np.ndarray, painted: np.ndarray, own: np.ndarray,
+             far_px: float) -> np.ndarray:
+    """The confidences (K,) of keypoints xy (K, 2) of a region, 0 for those not to be trusted.
+
+    Not trusted: a keypoint on another person's painted body (the model guessed it: it is
+    hidden, as :mod:`eetrack.synthetic.detections` leaves hidden joints out), or farther than
+    ``far_px`` from the person's own predicted body ``own`` (h, w) (another person's limb).
+    """
+    h, w = painted.shape
+    out = confidence.copy()
+    pixel = np.round(np.nan_to_num(xy, nan=-1.0)).astype(int)
+    inside = (pixel[:, 0] >= 0) & (pixel[:, 0] < w) & (pixel[:, 1] >= 0) & (pixel[:, 1] < h)
+    distance = cv2.distanceTransform((~own).astype(np.uint8), cv2.DIST_L2, 3)
+    u, v = pixel[inside, 0], pixel[inside, 1]
+    out[inside] = np.where(painted[v, u] | (distance[v, u] > far_px), 0.0, out[inside])
+    out[~inside] = 0.0
+    return out
+
+
+def _hidden_share(bodies: list, k: int) -> float:
+    """The share of person ``k``'s predicted body that nearer people's bodies cover."""
+    own, depth = bodies[k]
+    nearer = [mask for j, (mask, d) in enumerate(bodies) if j != k and d < depth]
+    if not nearer or not own.any():
+        return 0.0
+    return float((own & np.logical_or.reduce(nearer)).sum() / own.sum())
+
+
+def _in_region(detector, image, camera, joints, bodies, k):
+    """Person ``k``'s detection in its region, ``(xy (K, 2), confidence (K,))``, or None.
+
+    None where the region is empty, the person is mostly hidden (:data:`HIDDEN_SHARE`) or
+    nothing is found. The other people are painted over, and the keypoints not to be trusted
+    (:func:`_trusted`) dropped.
+    """
+    pix, depth = camera.project(joints, return_depth=True)
+    box = _box(np.where((depth > 0)[:, None], pix, np.nan), camera.size, REGION_MARGIN)
+    if box is None or _hidden_share(bodies, k) > HIDDEN_SHARE:
+        return None
+    u0, v0, u1, v1 = box
+    crop, painted = _others_painted(image, box, bodies, k)
+    xy, confidence = detector.detect(crop)
+    size = np.ptp(pix[depth > 0], axis=0).max()
+    confidence = _trusted(xy, confidence, painted, bodies[k][0][v0:v1, u0:u1], OFF_BODY * size)
+    if not confidence.any():
+        return None
+    return np.where(confidence[:, None] > 0, xy + np.array([u0, v0]), np.nan), confidence
+
+
+def _detect_view(detector, image, camera, predicted, max_new: int):
+    """Every person of one image: in the predicted regions, then in the rest. Lists of arrays.
+
+    In a person's region the other people's predicted bodies are painted over
+    (:func:`_others_painted`): a region holding two people gives the landmark model one. The
+    search for people who enter sees the image with the predicted bodies painted over, and the
+    box of everyone it finds.
+    """
+    found_xy, found_conf = [], []
+    bodies = [body_mask(_with_head(joints), camera, OTHERS_WIDTH_M) for joints in predicted]
+    for k, joints in enumerate(predicted):
+        found = _in_region(detector, image, camera, joints, bodies, k)
+        if found is not None and _is_new(found[0], found_xy):
+            found_xy.append(found[0])
+            found_conf.append(found[1])
     masked = image.copy()
-    for u0, v0, u1, v1 in boxes:
-        masked[v0:v1, u0:u1] = 127
+    if bodies:
+        masked[np.logical_or.reduce([mask for mask, _ in bodies])] = 127
     for _ in range(max_new):
         xy, confidence = detector.detect(masked)
-        box = _box(xy, camera.size, REGION_MARGIN)
+        box = _box(xy, camera.size, FOUND_MARGIN)
         if not confidence.any() or not _is_new(xy, found_xy) or box is None:
             break
         found_xy.append(xy)

@@ -1,0 +1,138 @@
+"""The region detector of several people: what the landmark model sees of a person's region, and
+which of its keypoints are kept (a fake detector stands in for BlazePose)."""
+
+import numpy as np
+
+from eetrack.geometry.body import J, forward_kinematics
+from eetrack.geometry.body_mask import body_mask
+from eetrack.observation.keypoints import people_detector as pd
+from eetrack.synthetic.crowd import crossing_walks
+from eetrack.synthetic.gait import GaitParameters, walking_poses
+from eetrack.synthetic.sequences import default_cameras
+
+
+def _two_people(frames=21, seed=3):
+    rng = np.random.default_rng(seed)
+    walks = []
+    for _ in range(2):
+        poses, shape = walking_poses(GaitParameters.random(rng), frames + 40, 60.0, rng)
+        walks.append(forward_kinematics(poses, shape))
+    return crossing_walks(walks, frames)
+
+
+def _overlapping_view(people, cameras, sign=1.0):
+    """(t, c): the frame and camera where the two people's projected pelvises are nearest
+    (``sign`` -1: farthest apart)."""
+    best = None
+    for t in range(people.shape[1]):
+        for c, cam in enumerate(cameras):
+            d = sign * np.linalg.norm(cam.project(people[0, t, J["pelvis"]])
+                                      - cam.project(people[1, t, J["pelvis"]]))
+            if best is None or d < best[0]:
+                best = (d, t, c)
+    return best[1], best[2]
+
+
+def test_a_missing_head_is_put_above_the_thorax_and_a_known_one_kept():
+    people = _two_people()
+    joints = people[0, 10].copy()
+    np.testing.assert_array_equal(pd._with_head(joints), joints)
+    joints[J["head"]] = np.nan
+    head = pd._with_head(joints)[J["head"]]
+    trunk = joints[J["thorax"]] - joints[J["pelvis"]]
+    np.testing.assert_allclose(head - joints[J["thorax"]], pd.HEAD_ABOVE * trunk)
+    assert head[2] > joints[J["thorax"], 2] + 0.2  # above the shoulders, where the face is
+    assert np.linalg.norm(head - people[0, 10, J["head"]]) < 0.15
+
+
+def test_the_other_person_is_painted_over_except_where_the_person_hides_it():
+    people = _two_people()
+    cameras = default_cameras(4)
+    t, c = _overlapping_view(people, cameras)
+    camera = cameras[c]
+    image = np.random.default_rng(0).integers(0, 100, (camera.height, camera.width, 3),
+                                              dtype=np.uint8)
+    bodies = [body_mask(people[p, t], camera, pd.OTHERS_WIDTH_M) for p in range(2)]
+    near, far = np.argsort([bodies[0][1], bodies[1][1]])
+    box = (0, 0, camera.width, camera.height)
+    for k, other in ((near, far), (far, near)):
+        crop, painted = pd._others_painted(image, box, bodies, k)
+        own, theirs = bodies[k][0], bodies[other][0]
+        assert (crop[painted] == 127).all() and (crop[~painted] == image[~painted]).all()
+        if k == near:  # the farther one is painted only where the nearer one does not hide it
+            np.testing.assert_array_equal(painted, theirs & ~own)
+        else:  # the nearer one is painted all over, the person's own hidden pixels with it
+            np.testing.assert_array_equal(painted, theirs)
+        assert (own & theirs).any()  # the view is one where they overlap
+    one = [bodies[0]]
+    crop, painted = pd._others_painted(image, (10, 20, 110, 220), one, 0)
+    assert not painted.any() and (crop == image[20:220, 10:110]).all()
+
+
+def test_keypoints_on_another_person_or_far_from_the_own_body_are_not_trusted():
+    own = np.zeros((100, 80), dtype=bool)
+    own[20:80, 30:40] = True
+    painted = np.zeros_like(own)
+    painted[50:60, 40:70] = True
+    xy = np.array([[35.0, 30.0],   # on the own body
+                   [45.0, 40.0],   # 5 px off it: kept
+                   [60.0, 55.0],   # on the painted other person
+                   [75.0, 25.0],   # 35 px off the own body
+                   [-3.0, 10.0],   # outside the region
+                   [np.nan, np.nan]])
+    confidence = np.full(len(xy), 0.9)
+    kept = pd._trusted(xy, confidence, painted, own, far_px=10.0)
+    np.testing.assert_array_equal(kept, [0.9, 0.9, 0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(confidence, 0.9)  # the input is left alone
+
+
+class _Recorder:
+    """A stand-in for BlazePose that finds nobody and keeps the images it was given."""
+
+    def __init__(self):
+        self.images = []
+
+    def detect(self, image):
+        self.images.append(image.copy())
+        return np.full((33, 2), np.nan), np.zeros(33)
+
+
+def test_each_region_shows_one_person_and_the_search_neither_and_the_hidden_is_skipped():
+    people = _two_people()
+    cameras = default_cameras(4)
+    t, c = _overlapping_view(people, cameras)
+    camera = cameras[c]
+    image = np.zeros((camera.height, camera.width, 3), np.uint8)
+    bodies = [body_mask(people[p, t], camera, pd.OTHERS_WIDTH_M) for p in range(2)]
+    near, far = np.argsort([bodies[0][1], bodies[1][1]])
+    assert pd._hidden_share(bodies, near) == 0.0
+    hidden = pd._hidden_share(bodies, far)
+    own = bodies[far][0]
+    assert hidden == (own & bodies[near][0]).sum() / own.sum() > 0
+
+    recorder = _Recorder()
+    pd._detect_view(recorder, image, camera, list(people[:, t]), max_new=1)
+    regions = 1 if hidden > pd.HIDDEN_SHARE else 2
+    assert len(recorder.images) == regions + 1
+
+
+def test_apart_each_region_shows_its_person_and_the_search_sees_both_painted():
+    people = _two_people()
+    cameras = default_cameras(4)
+    t, c = _overlapping_view(people, cameras, sign=-1.0)
+    camera = cameras[c]
+    image = np.zeros((camera.height, camera.width, 3), np.uint8)
+    bodies = [body_mask(pd._with_head(people[p, t]), camera, pd.OTHERS_WIDTH_M)
+              for p in range(2)]
+    recorder = _Recorder()
+    found = pd._detect_view(recorder, image, camera, list(people[:, t]), max_new=2)
+    assert found == ([], [])
+    assert len(recorder.images) == 3  # two regions, one search (which found nobody)
+    for p, crop in enumerate(recorder.images[:2]):  # its own person shown, the other painted
+        u0, v0, u1, v1 = pd._box(camera.project(people[p, t]), camera.size, pd.REGION_MARGIN)
+        assert crop.shape[:2] == (v1 - v0, u1 - u0)
+        own, other = bodies[p][0][v0:v1, u0:u1], bodies[1 - p][0][v0:v1, u0:u1]
+        assert own.any() and (crop[own & ~other] == 0).all()
+        assert (crop[other & ~own] == 127).all() and (crop[~other] == 0).all()
+    np.testing.assert_array_equal(recorder.images[2][..., 0] == 127,
+                                  bodies[0][0] | bodies[1][0])
