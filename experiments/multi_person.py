@@ -45,11 +45,14 @@ from eetrack.synthetic.sequences import centre_walk, default_cameras
 
 MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap" / "cmu-walks"
 FPS = 60.0
-#: name -> (clips, seed)
+#: name -> (clips, seed); the built-in detector's region rules were tuned on the first three,
+#: the last two were held out
 SCENES = {
     "two_a": (("002_02.bvh", "007_01.bvh"), 301),
     "two_b": (("005_01.bvh", "007_05.bvh"), 302),
     "three": (("002_02.bvh", "007_06.bvh", "005_01.bvh"), 303),
+    "two_c": (("007_04.bvh", "002_01.bvh"), 311),
+    "three_b": (("005_01.bvh", "002_01.bvh", "007_08.bvh"), 313),
 }
 
 

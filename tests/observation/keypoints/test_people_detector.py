@@ -5,6 +5,7 @@ import numpy as np
 
 from eetrack.geometry.body import J, forward_kinematics
 from eetrack.geometry.body_mask import body_mask
+from eetrack.io.keypoint_layouts import joint_sources
 from eetrack.observation.keypoints import people_detector as pd
 from eetrack.synthetic.crowd import crossing_walks
 from eetrack.synthetic.gait import GaitParameters, walking_poses
@@ -56,17 +57,19 @@ def test_the_other_person_is_painted_over_except_where_the_person_hides_it():
     near, far = np.argsort([bodies[0][1], bodies[1][1]])
     box = (0, 0, camera.width, camera.height)
     for k, other in ((near, far), (far, near)):
-        crop, painted = pd._others_painted(image, box, bodies, k)
+        shown, painted = pd._others_painted(image, box, bodies, k)
         own, theirs = bodies[k][0], bodies[other][0]
-        assert (crop[painted] == 127).all() and (crop[~painted] == image[~painted]).all()
+        assert (shown[painted] == 127).all() and (shown[~painted] == image[~painted]).all()
         if k == near:  # the farther one is painted only where the nearer one does not hide it
             np.testing.assert_array_equal(painted, theirs & ~own)
         else:  # the nearer one is painted all over, the person's own hidden pixels with it
             np.testing.assert_array_equal(painted, theirs)
         assert (own & theirs).any()  # the view is one where they overlap
-    one = [bodies[0]]
-    crop, painted = pd._others_painted(image, (10, 20, 110, 220), one, 0)
-    assert not painted.any() and (crop == image[20:220, 10:110]).all()
+    shown, painted = pd._others_painted(image, (10, 20, 110, 220), [bodies[0]], 0)
+    inside = np.zeros_like(painted)
+    inside[20:220, 10:110] = True
+    np.testing.assert_array_equal(painted, ~inside)  # alone: everything outside the box
+    assert (shown[inside] == image[inside]).all()
 
 
 def test_keypoints_on_another_person_or_far_from_the_own_body_are_not_trusted():
@@ -97,23 +100,23 @@ class _Recorder:
         return np.full((33, 2), np.nan), np.zeros(33)
 
 
-def test_each_region_shows_one_person_and_the_search_neither_and_the_hidden_is_skipped():
+def test_a_person_mostly_hidden_by_a_nearer_one_is_not_looked_for_and_said_lost():
     people = _two_people()
     cameras = default_cameras(4)
     t, c = _overlapping_view(people, cameras)
     camera = cameras[c]
     image = np.zeros((camera.height, camera.width, 3), np.uint8)
-    bodies = [body_mask(people[p, t], camera, pd.OTHERS_WIDTH_M) for p in range(2)]
+    bodies = [body_mask(pd._with_head(people[p, t]), camera, pd.OTHERS_WIDTH_M)
+              for p in range(2)]
     near, far = np.argsort([bodies[0][1], bodies[1][1]])
     assert pd._hidden_share(bodies, near) == 0.0
-    hidden = pd._hidden_share(bodies, far)
     own = bodies[far][0]
-    assert hidden == (own & bodies[near][0]).sum() / own.sum() > 0
-
-    recorder = _Recorder()
-    pd._detect_view(recorder, image, camera, list(people[:, t]), max_new=1)
-    regions = 1 if hidden > pd.HIDDEN_SHARE else 2
-    assert len(recorder.images) == regions + 1
+    hidden = pd._hidden_share(bodies, far)
+    assert hidden == (own & bodies[near][0]).sum() / own.sum() > pd.HIDDEN_SHARE
+    regions, lost = [_Recorder(), _Recorder()], []
+    found = pd._detect_view(_Recorder(), image, camera, list(people[:, t]), 1, regions, lost)
+    assert found == ([], []) and len(regions[far].images) == 0 and len(regions[near].images) == 1
+    assert sorted(lost) == [0, 1]  # the hidden one, and the one where nobody was found
 
 
 def test_apart_each_region_shows_its_person_and_the_search_sees_both_painted():
@@ -124,15 +127,42 @@ def test_apart_each_region_shows_its_person_and_the_search_sees_both_painted():
     image = np.zeros((camera.height, camera.width, 3), np.uint8)
     bodies = [body_mask(pd._with_head(people[p, t]), camera, pd.OTHERS_WIDTH_M)
               for p in range(2)]
-    recorder = _Recorder()
-    found = pd._detect_view(recorder, image, camera, list(people[:, t]), max_new=2)
+    search, regions = _Recorder(), [_Recorder(), _Recorder()]
+    found = pd._detect_view(search, image, camera, list(people[:, t]), 2, regions)
     assert found == ([], [])
-    assert len(recorder.images) == 3  # two regions, one search (which found nobody)
-    for p, crop in enumerate(recorder.images[:2]):  # its own person shown, the other painted
+    assert len(search.images) == 1  # one search, which found nobody
+    for p, region in enumerate(regions):  # its own person shown, the other painted
+        (shown,) = region.images
         u0, v0, u1, v1 = pd._box(camera.project(people[p, t]), camera.size, pd.REGION_MARGIN)
-        assert crop.shape[:2] == (v1 - v0, u1 - u0)
-        own, other = bodies[p][0][v0:v1, u0:u1], bodies[1 - p][0][v0:v1, u0:u1]
-        assert own.any() and (crop[own & ~other] == 0).all()
-        assert (crop[other & ~own] == 127).all() and (crop[~other] == 0).all()
-    np.testing.assert_array_equal(recorder.images[2][..., 0] == 127,
-                                  bodies[0][0] | bodies[1][0])
+        inside = np.zeros(shown.shape[:2], dtype=bool)
+        inside[v0:v1, u0:u1] = True
+        own, other = bodies[p][0], bodies[1 - p][0]
+        assert (shown[inside & ~other] == 0).all() and (shown[~inside | other] == 127).all()
+        assert (own & inside).sum() > 0.9 * own.sum()
+    np.testing.assert_array_equal(search.images[0][..., 0] == 127, bodies[0][0] | bodies[1][0])
+
+
+def _blazepose(joints_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """BlazePose's 33 keypoints at joints' pixels (15, 2): each limb keypoint on its joint."""
+    xy, confidence = np.full((33, 2), np.nan), np.zeros(33)
+    for j, sources in enumerate(joint_sources("blazepose_33")):
+        if len(sources) == 1:
+            xy[sources[0]], confidence[sources[0]] = joints_px[j], 0.9
+    return xy, confidence
+
+
+def test_a_detection_is_the_persons_only_where_the_person_is_expected():
+    people = _two_people()
+    camera = default_cameras(4)[0]
+    joints = people[0, 10]
+    pixels = camera.project(joints)
+    size = np.ptp(pixels, axis=0).max()
+    xy, confidence = _blazepose(pixels)
+    assert pd._agrees(xy, confidence, camera, joints)
+    near, _ = _blazepose(pixels + np.array([0.8 * pd.AGREE * size, 0.0]))
+    far, _ = _blazepose(pixels + np.array([1.2 * pd.AGREE * size, 0.0]))
+    assert pd._agrees(near, confidence, camera, joints)
+    assert not pd._agrees(far, confidence, camera, joints)
+    other, _ = _blazepose(camera.project(people[1, 10]))
+    assert pd._agrees(other, confidence, camera, people[1, 10])
+    assert not pd._agrees(other, confidence, camera, joints)

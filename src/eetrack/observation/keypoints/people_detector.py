@@ -5,16 +5,19 @@ runs it where each person should be, frame by frame, in step with the associatio
 (:class:`eetrack.observation.keypoints.association.PeopleAssociation`):
 
 1. **Tracked people.** Every person the association tracks is projected into every view (where
-   it is expected: ``PersonTrack.predicted``); the landmark model runs on that box, enlarged by
-   :data:`REGION_MARGIN` (static mode: the detector runs in every region), with the other
-   people's predicted bodies painted over (mid grey; the 10 segments drawn
-   :data:`OTHERS_WIDTH_M` wide, :func:`eetrack.geometry.body_mask.body_mask`, and a head above
-   the thorax, which BlazePose's detector looks for): a region holding two people shows the
-   model one. A body behind the person is painted only outside the person's own body. Of what
-   the model returns, the keypoints on another person's painted body (hidden: the model
-   guessed them) and those farther than :data:`OFF_BODY` of the body's size from the person's
-   own predicted body (another's limb) are dropped; a person whose body nearer people cover
-   beyond :data:`HIDDEN_SHARE` is not looked for in that view.
+   it is expected: ``PersonTrack.predicted``). Each person has, per camera, its own BlazePose
+   in video mode (:class:`_Followers`: it follows its person from frame to frame, with
+   MediaPipe's landmark smoothing, as the one-person detector does), which sees the frame with
+   all but that person painted over (mid grey): outside the projected body's box enlarged by
+   :data:`REGION_MARGIN`, and inside it the other people's predicted bodies (the 10 segments
+   drawn :data:`OTHERS_WIDTH_M` wide, :func:`eetrack.geometry.body_mask.body_mask`, and a head
+   above the thorax, which BlazePose's detector looks for); a body behind the person is painted
+   only outside the person's own body. Of what the model returns, the keypoints on painted
+   pixels (hidden: the model guessed them) and those farther than :data:`OFF_BODY` of the
+   body's size from the person's own predicted body (another's limb) are dropped; a detection
+   whose joints lie farther than :data:`AGREE` of the body's size from the predicted ones is
+   not the person's and is dropped, and that person's BlazePose is started afresh; a person
+   whose body nearer people cover beyond :data:`HIDDEN_SHARE` is not looked for in that view.
 2. **People who enter.** The whole image, with the tracked people's predicted bodies and the
    box of everyone found so far in this frame painted over, is searched again, up to
    ``max_new`` times per image: each search finds at most one more person.
@@ -40,6 +43,8 @@ from eetrack.io.keypoints import Keypoints2D, to_joints15
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.association import AssociationConfig, PeopleAssociation
 from eetrack.observation.keypoints.detectors import LAYOUT, BlazePoseDetector
+from eetrack.observation.keypoints.people import person_distances
+from eetrack.observation.keypoints.triangulation import MIN_CONFIDENCE
 
 __all__ = ["PEOPLE_KEYPOINTS_FILE", "detect_people"]
 
@@ -59,6 +64,9 @@ HIDDEN_SHARE = 0.5
 #: The box of a person found by the search, painted over before the next search, is its
 #: keypoints' box grown by this fraction of its size each side.
 FOUND_MARGIN = 0.1
+#: A region's detection is the person's when its joints' median distance to the person's
+#: predicted joints is within this fraction of the projected body's size.
+AGREE = 0.2
 #: A missing head is placed this fraction of the pelvis-thorax length beyond the thorax.
 HEAD_ABOVE = 0.6
 #: Two detections are the same person within this fraction of the body size (median distance).
@@ -107,30 +115,28 @@ def _with_head(joints: np.ndarray) -> np.ndarray:
 
 def _others_painted(image: np.ndarray, box, bodies: list, k: int
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """The box of the image with every predicted body but the ``k``-th painted mid grey.
+    """The image with all but person ``k`` painted mid grey.
 
-    ``bodies`` holds per person its mask (H, W) and depth (:func:`eetrack.geometry.body_mask.
-    body_mask`). A body farther from the camera than person ``k`` is painted only outside
-    ``k``'s own body (which hides it there).
+    Painted: what lies outside the person's box, and every other predicted body. ``bodies``
+    holds per person its mask (H, W) and depth (:func:`eetrack.geometry.body_mask.body_mask`).
+    A body farther from the camera than person ``k`` is painted only outside ``k``'s own body
+    (which hides it there).
 
     Returns
     -------
-    crop : ndarray of shape (h, w, 3) uint8
-    painted : ndarray of shape (h, w) bool
+    shown : ndarray of shape (H, W, 3) uint8
+    painted : ndarray of shape (H, W) bool
     """
     u0, v0, u1, v1 = box
-    crop = image[v0:v1, u0:u1].copy()
-    painted = np.zeros(crop.shape[:2], dtype=bool)
+    painted = np.ones(image.shape[:2], dtype=bool)
+    painted[v0:v1, u0:u1] = False
     own, depth = bodies[k]
     for j, (mask, other_depth) in enumerate(bodies):
-        if j == k:
-            continue
-        paint = mask[v0:v1, u0:u1]
-        if other_depth > depth:
-            paint = paint & ~own[v0:v1, u0:u1]
-        painted |= paint
-    crop[painted] = 127
-    return crop, painted
+        if j != k:
+            painted |= mask & ~own if other_depth > depth else mask
+    shown = image.copy()
+    shown[painted] = 127
+    return shown, painted
 
 
 def _trusted(xy: np.ndarray, confidence: np.ndarray, painted: np.ndarray, own: np.ndarray,
@@ -165,36 +171,86 @@ def _in_region(detector, image, camera, joints, bodies, k):
     """Person ``k``'s detection in its region, ``(xy (K, 2), confidence (K,))``, or None.
 
     None where the region is empty, the person is mostly hidden (:data:`HIDDEN_SHARE`) or
-    nothing is found. The other people are painted over, and the keypoints not to be trusted
-    (:func:`_trusted`) dropped.
+    nothing is found where the person is expected (:func:`_agrees`). The other people are
+    painted over, and the keypoints not to be trusted (:func:`_trusted`) dropped.
     """
     pix, depth = camera.project(joints, return_depth=True)
     box = _box(np.where((depth > 0)[:, None], pix, np.nan), camera.size, REGION_MARGIN)
     if box is None or _hidden_share(bodies, k) > HIDDEN_SHARE:
         return None
-    u0, v0, u1, v1 = box
-    crop, painted = _others_painted(image, box, bodies, k)
-    xy, confidence = detector.detect(crop)
+    shown, painted = _others_painted(image, box, bodies, k)
+    xy, confidence = detector.detect(shown)
     size = np.ptp(pix[depth > 0], axis=0).max()
-    confidence = _trusted(xy, confidence, painted, bodies[k][0][v0:v1, u0:u1], OFF_BODY * size)
-    if not confidence.any():
+    confidence = _trusted(xy, confidence, painted, bodies[k][0], OFF_BODY * size)
+    xy = np.where(confidence[:, None] > 0, xy, np.nan)
+    if not confidence.any() or not _agrees(xy, confidence, camera, joints):
         return None
-    return np.where(confidence[:, None] > 0, xy + np.array([u0, v0]), np.nan), confidence
+    return xy, confidence
 
 
-def _detect_view(detector, image, camera, predicted, max_new: int):
+def _agrees(xy: np.ndarray, confidence: np.ndarray, camera, joints: np.ndarray) -> bool:
+    """Whether a detection (K keypoints) lies where the person's joints (15, 3) project.
+
+    Its joints' median distance within :data:`AGREE` of the projected body's size: a region's
+    detection that is not is someone else's (the video-mode model followed another person), or
+    the model's guess.
+    """
+    frame = Keypoints2D(xy[None, None, None], confidence[None, None, None], LAYOUT,
+                        LAYOUTS[LAYOUT], [camera.name], "mediapipe-regions")
+    j_xy, j_conf = to_joints15(frame)
+    median, size = person_distances(j_xy[0], j_conf[0], [camera], joints, MIN_CONFIDENCE)
+    return bool(median[0, 0] <= AGREE * size[0])
+
+
+class _Followers:
+    """One video-mode BlazePose per person and camera, which follows its person over frames."""
+
+    def __init__(self):
+        self._held: list = []  # (person, camera index, detector)
+
+    def get(self, person, c: int) -> BlazePoseDetector:
+        for other, view, detector in self._held:
+            if other is person and view == c:
+                return detector
+        detector = BlazePoseDetector(static=False)
+        self._held.append((person, c, detector))
+        return detector
+
+    def _close(self, which) -> None:
+        """Close and forget the detectors of the entries for which ``which`` is true."""
+        for entry in self._held:
+            if which(entry):
+                entry[2].close()
+        self._held = [entry for entry in self._held if not which(entry)]
+
+    def drop(self, person, c: int) -> None:
+        """Close the detector of ``person`` in camera ``c``: it follows someone else."""
+        self._close(lambda e: e[0] is person and e[1] == c)
+
+    def keep(self, people: list) -> None:
+        """Close the detectors of the people not in ``people`` (ended, or pending and lost)."""
+        self._close(lambda e: not any(e[0] is p for p in people))
+
+    def close(self) -> None:
+        self.keep([])
+
+
+def _detect_view(detector, image, camera, predicted, max_new: int, followers, lost=None):
     """Every person of one image: in the predicted regions, then in the rest. Lists of arrays.
 
-    In a person's region the other people's predicted bodies are painted over
-    (:func:`_others_painted`): a region holding two people gives the landmark model one. The
-    search for people who enter sees the image with the predicted bodies painted over, and the
+    ``followers`` holds each predicted person's detector in this camera (step 1 of the module
+    docstring); the indices of the people not found go into ``lost``. ``detector`` (static)
+    searches for people who enter in the image with the predicted bodies painted over, and the
     box of everyone it finds.
     """
     found_xy, found_conf = [], []
+    lost = [] if lost is None else lost
     bodies = [body_mask(_with_head(joints), camera, OTHERS_WIDTH_M) for joints in predicted]
     for k, joints in enumerate(predicted):
-        found = _in_region(detector, image, camera, joints, bodies, k)
-        if found is not None and _is_new(found[0], found_xy):
+        found = _in_region(followers[k], image, camera, joints, bodies, k)
+        if found is None:
+            lost.append(k)
+        elif _is_new(found[0], found_xy):
             found_xy.append(found[0])
             found_conf.append(found[1])
     masked = image.copy()
@@ -240,11 +296,20 @@ def detect_people(sequence: SequenceFolder, config: AssociationConfig | None = N
     T, C, K = sequence.n_frames, len(cameras), len(LAYOUTS[LAYOUT])
     association = PeopleAssociation(cameras, config)
     frames_xy, frames_conf = [], []
+    follow = _Followers()
     with BlazePoseDetector(static=True) as detector:
         for t in tqdm(range(T), disable=not progress, desc="detecting people", unit="frame"):
-            predicted = [joints for _, joints in association.predicted(t)]
-            views = [_detect_view(detector, sequence.image(t, c), cameras[c], predicted,
-                                  max_new) for c in range(C)]
+            people = association.active + association.pending
+            follow.keep(people)
+            predicted = [p.predicted(t) for p in people]
+            views = []
+            for c in range(C):
+                lost = []
+                views.append(_detect_view(detector, sequence.image(t, c), cameras[c], predicted,
+                                          max_new, [follow.get(p, c) for p in people],
+                                          lost))
+                for k in lost:
+                    follow.drop(people[k], c)
             M = max([len(v[0]) for v in views] + [0])
             xy, conf = np.full((1, C, M, K, 2), np.nan), np.zeros((1, C, M, K))
             for c, (found_xy, found_conf) in enumerate(views):
@@ -256,6 +321,7 @@ def detect_people(sequence: SequenceFolder, config: AssociationConfig | None = N
             association.step(t, j_xy[0], j_conf[0])
             frames_xy.append(xy[0])
             frames_conf.append(conf[0])
+    follow.close()
     M = max([f.shape[1] for f in frames_xy] + [0])
     xy, conf = np.full((T, C, M, K, 2), np.nan), np.zeros((T, C, M, K))
     for t, (a, b) in enumerate(zip(frames_xy, frames_conf, strict=True)):
