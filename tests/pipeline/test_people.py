@@ -2,6 +2,7 @@
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -10,6 +11,7 @@ from eetrack.geometry.body import forward_kinematics
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.keypoints import Keypoints2D, save_keypoints
 from eetrack.pipeline.run import run_sequence
+from eetrack.reporting.people_overlays import person_color
 from eetrack.synthetic.crowd import crossing_walks, synthesize_people
 from eetrack.synthetic.detections import simulated_people_keypoints
 from eetrack.synthetic.gait import GaitParameters, walking_poses
@@ -43,8 +45,13 @@ def scene(tmp_path_factory):
 def test_two_people_are_tracked_with_their_identities(scene, tmp_path, capsys):
     path, _, keypoints, _ = scene
     report = run_sequence(path, CONFIG, tmp_path / "out", keypoints=keypoints, people="all",
-                          figures=False, progress=False)
+                          figures=True, progress=False)
     assert [p["id"] for p in report["people"]] == [1, 2]
+    overlays = sorted((tmp_path / "out" / "overlays").glob("overlay_*.png"))
+    assert len(overlays) == 6  # the people's colours: tests/reporting/test_people_overlays.py
+    middle = cv2.imread(str(overlays[3])).astype(int)
+    for pid in (1, 2):
+        assert (np.abs(middle - person_color(pid)).max(axis=2) < 40).sum() > 30
     arrays = np.load(tmp_path / "out" / "joints.npz")
     assert arrays["joints"].shape == (2, FRAMES, 15, 3)
     assert arrays["person_ids"].tolist() == [1, 2]

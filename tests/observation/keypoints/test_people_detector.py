@@ -2,23 +2,31 @@
 which of its keypoints are kept (a fake detector stands in for BlazePose)."""
 
 import numpy as np
+import pytest
 
 from eetrack.geometry.body import J, forward_kinematics
 from eetrack.geometry.body_mask import body_mask
 from eetrack.io.keypoint_layouts import joint_sources
+from eetrack.io.keypoints import to_joints15
+from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints import people_detector as pd
-from eetrack.synthetic.crowd import crossing_walks
+from eetrack.observation.keypoints.association import associate
+from eetrack.synthetic.crowd import crossing_walks, synthesize_people
 from eetrack.synthetic.gait import GaitParameters, walking_poses
 from eetrack.synthetic.sequences import default_cameras
 
 
-def _two_people(frames=21, seed=3):
+def _walks(n, frames, seed):
     rng = np.random.default_rng(seed)
     walks = []
-    for _ in range(2):
+    for _ in range(n):
         poses, shape = walking_poses(GaitParameters.random(rng), frames + 40, 60.0, rng)
         walks.append(forward_kinematics(poses, shape))
-    return crossing_walks(walks, frames)
+    return walks
+
+
+def _two_people(frames=21, seed=3):
+    return crossing_walks(_walks(2, frames, seed), frames)
 
 
 def _overlapping_view(people, cameras, sign=1.0):
@@ -166,3 +174,36 @@ def test_a_detection_is_the_persons_only_where_the_person_is_expected():
     other, _ = _blazepose(camera.project(people[1, 10]))
     assert pd._agrees(other, confidence, camera, people[1, 10])
     assert not pd._agrees(other, confidence, camera, joints)
+
+
+def test_two_rendered_people_are_detected_each_in_its_own_place(tmp_path):
+    """BlazePose itself on a render of two people: every detection the association gives a
+    person lies on that person (not the other) in every view it is taken in."""
+    pytest.importorskip("mediapipe")
+    people = crossing_walks(_walks(2, 40, 7), 40)[:, :10]
+    cameras = default_cameras(4)
+    path = synthesize_people(tmp_path / "scene", people, 60.0, cameras, seed=7)
+    with SequenceFolder.open(path) as sequence:
+        keypoints = pd.detect_people(sequence)
+    association = associate(keypoints, cameras)
+    assert len(association.people) == 2
+    xy, _ = to_joints15(keypoints)
+    limbs = [J[n] for n in ("l_shoulder", "r_shoulder", "l_hip", "r_hip", "l_knee", "r_knee")]
+    own, taken = {0: [], 1: []}, 0
+    for person in association.people:
+        for t, views in person.detections.items():
+            for c in np.flatnonzero(views >= 0):
+                found = xy[t, c, views[c], limbs]
+                known = np.isfinite(found).all(axis=1)
+                if known.sum() < 2:
+                    continue
+                d = [np.median(np.linalg.norm(found[known] - cameras[c].project(
+                    people[q, t])[limbs][known], axis=-1)) for q in range(2)]
+                own[person.id - 1].append(d)
+                taken += 1
+    assert taken >= 2 * 10 * 3  # most views of most frames
+    for p in (0, 1):
+        d = np.array(own[p])
+        q = int(np.argmin(np.median(d, axis=0)))  # the true person this one is
+        assert (d[:, q] < d[:, 1 - q]).all()  # never the other's detection
+        assert np.median(d[:, q]) < 15.0
