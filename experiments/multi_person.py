@@ -1,7 +1,8 @@
 """Several people: identities, per-person errors against each person tracked alone, speed.
 
     python experiments/multi_person.py [--out runs/multi_person] [--frames 40]
-        [--detectors simulated blazepose] [--scenes two_a two_b three]
+        [--detectors simulated blazepose] [--scenes two_a two_b three two_c three_b]
+        [--no-ghosts]
 
 Renders scenes of two and three people whose paths cross (CMU walks of different subjects from
 ``../shared/data/mocap/cmu-walks``, :mod:`eetrack.synthetic.crowd`, four cameras), and each
@@ -18,11 +19,13 @@ is used only for the scores. Per detector:
 Prints one row per scene, detector and person: the people found, the truth person matched,
 frames with the identity of another person, the mean joint error of ``--people all`` and of the
 person's single-person run over the same frames, and their difference; then seconds per frame
-against the number of people, and ``--people all`` on the first person's single-person
-sequence (people found). The scenes' seeds were not used while the association was written
-(it was tuned on CMU 002_01, 005_01 and 007_03 with seed 5, and on scene two_a's first 20
-frames, whose runs showed the per-person errors below come from the joints the other person
-hides).
+against the number of people (the filters' seconds per tracked frame as a run's report gives
+them, and the wall time of the whole run per frame, detection included) and ``--people all``
+on the first person's single-person sequence (people found). A person's single-person run is
+reused from an earlier call (``OUT/<scene>/runs_<detector>/alone_<p>``; delete it to time it
+again). The association was tuned on CMU 002_01, 005_01 and 007_03 with seed 5, and on scene
+two_a's first 20 frames; the built-in detector's region rules on scenes two_a, two_b and three;
+scenes two_c and three_b were held out of both.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -98,7 +102,12 @@ def _alone(path: Path, config: TrackConfig, out: Path, keypoints: Path | None) -
     if keypoints is None:  # the one-person BlazePose, detected afresh
         for f in ("keypoints2d.npz", "masks.npz"):
             (path / f).unlink(missing_ok=True)
-    return run_sequence(path, config, out, keypoints=keypoints, progress=False, figures=False)
+    start = time.perf_counter()
+    report = run_sequence(path, config, out, keypoints=keypoints, progress=False, figures=False)
+    # the whole run (detection, start, filter, refinement) per frame, kept with the report
+    report["wall_seconds_per_frame"] = (time.perf_counter() - start) / len(report["frames"])
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    return report
 
 
 def run_scene(out: Path, name: str, frames: int, detector: str, config: TrackConfig,
@@ -112,14 +121,17 @@ def run_scene(out: Path, name: str, frames: int, detector: str, config: TrackCon
     kp = None if detector == "blazepose" else _keypoints(scene, truth.joints, seed)
     if detector == "blazepose":  # detections of earlier runs are kept in the sequence folder
         (scene / "keypoints2d_people.npz").unlink(missing_ok=True)
+    start = time.perf_counter()
     report = run_sequence(scene, config, runs / "all", keypoints=kp, people="all",
                           progress=False, figures=False)
+    wall = (time.perf_counter() - start) / frames
     scores = {s["id"]: s for s in report["scores"]}
-    rows, alone_seconds, single_people = [], [], []
+    rows, alone_seconds, single_people, alone_reports = [], [], [], []
     for p, path in enumerate(alone):
         kp_p = None if kp is None else _keypoints(path, truth.joints[p:p + 1], seed + 1 + p)
         single = _alone(path, config, runs / f"alone_{p}", kp_p)
         alone_seconds.append(single["seconds_per_frame"])
+        alone_reports.append(single)
         if p == 0 and ghosts:  # --people all on a one-person sequence: exactly one person?
             (path / "keypoints2d_people.npz").unlink(missing_ok=True)
             shutil.rmtree(runs / f"alone_{p}_all", ignore_errors=True)
@@ -137,7 +149,8 @@ def run_scene(out: Path, name: str, frames: int, detector: str, config: TrackCon
                         "alone_mm": float(np.mean([ref[t] for t in common])) if common else None,
                         "frames": len(common)})
         rows.append(row)
-    return {"rows": rows, "seconds_all": report["seconds_per_frame"],
+    return {"rows": rows, "seconds_all": report["seconds_per_frame"], "wall_all": wall,
+            "wall_alone": [r.get("wall_seconds_per_frame") for r in alone_reports],
             "seconds_person": [p.get("seconds_per_frame") for p in report["people"]],
             "people": len(truth.person_ids), "seconds_alone": alone_seconds,
             "single_people": single_people}
@@ -179,14 +192,17 @@ def main() -> None:
                   f"| {r['switch_frames']} | {r['all_mm']:.1f} | {r['alone_mm']:.1f} | "
                   f"{r['all_mm'] - r['alone_mm']:+.1f} | {r['frames']} |")
     print("\n| scene | detector | people | s/frame, --people all | s/frame of each person's run "
-          "| s/frame of each person alone | --people all on person 0 alone: people found |")
-    print("|---|---|---|---|---|---|---|")
+          "| s/frame of each person alone | wall s/frame, --people all | wall s/frame of each "
+          "person alone | --people all on person 0 alone: people found |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for result in results:
         r = result["rows"][0]
         each = ", ".join(f"{s:.2f}" for s in result["seconds_person"] if s is not None)
         alone = ", ".join(f"{s:.2f}" for s in result["seconds_alone"])
+        wall = ", ".join("-" if s is None else f"{s:.2f}" for s in result["wall_alone"])
         print(f"| {r['scene']} | {r['detector']} | {result['people']} | "
-              f"{result['seconds_all']:.2f} | {each} | {alone} | {result['single_people']} |")
+              f"{result['seconds_all']:.2f} | {each} | {alone} | {result['wall_all']:.2f} | "
+              f"{wall} | {result['single_people']} |")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
-"""Poses for tests: a standing subject with some joint angles set."""
+"""Poses for tests: a standing subject with some joint angles set; random walks."""
 
 import numpy as np
 
-from eetrack.geometry.body import DOF_INDEX, N_DOF, pose_limits
+from eetrack.geometry.body import DOF_INDEX, N_DOF, forward_kinematics, pose_limits
+from eetrack.synthetic.gait import GaitParameters, walking_poses
 
 
 def make_pose(**angles_deg) -> np.ndarray:
@@ -26,3 +27,13 @@ def random_poses(rng, n):
                        size=(n, len(lo)))
     pose[:, :3] = rng.normal(0, 1, (n, 3)) + np.array([0, 0, 1])
     return pose
+
+
+def random_walks(n_people: int, n_frames: int, seed: int) -> list[np.ndarray]:
+    """Joints (n_frames + 40, 15, 3) of ``n_people`` procedural walks of random gaits."""
+    rng = np.random.default_rng(seed)
+    walks = []
+    for _ in range(n_people):
+        poses, shape = walking_poses(GaitParameters.random(rng), n_frames + 40, 60.0, rng)
+        walks.append(forward_kinematics(poses, shape))
+    return walks

@@ -3,22 +3,13 @@
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import JOINT_NAMES, forward_kinematics
+from eetrack.geometry.body import JOINT_NAMES
 from eetrack.observation.keypoints.association import PLACE, AssociationConfig, PeopleAssociation
 from eetrack.synthetic.crowd import crossing_walks
-from eetrack.synthetic.gait import GaitParameters, walking_poses
 from eetrack.synthetic.sequences import default_cameras
+from tests.poses import random_walks
 
 PELVIS = JOINT_NAMES.index("pelvis")
-
-
-def _walks(n_people, n_frames, seed):
-    rng = np.random.default_rng(seed)
-    walks = []
-    for _ in range(n_people):
-        poses, shape = walking_poses(GaitParameters.random(rng), n_frames + 40, 60.0, rng)
-        walks.append(forward_kinematics(poses, shape))
-    return walks
 
 
 def _detections(people, cameras, rng, noise_px=1.5):
@@ -55,7 +46,7 @@ def _run(people, cameras, seed, config=None):
 @pytest.mark.parametrize(("n_people", "seed"), [(2, 3), (3, 4)])
 def test_crossing_people_keep_their_identities(n_people, seed):
     cameras = default_cameras(4)
-    people = crossing_walks(_walks(n_people, 60, seed), 60)
+    people = crossing_walks(random_walks(n_people, 60, seed), 60)
     association, owner = _run(people, cameras, seed)
     assert len(association.people) == n_people
     matched = []
@@ -77,11 +68,11 @@ def test_crossing_people_keep_their_identities(n_people, seed):
 
 def test_a_person_entering_late_starts_late_and_one_seen_by_one_camera_never():
     cameras = default_cameras(4)
-    people = crossing_walks(_walks(2, 60, 5), 60)
+    people = crossing_walks(random_walks(2, 60, 5), 60)
     people[1, :40] = np.nan  # enters at frame 40
     association, _ = _run(people, cameras, 5)
     assert [p.first_frame for p in association.people] == [0, 40]
-    alone = crossing_walks(_walks(1, 30, 6), 30)
+    alone = crossing_walks(random_walks(1, 30, 6), 30)
     xy, conf, _ = _detections(alone, cameras, np.random.default_rng(6))
     xy[:, 1:], conf[:, 1:] = np.nan, 0.0  # only the first camera sees them
     association = PeopleAssociation(cameras)
@@ -97,7 +88,7 @@ def test_nobody_and_a_person_who_leaves():
     for t in range(5):
         association.step(t, np.full((3, 0, 15, 2), np.nan), np.zeros((3, 0, 15)))
     assert association.people == [] and association.unexplained == {}
-    people = crossing_walks(_walks(1, 30, 7), 30)
+    people = crossing_walks(random_walks(1, 30, 7), 30)
     people[0, 20:] = np.nan
     association, _ = _run(people, cameras, 7, AssociationConfig(lost_frames=2))
     assert len(association.people) == 1 and association.people[0].last_frame == 19
@@ -110,7 +101,7 @@ def test_simulated_detections_hide_the_person_behind():
 
     camera = cams(1)[0]
     direction = camera.centre / np.linalg.norm(camera.centre)
-    walks = _walks(1, 5, 8)[0][:5]
+    walks = random_walks(1, 5, 8)[0][:5]
     centre = walks[:, PELVIS].mean(axis=0) * np.array([1, 1, 0])
     near = walks - centre + np.array([*(direction[:2] * 1.0), 0.0])
     far = walks - centre - np.array([*(direction[:2] * 1.0), 0.0])  # straight behind it

@@ -4,7 +4,7 @@ which of its keypoints are kept (a fake detector stands in for BlazePose)."""
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import J, forward_kinematics
+from eetrack.geometry.body import J
 from eetrack.geometry.body_mask import body_mask
 from eetrack.io.keypoint_layouts import joint_sources
 from eetrack.io.keypoints import to_joints15
@@ -12,21 +12,12 @@ from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints import people_detector as pd
 from eetrack.observation.keypoints.association import associate
 from eetrack.synthetic.crowd import crossing_walks, synthesize_people
-from eetrack.synthetic.gait import GaitParameters, walking_poses
 from eetrack.synthetic.sequences import default_cameras
-
-
-def _walks(n, frames, seed):
-    rng = np.random.default_rng(seed)
-    walks = []
-    for _ in range(n):
-        poses, shape = walking_poses(GaitParameters.random(rng), frames + 40, 60.0, rng)
-        walks.append(forward_kinematics(poses, shape))
-    return walks
+from tests.poses import random_walks
 
 
 def _two_people(frames=21, seed=3):
-    return crossing_walks(_walks(2, frames, seed), frames)
+    return crossing_walks(random_walks(2, frames, seed), frames)
 
 
 def _overlapping_view(people, cameras, sign=1.0):
@@ -180,7 +171,7 @@ def test_two_rendered_people_are_detected_each_in_its_own_place(tmp_path):
     """BlazePose itself on a render of two people: every detection the association gives a
     person lies on that person (not the other) in every view it is taken in."""
     pytest.importorskip("mediapipe")
-    people = crossing_walks(_walks(2, 40, 7), 40)[:, :10]
+    people = crossing_walks(random_walks(2, 40, 7), 40)[:, :10]
     cameras = default_cameras(4)
     path = synthesize_people(tmp_path / "scene", people, 60.0, cameras, seed=7)
     with SequenceFolder.open(path) as sequence:
