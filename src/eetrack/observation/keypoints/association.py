@@ -336,12 +336,13 @@ class PeopleAssociation:
             else:
                 self._pending.append(person)
 
-    def predicted(self, t: int) -> list[tuple[int, np.ndarray]]:
-        """``(id, joints (15, 3))`` of every active and pending (id 0) person at frame ``t``.
+    @property
+    def looked_for(self) -> list[PersonTrack]:
+        """Every active and pending person: those a detector should look for next.
 
-        Where the detector should look for them.
+        Where they are expected: :meth:`PersonTrack.predicted`.
         """
-        return [(p.id, p.predicted(t)) for p in self.active + self._pending]
+        return self.active + self._pending
 
 
 def associate(keypoints: Keypoints2D, cameras: list[Camera],

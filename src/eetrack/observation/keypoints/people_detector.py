@@ -299,7 +299,7 @@ def detect_people(sequence: SequenceFolder, config: AssociationConfig | None = N
     follow = _Followers()
     with BlazePoseDetector(static=True) as detector:
         for t in tqdm(range(T), disable=not progress, desc="detecting people", unit="frame"):
-            people = association.active + association.pending
+            people = association.looked_for
             follow.keep(people)
             predicted = [p.predicted(t) for p in people]
             views = []
