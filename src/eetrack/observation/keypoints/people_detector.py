@@ -143,9 +143,10 @@ def _trusted(xy: np.ndarray, confidence: np.ndarray, painted: np.ndarray, own: n
              far_px: float) -> np.ndarray:
     """The confidences (K,) of keypoints xy (K, 2) of a region, 0 for those not to be trusted.
 
-    Not trusted: a keypoint on another person's painted body (the model guessed it: it is
-    hidden, as :mod:`eetrack.synthetic.detections` leaves hidden joints out), or farther than
-    ``far_px`` from the person's own predicted body ``own`` (h, w) (another person's limb).
+    Not trusted: a keypoint on ``painted`` pixels (H, W) (another person's body, which hides it,
+    or outside the person's box: the model guessed it, and :mod:`eetrack.synthetic.detections`
+    leaves hidden joints out likewise), or farther than ``far_px`` from the person's own
+    predicted body ``own`` (H, W) (another person's limb).
     """
     h, w = painted.shape
     out = confidence.copy()
