@@ -58,8 +58,10 @@ def run_set(out: Path, name: str, which: str, overrides: dict) -> dict:
 def _means(run: dict) -> tuple[float, float, int, float]:
     rows = run["rows"]
     many = [r["mean_mm"] for s, r in rows.items() if cmp.SEQUENCES[s][1] > 2]
+    cpu = [r["cpu_s"] for r in rows.values()]
     return (float(np.mean([r["mean_mm"] for r in rows.values()])), float(np.mean(many)),
-            sum(r["over_100mm"] for r in rows.values()), sum(r["cpu_s"] for r in rows.values()))
+            sum(r["over_100mm"] for r in rows.values()),
+            float("nan") if None in cpu else sum(cpu))
 
 
 def summary(folder: Path) -> None:
