@@ -280,31 +280,33 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
         cameras = [_camera_detections(sequence, c, scale, progress) for c in range(n_cameras)]
     xy = np.stack([found[0] for found in cameras], axis=1)[:, :, None]  # (T, C, 1, 33, 2)
     confidence = np.stack([found[1] for found in cameras], axis=1)[:, :, None]
-    masks = np.stack([found[2] for found in cameras], axis=1)
+    bits = np.stack([found[2] for found in cameras], axis=1)
     present = np.stack([found[3] for found in cameras], axis=1)
     _check_found(sequence, confidence)
     factor = sequence.image_scale
-    recorded = [tuple(round(v / factor) for v in cam.size) for cam in sequence.cameras]
+    recorded = tuple(tuple(round(v / factor) for v in cam.size) for cam in sequence.cameras)
     keypoints = Keypoints2D(xy, confidence, LAYOUT, LAYOUTS[LAYOUT], sequence.camera_names,
                             detector)
     keypoints = keypoints.scaled(1 / factor) if factor != 1.0 else keypoints
-    return Detections(keypoints, PersonMasks.from_masks(masks, present, recorded,
-                                                        sequence.camera_names, detector))
+    return Detections(keypoints, PersonMasks(bits, present, mask_size_for(
+        sequence.cameras[0].size), recorded, tuple(sequence.camera_names), detector))
 
 
 def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress: bool,
                        done=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Camera ``c``'s keypoints (T, 33, 2), confidences (T, 33), masks (T, h, w), presence (T,).
+    """Camera ``c``'s keypoints (T, 33, 2), confidences (T, 33), masks, presence (T,).
 
-    The masks are on the first camera's grid (:func:`mask_size_for`); ``done``, a queue, gets
-    a 1 for every frame detected (the progress bar of :func:`_in_processes`).
+    The masks are on the first camera's grid (:func:`mask_size_for`), packed along their rows
+    as :class:`PersonMasks` keeps them: (T, h, ceil(w / 8)) uint8, an eighth of the memory of
+    a long trial's boolean masks. ``done``, a queue, gets a 1 for every frame detected (the
+    progress bar of :func:`_in_processes`).
     """
     n_frames = sequence.n_frames
     xy = np.full((n_frames, BlazePoseDetector.n_keypoints, 2), np.nan)
     confidence = np.zeros(xy.shape[:-1])
     w, h = mask_size_for(sequence.cameras[0].size)
     size = mask_size_for(sequence.cameras[c].size)
-    masks = np.zeros((n_frames, h, w), dtype=bool)
+    bits = np.zeros((n_frames, h, (w + 7) // 8), dtype=np.uint8)
     present = np.zeros(n_frames, dtype=bool)
     with BlazePoseDetector(scale) as blazepose:
         for t in tqdm(range(n_frames), disable=not progress,
@@ -312,12 +314,13 @@ def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress:
             xy[t], confidence[t] = blazepose.detect(sequence.image(t, c))
             if blazepose.mask is not None:
                 # cameras of other sizes: their masks resized to the first camera's grid
-                masks[t] = (blazepose.mask if size == (w, h) else cv2.resize(
+                mask = (blazepose.mask if size == (w, h) else cv2.resize(
                     blazepose.mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0)
+                bits[t] = np.packbits(mask, axis=-1)
                 present[t] = True
             if done is not None:
                 done.put(1)
-    return xy, confidence, masks, present
+    return xy, confidence, bits, present
 
 
 #: a worker process's progress queue (:func:`_in_processes` sets it in every worker)
