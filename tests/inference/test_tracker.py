@@ -50,6 +50,27 @@ def test_pf_spends_its_budget_and_is_reproducible(small_sequence):
     assert not np.array_equal(a.joints, c.joints)
 
 
+def test_without_keypoints_every_layer_weights_with_the_full_point_sets():
+    # the paper's image-only setting keeps its template and its full layers
+    assert FAST.coarse_fraction > 0 and FAST.coarse_layers_for(False) == 0
+    assert FAST.coarse_layers_for(True) == min(int(FAST.coarse_fraction * 5), 3)
+    # two full layers end every frame: two layers leave none for a coarse one
+    assert dataclasses.replace(FAST, layers=2).coarse_layers_for(True) == 0
+    assert TrackConfig().particles_for(False) == 800 and TrackConfig().particles_for(True) < 800
+    assert TrackConfig(particles=123).particles_for(True) == 123
+
+
+@pytest.mark.parametrize(("fields", "message"), [
+    ({"coarse_fraction": 1.0}, "coarse_fraction must lie in"),
+    ({"coarse_fraction": -0.1}, "coarse_fraction"),
+    ({"coarse_density": 0.0}, "coarse_density"),
+    ({"coarse_density": 1.5}, "coarse_density"),
+])
+def test_bad_coarse_layers_are_refused(fields, message):
+    with pytest.raises(ValueError, match=message):
+        TrackConfig(layers=5, **fields)
+
+
 def test_tracking_needs_ground_truth_at_the_first_frame(small_sequence, tmp_path):
     with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth

@@ -45,11 +45,12 @@ from eetrack.inference.methods import (
     ANNEALED,
     DEFAULT_CONTOUR_DENSITY,
     DEFAULT_PARTICLES,
+    KEYPOINT_PARTICLES,
     METHODS,
 )
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.refine import RefineConfig, refine_trajectory
-from eetrack.inference.run_state import RunState
+from eetrack.inference.run_state import RunState, TrackResult
 from eetrack.inference.start import (
     INIT_MODES,
     Start,
@@ -64,7 +65,11 @@ from eetrack.motion.random_walk import RandomWalk, RandomWalkConfig
 from eetrack.observation.image.chamfer import ChamferConfig
 from eetrack.observation.image.features import FeatureConfig, FeatureExtractor
 from eetrack.observation.image.image_model import ImageObservation
-from eetrack.observation.image.silhouette import SilhouetteConfig, interior_template
+from eetrack.observation.image.silhouette import (
+    INTERIOR_PER_PART,
+    SilhouetteConfig,
+    interior_template,
+)
 from eetrack.observation.keypoints.keypoint_term import (
     KeypointConfig,
     SubjectKeypoints,
@@ -73,8 +78,7 @@ from eetrack.observation.keypoints.keypoint_term import (
 from eetrack.observation.limbs.appearance import appearance_from_frame, load_appearance
 from eetrack.threads import tracking_threads
 
-__all__ = ["FramePosterior", "TrackConfig", "TrackResult", "check_backend", "state_model",
-           "track"]
+__all__ = ["FramePosterior", "TrackConfig", "check_backend", "state_model", "track"]
 
 
 
@@ -94,6 +98,20 @@ class TrackConfig:
         Annealing layers of ``apf`` and ``ee`` (``pf`` uses one weighting per frame).
     survival : float
         Target survival rate of every annealing layer.
+    coarse_fraction : float
+        In [0, 1): where 2D keypoints weight the particles, the share of the annealing layers,
+        the first ones (``floor(coarse_fraction * layers)``, at most ``layers - 2``,
+        :meth:`coarse_layers_for`), that
+        weight the particles with the image term computed on thinned point sets
+        (``coarse_density``); the later layers, where the diffusion is small and the particles
+        gather at the mode, use the full ones (:func:`eetrack.inference.filters.annealed_step`).
+        0: every layer uses the full ones. Without keypoints every layer does (the thinned
+        image term alone lost the subject of a test render), and so does every layer of ``pf``
+        and ``ee``.
+    coarse_density : float
+        In (0, 1]: the coarse layers' share of every point set of the image term: the contour
+        template's samples, the image edge points of eq. (4), the silhouette's interior samples
+        and foreground points.
     seed : int
         Seed of the tracker's random generator.
     init : {"default", "groundtruth", "auto"}
@@ -123,6 +141,8 @@ class TrackConfig:
     particles: int = 0
     layers: int = 10
     survival: float = 0.5
+    coarse_fraction: float = 0.7
+    coarse_density: float = 0.3
     seed: int = 0
     init: str = "default"
     start_frames: int = 30
@@ -144,7 +164,13 @@ class TrackConfig:
         if self.init not in ("default", *INIT_MODES):
             raise ValueError(f"init must be one of {('default', *INIT_MODES)}, got "
                              f"{self.init!r}")
-        check_fields(self, counts=("layers", "start_frames"), nonnegative=("particles", "seed"))
+        check_fields(self, counts=("layers", "start_frames"),
+                     nonnegative=("particles", "seed"))
+        if not 0.0 < self.coarse_density <= 1.0:
+            raise ValueError(f"coarse_density must lie in (0, 1], got {self.coarse_density}")
+        if not 0.0 <= self.coarse_fraction < 1.0:
+            raise ValueError(f"coarse_fraction must lie in [0, 1) (the last layer weights with "
+                             f"the full point sets), got {self.coarse_fraction}")
         if not 0.0 < self.survival <= 1.0:
             raise ValueError(f"survival must be in (0, 1], got {self.survival}")
         if self.resample not in filters.RESAMPLERS:
@@ -153,8 +179,20 @@ class TrackConfig:
 
     @property
     def n_particles(self) -> int:
-        """Pose particles per layer: ``particles``, or the method's default."""
+        """Pose particles per layer without 2D keypoints: ``particles``, or the method's default.
+
+        Where 2D keypoints weight the particles, :meth:`particles_for` gives the count.
+        """
         return self.particles or DEFAULT_PARTICLES[self.method]
+
+    def particles_for(self, keypoints: bool) -> int:
+        """Pose particles per layer: ``particles``, or the method's default for the run.
+
+        ``keypoints``: whether 2D keypoints weight the particles (the keypoint term is on),
+        which narrows the posterior (:data:`eetrack.inference.methods.KEYPOINT_PARTICLES`).
+        """
+        return self.particles or (KEYPOINT_PARTICLES if keypoints else DEFAULT_PARTICLES)[
+            self.method]
 
     @property
     def contour_density(self) -> float:
@@ -169,6 +207,17 @@ class TrackConfig:
         """Weightings of the pose particles per frame: ``layers`` for ``apf`` and ``ee``."""
         return 1 if self.method == "pf" else self.layers
 
+    def coarse_layers_for(self, keypoints: bool) -> int:
+        """The annealing layers that weight with thinned point sets (``coarse_fraction``).
+
+        ``floor(coarse_fraction * layers)``, leaving at least the last two layers on the full
+        point sets; ``keypoints`` as in :meth:`particles_for`: without them, none. Only ``apf``
+        (``ee``, whose limb filters also guide its pose filter, was not measured with them).
+        """
+        if self.method != "apf" or not keypoints:
+            return 0
+        return max(0, min(int(self.coarse_fraction * self.layers), self.layers - 2))
+
     @property
     def limb_weightings(self) -> int:
         """Limb-particle weightings per frame of the four limb filters (``ee``; else 0)."""
@@ -180,63 +229,6 @@ class TrackConfig:
     def weightings_per_frame(self) -> int:
         """Particle weightings per frame, pose and limbs: the budget (times the cameras)."""
         return self.n_particles * self.n_layers + self.limb_weightings
-
-
-@dataclass(frozen=True)
-class TrackResult:
-    """Output of :func:`track`.
-
-    Attributes
-    ----------
-    frames : ndarray of shape (T,) int
-        Sequence frame indices; the first is the initialisation frame.
-    poses : ndarray of shape (T, D)
-        Estimated states of the pose model (the 36-DOF pose for the random walk).
-    joints : ndarray of shape (T, 15, 3)
-        The output joints: the pose model's joints of ``poses``, or for ``ee`` with
-        ``endeffectors.fuse`` those fused with the end-effectors (:mod:`eetrack.inference.fusion`).
-    seconds_per_frame : ndarray of shape (T - 1,)
-    evaluations_per_frame : ndarray of shape (T - 1,) int
-        Image likelihood evaluations (particle x camera) per tracked frame, pose and limb
-        filters together.
-    limb_evaluations_per_frame : ndarray of shape (T - 1,) int
-        The part of them spent by the limb filters (``ee``; zeros otherwise).
-    shape : BodyShape
-    foreground : {"median", "mask"} or None
-        The foreground that gated the edges and fed the silhouette term (None: none).
-    limbs : ndarray of shape (T, 4, 2, 3) or None
-        ``ee``: the end-effector estimates (proximal and distal joint of l_forearm, r_forearm,
-        l_shin, r_shin; row 0 is the initial pose's).
-    swaps : dict of str to int
-        ``ee``: left/right swaps resolved per limb pair.
-    limbs_fused : ndarray of shape (T - 1, 4) bool or None
-        ``ee`` with ``endeffectors.fuse``: the frames in which each limb's estimate entered the
-        output (:func:`eetrack.inference.fusion.fuse_end_effectors`; False where it was too far
-        from the pose or unseen).
-    threads : int
-        numba threads the run used (cores, for ``seconds_per_frame``).
-    refinement : dict or None
-        What the offline refinement of ``joints`` did (:func:`eetrack.inference.refine.
-        refine_trajectory`'s ``info``); None when it did not run.
-    """
-
-    frames: np.ndarray
-    poses: np.ndarray
-    joints: np.ndarray
-    seconds_per_frame: np.ndarray
-    evaluations_per_frame: np.ndarray
-    limb_evaluations_per_frame: np.ndarray
-    shape: BodyShape
-    foreground: str | None
-    limbs: np.ndarray | None = None
-    swaps: dict = field(default_factory=dict)
-    limbs_fused: np.ndarray | None = None
-    start: dict = field(default_factory=dict)
-    keypoints: dict | None = None
-    health_mm: np.ndarray | None = None
-    recovered_frames: list = field(default_factory=list)
-    threads: int = 1
-    refinement: dict | None = None
 
 
 def state_model(config: TrackConfig, shape: BodyShape, fps: float,
@@ -425,19 +417,33 @@ class _FrameLoop:
                  rng: np.random.Generator, limbs, subject: SubjectKeypoints | None):
         self.config, self.model, self.shape, self.cameras = config, model, shape, cameras
         self.extractor, self.rng, self.limbs, self.subject = extractor, rng, limbs, subject
-        self.template = default_template(config.contour_density)
-        self.interior = interior_template()
         self.use_keypoints = subject is not None and config.keypoints.weight > 0
+        density = config.contour_density
+        self.template = default_template(density)
+        self.interior = interior_template()
+        self.coarse_layers = config.coarse_layers_for(self.use_keypoints)
+        thin = config.coarse_density  # the coarse layers' point sets (coarse_fraction)
+        self.coarse = (default_template(density * thin),
+                       interior_template(max(1, round(INTERIOR_PER_PART * thin))),
+                       dataclasses.replace(config.chamfer,
+                                           edge_points=round(config.chamfer.edge_points * thin)),
+                       dataclasses.replace(config.silhouette, foreground_points=round(
+                           config.silhouette.foreground_points * thin)))
         self.recover = subject is not None and config.recovery.enabled
 
     def filter_step(self, particles: np.ndarray, logw: np.ndarray,
-                    posterior: FramePosterior) -> filters.StepResult:
-        """One step of the method's pose filter (annealed or SIR) weighted by ``posterior``."""
+                    posterior: FramePosterior, coarse: FramePosterior | None = None
+                    ) -> filters.StepResult:
+        """One step of the method's pose filter (annealed or SIR) weighted by ``posterior``.
+
+        ``coarse``: the posterior of the first ``self.coarse_layers`` layers.
+        """
         config = self.config
         if config.method in ANNEALED:
             return filters.annealed_step(particles, logw, self.model.propagate, posterior,
                                          self.rng, layers=config.layers,
-                                         survival=config.survival, resample=config.resample)
+                                         survival=config.survival, resample=config.resample,
+                                         coarse=coarse, coarse_layers=self.coarse_layers)
         return filters.sir_step(particles, logw, self.model.propagate, posterior, self.rng,
                                 resample=config.resample)
 
@@ -458,9 +464,16 @@ class _FrameLoop:
                                 state.pose_joints, seen)
         keypoint_terms = (seen,) if seen is not None and seen.active else ()
         posterior = FramePosterior(model.joints, (image, *keypoint_terms, *frame.terms))
-        step = self.filter_step(state.particles, state.logw, posterior)
+        coarse, coarse_image = None, None
+        if self.coarse_layers:  # the same terms, fewer samples
+            template, interior, chamfer, silhouette = self.coarse
+            coarse_image = ImageObservation.for_frame(
+                cameras, self.shape, template, interior, feats, state.joints[-1], chamfer,
+                silhouette, config.features.max_distance_px)
+            coarse = FramePosterior(model.joints, (coarse_image, *keypoint_terms, *frame.terms))
+        step = self.filter_step(state.particles, state.logw, posterior, coarse)
         if self.recover:
-            step = self._recovered(t, state, step, posterior)
+            step = self._recovered(t, state, step, posterior, coarse)
         state.particles, state.logw = step.particles, step.logw
         state.poses.append(step.estimate)
         state.pose_joints = model.joints(step.estimate[None])[0]
@@ -468,10 +481,12 @@ class _FrameLoop:
                                               state.particles, state.logw))
         state.seconds.append(time.perf_counter() - start_time)
         state.limb_evaluations.append(frame.evaluations)
-        state.evaluations.append(image.evaluations + frame.evaluations)
+        state.evaluations.append(image.evaluations + frame.evaluations
+                                 + (coarse_image.evaluations if coarse_image else 0))
 
     def _recovered(self, t: int, state: RunState, step: filters.StepResult,
-                   posterior: FramePosterior) -> filters.StepResult:
+                   posterior: FramePosterior, coarse: FramePosterior | None = None
+                   ) -> filters.StepResult:
         """The step, or, where the subject is lost, the step again from a partly restarted filter.
 
         :mod:`eetrack.inference.recovery`; appends the frame's disagreement to ``state.health``.
@@ -484,7 +499,7 @@ class _FrameLoop:
             target, _ = complete_joints(subject.joints, subject.row(t), self.shape, estimate)
             step = self.filter_step(*reseed(state.particles, state.logw,
                                             model.initial_state(target),
-                                            config.recovery.reseed_fraction), posterior)
+                                            config.recovery.reseed_fraction), posterior, coarse)
             state.recovered.append(t)
         state.health.append(h)
         return step
@@ -504,7 +519,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         if config.features.foreground == "auto" and extractor.source is not None:
             extractor.choose_foreground(t0, _model_masks(model.joints(x0[None]), shape, cameras))
         rng = np.random.default_rng(config.seed)
-        P = config.n_particles
+        P = config.particles_for(subject is not None and config.keypoints.weight > 0)
         first = model.joints(x0[None])[0]
         # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
         state = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
@@ -530,6 +545,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            keypoints=None if subject is None else subject.report(),
                            health_mm=np.array(state.health) if loop.recover else None,
                            recovered_frames=state.recovered, threads=numba.get_num_threads(),
+                           particles=P,
                            **limbs.result_fields())
 
 

@@ -23,7 +23,8 @@ import numpy as np
 from eetrack.config.configfile import save_config, to_dict
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.geometry.limbs import LIMB_NAMES
-from eetrack.inference.tracker import TrackConfig, TrackResult
+from eetrack.inference.run_state import TrackResult
+from eetrack.inference.tracker import TrackConfig
 from eetrack.io.calibration import calibration_digest
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
@@ -188,7 +189,7 @@ def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "method": config.method,
         "sequence": str(sequence.path),
         "configuration": to_dict(config),
-        "particles": config.n_particles,
+        "particles": result.particles,
         "layers": config.n_layers,
         "frames": [int(t) for t in result.frames],
         "sequence_frames": int(sequence.n_frames),
