@@ -164,8 +164,7 @@ class TrackConfig:
         if self.init not in ("default", *INIT_MODES):
             raise ValueError(f"init must be one of {('default', *INIT_MODES)}, got "
                              f"{self.init!r}")
-        check_fields(self, counts=("layers", "start_frames"),
-                     nonnegative=("particles", "seed"))
+        check_fields(self, counts=("layers", "start_frames"), nonnegative=("particles", "seed"))
         if not 0.0 < self.coarse_density <= 1.0:
             raise ValueError(f"coarse_density must lie in (0, 1], got {self.coarse_density}")
         if not 0.0 <= self.coarse_fraction < 1.0:
@@ -418,17 +417,18 @@ class _FrameLoop:
         self.config, self.model, self.shape, self.cameras = config, model, shape, cameras
         self.extractor, self.rng, self.limbs, self.subject = extractor, rng, limbs, subject
         self.use_keypoints = subject is not None and config.keypoints.weight > 0
-        density = config.contour_density
-        self.template = default_template(density)
+        self.particles = config.particles_for(self.use_keypoints)
+        self.template = default_template(config.contour_density)
         self.interior = interior_template()
         self.coarse_layers = config.coarse_layers_for(self.use_keypoints)
         thin = config.coarse_density  # the coarse layers' point sets (coarse_fraction)
-        self.coarse = (default_template(density * thin),
+        self.coarse = (default_template(config.contour_density * thin),
                        interior_template(max(1, round(INTERIOR_PER_PART * thin))),
                        dataclasses.replace(config.chamfer,
                                            edge_points=round(config.chamfer.edge_points * thin)),
                        dataclasses.replace(config.silhouette, foreground_points=round(
-                           config.silhouette.foreground_points * thin)))
+                           config.silhouette.foreground_points * thin))
+                       ) if self.coarse_layers else None
         self.recover = subject is not None and config.recovery.enabled
 
     def filter_step(self, particles: np.ndarray, logw: np.ndarray,
@@ -519,16 +519,15 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         if config.features.foreground == "auto" and extractor.source is not None:
             extractor.choose_foreground(t0, _model_masks(model.joints(x0[None]), shape, cameras))
         rng = np.random.default_rng(config.seed)
-        P = config.particles_for(subject is not None and config.keypoints.weight > 0)
-        first = model.joints(x0[None])[0]
-        # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
-        state = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
-                         [first], first)
         # the limb filters and their templates start at the measured pose, not at its projection
         # onto the pose model (a prior's subspace misses the limbs by centimetres)
         limbs = _limb_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
                            extractor.images(t0))
         loop = _FrameLoop(config, model, shape, cameras, extractor, rng, limbs, subject)
+        P, first = loop.particles, model.joints(x0[None])[0]
+        # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
+        state = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
+                         [first], first)
         saved = checkpoint.load() if checkpoint is not None else None
         if saved is not None:  # resume: the state after the last saved frame
             state = RunState.from_checkpoint(saved, rng, limbs)
@@ -545,7 +544,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            keypoints=None if subject is None else subject.report(),
                            health_mm=np.array(state.health) if loop.recover else None,
                            recovered_frames=state.recovered, threads=numba.get_num_threads(),
-                           particles=P,
+                           particles=loop.particles,
                            **limbs.result_fields())
 
 

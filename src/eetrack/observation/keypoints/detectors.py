@@ -99,6 +99,12 @@ def _quiet_native_stderr():
         os.close(saved)
 
 
+def _check_scale(scale: float) -> None:
+    """Refuse a detection ``scale`` outside (0, 1]."""
+    if not 0 < scale <= 1:
+        raise ValueError(f"scale must lie in (0, 1], got {scale}")
+
+
 def _mediapipe_pose():
     """The ``mediapipe.solutions.pose`` module, imported on first use."""
     try:
@@ -134,8 +140,7 @@ class BlazePoseDetector:
     n_keypoints = len(LAYOUTS[LAYOUT])
 
     def __init__(self, scale: float = 1.0, static: bool = False):
-        if not 0 < scale <= 1:
-            raise ValueError(f"scale must lie in (0, 1], got {scale}")
+        _check_scale(scale)
         self.scale = float(scale)
         pose = _mediapipe_pose()
         with _quiet_native_stderr():
@@ -269,9 +274,8 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
     """
     if detector not in DETECTORS:
         raise ValueError(f"unknown detector {detector!r} (known: {list(DETECTORS)})")
-    if not 0 < scale <= 1:
-        raise ValueError(f"scale must lie in (0, 1], got {scale}")
-    _mediapipe_pose()  # DetectorUnavailable here, not in a worker
+    _check_scale(scale)  # here, not in a worker
+    _mediapipe_pose()  # DetectorUnavailable here too
     n_cameras = len(sequence.cameras)
     processes = min(n_cameras, processes or numba.get_num_threads())
     if processes > 1:
