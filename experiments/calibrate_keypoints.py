@@ -34,7 +34,6 @@ from pathlib import Path
 import numpy as np
 
 from eetrack.config.configfile import load_config
-from eetrack.datasets.pose2sim import import_pose2sim
 from eetrack.geometry.alignment import camera_errors, similarity_transform
 from eetrack.geometry.cameras import Camera
 from eetrack.inference.tracker import TrackConfig
@@ -45,7 +44,7 @@ from eetrack.pipeline.run import run_sequence
 from eetrack.synthetic.sequences import synthesize
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from pose2sim_balancing import DATA, STATURE_M, assemble_project
+from pose2sim_balancing import DATA, STATURE_M, import_trial
 
 
 def compare(estimated: list[Camera], true: list[Camera]):
@@ -127,11 +126,7 @@ def given(out: Path, sequences: list[Path]) -> None:
 def real(out: Path, data: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the videos' 8 missing pixel columns
-        project = assemble_project(data.resolve(), out / "project")
-        seq = out / "sequence"
-        if seq.exists():
-            shutil.rmtree(seq)
-        import_pose2sim(project, seq, link=True, image_scale=0.5, stature_m=STATURE_M)
+        _, seq = import_trial(data, out)
         result = calibrate_sequence(seq, out / "estimated.toml", stature_m=STATURE_M,
                                     overwrite=True, progress=False)
     true = read_calibration(seq / "calibration.toml")

@@ -70,6 +70,20 @@ def assemble_project(data: Path, project: Path, with_json: bool = True) -> Path:
     return project
 
 
+def import_trial(data: Path, out: Path, with_json: bool = True) -> tuple[Path, Path]:
+    """The trial's project (:func:`assemble_project`) and its sequence, imported afresh.
+
+    ``out/project`` and ``out/sequence``: at half resolution with the participant's stature, the
+    videos linked. Returns (project, sequence).
+    """
+    project = assemble_project(data.resolve(), out / "project", with_json)
+    sequence = out / "sequence"
+    if sequence.exists():
+        shutil.rmtree(sequence)
+    import_pose2sim(project, sequence, link=True, image_scale=0.5, stature_m=STATURE_M)
+    return project, sequence
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/pose2sim")
@@ -85,11 +99,7 @@ def main() -> None:
     out = Path(args.out) / args.source
     if not (args.data / "videos").is_dir():
         parser.error(f"--data {args.data}: no videos/ folder (the pose2sim-balancing data)")
-    project = assemble_project(args.data.resolve(), out / "project", args.source == "json")
-    seq_path = out / "sequence"
-    if seq_path.exists():
-        shutil.rmtree(seq_path)
-    import_pose2sim(project, seq_path, link=True, image_scale=0.5, stature_m=STATURE_M)
+    project, seq_path = import_trial(args.data, out, args.source == "json")
     reference, _ = joints_from_trc(next((project / "pose-3d").glob("*filt*.trc")))
     truth = GroundTruth(reference, np.isfinite(reference).all(axis=(1, 2)))
     with SequenceFolder.open(seq_path) as seq:

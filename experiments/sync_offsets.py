@@ -35,7 +35,7 @@ import numpy as np
 
 from eetrack.calibration.offsets import read_offsets
 from eetrack.config.configfile import load_config
-from eetrack.datasets.pose2sim import import_pose2sim, joints_from_trc
+from eetrack.datasets.pose2sim import joints_from_trc
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, save_keypoints
 from eetrack.io.sequence import GroundTruth, SequenceFolder, write_sequence
@@ -45,7 +45,7 @@ from eetrack.reporting.outputs import evaluate_result, load_joints
 from eetrack.synthetic.sequences import default_cameras, shifted_walk, synthesize_from_joints
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from pose2sim_balancing import DATA, STATURE_M, assemble_project
+from pose2sim_balancing import DATA, import_trial
 
 MAX_OFFSET = 6.0
 MARGIN = 7
@@ -139,11 +139,7 @@ def real(out: Path, data: Path, track: bool, cuts: list[int]) -> None:
     """The real-trial part: the trial as it is, then cut three ways."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the videos' 8 missing pixel columns
-        project = assemble_project(data.resolve(), out / "project")
-        seq_path = out / "sequence"
-        if seq_path.exists():
-            shutil.rmtree(seq_path)
-        import_pose2sim(project, seq_path, link=True, image_scale=0.5, stature_m=STATURE_M)
+        project, seq_path = import_trial(data, out)
         own = sync_sequence(seq_path, out / "offsets.toml", overwrite=True, progress=False)
         print(f"the trial as it is: offsets {_fmt(own.offsets)} "
               f"(uncertainty {_fmt(own.uncertainty)})")
