@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from eetrack.geometry.body import BodyShape, forward_kinematics
+from eetrack.geometry.body import BodyShape, J, forward_kinematics
 from eetrack.geometry.cameras import Camera
 from eetrack.observation.keypoints.mirror import label_checks, unmirror_sequence
 from eetrack.observation.keypoints.people import triangulate_sequence
@@ -89,3 +89,28 @@ def test_every_view_mirrored_is_relabelled_as_a_whole():
     xy, conf = detections(joints, cams, rng, mirrored=[0, 1, 2])
     tri = triangulate_sequence(xy, conf, cams)
     assert 1000 * np.linalg.norm(tri.joints - joints, axis=-1).mean() < 10.0
+
+
+def test_a_mirrored_view_stays_relabelled_through_frames_that_mislead_the_checks(monkeypatch):
+    """40 frames whose knees look a little overstretched (what a few centimetres of error do to
+    straight legs) and a shoulder hidden in one view: the checks favour the behind view's wrong
+    labels there; the 3D jump that a change of labels makes keeps the right ones."""
+    import eetrack.observation.keypoints.mirror as mirror
+
+    joints, cams = walk(60), cameras()
+    still = np.arange(10, 50)
+    pose = make_pose(l_knee_flexion=-8, r_knee_flexion=-8, l_shoulder_abduction=10,
+                     r_shoulder_abduction=10)
+    for t in still:
+        pose[0] = 0.02 * t
+        joints[t] = forward_kinematics(pose, BodyShape())
+    xy, conf = detections(joints, cams, np.random.default_rng(6), mirrored=[2])
+    conf[still, 0, 0, J["l_shoulder"]] = 0.0  # the arms' check needs both shoulders in 3 views
+
+    def error_mm():
+        tri = triangulate_sequence(xy, conf, cams)
+        return 1000 * np.linalg.norm(tri.joints[still] - joints[still], axis=-1).mean()
+
+    assert error_mm() < 10.0
+    monkeypatch.setattr(mirror, "JUMP_COST_PX_PER_M", 0.0)
+    assert error_mm() > 30.0  # without the jump's cost the labels follow the misled checks

@@ -39,7 +39,11 @@ labels swapped (:data:`~eetrack.observation.keypoints.triangulation.SWAPS` ``"le
 
 and a view whose labels change from one frame to the next costs ``switch_cost_px``, or
 :data:`FOLLOW_COST_PX` where the reprojection test of ``triangulate_joints`` changed them there
-too (a detector's swap of one frame, clearly seen); the least
+too (a detector's swap of one frame, clearly seen). Going from one set of labels to the next
+also costs :data:`JUMP_COST_PX_PER_M` times the mean 3D step of the part's joints between the
+two frames' triangulations: labels that flip the body in 3D make its hips or shoulders jump by
+their width, which no body does in a frame, while the checks of one frame can be misled for a
+second (straight legs, a hidden shoulder, a view that sees the hips side by side); the least
 costly labels over the sequence are found by dynamic programming (Viterbi). Swapping every view
 only relabels the joints in 3D and reprojects as well: it is chosen where every camera sees the
 subject from behind.
@@ -83,6 +87,9 @@ SWAP_COST_PX = 1.0
 SWITCH_COST_PX = 8.0
 #: ... or only this much where triangulate_joints changed that view's labels there too
 FOLLOW_COST_PX = 1.0
+#: cost of the swapped part's joints moving between consecutive frames, pixels per metre of
+#: their mean 3D step (labels that flip the body in 3D make it jump by a shoulder's or hip's width)
+JUMP_COST_PX_PER_M = 300.0
 #: with more views than this only sets of at most two views and their complements are tried
 MAX_ALL_SUBSETS = 6
 
@@ -152,7 +159,10 @@ def _masks(n_views: int) -> np.ndarray:
 
 def _frame_costs(xy, confidence, cameras, base, part, masks, min_confidence, max_error_px,
                  min_views, swap_cost_px):
-    """Cost of every set of views (M,) with ``part`` swapped, for one frame (module docstring).
+    """Cost of every set of views (M,) with ``part`` swapped, for one frame, and its joints.
+
+    The costs of the module docstring, and the joints (M, J, 3) each set triangulates (NaN
+    where none).
 
     A set (a bit mask over the views) says whose ``part`` labels differ from the detector's.
     ``base`` (C, 2) bool: whether each view's legs and arms are swapped as the search starts:
@@ -172,7 +182,7 @@ def _frame_costs(xy, confidence, cameras, base, part, masks, min_confidence, max
     labelled = np.all(np.isfinite(given), axis=-1) & (given_conf >= min_confidence)
     has_labels = labelled.sum(axis=1) >= MIN_LABELLED
     if has_labels.sum() < min_views:  # nothing to triangulate: every set costs the same
-        return np.zeros(masks.size)
+        return np.zeros(masks.size), np.full((masks.size, n_joints, 3), np.nan)
     start = int(np.sum(base[:, side] << np.arange(C)))  # the labels as the search starts
     tried = np.append(masks, start)
     flip = (((tried[:, None] >> np.arange(C)[None]) & 1) == 1) & has_labels[None]  # (M + 1, C)
@@ -194,7 +204,20 @@ def _frame_costs(xy, confidence, cameras, base, part, masks, min_confidence, max
     if has_labels.sum() < 3:  # two views triangulate any labels: only a clear misfit counts
         excess = np.maximum(excess - TOLERANCE_PX, 0.0)
     return (swap_cost_px * net + (WEIGHTS[list(PARTS[part])] * shortfall).sum(axis=1)
-            + EXCESS_WEIGHT * excess)
+            + EXCESS_WEIGHT * excess), points[:-1]
+
+
+def _jumps(points: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """Mean 3D step of ``joints`` from every set at frame t - 1 to every set at t, metres.
+
+    points (T, M, J, 3); returns (T, M, M), row 0 and pairs without a common joint 0.
+    """
+    part = points[:, :, joints]  # (T, M, K, 3)
+    step = np.linalg.norm(part[:-1, :, None] - part[1:, None, :], axis=-1)  # (T-1, M, M, K)
+    seen = np.isfinite(step)
+    count = seen.sum(axis=-1)
+    mean = np.where(seen, step, 0.0).sum(axis=-1) / np.maximum(count, 1)  # 0 where none
+    return np.concatenate([np.zeros((1, *mean.shape[1:])), mean])
 
 
 def _viterbi(costs: np.ndarray, switch: np.ndarray) -> np.ndarray:
@@ -251,13 +274,16 @@ def unmirror_sequence(xy, confidence, cameras: list[Camera], swapped,
     masks = _masks(C)
     differ = ((masks[:, None, None] ^ masks[None, :, None]) >> np.arange(C)) & 1  # (M, M, C)
     for side, part in enumerate(PARTS):
-        costs = np.stack([_frame_costs(xy[t], confidence[t], cameras, base[t], part, masks,
-                                       min_confidence, max_error_px, min_views, swap_cost_px)
-                          for t in range(T)])
+        costs, points = (np.stack(a) for a in zip(*(
+            _frame_costs(xy[t], confidence[t], cameras, base[t], part, masks, min_confidence,
+                         max_error_px, min_views, swap_cost_px) for t in range(T)), strict=True))
         # a change of a view's labels that triangulate_joints made too (a swap it saw) is cheap
         followed = np.vstack([np.zeros((1, C), bool), base[1:, :, side] != base[:-1, :, side]])
         weights = np.where(followed, FOLLOW_COST_PX, switch_cost_px)  # (T, C)
-        path = masks[_viterbi(costs, np.einsum("abc,tc->tab", differ, weights))]
+        moved = np.flatnonzero(SWAPS[part] != np.arange(SWAPS[part].size))
+        switch = (np.einsum("abc,tc->tab", differ, weights)
+                  + JUMP_COST_PX_PER_M * _jumps(points, moved))
+        path = masks[_viterbi(costs, switch)]
         base[..., side] = ((path[:, None] >> np.arange(C)[None]) & 1) == 1
     kinds = {(True, True): "all", (True, False): "legs", (False, True): "arms"}
     return [[(c, kinds[tuple(base[t, c])]) for c in range(C) if base[t, c].any()]
