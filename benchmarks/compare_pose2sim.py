@@ -1,14 +1,15 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--set tuning|heldout|final] [--sequences NAME ...] [--frames 50] [--size 640x480]
+        [--set tuning|heldout|final|fresh] [--sequences NAME ...] [--frames 50] [--size 640x480]
         [--check] [--real] [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
 
 For every sequence of the set (``--set``: ``tuning``, the six of :data:`SEQUENCES` that eetrack's
 defaults were chosen on; ``heldout``, the six of :data:`HELDOUT`, other clips, bodies, rooms and
 seeds of the same kinds, which the mirrored-view step of
 :mod:`eetrack.observation.keypoints.mirror` was checked on while it was developed; ``final``,
-six more of :data:`FINAL`, looked at only once a default was fixed; rendered once by eetrack's
+six more of :data:`FINAL`, looked at only once a default was fixed; ``fresh``, six of
+:data:`FRESH` made after the last choice of a default; rendered once by eetrack's
 renderer from the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait;
 the body, clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
 
@@ -124,9 +125,20 @@ FINAL = {
     "fi_procedural_4cams": (None, 4, 65, False),
     "fi_cmu05_3cams": ("005_01.bvh", 3, 66, False),
 }
-SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT), "final": tuple(FINAL)}
+#: a fourth set, made after the mirrored-view step's jump cost was chosen (``--set fresh``)
+FRESH = {
+    "fr_cmu02b_4cams_distorted": ("002_02.bvh", 4, 81, True),
+    "fr_cmu07h_2cams": ("007_08.bvh", 2, 82, False),
+    "fr_cmu07c_3cams_distorted": ("007_03.bvh", 3, 83, True),
+    "fr_procedural_2cams": (None, 2, 84, False),
+    "fr_cmu05_4cams": ("005_01.bvh", 4, 85, False),
+    "fr_cmu07f_3cams": ("007_06.bvh", 3, 86, False),
+}
+SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT), "final": tuple(FINAL),
+        "fresh": tuple(FRESH)}
 SEQUENCES.update(HELDOUT)
 SEQUENCES.update(FINAL)
+SEQUENCES.update(FRESH)
 J = {name: j for j, name in enumerate(JOINT_NAMES)}
 #: the joints every system gives from BlazePose keypoints
 SCORED = tuple(j for j, name in enumerate(JOINT_NAMES) if name != "head")
