@@ -154,3 +154,24 @@ def test_one_dead_camera_is_survived(small_sequence, keypoints):
         dead = track(seq, _config(init="auto"), range(0, 14),
                      keypoints=_blackout(keypoints, range(5, 24), cameras=2))
     assert _errors(dead, gt)[1:].mean() < _errors(full, gt)[1:].mean() + 20.0
+
+
+def test_frames_before_the_first_keypoints_are_tracked_back_from_it(small_sequence, keypoints):
+    """Keypoints in one camera only in frames 0-2 (a subject walking into view): nothing
+    triangulates there, so the run starts at frame 3, tracks forward, then back from frame 3 to
+    frame 0 on the images alone (a single view's keypoints choose no subject); every frame is
+    covered, nearest the truth next to the start."""
+    entering = _blackout(keypoints, range(3), cameras=slice(1, None))
+    with SequenceFolder.open(small_sequence) as seq:
+        gt = seq.groundtruth
+        result = track(seq, _config(init="auto"), range(0, 10), keypoints=entering)
+        with pytest.raises(ValueError, match=r"frame 0: .* start at frame 3 .*forward only"):
+            track(seq, _config(init="auto", method="ee"), range(0, 10), keypoints=entering)
+    assert result.start["frame"] == 3
+    assert list(result.frames) == list(range(10)) and result.joints.shape == (10, 15, 3)
+    assert len(result.seconds_per_frame) == len(result.health_mm) == 9  # the start not tracked
+    errors = _errors(result, gt)
+    assert errors[2] < 40.0 and errors[:3].max() < 80.0, errors  # this test's small budget
+    assert errors[2] < errors[1] < errors[0], errors  # tracked back: drifting from frame 3
+    # the frames tracked back triangulate nothing: no measure of health there
+    assert np.isnan(result.health_mm[:3]).all() and np.isfinite(result.health_mm[3:]).all()

@@ -60,6 +60,20 @@ class RunState:
         """Frames tracked so far (the start not counted)."""
         return len(self.poses) - 1
 
+    def after(self, backward: RunState) -> RunState:
+        """The forward run preceded by ``backward``, a run back from the same start frame.
+
+        Both start at the same pose; every list of the result is in frame order, the start
+        frame's pose once (the particles are this run's).
+        """
+        def joined(name):
+            return list(getattr(backward, name)[::-1]) + list(getattr(self, name))
+
+        return RunState(self.particles, self.logw, backward.poses[:0:-1] + self.poses,
+                        backward.joints[:0:-1] + self.joints, self.pose_joints,
+                        joined("seconds"), joined("evaluations"), joined("limb_evaluations"),
+                        joined("health"), sorted(backward.recovered + self.recovered))
+
     def to_checkpoint(self, rng: np.random.Generator, limbs) -> dict:
         """The mapping a checkpoint saves: every field, ``rng`` and the limb loop's state."""
         return {**{f.name: getattr(self, f.name) for f in fields(self)},

@@ -268,14 +268,14 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
         raise ValueError(f"{sequence.path}: --init auto needs 2D keypoints (keypoints2d.npz in "
                          f"the sequence, written by `eetrack detect`, or --keypoints DIR)")
     shape, measured = measure_body(keypoints.joints[:config.start_frames], sequence)
-    row = first_rooted(keypoints.joints)
-    if row != 0:
+    row = first_rooted(keypoints.joints)  # the frames before it are tracked back from it
+    if row is None or (row and config.method == "ee"):
         later = (f"; start at frame {frames[row]} (--frames {frames[row]}:), the first where "
-                 "they are" if row is not None else "")
+                 "they are (ee tracks forward only)" if row is not None else " in any frame")
         raise ValueError(f"{sequence.path}: frame {t0}: the keypoints do not triangulate the "
                          f"pelvis, hips and thorax{later}")
-    joints, completed = complete_joints(keypoints.joints, 0, shape)
-    return Start("auto", t0, shape, joints, measured, completed)
+    joints, completed = complete_joints(keypoints.joints, row, shape)
+    return Start("auto", frames[row], shape, joints, measured, completed)
 
 
 def track(sequence, config: TrackConfig, frames: range | None = None, progress: bool = False,
@@ -531,11 +531,22 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         saved = checkpoint.load() if checkpoint is not None else None
         if saved is not None:  # resume: the state after the last saved frame
             state = RunState.from_checkpoint(saved, rng, limbs)
-        for t in tqdm(frames[len(state.poses):], disable=not progress, initial=state.tracked,
-                      total=len(frames) - 1, desc=f"tracking ({config.method})", unit="frame"):
+        k = frames.index(t0)  # forward from the start, then back from it to the first frame
+        bar = tqdm(disable=not progress, initial=state.tracked, total=len(frames) - 1,
+                   desc=f"tracking ({config.method})", unit="frame")
+        for t in frames[k:][len(state.poses):]:
             loop.track_frame(t, state, t + frames.step if t + frames.step in frames else None)
+            bar.update()
             if checkpoint is not None and checkpoint.due(state.tracked):
                 checkpoint.save(state.to_checkpoint(rng, limbs))
+        if k:
+            back = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
+                            [first], first)
+            for t in frames[k - 1::-1]:
+                loop.track_frame(t, back, t - frames.step if t != frames[0] else None)
+                bar.update()
+            state = state.after(back)
+        bar.close()
         return TrackResult(frames=np.array(list(frames)), poses=np.array(state.poses),
                            joints=np.array(state.joints), seconds_per_frame=np.array(state.seconds),
                            evaluations_per_frame=np.array(state.evaluations),
