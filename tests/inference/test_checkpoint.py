@@ -236,3 +236,37 @@ def test_a_checkpoint_with_a_crafted_header_is_one_line(tmp_path):
     with pytest.raises(CheckpointError, match="declares shape") as err:
         Checkpoint(path, "a", resume=True).load()
     assert "\n" not in str(err.value)
+
+
+def test_a_run_that_starts_late_resumes_bitwise(small_sequence, tmp_path, monkeypatch):
+    """Frames 0-2 without keypoints: forward from frame 3, interrupted, resumed, then back."""
+    from tests.inference.test_tracker_keypoints import _blackout
+    from tests.simulated_keypoints import simulated_keypoints
+
+    config = TrackConfig(method="apf", particles=80, layers=3, seed=2, init="auto")
+    frames = range(0, 11)
+    with SequenceFolder.open(small_sequence) as seq:
+        keypoints = _blackout(simulated_keypoints(seq.cameras, seq.groundtruth.joints,
+                                                  np.random.default_rng(0), head=False), range(3))
+        whole = track(seq, config, frames, keypoints=keypoints)
+        fingerprint = run_fingerprint(to_dict(config), seq.path, frames)
+        saving = Checkpoint(tmp_path / "run.checkpoint", fingerprint, every=2)
+        real = tracker.ImageObservation.for_frame
+        calls = []
+
+        def interrupted(*args, **kwargs):
+            calls.append(1)
+            if len(calls) == 10:  # Ctrl-C while tracking forward
+                raise KeyboardInterrupt
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(tracker.ImageObservation, "for_frame", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            track(seq, config, frames, keypoints=keypoints, checkpoint=saving)
+        monkeypatch.setattr(tracker.ImageObservation, "for_frame", real)
+        assert saving.path.is_file()
+        resumed = track(seq, config, frames, keypoints=keypoints, checkpoint=Checkpoint(
+            saving.path, fingerprint, every=2, resume=True))
+    assert whole.start["frame"] == 3 and len(whole.joints) == 11
+    assert np.array_equal(resumed.joints, whole.joints)
+    assert np.array_equal(resumed.poses, whole.poses)
