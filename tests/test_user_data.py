@@ -623,6 +623,18 @@ def test_lost_frames_are_said_on_the_console(capsys, tmp_path):
     assert "lost the subject in 2 frames (2, 3)" in printed
 
 
+def test_a_late_start_is_said_on_the_console(capsys, tmp_path):
+    from eetrack.cli.commands import _print_report
+
+    report = {"method": "apf", "frames": [4, 5, 6, 7, 8], "seconds_per_frame": 0.1,
+              "likelihood_evaluations_per_frame": 10.0, "start": {"frame": 6}}
+    _print_report(report, tmp_path)
+    assert ("frames 4-5 have no keypoints that triangulate the pelvis, hips and thorax: the run "
+            "started at frame 6" in capsys.readouterr().out)
+    _print_report({**report, "start": {"frame": 4}}, tmp_path)
+    assert "started at frame" not in capsys.readouterr().out
+
+
 def test_batch_never_writes_into_a_sequence_folder(paths, capsys):
     before = snapshot(paths.tmp)
     code, lines = cli(["batch", paths.seq, "--out", paths.seq, "--frames", "0:3", "--workers",
