@@ -631,6 +631,8 @@ def test_a_late_start_is_said_on_the_console(capsys, tmp_path):
     _print_report(report, tmp_path)
     assert ("frames 4-5 have no keypoints that triangulate the pelvis, hips and thorax: the run "
             "started at frame 6" in capsys.readouterr().out)
+    _print_report({**report, "start": {"frame": 5}}, tmp_path)
+    assert "frame 4 has no keypoints" in capsys.readouterr().out
     _print_report({**report, "start": {"frame": 4}}, tmp_path)
     assert "started at frame" not in capsys.readouterr().out
 

@@ -47,9 +47,10 @@ def _print_report(report: dict, out: Path) -> None:
               "was restarted from the keypoints there; check those frames")
     start, frames = (report.get("start") or {}).get("frame"), report["frames"]
     if start is not None and frames and start > frames[0]:
-        print(f"frames {frames[0]}-{frames[frames.index(start) - 1]} have no keypoints that "
-              f"triangulate the pelvis, hips and thorax: the run started at frame {start} and "
-              "tracked them back from it")
+        last = frames[frames.index(start) - 1]
+        which = f"frame {last} has" if last == frames[0] else f"frames {frames[0]}-{last} have"
+        print(f"{which} no keypoints that triangulate the pelvis, hips and thorax: the run "
+              f"started at frame {start} and tracked back from it")
     first = next((h for h in report.get("keypoint_disagreement_mm") or [] if h is not None), None)
     limit = report.get("configuration", {}).get("recovery", {}).get("lost_mm")
     if first is not None and limit is not None and first > limit:
