@@ -84,7 +84,8 @@ def fresh_copy(source: Path, target: Path) -> Path:
             continue
         link = target / item.name
         if item.is_dir():
-            shutil.copytree(item, link, copy_function=os.symlink)
+            shutil.copytree(item, link,  # absolute links: OUT may be given relative
+                            copy_function=lambda src, dst: os.symlink(os.path.abspath(src), dst))
         else:
             shutil.copy2(item, link)
     return target
