@@ -192,8 +192,8 @@ def ensure_pose2sim(env: Path) -> Path:
     Path
         ``env/bin/python``.
     """
-    env = Path(env)
-    python = env / "bin" / "python"
+    env = Path(os.path.abspath(env))  # absolute (not resolved: the venv's python is a link),
+    python = env / "bin" / "python"  # since Pose2Sim runs in its project's folder
     if _version(python) == POSE2SIM_VERSION:
         return python
     print(f"creating {env} with pose2sim=={POSE2SIM_VERSION} (pip, once)", flush=True)
