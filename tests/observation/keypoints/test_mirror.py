@@ -114,3 +114,19 @@ def test_a_mirrored_view_stays_relabelled_through_frames_that_mislead_the_checks
     assert error_mm() < 10.0
     monkeypatch.setattr(mirror, "JUMP_COST_PX_PER_M", 0.0)
     assert error_mm() > 30.0  # without the jump's cost the labels follow the misled checks
+
+
+def test_the_jumps_of_a_long_trial_are_computed_in_chunks_to_the_same_bits(monkeypatch):
+    """A long trial of many views has T x M x M steps: chunks bound the memory, not the result."""
+    import eetrack.observation.keypoints.mirror as mirror
+
+    rng = np.random.default_rng(7)
+    points = rng.normal(size=(120, 16, 15, 3))
+    points[rng.random(points.shape[:3]) < 0.2] = np.nan
+    joints = np.flatnonzero(SWAPS["legs"] != np.arange(15))
+    whole = mirror._jumps(points, joints)
+    monkeypatch.setattr(mirror, "JUMP_CHUNK_VALUES", 5000)  # a few frames per chunk
+    assert np.array_equal(mirror._jumps(points, joints), whole)
+    assert whole.shape == (120, 16, 16) and np.all(whole[0] == 0)
+    step = np.linalg.norm(points[4, 3, joints] - points[5, 9, joints], axis=-1)
+    assert np.isclose(whole[5, 3, 9], np.nanmean(step) if np.isfinite(step).any() else 0.0)

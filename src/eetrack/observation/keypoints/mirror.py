@@ -90,6 +90,8 @@ FOLLOW_COST_PX = 1.0
 #: cost of the swapped part's joints moving between consecutive frames, pixels per metre of
 #: their mean 3D step (labels that flip the body in 3D make it jump by a shoulder's or hip's width)
 JUMP_COST_PX_PER_M = 300.0
+#: values of the 3D steps computed at once (memory: a long trial of many views has T x M x M)
+JUMP_CHUNK_VALUES = 2 ** 22
 #: with more views than this only sets of at most two views and their complements are tried
 MAX_ALL_SUBSETS = 6
 
@@ -213,11 +215,15 @@ def _jumps(points: np.ndarray, joints: np.ndarray) -> np.ndarray:
     points (T, M, J, 3); returns (T, M, M), row 0 and pairs without a common joint 0.
     """
     part = points[:, :, joints]  # (T, M, K, 3)
-    step = np.linalg.norm(part[:-1, :, None] - part[1:, None, :], axis=-1)  # (T-1, M, M, K)
-    seen = np.isfinite(step)
-    count = seen.sum(axis=-1)
-    mean = np.where(seen, step, 0.0).sum(axis=-1) / np.maximum(count, 1)  # 0 where none
-    return np.concatenate([np.zeros((1, *mean.shape[1:])), mean])
+    T, M = part.shape[:2]
+    out = np.zeros((T, M, M))
+    chunk = max(1, JUMP_CHUNK_VALUES // (M * M * part.shape[2] * 3))  # frames per chunk
+    for a in range(1, T, chunk):
+        b = min(T, a + chunk)
+        step = np.linalg.norm(part[a - 1:b - 1, :, None] - part[a:b, None, :], axis=-1)
+        seen = np.isfinite(step)  # (b - a, M, M, K)
+        out[a:b] = np.where(seen, step, 0.0).sum(axis=-1) / np.maximum(seen.sum(axis=-1), 1)
+    return out
 
 
 def _viterbi(costs: np.ndarray, switch: np.ndarray) -> np.ndarray:
