@@ -12,30 +12,39 @@ from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.sequence import SequenceFolder
 
 
+def _whole_and_resumed(seq, config, frames, tmp_path, monkeypatch, every, interrupt_at,
+                       **track_args):
+    """An uninterrupted run, and the same run stopped by Ctrl-C at ``interrupt_at`` image
+    evaluations with a checkpoint every ``every`` frames, then resumed from it."""
+    whole = track(seq, config, frames, **track_args)
+    fingerprint = run_fingerprint(to_dict(config), seq.path, frames)
+    saving = Checkpoint(tmp_path / "run.checkpoint", fingerprint, every=every)
+    real = tracker.ImageObservation.for_frame
+    calls = []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == interrupt_at:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tracker.ImageObservation, "for_frame", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        track(seq, config, frames, checkpoint=saving, **track_args)
+    monkeypatch.setattr(tracker.ImageObservation, "for_frame", real)
+    assert saving.path.is_file()  # saved before the interruption
+    resumed = track(seq, config, frames, checkpoint=Checkpoint(saving.path, fingerprint,
+                                                               every=every, resume=True),
+                    **track_args)
+    return whole, resumed
+
+
 @pytest.mark.parametrize("method", ["apf", "ee"])
 def test_resumed_run_equals_an_uninterrupted_one(small_sequence, tmp_path, monkeypatch, method):
     config = TrackConfig(method=method, particles=80, layers=3, seed=2)
-    frames = range(0, 11)
-    with SequenceFolder.open(small_sequence) as seq:
-        whole = track(seq, config, frames)
-        fingerprint = run_fingerprint(to_dict(config), seq.path, frames)
-        saving = Checkpoint(tmp_path / "run.checkpoint", fingerprint, every=3)
-        real = tracker.ImageObservation.for_frame
-        calls = []
-
-        def interrupted(*args, **kwargs):
-            calls.append(1)
-            if len(calls) == 8:  # Ctrl-C while tracking frame 8
-                raise KeyboardInterrupt
-            return real(*args, **kwargs)
-
-        monkeypatch.setattr(tracker.ImageObservation, "for_frame", interrupted)
-        with pytest.raises(KeyboardInterrupt):
-            track(seq, config, frames, checkpoint=saving)
-        monkeypatch.setattr(tracker.ImageObservation, "for_frame", real)
-        assert saving.path.is_file()  # saved after 6 frames
-        resumed = track(seq, config, frames, checkpoint=Checkpoint(saving.path, fingerprint,
-                                                                   every=3, resume=True))
+    with SequenceFolder.open(small_sequence) as seq:  # Ctrl-C while tracking frame 8
+        whole, resumed = _whole_and_resumed(seq, config, range(0, 11), tmp_path, monkeypatch,
+                                            every=3, interrupt_at=8)
     assert np.array_equal(resumed.joints, whole.joints)
     assert np.array_equal(resumed.poses, whole.poses)
     if method == "ee":
@@ -244,29 +253,11 @@ def test_a_run_that_starts_late_resumes_bitwise(small_sequence, tmp_path, monkey
     from tests.simulated_keypoints import simulated_keypoints
 
     config = TrackConfig(method="apf", particles=80, layers=3, seed=2, init="auto")
-    frames = range(0, 11)
     with SequenceFolder.open(small_sequence) as seq:
         keypoints = _blackout(simulated_keypoints(seq.cameras, seq.groundtruth.joints,
                                                   np.random.default_rng(0), head=False), range(3))
-        whole = track(seq, config, frames, keypoints=keypoints)
-        fingerprint = run_fingerprint(to_dict(config), seq.path, frames)
-        saving = Checkpoint(tmp_path / "run.checkpoint", fingerprint, every=2)
-        real = tracker.ImageObservation.for_frame
-        calls = []
-
-        def interrupted(*args, **kwargs):
-            calls.append(1)
-            if len(calls) == 10:  # Ctrl-C while tracking forward
-                raise KeyboardInterrupt
-            return real(*args, **kwargs)
-
-        monkeypatch.setattr(tracker.ImageObservation, "for_frame", interrupted)
-        with pytest.raises(KeyboardInterrupt):
-            track(seq, config, frames, keypoints=keypoints, checkpoint=saving)
-        monkeypatch.setattr(tracker.ImageObservation, "for_frame", real)
-        assert saving.path.is_file()
-        resumed = track(seq, config, frames, keypoints=keypoints, checkpoint=Checkpoint(
-            saving.path, fingerprint, every=2, resume=True))
+        whole, resumed = _whole_and_resumed(seq, config, range(0, 11), tmp_path, monkeypatch,
+                                            every=2, interrupt_at=10, keypoints=keypoints)
     assert whole.start["frame"] == 3 and len(whole.joints) == 11
     assert np.array_equal(resumed.joints, whole.joints)
     assert np.array_equal(resumed.poses, whole.poses)
