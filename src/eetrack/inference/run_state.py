@@ -55,6 +55,16 @@ class RunState:
     health: list = field(default_factory=list)
     recovered: list = field(default_factory=list)
 
+    @classmethod
+    def at_start(cls, state: np.ndarray, joints: np.ndarray, particles: int) -> RunState:
+        """A run before its first tracked frame.
+
+        ``particles`` copies of the start ``state`` (D,), equally weighted; ``joints`` (15, 3)
+        its joints.
+        """
+        return cls(np.repeat(state[None], particles, axis=0),
+                   np.full(particles, -np.log(particles)), [state], [joints], joints)
+
     @property
     def tracked(self) -> int:
         """Frames tracked so far (the start not counted)."""

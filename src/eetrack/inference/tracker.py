@@ -524,10 +524,9 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         limbs = _limb_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
                            extractor.images(t0))
         loop = _FrameLoop(config, model, shape, cameras, extractor, rng, limbs, subject)
-        P, first = loop.particles, model.joints(x0[None])[0]
+        first = model.joints(x0[None])[0]
         # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
-        state = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
-                         [first], first)
+        state = RunState.at_start(x0, first, loop.particles)
         saved = checkpoint.load() if checkpoint is not None else None
         if saved is not None:  # resume: the state after the last saved frame
             state = RunState.from_checkpoint(saved, rng, limbs)
@@ -540,8 +539,7 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
             if checkpoint is not None and checkpoint.due(state.tracked):
                 checkpoint.save(state.to_checkpoint(rng, limbs))
         if k:
-            back = RunState(np.repeat(x0[None], P, axis=0), np.full(P, -np.log(P)), [x0],
-                            [first], first)
+            back = RunState.at_start(x0, first, loop.particles)
             for t in frames[k - 1::-1]:
                 loop.track_frame(t, back, t - frames.step if t != frames[0] else None)
                 bar.update()
