@@ -33,20 +33,16 @@ from pathlib import Path
 
 import cv2
 
+from eetrack.io.frame_sources import uncalibrated_source
+
 ROOT = Path(__file__).resolve().parents[1]
 EETRACK = str(Path(sys.executable).with_name("eetrack"))
 
 
 def _looped(source: Path, target: Path, n_frames: int) -> None:
     """``source`` played forwards and backwards until ``n_frames`` frames, as MP4 ``target``."""
-    capture = cv2.VideoCapture(str(source))
-    frames = []
-    while True:
-        ok, frame = capture.read()
-        if not ok:
-            break
-        frames.append(frame)
-    capture.release()
+    video = uncalibrated_source(source, source.stem)
+    frames = list(video.iterate(0, video.n_frames))
     if len(frames) < 2:
         raise SystemExit(f"{source}: fewer than 2 frames could be read")
     cycle = frames + frames[-2:0:-1]
@@ -66,8 +62,6 @@ def build_trial(data: Path, work: Path, n_frames: int) -> Path:
     subprocess.run([EETRACK, "import", "pose2sim", str(data), "--out", str(sequence),
                     "--calibration", str(data / "calibration" / "Calib.qca.txt"),
                     "--stature", "1.72"], check=True, stdout=subprocess.DEVNULL)
-    for name in ("keypoints2d.npz", "masks.npz"):  # the run detects, as on a user's videos
-        (sequence / name).unlink(missing_ok=True)
     for video in sorted((sequence / "videos").iterdir()):
         _looped(data / "videos" / video.name, video, n_frames)
     return sequence
@@ -129,7 +123,7 @@ def main() -> None:
     out = args.work / "track"
     command = [EETRACK, "track", str(sequence), "--out", str(out), "--init", "auto",
                "--overwrite", *shlex.split(args.track_args)]
-    for name in ("keypoints2d.npz", "masks.npz"):  # detected again by every measurement
+    for name in ("keypoints2d.npz", "masks.npz"):  # the run detects, as on a user's videos
         (sequence / name).unlink(missing_ok=True)
     row = measure(command) | {"frames": args.frames, "command": shlex.join(command)}
     report = json.loads((out / "report.json").read_text())
