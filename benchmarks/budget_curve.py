@@ -31,6 +31,7 @@ import compare_pose2sim as cmp
 from eetrack.config.configfile import load_config
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.sequence import SequenceFolder
+from eetrack.reporting.evaluation import joint_errors_mm
 
 
 def run_set(out: Path, name: str, which: str, overrides: dict) -> dict:
@@ -47,7 +48,7 @@ def run_set(out: Path, name: str, which: str, overrides: dict) -> dict:
             result = track(seq, config, range(seq.n_frames))
             cpu = time.process_time() - cpu
             truth = seq.groundtruth.joints[result.frames]
-        error = np.linalg.norm(result.joints - truth, axis=-1).mean(axis=1)[1:] * 1000
+        error = joint_errors_mm(result.joints, truth).mean(axis=1)[1:]
         rows[sequence] = {"mean_mm": float(error.mean()), "worst_mm": float(error.max()),
                           "over_100mm": int((error > 100).sum()), "cpu_s": cpu}
         print(f"{sequence:32s} {error.mean():6.1f} mm  worst {error.max():6.1f}  "
