@@ -312,7 +312,7 @@ def _bootstrap_sigma(grid: np.ndarray, sums: np.ndarray, counts: np.ndarray,
 
 # ------------------------------------------------------------------------------- refinement
 def consistent_labels(xy: np.ndarray, confidence: np.ndarray, cameras: list[Camera],
-              offsets: np.ndarray) -> np.ndarray:
+                      offsets: np.ndarray) -> np.ndarray:
     """The joints (T, C, 15, 2) with left/right labels made consistent across the views.
 
     ``xy`` (T, C, 15, 2) pixels and ``confidence`` (T, C, 15) as :func:`subject_joints` gives
