@@ -353,13 +353,16 @@ def _in_processes(sequence: SequenceFolder, scale: float, processes: int, progre
     """:func:`_camera_detections` of every camera, in ``processes`` spawned worker processes.
 
     Spawned, not forked (this process may run threads): a script that calls it must guard its
-    main code with ``if __name__ == "__main__":``, as for any ``multiprocessing`` pool.
+    main code with ``if __name__ == "__main__":``, as for any ``multiprocessing`` pool. Every
+    camera gets a fresh worker: a worker's memory does not shrink back after a camera (on 1000
+    frames of 1080p video it holds 0.7 GB after its first camera and 0.8-1.0 GB after its second),
+    and a new one starts in about 1.3 s (``benchmarks/memory_route.py``).
     """
     context = multiprocessing.get_context("spawn")
     n_cameras, total = len(sequence.cameras), len(sequence.cameras) * sequence.n_frames
     done = context.Queue()
     with ProcessPoolExecutor(processes, context, initializer=_start_worker,
-                             initargs=(done,)) as pool:
+                             initargs=(done,), max_tasks_per_child=1) as pool:
         jobs = [pool.submit(_worker, sequence.path, sequence.time_offsets, c, scale)
                 for c in range(n_cameras)]
         with tqdm(total=total, disable=not progress, unit="image",
