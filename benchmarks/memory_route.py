@@ -8,10 +8,10 @@ frames at 60 fps) played forwards and backwards until ``--frames`` frames, writt
 videos at full resolution beside the trial's calibration (``eetrack import pose2sim`` at scale
 1, then the videos replaced by the long ones). Then, in one process started as a user would,
 ``eetrack track SEQ --out OUT --init auto`` with the figures: decoding, BlazePose detection (the
-cameras in worker processes), the start, tracking, the offline refinement, the outputs and the
-overlays. The peak is the largest sum, over the process and its children (the detection's
-workers), of their resident memory (``VmRSS`` of ``/proc``, sampled every 0.2 s), and the
-largest single process's ``ru_maxrss``.
+cameras in worker processes where the run has four cores or more), the start, tracking, the
+offline refinement, the outputs and the overlays. The peak is the largest sum, over the process
+and its children (the detection's workers, if any), of their resident memory (``VmRSS`` of
+``/proc``, sampled every 0.2 s), and the largest single process's ``ru_maxrss``.
 
 The memory of a run does not depend on its particle budget (800 x 36 doubles are 0.2 MB), so
 ``--track-args`` may set a small one to keep the benchmark short; the default budget's time per

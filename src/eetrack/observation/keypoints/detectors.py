@@ -75,6 +75,10 @@ LAYOUT = "blazepose_33"
 QUIET_FRAMES = 2
 #: Segmentation values at or above this are the person.
 MASK_THRESHOLD = 0.5
+#: Cores one MediaPipe pose graph keeps busy (its own threads): 4 cameras x 100 frames of the
+#: real trial took 13.0 s of wall and 18.8 s of CPU in one process on 2 cores, and 15.6 s in two
+#: worker processes (``benchmarks/route_speed.py``, ``docs/performance.md``)
+CORES_PER_GRAPH = 2
 
 
 class DetectorUnavailable(RuntimeError):
@@ -231,7 +235,7 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
 
     Each camera gets its own detector, which sees that camera's frames in order, so the cameras
     are independent: with ``processes`` above 1 they are detected in that many worker processes
-    at once (MediaPipe's graph keeps one core busy), with the same results as one after another.
+    at once, with the same results as one after another.
     The keypoints are
     pixels of the recorded resolution, as ``keypoints2d.npz`` holds them: a sequence opened at a
     ``sequence.toml image_scale`` is detected in its scaled frames and the results are scaled back
@@ -251,10 +255,11 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
     progress : bool
         Show a progress bar (per camera, or over all cameras with several processes).
     processes : int or None
-        Worker processes (at most one per camera); None: as many as the cameras, at most numba's
-        thread count (the cores a run uses, ``--threads`` or ``NUMBA_NUM_THREADS``); 1, the
-        default, detects in this process. Several are spawned: the calling script must guard
-        its main code with ``if __name__ == "__main__":``.
+        Worker processes (at most one per camera); None: as many as the cameras, at most
+        numba's thread count (the cores a run uses, ``--threads`` or ``NUMBA_NUM_THREADS``) over
+        :data:`CORES_PER_GRAPH`; 1, the default, detects in this process. Several are
+        spawned: the calling script must guard its main code with
+        ``if __name__ == "__main__":``.
 
     Returns
     -------
@@ -277,7 +282,7 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
     _check_scale(scale)  # here, not in a worker
     _mediapipe_pose()  # DetectorUnavailable here too
     n_cameras = len(sequence.cameras)
-    processes = min(n_cameras, processes or numba.get_num_threads())
+    processes = min(n_cameras, processes or max(1, numba.get_num_threads() // CORES_PER_GRAPH))
     if processes > 1:
         cameras = _in_processes(sequence, scale, processes, progress)
     else:
