@@ -45,3 +45,13 @@ def unsynchronised_keypoints(cameras, camera_joints, rng, noise_px=1.5) -> Keypo
     return Keypoints2D(np.concatenate([p.xy for p in parts], axis=1),
                        np.concatenate([p.confidence for p in parts], axis=1), LAYOUT,
                        LAYOUTS[LAYOUT], tuple(c.name for c in cameras), "simulated")
+
+
+def blackout(keypoints: Keypoints2D, frames, cameras=None) -> Keypoints2D:
+    """``keypoints`` with nothing detected in ``frames`` of ``cameras`` (default: all)."""
+    xy, conf = keypoints.xy.copy(), keypoints.confidence.copy()
+    cams = slice(None) if cameras is None else cameras
+    for t in frames:
+        xy[t, cams], conf[t, cams] = np.nan, 0.0
+    return Keypoints2D(xy, conf, keypoints.layout, keypoints.names, keypoints.camera_names,
+                       keypoints.detector)

@@ -249,12 +249,11 @@ def test_a_checkpoint_with_a_crafted_header_is_one_line(tmp_path):
 
 def test_a_run_that_starts_late_resumes_bitwise(small_sequence, tmp_path, monkeypatch):
     """Frames 0-2 without keypoints: forward from frame 3, interrupted, resumed, then back."""
-    from tests.inference.test_tracker_keypoints import _blackout
-    from tests.simulated_keypoints import simulated_keypoints
+    from tests.simulated_keypoints import blackout, simulated_keypoints
 
     config = TrackConfig(method="apf", particles=80, layers=3, seed=2, init="auto")
     with SequenceFolder.open(small_sequence) as seq:
-        keypoints = _blackout(simulated_keypoints(seq.cameras, seq.groundtruth.joints,
+        keypoints = blackout(simulated_keypoints(seq.cameras, seq.groundtruth.joints,
                                                   np.random.default_rng(0), head=False), range(3))
         whole, resumed = _whole_and_resumed(seq, config, range(0, 11), tmp_path, monkeypatch,
                                             every=2, interrupt_at=10, keypoints=keypoints)

@@ -17,7 +17,7 @@ from eetrack.io.keypoint_layouts import JOINT_SOURCES, LAYOUTS
 from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.sequence import SequenceFolder
 from eetrack.reporting.evaluation import joint_errors_mm
-from tests.simulated_keypoints import simulated_keypoints
+from tests.simulated_keypoints import blackout, simulated_keypoints
 
 QUICK = {"particles": 150, "layers": 4, "chamfer": {"edge_points": 40}, "seed": 1}
 
@@ -94,15 +94,6 @@ def test_keypoints_improve_a_starved_tracker(small_sequence, keypoints):
     assert _errors(both, gt)[1:].mean() < 0.8 * _errors(edges, gt)[1:].mean()
 
 
-def _blackout(keypoints: Keypoints2D, frames, cameras=None) -> Keypoints2D:
-    xy, conf = keypoints.xy.copy(), keypoints.confidence.copy()
-    cams = slice(None) if cameras is None else cameras
-    for t in frames:
-        xy[t, cams], conf[t, cams] = np.nan, 0.0
-    return Keypoints2D(xy, conf, keypoints.layout, keypoints.names, keypoints.camera_names,
-                       keypoints.detector)
-
-
 def test_black_frames_are_survived(small_sequence, keypoints, tmp_path):
     """Ten black frames in every camera: the error returns to its level within 10 frames."""
     copy = shutil.copytree(small_sequence, tmp_path / "seq")
@@ -115,7 +106,7 @@ def test_black_frames_are_survived(small_sequence, keypoints, tmp_path):
     with SequenceFolder.open(copy) as seq:
         gt = seq.groundtruth
         result = track(seq, _config(init="auto"), range(0, 24),
-                       keypoints=_blackout(keypoints, dark))
+                       keypoints=blackout(keypoints, dark))
     errors = _errors(result, gt)
     before, after = errors[1:6].mean(), errors[18:].mean()
     assert after < before + 15.0, (before, after)
@@ -152,7 +143,7 @@ def test_one_dead_camera_is_survived(small_sequence, keypoints):
         gt = seq.groundtruth
         full = track(seq, _config(init="auto"), range(0, 14), keypoints=keypoints)
         dead = track(seq, _config(init="auto"), range(0, 14),
-                     keypoints=_blackout(keypoints, range(5, 24), cameras=2))
+                     keypoints=blackout(keypoints, range(5, 24), cameras=2))
     assert _errors(dead, gt)[1:].mean() < _errors(full, gt)[1:].mean() + 20.0
 
 
@@ -161,7 +152,7 @@ def test_frames_before_the_first_keypoints_are_tracked_back_from_it(small_sequen
     triangulates there, so the run starts at frame 3, tracks forward, then back from frame 3 to
     frame 0 on the images alone (a single view's keypoints choose no subject); every frame is
     covered, nearest the truth next to the start."""
-    entering = _blackout(keypoints, range(3), cameras=slice(1, None))
+    entering = blackout(keypoints, range(3), cameras=slice(1, None))
     with SequenceFolder.open(small_sequence) as seq:
         gt = seq.groundtruth
         result = track(seq, _config(init="auto"), range(0, 10), keypoints=entering)

@@ -77,7 +77,8 @@ QUIET_FRAMES = 2
 MASK_THRESHOLD = 0.5
 #: Cores one MediaPipe pose graph keeps busy (its own threads): 4 cameras x 100 frames of the
 #: real trial took 13.0 s of wall and 18.8 s of CPU in one process on 2 cores, and 15.6 s in two
-#: worker processes (``benchmarks/route_speed.py``, ``docs/performance.md``)
+#: worker processes (:func:`detect_sequence` timed with ``processes`` 1 and 2;
+#: ``docs/performance.md``)
 CORES_PER_GRAPH = 2
 
 
@@ -360,8 +361,9 @@ def _in_processes(sequence: SequenceFolder, scale: float, processes: int, progre
     Spawned, not forked (this process may run threads): a script that calls it must guard its
     main code with ``if __name__ == "__main__":``, as for any ``multiprocessing`` pool. Every
     camera gets a fresh worker: a worker's memory does not shrink back after a camera (on 1000
-    frames of 1080p video it holds 0.7 GB after its first camera and 0.8-1.0 GB after its second),
-    and a new one starts in about 1.3 s (``benchmarks/memory_route.py``).
+    frames of 1080p video it holds 0.7 GB after its first camera and 0.8-1.0 GB after its second,
+    each process's resident memory sampled during ``eetrack detect``), and a new one starts in
+    about 1.3 s (``docs/performance.md``).
     """
     context = multiprocessing.get_context("spawn")
     n_cameras, total = len(sequence.cameras), len(sequence.cameras) * sequence.n_frames
