@@ -1,6 +1,7 @@
 """Calibration from the person's keypoints: `eetrack calibrate keypoints` on renders and real video.
 
-Renders. Per seed a procedural walk (150 frames at 60 fps) is rendered into 4 cameras
+Renders. Per seed a procedural walk (``--frames``, default 480: 8 s at 60 fps, about half a
+circle around the cameras' centre) is rendered into 4 cameras
 (640x480, :func:`eetrack.synthetic.sequences.default_cameras`); the extrinsics are calibrated
 from the default detector's keypoints (BlazePose) with the true intrinsics and the subject's
 stature, and compared with the true cameras after a similarity alignment of the camera centres
@@ -12,9 +13,9 @@ same similarity) and scored.
 Real trial. Pose2Sim's balancing trial, its OpenPose JSON and its Qualisys intrinsics: the camera
 centres and rotations against its Qualisys calibration after the same alignment.
 
-    python experiments/calibrate_keypoints.py [--out runs/calibrate] [--renders 2]
-        [--track-frames 100] [--skip-renders] [--skip-real] [--data ../shared/data/...]
-        [--sequences SEQ ...]
+    python experiments/calibrate_keypoints.py [--out runs/calibrate] [--seeds 0 1]
+        [--frames 480] [--track-frames 100] [--skip-renders] [--skip-real]
+        [--data ../shared/data/...] [--sequences SEQ ...]
 
 ``--sequences`` calibrates given rendered sequence folders (with their ground truth and saved
 keypoints, such as the in-step renders of ``experiments/sync_offsets.py``) instead of new
@@ -84,15 +85,15 @@ def _in_estimated_world(seq: Path, estimated: Path, folder: Path, alignment) -> 
     return folder
 
 
-def renders(out: Path, n_renders: int, track_frames: int) -> None:
+def renders(out: Path, seeds: list[int], n_frames: int, track_frames: int) -> None:
     print("| seed | centre error (mm) | rotation error (deg) | scale | RMS (px) |"
           " tracked, true calibration (mm) | tracked, from keypoints (mm) |")
     print("|---|---|---|---|---|---|---|")
-    for seed in range(n_renders):
+    for seed in seeds:
         folder = out / f"seed{seed}"
         if folder.exists():
             shutil.rmtree(folder)
-        seq = synthesize(folder / "sequence", n_frames=150, n_cameras=4, seed=seed)
+        seq = synthesize(folder / "sequence", n_frames=n_frames, n_cameras=4, seed=seed)
         with SequenceFolder.open(seq) as s:
             true, stature = s.cameras, s.body["stature_m"]
         result = calibrate_sequence(seq, folder / "estimated.toml", stature_m=stature,
@@ -141,7 +142,8 @@ def real(out: Path, data: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("runs/calibrate"))
-    parser.add_argument("--renders", type=int, default=2)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--frames", type=int, default=480)
     parser.add_argument("--track-frames", type=int, default=100)
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--skip-renders", action="store_true")
@@ -155,7 +157,7 @@ def main() -> None:
     if not args.skip_real:
         real(args.out / "real", args.data)
     if not args.skip_renders:
-        renders(args.out / "renders", args.renders, args.track_frames)
+        renders(args.out / "renders", args.seeds, args.frames, args.track_frames)
 
 
 if __name__ == "__main__":

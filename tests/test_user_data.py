@@ -20,7 +20,7 @@ import pytest
 from eetrack.cli import main
 from eetrack.inference import tracker
 from eetrack.inference.tracker import TrackConfig
-from eetrack.io.owned_folder import MARKER, claim_folder, mark_folder
+from eetrack.io.owned_folder import MARKER, claim_folder, mark_folder, seal_folder
 from eetrack.io.safe_write import WriteError, atomic_path, copy_file, write_text
 from eetrack.io.sequence import SequenceFolder
 from eetrack.pipeline import run as pipeline_run
@@ -60,12 +60,16 @@ def user_folder(path: Path) -> Path:
     return path
 
 
-def earlier_output(path: Path) -> Path:
-    """An earlier eetrack output folder (its marker and a report)."""
+def earlier_output(path: Path, *names: str) -> Path:
+    """An earlier eetrack output folder: its marker, a report and ``names``, all listed."""
     path.mkdir(parents=True)
     mark_folder(path, "track")
     (path / "report.json").write_text(json.dumps({"method": "apf", "configuration": {},
                                                   "status": "complete"}))
+    for name in names:
+        (path / name).parent.mkdir(parents=True, exist_ok=True)
+        (path / name).write_text(name)
+    seal_folder(path)
     return path
 
 
@@ -214,8 +218,7 @@ def test_a_second_run_into_a_locked_out_refuses(paths, capsys, no_tracking):
 
 def test_overwrite_replaces_an_earlier_output_and_leaves_nothing_beside(small_sequence, result,
                                                                         tmp_path):
-    out = earlier_output(tmp_path / "run")
-    (out / "old.txt").write_text("old")
+    out = earlier_output(tmp_path / "run", "old.txt")
     check_output_folder(out, overwrite=True)
     with SequenceFolder.open(small_sequence) as seq:
         write_outputs(out, seq, result[0], result[1], figures=False)
@@ -223,6 +226,62 @@ def test_overwrite_replaces_an_earlier_output_and_leaves_nothing_beside(small_se
     assert json.loads((out / "report.json").read_text())["status"] == "complete"
     assert (out / MARKER).is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no .old, .partial or .lock
+
+
+@pytest.mark.parametrize("saved", ["notes.txt", "analysis/a.csv", "figures/old.png"])
+def test_overwrite_refuses_an_earlier_output_holding_a_users_file(paths, capsys, no_tracking,
+                                                                   saved):
+    """--overwrite replaces an output only when every entry in it is eetrack's own."""
+    out = earlier_output(paths.tmp / "old", "figures/a.png")
+    (out / saved).parent.mkdir(parents=True, exist_ok=True)
+    (out / saved).write_text("the user's")
+    before = snapshot(out)
+    code, lines = cli(track_args(paths, out, "--overwrite"), capsys)
+    first = saved.split("/")[0] if saved.startswith("analysis") else saved
+    assert code == 2 and len(lines) == 1 and f"holds {first}" in lines[0], lines
+    assert "did not write" in lines[0] and snapshot(out) == before
+
+
+def test_overwrite_refuses_an_output_that_lists_no_files(paths, capsys, no_tracking):
+    """An output of an earlier eetrack (no list of its files) is not replaced: it cannot tell."""
+    out = paths.tmp / "legacy"
+    out.mkdir()
+    (out / "report.json").write_text(json.dumps({"method": "apf", "configuration": {}}))
+    (out / "notes.txt").write_text("mine")
+    before = snapshot(out)
+    code, lines = cli(track_args(paths, out, "--overwrite"), capsys)
+    assert code == 2 and "does not list its files" in lines[0] and snapshot(out) == before
+
+
+def test_an_exported_file_is_listed_and_replaced_with_the_output(output, tmp_path, capsys):
+    """Exports into an output folder are eetrack's: the folder can still be replaced."""
+    from eetrack.io.owned_folder import foreign_entries
+
+    run = tmp_path / "run"
+    shutil.copytree(output, run, symlinks=True)
+    assert foreign_entries(run) == []
+    for fmt in ("trc", "csv"):
+        assert cli(["export", run, "--format", fmt], capsys)[0] == 0
+    assert foreign_entries(run) == []  # joints.trc and joints.csv are listed
+    (run / "mine.txt").write_text("mine")
+    assert foreign_entries(run) == ["mine.txt"]
+
+
+def test_entries_of_an_output_inside_an_output_are_judged_by_its_own_list(tmp_path):
+    """A demo's run folders are outputs of their own: what is exported into them later counts."""
+    from eetrack.io.owned_folder import foreign_entries, note_written
+
+    demo = tmp_path / "demo"
+    demo.mkdir()
+    mark_folder(demo, "demo")
+    earlier_output(demo / "track_apf", "overlays/a.png")
+    seal_folder(demo)
+    (demo / "track_apf" / "joints.trc").write_text("exported")
+    assert foreign_entries(demo) == ["track_apf/joints.trc"]
+    note_written(demo / "track_apf" / "joints.trc")
+    assert foreign_entries(demo) == []
+    (demo / "track_apf" / "overlays" / "mine.txt").write_text("mine")
+    assert foreign_entries(demo) == ["track_apf/overlays/mine.txt"]
 
 
 def test_a_file_saved_into_out_during_the_run_is_kept(small_sequence, result, tmp_path,
@@ -758,6 +817,7 @@ def test_a_link_inside_an_earlier_output_is_not_followed_when_it_is_replaced(
     mine = user_folder(tmp_path / "mine")
     out = earlier_output(tmp_path / "run")
     (out / "data").symlink_to(mine)  # the earlier output linked to the user's data
+    seal_folder(out)  # listed as the output's own
     before = snapshot(mine)
     check_output_folder(out, overwrite=True)
     with SequenceFolder.open(small_sequence) as seq:

@@ -87,7 +87,8 @@ def test_calibrate_keypoints_command(small_sequence, tmp_path, capsys):
     out = tmp_path / "calibration.toml"
     args = ["calibrate", "keypoints", str(small_sequence), "--out", str(out), "--keypoints",
             str(npz)]
-    assert main(args) == 0, capsys.readouterr().err
+    with pytest.warns(UserWarning, match=r"for \d\.\d s only.*at least 8 s of walking"):
+        assert main(args) == 0, capsys.readouterr().err  # a short walk: said
     printed = capsys.readouterr().out
     assert all(f"{c.name}: RMS " in printed for c in cameras)
     centre_mm, rotation_deg, _, _ = errors(read_calibration(out), cameras)
@@ -101,7 +102,8 @@ def test_calibrate_keypoints_command(small_sequence, tmp_path, capsys):
     assert main(args) == 2 and "needs the subject's height" in capsys.readouterr().err
     assert main([*args, "--stature", "1.7"]) == 2
     assert "give --intrinsics FILE" in capsys.readouterr().err
-    assert main([*args, "--stature", "1.7", "--intrinsics",
-                 str(small_sequence / "calibration.toml")]) == 0
+    with pytest.warns(UserWarning, match="at least 8 s"):
+        assert main([*args, "--stature", "1.7", "--intrinsics",
+                     str(small_sequence / "calibration.toml")]) == 0
     with SequenceFolder.open(bare) as seq:  # now a sequence that can be tracked
         assert seq.camera_names == [c.name for c in cameras]

@@ -32,7 +32,9 @@ def shifted(tmp_path_factory):
 
 def test_sync_writes_the_offsets(shifted, tmp_path, capsys):
     out = tmp_path / "offsets.toml"
-    assert main(["sync", str(shifted), "--out", str(out), "--max-offset", "6"]) == 0
+    # 40 frames at 60 fps: shorter than the recordings whose offsets were measured accurate
+    with pytest.warns(UserWarning, match=r"two cameras or more for 0\.7 s only.*at least 4 s"):
+        assert main(["sync", str(shifted), "--out", str(out), "--max-offset", "6"]) == 0
     printed = capsys.readouterr().out
     assert "C2: offset +" in printed and "frames (+-" in printed
     offsets = read_offsets(out)

@@ -145,6 +145,13 @@ def subject_joints(keypoints: Keypoints2D) -> tuple[np.ndarray, np.ndarray]:
     return np.where(seen[..., None], xy, np.nan), np.where(seen, confidence, 0.0)
 
 
+def shared_frames(keypoints: Keypoints2D) -> int:
+    """The frames in which two cameras or more see the most confident person (any joint)."""
+    xy, _ = subject_joints(keypoints)  # (T, C, 15, 2)
+    seen = np.isfinite(xy).all(axis=-1).any(axis=-1)  # (T, C)
+    return int((seen.sum(axis=1) >= 2).sum())
+
+
 def _normalised(xy: np.ndarray, cameras: list[Camera]) -> np.ndarray:
     """Joints in pixels (T, C, 15, 2) as undistorted normalised points, smoothed, NaN kept.
 

@@ -42,6 +42,7 @@ from eetrack.export.skeleton_bvh import write_skeleton_bvh
 from eetrack.geometry.body import JOINT_NAMES, BodyShape
 from eetrack.geometry.limbs import LIMB_NAMES
 from eetrack.io.calibration import calibration_digest
+from eetrack.io.owned_folder import note_written
 from eetrack.io.safe_write import (
     WriteError,
     atomic_path,
@@ -412,6 +413,8 @@ def export(output, fmt: str, path=None, sequence=None, fps: float | None = None,
                "fps_source": tracked.fps_source}
     if fmt == "bvh":
         target, error_m = export_bvh(tracked, path)
-        return {"path": target, **summary, "max_error_mm": 1000.0 * error_m}
-    writer = {"trc": export_trc, "c3d": export_c3d, "csv": export_csv}[fmt]
-    return {"path": writer(tracked, path), **summary}
+        summary["max_error_mm"] = 1000.0 * error_m
+    else:
+        target = {"trc": export_trc, "c3d": export_c3d, "csv": export_csv}[fmt](tracked, path)
+    note_written(target)  # eetrack's own, where it lies in the output folder
+    return {"path": target, **summary}

@@ -32,6 +32,7 @@ from eetrack.export.exports import (
     load_output,
 )
 from eetrack.geometry.projection import NEAR_M, default_template, project_parts
+from eetrack.io.owned_folder import note_written
 from eetrack.io.safe_write import atomic_path, check_target
 from eetrack.io.sequence import SequenceError, SequenceFolder
 from eetrack.reporting.overlays import (
@@ -230,6 +231,7 @@ def export_video(output, path=None, sequence=None, fps: float | None = None,
                  for row, frame in enumerate(tqdm(tracked.frames.tolist(), desc="overlay video",
                                                   unit="frame", disable=not progress)))
         written, codec = _write_video(grids, target, tracked.fps, int(tracked.frames.size))
+    note_written(written)  # eetrack's own, where it lies in the output folder
     return {"path": written, "codec": codec, "frames": int(tracked.frames.size),
             "fps": tracked.fps}
 

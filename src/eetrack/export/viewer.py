@@ -37,6 +37,7 @@ import numpy as np
 from eetrack.export.exports import ExportError, TrackedOutput, check_replaceable, load_output
 from eetrack.geometry.body import JOINT_NAMES, PART_JOINTS, PART_NAMES, BodyShape
 from eetrack.geometry.projection import NEAR_M, default_template, part_ends, project_parts
+from eetrack.io.owned_folder import note_written
 from eetrack.io.safe_write import WriteError, write_bytes, write_text
 from eetrack.io.sequence import SequenceError, SequenceFolder
 from eetrack.reporting.overlays import (
@@ -342,9 +343,11 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None,
         if seq is not None:
             seq.close()
     try:
-        return write_text(target, render_page(data))
+        written = write_text(target, render_page(data))
     except WriteError as err:
         raise ExportError(str(err)) from None
+    note_written(written)  # eetrack's own, where it lies in the output folder
+    return written
 
 
 def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720),
@@ -395,6 +398,8 @@ def screenshot(page, png, frame: int = 0, size: tuple[int, int] = (1280, 720),
     if not ok:
         raise ExportError(f"{png}: OpenCV could not encode the screenshot")
     try:
-        return write_bytes(png, encoded.tobytes())
+        written = write_bytes(png, encoded.tobytes())
     except WriteError as err:
         raise ExportError(str(err)) from None
+    note_written(written)
+    return written

@@ -1,13 +1,20 @@
 """Output folders: replaced only when they are eetrack's own, never what the user keeps there.
 
 Every folder eetrack writes as a whole (a tracking run's output, a demo, a synthetic or imported
-sequence) carries a marker file :data:`MARKER` (JSON: ``{"eetrack": <kind>, "id": <random>}``).
+sequence) carries a marker file :data:`MARKER` (JSON: ``{"eetrack": <kind>, "id": <random>,
+"files": [...]}``). ``files`` lists every entry (file, folder, link; relative paths) eetrack
+wrote there: the folder's content when it was put in place (:func:`seal_folder`), and each file
+written into it later, such as an export (:func:`note_written`).
 :func:`claim_folder` checks, before any work, that the folder named by ``--out`` can be used:
 
 - absent or empty: it is used;
-- otherwise, only with ``overwrite`` and only when it is eetrack's own output (its marker, or
-  the ``report.json`` of a tracking run written before markers existed); a folder of anything
-  else is refused whatever the flags (the message does not suggest ``--overwrite`` for it);
+- otherwise, only with ``overwrite`` and only when it is eetrack's own output and holds nothing
+  else: every entry in it is listed by its marker (or by the marker of an output folder inside
+  it). A folder holding anything eetrack did not write (a user's notes saved into an earlier
+  output) is refused with the first of those entries named; so is an output of an earlier
+  eetrack whose marker lists no files (or only its ``report.json``, from before markers), whose
+  own files cannot be told from the user's. A folder of anything else is refused whatever the
+  flags (the message does not suggest ``--overwrite`` for it);
 - never ``.`` (or any folder holding the working folder), the home folder, the file system's
   root, an input (the sequence folder) or a folder holding an input.
 
@@ -37,32 +44,105 @@ from pathlib import Path
 
 from eetrack.io.safe_write import WriteError, check_name, public_mode
 
-__all__ = ["MARKER", "FolderClaim", "claim_folder", "is_eetrack_output", "mark_folder",
-           "protected_reason", "replacing_folder", "scanned_reason"]
+__all__ = ["MARKER", "FolderClaim", "claim_folder", "foreign_entries", "is_eetrack_output",
+           "mark_folder", "note_written", "protected_reason", "replacing_folder",
+           "scanned_reason", "seal_folder"]
 
 #: the file that marks a folder as eetrack's own output
 MARKER = ".eetrack-output.json"
 
 
+def _json_dict(path: Path, keys: tuple[str, ...]) -> dict | None:
+    """The JSON object of the regular file ``path`` when it has ``keys``, else None."""
+    if path.is_symlink() or not path.is_file() or path.stat().st_size > 1 << 26:
+        return None
+    try:
+        content = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    return content if isinstance(content, dict) and all(k in content for k in keys) else None
+
+
 def is_eetrack_output(folder: Path) -> bool:
     """Whether ``folder`` is a folder eetrack wrote: its marker, or a tracking run's report."""
     folder = Path(folder)
-    for name, keys in ((MARKER, ("eetrack", "id")), ("report.json", ("method", "configuration"))):
-        path = folder / name
-        if path.is_symlink() or not path.is_file() or path.stat().st_size > 1 << 26:
-            continue
-        try:
-            content = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, RecursionError):
-            continue
-        if isinstance(content, dict) and all(k in content for k in keys):
-            return True
-    return False
+    return any(_json_dict(folder / name, keys) is not None for name, keys in (
+        (MARKER, ("eetrack", "id")), ("report.json", ("method", "configuration"))))
 
 
 def mark_folder(folder: Path, kind: str) -> None:
     """Write the marker of an eetrack output into the new folder ``folder``."""
     (Path(folder) / MARKER).write_text(json.dumps({"eetrack": kind, "id": uuid.uuid4().hex}))
+
+
+def _entries(folder: Path) -> list[str]:
+    """Every entry below ``folder`` (files, folders, links; links not followed), relative."""
+    found = []
+    for root, dirs, files in os.walk(folder):
+        rel = os.path.relpath(root, folder)
+        found += [name if rel == "." else os.path.join(rel, name) for name in dirs + files]
+    return sorted(found)
+
+
+def _write_marker(folder: Path, content: dict) -> None:
+    """Replace ``folder``'s marker by ``content`` in one rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f"{MARKER}.", dir=folder)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        json.dump(content, f)
+    os.chmod(tmp, public_mode())
+    os.replace(tmp, folder / MARKER)
+
+
+def seal_folder(folder: Path) -> None:
+    """List everything now in the marked folder ``folder`` as eetrack's own (its marker)."""
+    folder = Path(folder)
+    content = _json_dict(folder / MARKER, ("eetrack", "id"))
+    if content is None:
+        raise WriteError(f"{folder}: has no eetrack marker to record its files in")
+    content["files"] = [p for p in _entries(folder) if p != MARKER]
+    _write_marker(folder, content)
+
+
+def note_written(path: Path) -> None:
+    """Record the file ``path``, just written, as eetrack's in its folder's marker (if sealed).
+
+    Nothing happens where the folder is not an eetrack output listing its files (a file
+    exported elsewhere is the user's to keep).
+    """
+    path = Path(path)
+    content = _json_dict(path.parent / MARKER, ("eetrack", "id", "files"))
+    if content is None or not isinstance(content["files"], list) or path.name == MARKER:
+        return
+    if path.name not in content["files"]:
+        content["files"] = sorted([*content["files"], path.name])
+        _write_marker(path.parent, content)
+
+
+def _listed(folder: Path) -> set[str] | None:
+    """The entries the marker of ``folder`` lists, None where it lists none."""
+    content = _json_dict(folder / MARKER, ("eetrack", "id", "files"))
+    if content is None or not isinstance(content["files"], list):
+        return None
+    return {str(p) for p in content["files"]} | {MARKER}
+
+
+def foreign_entries(folder: Path) -> list[str] | None:
+    """The entries of the output ``folder`` that eetrack did not write; None if it cannot tell.
+
+    An entry is eetrack's when the marker of ``folder``, or of an output folder below it,
+    lists it (:func:`seal_folder`, :func:`note_written`). None: ``folder``'s marker lists no
+    files (an earlier eetrack's output, or no marker at all).
+    """
+    folder = Path(folder)
+    if _listed(folder) is None:
+        return None
+    entries = _entries(folder)
+    own = set()
+    for sub in ["", *entries]:
+        listed = _listed(folder / sub) if sub == "" or (folder / sub).is_dir() else None
+        if listed is not None:
+            own |= {os.path.join(sub, p) if sub else p for p in listed}
+    return [p for p in entries if p not in own]
 
 
 def protected_reason(out: Path, inputs: Iterable[Path] = ()) -> str | None:
@@ -133,12 +213,13 @@ class FolderClaim:
     _lock_path: Path | None = None
     _work: list[Path] = field(default_factory=list)
 
-    def new_folder(self) -> Path:
-        """A new empty folder beside :attr:`path` to write the output into."""
+    def new_folder(self, kind: str = "output") -> Path:
+        """A new folder beside :attr:`path` to write the output into, marked as ``kind``."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.partial-", dir=self.path.parent))
         work.chmod(public_mode(folder=True))
         self._work.append(work)
+        mark_folder(work, kind)
         return work
 
     def unchanged(self) -> bool:
@@ -150,7 +231,10 @@ class FolderClaim:
         return _listing(self.path) == self.state
 
     def put_in_place(self, work: Path) -> Path:
-        """Rename ``work`` to :attr:`path`, replacing the checked older output (deleted last).
+        """Seal ``work`` and rename it to :attr:`path`, replacing the checked older output.
+
+        :func:`seal_folder` lists ``work``'s entries in its marker; the older output is deleted
+        last.
 
         Raises
         ------
@@ -162,6 +246,7 @@ class FolderClaim:
             raise WriteError(f"{self.path}: changed during the run (files saved into it, or "
                              f"another run's output); it was left as it is, the new results "
                              f"are in {work}")
+        seal_folder(work)
         old = None
         if os.path.lexists(self.path) and (self.state is not None or any(self.path.iterdir())):
             old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
@@ -192,6 +277,7 @@ class FolderClaim:
             self.path.mkdir(exist_ok=True)
             mark_folder(self.path, "output")
             yield self.path
+            seal_folder(self.path)
         except BaseException:
             shutil.rmtree(self.path, ignore_errors=True)
             if old is not None:
@@ -288,12 +374,28 @@ def claim_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (
         offer = "pass --overwrite to replace it, or " if overwrite is not None else "remove it or "
         raise WriteError(f"{option} {out}: exists and is not an empty folder (an earlier "
                          f"eetrack output); {offer}choose another folder")
+    if used:
+        _check_only_own(out, option)
     existing = next(p for p in [out.parent, *out.parents] if p.exists())
     if not os.access(existing, os.W_OK | os.X_OK):
         raise WriteError(f"{option} {out}: {existing} is not writable")
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, lock_path = _lock(out)
     return FolderClaim(out, _listing(out) if used else None, fd, lock_path)
+
+
+def _check_only_own(out: Path, option: str) -> None:
+    """Refuse to replace the output ``out`` if it holds anything eetrack did not write."""
+    foreign = foreign_entries(out)
+    if foreign is None:
+        raise WriteError(f"{option} {out}: is an earlier eetrack output that does not list its "
+                         "files, so eetrack cannot tell them from yours; it does not replace "
+                         "it: remove it yourself or choose another folder")
+    if foreign:
+        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        raise WriteError(f"{option} {out}: holds {foreign[0]}{more}, which eetrack did not "
+                         "write; it does not replace the folder: move them out of it or choose "
+                         "another folder")
 
 
 @contextlib.contextmanager
@@ -312,8 +414,7 @@ def replacing_folder(out, overwrite: bool | None = False, inputs: Iterable[Path]
             with claim.aside() as work:
                 yield work
         else:
-            work = claim.new_folder()
-            mark_folder(work, kind or "output")
+            work = claim.new_folder(kind or "output")
             yield work
             claim.put_in_place(work)
     finally:

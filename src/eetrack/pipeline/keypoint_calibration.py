@@ -12,11 +12,13 @@ intrinsics) and the keypoints as ``eetrack track`` takes them (given, the sequen
 from __future__ import annotations
 
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from eetrack.calibration.from_keypoints import KeypointCalibration, calibrate_from_keypoints
+from eetrack.calibration.sync import shared_frames
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import frame_sources
@@ -25,7 +27,12 @@ from eetrack.io.safe_write import check_not_input, check_target
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
 
-__all__ = ["calibrate_sequence"]
+__all__ = ["MIN_SHARED_S", "calibrate_sequence"]
+
+#: below this much time of the person seen by two cameras or more, seconds, a warning: on the
+#: BlazePose renders of docs/calibration.md, the worst camera of a 1.3 s walk was 41-249 mm off,
+#: of a 4 s walk 13-54 mm, of an 8 s walk at most 17 mm
+MIN_SHARED_S = 8.0
 
 
 def _settings(path: Path) -> dict:
@@ -119,5 +126,11 @@ def calibrate_sequence(sequence: str | Path, out: str | Path,
     cameras = _intrinsics(path, intrinsics)
     found = _keypoints(path, cameras, keypoints, progress)
     result = calibrate_from_keypoints(found, cameras, float(stature_m))
+    shared_s = shared_frames(found) / float(settings.get("fps", 60.0))  # sequence.toml's default
+    if shared_s < MIN_SHARED_S:
+        warnings.warn(f"the person is seen by two cameras or more for {shared_s:.1f} s only; "
+                      "from 4 s walks the worst camera came out up to 5 cm off, from 1.3 s "
+                      "walks up to 25 cm (docs/calibration.md): record at least "
+                      f"{MIN_SHARED_S:g} s of walking around the capture volume", stacklevel=2)
     write_calibration_toml(out, result.cameras)
     return result

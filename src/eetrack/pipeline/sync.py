@@ -8,22 +8,27 @@ the offsets (:func:`eetrack.calibration.sync.estimate_offsets`) and writes the o
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from eetrack.calibration.offsets import write_offsets
-from eetrack.calibration.sync import SyncResult, estimate_offsets
+from eetrack.calibration.sync import SyncResult, estimate_offsets, shared_frames
 from eetrack.io.keypoints import KEYPOINTS_FILE
 from eetrack.io.person_masks import MASKS_FILE
 from eetrack.io.safe_write import check_not_input, check_target
 from eetrack.io.sequence import SequenceFolder
 from eetrack.pipeline.run import check_not_in_frames, sequence_keypoints
 
-__all__ = ["DEFAULT_MAX_OFFSET_S", "sync_sequence"]
+__all__ = ["DEFAULT_MAX_OFFSET_S", "MIN_SHARED_S", "sync_sequence"]
 
 #: the largest offset searched by default, seconds (at most a third of the sequence)
 DEFAULT_MAX_OFFSET_S = 2.0
+#: below this much time of the person seen by two cameras or more, seconds, a warning: on the
+#: BlazePose renders of docs/sync.md, 1.3 s walks were off by up to 0.91 frame, 4 s walks by at
+#: most 0.36
+MIN_SHARED_S = 4.0
 #: a sequence folder's own files, never replaced by an offsets file
 SEQUENCE_FILES = ("calibration.toml", "sequence.toml", "groundtruth.npz", KEYPOINTS_FILE,
                   MASKS_FILE)
@@ -76,5 +81,11 @@ def sync_sequence(sequence: str | Path, out: str | Path, keypoints: str | Path |
             max_offset = min(round(DEFAULT_MAX_OFFSET_S * seq.fps), seq.n_frames // 3)
         found = sequence_keypoints(seq, keypoints, progress=progress)
         result = estimate_offsets(found, seq.cameras, max_offset, np.random.default_rng(seed))
+        shared_s = shared_frames(found) / seq.fps
+    if shared_s < MIN_SHARED_S:
+        warnings.warn(f"the person is seen by two cameras or more for {shared_s:.1f} s only; "
+                      f"offsets from walks under {MIN_SHARED_S:g} s were off by up to 0.9 frame "
+                      f"(docs/sync.md): record at least {MIN_SHARED_S:g} s of motion",
+                      stacklevel=2)
     write_offsets(out, result)
     return result

@@ -27,7 +27,7 @@ from eetrack.inference.run_state import TrackResult
 from eetrack.inference.tracker import TrackConfig
 from eetrack.io.calibration import calibration_digest
 from eetrack.io.npzfile import read_arrays
-from eetrack.io.owned_folder import FolderClaim, claim_folder, mark_folder
+from eetrack.io.owned_folder import FolderClaim, claim_folder
 from eetrack.io.safe_write import WriteError
 from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
@@ -163,8 +163,7 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
         except WriteError as err:
             raise OutputError(str(err)) from None
     try:
-        work = claim.new_folder()
-        mark_folder(work, "track")
+        work = claim.new_folder("track")
         try:
             report = (write or write_files)(work, sequence, config, result, figures)
         except OSError as err:  # a full disk, a file too large: name the folder
