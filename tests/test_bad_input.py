@@ -301,6 +301,16 @@ def test_bad_input_is_one_line_naming_the_problem(case, paths, capsys):
         assert fragment.format(**paths) in line, (fragment, line)
 
 
+@pytest.mark.parametrize("option", ["--prior", "--appearance"])
+def test_a_missing_model_is_refused_before_the_detection(option, paths, capsys, monkeypatch):
+    """A run that would detect keypoints first checks its model files."""
+    monkeypatch.setattr("eetrack.pipeline.run.needs_detection", lambda *a: True)
+    monkeypatch.setattr("eetrack.pipeline.run._detected",
+                        lambda *a: pytest.fail("detected before the model was checked"))
+    code, line = run([*TRACK, option, "{tmp}/none.npz"], paths, capsys)
+    assert code == 2 and "none.npz" in line and "no such" in line, line
+
+
 # ------------------------------------------------------------------------- the top level
 def _raising(error):
     def track(*args, **kwargs):

@@ -59,6 +59,8 @@ def test_evaluate_reproduces_the_report(tracked, small_sequence, capsys):
     (["track", "{seq}", "--out", "{out}", "--frames", "5:6"], "at least 2"),
     (["track", "{seq}", "--out", "{out}", "--frames", "a:b"], "A:B"),
     (["track", "{seq}", "--out", "{out}", "--frames", "3"], "A:B"),
+    (["track", "{seq}", "--out", "{out}", "--frames", "2:100000"], "the sequence has"),
+    (["track", "{seq}", "--out", "{out}", "--frames=-10:5"], "none is negative"),
     (["track", "{seq}", "--out", "{out}", "--config", "{badconfig}"], "unknown configuration"),
     (["evaluate", "{out}", "{seq}"], "joints.npz"),
     (["demo", "--out", "{out}", "--frames", "1"], "whole number >= 2"),

@@ -147,6 +147,15 @@ def test_bad_batch_input_stops_before_any_trial(extra, message, small_sequence, 
     assert not (tmp_path / "out").exists()
 
 
+def test_a_missing_sequence_stops_a_local_batch_before_any_trial(small_sequence, tmp_path,
+                                                                  capsys):
+    code = main(["batch", str(small_sequence), str(tmp_path / "nope"), "--out",
+                 str(tmp_path / "out"), "--workers", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "nope: not a sequence folder" in err and "nothing was run" in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(small_sequence, tmp_path,
                                                                  capsys):
     import dask

@@ -71,7 +71,7 @@ def fraction(text: str) -> float:
 
 
 def frame_slice(text: str) -> slice:
-    """Parse ``--frames A:B``: Python slice semantics (B excluded), either end optional.
+    """Parse ``--frames A:B``: frames A to B, B excluded, either end optional, none negative.
 
     The one reading of a sequence's ``A:B`` (``track``, ``batch``, ``train-appearance``);
     HumanEva's ``A:B`` counts the dataset's synced frames, inclusive, as its tables do
@@ -79,10 +79,13 @@ def frame_slice(text: str) -> slice:
     """
     try:
         a, b = text.split(":")
-        return slice(int(a) if a else 0, int(b) if b else None)
+        start, stop = int(a) if a else 0, int(b) if b else None
     except ValueError:
         raise ValueError(f"--frames must look like A:B (A: or :B also work), got {text!r}"
                          ) from None
+    if start < 0 or (stop is not None and stop < 0):
+        raise ValueError(f"--frames {text}: frames are counted from 0, none is negative")
+    return slice(start, stop)
 
 
 def frame_range(text: str | None, n_frames: int) -> range:
@@ -92,7 +95,12 @@ def frame_range(text: str | None, n_frames: int) -> range:
     """
     if text is None:
         return range(n_frames)
-    frames = range(n_frames)[frame_slice(text)]
+    chosen = frame_slice(text)
+    if chosen.stop is not None and chosen.stop > n_frames:
+        raise ValueError(f"--frames {text}: the sequence has {n_frames} frames (0 to "
+                         f"{n_frames - 1}); {chosen.start}: takes every frame from "
+                         f"{chosen.start}")
+    frames = range(n_frames)[chosen]
     if len(frames) < 2:
         raise ValueError(f"--frames {text} selects {len(frames)} frame(s) of {n_frames}; "
                          "tracking needs at least 2")

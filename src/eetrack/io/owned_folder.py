@@ -392,10 +392,10 @@ def _check_only_own(out: Path, option: str) -> None:
                          "files, so eetrack cannot tell them from yours; it does not replace "
                          "it: remove it yourself or choose another folder")
     if foreign:
-        more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+        more, them = (f" and {len(foreign) - 1} more", "them") if len(foreign) > 1 else ("", "it")
         raise WriteError(f"{option} {out}: holds {foreign[0]}{more}, which eetrack did not "
-                         "write; it does not replace the folder: move them out of it or choose "
-                         "another folder")
+                         f"write; it does not replace the folder: move {them} out of it or "
+                         "choose another folder")
 
 
 @contextlib.contextmanager

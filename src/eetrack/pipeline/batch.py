@@ -229,8 +229,9 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
     Raises
     ------
     BatchError
-        If ``out`` is a file, both ``scheduler`` and ``workers`` are given, or the scheduler
-        cannot be reached (nothing is written then).
+        If ``out`` is a file, both ``scheduler`` and ``workers`` are given, a sequence folder
+        has no calibration (on a local cluster), or the scheduler cannot be reached (nothing
+        is written then).
     """
     out = Path(os.path.abspath(out))
     if out.exists() and not out.is_dir():
@@ -242,6 +243,12 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
         os.path.realpath(out))]
     if inside:
         raise BatchError(f"--out {out}: is the sequence folder {inside[0]}; give another --out")
+    missing = sorted({str(t.sequence) for t in trials
+                      if not (Path(t.sequence) / "calibration.toml").is_file()})
+    if missing and scheduler is None:  # a cluster's workers may see other files than here
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise BatchError(f"{missing[0]}{more}: not a sequence folder (no calibration.toml); "
+                         "nothing was run")
     _check_summaries(out)
     records: list[dict | None] = []
     for trial in trials:

@@ -37,7 +37,9 @@ from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, re
 from eetrack.io.owned_folder import scanned_reason
 from eetrack.io.person_masks import MASKS_FILE
 from eetrack.io.sequence import SequenceFolder
+from eetrack.motion.prior import load_prior
 from eetrack.observation.keypoints.detectors import detect_and_save
+from eetrack.observation.limbs.appearance import load_appearance
 from eetrack.pipeline.people import check_people, track_people, write_people
 from eetrack.reporting.outputs import (
     OutputError,
@@ -141,6 +143,10 @@ def _checked(out: Path, sequence: Path, config: TrackConfig, keypoints, offsets,
     """The checks of :func:`run_sequence` before any work; the time offsets to use."""
     check_backend(config)  # before the keypoint detection and any output
     check_not_in_frames(out, sequence)
+    if config.prior != "none":
+        load_prior(config.prior)  # a missing or unusable model: one line, before the detection
+    if config.appearance not in ("none", "initial"):
+        load_appearance(config.appearance)
     models = [m for m in (config.prior, config.appearance) if m not in ("none", "initial")]
     offsets_file = offsets if isinstance(offsets, str | Path) else None
     check_output_folder(out, overwrite, inputs=[
