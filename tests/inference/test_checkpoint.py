@@ -260,3 +260,12 @@ def test_a_run_that_starts_late_resumes_bitwise(small_sequence, tmp_path, monkey
     assert whole.start["frame"] == 3 and len(whole.joints) == 11
     assert np.array_equal(resumed.joints, whole.joints)
     assert np.array_equal(resumed.poses, whole.poses)
+
+
+def test_resume_says_whether_a_checkpoint_was_found(small_sequence, tmp_path, capsys):
+    from eetrack.cli import main
+
+    args = ["track", str(small_sequence), "--out", str(tmp_path / "out"), "--frames", "0:3",
+            "--particles", "50", "--layers", "2", "--no-figures", "--resume"]
+    assert main(args) == 0
+    assert "--resume: no checkpoint of an interrupted run" in capsys.readouterr().err

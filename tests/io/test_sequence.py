@@ -341,3 +341,24 @@ def test_a_truncated_video_is_one_line_of_eetrack_and_none_of_ffmpeg(video_seque
         assert run.stderr.strip().splitlines() == [run.stderr.strip()], run.stderr  # one line
         assert "unreadable video" in run.stderr or "no frame could be decoded" in run.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_keypoints_follow_a_calibration_that_lists_the_cameras_in_another_order(small_sequence,
+                                                                                 tmp_path):
+    """The same cameras reordered in calibration.toml: the keypoints are reordered with them."""
+    import shutil
+
+    from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from tests.simulated_keypoints import simulated_keypoints
+
+    seq = shutil.copytree(small_sequence, tmp_path / "seq")
+    with SequenceFolder.open(seq) as s:
+        cameras, truth = s.cameras, s.groundtruth.joints
+    detected = simulated_keypoints(cameras, truth, np.random.default_rng(0))
+    save_keypoints(seq / KEYPOINTS_FILE, detected)
+    write_calibration_toml(seq / "calibration.toml", cameras[::-1])
+    with SequenceFolder.open(seq) as s:
+        assert s.camera_names == [c.name for c in cameras[::-1]]
+        found = s.keypoints
+    assert list(found.camera_names) == s.camera_names
+    assert np.array_equal(found.xy, detected.xy[:, ::-1], equal_nan=True)

@@ -110,7 +110,8 @@ def cmd_track(args) -> None:
 def _print_people(report: dict, out: Path) -> None:
     """The lines of a run of several people (:mod:`eetrack.pipeline.people`)."""
     people = report["people"]
-    print(f"{report['method']}: {len(people)} people, {len(report['frames'])} frames, "
+    who = "1 person" if len(people) == 1 else f"{len(people)} people"
+    print(f"{report['method']}: {who}, {len(report['frames'])} frames, "
           f"{report['seconds_per_frame']:.3f} s/frame "
           f"({report['seconds_per_person_frame']:.3f} s per person and frame)")
     scores = {s["id"]: s for s in report.get("scores", [])}

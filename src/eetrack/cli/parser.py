@@ -212,8 +212,9 @@ def _add_tracking_commands(sub) -> None:
                    help="CPU threads (cores) to use (default: all, or NUMBA_NUM_THREADS); the "
                         "results do not depend on it")
     p.add_argument("--people", choices=["one", "all"], default="one",
-                   help="one: the most prominent person (default); all: every person seen in "
-                        "two or more views, each with its identity (docs/multi-person.md)")
+                   help="one: the most prominent person (default); all: every person found in "
+                        "three views, followed while two see them, each with its identity "
+                        "(docs/multi-person.md)")
     p.set_defaults(func=cmd_track)
 
     p = sub.add_parser("detect", help="2D keypoints of every frame (MediaPipe BlazePose)")

@@ -144,6 +144,18 @@ class Keypoints2D:
         return Keypoints2D((self.xy + 0.5) * factor - 0.5, self.confidence, self.layout,
                            self.names, self.camera_names, self.detector)
 
+    def in_camera_order(self, camera_names) -> Keypoints2D:
+        """The detections with their cameras in the order ``camera_names``, if the same cameras.
+
+        For a calibration that lists the cameras in another order; other cameras: unchanged.
+        """
+        names = tuple(camera_names)
+        if sorted(names) != sorted(self.camera_names) or names == self.camera_names:
+            return self
+        order = [self.camera_names.index(name) for name in names]
+        return Keypoints2D(self.xy[:, order], self.confidence[:, order], self.layout,
+                           self.names, names, self.detector)
+
     def shifted(self, offsets) -> Keypoints2D:
         """The detections in the reference camera's time (see :mod:`eetrack.io.frame_sources`).
 

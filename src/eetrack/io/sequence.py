@@ -340,9 +340,9 @@ class SequenceFolder:
         KeypointError
             Naming ``source``, if the keypoints are of other cameras or another frame count.
         """
-        self._check_fit(source, "keypoints", keypoints.camera_names, keypoints.n_frames,
-                        KeypointError)
-        return self.in_reference_time(self.at_image_scale(keypoints))
+        kp = keypoints.in_camera_order(self.camera_names)  # the same cameras, in any order
+        self._check_fit(source, "keypoints", kp.camera_names, kp.n_frames, KeypointError)
+        return self.in_reference_time(self.at_image_scale(kp))
 
     def _check_fit(self, source, what: str, camera_names, n_frames: int,
                    error: type[Exception]) -> None:

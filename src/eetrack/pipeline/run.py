@@ -24,6 +24,7 @@ cameras' own frames before its keypoints are shifted.
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from collections.abc import Callable, Iterable
@@ -167,6 +168,19 @@ def _tracked(seq: SequenceFolder, config: TrackConfig, selected: range, given, s
         raise
 
 
+def _say_resume(saving, progress: bool) -> None:
+    """With ``--resume`` and ``progress``: whether the run goes on from a checkpoint."""
+    if not (saving.resume and progress):
+        return
+    if os.path.lexists(saving.path):
+        saving.load()  # refused in one line before anything is said about it
+        print(f"resuming the interrupted run from its checkpoint {saving.path}: the frames it "
+              "saved are not tracked again", file=sys.stderr)
+    else:
+        print(f"--resume: no checkpoint of an interrupted run ({saving.path}): tracking from "
+              "the first frame", file=sys.stderr)
+
+
 def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
                  frames: Callable[[int], range] | None = None,
                  keypoints: str | Path | None = None, figures: bool = True,
@@ -239,6 +253,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
                                              if seq.time_offsets else {})
             saving = checkpoint_beside(out, fingerprint, seq.path, selected, resume,
                                        keypoints=keypoints)
+            _say_resume(saving, progress)
             result = _tracked(seq, config, selected, given, saving, progress)
             report = write_outputs(out, seq, config, result, figures=figures)
         saving.remove()
