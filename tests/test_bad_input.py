@@ -311,6 +311,31 @@ def test_a_missing_model_is_refused_before_the_detection(option, paths, capsys, 
     assert code == 2 and "none.npz" in line and "no such" in line, line
 
 
+def test_a_camera_behind_the_start_pose_is_named(paths, capsys):
+    """--init auto: a calibration that puts the subject behind a camera stops the run."""
+    import dataclasses
+
+    import numpy as np
+
+    from eetrack.io.calibration import read_calibration_toml, write_calibration_toml
+    from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from eetrack.io.sequence import SequenceFolder
+    from tests.simulated_keypoints import simulated_keypoints
+
+    seq = paths["seq"]
+    with SequenceFolder.open(seq) as s:
+        cameras, truth = s.cameras, s.groundtruth.joints
+    save_keypoints(seq / KEYPOINTS_FILE, simulated_keypoints(cameras, truth,
+                                                             np.random.default_rng(1)))
+    cameras = read_calibration_toml(seq / "calibration.toml")
+    cameras[1] = dataclasses.replace(cameras[1], t=np.array([30.0, 20.0, -5.0]))
+    write_calibration_toml(seq / "calibration.toml", cameras)
+    (seq / "groundtruth.npz").unlink()  # its own checks would name the camera first
+    code, line = run([*TRACK, "--init", "auto"], paths, capsys)
+    assert code == 2 and f"camera {cameras[1].name!r} has the subject behind it" in line, line
+    assert "start pose" in line
+
+
 # ------------------------------------------------------------------------- the top level
 def _raising(error):
     def track(*args, **kwargs):

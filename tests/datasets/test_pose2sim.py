@@ -144,7 +144,7 @@ def test_frame_rate_comes_from_the_videos(project, tmp_path):
     assert not (tmp_path / "seq2").exists()
 
 
-def test_a_failed_import_leaves_no_folder(project, tmp_path):
+def test_a_failed_import_leaves_no_folder(project, tmp_path, capsys):
     broken = tmp_path / "cam02_json"
     shutil.copytree(project / "pose" / "cam02_json", broken)
     first = sorted(broken.glob("*.json"))[5]
@@ -157,9 +157,13 @@ def test_a_failed_import_leaves_no_folder(project, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cam02_json", "project", "seq"]
     assert not any((tmp_path / "seq").iterdir())  # nothing half-written, the retry can go on
     first.write_text(first.with_name(sorted(broken.glob("*.json"))[6].name).read_text())
+    capsys.readouterr()
     assert main(["import", "pose2sim", str(project), "--out", str(tmp_path / "seq"),
                  "--link"]) == 0
     assert (tmp_path / "seq" / "sequence.toml").is_file()
+    said = capsys.readouterr().out  # what was found, in one line
+    assert "4 cameras (cam01, cam02, cam03, cam04)" in said and "frames at 60 fps" in said
+    assert "the keypoints of its pose/ JSON" in said and "3D result in reference/" in said
 
 
 def test_a_stature_in_centimetres_is_refused_before_anything_is_written(project, tmp_path):

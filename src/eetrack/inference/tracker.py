@@ -59,6 +59,7 @@ from eetrack.inference.start import (
     measure_body,
 )
 from eetrack.io.keypoints import Keypoints2D
+from eetrack.io.plausibility import check_views
 from eetrack.io.sequence import body_shape_for
 from eetrack.motion.prior import MotionPrior, load_prior
 from eetrack.motion.random_walk import RandomWalk, RandomWalkConfig
@@ -275,6 +276,8 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
         raise ValueError(f"{sequence.path}: frame {t0}: the keypoints do not triangulate the "
                          f"pelvis, hips and thorax{later}")
     joints, completed = complete_joints(keypoints.joints, row, shape)
+    check_views(joints, sequence.cameras, sequence.path / "calibration.toml", frames[row],
+                "the start pose triangulated from the keypoints")
     return Start("auto", frames[row], shape, joints, measured, completed)
 
 

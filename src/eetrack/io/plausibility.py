@@ -32,7 +32,8 @@ from eetrack.geometry.body import LENGTH_NAMES, PART_NAMES, BodyShape, J
 from eetrack.geometry.cameras import Camera
 from eetrack.io.frame_sources import SequenceError
 
-__all__ = ["BODY_KEYS", "STATURE_RANGE_M", "UNITS_M", "check_body", "check_groundtruth"]
+__all__ = ["BODY_KEYS", "STATURE_RANGE_M", "UNITS_M", "check_body", "check_groundtruth",
+           "check_views"]
 
 #: ``sequence.toml units``: metres per unit
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -141,7 +142,7 @@ def check_groundtruth(groundtruth, cameras: list[Camera], folder: Path, units: s
         raise SequenceError(f"{where}: frame {t}: {err} (two joints at one place?)") from None
     _check_anatomy(joints, shape.stature_m, f"{where}: frame {t}")
     _check_stature(shape.stature_m, units, body, f"{where}: frame {t}")
-    _check_views(joints, cameras, folder / "calibration.toml", t)
+    check_views(joints, cameras, folder / "calibration.toml", t)
 
 
 def _check_anatomy(joints: np.ndarray, stature: float, where: str) -> None:
@@ -186,8 +187,13 @@ def _check_stature(stature: float, units: str, body: dict, where: str) -> None:
                       stacklevel=4)
 
 
-def _check_views(joints: np.ndarray, cameras: list[Camera], calibration: Path, t: int) -> None:
-    """The subject in front of every camera and inside at least one image."""
+def check_views(joints: np.ndarray, cameras: list[Camera], calibration: Path, t: int,
+                what: str = "the ground truth") -> None:
+    """The subject in front of every camera and inside at least one image.
+
+    ``joints`` (15, 3) are frame ``t`` of ``what``; raises :class:`SequenceError` (naming
+    ``calibration``), or warns of a camera that does not see them.
+    """
     inverted, unseen = [], []
     for cam in cameras:
         if _sees(cam, joints):
@@ -199,7 +205,7 @@ def _check_views(joints: np.ndarray, cameras: list[Camera], calibration: Path, t
         depth = cam.world_to_camera(joints.mean(axis=0))[2]
         if depth <= 0:
             raise SequenceError(f"{calibration}: camera {cam.name!r} has the subject behind it "
-                                f"(depth {depth:.2f} m at frame {t} of the ground truth): its "
+                                f"(depth {depth:.2f} m at frame {t} of {what}): its "
                                 "rotation or translation is wrong (world to camera, "
                                 "x_cam = R X + t)")
         unseen.append(cam.name)
@@ -208,12 +214,12 @@ def _check_views(joints: np.ndarray, cameras: list[Camera], calibration: Path, t
                             "inverted extrinsics: rotation and translation must map world to "
                             "camera (x_cam = R X + t), these look like camera to world")
     if len(unseen) == len(cameras):
-        raise SequenceError(f"{calibration}: at frame {t} no joint of the ground truth lies in "
-                            "any camera's image: calibration and ground truth are not in the "
-                            "same world frame or units")
+        raise SequenceError(f"{calibration}: at frame {t} no joint of {what} lies in any "
+                            f"camera's image: the calibration and {what} are not in the same "
+                            "world frame or units")
     if unseen:
         warnings.warn(f"{calibration}: camera(s) {unseen} do not see the subject at frame {t} "
-                      "of the ground truth", stacklevel=4)
+                      f"of {what}", stacklevel=4)
 
 
 def _sees(camera: Camera, joints: np.ndarray) -> bool:
