@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from functools import partial
 from pathlib import Path
 
@@ -165,11 +166,14 @@ def cmd_import_pose2sim(args) -> None:
     from eetrack.io.keypoints import KEYPOINTS_FILE
     from eetrack.io.sequence import SequenceFolder
 
-    with SequenceFolder.open(out) as seq:
-        found = (f"{len(seq.camera_names)} cameras ({', '.join(seq.camera_names)}), "
-                 f"{seq.n_frames} frames at {seq.fps:g} fps")
-        truth = "its 3D result as the ground truth" if seq.groundtruth is not None else (
-            "its 3D result in reference/" if (out / "reference").is_dir() else "no 3D result")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a reader's notes (padded frames) come again in track
+        with SequenceFolder.open(out) as seq:
+            found = (f"{len(seq.camera_names)} cameras ({', '.join(seq.camera_names)}), "
+                     f"{seq.n_frames} frames at {seq.fps:g} fps")
+            truth = "its 3D result as the ground truth" if seq.groundtruth is not None else (
+                "its 3D result in reference/" if (out / "reference").is_dir() else
+                "no 3D result")
     keypoints = ("the keypoints of its pose/ JSON" if (out / KEYPOINTS_FILE).is_file() else
                  "no keypoints (no pose/ JSON): eetrack track detects them with BlazePose")
     print(f"sequence folder written to {out}: {found}; {keypoints}; {truth}")

@@ -196,6 +196,23 @@ def run_trial(trial: Trial, folder: Path, frames: Callable[[int], range] | None 
     return _record(trial, "complete", report)
 
 
+def _check_sequences(trials: list[Trial], out: Path, local: bool) -> None:
+    """Refuse an ``out`` that is a trial's sequence folder, and (``local``) a missing folder.
+
+    A remote cluster's workers may see other files than this machine: not checked then.
+    """
+    inside = [t.sequence for t in trials if Path(os.path.realpath(t.sequence)) == Path(
+        os.path.realpath(out))]
+    if inside:
+        raise BatchError(f"--out {out}: is the sequence folder {inside[0]}; give another --out")
+    missing = sorted({str(t.sequence) for t in trials
+                      if not (Path(t.sequence) / "calibration.toml").is_file()})
+    if missing and local:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise BatchError(f"{missing[0]}{more}: not a sequence folder (no calibration.toml); "
+                         "nothing was run")
+
+
 def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] | None = None,
               figures: bool = True, scheduler: str | None = None, workers: int | None = None,
               progress: bool = False) -> list[dict]:
@@ -239,16 +256,7 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
     if scheduler is not None and workers is not None:
         raise BatchError("give a scheduler address or a number of local workers, not both")
     trials = [_absolute(trial) for trial in trials]
-    inside = [t.sequence for t in trials if Path(os.path.realpath(t.sequence)) == Path(
-        os.path.realpath(out))]
-    if inside:
-        raise BatchError(f"--out {out}: is the sequence folder {inside[0]}; give another --out")
-    missing = sorted({str(t.sequence) for t in trials
-                      if not (Path(t.sequence) / "calibration.toml").is_file()})
-    if missing and scheduler is None:  # a cluster's workers may see other files than here
-        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
-        raise BatchError(f"{missing[0]}{more}: not a sequence folder (no calibration.toml); "
-                         "nothing was run")
+    _check_sequences(trials, out, local=scheduler is None)
     _check_summaries(out)
     records: list[dict | None] = []
     for trial in trials:
