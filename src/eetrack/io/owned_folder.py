@@ -103,6 +103,12 @@ def seal_folder(folder: Path) -> None:
     _write_marker(folder, content)
 
 
+def _sealed_marker(folder: Path) -> dict | None:
+    """The marker of ``folder`` where it lists the folder's files, else None."""
+    content = _json_dict(folder / MARKER, ("eetrack", "id", "files"))
+    return content if content is not None and isinstance(content["files"], list) else None
+
+
 def note_written(path: Path) -> None:
     """Record the file ``path``, just written, as eetrack's in its folder's marker (if sealed).
 
@@ -110,20 +116,10 @@ def note_written(path: Path) -> None:
     exported elsewhere is the user's to keep).
     """
     path = Path(path)
-    content = _json_dict(path.parent / MARKER, ("eetrack", "id", "files"))
-    if content is None or not isinstance(content["files"], list) or path.name == MARKER:
-        return
-    if path.name not in content["files"]:
+    content = _sealed_marker(path.parent)
+    if content is not None and path.name != MARKER and path.name not in content["files"]:
         content["files"] = sorted([*content["files"], path.name])
         _write_marker(path.parent, content)
-
-
-def _listed(folder: Path) -> set[str] | None:
-    """The entries the marker of ``folder`` lists, None where it lists none."""
-    content = _json_dict(folder / MARKER, ("eetrack", "id", "files"))
-    if content is None or not isinstance(content["files"], list):
-        return None
-    return {str(p) for p in content["files"]} | {MARKER}
 
 
 def foreign_entries(folder: Path) -> list[str] | None:
@@ -134,14 +130,14 @@ def foreign_entries(folder: Path) -> list[str] | None:
     files (an earlier eetrack's output, or no marker at all).
     """
     folder = Path(folder)
-    if _listed(folder) is None:
+    if _sealed_marker(folder) is None:
         return None
     entries = _entries(folder)
     own = set()
-    for sub in ["", *entries]:
-        listed = _listed(folder / sub) if sub == "" or (folder / sub).is_dir() else None
-        if listed is not None:
-            own |= {os.path.join(sub, p) if sub else p for p in listed}
+    for sub in ["", *entries]:  # below a file there is no marker: nothing listed
+        content = _sealed_marker(folder / sub)
+        if content is not None:
+            own |= {os.path.join(sub, str(p)) for p in [*content["files"], MARKER]}
     return [p for p in entries if p not in own]
 
 
