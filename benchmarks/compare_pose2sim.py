@@ -1,15 +1,17 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--set tuning|heldout|final|fresh] [--sequences NAME ...] [--frames 50] [--size 640x480]
-        [--check] [--real] [--pose2sim-env runs/pose2sim_env] [--undistort auto|yes|no]
+        [--set tuning|heldout|final|fresh|yule] [--sequences NAME ...] [--frames 50]
+        [--size 640x480] [--check] [--real] [--pose2sim-env runs/pose2sim_env]
+        [--undistort auto|yes|no]
 
 For every sequence of the set (``--set``: ``tuning``, the six of :data:`SEQUENCES` that eetrack's
 defaults were chosen on; ``heldout``, the six of :data:`HELDOUT`, other clips, bodies, rooms and
 seeds of the same kinds, which the mirrored-view step of
 :mod:`eetrack.observation.keypoints.mirror` was checked on while it was developed; ``final``,
 six more of :data:`FINAL`, looked at only once a default was fixed; ``fresh``, six of
-:data:`FRESH` made after the last choice of a default; rendered once by eetrack's
+:data:`FRESH` made after the last choice of a default; ``yule``, six of :data:`YULE` made
+later still, three of them with two cameras; rendered once by eetrack's
 renderer from the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait;
 the body, clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
 
@@ -134,11 +136,22 @@ FRESH = {
     "fr_cmu05_4cams": ("005_01.bvh", 4, 85, False),
     "fr_cmu07f_3cams": ("007_06.bvh", 3, 86, False),
 }
+#: a fifth set, made on 2026-12-25 with the defaults of the fourth unchanged (``--set yule``;
+#: three of its six walks have two cameras)
+YULE = {
+    "yu_cmu07d_2cams": ("007_04.bvh", 2, 101, False),
+    "yu_cmu02b_2cams_distorted": ("002_02.bvh", 2, 102, True),
+    "yu_procedural_2cams": (None, 2, 103, False),
+    "yu_cmu07g_3cams": ("007_07.bvh", 3, 104, False),
+    "yu_cmu07a_4cams": ("007_01.bvh", 4, 105, False),
+    "yu_cmu05_3cams_distorted": ("005_01.bvh", 3, 106, True),
+}
 SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT), "final": tuple(FINAL),
-        "fresh": tuple(FRESH)}
+        "fresh": tuple(FRESH), "yule": tuple(YULE)}
 SEQUENCES.update(HELDOUT)
 SEQUENCES.update(FINAL)
 SEQUENCES.update(FRESH)
+SEQUENCES.update(YULE)
 J = {name: j for j, name in enumerate(JOINT_NAMES)}
 #: the joints every system gives from BlazePose keypoints
 SCORED = tuple(j for j, name in enumerate(JOINT_NAMES) if name != "head")
