@@ -93,6 +93,13 @@ def off_image(camera):
     return Camera(camera.name, camera.size, K, camera.dist, camera.R, camera.t)
 
 
+def in_millimetres(camera):
+    """The camera with its translation in millimetres for a world in metres."""
+    from eetrack.geometry.cameras import Camera
+
+    return Camera(camera.name, camera.size, camera.K, camera.dist, camera.R, 1000.0 * camera.t)
+
+
 def npz_of(path, **arrays):
     np.savez(path, **arrays)
 
@@ -192,6 +199,9 @@ CASES = {
     "subject_outside_every_view": (lambda p: change_cameras(
         p["seq"], lambda cams: [off_image(c) for c in cams]), TRACK,
         ["calibration.toml", "no joint"]),
+    "translations_in_millimetres": (lambda p: change_cameras(
+        p["seq"], lambda cams: [in_millimetres(c) for c in cams]), TRACK,
+        ["calibration.toml", "m apart", "millimetres for metres"]),
     # ---------------------------------------------------------------------- sequence.toml
     "sequence_toml_not_toml": (lambda p: append(p["seq"] / SEQ_TOML, "fps = [\n"), TRACK,
                                ["sequence.toml", "not a valid TOML"]),

@@ -196,7 +196,9 @@ def test_a_100_frame_3_camera_page_stays_under_the_limit(tmp_path):
 def test_without_a_sequence_the_page_has_the_result_only(tmp_path):
     moved = tmp_path / "moved"
     write_output(moved, tmp_path / "no_such_sequence", T)
-    data = page_data(write_viewer(moved).read_text(encoding="utf-8"))
+    with pytest.warns(UserWarning, match=r"no_such_sequence is not reachable from here: the page "
+                      r"has no cameras, images or ground truth and plays at 60 fps"):
+        data = page_data(write_viewer(moved).read_text(encoding="utf-8"))
     assert data["cameras"] == [] and data["images"] is None and data["groundtruth"] is None
     assert np.isfinite(unflatten(data["error_mm"], (T,))[1])  # report.json's errors
     with pytest.raises(ExportError, match="no such sequence folder"):

@@ -80,7 +80,8 @@ def test_tracking_needs_ground_truth_at_the_first_frame(small_sequence, tmp_path
         with pytest.raises(ValueError, match="valid ground truth at frame 3"):
             track(seq, dataclasses.replace(FAST, init="groundtruth"), range(3, 8))
         # the default start falls back to the keypoints, which this sequence does not have
-        with pytest.raises(ValueError, match="--init auto needs 2D keypoints"):
+        with pytest.raises(ValueError, match="--init auto needs 2D keypoints"), \
+                pytest.warns(UserWarning, match="no valid pose at frame 3"):
             track(seq, FAST, range(3, 8))
         with pytest.raises(ValueError, match="at least two frames"):
             track(seq, FAST, range(0, 1))

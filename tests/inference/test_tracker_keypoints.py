@@ -166,3 +166,19 @@ def test_frames_before_the_first_keypoints_are_tracked_back_from_it(small_sequen
     assert errors[2] < errors[1] < errors[0], errors  # tracked back: drifting from frame 3
     # the frames tracked back triangulate nothing: no measure of health there
     assert np.isnan(result.health_mm[:3]).all() and np.isfinite(result.health_mm[3:]).all()
+
+
+def test_a_default_start_without_a_valid_true_pose_says_it_starts_from_keypoints(
+        small_sequence, keypoints, tmp_path):
+    """Ground truth whose first frame is NaN (marked valid or not): the start is automatic, and
+    a warning says so instead of switching silently."""
+    copy = shutil.copytree(small_sequence, tmp_path / "seq")
+    with np.load(copy / "groundtruth.npz") as data:
+        arrays = dict(data)
+    arrays["joints"][0] = np.nan
+    np.savez(copy / "groundtruth.npz", **arrays)
+    with SequenceFolder.open(copy) as seq:
+        with pytest.warns(UserWarning, match=r"groundtruth.npz: no valid pose at frame 0: the "
+                          r"run starts from the 2D keypoints"):
+            result = track(seq, _config(), range(0, 3), keypoints=keypoints)
+    assert result.start["mode"] == "auto"

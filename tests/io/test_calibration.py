@@ -166,6 +166,15 @@ def test_toml_errors_name_file_and_camera(tmp_path, changes, message):
     assert str(path) in str(info.value) and "[cam_1]" in str(info.value)
 
 
+def test_a_misspelt_camera_key_is_a_warning_naming_it(tmp_path):
+    """``fishye = true`` would keep the default pinhole silently: the reader says so."""
+    path = write_camera_toml(tmp_path / "typo.toml", fishye=True)
+    with pytest.warns(UserWarning, match=r"camera \[cam_1\]: unknown key\(s\) \['fishye'\]"):
+        cameras = read_calibration_toml(path)
+    assert len(cameras) == 1
+    read_calibration_toml(write_camera_toml(tmp_path / "good.toml"))  # no warning: known keys
+
+
 def test_toml_file_level_errors(tmp_path):
     path = tmp_path / "broken.toml"
     path.write_text("[cam_1\nmatrix = 3")

@@ -362,3 +362,17 @@ def test_keypoints_follow_a_calibration_that_lists_the_cameras_in_another_order(
         found = s.keypoints
     assert list(found.camera_names) == s.camera_names
     assert np.array_equal(found.xy, detected.xy[:, ::-1], equal_nan=True)
+
+
+def test_a_video_cut_part_way_is_named_with_the_frames_that_decode(video_sequence):
+    """The header lists 40 frames and about half decode: the file is named as damaged before
+    the frame counts of the cameras are compared."""
+    path, _ = video_sequence
+    video = path / "videos" / "c1.avi"
+    rng = np.random.default_rng(0)
+    write_video(video, [rng.integers(0, 255, (H, W, 3), dtype=np.uint8) for _ in range(40)])
+    video.write_bytes(video.read_bytes()[: video.stat().st_size // 2])
+    with pytest.warns(UserWarning, match=r"c1.avi: only \d+ of the 40 frames its header lists "
+                                         r"decode \(a damaged or truncated video\)"), \
+            pytest.raises(SequenceError, match="frame counts differ"):
+        SequenceFolder.open(path)

@@ -132,13 +132,14 @@ def test_an_interrupted_batch_trial_resumes_from_its_checkpoint(
 
 # ------------------------------------------------------------------------------ bad input
 def test_a_pose2sim_project_given_as_a_sequence_says_how_to_import_it(tmp_path, capsys):
-    project = tmp_path / "project"
+    """The command to copy, with the path quoted for the shell (a name with a space)."""
+    project = tmp_path / "my project"
     for sub in ("calibration", "videos"):
         (project / sub).mkdir(parents=True)
     assert main(["track", str(project), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "a Pose2Sim project" in err
-    assert f"eetrack import pose2sim {project} --out SEQ" in err
+    assert f"eetrack import pose2sim '{project}' --out SEQ" in err
     assert not (tmp_path / "out").exists()
 
 
@@ -256,3 +257,19 @@ def test_detect_keeps_existing_keypoints_without_overwrite(small_sequence, tmp_p
     assert len(err.splitlines()) == 1 and "pass --overwrite" in err and str(imported) in err
     assert imported.read_bytes() == b"an import's keypoints"
     assert not (seq / MASKS_FILE).exists()
+
+
+def test_an_output_finds_its_sequence_from_any_folder(small_sequence, quick, tmp_path,
+                                                      monkeypatch):
+    """A sequence given as a relative path is recorded absolute: an export run from another
+    folder takes its frame rate from the sequence, not the default."""
+    from eetrack.export.exports import load_output
+
+    monkeypatch.chdir(small_sequence.parent)
+    out = tmp_path / "out"
+    assert main(["track", small_sequence.name, "--out", str(out), "--config", str(quick),
+                 "--frames", "0:3", "--no-figures"]) == 0
+    assert json.loads((out / "report.json").read_text())["sequence"] == str(small_sequence)
+    monkeypatch.chdir(tmp_path)
+    tracked = load_output(out)
+    assert tracked.sequence == small_sequence and "sequence.toml" in tracked.fps_source

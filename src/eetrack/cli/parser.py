@@ -41,8 +41,9 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
                    help="pf: SIR; apf: annealed particle filter (default); ee: the paper's "
                         "end-effector method")
     p.add_argument("--particles", type=count,
-                   help="pose particles (per layer for apf and ee)")
-    p.add_argument("--layers", type=count, help="annealing layers (apf, ee)")
+                   help="pose particles (per layer for apf and ee; default: apf 600 with "
+                        "keypoints, else 800; ee 560; pf 8000)")
+    p.add_argument("--layers", type=count, help="annealing layers (apf, ee; default 10)")
     p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk)")
     p.add_argument("--appearance",
                    help="ee's limb eigen-templates: an .npz from train-appearance, initial "
@@ -50,8 +51,9 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init", choices=["groundtruth", "auto"],
                    help="start from the first frame's ground truth, or automatically from the "
                         "2D keypoints (default: ground truth when the sequence has it)")
-    p.add_argument("--frames", help="frames A:B to track (first = initialisation)")
-    p.add_argument("--seed", type=seed)
+    p.add_argument("--frames", help="frames A:B to track, B excluded (first = initialisation; "
+                                    "default all)")
+    p.add_argument("--seed", type=seed, help="seed of the tracker's random numbers (default 0)")
     p.add_argument("--no-figures", action="store_true", help="skip plots and overlays")
 
 
@@ -157,9 +159,9 @@ def _add_demo_and_synth_commands(sub) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--frames", type=count,
                    help="frames (default 100; with --motion all that stay in view)")
-    p.add_argument("--cameras", type=count, default=3)
-    p.add_argument("--seed", type=seed, default=0)
-    p.add_argument("--fps", type=positive, default=60.0)
+    p.add_argument("--cameras", type=count, default=3, help="cameras (default 3)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the scene (default 0)")
+    p.add_argument("--fps", type=positive, default=60.0, help="frame rate (default 60)")
     p.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
     p.add_argument("--distortion", action="store_true", help="HumanEva-like lens distortion")
     p.add_argument("--motion", help="drive the subject with a BVH mocap file")
@@ -186,7 +188,8 @@ def _add_training_commands(sub) -> None:
     p.add_argument("--frames", help="candidate frames A:B (default: all valid)")
     p.add_argument("--patches", type=count, default=40,
                    help="patches per limb type (default 40)")
-    p.add_argument("--components", type=count, default=15)
+    p.add_argument("--components", type=count, default=15,
+                   help="eigen-templates per limb (default 15)")
     p.set_defaults(func=cmd_train_appearance)
 
 

@@ -28,6 +28,7 @@ import base64
 import json
 import os
 import re
+import warnings
 from importlib import resources
 from pathlib import Path
 
@@ -325,6 +326,11 @@ def write_viewer(output, path=None, sequence=None, images: bool | None = None,
         raise ExportError(f"{target}: no such folder {target.parent}")
     check_replaceable(target, tracked, overwrite)
     seq = None
+    if tracked.sequence is not None and sequence is None and not tracked.sequence.is_dir():
+        warnings.warn(f"{tracked.path / 'report.json'}: its sequence {tracked.sequence} is not "
+                      f"reachable from here: the page has no cameras, images or ground truth and "
+                      f"plays at {tracked.fps:g} fps; pass --sequence",
+                      stacklevel=2)
     if tracked.sequence is not None and (sequence is not None or tracked.sequence.is_dir()):
         try:
             seq = SequenceFolder.open(tracked.sequence)

@@ -139,9 +139,11 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None
     if not good.any():  # few cameras: frames of the trunk and most limbs, both sides pooled
         good = seen[:, ROOT_JOINTS].all(axis=-1) & (seen.sum(axis=-1) >= MIN_POOLED_JOINTS)
         if not good.any():
-            raise ValueError(f"no frame has {MIN_START_JOINTS} or more triangulated joints, nor "
-                             f"the trunk and {MIN_POOLED_JOINTS}: the subject cannot be measured "
-                             "(are the keypoints and the calibration of the same cameras?)")
+            where = "" if sequence is None else f"{sequence.path / 'calibration.toml'}: "
+            raise ValueError(f"{where}no frame has {MIN_START_JOINTS} or more triangulated "
+                             f"joints, nor the trunk and {MIN_POOLED_JOINTS}: the subject cannot "
+                             "be measured (are the keypoints and the calibration of the same "
+                             "cameras, its translations in metres?)")
         used = joints[good]
         used = np.concatenate([used, used[:, MIRROR]])  # a limb seen on one side measures both
     else:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache, partial
@@ -256,6 +257,9 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
     gt = sequence.groundtruth
     has_truth = gt is not None and bool(gt.valid[t0])
     mode = config.init if config.init != "default" else ("groundtruth" if has_truth else "auto")
+    if config.init == "default" and gt is not None and not has_truth:
+        warnings.warn(f"{sequence.path / 'groundtruth.npz'}: no valid pose at frame {t0}: the "
+                      "run starts from the 2D keypoints (--init auto)", stacklevel=3)
     if mode == "groundtruth":
         if gt is None:
             raise ValueError(f"{sequence.path}: has no groundtruth.npz, which --init groundtruth "

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import tomllib
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -99,6 +100,10 @@ def _camera_from_table(table: Mapping, where: str, default_name: str) -> Camera:
     missing = [k for k in _REQUIRED_KEYS if k not in table]
     if missing:
         raise CalibrationError(f"{where}: missing key(s) {', '.join(missing)}")
+    unknown = sorted(k for k in table if k not in _CAMERA_KEYS)
+    if unknown:  # a misspelt key (fishye, distortion) would silently keep its default
+        warnings.warn(f"{where}: unknown key(s) {unknown} ignored (known: "
+                      f"{', '.join(_CAMERA_KEYS)})", stacklevel=3)
     if table.get("fisheye", False):
         raise CalibrationError(f"{where}: fisheye = true is not supported (pinhole cameras only)")
     name = table.get("name", default_name)

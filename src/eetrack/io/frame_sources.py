@@ -154,12 +154,15 @@ class VideoFile:
             warnings.warn(f"{path}: decodes as {shape[1]}x{shape[0]} but camera {camera.name!r} "
                           f"is calibrated for {camera.width}x{camera.height}; padding the right/"
                           "bottom edge (pixel coordinates unchanged)", stacklevel=3)
-        reported = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        reported = header = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         if reported <= VERIFY_FRAME_COUNT_UP_TO:
             count = 1
             while cap.grab():
                 count += 1
             reported = count
+            if count < header:  # a file cut or damaged part-way: named before any other check
+                warnings.warn(f"{path}: only {count} of the {header} frames its header lists "
+                              "decode (a damaged or truncated video)", stacklevel=3)
         cap.release()
         self.n_frames = reported
         self._cap: cv2.VideoCapture | None = None

@@ -14,6 +14,9 @@ stops every command with one message naming the file, instead of a run that trac
   extrinsics inverted (camera to world instead of world to camera, the most common calibration
   mistake) is named as such.
 
+- The rig (:func:`check_rig`, run by every tracking run before its detection): camera centres
+  within :data:`MAX_RIG_M` of each other, which translations in millimetres read as metres fail.
+
 Errors are for input that cannot be right (a subject lying horizontally is the Y-up world of a
 wrong ``up_axis``); warnings where the user may be right (a subject leaning far, a camera that
 does not see the subject at the start, a ``[body] stature_m`` far from the measured one).
@@ -33,7 +36,7 @@ from eetrack.geometry.cameras import Camera
 from eetrack.io.frame_sources import SequenceError
 
 __all__ = ["BODY_KEYS", "STATURE_RANGE_M", "UNITS_M", "check_body", "check_groundtruth",
-           "check_views"]
+           "check_rig", "check_views"]
 
 #: ``sequence.toml units``: metres per unit
 UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -51,6 +54,8 @@ LYING_DEG = 80.0
 PELVIS_OFFSET = 0.1
 #: a [body] stature_m this many times the measured one (or its inverse) is worth a warning
 STATURE_MISMATCH = 1.25
+#: camera centres farther apart than this (metres) are a calibration in other units
+MAX_RIG_M = 500.0
 
 
 def _positive(value) -> bool:
@@ -220,6 +225,14 @@ def check_views(joints: np.ndarray, cameras: list[Camera], calibration: Path, t:
     if unseen:
         warnings.warn(f"{calibration}: camera(s) {unseen} do not see the subject at frame {t} "
                       f"of {what}", stacklevel=4)
+
+
+def check_rig(cameras: list[Camera], calibration: Path) -> None:
+    """Raise :class:`SequenceError` for a rig over :data:`MAX_RIG_M` wide (mm read as m)."""
+    centres = np.array([cam.centre for cam in cameras])
+    if (spread := float(np.ptp(centres, axis=0).max())) > MAX_RIG_M:
+        raise SequenceError(f"{calibration}: cameras {spread:,.0f} m apart: the translations are "
+                            "not in the units of sequence.toml (millimetres for metres?)")
 
 
 def _sees(camera: Camera, joints: np.ndarray) -> bool:

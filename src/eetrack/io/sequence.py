@@ -34,6 +34,7 @@ x forward, y up, z right becomes x forward, z up, y left), and ``s`` the unit in
 from __future__ import annotations
 
 import re
+import shlex
 import tomllib
 import warnings
 from collections.abc import Iterable, Iterator
@@ -258,10 +259,9 @@ class SequenceFolder:
         calibration = path / "calibration.toml"
         if not calibration.is_file():
             if (path / "calibration").is_dir() and (path / "videos").is_dir():
-                raise SequenceError(
-                    f"{path}: a Pose2Sim project, not a sequence folder: run `eetrack import "
-                    f"pose2sim {path} --out SEQ` first (--image-scale 0.5 for 1080p video), "
-                    "then track SEQ")
+                raise SequenceError(f"{path}: a Pose2Sim project, not a sequence folder: run "
+                                    f"`eetrack import pose2sim {shlex.quote(str(path))} --out SEQ"
+                                    "` first (--image-scale 0.5 for 1080p video), then track SEQ")
             raise SequenceError(f"{path}: missing calibration.toml")
         try:
             cameras = [Camera(c.name, c.size, c.K, c.dist, c.R @ A.T, scale * c.t)

@@ -37,6 +37,7 @@ from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
 from eetrack.io.owned_folder import scanned_reason
 from eetrack.io.person_masks import MASKS_FILE
+from eetrack.io.plausibility import check_rig
 from eetrack.io.sequence import SequenceFolder
 from eetrack.motion.prior import load_prior
 from eetrack.observation.keypoints.detectors import detect_and_save
@@ -239,6 +240,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
     time_offsets = _checked(out, Path(sequence), config, keypoints, offsets, inputs, overwrite)
     try:  # the claim (and lock) of out is released also when the run stops early
         with SequenceFolder.open(sequence, time_offsets) as seq:
+            check_rig(seq.cameras, seq.path / "calibration.toml")  # before the detection
             selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
             if seq.time_offsets:
                 selected = covered_selection(selected, seq)

@@ -186,7 +186,7 @@ def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
     save_config(config, out / "config.toml")
     report = {
         "method": config.method,
-        "sequence": str(sequence.path),
+        "sequence": str(sequence.path.absolute()),  # export and view find it from anywhere
         "configuration": to_dict(config),
         "particles": result.particles,
         "layers": config.n_layers,
