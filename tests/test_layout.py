@@ -2,7 +2,7 @@
 
 Every import counts, also those inside functions (call-time imports), so a cycle cannot hide in
 one. The layers, lowest first, are those of ``docs/data-flow.md``. Folders stay small (at most
-12 modules, ``io/`` under 3,600 lines), functions too (at most 80 lines), and ``tests/`` mirrors
+12 modules, ``io/`` under 3,650 lines), functions too (at most 80 lines), and ``tests/`` mirrors
 the package.
 """
 
@@ -28,7 +28,7 @@ def _documented_layers() -> tuple[str, ...]:
 LAYERS = _documented_layers()
 MAX_LINES = 600
 MAX_FOLDER_MODULES = 12
-MAX_IO_LINES = 3600
+MAX_IO_LINES = 3650
 MAX_FUNCTION_LINES = 80
 #: the cross-cutting tests at ``tests/``'s root: whole runs through several layers, the layout
 END_TO_END = {"test_golden", "test_reproducibility", "test_bad_input", "test_user_data",
@@ -162,7 +162,7 @@ def test_no_folder_has_more_than_12_modules():
     assert {k: v for k, v in counts.items() if v > MAX_FOLDER_MODULES} == {}
 
 
-def test_io_holds_under_3600_lines():
+def test_io_holds_under_3650_lines():
     lines = sum(len(p.read_text().splitlines()) for p in (PACKAGE / "io").rglob("*.py"))
     assert lines < MAX_IO_LINES, lines
 

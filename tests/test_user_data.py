@@ -60,10 +60,10 @@ def user_folder(path: Path) -> Path:
     return path
 
 
-def earlier_output(path: Path, *names: str) -> Path:
+def earlier_output(path: Path, *names: str, kind: str = "track") -> Path:
     """An earlier eetrack output folder: its marker, a report and ``names``, all listed."""
     path.mkdir(parents=True)
-    mark_folder(path, "track")
+    mark_folder(path, kind)
     (path / "report.json").write_text(json.dumps({"method": "apf", "configuration": {},
                                                   "status": "complete"}))
     for name in names:
@@ -360,13 +360,34 @@ def test_a_failed_demo_puts_the_earlier_demo_back(tmp_path, capsys, monkeypatch)
         raise ValueError("no walk today")
 
     monkeypatch.setattr(sequences, "synthesize", broken)
-    out = earlier_output(tmp_path / "demo")
+    out = earlier_output(tmp_path / "demo", kind="demo")
     (out / "track_apf").mkdir()
     (out / "track_apf" / "report.json").write_text("{}")
     before = snapshot(tmp_path)
     code, _ = cli(["demo", "--out", out, "--overwrite"], capsys)
     assert code == 2
     assert snapshot(tmp_path) == before
+
+
+def test_overwrite_never_replaces_a_sequence_folder_eetrack_made(paths, capsys, no_tracking,
+                                                                   tmp_path):
+    """A synthesized (or imported) sequence carries eetrack's marker and lists its files, and a
+    user's new calibration.toml replaces a listed file: a tracking run into it with
+    --overwrite is refused before any work, and so is a demo into a tracking output."""
+    sequence = tmp_path / "made"
+    assert cli(["synth", "--out", sequence, "--frames", "2", "--size", "64x48"], capsys)[0] == 0
+    (sequence / "calibration.toml").write_text((sequence / "calibration.toml").read_text())
+    before = snapshot(sequence)
+    code, lines = cli(track_args(paths, sequence, "--overwrite"), capsys)
+    assert code == 2 and ("is an eetrack sequence folder, and this command replaces only its own "
+                          "(track)") in lines[-1]
+    assert snapshot(sequence) == before
+    run = earlier_output(tmp_path / "run")
+    before = snapshot(run)
+    code, lines = cli(["demo", "--out", run, "--overwrite"], capsys)
+    assert code == 2 and ("is an eetrack track folder, and this command replaces only its own "
+                          "(demo or output)") in lines[-1]
+    assert snapshot(run) == before
 
 
 def test_an_interrupted_synth_leaves_no_sequence(tmp_path, capsys, monkeypatch):

@@ -157,3 +157,16 @@ def test_an_imports_keypoints_of_everybody_are_taken_and_blazeposes_one_person_n
         np.testing.assert_array_equal(people_keypoints(seq, None, False).xy, keypoints.xy)
     saved = np.load(copy / "keypoints2d_people.npz")  # for the next run
     np.testing.assert_array_equal(saved["xy"], keypoints.xy)
+
+
+def test_the_people_of_a_shorter_run_are_reported_over_its_frames(scene, tmp_path):
+    """With --frames 0:8 each person's first and last frames and detected frames are those of
+    the frames tracked, not of every frame the association saw."""
+    path, _, keypoints, _ = scene
+    report = run_sequence(path, CONFIG, tmp_path / "out", keypoints=keypoints, people="all",
+                          frames=lambda n: range(0, 8), figures=False, progress=False)
+    assert report["frames"] == list(range(8)) and report["people"]
+    for person in report["people"]:
+        assert 0 <= person["first_frame"] <= person["last_frame"] <= 7
+        assert person["detected_frames"] <= 8
+    assert report["sequence"] == str(path.absolute())

@@ -100,8 +100,7 @@ def _camera_from_table(table: Mapping, where: str, default_name: str) -> Camera:
     missing = [k for k in _REQUIRED_KEYS if k not in table]
     if missing:
         raise CalibrationError(f"{where}: missing key(s) {', '.join(missing)}")
-    unknown = sorted(k for k in table if k not in _CAMERA_KEYS)
-    if unknown:  # a misspelt key (fishye, distortion) would silently keep its default
+    if unknown := sorted(k for k in table if k not in _CAMERA_KEYS):  # fishye: no default kept
         warnings.warn(f"{where}: unknown key(s) {unknown} ignored (known: "
                       f"{', '.join(_CAMERA_KEYS)})", stacklevel=3)
     if table.get("fisheye", False):

@@ -50,6 +50,8 @@ __all__ = ["MARKER", "FolderClaim", "claim_folder", "foreign_entries", "is_eetra
 
 #: the file that marks a folder as eetrack's own output
 MARKER = ".eetrack-output.json"
+#: markers of earlier releases per kind: a demo was marked "output"
+LEGACY_KINDS = {"demo": ("output",)}
 
 
 def _json_dict(path: Path, keys: tuple[str, ...]) -> dict | None:
@@ -263,15 +265,15 @@ class FolderClaim:
         return self.path
 
     @contextlib.contextmanager
-    def aside(self) -> Iterator[Path]:
-        """Write :attr:`path` itself: an older output moved aside, back if the block raises."""
+    def aside(self, kind: str = "output") -> Iterator[Path]:
+        """Write :attr:`path` itself, marked ``kind``: an older one aside, back if it raises."""
         old, existed = None, self.path.is_dir()
         if self.state is not None:
             old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.old-", dir=self.path.parent))
             os.rename(self.path, old)
         try:
             self.path.mkdir(exist_ok=True)
-            mark_folder(self.path, "output")
+            mark_folder(self.path, kind)
             yield self.path
             seal_folder(self.path)
         except BaseException:
@@ -329,7 +331,7 @@ def _lock(out: Path) -> tuple[int, Path]:
 
 
 def claim_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (),
-                 option: str = "--out") -> FolderClaim:
+                 option: str = "--out", kinds: tuple[str, ...] = ()) -> FolderClaim:
     """Check that ``out`` can receive a new output folder and lock it (module docstring).
 
     Parameters
@@ -341,6 +343,8 @@ def claim_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (
         Files and folders the run reads; ``out`` may neither be nor hold one.
     option : str
         The option that named ``out``, for the messages.
+    kinds : tuple of str
+        The kinds of eetrack folder (the marker's ``"eetrack"``) that may be replaced (): any.
 
     Raises
     ------
@@ -370,6 +374,10 @@ def claim_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (
         offer = "pass --overwrite to replace it, or " if overwrite is not None else "remove it or "
         raise WriteError(f"{option} {out}: exists and is not an empty folder (an earlier "
                          f"eetrack output); {offer}choose another folder")
+    if used and kinds and (marker := _json_dict(out / MARKER, ("eetrack", "id"))) and (
+            kind := marker["eetrack"]) not in kinds:  # a sequence folder is no run's output
+        raise WriteError(f"{option} {out}: is an eetrack {kind} folder, and this command "
+                         f"replaces only its own ({' or '.join(kinds)}): choose another folder")
     if used:
         _check_only_own(out, option)
     existing = next(p for p in [out.parent, *out.parents] if p.exists())
@@ -400,14 +408,16 @@ def replacing_folder(out, overwrite: bool | None = False, inputs: Iterable[Path]
                      ) -> Iterator[Path]:
     """Claim ``out``, yield a new marked folder to write, and put it in place when done.
 
-    Nothing is left of the new folder when the block raises; ``out`` is then as it was. With
+    Only an earlier folder of ``kind`` is replaced. Nothing is left of the new folder when the
+    block raises; ``out`` is then as it was. With
     ``in_place`` the folder yielded is ``out`` itself (for outputs that record their own paths,
     such as the demo's): an older output is moved aside first, and back when the block raises.
     """
-    claim = claim_folder(out, overwrite, inputs, option)
+    kinds = (kind, *LEGACY_KINDS.get(kind, ())) if kind else ()
+    claim = claim_folder(out, overwrite, inputs, option, kinds=kinds)
     try:
         if in_place:
-            with claim.aside() as work:
+            with claim.aside(kind or "output") as work:
                 yield work
         else:
             work = claim.new_folder(kind or "output")

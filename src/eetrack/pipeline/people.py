@@ -197,16 +197,18 @@ def track_people(sequence, config: TrackConfig, selected: range,
                      f"{association.config.confirm_frames} frames before the end: not tracked")
     if association.unexplained:
         notes.append(f"in {len(association.unexplained)} frames a detection was explained by "
-                     "no person seen in two or more views (someone seen by one camera only, a "
-                     "person's detection where a nearer one hides it, or a false detection): "
-                     "not tracked")
+                     f"no person (found in {association.config.start_views} views, followed in "
+                     "two): someone seen by one camera only, a person's detection where a nearer "
+                     "one hides it, or a false detection; not tracked")
     return PeopleResult(np.array(list(selected)), association.people, runs, notes, association,
                         time.perf_counter() - start)
 
 
-def _person_entry(person: PersonTrack, run: TrackResult | None) -> dict:
-    entry = {"id": person.id, "first_frame": int(person.first_frame),
-             "last_frame": int(person.last_frame), "detected_frames": len(person.detections)}
+def _person_entry(person: PersonTrack, run: TrackResult | None, frames: np.ndarray) -> dict:
+    """A person of ``report.json``: where it is seen among the run's ``frames``, and its run."""
+    seen = sorted(t for t in person.detections if frames[0] <= t <= frames[-1])
+    entry = {"id": person.id, "first_frame": int(seen[0]) if seen else None,
+             "last_frame": int(seen[-1]) if seen else None, "detected_frames": len(seen)}
     if run is not None:
         entry.update({"folder": f"person_{person.id}",
                       "tracked_frames": [int(run.frames[0]), int(run.frames[-1])],
@@ -231,11 +233,12 @@ def write_people(out: Path, sequence, config: TrackConfig, result: PeopleResult,
         save_people_overlays(sequence, result.joints, result.frames, ids, out / "overlays")
     tracked_frames = sum(len(r.frames) - 1 for _, r in tracked)
     report = {
-        "method": config.method, "sequence": str(sequence.path), "people_mode": "all",
+        "method": config.method, "sequence": str(sequence.path.absolute()), "people_mode": "all",
         "configuration": to_dict(config), "frames": [int(t) for t in result.frames],
         "sequence_frames": int(sequence.n_frames), "cameras": sequence.camera_names,
         "calibration_sha256": calibration_digest(sequence.path),
-        "people": [_person_entry(p, r) for p, r in zip(result.people, result.runs, strict=True)],
+        "people": [_person_entry(p, r, result.frames)
+                   for p, r in zip(result.people, result.runs, strict=True)],
         "notes": result.notes,
         # as one run's: the filters' seconds per tracked frame (start and refinement apart),
         # all people together; the wall time of the runs (starts and refinements included)

@@ -33,6 +33,10 @@ from eetrack.reporting import overlays, plots
 from eetrack.reporting.evaluation import summarise
 from eetrack.shapes import check_shape
 
+#: the kinds of eetrack folder a tracking run replaces (``--overwrite``): its own outputs, never
+#: a sequence folder (imported or synthesized) or a demo's
+OUTPUT_KINDS = ("track",)
+
 __all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints", "read_joints",
            "release_output_folder", "write_files", "write_outputs"]
 
@@ -80,7 +84,7 @@ def check_output_folder(out: Path, overwrite: bool = False, inputs=()) -> Path:
     if previous is not None:
         previous.release()
     try:
-        _CLAIMS[key] = claim_folder(out, overwrite, inputs)
+        _CLAIMS[key] = claim_folder(out, overwrite, inputs, kinds=OUTPUT_KINDS)
     except WriteError as err:
         raise OutputError(str(err)) from None
     return Path(out)
@@ -159,7 +163,7 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     claim = _CLAIMS.pop(os.path.abspath(out), None)
     if claim is None:  # not checked before: an earlier eetrack output may be replaced
         try:
-            claim = claim_folder(out, overwrite=True, inputs=[sequence.path])
+            claim = claim_folder(out, overwrite=True, inputs=[sequence.path], kinds=OUTPUT_KINDS)
         except WriteError as err:
             raise OutputError(str(err)) from None
     try:
