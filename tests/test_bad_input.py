@@ -201,7 +201,7 @@ CASES = {
         ["calibration.toml", "no joint"]),
     "translations_in_millimetres": (lambda p: change_cameras(
         p["seq"], lambda cams: [in_millimetres(c) for c in cams]), TRACK,
-        ["calibration.toml", "m apart", "millimetres for metres"]),
+        ["calibration.toml", "m apart or from the origin", "millimetres for metres"]),
     # ---------------------------------------------------------------------- sequence.toml
     "sequence_toml_not_toml": (lambda p: append(p["seq"] / SEQ_TOML, "fps = [\n"), TRACK,
                                ["sequence.toml", "not a valid TOML"]),

@@ -386,7 +386,7 @@ def test_overwrite_never_replaces_a_sequence_folder_eetrack_made(paths, capsys, 
     before = snapshot(run)
     code, lines = cli(["demo", "--out", run, "--overwrite"], capsys)
     assert code == 2 and ("is an eetrack track folder, and this command replaces only its own "
-                          "(demo or output)") in lines[-1]
+                          "(demo)") in lines[-1]
     assert snapshot(run) == before
 
 

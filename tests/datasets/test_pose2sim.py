@@ -4,6 +4,7 @@ import json
 import shutil
 import tomllib
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -98,6 +99,18 @@ def test_bad_projects_are_refused(project, tmp_path):
     (project / "calibration").mkdir()
     code = main(["import", "pose2sim", str(project), "--out", str(tmp_path / "seq2")])
     assert code == 2
+
+
+def test_calibration_named_as_the_refusal_lists_it(project, shared_data, tmp_path):
+    """Two calibration files: the refusal lists their names, and a name it gave is taken."""
+    charuco = "Calib_scene_charuco_pose2sim.toml"
+    (project / "calibration" / charuco).symlink_to(
+        shared_data / "pose2sim-balancing" / "calibration" / charuco)
+    with pytest.raises(Pose2SimError, match=f"found \\['Calib.qca.txt', '{charuco}'\\]"):
+        import_pose2sim(project, tmp_path / "seq", link=True)
+    seq = import_pose2sim(project, tmp_path / "seq", calibration=Path("Calib.qca.txt"), link=True)
+    with SequenceFolder.open(seq) as opened:
+        assert opened.camera_names == ["cam01", "cam02", "cam03", "cam04"]
 
 
 def test_automatic_run_on_the_real_video(project, tmp_path):

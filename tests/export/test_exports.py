@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 import struct
 
 import cv2
@@ -92,6 +93,26 @@ def test_load_output_reads_the_rate_from_the_sequence(output, sequence, tmp_path
     elsewhere = write_output(tmp_path / "moved", *truth, tmp_path / "no_such_sequence")
     assert load_output(elsewhere).fps == 60.0  # sequence not reachable: the default
     assert "not reachable" in load_output(elsewhere).fps_source
+
+
+def test_an_output_moved_with_its_sequence_finds_it_and_a_lost_one_keeps_its_rate(
+        output, sequence, tmp_path, truth):
+    """The report's path relative to the output finds a sequence moved with it; without the
+    sequence, the rate the run recorded is used rather than the default."""
+    project = tmp_path / "project"
+    shutil.copytree(sequence, project / "tiny")
+    out = write_output(project / "run", *truth, project / "tiny")
+    report = json.loads((out / "report.json").read_text())
+    report.update(sequence_from_output="../tiny", fps=float(FPS))
+    (out / "report.json").write_text(json.dumps(report))
+    moved = tmp_path / "renamed"
+    project.rename(moved)
+    tracked = load_output(moved / "run")
+    assert tracked.sequence == moved / "run" / ".." / "tiny" and tracked.fps == FPS
+    assert "sequence.toml" in tracked.fps_source
+    shutil.rmtree(moved / "tiny")
+    lost = load_output(moved / "run")
+    assert lost.fps == FPS and "as the run recorded it" in lost.fps_source
 
 
 def test_trc_reads_back_with_pose2sim_axes(output, truth, tmp_path):

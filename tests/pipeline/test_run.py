@@ -269,7 +269,11 @@ def test_an_output_finds_its_sequence_from_any_folder(small_sequence, quick, tmp
     out = tmp_path / "out"
     assert main(["track", small_sequence.name, "--out", str(out), "--config", str(quick),
                  "--frames", "0:3", "--no-figures"]) == 0
-    assert json.loads((out / "report.json").read_text())["sequence"] == str(small_sequence)
+    report = json.loads((out / "report.json").read_text())
+    assert report["sequence"] == str(small_sequence)
+    assert (out / report["sequence_from_output"]).resolve() == small_sequence.resolve()
+    with SequenceFolder.open(small_sequence) as seq:
+        assert report["fps"] == seq.fps
     monkeypatch.chdir(tmp_path)
     tracked = load_output(out)
     assert tracked.sequence == small_sequence and "sequence.toml" in tracked.fps_source

@@ -69,6 +69,8 @@ def _calibration(project: Path, calibration: Path | None):
             raise Pose2SimError(f"{folder}: expected one Calib*.toml or *.qca.txt, found "
                                 f"{[p.name for p in found] or 'none'}; pass --calibration FILE")
         calibration = found[0]
+    if not calibration.is_file() and (project / "calibration" / calibration).is_file():
+        calibration = project / "calibration" / calibration  # a name the listing above gave
     if not calibration.is_file():
         raise Pose2SimError(f"{calibration}: no such calibration file")
     return calibration, read_calibration(calibration)

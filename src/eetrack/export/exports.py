@@ -171,7 +171,21 @@ def _on_grid(frames: np.ndarray, values: np.ndarray) -> np.ndarray:
     return grid
 
 
-def _frame_rate(sequence: Path | None, fps: float | None) -> tuple[float, str]:
+def recorded_sequence(report: dict, output: Path) -> Path:
+    """The sequence of an output folder, as ``report.json`` recorded it.
+
+    ``"sequence"``, or where the sequence lay from the output folder when both were moved
+    together (``"sequence_from_output"``).
+    """
+    recorded = Path(report["sequence"])
+    beside = report.get("sequence_from_output")
+    if not recorded.is_dir() and isinstance(beside, str) and (output / beside).is_dir():
+        return output / beside
+    return recorded
+
+
+def _frame_rate(sequence: Path | None, fps: float | None, recorded=None,
+                report: Path | None = None) -> tuple[float, str]:
     if fps is not None:
         if not 0 < fps < np.inf:
             raise ExportError(f"--fps must be a positive number of frames per second, got {fps}")
@@ -182,6 +196,8 @@ def _frame_rate(sequence: Path | None, fps: float | None) -> tuple[float, str]:
         except SequenceError as err:
             raise ExportError(f"{err} (pass --fps to export without the sequence)") from None
     where = "no sequence is known" if sequence is None else f"{sequence} is not reachable"
+    if isinstance(recorded, float) and 0 < recorded < np.inf:  # report.json's own "fps"
+        return float(recorded), f"{report}, as the run recorded it ({where})"
     return DEFAULT_FPS, f"the default {DEFAULT_FPS:g} ({where}; pass --fps)"
 
 
@@ -250,9 +266,9 @@ def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutpu
     if sequence is not None:  # its frame rate is used: it must be the tracked sequence
         check_same_sequence(report, path / "report.json", None, Path(sequence))
     if sequence is None and report.get("sequence"):
-        sequence = report["sequence"]
+        sequence = recorded_sequence(report, path)
     sequence = None if sequence is None else Path(sequence)
-    rate, source = _frame_rate(sequence, fps)
+    rate, source = _frame_rate(sequence, fps, report.get("fps"), path / "report.json")
     frames = arrays["frames"]
     ends = arrays.get("end_effectors")
     return TrackedOutput(path, np.arange(frames[0], frames[-1] + 1), _on_grid(frames,

@@ -377,7 +377,7 @@ def claim_folder(out, overwrite: bool | None = False, inputs: Iterable[Path] = (
     if used and kinds and (marker := _json_dict(out / MARKER, ("eetrack", "id"))) and (
             kind := marker["eetrack"]) not in kinds:  # a sequence folder is no run's output
         raise WriteError(f"{option} {out}: is an eetrack {kind} folder, and this command "
-                         f"replaces only its own ({' or '.join(kinds)}): choose another folder")
+                         f"replaces only its own ({kinds[0]}): choose another folder")
     if used:
         _check_only_own(out, option)
     existing = next(p for p in [out.parent, *out.parents] if p.exists())

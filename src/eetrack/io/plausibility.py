@@ -54,7 +54,8 @@ LYING_DEG = 80.0
 PELVIS_OFFSET = 0.1
 #: a [body] stature_m this many times the measured one (or its inverse) is worth a warning
 STATURE_MISMATCH = 1.25
-#: camera centres farther apart than this (metres) are a calibration in other units
+#: camera centres farther apart, or from the world's origin, than this (metres) are a
+#: calibration in other units
 MAX_RIG_M = 500.0
 
 
@@ -228,11 +229,13 @@ def check_views(joints: np.ndarray, cameras: list[Camera], calibration: Path, t:
 
 
 def check_rig(cameras: list[Camera], calibration: Path) -> None:
-    """Raise :class:`SequenceError` for a rig over :data:`MAX_RIG_M` wide (mm read as m)."""
+    """Raise :class:`SequenceError` for cameras over :data:`MAX_RIG_M` apart or from the origin."""
     centres = np.array([cam.centre for cam in cameras])
-    if (spread := float(np.ptp(centres, axis=0).max())) > MAX_RIG_M:
-        raise SequenceError(f"{calibration}: cameras {spread:,.0f} m apart: the translations are "
-                            "not in the units of sequence.toml (millimetres for metres?)")
+    far = max(float(np.ptp(centres, axis=0).max()), float(np.linalg.norm(centres, axis=1).max()))
+    if far > MAX_RIG_M:
+        raise SequenceError(f"{calibration}: cameras {far:,.0f} m apart or from the origin: the "
+                            "translations are not in the units of sequence.toml (millimetres "
+                            "for metres?)")
 
 
 def _sees(camera: Camera, joints: np.ndarray) -> bool:

@@ -191,6 +191,8 @@ def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
     report = {
         "method": config.method,
         "sequence": str(sequence.path.absolute()),  # export and view find it from anywhere
+        "sequence_from_output": os.path.relpath(sequence.path.absolute(), out.absolute()),
+        "fps": float(sequence.fps),  # the exports' rate where the sequence is gone
         "configuration": to_dict(config),
         "particles": result.particles,
         "layers": config.n_layers,
