@@ -44,7 +44,8 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
                    help="pose particles (per layer for apf and ee; default: apf 600 with "
                         "keypoints, else 800; ee 560; pf 8000)")
     p.add_argument("--layers", type=count, help="annealing layers (apf, ee; default 10)")
-    p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk)")
+    p.add_argument("--prior", help="motion prior .npz from train-prior, or none (random walk, "
+                                   "the default)")
     p.add_argument("--appearance",
                    help="ee's limb eigen-templates: an .npz from train-appearance, initial "
                         "(learned from the first frame, default) or none (edges only)")
