@@ -64,7 +64,7 @@ from eetrack.observation.keypoints.association import (
 from eetrack.observation.keypoints.detectors import DetectorUnavailable
 from eetrack.observation.keypoints.keypoint_term import subject_keypoints
 from eetrack.observation.keypoints.people_detector import PEOPLE_KEYPOINTS_FILE, detect_people
-from eetrack.reporting.outputs import write_files
+from eetrack.reporting.outputs import sequence_fields, write_files
 from eetrack.reporting.people_evaluation import score_people
 from eetrack.reporting.people_overlays import save_people_overlays
 
@@ -233,7 +233,7 @@ def write_people(out: Path, sequence, config: TrackConfig, result: PeopleResult,
         save_people_overlays(sequence, result.joints, result.frames, ids, out / "overlays")
     tracked_frames = sum(len(r.frames) - 1 for _, r in tracked)
     report = {
-        "method": config.method, "sequence": str(sequence.path.absolute()), "people_mode": "all",
+        "method": config.method, **sequence_fields(sequence, out), "people_mode": "all",
         "configuration": to_dict(config), "frames": [int(t) for t in result.frames],
         "sequence_frames": int(sequence.n_frames), "cameras": sequence.camera_names,
         "calibration_sha256": calibration_digest(sequence.path),

@@ -38,7 +38,7 @@ from eetrack.shapes import check_shape
 OUTPUT_KINDS = ("track",)
 
 __all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints", "read_joints",
-           "release_output_folder", "write_files", "write_outputs"]
+           "release_output_folder", "sequence_fields", "write_files", "write_outputs"]
 
 
 class OutputError(WriteError):
@@ -167,7 +167,7 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
         except WriteError as err:
             raise OutputError(str(err)) from None
     try:
-        work = claim.new_folder("track")
+        work = claim.new_folder(OUTPUT_KINDS[0])
         try:
             report = (write or write_files)(work, sequence, config, result, figures)
         except OSError as err:  # a full disk, a file too large: name the folder
@@ -181,6 +181,19 @@ def write_outputs(out: Path, sequence, config: TrackConfig, result: TrackResult,
     return report
 
 
+def sequence_fields(sequence, out: Path) -> dict:
+    """How ``report.json`` in ``out`` records its sequence, for the exports and the viewer.
+
+    ``"sequence"`` absolute (found from any working folder), ``"sequence_from_output"`` (found
+    when both were moved together; ``out`` may be the folder written beside the final one under
+    a temporary name: same parent, same relative path) and ``"fps"`` (the rate where the
+    sequence is gone).
+    """
+    where = sequence.path.absolute()
+    return {"sequence": str(where), "sequence_from_output": os.path.relpath(where, out.absolute()),
+            "fps": float(sequence.fps)}
+
+
 def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
                 figures: bool) -> dict:
     """Every file of one run's output folder into ``out``; ``report.json`` (complete) last."""
@@ -190,9 +203,7 @@ def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
     save_config(config, out / "config.toml")
     report = {
         "method": config.method,
-        "sequence": str(sequence.path.absolute()),  # export and view find it from anywhere
-        "sequence_from_output": os.path.relpath(sequence.path.absolute(), out.absolute()),
-        "fps": float(sequence.fps),  # the exports' rate where the sequence is gone
+        **sequence_fields(sequence, out),
         "configuration": to_dict(config),
         "particles": result.particles,
         "layers": config.n_layers,
