@@ -11,6 +11,7 @@ from eetrack.io.keypoint_layouts import LAYOUTS
 from eetrack.io.keypoints import (
     KeypointError,
     Keypoints2D,
+    detected_frames,
     load_keypoints,
     read_openpose_folder,
     save_keypoints,
@@ -189,6 +190,23 @@ def test_save_and_load_round_trip(tmp_path):
     assert (back.layout, back.names, back.camera_names, back.detector) == (
         "halpe_26", LAYOUTS["halpe_26"], CAMERAS, "openpose")
     assert [p.name for p in tmp_path.iterdir()] == ["keypoints2d.npz"]  # no temporary left
+
+
+def test_a_detection_of_some_frames_says_which(tmp_path):
+    kp = random_keypoints(np.random.default_rng(6))
+    whole = save_keypoints(tmp_path / "whole.npz", kp)
+    assert detected_frames(whole).tolist() == [True] * kp.n_frames  # an import: every frame
+    part = save_keypoints(tmp_path / "part.npz", kp, detected=[True, False, True])
+    assert detected_frames(part).tolist() == [True, False, True]
+    np.testing.assert_array_equal(load_keypoints(part).xy, kp.xy)  # read as any other file
+    with pytest.raises(ValueError, match=r"detected must have shape \(3,\)"):
+        save_keypoints(tmp_path / "bad.npz", kp, detected=[True, False])
+    np.savez(tmp_path / "short.npz", xy=kp.xy, confidence=kp.confidence,
+             detected=np.ones(2, dtype=bool))
+    with pytest.raises(KeypointError, match="'detected' must be 3 booleans"):
+        detected_frames(tmp_path / "short.npz")
+    with pytest.raises(KeypointError, match="no such keypoint file"):
+        detected_frames(tmp_path / "absent.npz")
 
 
 def test_load_keypoints_names_the_file_of_a_bad_npz(tmp_path):

@@ -20,7 +20,7 @@ from eetrack.cli import main
 from eetrack.inference import tracker
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, _model_masks
-from eetrack.io.keypoints import KEYPOINTS_FILE
+from eetrack.io.keypoints import KEYPOINTS_FILE, detected_frames, load_keypoints
 from eetrack.io.person_masks import MASKS_FILE, MaskError, PersonMasks, save_masks
 from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
 from eetrack.pipeline import run
@@ -96,6 +96,50 @@ def test_batch_of_raw_sequences_detects_and_gives_the_joints_of_track(
     capsys.readouterr()
 
 
+def test_frames_limit_the_detection_and_a_later_run_detects_only_what_it_adds(
+        mediapipe, small_sequence, quick, tmp_path, capsys):
+    # a run of a few frames of a long recording must not wait for the whole recording's
+    # detection; what it detected is kept, and marked as what it is
+    seq = raw_copy(small_sequence, tmp_path / "raw")
+    args = ["--config", str(quick), "--seed", "3", "--no-figures"]
+    assert main(["track", str(seq), "--out", str(tmp_path / "a"), "--frames", "2:6", *args]) == 0
+    assert "of frames 2:6 saved" in capsys.readouterr().err
+    covered = detected_frames(seq / KEYPOINTS_FILE)
+    assert covered.tolist() == [2 <= t < 6 for t in range(24)]
+    first = load_keypoints(seq / KEYPOINTS_FILE)
+    assert (first.confidence[~covered] == 0).all() and (first.confidence[covered] > 0).any()
+    with SequenceFolder.open(seq) as opened:
+        assert not opened.person_masks.present[~covered].any()
+    assert json.loads((tmp_path / "a" / "report.json").read_text())["status"] == "complete"
+
+    assert main(["track", str(seq), "--out", str(tmp_path / "b"), "--frames", "4:9", *args]) == 0
+    assert "of frames 6:9 saved" in capsys.readouterr().err  # 4 and 5 were there
+    again = load_keypoints(seq / KEYPOINTS_FILE)
+    assert detected_frames(seq / KEYPOINTS_FILE).tolist() == [2 <= t < 9 for t in range(24)]
+    np.testing.assert_array_equal(again.xy[2:6], first.xy[2:6])  # kept, not detected again
+
+    assert main(["track", str(seq), "--out", str(tmp_path / "c"), "--frames", "3:8", *args]) == 0
+    assert "saved" not in capsys.readouterr().err  # every frame was there
+    np.testing.assert_array_equal(load_keypoints(seq / KEYPOINTS_FILE).xy, again.xy, strict=True)
+
+    with SequenceFolder.open(seq) as opened:  # a command of every frame completes the file
+        whole = run.sequence_keypoints(opened, progress=False)
+    assert detected_frames(seq / KEYPOINTS_FILE).all() and whole.n_frames == 24
+    assert (whole.confidence.max(axis=(1, 2, 3)) > 0).mean() > 0.9
+    np.testing.assert_array_equal(whole.xy[2:9], again.xy[2:9])
+
+
+def test_the_frames_a_run_reads_with_time_offsets_are_the_cameras_own(small_sequence):
+    with SequenceFolder.open(small_sequence) as seq:
+        assert run.own_frames(seq, range(3, 7)) == range(3, 7)
+        names = seq.camera_names
+    offsets = {names[0]: 0.0, names[1]: 1.5, names[2]: -2.0}
+    with SequenceFolder.open(small_sequence, offsets) as seq:
+        # camera c's frame t is its own t - o_c, between the two frames around it
+        assert run.own_frames(seq, range(3, 7)) == range(1, 9)
+        assert run.own_frames(seq, range(0, 24)) == range(0, 24)  # within the recording
+
+
 def test_an_interrupted_batch_trial_resumes_from_its_checkpoint(
         small_sequence, scheduler, tmp_path, monkeypatch):
     config = TrackConfig(particles=60, layers=2, seed=3)
@@ -151,7 +195,7 @@ def test_a_video_where_nobody_is_detected_is_one_line_and_writes_nothing(
     assert main(["track", str(seq), "--out", str(tmp_path / "out"), *RUN]) == 2
     err = capsys.readouterr().err
     lines = [line for line in err.split("\n") if "error:" in line]  # beside the progress bars
-    assert len(lines) == 1 and "found nobody in any of the 24 frames" in lines[0]
+    assert len(lines) == 1 and "found nobody in any of frames 0:5" in lines[0]
     assert lines[0].startswith("eetrack track: error: ") and str(seq) in lines[0]
     assert "Traceback" not in err
     assert not (tmp_path / "out").exists() and not (seq / KEYPOINTS_FILE).exists()

@@ -12,7 +12,9 @@ Files:
   same format for every detector it runs (``pose/cam01_json/cam01.0000.json``).
 - ``keypoints2d.npz`` (:func:`save_keypoints`, :func:`load_keypoints`): arrays ``xy``
   (T, C, M, K, 2) and ``confidence`` (T, C, M, K), and ``metadata``, a JSON object with
-  ``layout``, ``names``, ``camera_names`` and ``detector``.
+  ``layout``, ``names``, ``camera_names`` and ``detector``; a detection of some frames only
+  (``eetrack track --frames``) adds ``detected`` (T,), the frames the detector looked at
+  (:func:`detected_frames`).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ __all__ = [
     "KeypointError",
     "Keypoints2D",
     "detect_layout",
+    "detected_frames",
     "load_keypoints",
     "read_openpose_folder",
     "save_keypoints",
@@ -284,7 +287,7 @@ def _neck_offset(xy: np.ndarray, confidence: np.ndarray, neck: int, left: int,
 
 
 # ----------------------------------------------------------------------------------- npz file
-def save_keypoints(path, keypoints: Keypoints2D) -> Path:
+def save_keypoints(path, keypoints: Keypoints2D, detected=None) -> Path:
     """Write ``keypoints2d.npz`` atomically (a temporary file in the same folder, then a rename).
 
     Parameters
@@ -292,6 +295,9 @@ def save_keypoints(path, keypoints: Keypoints2D) -> Path:
     path : str or Path
         The file to write (conventionally :data:`KEYPOINTS_FILE`).
     keypoints : Keypoints2D
+    detected : array_like of shape (T,), bool, optional
+        The frames a detector looked at, for a detection of some frames only; None: every frame
+        (:func:`detected_frames`).
 
     Returns
     -------
@@ -300,10 +306,48 @@ def save_keypoints(path, keypoints: Keypoints2D) -> Path:
     """
     path = Path(path)
     metadata = {key: getattr(keypoints, key) for key in _METADATA_KEYS}
+    covered = {} if detected is None else {"detected": np.asarray(detected, dtype=bool)}
+    if detected is not None and covered["detected"].shape != (keypoints.n_frames,):
+        raise ValueError(f"detected must have shape ({keypoints.n_frames},), "
+                         f"got {covered['detected'].shape}")
     with atomic_path(path) as temporary, open(temporary, "wb") as f:
         np.savez(f, xy=keypoints.xy, confidence=keypoints.confidence,
-                 metadata=np.array(json.dumps(metadata)))
+                 metadata=np.array(json.dumps(metadata)), **covered)
     return path
+
+
+def detected_frames(path) -> np.ndarray:
+    """The frames of a ``keypoints2d.npz`` that its detector looked at.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    ndarray of shape (T,), bool
+        From the file's ``detected`` array; every frame for a file without one (a detection of
+        every frame, an import).
+
+    Raises
+    ------
+    KeypointError
+        As :func:`load_keypoints`, and for a ``detected`` array of another length.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise KeypointError(f"{path}: no such keypoint file")
+    arrays = read_arrays(path, KeypointError)
+    if "xy" not in arrays:
+        raise KeypointError(f"{path}: missing array(s) ['xy'] (found {sorted(arrays)})")
+    n_frames = arrays["xy"].shape[0]
+    if "detected" not in arrays:
+        return np.ones(n_frames, dtype=bool)
+    detected = arrays["detected"]
+    if detected.shape != (n_frames,) or detected.dtype != bool:
+        raise KeypointError(f"{path}: 'detected' must be {n_frames} booleans, got "
+                            f"{detected.dtype} of shape {detected.shape}")
+    return detected
 
 
 def load_keypoints(path) -> Keypoints2D:

@@ -22,7 +22,12 @@ from eetrack.calibration.sync import shared_frames
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import frame_sources
-from eetrack.io.keypoints import KEYPOINTS_FILE, load_keypoints, read_openpose_folder
+from eetrack.io.keypoints import (
+    KEYPOINTS_FILE,
+    detected_frames,
+    load_keypoints,
+    read_openpose_folder,
+)
 from eetrack.io.safe_write import check_not_input, check_target
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
@@ -66,7 +71,9 @@ def _keypoints(path: Path, cameras: list[Camera], keypoints, progress: bool):
                          "videos to the same instants first: eetrack sync)")
     given = Path(keypoints) if keypoints is not None else path / KEYPOINTS_FILE
     names = [c.name for c in cameras]
-    if keypoints is not None or given.exists():
+    # a detection of some frames (a track --frames run's) is completed below
+    partial = keypoints is None and given.is_file() and not detected_frames(given).all()
+    if (keypoints is not None or given.exists()) and not partial:
         found = (read_openpose_folder(given, names) if given.is_dir()
                  else load_keypoints(given))
         if list(found.camera_names) != names or found.n_frames != sources[0].n_frames:

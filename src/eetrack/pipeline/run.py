@@ -10,7 +10,8 @@
 3. the 2D keypoints: those given (a ``keypoints2d.npz`` or an OpenPose/Pose2Sim JSON folder), else
    the sequence's own ``keypoints2d.npz``, else, when the run must start from keypoints, the
    detector's (:func:`needs_detection`), which also saves them and the person masks into the
-   sequence folder for the next run;
+   sequence folder for the next run. Only the run's frames are detected (``--frames``); a later
+   run detects the frames it needs that an earlier one did not;
 4. tracking (:func:`eetrack.inference.tracker.track`) with a checkpoint beside the output folder
    (``.<out name>.checkpoint``, :func:`eetrack.inference.checkpoint.checkpoint_beside`), from which
    ``resume`` continues an interrupted run bitwise;
@@ -24,6 +25,7 @@ cameras' own frames before its keypoints are shifted.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import warnings
@@ -34,7 +36,13 @@ from eetrack.calibration.offsets import read_offsets
 from eetrack.config.configfile import to_dict
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, check_backend, track
-from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, read_openpose_folder
+from eetrack.io.keypoints import (
+    KEYPOINTS_FILE,
+    Keypoints2D,
+    detected_frames,
+    load_keypoints,
+    read_openpose_folder,
+)
 from eetrack.io.owned_folder import scanned_reason
 from eetrack.io.person_masks import MASKS_FILE
 from eetrack.io.plausibility import check_rig
@@ -51,22 +59,49 @@ from eetrack.reporting.outputs import (
 )
 
 __all__ = ["check_not_in_frames", "covered_selection", "given_keypoints", "needs_detection",
-           "run_sequence", "sequence_keypoints"]
+           "own_frames", "run_sequence", "sequence_keypoints"]
 
 
-def needs_detection(sequence: SequenceFolder, config: TrackConfig, first_frame: int,
+def own_frames(sequence: SequenceFolder, selected: range) -> range:
+    """The cameras' own frames that the (reference-time) frames ``selected`` read.
+
+    Without time offsets ``selected``; with them, frame t of camera c is its own frame
+    ``t - o_c``, interpolated between the two around it.
+    """
+    if not sequence.time_offsets:
+        return range(selected.start, selected.stop)
+    offsets = [sequence.time_offsets[name] for name in sequence.camera_names]
+    first = math.floor(selected.start - max(offsets))
+    last = math.ceil(selected.stop - 1 - min(offsets))
+    return range(max(0, first), min(sequence.n_frames, last + 1))
+
+
+def _detected_before(sequence: SequenceFolder, selected: range) -> bool | None:
+    """Whether ``keypoints2d.npz`` covers the frames ``selected`` read; None without one."""
+    path = sequence.path / KEYPOINTS_FILE
+    if not path.exists():
+        return None
+    frames = own_frames(sequence, selected)
+    return bool(detected_frames(path)[frames.start:frames.stop].all())
+
+
+def needs_detection(sequence: SequenceFolder, config: TrackConfig, selected: range,
                     given: Keypoints2D | None) -> bool:
-    """Whether a run must detect keypoints before it starts.
+    """Whether a run of the frames ``selected`` must detect keypoints before it starts.
 
-    When no keypoints are given and the sequence has no ``keypoints2d.npz``, and the run starts
-    from keypoints: ``init = "auto"``, or ``init = "default"`` without a valid ground-truth pose
-    at the first frame (the default start then triangulates keypoints,
+    When no keypoints are given, and the sequence's ``keypoints2d.npz`` is a detection of
+    other frames (:func:`eetrack.io.keypoints.detected_frames`), or there is none and the run
+    starts from keypoints: ``init = "auto"``, or ``init = "default"`` without a valid
+    ground-truth pose at the first frame (the default start then triangulates keypoints,
     :mod:`eetrack.inference.start`).
     """
-    if given is not None or (sequence.path / KEYPOINTS_FILE).exists():
+    if given is not None:
         return False
+    covered = _detected_before(sequence, selected)
+    if covered is not None:
+        return not covered
     gt = sequence.groundtruth
-    no_truth = gt is None or not gt.valid[first_frame]
+    no_truth = gt is None or not gt.valid[selected[0]]
     return config.init == "auto" or (config.init == "default" and no_truth)
 
 
@@ -88,12 +123,13 @@ def sequence_keypoints(sequence: SequenceFolder, path: str | Path | None = None,
     """The keypoints a run would use: those of ``path``, else the sequence's own, else detected.
 
     Detection (:func:`eetrack.observation.keypoints.detectors.detect_and_save`) saves them into
-    the sequence folder for the next command.
+    the sequence folder for the next command; a ``keypoints2d.npz`` of some frames only (a
+    ``track --frames`` run's) is completed first.
     """
     given = given_keypoints(path, sequence)
-    if given is None:
-        given = sequence.keypoints
-    return given if given is not None else detect_and_save(sequence, progress=progress)
+    if given is None and not _detected_before(sequence, range(sequence.n_frames)):
+        return detect_and_save(sequence, progress=progress)
+    return given if given is not None else sequence.keypoints
 
 
 def covered_selection(selected: range, sequence: SequenceFolder) -> range:
@@ -129,12 +165,13 @@ def check_not_in_frames(out: Path, sequence: Path) -> None:
         raise OutputError(f"{out}: {reason}; choose another --out")
 
 
-def _detected(seq: SequenceFolder, progress: bool) -> Keypoints2D:
-    """The detector's keypoints (and masks) of ``seq``, run on the cameras' own frames."""
+def _detected(seq: SequenceFolder, selected: range, progress: bool) -> Keypoints2D:
+    """The detector's keypoints (and masks) of the cameras' own frames ``selected`` reads."""
+    frames = own_frames(seq, selected)
     if not seq.time_offsets:
-        return detect_and_save(seq, progress=progress)
+        return detect_and_save(seq, progress=progress, frames=frames)
     with SequenceFolder.open(seq.path) as own:
-        found = seq.in_reference_time(detect_and_save(own, progress=progress))
+        found = seq.in_reference_time(detect_and_save(own, progress=progress, frames=frames))
         if not (seq.path / MASKS_FILE).exists() and own.person_masks is not None:
             seq.use_person_masks(own.person_masks)  # a read-only folder: kept for this run
     return found
@@ -248,8 +285,8 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
             if people == "all":
                 return write_outputs(out, seq, config, track_people(
                     seq, config, selected, given, progress), figures=figures, write=write_people)
-            if needs_detection(seq, config, selected[0], given):
-                given = _detected(seq, progress)
+            if needs_detection(seq, config, selected, given):
+                given = _detected(seq, selected, progress)
             out.parent.mkdir(parents=True, exist_ok=True)
             fingerprint = to_dict(config) | ({"time_offsets": seq.time_offsets}
                                              if seq.time_offsets else {})

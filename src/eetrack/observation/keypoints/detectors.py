@@ -49,7 +49,7 @@ import queue
 import sys
 import warnings
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numba
@@ -57,8 +57,22 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from eetrack.io.keypoint_layouts import LAYOUTS
-from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, save_keypoints
-from eetrack.io.person_masks import MASKS_FILE, PersonMasks, mask_size_for, save_masks
+from eetrack.io.keypoints import (
+    KEYPOINTS_FILE,
+    KeypointError,
+    Keypoints2D,
+    detected_frames,
+    load_keypoints,
+    save_keypoints,
+)
+from eetrack.io.person_masks import (
+    MASKS_FILE,
+    MaskError,
+    PersonMasks,
+    load_masks,
+    mask_size_for,
+    save_masks,
+)
 from eetrack.io.sequence import SequenceFolder
 
 __all__ = ["DETECTORS", "INSTALL_HINT", "BlazePoseDetector", "Detections", "DetectorUnavailable",
@@ -231,8 +245,9 @@ class Detections:
 
 
 def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale: float = 1.0,
-                    progress: bool = False, processes: int | None = 1) -> Detections:
-    """The 2D keypoints and person masks of every frame of every camera of a sequence.
+                    progress: bool = False, processes: int | None = 1,
+                    frames: range | None = None) -> Detections:
+    """The 2D keypoints and person masks of every frame (or of ``frames``) of every camera.
 
     Each camera gets its own detector, which sees that camera's frames in order, so the cameras
     are independent: with ``processes`` above 1 they are detected in that many worker processes
@@ -261,6 +276,8 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
         :data:`CORES_PER_GRAPH`; 1, the default, detects in this process. Several are
         spawned: the calling script must guard its main code with
         ``if __name__ == "__main__":``.
+    frames : range, optional
+        Consecutive frames to detect (step 1); the others are left absent. Default: every frame.
 
     Returns
     -------
@@ -281,18 +298,23 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
     if detector not in DETECTORS:
         raise ValueError(f"unknown detector {detector!r} (known: {list(DETECTORS)})")
     _check_scale(scale)  # here, not in a worker
+    frames = range(sequence.n_frames) if frames is None else frames
+    if frames.step != 1 or not 0 <= frames.start < frames.stop <= sequence.n_frames:
+        raise ValueError(f"frames to detect must be consecutive frames of the sequence's "
+                         f"{sequence.n_frames}, got {frames}")
     _mediapipe_pose()  # DetectorUnavailable here too
     n_cameras = len(sequence.cameras)
     processes = min(n_cameras, processes or max(1, numba.get_num_threads() // CORES_PER_GRAPH))
     if processes > 1:
-        cameras = _in_processes(sequence, scale, processes, progress)
+        cameras = _in_processes(sequence, scale, processes, progress, frames)
     else:
-        cameras = [_camera_detections(sequence, c, scale, progress) for c in range(n_cameras)]
+        cameras = [_camera_detections(sequence, c, scale, progress, frames=frames)
+                   for c in range(n_cameras)]
     xy = np.stack([found[0] for found in cameras], axis=1)[:, :, None]  # (T, C, 1, 33, 2)
     confidence = np.stack([found[1] for found in cameras], axis=1)[:, :, None]
     bits = np.stack([found[2] for found in cameras], axis=1)
     present = np.stack([found[3] for found in cameras], axis=1)
-    _check_found(sequence, confidence)
+    _check_found(sequence, confidence, frames)
     factor = sequence.image_scale
     recorded = tuple(tuple(round(v / factor) for v in cam.size) for cam in sequence.cameras)
     keypoints = Keypoints2D(xy, confidence, LAYOUT, LAYOUTS[LAYOUT], sequence.camera_names,
@@ -303,8 +325,11 @@ def detect_sequence(sequence: SequenceFolder, detector: str = "mediapipe", scale
 
 
 def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress: bool,
-                       done=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                       done=None, frames: range | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Camera ``c``'s keypoints (T, 33, 2), confidences (T, 33), masks, presence (T,).
+
+    Of ``frames`` (default every frame), in order; none (NaN, 0, no mask) in the others.
 
     The masks are on the first camera's grid (:func:`mask_size_for`), packed along their rows
     as :class:`PersonMasks` keeps them: (T, h, ceil(w / 8)) uint8, an eighth of the memory of
@@ -319,7 +344,7 @@ def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress:
     bits = np.zeros((n_frames, h, (w + 7) // 8), dtype=np.uint8)
     present = np.zeros(n_frames, dtype=bool)
     with BlazePoseDetector(scale) as blazepose:
-        for t in tqdm(range(n_frames), disable=not progress,
+        for t in tqdm(range(n_frames) if frames is None else frames, disable=not progress,
                       desc=f"detecting ({sequence.camera_names[c]})", unit="frame"):
             xy[t], confidence[t] = blazepose.detect(sequence.image(t, c))
             if blazepose.mask is not None:
@@ -349,13 +374,14 @@ def _start_worker(progress) -> None:
         os.dup2(null.fileno(), 2)
 
 
-def _worker(path, offsets, c: int, scale: float):
+def _worker(path, offsets, c: int, scale: float, frames: range):
     """:func:`_camera_detections` in a worker process, on the sequence folder reopened there."""
     with SequenceFolder.open(path, offsets) as sequence:
-        return _camera_detections(sequence, c, scale, False, _PROGRESS)
+        return _camera_detections(sequence, c, scale, False, _PROGRESS, frames)
 
 
-def _in_processes(sequence: SequenceFolder, scale: float, processes: int, progress: bool):
+def _in_processes(sequence: SequenceFolder, scale: float, processes: int, progress: bool,
+                  frames: range):
     """:func:`_camera_detections` of every camera, in ``processes`` spawned worker processes.
 
     Spawned, not forked (this process may run threads): a script that calls it must guard its
@@ -366,11 +392,11 @@ def _in_processes(sequence: SequenceFolder, scale: float, processes: int, progre
     about 1.3 s (``docs/performance.md``).
     """
     context = multiprocessing.get_context("spawn")
-    n_cameras, total = len(sequence.cameras), len(sequence.cameras) * sequence.n_frames
+    n_cameras, total = len(sequence.cameras), len(sequence.cameras) * len(frames)
     done = context.Queue()
     with ProcessPoolExecutor(processes, context, initializer=_start_worker,
                              initargs=(done,), max_tasks_per_child=1) as pool:
-        jobs = [pool.submit(_worker, sequence.path, sequence.time_offsets, c, scale)
+        jobs = [pool.submit(_worker, sequence.path, sequence.time_offsets, c, scale, frames)
                 for c in range(n_cameras)]
         with tqdm(total=total, disable=not progress, unit="image",
                   desc=f"detecting ({n_cameras} cameras, {processes} processes)") as bar:
@@ -380,20 +406,81 @@ def _in_processes(sequence: SequenceFolder, scale: float, processes: int, progre
         return [job.result() for job in jobs]
 
 
-def _check_found(sequence: SequenceFolder, confidence: np.ndarray) -> None:
+def _frames_text(sequence: SequenceFolder, frames: range) -> str:
+    """``"the 100 frames"``, or ``"frames 20:40"`` of a part of the sequence."""
+    if frames == range(sequence.n_frames):
+        return f"the {sequence.n_frames} frames"
+    return f"frames {frames.start}:{frames.stop}"
+
+
+def _check_found(sequence: SequenceFolder, confidence: np.ndarray, frames: range) -> None:
     """Raise when nobody was found anywhere; warn for each camera that never saw anybody."""
     seen = (confidence > 0).any(axis=-1)[:, :, 0]  # (T, C)
+    where = _frames_text(sequence, frames)
     if not seen.any():
-        raise NobodyDetected(f"{sequence.path}: the detector found nobody in any of the "
-                             f"{sequence.n_frames} frames of any camera "
-                             f"({', '.join(sequence.camera_names)}): is a person in view?")
+        raise NobodyDetected(f"{sequence.path}: the detector found nobody in any of {where} "
+                             f"of any camera ({', '.join(sequence.camera_names)}): is a person "
+                             "in view?")
     for c in np.flatnonzero(~seen.any(axis=0)):
         warnings.warn(f"{sequence.path}: the detector found nobody in camera "
-                      f"{sequence.camera_names[c]!r} in any of the {sequence.n_frames} frames; "
+                      f"{sequence.camera_names[c]!r} in any of {where}; "
                       "that camera adds no keypoints", stacklevel=3)
 
 
-def detect_and_save(sequence: SequenceFolder, progress: bool = True) -> Keypoints2D:
+def _earlier(sequence: SequenceFolder) -> tuple[Detections, np.ndarray] | None:
+    """The detections of some frames that an earlier run saved in ``sequence``, or None.
+
+    With the frames they cover (T,), from ``keypoints2d.npz``'s ``detected``; None for a file of
+    every frame, of another detector or shape, or without its ``masks.npz``.
+    """
+    keypoints_path, masks_path = sequence.path / KEYPOINTS_FILE, sequence.path / MASKS_FILE
+    if not (keypoints_path.is_file() and masks_path.is_file()):
+        return None
+    try:
+        detected = detected_frames(keypoints_path)
+        keypoints, masks = load_keypoints(keypoints_path), load_masks(masks_path)
+    except (KeypointError, MaskError):
+        return None  # replaced by the new detection
+    w, h = mask_size_for(sequence.cameras[0].size)
+    fits = (keypoints.layout == LAYOUT and keypoints.n_people == 1
+            and keypoints.camera_names == tuple(sequence.camera_names)
+            and masks.camera_names == keypoints.camera_names
+            and keypoints.n_frames == masks.n_frames == sequence.n_frames
+            and masks.bits.shape[1:] == (len(sequence.cameras), h, (w + 7) // 8))
+    return (Detections(keypoints, masks), detected) if fits and not detected.all() else None
+
+
+def _merged(old: Detections, new: Detections, frames: range) -> Detections:
+    """``new`` in ``frames``, ``old`` (of the same shapes) in the other frames."""
+    inside = np.zeros(new.keypoints.n_frames, dtype=bool)
+    inside[frames] = True
+
+    def pick(a, b):
+        return np.where(inside.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+
+    kp = new.keypoints
+    keypoints = Keypoints2D(pick(kp.xy, old.keypoints.xy),
+                            pick(kp.confidence, old.keypoints.confidence), kp.layout, kp.names,
+                            kp.camera_names, kp.detector)
+    masks = replace(new.masks, bits=pick(new.masks.bits, old.masks.bits),
+                    present=pick(new.masks.present, old.masks.present))
+    return Detections(keypoints, masks)
+
+
+def _to_detect(sequence: SequenceFolder, frames: range | None,
+               earlier: tuple[Detections, np.ndarray] | None) -> list[range]:
+    """The runs of consecutive frames to detect: ``frames`` (default all) less earlier ones."""
+    frames = range(sequence.n_frames) if frames is None else frames
+    if earlier is None:
+        return [frames]
+    missing = np.zeros(sequence.n_frames + 2, dtype=bool)
+    missing[frames.start + 1:frames.stop + 1] = ~earlier[1][frames.start:frames.stop]
+    edges = np.flatnonzero(np.diff(missing.astype(np.int8)))  # starts and stops, alternating
+    return [range(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def detect_and_save(sequence: SequenceFolder, progress: bool = True,
+                    frames: range | None = None) -> Keypoints2D:
     """Detect a sequence's keypoints and masks and save them into the sequence folder.
 
     Runs :func:`detect_sequence` (MediaPipe, the cameras in parallel processes), saves
@@ -402,22 +489,38 @@ def detect_and_save(sequence: SequenceFolder, progress: bool = True) -> Keypoint
     ``progress``, a line on the standard error says where they were saved. A sequence folder
     that cannot be written keeps the masks in memory for this run (a warning says so).
 
+    With ``frames`` (consecutive, step 1) only those frames are detected: the files then say
+    which frames they cover (:func:`eetrack.io.keypoints.detected_frames`), and a later call
+    detects only the frames it asks for that an earlier one did not, and saves both.
+
     Raises
     ------
     ValueError
         With the install hint when MediaPipe is not installed; :class:`NobodyDetected` when
         nobody is found.
     """
-    try:
-        found = detect_sequence(sequence, progress=progress, processes=None)
-    except DetectorUnavailable as err:
-        raise ValueError(f"{sequence.path} has no ground truth and no 2D keypoints to start "
-                         f"from, and {err}; or give --keypoints (OpenPose/Pose2Sim JSON)") from None
+    earlier = _earlier(sequence)
+    runs = _to_detect(sequence, frames, earlier)
+    if not runs:
+        return sequence.at_image_scale(earlier[0].keypoints)
+    detected = np.zeros(sequence.n_frames, dtype=bool) if earlier is None else earlier[1].copy()
+    found = None if earlier is None else earlier[0]  # the detections so far
+    for run in runs:  # each run of frames from a fresh detector, as a detection of it alone
+        try:
+            new = detect_sequence(sequence, progress=progress, processes=None, frames=run)
+        except DetectorUnavailable as err:
+            raise ValueError(f"{sequence.path} has no ground truth and no 2D keypoints to "
+                             f"start from, and {err}; or give --keypoints (OpenPose/Pose2Sim "
+                             "JSON)") from None
+        found = new if found is None else _merged(found, new, run)
+        detected[run] = True
     try:
         save_masks(sequence.path / MASKS_FILE, found.masks)
-        save_keypoints(sequence.path / KEYPOINTS_FILE, found.keypoints)
+        save_keypoints(sequence.path / KEYPOINTS_FILE, found.keypoints,
+                       None if detected.all() else detected)
         if progress:
-            print(f"keypoints and person masks of all {sequence.n_frames} frames saved in "
+            what = ", ".join(_frames_text(sequence, run) for run in runs)
+            print(f"keypoints and person masks of {what} saved in "
                   f"{sequence.path} (later runs use them)", file=sys.stderr)
     except OSError as err:  # a read-only sequence: the detections serve this run only
         warnings.warn(f"{sequence.path}: the detections cannot be saved there "
