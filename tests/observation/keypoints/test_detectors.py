@@ -5,6 +5,7 @@ The tests of the missing package hide ``mediapipe`` and run everywhere; the othe
 """
 
 import shutil
+import subprocess
 import sys
 
 import cv2
@@ -153,6 +154,22 @@ def test_cli_writes_recorded_pixels_of_a_scaled_sequence(detections, small_seque
     assert np.nanmedian(shift) < 3.0
     with SequenceFolder.open(scaled) as seq:  # and the sequence reads them at its own scale
         np.testing.assert_allclose(seq.keypoints.xy, (half.xy + 0.5) * 0.5 - 0.5)
+
+
+def test_mediapipes_own_start_up_lines_do_not_reach_the_terminal(tmp_path):
+    # MediaPipe's graph opens its models in threads of its own, which wrote "INFO: Created
+    # TensorFlow Lite XNNPACK delegate" into the progress bar after the detector had started
+    # (seen from a fresh process, as a user runs it; 5 times in 6 on 640x480 images)
+    _mediapipe()
+    from eetrack.synthetic.sequences import synthesize
+
+    seq = synthesize(tmp_path / "seq", n_frames=3, n_cameras=2, seed=2, size=(640, 480))
+    run = subprocess.run([sys.executable, "-c", "import sys; from eetrack.cli import main; "
+                          "sys.exit(main(sys.argv[1:]))", "detect", str(seq)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "detecting (" in run.stderr  # the progress bars are there ...
+    assert "XNNPACK" not in run.stderr and "INFO:" not in run.stderr  # ... alone
 
 
 def test_a_real_video_is_detected_confidently_at_any_scale(shared_data):

@@ -169,6 +169,8 @@ class BlazePoseDetector:
                 smooth_landmarks=True,
                 enable_segmentation=True,
             )
+            # the graph opens its models in threads of its own, and they talk then: wait
+            self._pose._graph.wait_until_idle()
         self._found = 0  # frames with a person so far
         self.mask: np.ndarray | None = None
 
