@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import warnings
 
 import cv2
 import numpy as np
@@ -277,9 +278,13 @@ def test_narrower_video_is_padded_with_a_warning(video_sequence):
     path, _ = video_sequence
     video = path / "videos" / "c1.avi"
     write_video(video, [np.full((H, W - 4, 3), 100, np.uint8)] * 3)
-    with pytest.warns(UserWarning, match=f"c1.avi: decodes as {W - 4}x{H}.*padding"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # opening (evaluate, export: no frame read) is silent
         seq = SequenceFolder.open(path)
-    image = seq.image(1, "c1")
+    with pytest.warns(UserWarning, match=f"c1.avi: decodes as {W - 4}x{H}.*padding") as said:
+        image = seq.image(1, "c1")
+        seq.image(2, "c1")
+    assert len([w for w in said if "padding" in str(w.message)]) == 1  # once, not every frame
     assert image.shape == (H, W, 3)
     assert (image[:, -4:] == image[:, -5:-4]).all()  # edge replicated, no false edge
 
@@ -306,11 +311,11 @@ def test_real_pose2sim_videos(shared_data, tmp_path):
     for cam in cameras:
         os.symlink(data / "videos" / f"{cam.name}.mp4", tmp_path / "videos" / f"{cam.name}.mp4")
     write_calibration_toml(tmp_path / "calibration.toml", cameras)
-    with pytest.warns(UserWarning, match="decodes as 1080x1920") as record:
-        seq = SequenceFolder.open(tmp_path)
-    assert len(record) == 2  # cam01 and cam02
+    seq = SequenceFolder.open(tmp_path)
     assert seq.n_frames == 100 and seq.camera_names == ["cam01", "cam02", "cam03", "cam04"]
-    _, views = next(seq.frames(0, 1))
+    with pytest.warns(UserWarning, match="decodes as 1080x1920") as record:
+        _, views = next(seq.frames(0, 1))
+    assert len(record) == 2  # cam01 and cam02, when their frames are read
     assert [v.shape for v in views] == [(1920, 1088, 3)] * 4
     assert all(v.std() > 10 for v in views)  # real content, not blank frames
 

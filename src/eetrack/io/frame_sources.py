@@ -149,11 +149,12 @@ class VideoFile:
             cap.release()
             raise SequenceError(f"{path}: no frame could be decoded")
         shape = first.shape
+        self._padding = None  # said when the first frame is read, not by commands that read none
         if (shape[1], shape[0]) != camera.size:
             fit_image(first, camera, str(path))  # raises unless a few pixels are missing
-            warnings.warn(f"{path}: decodes as {shape[1]}x{shape[0]} but camera {camera.name!r} "
-                          f"is calibrated for {camera.width}x{camera.height}; padding the right/"
-                          "bottom edge (pixel coordinates unchanged)", stacklevel=3)
+            self._padding = (f"{path}: decodes as {shape[1]}x{shape[0]} but camera "
+                             f"{camera.name!r} is calibrated for {camera.width}x{camera.height}; "
+                             "padding the right/bottom edge (pixel coordinates unchanged)")
         reported = header = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         if reported <= VERIFY_FRAME_COUNT_UP_TO:
             count = 1
@@ -174,12 +175,19 @@ class VideoFile:
             raise SequenceError(f"{self.path}: unreadable video (OpenCV cannot open it)")
         return cap
 
+    def _fitted(self, frame: np.ndarray, t: int) -> np.ndarray:
+        """:func:`fit_image` of decoded frame ``t``; the first padded one says so."""
+        if self._padding is not None:
+            warnings.warn(self._padding, stacklevel=4)
+            self._padding = None
+        return fit_image(frame, self.camera, f"{self.path} frame {t}")
+
     def _decode(self, cap: cv2.VideoCapture, t: int) -> np.ndarray:
         ok, frame = cap.read()
         if not ok:
             raise SequenceError(f"{self.path}: frame {t} could not be decoded "
                                 f"({self.n_frames} frames expected)")
-        return fit_image(frame, self.camera, f"{self.path} frame {t}")
+        return self._fitted(frame, t)
 
     def read(self, t: int) -> np.ndarray:
         """Frame ``t`` (H, W, 3) uint8 BGR; sequential reads decode without seeking."""
@@ -209,7 +217,7 @@ class VideoFile:
                     ok, frame = cap.retrieve()
                     if not ok:
                         raise SequenceError(f"{self.path}: frame {t} could not be decoded")
-                    out.append(fit_image(frame, self.camera, f"{self.path} frame {t}"))
+                    out.append(self._fitted(frame, t))
         finally:
             cap.release()
         return out
