@@ -50,6 +50,7 @@ resolves fractions of a frame.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -68,7 +69,7 @@ from eetrack.observation.keypoints.triangulation import (
 )
 
 __all__ = ["SyncError", "SyncResult", "consistent_labels", "estimate_offsets", "pair_cost",
-           "subject_joints"]
+           "shared_frames", "subject_joints", "warn_if_short"]
 
 #: scale of the Cauchy loss of the Sampson distance, pixels
 LOSS_SCALE_PX = 3.0
@@ -150,6 +151,26 @@ def shared_frames(keypoints: Keypoints2D) -> int:
     xy, _ = subject_joints(keypoints)  # (T, C, 15, 2)
     seen = np.isfinite(xy).all(axis=-1).any(axis=-1)  # (T, C)
     return int((seen.sum(axis=1) >= 2).sum())
+
+
+def warn_if_short(keypoints: Keypoints2D, fps: float, minimum_s: float, measured: str,
+                  advice: str) -> None:
+    """Warn when two cameras or more see the person for under ``minimum_s`` seconds.
+
+    Parameters
+    ----------
+    keypoints : Keypoints2D
+    fps : float
+    minimum_s : float
+    measured : str
+        What shorter recordings gave (with where it was measured).
+    advice : str
+        What to record instead.
+    """
+    shared_s = shared_frames(keypoints) / fps
+    if shared_s < minimum_s:
+        warnings.warn(f"the person is seen by two cameras or more for {shared_s:.1f} s only; "
+                      f"{measured}: {advice}", stacklevel=3)
 
 
 def _normalised(xy: np.ndarray, cameras: list[Camera]) -> np.ndarray:

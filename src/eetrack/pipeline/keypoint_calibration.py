@@ -12,13 +12,12 @@ intrinsics) and the keypoints as ``eetrack track`` takes them (given, the sequen
 from __future__ import annotations
 
 import tomllib
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from eetrack.calibration.from_keypoints import KeypointCalibration, calibrate_from_keypoints
-from eetrack.calibration.sync import shared_frames
+from eetrack.calibration.sync import warn_if_short
 from eetrack.geometry.cameras import Camera
 from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import frame_sources
@@ -133,11 +132,9 @@ def calibrate_sequence(sequence: str | Path, out: str | Path,
     cameras = _intrinsics(path, intrinsics)
     found = _keypoints(path, cameras, keypoints, progress)
     result = calibrate_from_keypoints(found, cameras, float(stature_m))
-    shared_s = shared_frames(found) / float(settings.get("fps", 60.0))  # sequence.toml's default
-    if shared_s < MIN_SHARED_S:
-        warnings.warn(f"the person is seen by two cameras or more for {shared_s:.1f} s only; "
-                      "from 4 s walks the worst camera came out up to 5 cm off, from 1.3 s "
-                      "walks up to 25 cm (docs/calibration.md): record at least "
-                      f"{MIN_SHARED_S:g} s of walking around the capture volume", stacklevel=2)
+    warn_if_short(found, float(settings.get("fps", 60.0)), MIN_SHARED_S,  # toml's default fps
+                  "from 4 s walks the worst camera came out up to 5 cm off, from 1.3 s walks "
+                  "up to 25 cm (docs/calibration.md)",
+                  f"record at least {MIN_SHARED_S:g} s of walking around the capture volume")
     write_calibration_toml(out, result.cameras)
     return result

@@ -8,13 +8,12 @@ the offsets (:func:`eetrack.calibration.sync.estimate_offsets`) and writes the o
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from eetrack.calibration.offsets import write_offsets
-from eetrack.calibration.sync import SyncResult, estimate_offsets, shared_frames
+from eetrack.calibration.sync import SyncResult, estimate_offsets, warn_if_short
 from eetrack.io.keypoints import KEYPOINTS_FILE
 from eetrack.io.person_masks import MASKS_FILE
 from eetrack.io.safe_write import check_not_input, check_target
@@ -81,11 +80,8 @@ def sync_sequence(sequence: str | Path, out: str | Path, keypoints: str | Path |
             max_offset = min(round(DEFAULT_MAX_OFFSET_S * seq.fps), seq.n_frames // 3)
         found = sequence_keypoints(seq, keypoints, progress=progress)
         result = estimate_offsets(found, seq.cameras, max_offset, np.random.default_rng(seed))
-        shared_s = shared_frames(found) / seq.fps
-    if shared_s < MIN_SHARED_S:
-        warnings.warn(f"the person is seen by two cameras or more for {shared_s:.1f} s only; "
-                      f"offsets from walks under {MIN_SHARED_S:g} s were off by up to 0.9 frame "
-                      f"(docs/sync.md): record at least {MIN_SHARED_S:g} s of motion",
-                      stacklevel=2)
+        warn_if_short(found, seq.fps, MIN_SHARED_S, f"offsets from walks under "
+                      f"{MIN_SHARED_S:g} s were off by up to 0.9 frame (docs/sync.md)",
+                      f"record at least {MIN_SHARED_S:g} s of motion")
     write_offsets(out, result)
     return result

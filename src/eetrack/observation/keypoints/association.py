@@ -49,8 +49,11 @@ from eetrack.geometry.cameras import Camera
 from eetrack.io.keypoints import Keypoints2D, to_joints15
 from eetrack.observation.keypoints.people import MIN_JOINTS, person_distances, select_person
 from eetrack.observation.keypoints.triangulation import (
+    MAX_ERROR_PX,
     MIN_CONFIDENCE,
     MIN_LABELLED,
+    relabelled,
+    reprojection_errors,
     triangulate_joints,
 )
 
@@ -60,6 +63,9 @@ __all__ = ["AssociationConfig", "PeopleAssociation", "PersonTrack", "associate",
 HIDDEN_OVERLAP = 0.6
 #: frames over which a person's speed is measured, for the prediction of where it is
 VELOCITY_FRAMES = 5
+#: a view whose detection lies farther from a person's triangulated joints (median over its
+#: joints, pixels) is someone else's (:func:`_triangulated`)
+VIEW_ERROR_PX = MAX_ERROR_PX
 #: the joints whose mean places a person (pelvis, hips, shoulders, thorax)
 PLACE = [J["pelvis"], J["l_hip"], J["r_hip"], J["l_shoulder"], J["r_shoulder"], J["thorax"]]
 
@@ -193,23 +199,48 @@ def _behind(cameras: list[Camera], predicted: list[np.ndarray]) -> np.ndarray:
     return hidden
 
 
+def _view_errors(tri, xy, confidence, cameras) -> np.ndarray:
+    """Per view (C,), the median pixel error of its detections against the joints of ``tri``.
+
+    The detections (C, J, 2) with the labels ``tri`` corrected; NaN for a view with none.
+    """
+    xy, confidence = relabelled(xy, confidence, tri.swapped)
+    error, _ = reprojection_errors(tri.points, xy, cameras)
+    labelled = (confidence >= MIN_CONFIDENCE) & np.isfinite(error)
+    return np.array([np.median(e[k]) if k.any() else np.nan
+                     for e, k in zip(error, labelled, strict=True)])
+
+
 def _triangulated(xy, confidence, cameras, views, min_views):
     """Joints (15, 3) of one person from its detection per view (C,), and the views kept.
+
+    A view whose detection lies farther than :data:`VIEW_ERROR_PX` from the joints (median
+    over its joints) is someone else's: the worst such view is dropped and the joints are
+    triangulated again, until none is. (Each joint's triangulation drops the views that
+    disagree on it, so two views of one person and two of another, standing close, would
+    otherwise make one body of both, every view kept.)
 
     Returns ``(None, views)`` with no view kept when fewer than :data:`MIN_JOINTS` joints
     triangulate from ``min_views`` views.
     """
     C = len(cameras)
-    pick = np.maximum(views, 0)
-    taken = views >= 0
-    sel_xy = np.where(taken[:, None, None], xy[np.arange(C), pick], np.nan)
-    sel_conf = np.where(taken[:, None], confidence[np.arange(C), pick], 0.0)
-    tri = triangulate_joints(sel_xy, sel_conf, cameras, MIN_CONFIDENCE, min_views=min_views)
-    known = np.all(np.isfinite(tri.points), axis=-1)
-    kept = np.where(tri.used.sum(axis=1) >= MIN_LABELLED, views, -1)
-    if known.sum() < MIN_JOINTS or (kept >= 0).sum() < min_views:
-        return None, np.full(C, -1)
-    return tri.points, kept
+    views = np.array(views)
+    while True:
+        pick = np.maximum(views, 0)
+        taken = views >= 0
+        sel_xy = np.where(taken[:, None, None], xy[np.arange(C), pick], np.nan)
+        sel_conf = np.where(taken[:, None], confidence[np.arange(C), pick], 0.0)
+        tri = triangulate_joints(sel_xy, sel_conf, cameras, MIN_CONFIDENCE, min_views=min_views)
+        known = np.all(np.isfinite(tri.points), axis=-1)
+        kept = np.where(tri.used.sum(axis=1) >= MIN_LABELLED, views, -1)
+        if known.sum() < MIN_JOINTS or (kept >= 0).sum() < min_views:
+            return None, np.full(C, -1)
+        error = np.where(kept >= 0, _view_errors(tri, sel_xy, sel_conf, cameras), 0.0)
+        worst = int(np.nanargmax(error))
+        if not error[worst] > VIEW_ERROR_PX:
+            return tri.points, kept
+        views = kept.copy()
+        views[worst] = -1
 
 
 class PeopleAssociation:
