@@ -153,7 +153,7 @@ def test_an_imports_keypoints_of_everybody_are_taken_and_blazeposes_one_person_n
     save_keypoints(copy / KEYPOINTS_FILE, one)
     with SequenceFolder.open(copy) as seq, pytest.MonkeyPatch.context() as patch:
         patch.setattr("eetrack.pipeline.people.detect_people",
-                      lambda sequence, progress: keypoints)  # the region detector runs instead
+                      lambda sequence, progress, frames: keypoints)  # the region detector runs
         np.testing.assert_array_equal(people_keypoints(seq, None, False).xy, keypoints.xy)
     saved = np.load(copy / "keypoints2d_people.npz")  # for the next run
     np.testing.assert_array_equal(saved["xy"], keypoints.xy)
@@ -170,3 +170,40 @@ def test_the_people_of_a_shorter_run_are_reported_over_its_frames(scene, tmp_pat
         assert 0 <= person["first_frame"] <= person["last_frame"] <= 7
         assert person["detected_frames"] <= 8
     assert report["sequence"] == str(path.absolute())
+
+
+def test_the_people_detector_runs_on_the_frames_asked_for_and_keeps_them(scene, tmp_path):
+    import shutil
+
+    from eetrack.io.keypoints import detected_frames
+    from eetrack.io.sequence import SequenceFolder
+    from eetrack.pipeline.people import people_keypoints
+
+    path, _, _, keypoints = scene
+    copy = shutil.copytree(path, tmp_path / "seq")
+    asked = []
+
+    def detector(sequence, progress, frames):  # the built-in detector, of those frames only
+        asked.append(frames)
+        outside = np.ones(keypoints.n_frames, dtype=bool)
+        outside[frames.start:frames.stop] = False
+        xy = np.where(outside[:, None, None, None, None], np.nan, keypoints.xy)
+        confidence = np.where(outside[:, None, None, None], 0.0, keypoints.confidence)
+        return Keypoints2D(xy, confidence, keypoints.layout, keypoints.names,
+                           keypoints.camera_names, "mediapipe-regions")
+
+    saved = copy / "keypoints2d_people.npz"
+    with SequenceFolder.open(copy) as seq, pytest.MonkeyPatch.context() as patch:
+        patch.setattr("eetrack.pipeline.people.detect_people", detector)
+        first = people_keypoints(seq, None, False, range(2, 6))
+        assert asked == [range(2, 6)]
+        assert detected_frames(saved).tolist() == [2 <= t < 6 for t in range(FRAMES)]
+        np.testing.assert_array_equal(first.xy[2:6], keypoints.xy[2:6])
+        people_keypoints(seq, None, False, range(3, 5))  # covered: read back, not detected
+        assert asked == [range(2, 6)]
+        later = people_keypoints(seq, None, False, range(8, 10))  # both runs' frames, one pass
+        assert asked == [range(2, 6), range(2, 10)]
+        assert detected_frames(saved).tolist() == [2 <= t < 10 for t in range(FRAMES)]
+        np.testing.assert_array_equal(later.xy[2:10], keypoints.xy[2:10])
+        people_keypoints(seq, None, False)  # every frame
+        assert asked[-1] == range(FRAMES) and detected_frames(saved).all()

@@ -54,7 +54,7 @@ from eetrack.inference.run_state import TrackResult
 from eetrack.inference.start import first_rooted
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.calibration import calibration_digest
-from eetrack.io.keypoints import Keypoints2D, load_keypoints, save_keypoints
+from eetrack.io.keypoints import Keypoints2D, detected_frames, load_keypoints, save_keypoints
 from eetrack.observation.keypoints.association import (
     PeopleAssociation,
     PersonTrack,
@@ -112,23 +112,38 @@ class PeopleResult:
         return out
 
 
-def people_keypoints(sequence, given: Keypoints2D | None, progress: bool) -> Keypoints2D:
-    """The detections of several people (step 1 of the module docstring), at image scale."""
+def people_keypoints(sequence, given: Keypoints2D | None, progress: bool,
+                     selected: range | None = None) -> Keypoints2D:
+    """The detections of several people (step 1 of the module docstring), at image scale.
+
+    The built-in detector runs on the frames ``selected`` (default all) and saves what it found
+    for the next run with the frames it covers (:func:`eetrack.io.keypoints.detected_frames`);
+    a later run of frames it does not cover detects them again, from the first frame either
+    run needs to the last (the association runs in step with the detection, frame after frame).
+    """
     if given is not None:
         return given
     path = sequence.path / PEOPLE_KEYPOINTS_FILE
-    if path.exists():
+    wanted = range(sequence.n_frames) if selected is None else range(selected.start,
+                                                                       selected.stop)
+    covered = detected_frames(path) if path.exists() else None
+    if covered is not None and covered[wanted.start:wanted.stop].all():
         return sequence.fitting_keypoints(load_keypoints(path), path)
     own = sequence.keypoints  # an import's OpenPose JSON holds everybody; BlazePose's one person
     if own is not None and own.detector != "mediapipe":
         return own
+    if covered is not None and covered.size == sequence.n_frames and covered.any():
+        before = np.flatnonzero(covered)  # one pass over both runs' frames
+        wanted = range(min(wanted.start, before[0]), max(wanted.stop, before[-1] + 1))
     try:
-        found = detect_people(sequence, progress=progress)
+        found = detect_people(sequence, progress=progress, frames=wanted)
     except DetectorUnavailable as err:
         raise ValueError(f"{sequence.path}: --people all needs 2D keypoints of every person and "
                          f"{err}; or give --keypoints (OpenPose/Pose2Sim JSON)") from None
+    detected = np.zeros(sequence.n_frames, dtype=bool)
+    detected[wanted.start:wanted.stop] = True
     try:
-        save_keypoints(path, found)
+        save_keypoints(path, found, None if detected.all() else detected)
     except OSError as err:
         print(f"{path}: cannot be saved ({err.strerror or err}); the detections serve this "
               "run only", file=sys.stderr)
@@ -175,7 +190,7 @@ def track_people(sequence, config: TrackConfig, selected: range,
         ``--init groundtruth``, no detector and no keypoints given, or nobody found.
     """
     person_config = _person_config(config)
-    keypoints = people_keypoints(sequence, given, progress)
+    keypoints = people_keypoints(sequence, given, progress, selected)
     association = associate(keypoints, sequence.cameras)
     if not association.people:
         config_views = association.config

@@ -270,7 +270,8 @@ def _detect_view(detector, image, camera, predicted, max_new: int, followers, lo
 
 
 def detect_people(sequence: SequenceFolder, config: AssociationConfig | None = None,
-                  max_new: int = 4, progress: bool = False) -> Keypoints2D:
+                  max_new: int = 4, progress: bool = False,
+                  frames: range | None = None) -> Keypoints2D:
     """BlazePose keypoints of every person of every frame and camera (see the module docstring).
 
     Parameters
@@ -281,12 +282,15 @@ def detect_people(sequence: SequenceFolder, config: AssociationConfig | None = N
     max_new : int
         Searches for people outside the tracked regions per image and frame.
     progress : bool
+    frames : range, optional
+        The frames to detect, in order (default all); none is detected in the others.
 
     Returns
     -------
     Keypoints2D
         Layout ``blazepose_33``, detector ``"mediapipe-regions"``, recorded-resolution pixels,
-        ``xy`` of shape (T, C, M, 33, 2) with M the most people found in one image.
+        ``xy`` of shape (T, C, M, 33, 2) with M the most people found in one image (absent
+        outside ``frames``).
 
     Raises
     ------
@@ -296,10 +300,11 @@ def detect_people(sequence: SequenceFolder, config: AssociationConfig | None = N
     cameras = sequence.cameras
     T, C, K = sequence.n_frames, len(cameras), len(LAYOUTS[LAYOUT])
     association = PeopleAssociation(cameras, config)
-    frames_xy, frames_conf = [], []
+    found_frames = {}  # t -> (xy (C, M, K, 2), confidence (C, M, K))
     follow = _Followers()
     with BlazePoseDetector(static=True) as detector:
-        for t in tqdm(range(T), disable=not progress, desc="detecting people", unit="frame"):
+        for t in tqdm(range(T) if frames is None else frames, disable=not progress,
+                      desc="detecting people", unit="frame"):
             people = association.looked_for
             follow.keep(people)
             predicted = [p.predicted(t) for p in people]
@@ -320,12 +325,11 @@ def detect_people(sequence: SequenceFolder, config: AssociationConfig | None = N
                                 "mediapipe-regions")
             j_xy, j_conf = to_joints15(frame)
             association.step(t, j_xy[0], j_conf[0])
-            frames_xy.append(xy[0])
-            frames_conf.append(conf[0])
+            found_frames[t] = xy[0], conf[0]
     follow.close()
-    M = max([f.shape[1] for f in frames_xy] + [0])
+    M = max([f[0].shape[1] for f in found_frames.values()] + [0])
     xy, conf = np.full((T, C, M, K, 2), np.nan), np.zeros((T, C, M, K))
-    for t, (a, b) in enumerate(zip(frames_xy, frames_conf, strict=True)):
+    for t, (a, b) in found_frames.items():
         xy[t, :, :a.shape[1]], conf[t, :, :b.shape[1]] = a, b
     found = Keypoints2D(xy, conf, LAYOUT, LAYOUTS[LAYOUT], sequence.camera_names,
                         "mediapipe-regions")
