@@ -199,10 +199,7 @@ def test_a_detection_of_some_frames_says_which(tmp_path):
     part = save_keypoints(tmp_path / "part.npz", kp, detected=[True, False, True])
     assert detected_frames(part).tolist() == [True, False, True]
     np.testing.assert_array_equal(load_keypoints(part).xy, kp.xy)  # read as any other file
-    with pytest.raises(ValueError, match=r"detected must have shape \(3,\)"):
-        save_keypoints(tmp_path / "bad.npz", kp, detected=[True, False])
-    np.savez(tmp_path / "short.npz", xy=kp.xy, confidence=kp.confidence,
-             detected=np.ones(2, dtype=bool))
+    save_keypoints(tmp_path / "short.npz", kp, detected=[True, False])
     with pytest.raises(KeypointError, match="'detected' must be 3 booleans"):
         detected_frames(tmp_path / "short.npz")
     with pytest.raises(KeypointError, match="no such keypoint file"):

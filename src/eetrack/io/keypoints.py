@@ -307,9 +307,6 @@ def save_keypoints(path, keypoints: Keypoints2D, detected=None) -> Path:
     path = Path(path)
     metadata = {key: getattr(keypoints, key) for key in _METADATA_KEYS}
     covered = {} if detected is None else {"detected": np.asarray(detected, dtype=bool)}
-    if detected is not None and covered["detected"].shape != (keypoints.n_frames,):
-        raise ValueError(f"detected must have shape ({keypoints.n_frames},), "
-                         f"got {covered['detected'].shape}")
     with atomic_path(path) as temporary, open(temporary, "wb") as f:
         np.savez(f, xy=keypoints.xy, confidence=keypoints.confidence,
                  metadata=np.array(json.dumps(metadata)), **covered)
@@ -317,33 +314,14 @@ def save_keypoints(path, keypoints: Keypoints2D, detected=None) -> Path:
 
 
 def detected_frames(path) -> np.ndarray:
-    """The frames of a ``keypoints2d.npz`` that its detector looked at.
+    """The frames (T,) bool of a file of :func:`save_keypoints` that its detector looked at.
 
-    Parameters
-    ----------
-    path : str or Path
-
-    Returns
-    -------
-    ndarray of shape (T,), bool
-        From the file's ``detected`` array; every frame for a file without one (a detection of
-        every frame, an import).
-
-    Raises
-    ------
-    KeypointError
-        As :func:`load_keypoints`, and for a ``detected`` array of another length.
+    All for a file without ``detected`` (a detection of every frame, an import). Raises
+    :class:`KeypointError` as :func:`load_keypoints` does, and for a ``detected`` of another
+    length than ``xy``'s frames.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise KeypointError(f"{path}: no such keypoint file")
-    arrays = read_arrays(path, KeypointError)
-    if "xy" not in arrays:
-        raise KeypointError(f"{path}: missing array(s) ['xy'] (found {sorted(arrays)})")
-    n_frames = arrays["xy"].shape[0]
-    if "detected" not in arrays:
-        return np.ones(n_frames, dtype=bool)
-    detected = arrays["detected"]
+    n_frames = load_keypoints(path).n_frames  # refused as a run would refuse it
+    detected = read_arrays(path, KeypointError).get("detected", np.ones(n_frames, dtype=bool))
     if detected.shape != (n_frames,) or detected.dtype != bool:
         raise KeypointError(f"{path}: 'detected' must be {n_frames} booleans, got "
                             f"{detected.dtype} of shape {detected.shape}")
