@@ -9,6 +9,8 @@ from eetrack.config.configfile import to_dict
 from eetrack.inference import tracker
 from eetrack.inference.checkpoint import Checkpoint, CheckpointError, run_fingerprint
 from eetrack.inference.tracker import TrackConfig, track
+from eetrack.io.keypoint_layouts import LAYOUTS
+from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, save_keypoints
 from eetrack.io.sequence import SequenceFolder
 
 
@@ -269,3 +271,31 @@ def test_resume_says_whether_a_checkpoint_was_found(small_sequence, tmp_path, ca
             "--particles", "50", "--layers", "2", "--no-figures", "--resume"]
     assert main(args) == 0
     assert "--resume: no checkpoint of an interrupted run" in capsys.readouterr().err
+
+
+def test_the_sequences_keypoints_count_over_the_frames_a_run_reads(tmp_path):
+    # another run's detection of other frames into keypoints2d.npz must not make an
+    # interrupted run's checkpoint unusable; a change of the run's own frames must
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0, 100, (10, 2, 1, 17, 2))
+    xy[5:] = np.nan
+    confidence = np.where(np.isfinite(xy[..., 0]), 0.9, 0.0)
+    names = LAYOUTS["coco_17"]
+
+    def save(xy, confidence, detected):
+        save_keypoints(tmp_path / KEYPOINTS_FILE, Keypoints2D(
+            xy, confidence, "coco_17", names, ("a", "b"), "mediapipe"), detected)
+        return run_fingerprint({"seed": 1}, tmp_path, range(1, 4), keypoint_frames=range(0, 5))
+
+    before = save(xy, confidence, np.arange(10) < 5)
+    more = xy.copy()
+    more[5:] = rng.uniform(0, 100, more[5:].shape)  # frames 5-9 detected by another run
+    more_confidence = confidence.copy()
+    more_confidence[5:] = 0.8
+    assert save(more, more_confidence, None) == before
+    changed = more.copy()
+    changed[2, 0, 0, 3] += 1.0  # one of the run's own keypoints
+    assert save(changed, more_confidence, None)["sequence_keypoints"] != (
+        before["sequence_keypoints"])
+    whole = run_fingerprint({"seed": 1}, tmp_path, range(1, 4))  # without frames: every byte
+    assert whole["sequence_keypoints"] != before["sequence_keypoints"]

@@ -102,7 +102,14 @@ def test_a_person_seen_by_one_camera_is_not_started_and_the_report_says_so(scene
                           keypoints=save_keypoints(tmp_path / "k.npz", only_one), people="all",
                           figures=False, progress=False)
     assert len(report["people"]) == 1 and report["scores"][0]["truth_id"] == 0
-    assert any("seen by one camera only" in note for note in report["notes"])
+    said = [note for note in report["notes"] if "seen by one camera only" in note]
+    assert len(said) == 1
+    seen_alone = int(said[0].split(" frames")[0].removeprefix("in "))
+    part = run_sequence(path, CONFIG, tmp_path / "part", frames=lambda n: range(2, 6),
+                        keypoints=tmp_path / "k.npz", people="all", figures=False,
+                        progress=False)
+    counted = [note for note in part["notes"] if "seen by one camera only" in note]
+    assert seen_alone > 4 and counted and counted[0].startswith("in 4 frames")  # the run's only
 
 
 def test_nobody_is_one_line_and_one_person_is_one_person(scene, tmp_path, capsys):

@@ -20,9 +20,18 @@ from eetrack.cli import main
 from eetrack.inference import tracker
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, _model_masks
-from eetrack.io.keypoints import KEYPOINTS_FILE, detected_frames, load_keypoints
+from eetrack.io.keypoint_layouts import LAYOUTS
+from eetrack.io.keypoints import (
+    KEYPOINTS_FILE,
+    Keypoints2D,
+    detected_frames,
+    load_keypoints,
+    save_keypoints,
+)
 from eetrack.io.person_masks import MASKS_FILE, MaskError, PersonMasks, save_masks
+from eetrack.io.safe_write import WriteError
 from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
+from eetrack.observation.keypoints.detectors import detect_and_save
 from eetrack.pipeline import run
 from eetrack.pipeline.run import run_sequence
 
@@ -97,36 +106,68 @@ def test_batch_of_raw_sequences_detects_and_gives_the_joints_of_track(
 
 
 def test_frames_limit_the_detection_and_a_later_run_detects_only_what_it_adds(
-        mediapipe, small_sequence, quick, tmp_path, capsys):
+        mediapipe, small_sequence, quick, tmp_path, capsys, monkeypatch):
     # a run of a few frames of a long recording must not wait for the whole recording's
     # detection; what it detected is kept, and marked as what it is
+    monkeypatch.setattr("eetrack.observation.keypoints.detectors.DETECTION_BLOCK", 4)
     seq = raw_copy(small_sequence, tmp_path / "raw")
     args = ["--config", str(quick), "--seed", "3", "--no-figures"]
     assert main(["track", str(seq), "--out", str(tmp_path / "a"), "--frames", "2:6", *args]) == 0
-    assert "of frames 2:6 saved" in capsys.readouterr().err
+    assert "of frames 0:8 saved" in capsys.readouterr().err  # the blocks 0:4 and 4:8
     covered = detected_frames(seq / KEYPOINTS_FILE)
-    assert covered.tolist() == [2 <= t < 6 for t in range(24)]
+    assert covered.tolist() == [t < 8 for t in range(24)]
     first = load_keypoints(seq / KEYPOINTS_FILE)
     assert (first.confidence[~covered] == 0).all() and (first.confidence[covered] > 0).any()
     with SequenceFolder.open(seq) as opened:
         assert not opened.person_masks.present[~covered].any()
     assert json.loads((tmp_path / "a" / "report.json").read_text())["status"] == "complete"
 
-    assert main(["track", str(seq), "--out", str(tmp_path / "b"), "--frames", "4:9", *args]) == 0
-    assert "of frames 6:9 saved" in capsys.readouterr().err  # 4 and 5 were there
+    assert main(["track", str(seq), "--out", str(tmp_path / "b"), "--frames", "6:9", *args]) == 0
+    assert "of frames 8:12 saved" in capsys.readouterr().err  # 4:8 was there
     again = load_keypoints(seq / KEYPOINTS_FILE)
-    assert detected_frames(seq / KEYPOINTS_FILE).tolist() == [2 <= t < 9 for t in range(24)]
-    np.testing.assert_array_equal(again.xy[2:6], first.xy[2:6])  # kept, not detected again
+    assert detected_frames(seq / KEYPOINTS_FILE).tolist() == [t < 12 for t in range(24)]
+    np.testing.assert_array_equal(again.xy[:8], first.xy[:8])  # kept, not detected again
 
-    assert main(["track", str(seq), "--out", str(tmp_path / "c"), "--frames", "3:8", *args]) == 0
+    assert main(["track", str(seq), "--out", str(tmp_path / "c"), "--frames", "3:10", *args]) == 0
     assert "saved" not in capsys.readouterr().err  # every frame was there
     np.testing.assert_array_equal(load_keypoints(seq / KEYPOINTS_FILE).xy, again.xy, strict=True)
+
+    # the same keypoints, to the bit, as one detection of those frames: a frame's keypoints do
+    # not depend on which runs detected it
+    once = raw_copy(small_sequence, tmp_path / "once")
+    with SequenceFolder.open(once) as opened:
+        detect_and_save(opened, progress=False, frames=range(0, 12))
+    np.testing.assert_array_equal(load_keypoints(once / KEYPOINTS_FILE).xy[:12], again.xy[:12])
 
     with SequenceFolder.open(seq) as opened:  # a command of every frame completes the file
         whole = run.sequence_keypoints(opened, progress=False)
     assert detected_frames(seq / KEYPOINTS_FILE).all() and whole.n_frames == 24
     assert (whole.confidence.max(axis=(1, 2, 3)) > 0).mean() > 0.9
-    np.testing.assert_array_equal(whole.xy[2:9], again.xy[2:9])
+    np.testing.assert_array_equal(whole.xy[:12], again.xy[:12])
+
+
+def test_keypoints_of_other_frames_given_to_a_command_are_refused(small_sequence, tmp_path,
+                                                                   capsys):
+    # a track --frames run's keypoints2d.npz holds nothing outside its frames: given with
+    # --keypoints to a run of other frames, it would pass for frames where nobody was seen
+    with SequenceFolder.open(small_sequence) as seq:
+        names = seq.camera_names
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 200, (24, len(names), 1, 33, 2))
+    detected = np.arange(24) >= 12
+    xy[~detected] = np.nan
+    partial = tmp_path / "kp.npz"
+    save_keypoints(partial, Keypoints2D(xy, np.where(np.isfinite(xy[..., 0]), 0.9, 0.0),
+                                        "blazepose_33", LAYOUTS["blazepose_33"], names,
+                                        "mediapipe"), detected)
+    assert main(["track", str(small_sequence), "--out", str(tmp_path / "out"), "--keypoints",
+                 str(partial), "--frames", "0:5"]) == 2
+    err = capsys.readouterr().err
+    assert "a detection of 12 of its 24 frames only" in err and "frames 0:5 are needed" in err
+    assert not (tmp_path / "out").exists()
+    assert main(["sync", str(small_sequence), "--out", str(tmp_path / "o.toml"), "--keypoints",
+                 str(partial)]) == 2
+    assert "frames 0:24 are needed" in capsys.readouterr().err
 
 
 def test_the_frames_a_run_reads_with_time_offsets_are_the_cameras_own(small_sequence):
@@ -195,7 +236,7 @@ def test_a_video_where_nobody_is_detected_is_one_line_and_writes_nothing(
     assert main(["track", str(seq), "--out", str(tmp_path / "out"), *RUN]) == 2
     err = capsys.readouterr().err
     lines = [line for line in err.split("\n") if "error:" in line]  # beside the progress bars
-    assert len(lines) == 1 and "found nobody in any of frames 0:5" in lines[0]
+    assert len(lines) == 1 and "found nobody in any of the 24 frames" in lines[0]  # its block
     assert lines[0].startswith("eetrack track: error: ") and str(seq) in lines[0]
     assert "Traceback" not in err
     assert not (tmp_path / "out").exists() and not (seq / KEYPOINTS_FILE).exists()
@@ -215,12 +256,16 @@ def test_a_camera_that_never_sees_anybody_is_named_and_the_run_goes_on(
     assert (tmp_path / "out" / "joints.npz").is_file()
 
 
+@pytest.mark.parametrize("refusal", [
+    PermissionError(13, "Permission denied"),  # the file system's
+    WriteError("the folder is not writable"),  # eetrack's own check, before writing
+])
 def test_a_read_only_sequence_keeps_its_detections_for_the_run(
-        mediapipe, small_sequence, quick, tmp_path, monkeypatch):
+        mediapipe, small_sequence, quick, tmp_path, monkeypatch, refusal):
     seq = raw_copy(small_sequence, tmp_path / "read_only")
 
     def refuse(path, *args):
-        raise PermissionError(13, "Permission denied", str(path))
+        raise refusal
 
     monkeypatch.setattr("eetrack.observation.keypoints.detectors.save_masks", refuse)
     config = TrackConfig(particles=60, layers=2, seed=3)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eetrack.io.keypoints import KEYPOINTS_FILE
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.safe_write import WriteError, atomic_path, check_target
 
@@ -45,7 +46,7 @@ PARTS = {"configuration": "the configuration", "frames": "the frames",
          "frame_files": "the images or videos", "keypoints": "--keypoints"}
 #: the sequence folder's files hashed whole, by fingerprint part
 HASHED = {"calibration": "calibration.toml", "settings": "sequence.toml",
-          "groundtruth": "groundtruth.npz", "sequence_keypoints": "keypoints2d.npz"}
+          "groundtruth": "groundtruth.npz"}
 
 
 class CheckpointError(ValueError):
@@ -80,7 +81,26 @@ def _frame_files(sequence: Path) -> str:
     return _digest(entries)
 
 
-def run_fingerprint(configuration: dict, sequence: Path, frames, keypoints=None) -> dict:
+def _keypoints_digest(path: Path, frames: range | None) -> str | None:
+    """A ``keypoints2d.npz``'s digest: its bytes', or with ``frames`` its arrays' over them.
+
+    What a later detection of other frames adds to the file leaves the digest unchanged.
+    """
+    if frames is None or not path.is_file():
+        return _file_digest(path)
+    try:
+        arrays = read_arrays(path, ValueError)
+    except ValueError:
+        return _file_digest(path)
+    h = hashlib.sha256()
+    for key in sorted(set(arrays) - {"detected"}):  # the run's frames are detected before it
+        part = arrays[key] if arrays[key].ndim == 0 else arrays[key][frames.start:frames.stop]
+        h.update(key.encode() + str(part.dtype).encode() + np.ascontiguousarray(part).tobytes())
+    return h.hexdigest()
+
+
+def run_fingerprint(configuration: dict, sequence: Path, frames, keypoints=None,
+                    keypoint_frames: range | None = None) -> dict:
     """What defines a run, part by part (:data:`PARTS`): digests of its settings and inputs.
 
     Parameters
@@ -92,6 +112,9 @@ def run_fingerprint(configuration: dict, sequence: Path, frames, keypoints=None)
     frames : iterable of int
     keypoints : str or Path, optional
         The ``--keypoints`` file or OpenPose folder.
+    keypoint_frames : range, optional
+        The frames of the sequence's ``keypoints2d.npz`` the run reads: only those count
+        (another run may detect other frames into it); default the whole file.
 
     Returns
     -------
@@ -103,6 +126,7 @@ def run_fingerprint(configuration: dict, sequence: Path, frames, keypoints=None)
              "frame_files": _frame_files(sequence),
              "keypoints": None if keypoints is None else _file_digest(Path(keypoints))}
     parts.update({part: _file_digest(sequence / name) for part, name in HASHED.items()})
+    parts["sequence_keypoints"] = _keypoints_digest(sequence / KEYPOINTS_FILE, keypoint_frames)
     return parts
 
 
@@ -226,7 +250,8 @@ class Checkpoint:
 
 
 def checkpoint_beside(out: Path, configuration: dict, sequence: Path, frames,
-                      resume: bool = False, every: int = 25, keypoints=None) -> Checkpoint:
+                      resume: bool = False, every: int = 25, keypoints=None,
+                      keypoint_frames: range | None = None) -> Checkpoint:
     """The checkpoint of a run whose output folder will be ``out``: ``.<out name>.checkpoint``.
 
     It lives beside the folder (which is written only at the end) and is removed once the
@@ -243,6 +268,8 @@ def checkpoint_beside(out: Path, configuration: dict, sequence: Path, frames,
     every : int
     keypoints : str or Path, optional
         The ``--keypoints`` of the run (part of its fingerprint).
+    keypoint_frames : range, optional
+        As in :func:`run_fingerprint`.
 
     Raises
     ------
@@ -257,5 +284,5 @@ def checkpoint_beside(out: Path, configuration: dict, sequence: Path, frames,
         raise CheckpointError(f"the checkpoint {err}") from None
     if not resume and os.path.lexists(path) and not path.is_file():
         raise CheckpointError(f"{path}: not a checkpoint file; remove it")
-    return Checkpoint(path, run_fingerprint(configuration, sequence, frames, keypoints), every,
-                      resume)
+    return Checkpoint(path, run_fingerprint(configuration, sequence, frames, keypoints,
+                                            keypoint_frames), every, resume)

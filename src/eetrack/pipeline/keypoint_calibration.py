@@ -30,6 +30,7 @@ from eetrack.io.keypoints import (
 from eetrack.io.safe_write import check_not_input, check_target
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
+from eetrack.pipeline.run import check_detected
 
 __all__ = ["MIN_SHARED_S", "calibrate_sequence"]
 
@@ -72,6 +73,7 @@ def _keypoints(path: Path, cameras: list[Camera], keypoints, progress: bool):
     names = [c.name for c in cameras]
     # a detection of some frames (a track --frames run's) is completed below
     partial = keypoints is None and given.is_file() and not detected_frames(given).all()
+    check_detected(keypoints, range(sources[0].n_frames))
     if (keypoints is not None or given.exists()) and not partial:
         found = (read_openpose_folder(given, names) if given.is_dir()
                  else load_keypoints(given))

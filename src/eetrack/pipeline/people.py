@@ -55,6 +55,7 @@ from eetrack.inference.start import first_rooted
 from eetrack.inference.tracker import TrackConfig, track
 from eetrack.io.calibration import calibration_digest
 from eetrack.io.keypoints import Keypoints2D, detected_frames, load_keypoints, save_keypoints
+from eetrack.io.safe_write import WriteError
 from eetrack.observation.keypoints.association import (
     PeopleAssociation,
     PersonTrack,
@@ -144,9 +145,9 @@ def people_keypoints(sequence, given: Keypoints2D | None, progress: bool,
     detected[wanted.start:wanted.stop] = True
     try:
         save_keypoints(path, found, None if detected.all() else detected)
-    except OSError as err:
-        print(f"{path}: cannot be saved ({err.strerror or err}); the detections serve this "
-              "run only", file=sys.stderr)
+    except (OSError, WriteError) as err:
+        print(f"{path}: cannot be saved ({getattr(err, 'strerror', None) or err}); the "
+              "detections serve this run only", file=sys.stderr)
     return sequence.at_image_scale(found)
 
 
@@ -210,8 +211,9 @@ def track_people(sequence, config: TrackConfig, selected: range,
     for person in association.pending:
         notes.append(f"someone was seen from frame {person.first_frame} on, in fewer than "
                      f"{association.config.confirm_frames} frames before the end: not tracked")
-    if association.unexplained:
-        notes.append(f"in {len(association.unexplained)} frames a detection was explained by "
+    unexplained = [t for t in association.unexplained if t in selected]  # the run's frames
+    if unexplained:
+        notes.append(f"in {len(unexplained)} frames a detection was explained by "
                      f"no person (found in {association.config.start_views} views, followed in "
                      "two): someone seen by one camera only, a person's detection where a nearer "
                      "one hides it, or a false detection; not tracked")

@@ -38,6 +38,7 @@ from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.keypoints import (
     KEYPOINTS_FILE,
+    KeypointError,
     Keypoints2D,
     detected_frames,
     load_keypoints,
@@ -58,8 +59,8 @@ from eetrack.reporting.outputs import (
     write_outputs,
 )
 
-__all__ = ["check_not_in_frames", "covered_selection", "given_keypoints", "needs_detection",
-           "own_frames", "run_sequence", "sequence_keypoints"]
+__all__ = ["check_detected", "check_not_in_frames", "covered_selection", "given_keypoints",
+           "needs_detection", "own_frames", "run_sequence", "sequence_keypoints"]
 
 
 def own_frames(sequence: SequenceFolder, selected: range) -> range:
@@ -105,6 +106,29 @@ def needs_detection(sequence: SequenceFolder, config: TrackConfig, selected: ran
     return config.init == "auto" or (config.init == "default" and no_truth)
 
 
+def check_detected(path: str | Path | None, frames: range) -> None:
+    """Refuse a ``--keypoints`` file that a detection of other frames wrote.
+
+    A ``keypoints2d.npz`` of a run of some frames (:func:`eetrack.io.keypoints.detected_frames`)
+    holds nothing in the others: a command that reads ``frames`` would take them for frames
+    where nobody was seen.
+
+    Raises
+    ------
+    KeypointError
+        Naming the file, the frames it covers and those needed.
+    """
+    if path is None or Path(path).is_dir():
+        return
+    covered = detected_frames(path)
+    if not covered[frames.start:frames.stop].all():
+        raise KeypointError(
+            f"{path}: a detection of {int(covered.sum())} of its {covered.size} frames only (its "
+            f"'detected' array: a track --frames run's); frames {frames.start}:{frames.stop} are "
+            "needed: give keypoints of those frames (eetrack detect SEQ --out FILE detects "
+            "every frame)")
+
+
 def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoints2D | None:
     """Keypoints given for a run: a ``keypoints2d.npz`` or an OpenPose JSON folder, or None.
 
@@ -126,6 +150,7 @@ def sequence_keypoints(sequence: SequenceFolder, path: str | Path | None = None,
     the sequence folder for the next command; a ``keypoints2d.npz`` of some frames only (a
     ``track --frames`` run's) is completed first.
     """
+    check_detected(path, range(sequence.n_frames))
     given = given_keypoints(path, sequence)
     if given is None and not _detected_before(sequence, range(sequence.n_frames)):
         return detect_and_save(sequence, progress=progress)
@@ -281,6 +306,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
             selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
             if seq.time_offsets:
                 selected = covered_selection(selected, seq)
+            check_detected(keypoints, own_frames(seq, selected))
             given = given_keypoints(keypoints, seq)
             if people == "all":
                 return write_outputs(out, seq, config, track_people(
@@ -291,7 +317,8 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
             fingerprint = to_dict(config) | ({"time_offsets": seq.time_offsets}
                                              if seq.time_offsets else {})
             saving = checkpoint_beside(out, fingerprint, seq.path, selected, resume,
-                                       keypoints=keypoints)
+                                       keypoints=keypoints,
+                                       keypoint_frames=own_frames(seq, selected))
             _say_resume(saving, progress)
             result = _tracked(seq, config, selected, given, saving, progress)
             report = write_outputs(out, seq, config, result, figures=figures)

@@ -73,10 +73,11 @@ from eetrack.io.person_masks import (
     mask_size_for,
     save_masks,
 )
+from eetrack.io.safe_write import WriteError
 from eetrack.io.sequence import SequenceFolder
 
-__all__ = ["DETECTORS", "INSTALL_HINT", "BlazePoseDetector", "Detections", "DetectorUnavailable",
-           "NobodyDetected", "detect_and_save", "detect_sequence"]
+__all__ = ["DETECTION_BLOCK", "DETECTORS", "INSTALL_HINT", "BlazePoseDetector", "Detections",
+           "DetectorUnavailable", "NobodyDetected", "detect_and_save", "detect_sequence"]
 
 #: The detectors :func:`detect_sequence` can run.
 DETECTORS = ("mediapipe",)
@@ -89,6 +90,11 @@ LAYOUT = "blazepose_33"
 QUIET_FRAMES = 2
 #: Segmentation values at or above this are the person.
 MASK_THRESHOLD = 0.5
+#: Frames of a detection block: the frames from each multiple of it are detected by a detector
+#: of their own from the block's first frame, whatever a command asks for, so that a frame's
+#: keypoints never depend on which frames were detected before (BlazePose smooths over the
+#: frames of a video); ``track --frames`` detects the blocks that hold its frames.
+DETECTION_BLOCK = 100
 #: Cores one MediaPipe pose graph keeps busy (its own threads): 4 cameras x 100 frames of the
 #: real trial took 13.0 s of wall and 18.8 s of CPU in one process on 2 cores, and 15.6 s in two
 #: worker processes (:func:`detect_sequence` timed with ``processes`` 1 and 2;
@@ -331,7 +337,8 @@ def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress:
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Camera ``c``'s keypoints (T, 33, 2), confidences (T, 33), masks, presence (T,).
 
-    Of ``frames`` (default every frame), in order; none (NaN, 0, no mask) in the others.
+    Of ``frames`` (default every frame), in order; none (NaN, 0, no mask) in the others. Every
+    :data:`DETECTION_BLOCK` frames (at 0, 100, 200, ...) a fresh detector starts.
 
     The masks are on the first camera's grid (:func:`mask_size_for`), packed along their rows
     as :class:`PersonMasks` keeps them: (T, h, ceil(w / 8)) uint8, an eighth of the memory of
@@ -345,9 +352,14 @@ def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress:
     size = mask_size_for(sequence.cameras[c].size)
     bits = np.zeros((n_frames, h, (w + 7) // 8), dtype=np.uint8)
     present = np.zeros(n_frames, dtype=bool)
-    with BlazePoseDetector(scale) as blazepose:
+    blazepose = None
+    try:
         for t in tqdm(range(n_frames) if frames is None else frames, disable=not progress,
                       desc=f"detecting ({sequence.camera_names[c]})", unit="frame"):
+            if blazepose is None or t % DETECTION_BLOCK == 0:  # a block's own detector
+                if blazepose is not None:
+                    blazepose.close()
+                blazepose = BlazePoseDetector(scale)
             xy[t], confidence[t] = blazepose.detect(sequence.image(t, c))
             if blazepose.mask is not None:
                 # cameras of other sizes: their masks resized to the first camera's grid
@@ -357,6 +369,9 @@ def _camera_detections(sequence: SequenceFolder, c: int, scale: float, progress:
                 present[t] = True
             if done is not None:
                 done.put(1)
+    finally:
+        if blazepose is not None:
+            blazepose.close()
     return xy, confidence, bits, present
 
 
@@ -471,12 +486,12 @@ def _merged(old: Detections, new: Detections, frames: range) -> Detections:
 
 def _to_detect(sequence: SequenceFolder, frames: range | None,
                earlier: tuple[Detections, np.ndarray] | None) -> list[range]:
-    """The runs of consecutive frames to detect: ``frames`` (default all) less earlier ones."""
+    """The runs of whole blocks to detect: those holding ``frames`` less the detected ones."""
     frames = range(sequence.n_frames) if frames is None else frames
-    if earlier is None:
-        return [frames]
+    first = frames.start // DETECTION_BLOCK * DETECTION_BLOCK
+    last = min(sequence.n_frames, -(-frames.stop // DETECTION_BLOCK) * DETECTION_BLOCK)
     missing = np.zeros(sequence.n_frames + 2, dtype=bool)
-    missing[frames.start + 1:frames.stop + 1] = ~earlier[1][frames.start:frames.stop]
+    missing[first + 1:last + 1] = True if earlier is None else ~earlier[1][first:last]
     edges = np.flatnonzero(np.diff(missing.astype(np.int8)))  # starts and stops, alternating
     return [range(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
@@ -491,9 +506,11 @@ def detect_and_save(sequence: SequenceFolder, progress: bool = True,
     ``progress``, a line on the standard error says where they were saved. A sequence folder
     that cannot be written keeps the masks in memory for this run (a warning says so).
 
-    With ``frames`` (consecutive, step 1) only those frames are detected: the files then say
-    which frames they cover (:func:`eetrack.io.keypoints.detected_frames`), and a later call
-    detects only the frames it asks for that an earlier one did not, and saves both.
+    With ``frames`` (consecutive, step 1) only the :data:`DETECTION_BLOCK` blocks that hold
+    them are detected: the files then say which frames they cover
+    (:func:`eetrack.io.keypoints.detected_frames`), and a later call detects only the blocks it
+    needs that an earlier one did not, and saves both. A frame's keypoints are the same bits
+    whichever calls detected it.
 
     Raises
     ------
@@ -524,8 +541,9 @@ def detect_and_save(sequence: SequenceFolder, progress: bool = True,
             what = ", ".join(_frames_text(sequence, run) for run in runs)
             print(f"keypoints and person masks of {what} saved in "
                   f"{sequence.path} (later runs use them)", file=sys.stderr)
-    except OSError as err:  # a read-only sequence: the detections serve this run only
+    except (OSError, WriteError) as err:  # a read-only sequence: they serve this run only
         warnings.warn(f"{sequence.path}: the detections cannot be saved there "
-                      f"({err.strerror or err}); they are used for this run only", stacklevel=2)
+                      f"({getattr(err, 'strerror', None) or err}); they are used for this run "
+                      "only", stacklevel=2)
         sequence.use_person_masks(found.masks)
     return sequence.at_image_scale(found.keypoints)
