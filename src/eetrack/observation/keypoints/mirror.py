@@ -17,8 +17,12 @@ The body model can tell (:func:`label_checks`, positive where the labels are rig
   sine of the knee angle: 0 for straight legs). The hips' labels hardly move the normal;
 - **arms**: the shoulders' axis and the hips' axis point the same way (the waist twists by 45
   degrees at most): the cosine between them in the horizontal plane. It counts only where both
-  shoulders are detected in :data:`ARMS_MIN_VIEWS` views or more: with two, a shoulder
-  hidden behind the body is the detector's guess in one of them, and any guess triangulates.
+  shoulders are detected in :data:`ARMS_MIN_VIEWS` views or more. With two views a shoulder
+  hidden behind the body is the detector's guess in one of them, and any guess triangulates;
+  but a view mirrored for the whole walk with only one other view left turns the upper body
+  round if the check is off there (``--people all``, a person seen by two cameras), and on the
+  30 one-person renders of ``benchmarks/compare_pose2sim.py`` counting two views changed one
+  render only (a 2-camera walk: 104.2 to 105.8 mm, frames over 100 mm 27 to 23).
 
 One frame's check is noisy (a few centimetres of triangulation error turn a straight-legged
 frame's sign), a mirrored view is not: a person walks away from a camera for a second or more.
@@ -74,7 +78,7 @@ MARGINS = np.array([0.03, 0.3])
 #: ... and costs this much per unit below it (pixels per metre, pixels per unit of cosine)
 WEIGHTS = np.array([40.0, 4.0])
 #: the arms' check counts only where both shoulders are detected in this many views
-ARMS_MIN_VIEWS = 3
+ARMS_MIN_VIEWS = 2
 #: the part whose labels each check judges (indices into CHECKS), in the order they are chosen
 PARTS = {"legs": (0,), "arms": (1,)}
 #: labels may reproject worse than the given ones by this much for free (mean pixels) ...
