@@ -146,6 +146,21 @@ def test_frames_limit_the_detection_and_a_later_run_detects_only_what_it_adds(
     np.testing.assert_array_equal(whole.xy[:12], again.xy[:12])
 
 
+def test_detect_completes_a_partial_detection_instead_of_refusing_it(
+        mediapipe, small_sequence, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("eetrack.observation.keypoints.detectors.DETECTION_BLOCK", 8)
+    seq = raw_copy(small_sequence, tmp_path / "raw")
+    with SequenceFolder.open(seq) as opened:
+        detect_and_save(opened, progress=False, frames=range(0, 5))
+    first = load_keypoints(seq / KEYPOINTS_FILE)
+    assert main(["detect", str(seq)]) == 0
+    assert "the frames it lacked detected" in capsys.readouterr().out
+    assert detected_frames(seq / KEYPOINTS_FILE).all()
+    np.testing.assert_array_equal(load_keypoints(seq / KEYPOINTS_FILE).xy[:8], first.xy[:8])
+    assert main(["detect", str(seq)]) == 2  # complete: replaced only with --overwrite
+    assert "pass --overwrite" in capsys.readouterr().err
+
+
 def test_keypoints_of_other_frames_given_to_a_command_are_refused(small_sequence, tmp_path,
                                                                    capsys):
     # a track --frames run's keypoints2d.npz holds nothing outside its frames: given with

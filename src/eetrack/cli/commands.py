@@ -235,17 +235,28 @@ def cmd_calibrate_board(args) -> None:
 
 def cmd_detect(args) -> None:
     """``eetrack detect``: 2D keypoints and person masks of every frame."""
-    from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from eetrack.io.keypoints import KEYPOINTS_FILE, detected_frames, save_keypoints
     from eetrack.io.person_masks import MASKS_FILE, save_masks
     from eetrack.io.safe_write import check_target
     from eetrack.io.sequence import SequenceFolder
-    from eetrack.observation.keypoints.detectors import DetectorUnavailable, detect_sequence
+    from eetrack.observation.keypoints.detectors import (
+        DetectorUnavailable,
+        detect_and_save,
+        detect_sequence,
+    )
 
     out = Path(args.out) if args.out else Path(args.sequence) / KEYPOINTS_FILE
     with SequenceFolder.open(args.sequence) as seq:
         if not out.parent.is_dir():
             raise ValueError(f"--out {out}: no such folder {out.parent}")
         check_target(out)  # before the detection: no link written through
+        if (not args.out and not args.overwrite and args.scale == 1.0 and out.is_file()
+                and not detected_frames(out).all()):  # a track --frames run's: completed
+            start = time.perf_counter()
+            keypoints = detect_and_save(seq, progress=True)
+            print(f"{out}: the frames it lacked detected; {keypoints.n_frames} frames x "
+                  f"{keypoints.n_cameras} cameras in {time.perf_counter() - start:.0f} s")
+            return
         for kept in (out, out.parent / MASKS_FILE):
             if kept.exists() and not args.overwrite:
                 raise ValueError(f"{kept}: exists (an earlier detection or an import's "
