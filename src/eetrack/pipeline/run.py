@@ -263,13 +263,12 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
         Given the sequence's frame count, the frames to track (for example
         ``functools.partial(eetrack.cli.arguments.frame_range, "0:100")``); default all.
     keypoints : str or Path, optional
-        2D keypoints to use instead of the sequence's own: a ``keypoints2d.npz`` or an
-        OpenPose/Pose2Sim JSON folder.
+        2D keypoints instead of the sequence's own: a ``keypoints2d.npz`` or a JSON folder.
     figures : bool
         Also draw the figures and overlays of the output folder.
     resume : bool
-        Continue from the checkpoint of an interrupted run of the same configuration, sequence
-        and frames (refused for another run); without one, start from the beginning.
+        Continue the checkpoint of an interrupted run of the same configuration, sequence and
+        frames (refused for another run); without one, start from the beginning.
     overwrite : bool
         Replace an earlier eetrack output in ``out`` (never a folder of other files, an input
         or a folder holding one: :func:`eetrack.reporting.outputs.check_output_folder`).
@@ -293,9 +292,8 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
     Raises
     ------
     ValueError
-        With one line naming the file or option, for anything that stops the run before or
-        during the work (the output folder, the sequence, the keypoints, the detector, the
-        checkpoint, the backend).
+        With one line naming the file or option, for anything that stops the run (the output
+        folder, the sequence, the keypoints, the detector, the checkpoint, the backend).
     """
     out = Path(out)
     check_people(people, resume)
