@@ -28,7 +28,7 @@ from eetrack.io.keypoints import (
     load_keypoints,
     save_keypoints,
 )
-from eetrack.io.person_masks import MASKS_FILE, MaskError, PersonMasks, save_masks
+from eetrack.io.person_masks import MASKS_FILE, MaskError, PersonMasks, mask_size_for, save_masks
 from eetrack.io.safe_write import WriteError
 from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
 from eetrack.observation.keypoints.detectors import detect_and_save
@@ -159,6 +159,35 @@ def test_detect_completes_a_partial_detection_instead_of_refusing_it(
     np.testing.assert_array_equal(load_keypoints(seq / KEYPOINTS_FILE).xy[:8], first.xy[:8])
     assert main(["detect", str(seq)]) == 2  # complete: replaced only with --overwrite
     assert "pass --overwrite" in capsys.readouterr().err
+
+
+def test_the_masks_written_beside_given_keypoints_serve_the_run(small_sequence, tmp_path):
+    # eetrack detect SEQ --out DIR/kp.npz writes DIR/masks.npz: a run given --keypoints
+    # DIR/kp.npz used no masks (no mask foreground, and no word of it)
+    seq = raw_copy(small_sequence, tmp_path / "seq")
+    with SequenceFolder.open(seq) as opened:
+        names, sizes = opened.camera_names, [cam.size for cam in opened.cameras]
+        w, h = mask_size_for(sizes[0])
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, 200, (24, len(names), 1, 33, 2))
+    folder = tmp_path / "detected"
+    folder.mkdir()
+    given = save_keypoints(folder / "kp.npz", Keypoints2D(
+        xy, np.full(xy.shape[:-1], 0.9), "blazepose_33", LAYOUTS["blazepose_33"], names,
+        "mediapipe"))
+    beside = PersonMasks.from_masks(rng.random((24, len(names), h, w)) < 0.5,
+                                    np.ones((24, len(names)), bool), sizes, names)
+    save_masks(folder / MASKS_FILE, beside)
+    with SequenceFolder.open(seq) as opened:
+        assert opened.person_masks is None
+        run.given_keypoints(given, opened)
+        np.testing.assert_array_equal(opened.person_masks.bits, beside.bits)
+    save_masks(folder / MASKS_FILE, PersonMasks(beside.bits[:5], beside.present[:5],
+                                                beside.mask_size, beside.image_sizes,
+                                                beside.camera_names))  # of 5 frames
+    with SequenceFolder.open(seq) as opened, pytest.warns(UserWarning, match="not used"):
+        run.given_keypoints(given, opened)
+        assert opened.person_masks is None
 
 
 def test_keypoints_of_other_frames_given_to_a_command_are_refused(small_sequence, tmp_path,

@@ -45,7 +45,7 @@ from eetrack.io.keypoints import (
     read_openpose_folder,
 )
 from eetrack.io.owned_folder import scanned_reason
-from eetrack.io.person_masks import MASKS_FILE
+from eetrack.io.person_masks import MASKS_FILE, MaskError, load_masks
 from eetrack.io.plausibility import check_rig
 from eetrack.io.sequence import SequenceFolder
 from eetrack.motion.prior import load_prior
@@ -129,17 +129,45 @@ def check_detected(path: str | Path | None, frames: range) -> None:
             "every frame)")
 
 
+def _masks_beside(path: Path, sequence: SequenceFolder) -> None:
+    """The person masks ``eetrack detect --out`` wrote beside a ``--keypoints`` file, for the run.
+
+    Used where the sequence has no ``masks.npz`` of its own and they are of its cameras, frames
+    and image sizes; otherwise a warning says why not.
+    """
+    beside = path.parent / MASKS_FILE
+    if not beside.is_file() or (sequence.path / MASKS_FILE).exists():
+        return
+    try:
+        masks = load_masks(beside)
+    except MaskError as err:
+        warnings.warn(f"{beside}: not used ({err})", stacklevel=3)
+        return
+    recorded = tuple(tuple(round(v / sequence.image_scale) for v in cam.size)
+                     for cam in sequence.cameras)
+    if (masks.camera_names, masks.n_frames, tuple(map(tuple, masks.image_sizes))) != (
+            tuple(sequence.camera_names), sequence.n_frames, recorded):
+        warnings.warn(f"{beside}: masks of other cameras, frames or image sizes than "
+                      f"{sequence.path}: not used", stacklevel=3)
+        return
+    sequence.use_person_masks(masks)
+
+
 def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoints2D | None:
     """Keypoints given for a run: a ``keypoints2d.npz`` or an OpenPose JSON folder, or None.
 
-    Returned at the sequence's ``image_scale`` (as :attr:`SequenceFolder.keypoints`).
+    Returned at the sequence's ``image_scale`` (as :attr:`SequenceFolder.keypoints`). A
+    ``keypoints2d.npz`` brings the ``masks.npz`` beside it (:func:`_masks_beside`).
     """
     if path is None:
         return None
     path = Path(path)
     keypoints = (read_openpose_folder(path, sequence.camera_names) if path.is_dir()
                  else load_keypoints(path))
-    return sequence.fitting_keypoints(keypoints, path)
+    found = sequence.fitting_keypoints(keypoints, path)
+    if path.is_file():
+        _masks_beside(path, sequence)
+    return found
 
 
 def sequence_keypoints(sequence: SequenceFolder, path: str | Path | None = None,
