@@ -181,3 +181,32 @@ def test_the_public_api_resolves():
         assert getattr(eetrack, name) is not None, name
     with pytest.raises(AttributeError):
         eetrack.no_such_thing  # noqa: B018
+
+
+def test_a_warning_during_a_progress_bar_gets_a_line_of_its_own(monkeypatch, capsys):
+    # a warning written while a progress bar is on the terminal followed the bar on its line
+    import sys
+    import warnings
+
+    from tqdm import tqdm
+
+    import eetrack.cli as cli
+    import eetrack.cli.parser as parser
+
+    def command(args):
+        with tqdm(total=3, file=sys.stderr, desc="detecting (C1)") as bar:
+            bar.update()
+            with warnings.catch_warnings():  # shown, not raised (the tests' setting)
+                warnings.simplefilter("always")
+                warnings.warn("a camera that never sees anybody", stacklevel=1)
+            bar.update(2)
+
+    monkeypatch.setattr(parser, "cmd_view", command)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # a terminal
+    assert main(["view", "OUT"]) == 0
+    err = capsys.readouterr().err
+    # each piece a terminal shows from the start of a line (after a carriage return or a new
+    # line): the warning's is the warning alone, not the bar's text followed by it
+    said = [line for line in err.replace("\r", "\n").split("\n") if "warning:" in line]
+    assert said == ["eetrack view: warning: a camera that never sees anybody"]
+    assert warnings.showwarning is not cli._show_warning  # the command's own, then restored

@@ -12,6 +12,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from tqdm import tqdm
+
 from eetrack.cli.arguments import UsageError
 from eetrack.cli.parser import build_parser
 
@@ -50,6 +52,15 @@ def _warning_format(prog: str):
     return format_warning
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A :func:`warnings.showwarning` through tqdm, which clears a progress bar's line first.
+
+    The warning would otherwise follow the bar on its line.
+    """
+    tqdm.write(warnings.formatwarning(message, category, filename, lineno, line),
+               file=file or sys.stderr, end="")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``eetrack`` command.
 
@@ -70,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # read at the first video opened
         os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")  # read when cv2 is first imported
     format_warning, warnings.formatwarning = warnings.formatwarning, _warning_format(prog)
+    show_warning = warnings.showwarning
+    if sys.stderr.isatty():  # where progress bars are drawn over their own line
+        warnings.showwarning = _show_warning
     try:
         args.func(args)
     except KeyboardInterrupt:
@@ -83,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prog}: error: {_error_message(err)}", file=sys.stderr)
         return 2
     finally:
-        warnings.formatwarning = format_warning
+        warnings.formatwarning, warnings.showwarning = format_warning, show_warning
     return 0
 
 
