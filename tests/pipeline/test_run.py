@@ -216,13 +216,13 @@ def test_keypoints_of_other_frames_given_to_a_command_are_refused(small_sequence
 
 def test_the_frames_a_run_reads_with_time_offsets_are_the_cameras_own(small_sequence):
     with SequenceFolder.open(small_sequence) as seq:
-        assert run.own_frames(seq, range(3, 7)) == range(3, 7)
+        assert run.frames_read(seq, range(3, 7)) == range(3, 7)
         names = seq.camera_names
     offsets = {names[0]: 0.0, names[1]: 1.5, names[2]: -2.0}
     with SequenceFolder.open(small_sequence, offsets) as seq:
         # camera c's frame t is its own t - o_c, between the two frames around it
-        assert run.own_frames(seq, range(3, 7)) == range(1, 9)
-        assert run.own_frames(seq, range(0, 24)) == range(0, 24)  # within the recording
+        assert run.frames_read(seq, range(3, 7)) == range(1, 9)
+        assert run.frames_read(seq, range(0, 24)) == range(0, 24)  # within the recording
 
 
 def test_an_interrupted_batch_trial_resumes_from_its_checkpoint(

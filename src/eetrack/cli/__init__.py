@@ -12,8 +12,6 @@ import sys
 import warnings
 from pathlib import Path
 
-from tqdm import tqdm
-
 from eetrack.cli.arguments import UsageError
 from eetrack.cli.parser import build_parser
 
@@ -57,6 +55,8 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
     The warning would otherwise follow the bar on its line.
     """
+    from tqdm import tqdm
+
     tqdm.write(warnings.formatwarning(message, category, filename, lineno, line),
                file=file or sys.stderr, end="")
 

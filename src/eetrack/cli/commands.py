@@ -233,19 +233,9 @@ def cmd_calibrate_board(args) -> None:
     print(f"calibration ({kind}) written to {out}" + (f", report to {report}" if report else ""))
 
 
-def _partial(path: Path) -> bool:
-    """Whether ``path`` is a ``keypoints2d.npz`` of some frames (unreadable: not one)."""
-    from eetrack.io.keypoints import KeypointError, detected_frames
-
-    try:
-        return not detected_frames(path).all()
-    except KeypointError:
-        return False
-
-
 def cmd_detect(args) -> None:
     """``eetrack detect``: 2D keypoints and person masks of every frame."""
-    from eetrack.io.keypoints import KEYPOINTS_FILE, save_keypoints
+    from eetrack.io.keypoints import KEYPOINTS_FILE, partial_detection, save_keypoints
     from eetrack.io.person_masks import MASKS_FILE, save_masks
     from eetrack.io.safe_write import check_target
     from eetrack.io.sequence import SequenceFolder
@@ -261,7 +251,7 @@ def cmd_detect(args) -> None:
             raise ValueError(f"--out {out}: no such folder {out.parent}")
         check_target(out)  # before the detection: no link written through
         if (not args.out and not args.overwrite and args.scale == 1.0 and out.is_file()
-                and _partial(out)):  # a track --frames run's: completed
+                and partial_detection(out)):  # a track --frames run's: completed
             start = time.perf_counter()
             keypoints = detect_and_save(seq, progress=True)
             print(f"{out}: the frames it lacked detected; {keypoints.n_frames} frames x "

@@ -42,6 +42,7 @@ __all__ = [
     "detect_layout",
     "detected_frames",
     "load_keypoints",
+    "partial_detection",
     "read_openpose_folder",
     "save_keypoints",
     "to_joints15",
@@ -316,9 +317,8 @@ def save_keypoints(path, keypoints: Keypoints2D, detected=None) -> Path:
 def detected_frames(path) -> np.ndarray:
     """The frames (T,) bool of a file of :func:`save_keypoints` that its detector looked at.
 
-    All for a file without ``detected`` (a detection of every frame, an import). Raises
-    :class:`KeypointError` as :func:`load_keypoints` does, and for a ``detected`` of another
-    length than ``xy``'s frames.
+    All for a file without ``detected`` (every frame, an import). Raises :class:`KeypointError`
+    as :func:`load_keypoints` does, and for a ``detected`` not of ``xy``'s length.
     """
     n_frames = load_keypoints(path).n_frames  # refused as a run would refuse it
     detected = read_arrays(path, KeypointError).get("detected", np.ones(n_frames, dtype=bool))
@@ -326,6 +326,14 @@ def detected_frames(path) -> np.ndarray:
         raise KeypointError(f"{path}: 'detected' must be {n_frames} booleans, got "
                             f"{detected.dtype} of shape {detected.shape}")
     return detected
+
+
+def partial_detection(path) -> bool:
+    """Whether ``path`` is a readable file of :func:`save_keypoints` of some frames only."""
+    try:
+        return not detected_frames(path).all()
+    except KeypointError:  # unreadable: refused where it is read
+        return False
 
 
 def load_keypoints(path) -> Keypoints2D:

@@ -335,10 +335,7 @@ class SequenceFolder:
     def fitting_keypoints(self, keypoints: Keypoints2D, source) -> Keypoints2D:
         """``keypoints`` read from ``source``, checked against this sequence, at its image scale.
 
-        Raises
-        ------
-        KeypointError
-            Naming ``source``, if the keypoints are of other cameras or another frame count.
+        Raises :class:`KeypointError` naming ``source`` for other cameras or frame counts.
         """
         kp = keypoints.in_camera_order(self.camera_names)  # the same cameras, in any order
         self._check_fit(source, "keypoints", kp.camera_names, kp.n_frames, KeypointError)
@@ -358,26 +355,29 @@ class SequenceFolder:
     def person_masks(self) -> PersonMasks | None:
         """The detector's person masks of ``masks.npz`` (``eetrack detect``), if any.
 
-        Raises
-        ------
-        MaskError
-            If the file is unreadable or is not of this sequence's cameras, frames and image
-            sizes.
+        Raises :class:`MaskError` if unreadable or not of this sequence (:meth:`checked_masks`).
         """
         if self._person_masks is not None:
             return self._person_masks
         path = self.path / MASKS_FILE
         if not path.exists():
             return None
-        masks = load_masks(path)
-        self._check_fit(path, "masks", masks.camera_names, masks.n_frames, MaskError)
+        masks = self.checked_masks(load_masks(path), path)
+        return masks.shifted(self._offsets) if self.time_offsets else masks
+
+    def checked_masks(self, masks: PersonMasks, source) -> PersonMasks:
+        """``masks`` read from ``source`` (cameras' own time), checked against this sequence.
+
+        Raises :class:`MaskError` naming ``source`` for other cameras, frames or image sizes.
+        """
+        self._check_fit(source, "masks", masks.camera_names, masks.n_frames, MaskError)
         for name, size, cam in zip(self.camera_names, masks.image_sizes, self.cameras,
                                    strict=True):
             recorded = tuple(round(v / self.image_scale) for v in cam.size)
             if tuple(size) != recorded:
-                raise MaskError(f"{path}: camera {name!r}'s masks are of {size[0]}x{size[1]} "
+                raise MaskError(f"{source}: camera {name!r}'s masks are of {size[0]}x{size[1]} "
                                 f"images, but its images are {recorded[0]}x{recorded[1]}")
-        return masks.shifted(self._offsets) if self.time_offsets else masks
+        return masks
 
     def use_person_masks(self, masks: PersonMasks) -> None:
         """Masks of the cameras' own frames for this open folder only (detections not saved)."""

@@ -23,8 +23,8 @@ from eetrack.io.calibration import read_calibration, write_calibration_toml
 from eetrack.io.frame_sources import frame_sources
 from eetrack.io.keypoints import (
     KEYPOINTS_FILE,
-    detected_frames,
     load_keypoints,
+    partial_detection,
     read_openpose_folder,
 )
 from eetrack.io.safe_write import check_not_input, check_target
@@ -72,7 +72,7 @@ def _keypoints(path: Path, cameras: list[Camera], keypoints, progress: bool):
     given = Path(keypoints) if keypoints is not None else path / KEYPOINTS_FILE
     names = [c.name for c in cameras]
     # a detection of some frames (a track --frames run's) is completed below
-    partial = keypoints is None and given.is_file() and not detected_frames(given).all()
+    partial = keypoints is None and partial_detection(given)
     check_detected(keypoints, range(sources[0].n_frames))
     if (keypoints is not None or given.exists()) and not partial:
         found = (read_openpose_folder(given, names) if given.is_dir()

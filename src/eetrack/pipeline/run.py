@@ -25,7 +25,6 @@ cameras' own frames before its keypoints are shifted.
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import warnings
@@ -36,6 +35,7 @@ from eetrack.calibration.offsets import read_offsets
 from eetrack.config.configfile import to_dict
 from eetrack.inference.checkpoint import checkpoint_beside
 from eetrack.inference.tracker import TrackConfig, check_backend, track
+from eetrack.io.frame_sources import own_frames
 from eetrack.io.keypoints import (
     KEYPOINTS_FILE,
     KeypointError,
@@ -59,22 +59,22 @@ from eetrack.reporting.outputs import (
     write_outputs,
 )
 
-__all__ = ["check_detected", "check_not_in_frames", "covered_selection", "given_keypoints",
-           "needs_detection", "own_frames", "run_sequence", "sequence_keypoints"]
+__all__ = ["check_detected", "check_not_in_frames", "covered_selection", "frames_read",
+           "given_keypoints", "needs_detection", "run_sequence", "sequence_keypoints"]
 
 
-def own_frames(sequence: SequenceFolder, selected: range) -> range:
+def frames_read(sequence: SequenceFolder, selected: range) -> range:
     """The cameras' own frames that the (reference-time) frames ``selected`` read.
 
-    Without time offsets ``selected``; with them, frame t of camera c is its own frame
-    ``t - o_c``, interpolated between the two around it.
+    Without time offsets ``selected``; with them, the own frames around each camera's
+    ``t - o_c`` (:func:`eetrack.io.frame_sources.own_frames`), from the first to the last.
     """
     if not sequence.time_offsets:
         return range(selected.start, selected.stop)
-    offsets = [sequence.time_offsets[name] for name in sequence.camera_names]
-    first = math.floor(selected.start - max(offsets))
-    last = math.ceil(selected.stop - 1 - min(offsets))
-    return range(max(0, first), min(sequence.n_frames, last + 1))
+    ends = [selected.start, selected.stop - 1]
+    around = [own_frames(ends, sequence.time_offsets[name], sequence.n_frames)
+              for name in sequence.camera_names]
+    return range(int(min(lo[0] for lo, *_ in around)), int(max(hi[1] for _, hi, *_ in around)) + 1)
 
 
 def _detected_before(sequence: SequenceFolder, selected: range) -> bool | None:
@@ -82,7 +82,7 @@ def _detected_before(sequence: SequenceFolder, selected: range) -> bool | None:
     path = sequence.path / KEYPOINTS_FILE
     if not path.exists():
         return None
-    frames = own_frames(sequence, selected)
+    frames = frames_read(sequence, selected)
     return bool(detected_frames(path)[frames.start:frames.stop].all())
 
 
@@ -132,25 +132,16 @@ def check_detected(path: str | Path | None, frames: range) -> None:
 def _masks_beside(path: Path, sequence: SequenceFolder) -> None:
     """The person masks ``eetrack detect --out`` wrote beside a ``--keypoints`` file, for the run.
 
-    Used where the sequence has no ``masks.npz`` of its own and they are of its cameras, frames
-    and image sizes; otherwise a warning says why not.
+    Used where the sequence has no ``masks.npz`` of its own and they fit it
+    (:meth:`SequenceFolder.checked_masks`); otherwise a warning says why not.
     """
     beside = path.parent / MASKS_FILE
     if not beside.is_file() or (sequence.path / MASKS_FILE).exists():
         return
     try:
-        masks = load_masks(beside)
+        sequence.use_person_masks(sequence.checked_masks(load_masks(beside), beside))
     except MaskError as err:
-        warnings.warn(f"{beside}: not used ({err})", stacklevel=3)
-        return
-    recorded = tuple(tuple(round(v / sequence.image_scale) for v in cam.size)
-                     for cam in sequence.cameras)
-    if (masks.camera_names, masks.n_frames, tuple(map(tuple, masks.image_sizes))) != (
-            tuple(sequence.camera_names), sequence.n_frames, recorded):
-        warnings.warn(f"{beside}: masks of other cameras, frames or image sizes than "
-                      f"{sequence.path}: not used", stacklevel=3)
-        return
-    sequence.use_person_masks(masks)
+        warnings.warn(f"not used: {err}", stacklevel=3)
 
 
 def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoints2D | None:
@@ -220,7 +211,7 @@ def check_not_in_frames(out: Path, sequence: Path) -> None:
 
 def _detected(seq: SequenceFolder, selected: range, progress: bool) -> Keypoints2D:
     """The detector's keypoints (and masks) of the cameras' own frames ``selected`` reads."""
-    frames = own_frames(seq, selected)
+    frames = frames_read(seq, selected)
     if not seq.time_offsets:
         return detect_and_save(seq, progress=progress, frames=frames)
     with SequenceFolder.open(seq.path) as own:
@@ -332,7 +323,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
             selected = range(seq.n_frames) if frames is None else frames(seq.n_frames)
             if seq.time_offsets:
                 selected = covered_selection(selected, seq)
-            check_detected(keypoints, own_frames(seq, selected))
+            check_detected(keypoints, frames_read(seq, selected))
             given = given_keypoints(keypoints, seq)
             if people == "all":
                 return write_outputs(out, seq, config, track_people(
@@ -344,7 +335,7 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
                                              if seq.time_offsets else {})
             saving = checkpoint_beside(out, fingerprint, seq.path, selected, resume,
                                        keypoints=keypoints,
-                                       keypoint_frames=own_frames(seq, selected))
+                                       keypoint_frames=frames_read(seq, selected))
             _say_resume(saving, progress)
             result = _tracked(seq, config, selected, given, saving, progress)
             report = write_outputs(out, seq, config, result, figures=figures)
