@@ -5,8 +5,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import JOINT_NAMES, BodyShape, J, forward_kinematics
-from eetrack.inference.start import complete_joints, measure_body
+from eetrack.geometry.body import (
+    JOINT_NAMES,
+    REFERENCE_LENGTHS_M,
+    BodyShape,
+    J,
+    forward_kinematics,
+)
+from eetrack.geometry.cameras import Camera
+from eetrack.inference.start import WIDTHS, complete_joints, measure_body
 from tests.poses import make_pose
 
 
@@ -23,7 +30,7 @@ def test_measured_lengths_are_the_medians_of_noisy_joints():
     joints = _walk(truth, rng=rng) + rng.normal(0, 0.01, (20, 15, 3))
     joints[3, J["l_wrist"]] = np.nan  # a joint not triangulated in one frame
     joints[5] = np.nan  # a frame without any
-    shape, frames = measure_body(joints)
+    shape, frames, _ = measure_body(joints)
     assert frames == 19
     for name, length in truth.lengths.items():
         assert shape.lengths[name] == pytest.approx(length, abs=0.01), name
@@ -33,7 +40,7 @@ def test_a_missing_head_top_gets_a_scaled_reference_length():
     truth = BodyShape()
     joints = _walk(truth)
     joints[:, J["head"]] = np.nan  # BlazePose, BODY_25, COCO: no head top
-    shape, _ = measure_body(joints)
+    shape, _, _ = measure_body(joints)
     assert shape.lengths["head"] == pytest.approx(truth.lengths["head"], rel=0.1)
     completed, names = complete_joints(joints, 4, shape)
     assert names == ("head",)
@@ -72,7 +79,7 @@ def test_an_unusable_start_is_reported():
 def test_the_sequence_body_table_applies_as_for_a_ground_truth_start():
     folder = SimpleNamespace(  # what body_shape_for reads of a sequence folder
         body={"stature_m": 1.6, "lengths": {"l_forearm": 0.3}, "radii": {"head": [0.1, 0.1]}})
-    shape, _ = measure_body(_walk(BodyShape()), folder)
+    shape, _, _ = measure_body(_walk(BodyShape()), folder)
     assert shape.lengths["l_forearm"] == 0.3
     assert shape.radii["head"] == (0.1, 0.1)
     unscaled = BodyShape.from_joints(_walk(BodyShape())[0])  # a 1.75 m reference body
@@ -88,7 +95,7 @@ def test_two_cameras_each_arm_seen_once_measure_one_side_by_the_other():
     joints[:, arms] = np.nan
     joints[::2, J["l_knee"]] = np.nan  # 10 joints at most: no frame has 12
     joints[1::2, J["r_ankle"]] = np.nan
-    shape, frames = measure_body(joints)
+    shape, frames, _ = measure_body(joints)
     assert frames == 20
     # a leg measured on one side in some frames and on the other in the rest
     assert shape.lengths["l_thigh"] == pytest.approx(np.median([0.46] * 10 + [0.43] * 10),
@@ -104,3 +111,34 @@ def test_two_cameras_each_arm_seen_once_measure_one_side_by_the_other():
         assert elbow[2] < shoulder[2] - 0.2
         assert np.linalg.norm(elbow - shoulder) == pytest.approx(
             shape.lengths[f"{side}_upperarm"], abs=1e-6)
+
+
+def _ring(azimuths_deg, distance_m=4.5):
+    """Cameras at these azimuths around the walk (about the origin), looking at its middle."""
+    return [Camera.look_at(f"c{k}", (640, 480), 760.0,
+                           (distance_m * np.cos(np.radians(a)), distance_m * np.sin(np.radians(a)),
+                            1.2), (0.5, 0.0, 1.0))
+            for k, a in enumerate(azimuths_deg)]
+
+
+def test_widths_two_facing_cameras_cannot_measure_come_from_the_reference_body():
+    """Two cameras 150 degrees apart see the hips and shoulders along both their depths."""
+    truth = BodyShape(lengths={**BodyShape().lengths, "hip_width": 0.12, "l_clavicle": 0.1,
+                               "r_clavicle": 0.1, "torso": 0.55})  # as BlazePose's came out
+    joints = _walk(truth)
+    facing = _ring([100.0, 250.0])  # on either side of a walk along x
+    shape, _, assumed = measure_body(joints, cameras=facing)
+    assert assumed == WIDTHS
+    measured, _, none = measure_body(joints, cameras=_ring([10.0, 100.0, 190.0]))
+    assert none == ()  # cameras 90 degrees apart measure them
+    scale = (measured.lengths["torso"] + measured.lengths["l_thigh"]) / (
+        REFERENCE_LENGTHS_M["torso"] + REFERENCE_LENGTHS_M["l_thigh"])
+    for name in WIDTHS:
+        assert measured.lengths[name] == pytest.approx(truth.lengths[name], abs=0.005)
+        assert shape.lengths[name] == pytest.approx(REFERENCE_LENGTHS_M[name] * scale)
+    for name in ("torso", "l_thigh", "r_forearm"):  # along the body: measured as before
+        assert shape.lengths[name] == measured.lengths[name]
+    # a width the sequence's body table gives is kept
+    folder = SimpleNamespace(body={"lengths": {"hip_width": 0.3}})
+    given, _, assumed = measure_body(joints, folder, facing)
+    assert given.lengths["hip_width"] == 0.3 and assumed == ("l_clavicle", "r_clavicle")

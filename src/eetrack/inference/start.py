@@ -6,7 +6,10 @@ of every camera are triangulated (:mod:`eetrack.observation.keypoints.triangulat
 
 1. the segment lengths are the medians over the first ``start_frames`` frames of the
    triangulated joints (:func:`measure_body`), the cone radii anthropometric values scaled by the
-   stature (``sequence.toml [body] stature_m``, else estimated from the lengths);
+   stature (``sequence.toml [body] stature_m``, else estimated from the lengths). A width across
+   the body (hips, shoulders) that the cameras see along their depths (two cameras facing each
+   other across the subject) is not measured: it is the reference body's, scaled by the
+   measured trunk and thighs, and ``report.json`` lists it;
 2. joints the detector does not give (no head top in BlazePose, BODY_25 or COCO) or that were not
    triangulated in the start frame are completed (:func:`complete_joints`): the head top on the
    line pelvis -> thorax at the head's length, any other joint from the nearest frame that has it,
@@ -30,9 +33,10 @@ from eetrack.geometry.body import (
     BodyShape,
     J,
 )
+from eetrack.geometry.cameras import Camera
 from eetrack.geometry.kinematics import impose_lengths
 from eetrack.io.sequence import SequenceFolder, body_shape_for
-from eetrack.observation.keypoints.triangulation import SWAPS
+from eetrack.observation.keypoints.triangulation import SWAPS, length_sigma
 
 __all__ = ["INIT_MODES", "Start", "complete_joints", "measure_body"]
 
@@ -51,6 +55,15 @@ HANGING = tuple((J[a], J[b], name) for name, (a, b) in LENGTH_JOINTS.items()
                 if name[2:] in ("upperarm", "forearm", "thigh", "shin"))
 #: joint order with left and right exchanged
 MIRROR = SWAPS["all"]
+#: lengths across the body, which two cameras facing each other across the subject see along
+#: both their depths
+WIDTHS = ("hip_width", "l_clavicle", "r_clavicle")
+#: a width whose triangulated length spreads by more than this per pixel of keypoint error
+#: (metres, the median over the start frames of :func:`length_sigma`) is not measured. Measured
+#: on the renders of ``benchmarks/compare_pose2sim.py``: 26-33 mm with two cameras 150 degrees
+#: apart, whose BlazePose widths came out at 0.3-1.2 times the truth; 5-11 mm with cameras
+#: 80-120 degrees apart (two, three or four)
+MAX_WIDTH_SIGMA_M = 0.015
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,6 +83,8 @@ class Start:
         Frames whose joints gave the segment lengths.
     completed : tuple of str
         Joints that were not measured in the start frame and were completed.
+    assumed : tuple of str
+        Lengths the cameras could not measure, the reference body's scaled (:data:`WIDTHS`).
     """
 
     mode: str
@@ -78,17 +93,19 @@ class Start:
     joints: np.ndarray
     measured_frames: int = 1
     completed: tuple[str, ...] = ()
+    assumed: tuple[str, ...] = ()
 
     def report(self) -> dict:
         """The ``start`` entry of ``report.json``."""
         return {"mode": self.mode, "frame": int(self.frame),
                 "measured_frames": int(self.measured_frames),
                 "completed_joints": list(self.completed),
+                "assumed_lengths": list(self.assumed),
                 "stature_m": float(self.shape.stature_m)}
 
 
-def _head_length(joints: np.ndarray) -> float:
-    """The reference head length scaled by the leg and torso lengths of (T, 15, 3) joints."""
+def _body_scale(joints: np.ndarray) -> float:
+    """The size of (T, 15, 3) joints against the reference body: their torso and thighs."""
     def median(a, b):
         d = np.linalg.norm(joints[:, J[a]] - joints[:, J[b]], axis=-1)
         return float(np.nanmedian(d)) if np.isfinite(d).any() else np.nan
@@ -97,8 +114,35 @@ def _head_length(joints: np.ndarray) -> float:
     measured = median("pelvis", "thorax") + np.nanmean([median("l_hip", "l_knee"),
                                                         median("r_hip", "r_knee")])
     expected = ref["torso"] + ref["l_thigh"]
-    scale = measured / expected if np.isfinite(measured) else 1.0
-    return ref["head"] * scale
+    return measured / expected if np.isfinite(measured) else 1.0
+
+
+def _unmeasured_widths(joints: np.ndarray, cameras: list[Camera]) -> tuple[str, ...]:
+    """The :data:`WIDTHS` that the cameras cannot measure on (T, 15, 3) joints."""
+    names = []
+    for name in WIDTHS:
+        a, b = (joints[:, J[j]] for j in LENGTH_JOINTS[name])
+        both = np.isfinite(a).all(axis=-1) & np.isfinite(b).all(axis=-1)
+        if both.any() and np.median(length_sigma(a[both], b[both], cameras)) > MAX_WIDTH_SIGMA_M:
+            names.append(name)
+    return tuple(names)
+
+
+def _reference_widths(shape: BodyShape, joints: np.ndarray, cameras: list[Camera] | None,
+                      sequence: SequenceFolder | None) -> tuple[BodyShape, tuple[str, ...]]:
+    """``shape`` with the widths that ``cameras`` cannot measure the reference's, scaled.
+
+    A length given in ``sequence.toml [body] lengths`` is kept. Returns the shape and the
+    lengths replaced.
+    """
+    given = (getattr(sequence, "body", None) or {}).get("lengths", {})
+    names = tuple(n for n in (_unmeasured_widths(joints, cameras) if cameras else ())
+                  if n not in given)
+    if not names:
+        return shape, ()
+    scale = _body_scale(joints)
+    lengths = {**shape.lengths, **{n: REFERENCE_LENGTHS_M[n] * scale for n in names}}
+    return BodyShape(lengths=lengths, radii=shape.radii), names
 
 
 def _with_head(joints: np.ndarray, head_m: float) -> np.ndarray:
@@ -113,8 +157,8 @@ def _with_head(joints: np.ndarray, head_m: float) -> np.ndarray:
     return out
 
 
-def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None
-                 ) -> tuple[BodyShape, int]:
+def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
+                 cameras: list[Camera] | None = None) -> tuple[BodyShape, int, tuple[str, ...]]:
     """The subject's body from triangulated joints of several frames.
 
     Parameters
@@ -124,6 +168,10 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None
     sequence : SequenceFolder, optional
         Its ``sequence.toml [body]`` (stature, radii, lengths) applies as for a start from
         ground truth (:func:`eetrack.io.sequence.body_shape_for`).
+    cameras : list of Camera, optional
+        The cameras that triangulated ``joints``: a width (:data:`WIDTHS`) they cannot measure
+        (:data:`MAX_WIDTH_SIGMA_M`) is the reference body's, scaled by the torso and thighs.
+        Without them every length is measured.
 
     Returns
     -------
@@ -132,6 +180,8 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None
         frame has it, the reference head length scaled by the body).
     frames : int
         Frames with at least :data:`MIN_START_JOINTS` joints, which gave the lengths.
+    assumed : tuple of str
+        The widths taken from the reference body.
     """
     joints = np.asarray(joints, dtype=np.float64)
     seen = np.all(np.isfinite(joints), axis=-1)  # (T, 15)
@@ -148,14 +198,15 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None
         used = np.concatenate([used, used[:, MIRROR]])  # a limb seen on one side measures both
     else:
         used = joints[good]
-    head = _head_length(used)
-    used = _with_head(used, head)
+    scale = _body_scale(used)
+    used = _with_head(used, REFERENCE_LENGTHS_M["head"] * scale)
     try:
-        return body_shape_for(sequence, used), int(good.sum())
+        shape = body_shape_for(sequence, used)
     except ValueError:  # a limb triangulated in no frame, on neither side: reference lengths
-        scale = head / REFERENCE_LENGTHS_M["head"]
         lengths = {k: v * scale for k, v in REFERENCE_LENGTHS_M.items()}
-        return body_shape_for(sequence, _hanging(used, lengths)), int(good.sum())
+        shape = body_shape_for(sequence, _hanging(used, lengths))
+    shape, assumed = _reference_widths(shape, used, cameras, sequence)
+    return shape, int(good.sum()), assumed
 
 
 def _hanging(joints: np.ndarray, lengths: dict[str, float]) -> np.ndarray:

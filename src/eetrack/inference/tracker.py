@@ -272,7 +272,8 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
     if keypoints is None:
         raise ValueError(f"{sequence.path}: --init auto needs 2D keypoints (keypoints2d.npz in "
                          f"the sequence, written by `eetrack detect`, or --keypoints DIR)")
-    shape, measured = measure_body(keypoints.joints[:config.start_frames], sequence)
+    shape, measured, assumed = measure_body(keypoints.joints[:config.start_frames], sequence,
+                                            sequence.cameras)
     row = first_rooted(keypoints.joints)  # the frames before it are tracked back from it
     if row is None or (row and config.method == "ee"):
         later = (f"; start at frame {frames[row]} (--frames {frames[row]}:), the first where "
@@ -282,7 +283,7 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
     joints, completed = complete_joints(keypoints.joints, row, shape)
     check_views(joints, sequence.cameras, sequence.path / "calibration.toml", frames[row],
                 "the start pose triangulated from the keypoints")
-    return Start("auto", frames[row], shape, joints, measured, completed)
+    return Start("auto", frames[row], shape, joints, measured, completed, assumed)
 
 
 def track(sequence, config: TrackConfig, frames: range | None = None, progress: bool = False,

@@ -8,6 +8,7 @@ from eetrack.geometry.cameras import Camera
 from eetrack.observation.keypoints.people import select_person, triangulate_sequence
 from eetrack.observation.keypoints.triangulation import (
     SWAPS,
+    length_sigma,
     triangulate_joints,
     triangulate_points,
 )
@@ -46,6 +47,26 @@ POSE = dict(l_shoulder_flexion=40, r_shoulder_abduction=30, l_elbow_flexion=50,
 
 
 # ---------------------------------------------------------------------------- points
+@pytest.mark.parametrize("azimuths_deg", [(0.0, 150.0), (0.0, 90.0), (0.0, 90.0, 180.0, 270.0)])
+def test_length_sigma_is_the_spread_of_triangulated_lengths(azimuths_deg):
+    """The first-order spread against the spread of 400 triangulations of 1 px noisy views."""
+    cameras = [Camera.look_at(f"c{k}", (640, 480), 760.0,
+                              (4.5 * np.cos(np.radians(a)), 4.5 * np.sin(np.radians(a)), 1.2),
+                              (0.0, 0.0, 1.0)) for k, a in enumerate(azimuths_deg)]
+    ends = np.array([[-0.1, 0.0, 1.0], [0.1, 0.05, 1.05],  # about along the first camera's ray
+                     [0.0, 0.0, 1.4], [0.05, 0.0, 0.9]])  # upright
+    rng = np.random.default_rng(3)
+    lengths = []
+    for _ in range(400):
+        xy, _ = observe(ends, cameras, rng)
+        tri = triangulate_points(xy, np.ones(xy.shape[:2]), cameras, max_error_px=1e9)
+        lengths.append(np.linalg.norm(tri.points[[0, 2]] - tri.points[[1, 3]], axis=-1))
+    sigma = length_sigma(ends[[0, 2]], ends[[1, 3]], cameras)
+    np.testing.assert_allclose(np.std(lengths, axis=0), sigma, rtol=0.15)
+    if azimuths_deg == (0.0, 150.0):  # facing each other: along their rays, 3x worse
+        assert sigma[0] > 3 * sigma[1]
+
+
 @pytest.mark.parametrize("dist", [None, DIST])
 def test_points_in_a_cube_are_recovered(dist):
     rng = np.random.default_rng(0)

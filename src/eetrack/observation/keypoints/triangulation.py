@@ -52,6 +52,7 @@ __all__ = [
     "Triangulation",
     "checked_detections",
     "labelled_joints",
+    "length_sigma",
     "relabelled",
     "reprojection_errors",
     "triangulate_joints",
@@ -155,6 +156,43 @@ def reprojection_errors(points: np.ndarray, xy: np.ndarray,
         pix, depth[c] = cam.project(points, return_depth=True)
         error[c] = np.linalg.norm(pix - xy[c], axis=-1)
     return error, depth
+
+
+def length_sigma(a: np.ndarray, b: np.ndarray, cameras: list[Camera]) -> np.ndarray:
+    """How well the cameras measure a distance: its spread per pixel of detection error.
+
+    The first-order standard deviation of ``|a - b|`` when both points are triangulated from
+    every camera and each detection is off by 1 px (independent, isotropic): a point's
+    information matrix is ``sum_k f_k^2 / d_k^2 (I - r_k r_k^T)`` (``r_k`` the unit ray from
+    camera k, ``d_k`` its length, ``f_k`` the focal length in pixels), and the distance varies
+    along ``u = (a - b) / |a - b|`` with the sum of the two points' covariances. Two cameras
+    that face each other across the subject (150 degrees apart) see the body's width along
+    both their depths: 25-35 mm per px, against 5-11 mm for the segments along the body or with
+    cameras 80-120 degrees apart.
+
+    Parameters
+    ----------
+    a, b : ndarray of shape (N, 3)
+        The segment's end points, metres (finite).
+    cameras : list of Camera
+
+    Returns
+    -------
+    ndarray of shape (N,)
+        Metres per pixel.
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    covariance = np.zeros((a.shape[0], 3, 3))
+    for point in (a, b):
+        information = np.zeros_like(covariance)
+        for cam in cameras:
+            ray = point - cam.centre
+            d2 = np.einsum("ni,ni->n", ray, ray)
+            information += (cam.focal_px ** 2 / d2)[:, None, None] * (
+                np.eye(3) - ray[:, :, None] * ray[:, None, :] / d2[:, None, None])
+        covariance += np.linalg.inv(information)
+    u = (a - b) / np.maximum(np.linalg.norm(a - b, axis=-1, keepdims=True), 1e-12)
+    return np.sqrt(np.einsum("ni,nij,nj->n", u, covariance, u))
 
 
 def _worst(error: np.ndarray, used: np.ndarray) -> np.ndarray:
