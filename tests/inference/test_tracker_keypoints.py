@@ -182,3 +182,36 @@ def test_a_default_start_without_a_valid_true_pose_says_it_starts_from_keypoints
                           r"run starts from the 2D keypoints"):
             result = track(seq, _config(), range(0, 3), keypoints=keypoints)
     assert result.start["mode"] == "auto"
+
+
+def test_the_first_frames_are_tracked_again_back_from_a_settled_frame(small_sequence, keypoints):
+    """settle_frames = 4 with the left wrist undetected in frame 0, so that the start pose
+    completes it from another frame: after the run, frames 0-3 are tracked a second time, back
+    from frame 4's estimate. The later frames are the first pass's, the first ones change, and
+    the costs of both passes are counted. A start whose pose completed only what the detector
+    never gives (the head top), or from ground truth, is not tracked again."""
+    xy, conf = keypoints.xy.copy(), keypoints.confidence.copy()
+    wrist = keypoints.names.index(JOINT_SOURCES[keypoints.layout]["l_wrist"][0])
+    xy[0, :, :, wrist], conf[0, :, :, wrist] = np.nan, 0.0
+    no_wrist = Keypoints2D(xy, conf, keypoints.layout, keypoints.names, keypoints.camera_names,
+                           keypoints.detector)
+    plain = {"init": "auto", "refine": {"enabled": False}}
+
+    def run(kp, **values):
+        return track(seq, _config(**values), range(0, 8), keypoints=kp)
+
+    with SequenceFolder.open(small_sequence) as seq:
+        once, twice = (run(no_wrist, settle_frames=n, **plain) for n in (0, 4))
+        complete, complete0 = (run(keypoints, settle_frames=n, **plain) for n in (4, 0))
+        truth, truth0 = (run(keypoints, settle_frames=n, init="groundtruth") for n in (4, 0))
+    assert twice.start["completed_joints"] == ["l_wrist", "head"]
+    np.testing.assert_array_equal(twice.joints[4:], once.joints[4:])
+    assert all(not np.array_equal(twice.joints[t], once.joints[t]) for t in range(4))
+    per_frame = 150 * 4 * 3  # particles x layers x cameras
+    assert once.evaluations_per_frame.sum() == 7 * per_frame
+    assert twice.evaluations_per_frame.sum() == (7 + 4) * per_frame
+    assert len(twice.seconds_per_frame) == len(twice.health_mm) == 7
+    assert twice.seconds_per_frame.sum() > once.seconds_per_frame.sum()
+    assert complete.start["completed_joints"] == ["head"]
+    np.testing.assert_array_equal(complete.joints, complete0.joints)
+    np.testing.assert_array_equal(truth.joints, truth0.joints)

@@ -84,6 +84,36 @@ class RunState:
                         joined("seconds"), joined("evaluations"), joined("limb_evaluations"),
                         joined("health"), sorted(backward.recovered + self.recovered))
 
+    def settled(self, again: RunState, start: int, frames: range) -> RunState:
+        """The run with its first frames replaced by ``again``, a second pass back over them.
+
+        ``again`` started at this run's frame ``n = len(again.poses) - 1`` (its pose) and
+        tracked frames ``n - 1`` down to 0 (indices into ``frames``, the run's frames);
+        ``start`` is the index of this run's start frame, which has no per-frame entries. The
+        poses, joints, health and recovered frames of frames 0 to n - 1 become the second
+        pass's; its seconds and evaluations are added to theirs (the start frame's to the entry
+        after it), so that the per-frame costs sum to the run's.
+        """
+        n = len(again.poses) - 1
+        entry = [f if f < start else max(f - 1, start) for f in range(n)]  # frame -> entry
+
+        def added(name):
+            out = list(getattr(self, name))
+            for f, value in zip(range(n - 1, -1, -1), getattr(again, name), strict=True):
+                out[entry[f]] = out[entry[f]] + value
+            return out
+
+        health = list(self.health)
+        # empty where the run does not check its health
+        for f, value in zip(range(n - 1, -1, -1), again.health, strict=False):
+            if f != start:
+                health[entry[f]] = value
+        recovered = sorted([t for t in self.recovered if t not in frames[:n]] + again.recovered)
+        return RunState(self.particles, self.logw, again.poses[:0:-1] + self.poses[n:],
+                        again.joints[:0:-1] + self.joints[n:], self.pose_joints,
+                        added("seconds"), added("evaluations"), added("limb_evaluations"),
+                        health, recovered)
+
     def to_checkpoint(self, rng: np.random.Generator, limbs) -> dict:
         """The mapping a checkpoint saves: every field, ``rng`` and the limb loop's state."""
         return {**{f.name: getattr(self, f.name) for f in fields(self)},

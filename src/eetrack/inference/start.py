@@ -95,6 +95,19 @@ class Start:
     completed: tuple[str, ...] = ()
     assumed: tuple[str, ...] = ()
 
+    def unsettled(self, keypoints) -> bool:
+        """Whether the run starts from keypoints with a joint completed that they give elsewhere.
+
+        ``keypoints``: the run's :class:`~eetrack.observation.keypoints.keypoint_term.
+        SubjectKeypoints` (or None). A joint the detector never gives (BlazePose's head top)
+        does not count: a start from triangulated keypoints that completed only such joints is
+        as settled as the keypoints are.
+        """
+        if self.mode != "auto" or keypoints is None:
+            return False
+        given = np.any(keypoints.confidence > 0, axis=(0, 1))  # (15,)
+        return any(given[J[name]] for name in self.completed)
+
     def report(self) -> dict:
         """The ``start`` entry of ``report.json``."""
         return {"mode": self.mode, "frame": int(self.frame),

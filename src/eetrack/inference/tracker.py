@@ -83,7 +83,6 @@ from eetrack.threads import tracking_threads
 __all__ = ["FramePosterior", "TrackConfig", "check_backend", "state_model", "track"]
 
 
-
 @dataclass(frozen=True)
 class TrackConfig:
     """Everything that defines a tracking run.
@@ -122,6 +121,12 @@ class TrackConfig:
         truth when the sequence has it at the first frame, else ``auto``.
     start_frames : int
         Frames whose triangulated keypoints measure the body for ``auto``.
+    settle_frames : int
+        Offline, for a start from keypoints that completed joints they give in other frames
+        (:meth:`Start.unsettled`: such a filter takes frames to settle) and a method that can
+        track back in time (``apf``, ``pf``; not ``ee``): after the run, the frames up to
+        ``settle_frames`` past the start frame are tracked a second time, back from the run's
+        estimate there, and replace the first pass's (:meth:`RunState.settled`). 0: off.
     prior : str
         "none" (random walk over the 36-DOF pose) or the path of a motion prior ``.npz``; its
         limb dynamics (eq. 9) drive the limb filters of ``ee``.
@@ -148,6 +153,7 @@ class TrackConfig:
     seed: int = 0
     init: str = "default"
     start_frames: int = 30
+    settle_frames: int = 10
     prior: str = "none"
     appearance: str = "initial"
     resample: str = "systematic"
@@ -166,7 +172,8 @@ class TrackConfig:
         if self.init not in ("default", *INIT_MODES):
             raise ValueError(f"init must be one of {('default', *INIT_MODES)}, got "
                              f"{self.init!r}")
-        check_fields(self, counts=("layers", "start_frames"), nonnegative=("particles", "seed"))
+        check_fields(self, counts=("layers", "start_frames"),
+                     nonnegative=("particles", "seed", "settle_frames"))
         if not 0.0 < self.coarse_density <= 1.0:
             raise ValueError(f"coarse_density must lie in (0, 1], got {self.coarse_density}")
         if not 0.0 <= self.coarse_fraction < 1.0:
@@ -552,6 +559,12 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                 loop.track_frame(t, back, t - frames.step if t != frames[0] else None)
                 bar.update()
             state = state.after(back)
+        settle = min(k + config.settle_frames, len(frames) - 1)
+        if settle > 0 and config.method != "ee" and start.unsettled(subject):  # eq. (2) again
+            again = RunState.at_start(state.poses[settle], state.joints[settle], loop.particles)
+            for t in frames[settle - 1::-1]:
+                loop.track_frame(t, again, t - frames.step if t != frames[0] else None)
+            state = state.settled(again, k, frames)
         bar.close()
         return TrackResult(frames=np.array(list(frames)), poses=np.array(state.poses),
                            joints=np.array(state.joints), seconds_per_frame=np.array(state.seconds),
