@@ -299,3 +299,20 @@ def test_the_sequences_keypoints_count_over_the_frames_a_run_reads(tmp_path):
         before["sequence_keypoints"])
     whole = run_fingerprint({"seed": 1}, tmp_path, range(1, 4))  # without frames: every byte
     assert whole["sequence_keypoints"] != before["sequence_keypoints"]
+
+
+def test_resume_of_a_finished_run_says_there_is_nothing_to_resume(small_sequence, tmp_path,
+                                                                   capsys):
+    from eetrack.cli import main
+
+    out = tmp_path / "out"
+    args = ["track", str(small_sequence), "--out", str(out), "--frames", "0:3", "--particles",
+            "50", "--layers", "2", "--no-figures"]
+    assert main(args) == 0
+    before = (out / "report.json").read_bytes()
+    capsys.readouterr()
+    assert main([*args, "--resume"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and "holds a finished run" in err[0] and "nothing to resume" in err[0]
+    assert (out / "report.json").read_bytes() == before  # untouched
+    assert main([*args, "--resume", "--overwrite"]) == 0  # runs it again from the start

@@ -36,7 +36,8 @@ from eetrack.io.keypoints import KEYPOINTS_FILE
 from eetrack.io.npzfile import read_arrays
 from eetrack.io.safe_write import WriteError, atomic_path, check_target
 
-__all__ = ["Checkpoint", "CheckpointError", "checkpoint_beside", "run_fingerprint"]
+__all__ = ["Checkpoint", "CheckpointError", "checkpoint_beside", "checkpoint_path",
+           "run_fingerprint"]
 
 #: what each part of a fingerprint is, for the refusal
 PARTS = {"configuration": "the configuration", "frames": "the frames",
@@ -249,6 +250,12 @@ class Checkpoint:
         self.path.unlink(missing_ok=True)
 
 
+def checkpoint_path(out: str | Path) -> Path:
+    """Where the checkpoint of a run into the output folder ``out`` lives, beside it."""
+    out = Path(out)
+    return out.parent / f".{out.name}.checkpoint"
+
+
 def checkpoint_beside(out: Path, configuration: dict, sequence: Path, frames,
                       resume: bool = False, every: int = 25, keypoints=None,
                       keypoint_frames: range | None = None) -> Checkpoint:
@@ -276,8 +283,7 @@ def checkpoint_beside(out: Path, configuration: dict, sequence: Path, frames,
     CheckpointError
         If the checkpoint cannot be written there.
     """
-    out = Path(out)
-    path = out.parent / f".{out.name}.checkpoint"
+    path = checkpoint_path(out)
     try:
         check_target(path)
     except WriteError as err:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 from eetrack.calibration.offsets import read_offsets
 from eetrack.config.configfile import to_dict
-from eetrack.inference.checkpoint import checkpoint_beside
+from eetrack.inference.checkpoint import checkpoint_beside, checkpoint_path
 from eetrack.inference.tracker import TrackConfig, check_backend, track
 from eetrack.io.frame_sources import own_frames
 from eetrack.io.keypoints import (
@@ -222,8 +222,13 @@ def _detected(seq: SequenceFolder, selected: range, progress: bool) -> Keypoints
 
 
 def _checked(out: Path, sequence: Path, config: TrackConfig, keypoints, offsets, inputs,
-             overwrite: bool) -> dict | None:
+             overwrite: bool, resume: bool, people: str) -> dict | None:
     """The checks of :func:`run_sequence` before any work; the time offsets to use."""
+    check_people(people, resume)
+    if resume and not overwrite and (out / "report.json").is_file() and not os.path.lexists(
+            checkpoint_path(out)):
+        raise OutputError(f"{out}: holds a finished run and no checkpoint of an interrupted "
+                          "one: nothing to resume (pass --overwrite to run it again)")
     check_backend(config)  # before the keypoint detection and any output
     check_not_in_frames(out, sequence)
     if config.prior != "none":
@@ -315,8 +320,8 @@ def run_sequence(sequence: str | Path, config: TrackConfig, out: str | Path, *,
         folder, the sequence, the keypoints, the detector, the checkpoint, the backend).
     """
     out = Path(out)
-    check_people(people, resume)
-    time_offsets = _checked(out, Path(sequence), config, keypoints, offsets, inputs, overwrite)
+    time_offsets = _checked(out, Path(sequence), config, keypoints, offsets, inputs, overwrite,
+                            resume, people)
     try:  # the claim (and lock) of out is released also when the run stops early
         with SequenceFolder.open(sequence, time_offsets) as seq:
             check_rig(seq.cameras, seq.path / "calibration.toml")  # before the detection
