@@ -14,9 +14,10 @@ foreground (none, the median background, the detector's person masks).
     python experiments/pose2sim_balancing.py [--out runs/pose2sim] [--source json|video]
         [--method apf] [--frames 100] [--ablation] [--data ../shared/data/pose2sim-balancing]
 
-Prints a table (mean and worst-frame joint error, per joint) and writes the joints, the report
-and per-joint and error-over-time figures into OUT/<source>/<variant>/ (OUT/<source>/<method>_
-<variant>/ for a method other than apf). It draws no overlays; ``eetrack export OUT/<source>/
+Prints a table (mean and worst-frame joint error, per joint), writes eetrack's output (joints,
+report) into OUT/<source>/<variant>/ (OUT/<source>/<method>_<variant>/ for a method other than
+apf) and the scores and the per-joint and error-over-time figures beside it, into
+OUT/<source>/<variant>_scores/. It draws no overlays; ``eetrack export OUT/<source>/
 <variant> --format video --sequence OUT/<source>/sequence`` renders them.
 """
 
@@ -119,12 +120,16 @@ def main() -> None:
             continue
         joints, frames = load_joints(folder)
         scores = evaluate_result(joints, frames, truth)
-        (folder / "reference_errors.json").write_text(json.dumps(scores, indent=2))
+        # beside eetrack's output folder, which holds only what eetrack wrote (a later run
+        # with --overwrite refuses a folder with files of others)
+        scored = folder.with_name(f"{folder.name}_scores")
+        scored.mkdir(exist_ok=True)
+        (scored / "reference_errors.json").write_text(json.dumps(scores, indent=2))
         plots.per_joint_error_bars({name: scores["per_joint_error_mm"]},
-                                   folder / "per_joint_error.png",
+                                   scored / "per_joint_error.png",
                                    title="Joint error against Pose2Sim's 3D result")
         per_frame = np.array([np.nan if v is None else v for v in scores["per_frame_error_mm"]])
-        plots.error_over_time(frames[1:], {name: per_frame}, folder / "error_over_time.png",
+        plots.error_over_time(frames[1:], {name: per_frame}, scored / "error_over_time.png",
                               threshold_mm=150.0)
         rows[name] = (scores, report)
     print(f"\n{args.method}, {args.frames} frames, 4 cameras at half resolution, --init auto, "
