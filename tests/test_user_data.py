@@ -10,6 +10,8 @@ import errno
 import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -737,15 +739,18 @@ def test_a_batch_trial_folder_that_is_the_sequence_is_left_alone(paths):
 def test_keypoints_that_disagree_with_the_start_are_said(capsys, tmp_path):
     from eetrack.cli.commands import _print_report
 
-    report = {"method": "apf", "frames": [0, 1, 2], "seconds_per_frame": 0.1,
-              "likelihood_evaluations_per_frame": 10.0, "lost_frames": [],
-              "keypoint_disagreement_mm": [None, 700.0, 20.0],
+    report = {"method": "apf", "frames": [0, 1, 2, 3], "seconds_per_frame": 0.1,
+              "likelihood_evaluations_per_frame": 10.0, "lost_frames": [], "start": {"frame": 0},
+              "keypoint_disagreement_mm": [None, 700.0, 20.0],  # frames 1, 2, 3
               "configuration": {"recovery": {"lost_mm": 250.0}}}
     _print_report(report, tmp_path)
-    assert "disagree with the start by 700 mm" in capsys.readouterr().out
-    report["keypoint_disagreement_mm"] = [30.0, 20.0]
+    assert "disagree with the tracked pose by 700 mm at frame 2" in capsys.readouterr().out
+    report["start"]["frame"] = 2  # tracked forward from frame 2 and back: 0, 1, 3
     _print_report(report, tmp_path)
-    assert "disagree with the start" not in capsys.readouterr().out
+    assert "by 700 mm at frame 1" in capsys.readouterr().out
+    report["keypoint_disagreement_mm"] = [30.0, 20.0, 10.0]
+    _print_report(report, tmp_path)
+    assert "disagree with" not in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("planted", ["file", "link"])
@@ -796,8 +801,9 @@ def test_a_run_that_fails_releases_its_lock(paths, capsys, monkeypatch):
 def test_export_never_writes_into_the_sequence_folder(output, paths, capsys, fmt):
     target = paths.seq / ("overlay.mp4" if fmt == "video" else "joints.trc")
     before = snapshot(paths.seq)
-    code, lines = cli(["export", output, "--format", fmt, "--sequence", paths.seq, "--out",
-                       target, "--overwrite"], capsys)
+    with pytest.warns(UserWarning, match="was tracked on"):  # a copy of the tracked sequence
+        code, lines = cli(["export", output, "--format", fmt, "--sequence", paths.seq, "--out",
+                           target, "--overwrite"], capsys)
     assert code == 2 and len(lines) == 1 and "the input" in lines[0]
     assert snapshot(paths.seq) == before
 
@@ -805,7 +811,8 @@ def test_export_never_writes_into_the_sequence_folder(output, paths, capsys, fmt
 def test_export_into_an_output_folder_inside_the_sequence_still_works(output, paths, capsys):
     run = paths.seq / "run"
     shutil.copytree(output, run)
-    code, _ = cli(["export", run, "--format", "trc", "--sequence", paths.seq], capsys)
+    with pytest.warns(UserWarning, match="was tracked on"):  # a copy of the tracked sequence
+        code, _ = cli(["export", run, "--format", "trc", "--sequence", paths.seq], capsys)
     assert code == 0 and (run / "joints.trc").is_file()
 
 
@@ -822,6 +829,25 @@ def test_evaluate_refuses_a_sequence_of_another_calibration(output, paths, capsy
     calibration.write_text(calibration.read_text().replace("[", "# recalibrated\n[", 1))
     code, lines = cli(["evaluate", output, paths.seq], capsys)
     assert code == 2 and len(lines) == 1 and "another calibration" in lines[0]
+
+
+def test_evaluate_against_another_take_of_the_same_rig_warns(output, paths, capsys):
+    other = shutil.copytree(paths.seq, paths.seq.parent / "another_take")  # same calibration
+    with pytest.warns(UserWarning, match=r"was tracked on .*, not on .*another_take"):
+        code, _ = cli(["evaluate", output, other], capsys)
+    assert code == 0  # a moved or copied sequence is still scored
+
+
+def test_a_reader_that_closes_the_pipe_early_is_no_error(output, paths):
+    """``eetrack evaluate OUT SEQ | head -1``: the reader is gone before the result is printed."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from eetrack.cli import main; sys.exit(main())",
+         "evaluate", str(output), str(paths.seq)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    child.stdout.close()  # before eetrack has imported anything: its print meets no reader
+    with child.stderr:
+        err = child.stderr.read().decode()
+    assert child.wait(timeout=120) == 0 and "error" not in err, err
 
 
 def test_export_trc_with_the_sequence_of_another_calibration_is_refused(output, paths, capsys):

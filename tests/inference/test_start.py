@@ -95,8 +95,10 @@ def test_two_cameras_each_arm_seen_once_measure_one_side_by_the_other():
     joints[:, arms] = np.nan
     joints[::2, J["l_knee"]] = np.nan  # 10 joints at most: no frame has 12
     joints[1::2, J["r_ankle"]] = np.nan
-    shape, frames, _ = measure_body(joints)
+    shape, frames, assumed = measure_body(joints)
     assert frames == 20
+    # what no frame triangulates is said to be assumed
+    assert set(assumed) == {"head", "l_upperarm", "r_upperarm", "l_forearm", "r_forearm"}
     # a leg measured on one side in some frames and on the other in the rest
     assert shape.lengths["l_thigh"] == pytest.approx(np.median([0.46] * 10 + [0.43] * 10),
                                                      abs=0.02)

@@ -205,6 +205,8 @@ def test_the_first_frames_are_tracked_again_back_from_a_settled_frame(small_sequ
         complete, complete0 = (run(keypoints, settle_frames=n, **plain) for n in (4, 0))
         truth, truth0 = (run(keypoints, settle_frames=n, init="groundtruth") for n in (4, 0))
     assert twice.start["completed_joints"] == ["l_wrist", "head"]
+    assert twice.start["settled_frames"] == 4  # report.json says so
+    assert once.start["settled_frames"] == complete.start["settled_frames"] == 0
     np.testing.assert_array_equal(twice.joints[4:], once.joints[4:])
     assert all(not np.array_equal(twice.joints[t], once.joints[t]) for t in range(4))
     per_frame = 150 * 4 * 3  # particles x layers x cameras

@@ -67,8 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     Returns
     -------
     int
-        The exit status: 0, 2 for any error (one line on stderr naming the file or option and
-        the problem; ``--debug`` raises it instead) or 130 when interrupted (Ctrl-C).
+        The exit status: 0 (also when the reader of stdout closes it early, ``| head``), 2 for
+        any error (one line on stderr naming the file or option and the problem; ``--debug``
+        raises it instead) or 130 when interrupted (Ctrl-C).
     """
     try:
         args = build_parser().parse_args(argv)
@@ -86,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
         warnings.showwarning = _show_warning
     try:
         args.func(args)
+    except BrokenPipeError:  # the reader of stdout went away (| head): no more to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # quiet exit's flush
+        return 0
     except KeyboardInterrupt:
         if args.debug:
             raise

@@ -96,10 +96,11 @@ def frame_range(text: str | None, n_frames: int) -> range:
     if text is None:
         return range(n_frames)
     chosen = frame_slice(text)
-    if chosen.stop is not None and chosen.stop > n_frames:
+    if chosen.start >= n_frames or (chosen.stop is not None and chosen.stop > n_frames):
+        hint = (f"{chosen.start}: takes every frame from {chosen.start}"
+                if chosen.start < n_frames - 1 else f"the last frame is {n_frames - 1}")
         raise ValueError(f"--frames {text}: the sequence has {n_frames} frames (0 to "
-                         f"{n_frames - 1}); {chosen.start}: takes every frame from "
-                         f"{chosen.start}")
+                         f"{n_frames - 1}); {hint}")
     frames = range(n_frames)[chosen]
     if len(frames) < 2:
         raise ValueError(f"--frames {text} selects {len(frames)} frame(s) of {n_frames}; "

@@ -52,12 +52,14 @@ def _print_report(report: dict, out: Path) -> None:
         which = f"frame {last} has" if last == frames[0] else f"frames {frames[0]}-{last} have"
         print(f"{which} no keypoints that triangulate the pelvis, hips and thorax: the run "
               f"started at frame {start} and tracked back from it")
-    first = next((h for h in report.get("keypoint_disagreement_mm") or [] if h is not None), None)
+    tracked = [f for f in frames if f != start]  # the frames with a disagreement entry
+    first = next(((f, h) for f, h in zip(tracked, report.get("keypoint_disagreement_mm") or [],
+                                         strict=False) if h is not None), None)
     limit = report.get("configuration", {}).get("recovery", {}).get("lost_mm")
-    if first is not None and limit is not None and first > limit:
-        print(f"the keypoints disagree with the start by {first:.0f} mm in the first tracked "
-              f"frame (more than [recovery] lost_mm = {limit:g}): check the keypoints or the "
-              "start")
+    if first is not None and limit is not None and first[1] > limit:
+        print(f"the keypoints disagree with the tracked pose by {first[1]:.0f} mm at frame "
+              f"{first[0]}, the first tracked after the start (more than [recovery] lost_mm = "
+              f"{limit:g}): check the keypoints or the start")
     print(f"results in {out}")
 
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -219,6 +220,12 @@ def check_same_sequence(report: dict, where: Path, cameras: list[str] | None,
     ExportError
         If ``report.json`` records other camera names or another calibration digest than the
         sequence has (``export --sequence``, ``evaluate``).
+
+    Warns
+    -----
+    UserWarning
+        If the sequence folder ``report.json`` records still exists and is another folder: a
+        take with the same cameras and calibration.
     """
     recorded = report.get("cameras") if isinstance(report, dict) else None
     if isinstance(recorded, list) and cameras is not None and list(recorded) != list(cameras):
@@ -231,6 +238,11 @@ def check_same_sequence(report: dict, where: Path, cameras: list[str] | None,
         raise ExportError(f"{where}: tracked with another calibration than "
                           f"{Path(sequence) / 'calibration.toml'}: another sequence, or "
                           "recalibrated")
+    tracked = report.get("sequence")  # same cameras and calibration: maybe another take
+    if (isinstance(tracked, str) and Path(tracked).is_dir() and Path(sequence).is_dir()
+            and not Path(tracked).samefile(sequence)):
+        warnings.warn(f"{where}: was tracked on {tracked}, not on {sequence} (the same cameras "
+                      "and calibration): is it the right sequence?", stacklevel=2)
 
 
 def load_output(output, sequence=None, fps: float | None = None) -> TrackedOutput:

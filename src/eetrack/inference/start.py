@@ -84,7 +84,8 @@ class Start:
     completed : tuple of str
         Joints that were not measured in the start frame and were completed.
     assumed : tuple of str
-        Lengths the cameras could not measure, the reference body's scaled (:data:`WIDTHS`).
+        Lengths not measured on the keypoints, the reference body's scaled (segments no start
+        frame triangulates, :data:`WIDTHS` the cameras cannot measure).
     """
 
     mode: str
@@ -142,13 +143,12 @@ def _unmeasured_widths(joints: np.ndarray, cameras: list[Camera]) -> tuple[str, 
 
 
 def _reference_widths(shape: BodyShape, joints: np.ndarray, cameras: list[Camera] | None,
-                      sequence: SequenceFolder | None) -> tuple[BodyShape, tuple[str, ...]]:
+                      given: dict) -> tuple[BodyShape, tuple[str, ...]]:
     """``shape`` with the widths that ``cameras`` cannot measure the reference's, scaled.
 
-    A length given in ``sequence.toml [body] lengths`` is kept. Returns the shape and the
+    A length ``given`` (``sequence.toml [body] lengths``) is kept. Returns the shape and the
     lengths replaced.
     """
-    given = (getattr(sequence, "body", None) or {}).get("lengths", {})
     names = tuple(n for n in (_unmeasured_widths(joints, cameras) if cameras else ())
                   if n not in given)
     if not names:
@@ -194,7 +194,9 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
     frames : int
         Frames with at least :data:`MIN_START_JOINTS` joints, which gave the lengths.
     assumed : tuple of str
-        The widths taken from the reference body.
+        The lengths not measured, the reference body's scaled: those of segments that no
+        frame triangulates (the head without a head top; each arm where every view that sees
+        it is the only one) and the widths the cameras cannot measure.
     """
     joints = np.asarray(joints, dtype=np.float64)
     seen = np.all(np.isfinite(joints), axis=-1)  # (T, 15)
@@ -212,14 +214,17 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
     else:
         used = joints[good]
     scale = _body_scale(used)
+    given = (getattr(sequence, "body", None) or {}).get("lengths", {})
+    unmeasured = tuple(name for name, (a, b) in LENGTH_JOINTS.items() if name not in given
+                       and not np.isfinite(used[:, J[a]] - used[:, J[b]]).all(axis=-1).any())
     used = _with_head(used, REFERENCE_LENGTHS_M["head"] * scale)
     try:
         shape = body_shape_for(sequence, used)
     except ValueError:  # a limb triangulated in no frame, on neither side: reference lengths
         lengths = {k: v * scale for k, v in REFERENCE_LENGTHS_M.items()}
         shape = body_shape_for(sequence, _hanging(used, lengths))
-    shape, assumed = _reference_widths(shape, used, cameras, sequence)
-    return shape, int(good.sum()), assumed
+    shape, widths = _reference_widths(shape, used, cameras, given)
+    return shape, int(good.sum()), unmeasured + widths
 
 
 def _hanging(joints: np.ndarray, lengths: dict[str, float]) -> np.ndarray:

@@ -134,8 +134,7 @@ class TrackConfig:
         Eigen-templates of the limb filters of ``ee``: the path of a model
         (``eetrack train-appearance``), "initial" (learned from the initialisation frame,
         :func:`eetrack.observation.limbs.appearance.appearance_from_frame`) or "none" (edges alone,
-        which
-        lets the limbs drift).
+        which lets the limbs drift).
     resample : str
         Resampling scheme (:data:`eetrack.inference.filters.RESAMPLERS`).
     features, chamfer, silhouette, keypoints, dynamics, endeffectors, recovery, refine
@@ -559,8 +558,9 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                 loop.track_frame(t, back, t - frames.step if t != frames[0] else None)
                 bar.update()
             state = state.after(back)
-        settle = min(k + config.settle_frames, len(frames) - 1)
-        if settle > 0 and config.method != "ee" and start.unsettled(subject):  # eq. (2) again
+        settle = min(k + config.settle_frames, len(frames) - 1)  # 0: not tracked again
+        settle *= config.method != "ee" and start.unsettled(subject)
+        if settle > 0:  # eq. (2) again, over the frames before index settle
             again = RunState.at_start(state.poses[settle], state.joints[settle], loop.particles)
             for t in frames[settle - 1::-1]:
                 loop.track_frame(t, again, t - frames.step if t != frames[0] else None)
@@ -570,7 +570,8 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            joints=np.array(state.joints), seconds_per_frame=np.array(state.seconds),
                            evaluations_per_frame=np.array(state.evaluations),
                            limb_evaluations_per_frame=np.array(state.limb_evaluations), shape=shape,
-                           foreground=extractor.source, start=start.report(),
+                           foreground=extractor.source,
+                           start={**start.report(), "settled_frames": int(settle)},
                            keypoints=None if subject is None else subject.report(),
                            health_mm=np.array(state.health) if loop.recover else None,
                            recovered_frames=state.recovered, threads=numba.get_num_threads(),
