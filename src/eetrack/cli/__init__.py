@@ -88,7 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args.func(args)
     except BrokenPipeError:  # the reader of stdout went away (| head): no more to say
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # quiet exit's flush
+        devnull = os.open(os.devnull, os.O_WRONLY)  # where the flush at exit goes quietly
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
         return 0
     except KeyboardInterrupt:
         if args.debug:

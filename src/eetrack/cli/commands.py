@@ -283,17 +283,14 @@ def cmd_evaluate(args) -> None:
     """``eetrack evaluate``: the HumanEva errors of an output folder."""
     from eetrack.export.exports import check_same_sequence
     from eetrack.io.sequence import SequenceFolder
-    from eetrack.reporting.outputs import evaluate_result, load_joints
+    from eetrack.reporting.outputs import evaluate_result, load_joints, read_report
     from eetrack.reporting.people_evaluation import people_run
 
     if people_run(args.output) is not None:
         _evaluate_people(args)
         return
     joints, frames = load_joints(Path(args.output))
-    try:
-        report = json.loads((Path(args.output) / "report.json").read_text())
-    except (OSError, ValueError, RecursionError):
-        report = {}
+    report = read_report(Path(args.output)) or {}
     with SequenceFolder.open(args.sequence) as seq:
         check_same_sequence(report, Path(args.output) / "report.json", seq.camera_names,
                             seq.path)

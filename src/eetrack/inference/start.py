@@ -143,17 +143,16 @@ def _unmeasured_widths(joints: np.ndarray, cameras: list[Camera]) -> tuple[str, 
 
 
 def _reference_widths(shape: BodyShape, joints: np.ndarray, cameras: list[Camera] | None,
-                      given: dict) -> tuple[BodyShape, tuple[str, ...]]:
-    """``shape`` with the widths that ``cameras`` cannot measure the reference's, scaled.
+                      given: dict, scale: float) -> tuple[BodyShape, tuple[str, ...]]:
+    """``shape`` with the widths that ``cameras`` cannot measure the reference's, ``scale``-d.
 
-    A length ``given`` (``sequence.toml [body] lengths``) is kept. Returns the shape and the
-    lengths replaced.
+    ``scale``: :func:`_body_scale` of ``joints``. A length ``given`` (``sequence.toml [body]
+    lengths``) is kept. Returns the shape and the lengths replaced.
     """
     names = tuple(n for n in (_unmeasured_widths(joints, cameras) if cameras else ())
                   if n not in given)
     if not names:
         return shape, ()
-    scale = _body_scale(joints)
     lengths = {**shape.lengths, **{n: REFERENCE_LENGTHS_M[n] * scale for n in names}}
     return BodyShape(lengths=lengths, radii=shape.radii), names
 
@@ -223,7 +222,7 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
     except ValueError:  # a limb triangulated in no frame, on neither side: reference lengths
         lengths = {k: v * scale for k, v in REFERENCE_LENGTHS_M.items()}
         shape = body_shape_for(sequence, _hanging(used, lengths))
-    shape, widths = _reference_widths(shape, used, cameras, given)
+    shape, widths = _reference_widths(shape, used, cameras, given, scale)
     return shape, int(good.sum()), unmeasured + widths
 
 

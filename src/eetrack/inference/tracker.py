@@ -558,8 +558,8 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                 loop.track_frame(t, back, t - frames.step if t != frames[0] else None)
                 bar.update()
             state = state.after(back)
-        settle = min(k + config.settle_frames, len(frames) - 1)  # 0: not tracked again
-        settle *= config.method != "ee" and start.unsettled(subject)
+        settle = (min(k + config.settle_frames, len(frames) - 1)  # 0: not tracked again
+                  if config.method != "ee" and start.unsettled(subject) else 0)
         if settle > 0:  # eq. (2) again, over the frames before index settle
             again = RunState.at_start(state.poses[settle], state.joints[settle], loop.particles)
             for t in frames[settle - 1::-1]:

@@ -52,6 +52,7 @@ from eetrack.inference.tracker import TrackConfig
 from eetrack.io.owned_folder import protected_reason
 from eetrack.io.safe_write import read_json, write_text
 from eetrack.pipeline.run import run_sequence
+from eetrack.reporting.outputs import complete_report
 
 __all__ = ["BatchError", "Trial", "plan_trials", "row_text", "run_batch", "run_trial"]
 
@@ -260,7 +261,7 @@ def run_batch(trials: list[Trial], out: Path, *, frames: Callable[[int], range] 
     _check_summaries(out)
     records: list[dict | None] = []
     for trial in trials:
-        report = _complete_report(out / trial.name)
+        report = complete_report(out / trial.name)
         other = None if report is None else _other_run(report, trial, frames)
         records.append(None if report is None else _record(trial, "skipped", report)
                        if other is None else _record(trial, "failed", error=(
@@ -326,15 +327,6 @@ def _absolute(trial: Trial) -> Trial:
                  None if trial.offsets is None else Path(os.path.abspath(trial.offsets)))
 
 
-def _complete_report(folder: Path) -> dict | None:
-    """The report of a complete run in ``folder``, else None."""
-    try:
-        report = json.loads((folder / "report.json").read_text())
-    except (OSError, ValueError, RecursionError):
-        return None
-    return report if isinstance(report, dict) and report.get("status") == "complete" else None
-
-
 def _other_run(report: dict, trial: Trial, frames: Callable[[int], range] | None
                ) -> str | None:
     """What differs between a complete run's report and the trial, or None if it is the trial.
@@ -378,7 +370,7 @@ def _earlier_rows(out: Path, trials: list[Trial]) -> list[dict]:
     return [{**r, "status": "earlier"} for r in rows
             if isinstance(r, dict) and isinstance(r.get("folder"), str)
             and r["folder"] not in names and r.get("status") in ("complete", "skipped", "earlier")
-            and _complete_report(out / r["folder"]) is not None]
+            and complete_report(out / r["folder"]) is not None]
 
 
 def _record(trial: Trial, status: str, report: dict | None = None, error: str | None = None

@@ -55,6 +55,7 @@ from eetrack.pipeline.people import check_people, track_people, write_people
 from eetrack.reporting.outputs import (
     OutputError,
     check_output_folder,
+    complete_report,
     release_output_folder,
     write_outputs,
 )
@@ -225,7 +226,7 @@ def _checked(out: Path, sequence: Path, config: TrackConfig, keypoints, offsets,
              overwrite: bool, resume: bool, people: str) -> dict | None:
     """The checks of :func:`run_sequence` before any work; the time offsets to use."""
     check_people(people, resume)
-    if resume and not overwrite and (out / "report.json").is_file() and not os.path.lexists(
+    if resume and not overwrite and complete_report(out) is not None and not os.path.lexists(
             checkpoint_path(out)):
         raise OutputError(f"{out}: holds a finished run and no checkpoint of an interrupted "
                           "one: nothing to resume (pass --overwrite to run it again)")

@@ -37,8 +37,9 @@ from eetrack.shapes import check_shape
 #: a sequence folder (imported or synthesized) or a demo's
 OUTPUT_KINDS = ("track",)
 
-__all__ = ["OutputError", "check_output_folder", "evaluate_result", "load_joints", "read_joints",
-           "release_output_folder", "sequence_fields", "write_files", "write_outputs"]
+__all__ = ["OutputError", "check_output_folder", "complete_report", "evaluate_result",
+           "load_joints", "read_joints", "read_report", "release_output_folder", "sequence_fields",
+           "write_files", "write_outputs"]
 
 
 class OutputError(WriteError):
@@ -88,6 +89,21 @@ def check_output_folder(out: Path, overwrite: bool = False, inputs=()) -> Path:
     except WriteError as err:
         raise OutputError(str(err)) from None
     return Path(out)
+
+
+def read_report(folder: Path) -> dict | None:
+    """``folder``'s ``report.json`` as a mapping, or None where it is missing or unreadable."""
+    try:
+        report = json.loads((Path(folder) / "report.json").read_text())
+    except (OSError, ValueError, RecursionError):
+        return None
+    return report if isinstance(report, dict) else None
+
+
+def complete_report(folder: Path) -> dict | None:
+    """The report of a complete run in ``folder`` (``"status": "complete"``), else None."""
+    report = read_report(folder)
+    return report if report is not None and report.get("status") == "complete" else None
 
 
 def release_output_folder(out: Path) -> None:

@@ -10,7 +10,6 @@ and counts **identity switches**: the frames where the truth person nearest to t
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ from scipy.optimize import linear_sum_assignment
 from eetrack.datasets.people_truth import PeopleTruth
 from eetrack.geometry.body import JOINT_NAMES
 from eetrack.io.npzfile import read_arrays
-from eetrack.reporting.outputs import OutputError, evaluate_result
+from eetrack.reporting.outputs import OutputError, evaluate_result, read_report
 
 __all__ = ["load_people", "people_run", "refuse_people", "score_people"]
 
@@ -83,11 +82,8 @@ def score_people(joints: np.ndarray, frames: np.ndarray, person_ids, truth: Peop
 
 def people_run(out: Path) -> dict | None:
     """The ``report.json`` of ``out`` when it is a run of several people (else None)."""
-    try:
-        report = json.loads((Path(out) / "report.json").read_text())
-    except (OSError, ValueError, RecursionError):
-        return None
-    return report if isinstance(report, dict) and report.get("people_mode") == "all" else None
+    report = read_report(out)
+    return report if report is not None and report.get("people_mode") == "all" else None
 
 
 def load_people(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
