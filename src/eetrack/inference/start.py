@@ -64,6 +64,11 @@ WIDTHS = ("hip_width", "l_clavicle", "r_clavicle")
 #: apart, whose BlazePose widths came out at 0.3-1.2 times the truth; 5-11 mm with cameras
 #: 80-120 degrees apart (two, three or four)
 MAX_WIDTH_SIGMA_M = 0.015
+#: lengths that keypoints do not measure whatever the cameras: a detector's hip keypoints are
+#: not the hip joint centres (BlazePose's triangulated hip widths came out at 0.55-0.9 times the
+#: truth with 3-4 cameras on the renders of ``benchmarks/compare_pose2sim.py``), so the hip
+#: width is the reference body's, scaled by the torso and thighs
+KEYPOINT_WIDTHS = ("hip_width",)
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,7 +90,8 @@ class Start:
         Joints that were not measured in the start frame and were completed.
     assumed : tuple of str
         Lengths not measured on the keypoints, the reference body's scaled (segments no start
-        frame triangulates, :data:`WIDTHS` the cameras cannot measure).
+        frame triangulates, :data:`KEYPOINT_WIDTHS`, :data:`WIDTHS` the cameras cannot
+        measure).
     """
 
     mode: str
@@ -144,13 +150,16 @@ def _unmeasured_widths(joints: np.ndarray, cameras: list[Camera]) -> tuple[str, 
 
 def _reference_widths(shape: BodyShape, joints: np.ndarray, cameras: list[Camera] | None,
                       given: dict, scale: float) -> tuple[BodyShape, tuple[str, ...]]:
-    """``shape`` with the widths that ``cameras`` cannot measure the reference's, ``scale``-d.
+    """``shape`` with the widths keypoints do not measure the reference's, ``scale``-d.
+
+    Those are :data:`KEYPOINT_WIDTHS` and the widths that ``cameras`` cannot measure.
 
     ``scale``: :func:`_body_scale` of ``joints``. A length ``given`` (``sequence.toml [body]
     lengths``) is kept. Returns the shape and the lengths replaced.
     """
-    names = tuple(n for n in (_unmeasured_widths(joints, cameras) if cameras else ())
-                  if n not in given)
+    unmeasured = _unmeasured_widths(joints, cameras) if cameras else ()
+    names = tuple(n for n in WIDTHS if n not in given
+                  and (n in KEYPOINT_WIDTHS or n in unmeasured))
     if not names:
         return shape, ()
     lengths = {**shape.lengths, **{n: REFERENCE_LENGTHS_M[n] * scale for n in names}}
@@ -182,8 +191,8 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
         ground truth (:func:`eetrack.io.sequence.body_shape_for`).
     cameras : list of Camera, optional
         The cameras that triangulated ``joints``: a width (:data:`WIDTHS`) they cannot measure
-        (:data:`MAX_WIDTH_SIGMA_M`) is the reference body's, scaled by the torso and thighs.
-        Without them every length is measured.
+        (:data:`MAX_WIDTH_SIGMA_M`) is the reference body's, scaled by the torso and thighs,
+        as :data:`KEYPOINT_WIDTHS` always are.
 
     Returns
     -------
@@ -195,7 +204,8 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
     assumed : tuple of str
         The lengths not measured, the reference body's scaled: those of segments that no
         frame triangulates (the head without a head top; each arm where every view that sees
-        it is the only one) and the widths the cameras cannot measure.
+        it is the only one), :data:`KEYPOINT_WIDTHS` and the widths the cameras cannot
+        measure.
     """
     joints = np.asarray(joints, dtype=np.float64)
     seen = np.all(np.isfinite(joints), axis=-1)  # (T, 15)
