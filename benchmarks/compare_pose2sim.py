@@ -93,12 +93,14 @@ from eetrack.io.keypoints import KEYPOINTS_FILE, Keypoints2D, load_keypoints, to
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.detectors import detect_and_save
 from eetrack.observation.keypoints.people import triangulate_sequence
+from eetrack.synthetic.gait import STYLES
 from eetrack.synthetic.sequences import synthesize_once
 
 ROOT = Path(__file__).resolve().parents[1]
 MOCAP = ROOT / ".." / "shared" / "data" / "mocap" / "cmu-walks"
 DATA = ROOT / ".." / "shared" / "data" / "pose2sim-balancing"
-#: name -> (BVH file or None for a procedural gait, cameras, seed, lens distortion)
+#: name -> (BVH file, or None for a procedural walk, or a procedural gait style of
+#: :data:`eetrack.synthetic.gait.STYLES`; cameras, seed, lens distortion)
 SEQUENCES = {
     "cmu02_3cams": ("002_01.bvh", 3, 21, False),
     "cmu07_2cams": ("007_03.bvh", 2, 22, False),
@@ -146,12 +148,23 @@ YULE = {
     "yu_cmu07a_4cams": ("007_01.bvh", 4, 105, False),
     "yu_cmu05_3cams_distorted": ("005_01.bvh", 3, 106, True),
 }
+#: a sixth set, of motion no earlier set has: procedural gaits in the styles of
+#: :data:`eetrack.synthetic.gait.STYLES` (``--set styles``, made on 2026-12-25)
+STYLED = {
+    "st_stooped_3cams": ("stooped", 3, 121, False),
+    "st_stooped_4cams_distorted": ("stooped", 4, 122, True),
+    "st_brisk_3cams": ("brisk", 3, 123, False),
+    "st_brisk_4cams": ("brisk", 4, 124, False),
+    "st_stooped_2cams": ("stooped", 2, 125, False),
+    "st_brisk_2cams_distorted": ("brisk", 2, 126, True),
+}
 SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT), "final": tuple(FINAL),
-        "fresh": tuple(FRESH), "yule": tuple(YULE)}
+        "fresh": tuple(FRESH), "yule": tuple(YULE), "styles": tuple(STYLED)}
 SEQUENCES.update(HELDOUT)
 SEQUENCES.update(FINAL)
 SEQUENCES.update(FRESH)
 SEQUENCES.update(YULE)
+SEQUENCES.update(STYLED)
 J = {name: j for j, name in enumerate(JOINT_NAMES)}
 #: the joints every system gives from BlazePose keypoints
 SCORED = tuple(j for j, name in enumerate(JOINT_NAMES) if name != "head")
@@ -252,8 +265,11 @@ class SequenceRun:
 def render(folder: Path, name: str, frames: int, size: tuple[int, int]) -> Path:
     """The sequence ``name`` of :data:`SEQUENCES`, rendered once into ``folder``."""
     motion, cameras, seed, distortion = SEQUENCES[name]
-    return synthesize_once(folder, None if motion is None else MOCAP / motion, n_frames=frames,
-                           n_cameras=cameras, seed=seed, distortion=distortion, size=size)
+    options = {"n_frames": frames, "n_cameras": cameras, "seed": seed, "distortion": distortion,
+               "size": size}
+    if motion is None or motion in STYLES:
+        return synthesize_once(folder, None, style=motion or "walk", **options)
+    return synthesize_once(folder, MOCAP / motion, **options)
 
 
 def detections(seq: SequenceFolder) -> tuple[np.ndarray, np.ndarray, float]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eetrack.geometry.body import JOINT_NAMES, J, forward_kinematics, pose_limits
+from eetrack.geometry.body import DOF_INDEX, JOINT_NAMES, J, forward_kinematics, pose_limits
 from eetrack.geometry.cameras import Camera
 from eetrack.io.sequence import SequenceFolder
 from eetrack.synthetic.gait import GaitParameters, walking_poses
@@ -97,6 +97,35 @@ def test_walking_direction_is_tangent_and_seed_dependent():
         assert velocity @ forward.mean(axis=0) > 0
         directions.add(params.counter_clockwise)
     assert directions == {True, False}
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_gait_styles_change_the_walk_and_keep_its_physics(seed):
+    base = GaitParameters.random(np.random.default_rng(seed))
+    assert base.styled("walk") == base
+    with pytest.raises(ValueError, match="stooped"):
+        base.styled("moonwalk")
+    hip = DOF_INDEX["l_hip_flexion"]
+    walks = {}
+    for style in ("walk", "stooped", "brisk"):
+        rng = np.random.default_rng(seed)
+        params = GaitParameters.random(rng).styled(style)
+        poses, shape = walking_poses(params, 120, 60.0, rng)
+        joints = forward_kinematics(poses, shape)
+        lo, hi = pose_limits()
+        assert np.all(poses >= lo) and np.all(poses <= hi), style
+        lower = joints[:, [J["l_ankle"], J["r_ankle"]], 2].min(axis=1)  # a foot on the floor
+        assert lower.max() <= params.ankle_height_m + 2 * params.heel_lift_m + 0.005, style
+        pelvis = joints[:, J["pelvis"], :2]
+        speed = np.linalg.norm(np.diff(pelvis, axis=0), axis=1).sum() * 60.0 / 119
+        walks[style] = (speed, np.degrees(poses[:, hip].mean()), params.cadence_steps_per_min)
+        for cam in default_cameras(3):  # the 50 frames a benchmark renders stay in view
+            uv = cam.project(joints[:50].reshape(-1, 3))
+            assert np.all((uv >= 0) & (uv < cam.size)), (style, cam.name)
+    assert walks["stooped"][0] < 0.75 * walks["walk"][0]  # slower, bent at the hips
+    assert walks["stooped"][1] > walks["walk"][1] + 15
+    assert walks["brisk"][0] > 1.5 * walks["walk"][0]  # faster, at a higher cadence
+    assert walks["brisk"][2] > 1.2 * walks["walk"][2]
 
 
 # --------------------------------------------------------------------------------- cameras

@@ -21,7 +21,7 @@ from repeating exactly.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -36,10 +36,25 @@ from eetrack.geometry.body import (
     root_rotation,
 )
 
-__all__ = ["ANKLE_HEIGHT_FRACTION", "GaitParameters", "walking_poses"]
+__all__ = ["ANKLE_HEIGHT_FRACTION", "STYLES", "GaitParameters", "walking_poses"]
 
 #: Height of the ankle joint above the floor in standing, as a fraction of stature.
 ANKLE_HEIGHT_FRACTION = 0.045
+
+#: Gait styles of :meth:`GaitParameters.styled`: (factors on parameters, degrees added to
+#: angles). ``stooped``: slow short steps, bent at the hips (mean hip flexion about 30
+#: degrees) with the trunk leaning forward and the stance knee bent (a stylised walk);
+#: ``brisk``: fast long strides, high swing knees, elbows bent and pumping, on a wider circle
+#: (towards a jog; a foot stays on the floor)
+STYLES = {
+    "walk": ({}, {}),
+    "stooped": ({"speed_m_s": 0.6, "stride_length_m": 0.7},
+                {"hip_offset_rad": 20.0, "knee_stance_rad": 30.0, "knee_swing_rad": 10.0,
+                 "trunk_lean_rad": 22.0, "elbow_flexion_rad": 25.0}),
+    "brisk": ({"speed_m_s": 1.7, "stride_length_m": 1.25, "arm_swing_rad": 1.8,
+               "heel_lift_m": 2.0, "circle_radius_m": 1.3},
+              {"knee_swing_rad": 22.0, "elbow_flexion_rad": 55.0, "trunk_lean_rad": 6.0}),
+}
 
 #: Body proportions drawn per subject: factor on the reference length of each segment kind.
 _PROPORTION_RANGES = {
@@ -190,6 +205,25 @@ class GaitParameters:
             start_angle_rad=float(rng.uniform(-np.pi, np.pi)),
             start_phase=float(rng.uniform(0.0, 1.0)),
         )
+
+    def styled(self, style: str) -> GaitParameters:
+        """The same subject's gait in a style of :data:`STYLES` (``"walk"``: unchanged).
+
+        Parameters
+        ----------
+        style : str
+
+        Returns
+        -------
+        GaitParameters
+        """
+        if style not in STYLES:
+            raise ValueError(f"gait style must be one of {sorted(STYLES)}, got {style!r}")
+        factors, degrees = STYLES[style]
+        changed = {name: getattr(self, name) * f for name, f in factors.items()}
+        changed.update({name: getattr(self, name) + float(np.deg2rad(d))
+                        for name, d in degrees.items()})
+        return replace(self, **changed)
 
     @property
     def stride_frequency_hz(self) -> float:

@@ -154,12 +154,12 @@ def synthesize_from_joints(out, joints: np.ndarray, fps: float, cameras: list[Ca
 
 def synthesize(out, n_frames: int = 100, n_cameras: int = 3, seed: int = 0, fps: float = 60.0,
                distortion: bool = False, size: tuple[int, int] = (640, 480),
-               progress: bool = False) -> Path:
+               progress: bool = False, style: str = "walk") -> Path:
     """A synthetic walking sequence, fully determined by the seed.
 
-    The gait (:func:`eetrack.synthetic.gait.walking_poses`) and the subject's looks are drawn from
-    ``np.random.default_rng(seed)``, rendered into :func:`default_cameras` and written with the
-    ground-truth joints.
+    The gait (:func:`eetrack.synthetic.gait.walking_poses`, in ``style``) and the subject's
+    looks are drawn from ``np.random.default_rng(seed)``, rendered into
+    :func:`default_cameras` and written with the ground-truth joints.
 
     Parameters
     ----------
@@ -172,13 +172,15 @@ def synthesize(out, n_frames: int = 100, n_cameras: int = 3, seed: int = 0, fps:
     size : tuple of int
         Image ``(width, height)``.
     progress : bool
+    style : str
+        A gait style of :data:`eetrack.synthetic.gait.STYLES`.
 
     Returns
     -------
     Path
     """
     rng = np.random.default_rng(seed)
-    params = GaitParameters.random(rng)
+    params = GaitParameters.random(rng).styled(style)
     poses, shape = walking_poses(params, n_frames, fps, rng)
     joints = forward_kinematics(poses, shape)
     cameras = default_cameras(n_cameras, distortion=distortion, size=size)
@@ -307,7 +309,8 @@ def synthesize_once(out, motion=None, n_frames: int | None = 100, **options) -> 
     n_frames : int or None
         Frames (None with ``motion``: all that stay in view).
     **options
-        ``n_cameras``, ``seed``, ``distortion``, ``size``, ``progress``, as both functions take.
+        ``n_cameras``, ``seed``, ``distortion``, ``size``, ``progress``, as both functions take
+        (and ``style``, :func:`synthesize` only).
 
     Returns
     -------
