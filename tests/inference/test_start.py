@@ -31,8 +31,7 @@ def test_measured_lengths_are_the_medians_of_noisy_joints():
     joints[3, J["l_wrist"]] = np.nan  # a joint not triangulated in one frame
     joints[5] = np.nan  # a frame without any
     shape, frames, assumed = measure_body(joints)
-    assert frames == 19
-    assert assumed == KEYPOINT_WIDTHS == ("hip_width",)  # keypoints' hips are not joint centres
+    assert frames == 19 and assumed == ()
     for name, length in truth.lengths.items():
         assert shape.lengths[name] == pytest.approx(length, abs=0.01), name
 
@@ -99,8 +98,7 @@ def test_two_cameras_each_arm_seen_once_measure_one_side_by_the_other():
     shape, frames, assumed = measure_body(joints)
     assert frames == 20
     # what no frame triangulates is said to be assumed
-    assert set(assumed) == {"head", "l_upperarm", "r_upperarm", "l_forearm", "r_forearm",
-                            "hip_width"}
+    assert set(assumed) == {"head", "l_upperarm", "r_upperarm", "l_forearm", "r_forearm"}
     # a leg measured on one side in some frames and on the other in the rest
     assert shape.lengths["l_thigh"] == pytest.approx(np.median([0.46] * 10 + [0.43] * 10),
                                                      abs=0.02)
@@ -133,15 +131,22 @@ def test_widths_two_facing_cameras_cannot_measure_come_from_the_reference_body()
     facing = _ring([100.0, 250.0])  # on either side of a walk along x
     shape, _, assumed = measure_body(joints, cameras=facing)
     assert assumed == WIDTHS
-    measured, _, hips = measure_body(joints, cameras=_ring([10.0, 100.0, 190.0]))
-    assert hips == KEYPOINT_WIDTHS  # cameras 90 degrees apart measure the shoulders
+    around = _ring([10.0, 100.0, 190.0])
+    measured, _, none = measure_body(joints, cameras=around)
+    assert none == ()  # cameras 90 degrees apart measure them
     scale = (measured.lengths["torso"] + measured.lengths["l_thigh"]) / (
         REFERENCE_LENGTHS_M["torso"] + REFERENCE_LENGTHS_M["l_thigh"])
     for name in WIDTHS:
-        if name not in KEYPOINT_WIDTHS:
-            assert measured.lengths[name] == pytest.approx(truth.lengths[name], abs=0.005)
+        assert measured.lengths[name] == pytest.approx(truth.lengths[name], abs=0.005)
         assert shape.lengths[name] == pytest.approx(REFERENCE_LENGTHS_M[name] * scale)
-    assert measured.lengths["hip_width"] == shape.lengths["hip_width"]
+    # BlazePose's hips are not the joint centres: its hip width is the reference's, whatever
+    # the cameras; other layouts' are measured
+    blazepose, _, hips = measure_body(joints, cameras=around, layout="blazepose_33")
+    assert hips == KEYPOINT_WIDTHS["blazepose_33"] == ("hip_width",)
+    assert blazepose.lengths["hip_width"] == shape.lengths["hip_width"]
+    assert blazepose.lengths["l_clavicle"] == measured.lengths["l_clavicle"]
+    body25, _, none = measure_body(joints, cameras=around, layout="body_25")
+    assert none == () and body25.lengths == measured.lengths
     for name in ("torso", "l_thigh", "r_forearm"):  # along the body: measured as before
         assert shape.lengths[name] == measured.lengths[name]
     # a width the sequence's body table gives is kept

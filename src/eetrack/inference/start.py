@@ -64,11 +64,13 @@ WIDTHS = ("hip_width", "l_clavicle", "r_clavicle")
 #: apart, whose BlazePose widths came out at 0.3-1.2 times the truth; 5-11 mm with cameras
 #: 80-120 degrees apart (two, three or four)
 MAX_WIDTH_SIGMA_M = 0.015
-#: lengths that keypoints do not measure whatever the cameras: a detector's hip keypoints are
-#: not the hip joint centres (BlazePose's triangulated hip widths came out at 0.55-0.9 times the
-#: truth with 3-4 cameras on the renders of ``benchmarks/compare_pose2sim.py``), so the hip
-#: width is the reference body's, scaled by the torso and thighs
-KEYPOINT_WIDTHS = ("hip_width",)
+#: per keypoint layout, the widths its keypoints do not measure whatever the cameras: BlazePose's
+#: hip keypoints sit inside the hip joint centres (its triangulated hip widths came out at
+#: 0.55-0.9 times the truth with 3-4 cameras on the renders of
+#: ``benchmarks/compare_pose2sim.py``), so its hip width is the reference body's, scaled by the
+#: torso and thighs. Other layouts' hips are measured (on the real trial's OpenPose BODY_25 the
+#: reference hip width changed nothing: 25.4 against 25.5 mm from Pose2Sim's result)
+KEYPOINT_WIDTHS = {"blazepose_33": ("hip_width",)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,8 +92,8 @@ class Start:
         Joints that were not measured in the start frame and were completed.
     assumed : tuple of str
         Lengths not measured on the keypoints, the reference body's scaled (segments no start
-        frame triangulates, :data:`KEYPOINT_WIDTHS`, :data:`WIDTHS` the cameras cannot
-        measure).
+        frame triangulates, the layout's :data:`KEYPOINT_WIDTHS`, :data:`WIDTHS` the cameras
+        cannot measure).
     """
 
     mode: str
@@ -149,17 +151,19 @@ def _unmeasured_widths(joints: np.ndarray, cameras: list[Camera]) -> tuple[str, 
 
 
 def _reference_widths(shape: BodyShape, joints: np.ndarray, cameras: list[Camera] | None,
-                      given: dict, scale: float) -> tuple[BodyShape, tuple[str, ...]]:
+                      given: dict, scale: float, layout: str | None
+                      ) -> tuple[BodyShape, tuple[str, ...]]:
     """``shape`` with the widths keypoints do not measure the reference's, ``scale``-d.
 
-    Those are :data:`KEYPOINT_WIDTHS` and the widths that ``cameras`` cannot measure.
+    Those are the :data:`KEYPOINT_WIDTHS` of ``layout`` and the widths that ``cameras`` cannot
+    measure.
 
     ``scale``: :func:`_body_scale` of ``joints``. A length ``given`` (``sequence.toml [body]
     lengths``) is kept. Returns the shape and the lengths replaced.
     """
     unmeasured = _unmeasured_widths(joints, cameras) if cameras else ()
-    names = tuple(n for n in WIDTHS if n not in given
-                  and (n in KEYPOINT_WIDTHS or n in unmeasured))
+    never = KEYPOINT_WIDTHS.get(layout, ())
+    names = tuple(n for n in WIDTHS if n not in given and (n in never or n in unmeasured))
     if not names:
         return shape, ()
     lengths = {**shape.lengths, **{n: REFERENCE_LENGTHS_M[n] * scale for n in names}}
@@ -179,7 +183,8 @@ def _with_head(joints: np.ndarray, head_m: float) -> np.ndarray:
 
 
 def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
-                 cameras: list[Camera] | None = None) -> tuple[BodyShape, int, tuple[str, ...]]:
+                 cameras: list[Camera] | None = None, layout: str | None = None
+                 ) -> tuple[BodyShape, int, tuple[str, ...]]:
     """The subject's body from triangulated joints of several frames.
 
     Parameters
@@ -191,8 +196,11 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
         ground truth (:func:`eetrack.io.sequence.body_shape_for`).
     cameras : list of Camera, optional
         The cameras that triangulated ``joints``: a width (:data:`WIDTHS`) they cannot measure
-        (:data:`MAX_WIDTH_SIGMA_M`) is the reference body's, scaled by the torso and thighs,
-        as :data:`KEYPOINT_WIDTHS` always are.
+        (:data:`MAX_WIDTH_SIGMA_M`) is the reference body's, scaled by the torso and thighs.
+        Without them every width is measured.
+    layout : str, optional
+        The keypoint layout the joints were triangulated from: its :data:`KEYPOINT_WIDTHS`
+        are the reference body's, scaled, whatever the cameras.
 
     Returns
     -------
@@ -204,8 +212,8 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
     assumed : tuple of str
         The lengths not measured, the reference body's scaled: those of segments that no
         frame triangulates (the head without a head top; each arm where every view that sees
-        it is the only one), :data:`KEYPOINT_WIDTHS` and the widths the cameras cannot
-        measure.
+        it is the only one), the layout's :data:`KEYPOINT_WIDTHS` and the widths the cameras
+        cannot measure.
     """
     joints = np.asarray(joints, dtype=np.float64)
     seen = np.all(np.isfinite(joints), axis=-1)  # (T, 15)
@@ -232,7 +240,7 @@ def measure_body(joints: np.ndarray, sequence: SequenceFolder | None = None,
     except ValueError:  # a limb triangulated in no frame, on neither side: reference lengths
         lengths = {k: v * scale for k, v in REFERENCE_LENGTHS_M.items()}
         shape = body_shape_for(sequence, _hanging(used, lengths))
-    shape, widths = _reference_widths(shape, used, cameras, given, scale)
+    shape, widths = _reference_widths(shape, used, cameras, given, scale, layout)
     return shape, int(good.sum()), unmeasured + widths
 
 

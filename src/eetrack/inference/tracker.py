@@ -279,7 +279,7 @@ def _start(sequence, config: TrackConfig, frames, keypoints: SubjectKeypoints | 
         raise ValueError(f"{sequence.path}: --init auto needs 2D keypoints (keypoints2d.npz in "
                          f"the sequence, written by `eetrack detect`, or --keypoints DIR)")
     shape, measured, assumed = measure_body(keypoints.joints[:config.start_frames], sequence,
-                                            sequence.cameras)
+                                            sequence.cameras, keypoints.layout)
     row = first_rooted(keypoints.joints)  # the frames before it are tracked back from it
     if row is None or (row and config.method == "ee"):
         later = (f"; start at frame {frames[row]} (--frames {frames[row]}:), the first where "

@@ -248,6 +248,8 @@ class SubjectKeypoints:
     joints : ndarray of shape (T, 15, 3)
         Triangulated joints, metres; NaN where not triangulated.
     detector : str
+    layout : str
+        The detections' keypoint layout (:data:`eetrack.io.keypoint_layouts.LAYOUTS`).
     """
 
     frames: np.ndarray
@@ -255,6 +257,7 @@ class SubjectKeypoints:
     confidence: np.ndarray
     joints: np.ndarray
     detector: str
+    layout: str
 
     def row(self, t: int) -> int:
         """The row of sequence frame ``t``."""
@@ -305,4 +308,5 @@ def subject_keypoints(keypoints: Keypoints2D, cameras: list[Camera], frames,
                             f"{int(frames.max())} was asked for")
     xy, conf = to_joints15(keypoints)
     tri = triangulate_sequence(xy[frames], conf[frames], cameras, min_confidence=min_confidence)
-    return SubjectKeypoints(frames, tri.xy, tri.confidence, tri.joints, keypoints.detector)
+    return SubjectKeypoints(frames, tri.xy, tri.confidence, tri.joints, keypoints.detector,
+                            keypoints.layout)
