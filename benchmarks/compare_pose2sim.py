@@ -1,7 +1,7 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--set tuning|heldout|final|fresh|yule] [--sequences NAME ...] [--frames 50]
+        [--set tuning|heldout|final|fresh|yule|styles] [--sequences NAME ...] [--frames 50]
         [--size 640x480] [--check] [--real] [--pose2sim-env runs/pose2sim_env]
         [--undistort auto|yes|no]
 
@@ -11,8 +11,10 @@ seeds of the same kinds, which the mirrored-view step of
 :mod:`eetrack.observation.keypoints.mirror` was checked on while it was developed; ``final``,
 six more of :data:`FINAL`, looked at only once a default was fixed; ``fresh``, six of
 :data:`FRESH` made after the last choice of a default; ``yule``, six of :data:`YULE` made
-later still, three of them with two cameras; rendered once by eetrack's
-renderer from the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a procedural gait;
+later still, three of them with two cameras; ``styles``, six of :data:`STYLED`, procedural
+gaits in the styles of :data:`eetrack.synthetic.gait.STYLES` (stooped, brisk); rendered once
+by eetrack's renderer from the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a
+procedural gait;
 the body, clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
 
 1. the default detector runs once (``eetrack detect``: BlazePose, ``SEQ/keypoints2d.npz``);
