@@ -274,6 +274,10 @@ CASES = {
     "synth_zero_frames": (None, ["synth", "--out", "{out}", "--frames", "0"], ["--frames", "'0'"]),
     "synth_zero_cameras": (None, ["synth", "--out", "{out}", "--cameras", "0"], ["--cameras"]),
     "synth_bad_size": (None, ["synth", "--out", "{out}", "--size", "0x0"], ["--size"]),
+    "synth_unknown_style": (None, ["synth", "--out", "{out}", "--style", "moonwalk"],
+                            ["--style", "moonwalk", "stooped"]),
+    "synth_style_of_mocap": (None, ["synth", "--out", "{out}", "--style", "brisk", "--motion",
+                                    "{tmp}/walk.bvh"], ["--style brisk", "--motion"]),
     "prior_truncated": (lambda p: (p["tmp"] / "prior.npz").write_bytes(
         (p["seq"] / "groundtruth.npz").read_bytes()[:2000]),
         [*TRACK, "--prior", "{tmp}/prior.npz"], ["prior.npz", "not a readable .npz file"]),

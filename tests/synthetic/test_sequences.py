@@ -334,6 +334,21 @@ def test_centre_walk_moves_a_straight_walk_into_the_capture_volume():
         centre_walk(joints[:2] + np.array([0.0, 0.0, 0.0]), 60.0, radius_m=0.0)
 
 
+def test_synth_renders_a_gait_style(tmp_path):
+    from eetrack.cli import main
+
+    trunks = {}
+    for style in ("walk", "stooped"):
+        out = tmp_path / style
+        assert main(["synth", "--out", str(out), "--frames", "3", "--size", "64x48",
+                     "--style", style]) == 0
+        with SequenceFolder.open(out) as seq:
+            joints = seq.groundtruth.joints
+        trunk = joints[:, J["thorax"]] - joints[:, J["pelvis"]]
+        trunks[style] = np.degrees(np.arccos(trunk[:, 2] / np.linalg.norm(trunk, axis=-1)))
+    assert trunks["stooped"].mean() > trunks["walk"].mean() + 10  # the trunk leans forward
+
+
 def test_synth_from_bvh_renders_real_mocap(shared_data, tmp_path):
     from eetrack.cli import main
 

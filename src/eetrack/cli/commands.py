@@ -76,10 +76,13 @@ def cmd_synth(args) -> None:
     common = dict(n_cameras=args.cameras, seed=args.seed, fps=args.fps,
                   distortion=args.distortion, size=(w, h), progress=True)
     if args.motion:
+        if args.style != "walk":
+            raise ValueError(f"--style {args.style} is a procedural gait's: it does not apply to "
+                             f"--motion {args.motion}")
         path = synthesize_from_mocap(args.out, args.motion, n_frames=args.frames,
                                      joint_map=args.joint_map, **common)
     else:
-        path = synthesize(args.out, n_frames=args.frames or 100, **common)
+        path = synthesize(args.out, n_frames=args.frames or 100, style=args.style, **common)
     print(f"wrote sequence {path}")
 
 

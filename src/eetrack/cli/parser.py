@@ -31,6 +31,7 @@ from eetrack.cli.commands import (
     cmd_view,
 )
 from eetrack.inference.methods import METHODS
+from eetrack.synthetic.gait import STYLES
 
 __all__ = ["build_parser"]
 
@@ -167,6 +168,9 @@ def _add_demo_and_synth_commands(sub) -> None:
     p.add_argument("--distortion", action="store_true", help="HumanEva-like lens distortion")
     p.add_argument("--motion", help="drive the subject with a BVH mocap file")
     p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
+    p.add_argument("--style", choices=sorted(STYLES), default="walk",
+                   help="procedural gait style (default walk; stooped: slow, bent at the hips; "
+                        "brisk: fast long strides); not with --motion")
     p.set_defaults(func=cmd_synth)
 
 
