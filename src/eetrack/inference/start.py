@@ -68,7 +68,7 @@ MAX_WIDTH_SIGMA_M = 0.015
 #: hip keypoints sit inside the hip joint centres (its triangulated hip widths came out at
 #: 0.55-0.9 times the truth with 3-4 cameras on the renders of
 #: ``benchmarks/compare_pose2sim.py``), so its hip width is the reference body's, scaled by the
-#: torso and thighs. Other layouts' hips are measured (on the real trial's OpenPose BODY_25 the
+#: torso and thighs. Other layouts' hips are measured (on the real trial's OpenPose BODY_25B the
 #: reference hip width changed nothing: 25.4 against 25.5 mm from Pose2Sim's result)
 KEYPOINT_WIDTHS = {"blazepose_33": ("hip_width",)}
 
