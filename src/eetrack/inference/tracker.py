@@ -52,13 +52,7 @@ from eetrack.inference.methods import (
 from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
 from eetrack.inference.refine import RefineConfig, refine_trajectory
 from eetrack.inference.run_state import RunState, TrackResult
-from eetrack.inference.start import (
-    INIT_MODES,
-    Start,
-    complete_joints,
-    first_rooted,
-    measure_body,
-)
+from eetrack.inference.start import INIT_MODES, Start, complete_joints, first_rooted, measure_body
 from eetrack.io.keypoints import Keypoints2D
 from eetrack.io.plausibility import check_views
 from eetrack.io.sequence import body_shape_for
@@ -498,6 +492,13 @@ class _FrameLoop:
         state.evaluations.append(image.evaluations + frame.evaluations
                                  + (coarse_image.evaluations if coarse_image else 0))
 
+    def track_back(self, state: RunState, frames: range, bar) -> RunState:
+        """``state`` with ``frames`` tracked into it from the last to the first; ``bar`` counts."""
+        for t in frames[::-1]:
+            self.track_frame(t, state, t - frames.step if t != frames[0] else None)
+            bar.update()
+        return state
+
     def _recovered(self, t: int, state: RunState, step: filters.StepResult,
                    posterior: FramePosterior, coarse: FramePosterior | None = None
                    ) -> filters.StepResult:
@@ -553,18 +554,14 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
             if checkpoint is not None and checkpoint.due(state.tracked):
                 checkpoint.save(state.to_checkpoint(rng, limbs))
         if k:
-            back = RunState.at_start(x0, first, loop.particles)
-            for t in frames[k - 1::-1]:
-                loop.track_frame(t, back, t - frames.step if t != frames[0] else None)
-                bar.update()
-            state = state.after(back)
+            state = state.after(loop.track_back(RunState.at_start(x0, first, loop.particles),
+                                                frames[:k], bar))
         settle = (min(k + config.settle_frames, len(frames) - 1)  # 0: not tracked again
                   if config.method != "ee" and start.unsettled(subject) else 0)
         if settle > 0:  # eq. (2) again, over the frames before index settle
+            bar.total += settle
             again = RunState.at_start(state.poses[settle], state.joints[settle], loop.particles)
-            for t in frames[settle - 1::-1]:
-                loop.track_frame(t, again, t - frames.step if t != frames[0] else None)
-            state = state.settled(again, k, frames)
+            state = state.settled(loop.track_back(again, frames[:settle], bar), k, frames)
         bar.close()
         return TrackResult(frames=np.array(list(frames)), poses=np.array(state.poses),
                            joints=np.array(state.joints), seconds_per_frame=np.array(state.seconds),
