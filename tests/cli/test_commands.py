@@ -146,6 +146,26 @@ def test_a_slow_first_frame_is_explained(first, noted, capsys, tmp_path):
         assert "30.0 s" in out and "0.800 s" in out and "numba" in out
 
 
+@pytest.mark.parametrize("keypoints, hinted", [(None, True), ({"detector": "mediapipe"}, False)])
+def test_a_run_without_keypoints_says_what_they_would_add(keypoints, hinted, capsys, tmp_path):
+    from eetrack.cli.commands import _print_report
+
+    report = {"method": "apf", "frames": list(range(10)), "seconds_per_frame": 0.5,
+              "likelihood_evaluations_per_frame": 24000, "keypoints": keypoints}
+    _print_report(report, tmp_path)
+    out = capsys.readouterr().out
+    assert ("no 2D keypoints" in out and "eetrack detect SEQ" in out) == hinted
+
+
+def test_the_version_is_the_installed_packages(capsys):
+    from importlib import metadata
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"eetrack {metadata.version('eetrack')}"
+
+
 def _subcommands(parser, prefix=()):
     """Every (sub)command path of the parser, e.g. ("humaneva", "convert")."""
     import argparse

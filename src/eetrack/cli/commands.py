@@ -41,6 +41,11 @@ def _print_report(report: dict, out: Path) -> None:
         line += (f"\nmean joint error {report['mean_error_mm']:.1f} mm "
                  f"(worst frame {report['max_frame_error_mm']:.1f} mm)")
     print(line)
+    if "keypoints" in report and report["keypoints"] is None:
+        print("no 2D keypoints: tracked from the images alone, from the ground truth's first "
+              "frame (the paper's setting); `eetrack detect SEQ` first, or --init auto, adds the "
+              "keypoint term, the recovery and the offline refinement (on a render 86 against 32 "
+              "mm: docs/commands.md)")
     lost = report.get("lost_frames") or []
     if lost:  # said here, not only in report.json
         print(f"lost the subject in {len(lost)} frame{'s' * (len(lost) > 1)} "
@@ -65,8 +70,11 @@ def _print_report(report: dict, out: Path) -> None:
 
 def cmd_synth(args) -> None:
     """``eetrack synth``: render a procedural or mocap-driven walk."""
+    from eetrack.synthetic.gait import STYLES
     from eetrack.synthetic.sequences import synthesize, synthesize_from_mocap
 
+    if args.style not in STYLES:
+        raise ValueError(f"--style {args.style}: not a gait style (one of {', '.join(STYLES)})")
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
     except ValueError:

@@ -10,6 +10,7 @@ docs/commands.md.
 from __future__ import annotations
 
 import argparse
+from importlib import metadata
 
 from eetrack.cli.arguments import Parser, count, fraction, positive, seed, threads, track_length
 from eetrack.cli.commands import (
@@ -31,7 +32,6 @@ from eetrack.cli.commands import (
     cmd_view,
 )
 from eetrack.inference.methods import METHODS
-from eetrack.synthetic.gait import STYLES
 
 __all__ = ["build_parser"]
 
@@ -168,9 +168,9 @@ def _add_demo_and_synth_commands(sub) -> None:
     p.add_argument("--distortion", action="store_true", help="HumanEva-like lens distortion")
     p.add_argument("--motion", help="drive the subject with a BVH mocap file")
     p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
-    p.add_argument("--style", choices=sorted(STYLES), default="walk",
-                   help="procedural gait style (default walk; stooped: slow, bent at the hips; "
-                        "brisk: fast long strides); not with --motion")
+    p.add_argument("--style", default="walk",  # checked by cmd_synth: no cv2 import here
+                   help="procedural gait style: walk (default), stooped (slow, bent at the "
+                        "hips) or brisk (fast long strides); not with --motion")
     p.set_defaults(func=cmd_synth)
 
 
@@ -206,7 +206,7 @@ def _add_tracking_commands(sub) -> None:
     _add_tracking_options(p)
     p.add_argument("--keypoints",
                    help="2D keypoints: a keypoints2d.npz or an OpenPose/Pose2Sim JSON folder "
-                        "(default: the sequence's keypoints2d.npz)")
+                        "(default: the sequence's keypoints2d.npz, else detected)")
     p.add_argument("--config", help="TOML configuration file (see docs/formats.md)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an earlier eetrack output folder (never a folder of other "
@@ -328,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true",
                         help="show the traceback of an error instead of one line")
+    parser.add_argument("--version", action="version",
+                        version=f"eetrack {metadata.version('eetrack')}")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_demo_and_synth_commands(sub)
     _add_training_commands(sub)
