@@ -410,3 +410,19 @@ def test_an_output_finds_its_sequence_from_any_folder(small_sequence, quick, tmp
     monkeypatch.chdir(tmp_path)
     tracked = load_output(out)
     assert tracked.sequence == small_sequence and "sequence.toml" in tracked.fps_source
+
+
+@pytest.mark.parametrize("saved", [False, True])
+def test_an_interrupted_run_says_whether_it_can_be_resumed(saved, small_sequence, tmp_path,
+                                                           monkeypatch, capsys):
+    def interrupted(sequence, config, frames, progress, keypoints, checkpoint):
+        if saved:
+            checkpoint.save({"frame": 3})
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(run, "track", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sequence(small_sequence, TrackConfig(), tmp_path / "out", figures=False)
+    err = capsys.readouterr().err
+    assert ("--resume continues it" in err) == saved
+    assert ("nothing to resume" in err) != saved

@@ -253,6 +253,10 @@ def _tracked(seq: SequenceFolder, config: TrackConfig, selected: range, given, s
         if progress and saving.path.is_file():
             print(f"the run's checkpoint is kept in {saving.path}: the same command with "
                   "--resume continues it", file=sys.stderr)
+        elif progress:
+            print(f"interrupted before the first checkpoint (one every {saving.every} frames): "
+                  "nothing to resume, the run starts again from its first frame",
+                  file=sys.stderr)
         raise
 
 
