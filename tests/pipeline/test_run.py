@@ -23,6 +23,7 @@ from eetrack.inference.tracker import TrackConfig, _model_masks
 from eetrack.io.keypoint_layouts import LAYOUTS
 from eetrack.io.keypoints import (
     KEYPOINTS_FILE,
+    KeypointError,
     Keypoints2D,
     detected_frames,
     load_keypoints,
@@ -34,6 +35,7 @@ from eetrack.io.sequence import SequenceError, SequenceFolder, body_shape_for
 from eetrack.observation.keypoints.detectors import detect_and_save
 from eetrack.pipeline import run
 from eetrack.pipeline.run import run_sequence
+from tests.simulated_keypoints import simulated_keypoints
 
 QUICK = "particles = 60\nlayers = 2\n[chamfer]\nedge_points = 30\n"
 RUN = ["--frames", "0:5", "--seed", "3", "--no-figures"]
@@ -426,3 +428,25 @@ def test_an_interrupted_run_says_whether_it_can_be_resumed(saved, small_sequence
     err = capsys.readouterr().err
     assert ("--resume continues it" in err) == saved
     assert ("nothing to resume" in err) != saved
+
+
+def test_json_keypoints_of_the_first_frames_serve_a_run_of_those_frames(
+        small_sequence, tmp_path, monkeypatch):
+    """A JSON folder ending before the sequence's last frame: the rest have no detection."""
+    with SequenceFolder.open(small_sequence) as seq:
+        full = simulated_keypoints(seq.cameras, seq.groundtruth.joints, np.random.default_rng(3))
+        first = dataclasses.replace(full, xy=full.xy[:12], confidence=full.confidence[:12])
+        monkeypatch.setattr(run, "read_openpose_folder", lambda path, names: first)
+        (tmp_path / "json").mkdir()
+        with pytest.warns(UserWarning, match="frames 12-23 have no keypoints"):
+            given = run.given_keypoints(tmp_path / "json", seq)
+    assert given.n_frames == 24
+    np.testing.assert_array_equal(given.xy[:12], full.xy[:12])
+    assert np.isnan(given.xy[12:]).all() and not given.confidence[12:].any()
+    with SequenceFolder.open(small_sequence) as seq:  # more frames than the sequence: refused
+        more = dataclasses.replace(full, xy=np.concatenate([full.xy, full.xy[:2]]),
+                                   confidence=np.concatenate([full.confidence,
+                                                              full.confidence[:2]]))
+        monkeypatch.setattr(run, "read_openpose_folder", lambda path, names: more)
+        with pytest.raises(KeypointError, match="26 frames, but the sequence has 24"):
+            run.given_keypoints(tmp_path / "json", seq)

@@ -25,11 +25,14 @@ cameras' own frames before its keypoints are shifted.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
+
+import numpy as np
 
 from eetrack.calibration.offsets import read_offsets
 from eetrack.config.configfile import to_dict
@@ -145,6 +148,23 @@ def _masks_beside(path: Path, sequence: SequenceFolder) -> None:
         warnings.warn(f"not used: {err}", stacklevel=3)
 
 
+def _to_the_end(keypoints: Keypoints2D, sequence: SequenceFolder, path: Path) -> Keypoints2D:
+    """JSON keypoints whose last files come before the sequence's last frame, completed.
+
+    The frames after them get no detection (NaN, confidence 0), with a warning: a JSON folder
+    of a trial's first frames serves a ``--frames`` run of those frames.
+    """
+    n, have = sequence.n_frames, keypoints.n_frames
+    if have >= n:
+        return keypoints
+    warnings.warn(f"{path}: JSON of frames 0-{have - 1}, the sequence has {n}: frames "
+                  f"{have}-{n - 1} have no keypoints", stacklevel=3)
+    pad = [(0, n - have)] + [(0, 0)] * (keypoints.confidence.ndim - 1)
+    return dataclasses.replace(keypoints, xy=np.pad(keypoints.xy, [*pad, (0, 0)],
+                                                    constant_values=np.nan),
+                               confidence=np.pad(keypoints.confidence, pad))
+
+
 def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoints2D | None:
     """Keypoints given for a run: a ``keypoints2d.npz`` or an OpenPose JSON folder, or None.
 
@@ -154,8 +174,8 @@ def given_keypoints(path: str | Path | None, sequence: SequenceFolder) -> Keypoi
     if path is None:
         return None
     path = Path(path)
-    keypoints = (read_openpose_folder(path, sequence.camera_names) if path.is_dir()
-                 else load_keypoints(path))
+    keypoints = (_to_the_end(read_openpose_folder(path, sequence.camera_names), sequence, path)
+                 if path.is_dir() else load_keypoints(path))
     found = sequence.fitting_keypoints(keypoints, path)
     if path.is_file():
         _masks_beside(path, sequence)
