@@ -699,10 +699,11 @@ def test_lost_frames_are_said_on_the_console(capsys, tmp_path):
     from eetrack.cli.commands import _print_report
 
     report = {"method": "apf", "frames": [0, 1, 2, 3], "seconds_per_frame": 0.1,
-              "likelihood_evaluations_per_frame": 10.0, "lost_frames": [2, 3]}
+              "likelihood_evaluations_per_frame": 10.0, "lost_frames": [2, 3],
+              "configuration": {"recovery": {"lost_mm": 60.0}}}
     _print_report(report, tmp_path)
     printed = capsys.readouterr().out
-    assert "lost the subject in 2 frames (2, 3)" in printed
+    assert "more than 60 mm from the triangulated keypoints in 2 frames (2, 3)" in printed
 
 
 def test_a_late_start_is_said_on_the_console(capsys, tmp_path):

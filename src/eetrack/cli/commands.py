@@ -47,10 +47,13 @@ def _print_report(report: dict, out: Path) -> None:
               "keypoint term, the recovery and the offline refinement (on a render 86 against 32 "
               "mm: docs/commands.md)")
     lost = report.get("lost_frames") or []
+    limit = report.get("configuration", {}).get("recovery", {}).get("lost_mm")
     if lost:  # said here, not only in report.json
-        print(f"lost the subject in {len(lost)} frame{'s' * (len(lost) > 1)} "
-              f"({', '.join(map(str, lost[:10]))}{' ...' if len(lost) > 10 else ''}): the filter "
-              "was restarted from the keypoints there; check those frames")
+        far = "far" if limit is None else f"more than {limit:g} mm"
+        print(f"the pose was {far} from the triangulated keypoints in "
+              f"{len(lost)} frame{'s' * (len(lost) > 1)} ({', '.join(map(str, lost[:10]))}"
+              f"{' ...' if len(lost) > 10 else ''}): part of the filter was restarted from them "
+              "there (with 2-3 cameras a few such frames are usual; many in a row: check them)")
     start, frames = (report.get("start") or {}).get("frame"), report["frames"]
     if start is not None and frames and start > frames[0]:
         last = frames[frames.index(start) - 1]
@@ -60,7 +63,6 @@ def _print_report(report: dict, out: Path) -> None:
     tracked = [f for f in frames if f != start]  # the frames with a disagreement entry
     first = next(((f, h) for f, h in zip(tracked, report.get("keypoint_disagreement_mm") or [],
                                          strict=False) if h is not None), None)
-    limit = report.get("configuration", {}).get("recovery", {}).get("lost_mm")
     if first is not None and limit is not None and first[1] > limit:
         print(f"the keypoints disagree with the tracked pose by {first[1]:.0f} mm at frame "
               f"{first[0]}, the first tracked after the start (more than [recovery] lost_mm = "

@@ -324,7 +324,7 @@ def _add_batch_command(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``eetrack`` command's parser: every command, its options and its ``func``."""
-    parser = Parser(prog="eetrack", description=__doc__,
+    parser = Parser(prog="eetrack", description=__doc__.replace("``", "`"),
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true",
                         help="show the traceback of an error instead of one line")
