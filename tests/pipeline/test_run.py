@@ -450,3 +450,19 @@ def test_json_keypoints_of_the_first_frames_serve_a_run_of_those_frames(
         monkeypatch.setattr(run, "read_openpose_folder", lambda path, names: more)
         with pytest.raises(KeypointError, match="26 frames, but the sequence has 24"):
             run.given_keypoints(tmp_path / "json", seq)
+
+
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_run_without_resume_says_it_replaces_an_interrupted_runs_checkpoint(resume, tmp_path,
+                                                                             capsys):
+    from types import SimpleNamespace
+
+    saving = SimpleNamespace(resume=resume, path=tmp_path / ".out.checkpoint",
+                             load=lambda: None)
+    run._say_resume(saving, progress=True)
+    assert capsys.readouterr().err.startswith("--resume: no checkpoint") == resume
+    saving.path.write_bytes(b"a checkpoint")
+    run._say_resume(saving, progress=True)
+    err = capsys.readouterr().err
+    assert ("replaces it" in err and "--resume" in err) != resume
+    assert ("resuming the interrupted run" in err) == resume

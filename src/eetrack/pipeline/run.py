@@ -281,8 +281,14 @@ def _tracked(seq: SequenceFolder, config: TrackConfig, selected: range, given, s
 
 
 def _say_resume(saving, progress: bool) -> None:
-    """With ``--resume`` and ``progress``: whether the run goes on from a checkpoint."""
-    if not (saving.resume and progress):
+    """With ``progress``: whether the run goes on from a checkpoint, or replaces one."""
+    if not progress:
+        return
+    if not saving.resume:
+        if os.path.lexists(saving.path):  # its first save replaces the interrupted run's
+            print(f"{saving.path}: the checkpoint of an interrupted run; this run starts from "
+                  "the first frame and replaces it (Ctrl-C and run again with --resume to "
+                  "continue it instead)", file=sys.stderr)
         return
     if os.path.lexists(saving.path):
         saving.load()  # refused in one line before anything is said about it
