@@ -48,26 +48,14 @@ def test_auto_start_lands_near_the_truth(small_sequence, keypoints):
     assert 0.9 * gt_stature(gt) < result.start["stature_m"] < 1.1 * gt_stature(gt)
 
 
-def _as_blazepose(keypoints):
-    """The same detections in BlazePose's layout (its 12 limb keypoints; no neck, no mid-hip)."""
-    names = LAYOUTS["blazepose_33"]
-    T, C, P = keypoints.xy.shape[:3]
-    xy, confidence = np.full((T, C, P, len(names), 2), np.nan), np.zeros((T, C, P, len(names)))
-    for joint, sources in JOINT_SOURCES["blazepose_33"].items():
-        if len(sources) == 1 and joint != "head":
-            k, own = names.index(sources[0]), keypoints.names.index(
-                JOINT_SOURCES[keypoints.layout][joint][0])
-            xy[..., k, :], confidence[..., k] = keypoints.xy[..., own, :], keypoints.confidence[
-                ..., own]
-    return Keypoints2D(xy, confidence, "blazepose_33", names, keypoints.camera_names,
-                       keypoints.detector)
-
-
 def test_the_hip_width_of_blazepose_keypoints_is_the_reference_bodys(small_sequence, keypoints):
     """BlazePose's hips are not the joint centres; other layouts' hips are measured."""
     with SequenceFolder.open(small_sequence) as seq:
+        blazepose = simulated_keypoints(seq.cameras, seq.groundtruth.joints,
+                                        np.random.default_rng(0), head=False,
+                                        layout="blazepose_33")
         own = track(seq, _config(init="auto"), range(0, 2), keypoints=keypoints)
-        blaze = track(seq, _config(init="auto"), range(0, 2), keypoints=_as_blazepose(keypoints))
+        blaze = track(seq, _config(init="auto"), range(0, 2), keypoints=blazepose)
     assert "hip_width" not in own.start["assumed_lengths"]
     assert "hip_width" in blaze.start["assumed_lengths"]
 
