@@ -1,13 +1,15 @@
 """The detector's segment lengths against the truth: where keypoints are not joint centres.
 
-    python benchmarks/keypoint_lengths.py [--out runs/compare_pose2sim] [--frames 30]
+    python benchmarks/keypoint_lengths.py [--out runs/compare_pose2sim] [--frames N]
 
 For every render with three or more cameras that ``benchmarks/compare_pose2sim.py`` made and
 detected (``OUT/sequences/*/keypoints2d.npz``: BlazePose), the keypoints are triangulated as
 ``eetrack track`` triangulates them (:func:`eetrack.observation.keypoints.people.
 triangulate_sequence`) and every segment's length, the median over the first ``--frames``
-frames (those an automatic start measures), is divided by the same median of the ground truth's
-joints. Prints one row per render and the means over the CMU walks and the procedural gaits:
+frames (default the start frames an automatic start measures, ``TrackConfig.start_frames``),
+is divided by the same median of the ground truth's
+joints. Prints one row per render and the means over the CMU walks and the procedural gaits
+(the kinds of :data:`compare_pose2sim.SEQUENCES`):
 a ratio below 1 is a segment the keypoints make short (BlazePose's hips sit inside the joint
 centres: ``eetrack.inference.start.KEYPOINT_WIDTHS``).
 """
@@ -20,7 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+import compare_pose2sim as cmp
 from eetrack.geometry.body import LENGTH_JOINTS, J
+from eetrack.inference.tracker import TrackConfig
 from eetrack.io.keypoints import to_joints15
 from eetrack.io.sequence import SequenceFolder
 from eetrack.observation.keypoints.people import triangulate_sequence
@@ -47,10 +51,14 @@ def length_ratios(folder: Path, frames: int) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("runs/compare_pose2sim"))
-    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--frames", type=int, default=TrackConfig().start_frames)
     args = parser.parse_args()
-    folders = [f for f in sorted((args.out / "sequences").glob("*"))
-               if (f / "keypoints2d.npz").is_file() and "_2cams" not in f.name]
+    kinds = {}  # render folder -> its cmp.SEQUENCES entry (the folder is NAME_<frames>f_<W>x<H>)
+    for folder in sorted((args.out / "sequences").glob("*")):
+        entry = cmp.SEQUENCES.get(folder.name.rsplit("_", 2)[0])
+        if entry is not None and entry[1] >= 3 and (folder / "keypoints2d.npz").is_file():
+            kinds[folder] = entry
+    folders = list(kinds)
     if not folders:
         raise SystemExit(f"{args.out}/sequences: no detected render with 3 or more cameras "
                          "(run benchmarks/compare_pose2sim.py first)")
@@ -60,7 +68,7 @@ def main() -> None:
     for folder in folders:
         rows[folder.name] = length_ratios(folder, args.frames)
         print(f"| {folder.name} | " + " | ".join(f"{v:.2f}" for v in rows[folder.name]) + " |")
-    procedural = np.array(["procedural" in n or n.startswith("st_") for n in rows])
+    procedural = np.array([not str(kinds[f][0]).endswith(".bvh") for f in folders])
     table = np.array(list(rows.values()))
     with warnings.catch_warnings():  # a segment no render of a kind saw: NaN
         warnings.simplefilter("ignore", RuntimeWarning)
