@@ -22,9 +22,9 @@ from eetrack.synthetic.subject import SubjectAppearance, body_ellipsoids
 SMALL = (160, 120)
 
 
-def _walk(seed: int, n_frames: int = 120, fps: float = 60.0):
+def _walk(seed: int, n_frames: int = 120, fps: float = 60.0, style: str = "walk"):
     rng = np.random.default_rng(seed)
-    params = GaitParameters.random(rng)
+    params = GaitParameters.random(rng).styled(style)
     poses, shape = walking_poses(params, n_frames, fps, rng)
     return params, poses, forward_kinematics(poses, shape)
 
@@ -108,10 +108,7 @@ def test_gait_styles_change_the_walk_and_keep_its_physics(seed):
     hip = DOF_INDEX["l_hip_flexion"]
     walks = {}
     for style in ("walk", "stooped", "brisk"):
-        rng = np.random.default_rng(seed)
-        params = GaitParameters.random(rng).styled(style)
-        poses, shape = walking_poses(params, 120, 60.0, rng)
-        joints = forward_kinematics(poses, shape)
+        params, poses, joints = _walk(seed, style=style)
         lo, hi = pose_limits()
         assert np.all(poses >= lo) and np.all(poses <= hi), style
         lower = joints[:, [J["l_ankle"], J["r_ankle"]], 2].min(axis=1)  # a foot on the floor
