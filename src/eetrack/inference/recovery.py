@@ -12,7 +12,10 @@ they cover, so they give both a health measure and a way back:
 - when it exceeds ``lost_mm`` the frame is marked lost, the ``reseed_fraction`` lightest pose
   particles restart at the keypoint solution (:func:`reseed`: the state fitted to the triangulated
   joints, the missing ones completed from the estimate) and the frame is filtered again; the
-  frames where this happened are listed in ``report.json``.
+  frames where this happened are listed in ``report.json``. The fitted root yaw lies in
+  (-pi, pi], the filter's is continuous (a subject walking round a circle turns past pi): the
+  restart's yaw is moved by whole turns to the heaviest particle's, or the weighted mean of the
+  two groups of particles would be the body turned round.
 
 A frame without keypoints (every camera black, the subject out of view) has no health measure: the
 filter coasts on its dynamics until the keypoints return.
@@ -25,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eetrack.config.configfile import check_fields
+from eetrack.geometry.body import DOF_INDEX
 
 __all__ = ["RecoveryConfig", "disagreement_mm", "reseed"]
 
@@ -82,6 +86,8 @@ def reseed(particles: np.ndarray, logw: np.ndarray, state: np.ndarray, fraction:
     particles : ndarray of shape (P, D)
     logw : ndarray of shape (P,)
     state : ndarray of shape (D,)
+        Its root yaw (entry ``DOF_INDEX["root_yaw"]`` of the pose and of the motion prior's
+        state) is moved by whole turns to the heaviest particle's.
     fraction : float
         Fraction of the particles that restart (at least one).
 
@@ -93,5 +99,9 @@ def reseed(particles: np.ndarray, logw: np.ndarray, state: np.ndarray, fraction:
     P = particles.shape[0]
     k = max(1, round(fraction * P))
     out = np.array(particles, dtype=np.float64)
+    state = np.array(state, dtype=np.float64)
+    yaw = DOF_INDEX["root_yaw"]
+    reference = out[int(np.argmax(logw)), yaw]
+    state[yaw] = reference + (state[yaw] - reference + np.pi) % (2 * np.pi) - np.pi
     out[np.argsort(logw, kind="stable")[:k]] = state
     return out, np.full(P, -np.log(P))
