@@ -1,7 +1,7 @@
 """eetrack against Pose2Sim 0.10.49 on the same 2D keypoints, scored against the ground truth.
 
     NUMBA_NUM_THREADS=1 python benchmarks/compare_pose2sim.py [--out runs/compare_pose2sim]
-        [--set tuning|heldout|final|fresh|yule|styles] [--sequences NAME ...] [--frames 50]
+        [--set tuning|heldout|final|fresh|yule|styles|runs] [--sequences NAME ...] [--frames 50]
         [--size 640x480] [--check] [--real] [--pose2sim-env runs/pose2sim_env]
         [--undistort auto|yes|no]
 
@@ -12,7 +12,8 @@ seeds of the same kinds, which the mirrored-view step of
 six more of :data:`FINAL`, looked at only once a default was fixed; ``fresh``, six of
 :data:`FRESH` made after the last choice of a default; ``yule``, six of :data:`YULE` made
 later still, three of them with two cameras; ``styles``, six of :data:`STYLED`, procedural
-gaits in the styles of :data:`eetrack.synthetic.gait.STYLES` (stooped, brisk); rendered once
+gaits in the styles of :data:`eetrack.synthetic.gait.STYLES` (stooped, brisk); ``runs``, six
+of :data:`RUNS`, procedural runs (the ``run`` style); rendered once
 by eetrack's renderer from the shared CMU mocap, ``../shared/data/mocap/cmu-walks``, or a
 procedural gait;
 the body, clothing and room vary with the seed; 2, 3 or 4 cameras; lens distortion or not):
@@ -160,13 +161,25 @@ STYLED = {
     "st_stooped_2cams": ("stooped", 2, 125, False),
     "st_brisk_2cams_distorted": ("brisk", 2, 126, True),
 }
+#: a seventh set, of the ``run`` style (a jog: fast limbs, the pelvis bouncing; ``--set runs``,
+#: made on 2026-12-25 after the styles set, before any default was changed on it)
+RUNS = {
+    "ru_run_3cams": ("run", 3, 141, False),
+    "ru_run_4cams_distorted": ("run", 4, 142, True),
+    "ru_run_4cams": ("run", 4, 143, False),
+    "ru_run_3cams_distorted": ("run", 3, 144, True),
+    "ru_run_2cams": ("run", 2, 145, False),
+    "ru_run_3cams_b": ("run", 3, 146, False),
+}
 SETS = {"tuning": tuple(SEQUENCES), "heldout": tuple(HELDOUT), "final": tuple(FINAL),
-        "fresh": tuple(FRESH), "yule": tuple(YULE), "styles": tuple(STYLED)}
+        "fresh": tuple(FRESH), "yule": tuple(YULE), "styles": tuple(STYLED),
+        "runs": tuple(RUNS)}
 SEQUENCES.update(HELDOUT)
 SEQUENCES.update(FINAL)
 SEQUENCES.update(FRESH)
 SEQUENCES.update(YULE)
 SEQUENCES.update(STYLED)
+SEQUENCES.update(RUNS)
 J = {name: j for j, name in enumerate(JOINT_NAMES)}
 #: the joints every system gives from BlazePose keypoints
 SCORED = tuple(j for j, name in enumerate(JOINT_NAMES) if name != "head")

@@ -105,9 +105,9 @@ def test_gait_styles_change_the_walk_and_keep_its_physics(seed):
     assert base.styled("walk") == base
     with pytest.raises(ValueError, match="stooped"):
         base.styled("moonwalk")
-    hip = DOF_INDEX["l_hip_flexion"]
-    walks = {}
-    for style in ("walk", "stooped", "brisk"):
+    hip, knee = DOF_INDEX["l_hip_flexion"], DOF_INDEX["l_knee_flexion"]
+    walks, bounce, knees = {}, {}, {}
+    for style in ("walk", "stooped", "brisk", "run"):
         params, poses, joints = _walk(seed, style=style)
         lo, hi = pose_limits()
         assert np.all(poses >= lo) and np.all(poses <= hi), style
@@ -116,6 +116,8 @@ def test_gait_styles_change_the_walk_and_keep_its_physics(seed):
         pelvis = joints[:, J["pelvis"], :2]
         speed = np.linalg.norm(np.diff(pelvis, axis=0), axis=1).sum() * 60.0 / 119
         walks[style] = (speed, np.degrees(poses[:, hip].mean()), params.cadence_steps_per_min)
+        bounce[style] = np.ptp(joints[:, J["pelvis"], 2])
+        knees[style] = np.degrees(poses[:, knee].max())
         for cam in default_cameras(3):  # the 50 frames a benchmark renders stay in view
             uv = cam.project(joints[:50].reshape(-1, 3))
             assert np.all((uv >= 0) & (uv < cam.size)), (style, cam.name)
@@ -123,6 +125,10 @@ def test_gait_styles_change_the_walk_and_keep_its_physics(seed):
     assert walks["stooped"][1] > walks["walk"][1] + 15
     assert walks["brisk"][0] > 1.5 * walks["walk"][0]  # faster, at a higher cadence
     assert walks["brisk"][2] > 1.2 * walks["walk"][2]
+    assert walks["run"][0] > 1.8 * walks["walk"][0]  # a jog: fast, high cadence, bouncing
+    assert walks["run"][2] > 1.25 * walks["walk"][2]
+    assert bounce["run"] > max(0.06, bounce["walk"] + 0.02)
+    assert knees["run"] > 95 and knees["run"] > knees["walk"] + 30
 
 
 # --------------------------------------------------------------------------------- cameras

@@ -170,7 +170,7 @@ def _add_demo_and_synth_commands(sub) -> None:
     p.add_argument("--joint-map", help="TOML joint map for BVH skeletons with unknown names")
     p.add_argument("--style", default="walk",  # checked by cmd_synth: no cv2 import here
                    help="procedural gait style: walk (default), stooped (slow, bent at the "
-                        "hips) or brisk (fast long strides); not with --motion")
+                        "hips), brisk (fast long strides) or run (a jog); not with --motion")
     p.set_defaults(func=cmd_synth)
 
 

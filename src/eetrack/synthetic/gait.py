@@ -45,7 +45,9 @@ ANKLE_HEIGHT_FRACTION = 0.045
 #: angles). ``stooped``: slow short steps, bent at the hips (mean hip flexion about 30
 #: degrees) with the trunk leaning forward and the stance knee bent (a stylised walk);
 #: ``brisk``: fast long strides, high swing knees, elbows bent and pumping, on a wider circle
-#: (towards a jog; a foot stays on the floor)
+#: (towards a jog; a foot stays on the floor); ``run``: a jog at about 2.5 m/s and 160 steps a
+#: minute, swing knees flexed past 100 degrees, elbows at about 90 degrees and the pelvis
+#: bouncing by about 7 cm (the lower foot leaves the floor around each heel strike)
 STYLES = {
     "walk": ({}, {}),
     "stooped": ({"speed_m_s": 0.6, "stride_length_m": 0.7},
@@ -54,6 +56,10 @@ STYLES = {
     "brisk": ({"speed_m_s": 1.7, "stride_length_m": 1.25, "arm_swing_rad": 1.8,
                "heel_lift_m": 2.0, "circle_radius_m": 1.3},
               {"knee_swing_rad": 22.0, "elbow_flexion_rad": 55.0, "trunk_lean_rad": 6.0}),
+    "run": ({"speed_m_s": 2.0, "stride_length_m": 1.4, "arm_swing_rad": 2.0,
+             "heel_lift_m": 5.0, "circle_radius_m": 1.3},
+            {"knee_stance_rad": 20.0, "knee_swing_rad": 45.0, "elbow_flexion_rad": 60.0,
+             "trunk_lean_rad": 8.0}),
 }
 
 #: Body proportions drawn per subject: factor on the reference length of each segment kind.
