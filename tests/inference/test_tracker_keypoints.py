@@ -135,17 +135,38 @@ def test_a_lost_subject_is_noticed_and_recovered(small_sequence, keypoints):
     assert _errors(moved, gt)[-3:].mean() < 80.0
 
 
-def _shift_first_frame(keypoints, cameras, gt):
-    """Keypoints whose frame 0 shows the subject 40 cm to the side (a wrong start)."""
+def test_a_limb_lost_alone_restarts_alone(small_sequence, keypoints):
+    """A start whose right arm is raised 20 cm (frame 0's keypoints) gets its arm back."""
+    raised = ("r_elbow", "r_wrist")
+    with SequenceFolder.open(small_sequence) as seq:
+        gt = seq.groundtruth
+        wrong = _shift_first_frame(keypoints, seq.cameras, gt, [0.0, 0.0, 0.2], raised)
+        runs = {on: track(seq, _config(init="auto", start_frames=4, recovery={"limbs": on}),
+                          range(0, 8), keypoints=wrong) for on in (True, False)}
+    arm = [JOINT_NAMES.index(j) for j in raised]
+    error = {on: joint_errors_mm(r.joints, gt.joints[r.frames])[:, arm].mean(axis=1)
+             for on, r in runs.items()}
+    assert runs[True].limb_restarted_frames and not runs[False].limb_restarted_frames
+    assert not runs[True].recovered_frames, "the whole body was restarted"
+    assert error[True][0] > 150.0  # the start took the raised arm
+    assert error[True][3:].mean() < 60.0
+    assert error[True][1:4].mean() < error[False][1:4].mean() - 30.0, error
+
+
+def _shift_first_frame(keypoints, cameras, gt, offset=(0.4, 0.0, 0.0), joints=JOINT_NAMES):
+    """Keypoints whose frame 0 shows ``joints`` moved by ``offset`` (a wrong start).
+
+    By default the whole subject 40 cm to the side.
+    """
     xy = keypoints.xy.copy()
     names = LAYOUTS[keypoints.layout]
     for j, joint in enumerate(JOINT_NAMES):
         sources = JOINT_SOURCES[keypoints.layout][joint]
-        if len(sources) != 1 or joint == "head":
+        if len(sources) != 1 or joint == "head" or joint not in joints:
             continue
         k = names.index(sources[0])
         for c, cam in enumerate(cameras):
-            xy[0, c, 0, k] = cam.project(gt.joints[0, j] + np.array([0.4, 0.0, 0.0]))
+            xy[0, c, 0, k] = cam.project(gt.joints[0, j] + np.asarray(offset))
     return Keypoints2D(xy, keypoints.confidence, keypoints.layout, keypoints.names,
                        keypoints.camera_names, keypoints.detector)
 

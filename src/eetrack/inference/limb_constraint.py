@@ -33,12 +33,14 @@ from eetrack.geometry.limbs import LIMB_JOINTS, LIMB_NAMES, limb_visibility
 from eetrack.inference.endeffector_config import LimbCouplingConfig
 from eetrack.inference.endeffectors import EndEffectorTracker, LimbEstimate
 from eetrack.inference.fusion import fuse_end_effectors, joint_spread
+from eetrack.motion.prior import MotionPrior
 from eetrack.observation.image.features import FrameFeatures
 from eetrack.observation.keypoints.keypoint_term import KeypointObservation
+from eetrack.observation.limbs.appearance import appearance_from_frame, load_appearance
 from eetrack.shapes import check_shape
 
-__all__ = ["EndEffectorLoop", "LimbFrame", "NoLimbFrame", "NoLimbLoop",
-           "kinematic_log_likelihood", "limb_weights"]
+__all__ = ["EndEffectorLoop", "LimbFrame", "NoLimbFrame", "NoLimbLoop", "kinematic_log_likelihood",
+           "limb_loop", "limb_weights"]
 
 
 def limb_weights(visibility: np.ndarray, full_views: float = 2.0) -> np.ndarray:
@@ -280,3 +282,27 @@ class NoLimbLoop:
     def result_fields(self) -> dict:
         """No ``ee`` fields of :class:`eetrack.inference.run_state.TrackResult`."""
         return {}
+
+
+def limb_loop(config, prior: MotionPrior | None, shape: BodyShape, cameras, fps: float,
+              rng: np.random.Generator, initial_joints: np.ndarray,
+              initial_images) -> EndEffectorLoop | NoLimbLoop:
+    """The limb filters of ``ee`` (:class:`NoLimbLoop` for the other methods).
+
+    ``config`` is the run's :class:`eetrack.inference.tracker.TrackConfig` (its ``method``,
+    ``appearance`` and ``endeffectors``).
+
+    Their dynamics (eq. 9) come from the motion prior where it has them; their eigen-templates
+    from ``config.appearance``.
+    """
+    if config.method != "ee":
+        return NoLimbLoop()
+    dynamics = (prior.limb_dynamics or None) if prior is not None else None
+    if config.appearance == "initial":
+        appearance = appearance_from_frame(initial_images, initial_joints, shape, cameras, rng)
+    else:
+        appearance = (None if config.appearance == "none"
+                      else load_appearance(config.appearance))
+    tracker = EndEffectorTracker(cameras, shape, fps, rng, config.endeffectors, dynamics,
+                                 appearance)
+    return EndEffectorLoop(tracker, shape, cameras, initial_joints)

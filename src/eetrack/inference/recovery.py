@@ -15,7 +15,17 @@ they cover, so they give both a health measure and a way back:
   frames where this happened are listed in ``report.json``. The fitted root yaw lies in
   (-pi, pi], the filter's is continuous (a subject walking round a circle turns past pi): the
   restart's yaw is moved by whole turns to the heaviest particle's, or the weighted mean of the
-  two groups of particles would be the body turned round.
+  two groups of particles would be the body turned round;
+- a limb can be lost alone (a detection glitch pulls an arm away and the filter stays there
+  while the keypoints are right again, the whole body's mean disagreement still under
+  ``lost_mm``): where a limb's elbow and wrist (knee and ankle) lie on average farther than
+  ``limb_mm`` from the triangulated ones (:func:`far_limbs`) in ``limb_frames`` consecutive
+  frames (:func:`limbs_to_restart`: a detection glitch of one frame is not followed), the
+  lightest particles restart that limb only (its shoulder's and elbow's, or hip's and knee's,
+  pose entries at the keypoint solution's; the rest of each particle is kept) and the frame is
+  filtered again. It needs the pose as the state (no motion prior) and ``limb_cameras``
+  cameras: with two, a limb's triangulation is as often its mirror image, which fits both
+  views as well.
 
 A frame without keypoints (every camera black, the subject out of view) has no health measure: the
 filter coasts on its dynamics until the keypoints return.
@@ -28,9 +38,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from eetrack.config.configfile import check_fields
-from eetrack.geometry.body import DOF_INDEX
+from eetrack.geometry.body import DOF_INDEX, J
 
-__all__ = ["RecoveryConfig", "disagreement_mm", "reseed"]
+__all__ = ["LIMBS", "RecoveryConfig", "disagreement_mm", "far_limbs", "limbs_to_restart",
+           "reseed"]
+
+#: the limbs that restart alone: name -> (the two joints that judge it, the pose entries that
+#: move them: the shoulder's and elbow's of an arm, the hip's and knee's of a leg)
+LIMBS = {
+    f"{side}_{limb}": (np.array([J[f"{side}_{a}"], J[f"{side}_{b}"]]),
+                       np.array([i for name, i in DOF_INDEX.items()
+                                 if name.startswith((f"{side}_{c}_", f"{side}_{d}_"))]))
+    for side in "lr"
+    for limb, (a, b, c, d) in {"arm": ("elbow", "wrist", "shoulder", "elbow"),
+                               "leg": ("knee", "ankle", "hip", "knee")}.items()
+}
 
 
 @dataclass(frozen=True)
@@ -47,15 +69,28 @@ class RecoveryConfig:
         Triangulated joints a frame needs to be judged (and to recover from).
     reseed_fraction : float
         Fraction of the pose particles that restart at the keypoint solution, in (0, 1].
+    limbs : bool
+        Also restart a limb lost alone (module docstring).
+    limb_mm : float
+        Mean disagreement of a limb's two joints above which it restarts.
+    limb_frames : int
+        Consecutive frames a limb must be that far before it restarts.
+    limb_cameras : int
+        Cameras a sequence needs for limbs to restart alone.
     """
 
     enabled: bool = True
     lost_mm: float = 60.0
     min_joints: int = 8
     reseed_fraction: float = 0.5
+    limbs: bool = True
+    limb_mm: float = 80.0
+    limb_frames: int = 2
+    limb_cameras: int = 3
 
     def __post_init__(self):
-        check_fields(self, positive=("lost_mm", "reseed_fraction"), counts=("min_joints",))
+        check_fields(self, positive=("lost_mm", "reseed_fraction", "limb_mm"),
+                     counts=("min_joints", "limb_frames", "limb_cameras"))
         if self.min_joints > 15:
             raise ValueError(f"min_joints must be in 1..15, got {self.min_joints}")
         if self.reseed_fraction > 1:
@@ -77,9 +112,47 @@ def disagreement_mm(joints: np.ndarray, triangulated: np.ndarray, min_joints: in
     return float(1000.0 * d.mean()) if d.size >= min_joints else float("nan")
 
 
-def reseed(particles: np.ndarray, logw: np.ndarray, state: np.ndarray, fraction: float
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """Restart the lightest particles at a state; weights become uniform.
+def far_limbs(joints: np.ndarray, triangulated: np.ndarray, limb_mm: float) -> tuple[str, ...]:
+    """The :data:`LIMBS` whose two joints lie farther than ``limb_mm`` (mean) from the keypoints.
+
+    Parameters
+    ----------
+    joints, triangulated : ndarray of shape (15, 3)
+        The tracker's joints and the triangulated ones (NaN where not triangulated: a limb
+        with a joint missing is not judged).
+    limb_mm : float
+    """
+    d = 1000.0 * np.linalg.norm(np.asarray(joints) - np.asarray(triangulated), axis=-1)
+    return tuple(name for name, (pair, _) in LIMBS.items()
+                 if np.isfinite(d[pair]).all() and d[pair].mean() > limb_mm)
+
+
+def limbs_to_restart(misses: dict, far: tuple[str, ...], frames: int
+                     ) -> tuple[dict, tuple[str, ...]]:
+    """The limbs far from the keypoints for ``frames`` consecutive frames.
+
+    Parameters
+    ----------
+    misses : dict of str to int
+        The previous frame's: for each limb then far, for how many consecutive frames.
+    far : tuple of str
+        This frame's far limbs (:func:`far_limbs`).
+    frames : int
+
+    Returns
+    -------
+    misses : dict of str to int
+        This frame's.
+    limbs : tuple of str
+        Those of ``far`` that have been far for ``frames`` frames or more.
+    """
+    misses = {name: misses.get(name, 0) + 1 for name in far}
+    return misses, tuple(name for name in far if misses[name] >= frames)
+
+
+def reseed(particles: np.ndarray, logw: np.ndarray, state: np.ndarray, fraction: float,
+           limbs: tuple[str, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Restart the lightest particles at a state, or only some limbs of it; weights become uniform.
 
     Parameters
     ----------
@@ -90,6 +163,9 @@ def reseed(particles: np.ndarray, logw: np.ndarray, state: np.ndarray, fraction:
         state) is moved by whole turns to the heaviest particle's.
     fraction : float
         Fraction of the particles that restart (at least one).
+    limbs : tuple of str, optional
+        :data:`LIMBS` names: only their pose entries restart (``state`` a 36-DOF pose), the
+        rest of each particle is kept. Empty: the whole state restarts.
 
     Returns
     -------
@@ -103,5 +179,10 @@ def reseed(particles: np.ndarray, logw: np.ndarray, state: np.ndarray, fraction:
     yaw = DOF_INDEX["root_yaw"]
     reference = out[int(np.argmax(logw)), yaw]
     state[yaw] = reference + (state[yaw] - reference + np.pi) % (2 * np.pi) - np.pi
-    out[np.argsort(logw, kind="stable")[:k]] = state
+    lightest = np.argsort(logw, kind="stable")[:k]
+    if limbs:
+        entries = np.concatenate([LIMBS[name][1] for name in limbs])
+        out[np.ix_(lightest, entries)] = state[entries]
+    else:
+        out[lightest] = state
     return out, np.full(P, -np.log(P))

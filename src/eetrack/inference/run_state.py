@@ -42,6 +42,11 @@ class RunState:
         checks it.
     recovered : list of int
         The frames where the filter was restarted from the keypoints.
+    limbs_restarted : list of int
+        The frames where only some limbs were (:mod:`eetrack.inference.recovery`).
+    limb_misses : dict of str to int
+        For each limb far from the keypoints in the last tracked frame, for how many
+        consecutive frames it has been (:func:`eetrack.inference.recovery.limbs_to_restart`).
     """
 
     particles: np.ndarray
@@ -54,6 +59,8 @@ class RunState:
     limb_evaluations: list = field(default_factory=list)
     health: list = field(default_factory=list)
     recovered: list = field(default_factory=list)
+    limbs_restarted: list = field(default_factory=list)
+    limb_misses: dict = field(default_factory=dict)
 
     @classmethod
     def at_start(cls, state: np.ndarray, joints: np.ndarray, particles: int) -> RunState:
@@ -82,7 +89,9 @@ class RunState:
         return RunState(self.particles, self.logw, backward.poses[:0:-1] + self.poses,
                         backward.joints[:0:-1] + self.joints, self.pose_joints,
                         joined("seconds"), joined("evaluations"), joined("limb_evaluations"),
-                        joined("health"), sorted(backward.recovered + self.recovered))
+                        joined("health"), sorted(backward.recovered + self.recovered),
+                        sorted(backward.limbs_restarted + self.limbs_restarted),
+                        self.limb_misses)
 
     def settled(self, again: RunState, start: int, frames: range) -> RunState:
         """The run with its first frames replaced by ``again``, a second pass back over them.
@@ -108,11 +117,15 @@ class RunState:
         for f, value in zip(range(n - 1, -1, -1), again.health, strict=False):
             if f != start:
                 health[entry[f]] = value
-        recovered = sorted([t for t in self.recovered if t not in frames[:n]] + again.recovered)
+        def replaced(name):
+            return sorted([t for t in getattr(self, name) if t not in frames[:n]]
+                          + getattr(again, name))
+
         return RunState(self.particles, self.logw, again.poses[:0:-1] + self.poses[n:],
                         again.joints[:0:-1] + self.joints[n:], self.pose_joints,
                         added("seconds"), added("evaluations"), added("limb_evaluations"),
-                        health, recovered)
+                        health, replaced("recovered"), replaced("limbs_restarted"),
+                        self.limb_misses)
 
     def to_checkpoint(self, rng: np.random.Generator, limbs) -> dict:
         """The mapping a checkpoint saves: every field, ``rng`` and the limb loop's state."""
@@ -166,6 +179,9 @@ class TrackResult:
         refine_trajectory`'s ``info``); None when it did not run.
     particles : int
         Pose particles per layer of the run (:meth:`TrackConfig.particles_for`).
+    recovered_frames, limb_restarted_frames : list of int
+        The frames where the filter, or only some limbs of it, restarted from the keypoints
+        (:mod:`eetrack.inference.recovery`).
     """
 
     frames: np.ndarray
@@ -183,6 +199,7 @@ class TrackResult:
     keypoints: dict | None = None
     health_mm: np.ndarray | None = None
     recovered_frames: list = field(default_factory=list)
+    limb_restarted_frames: list = field(default_factory=list)
     threads: int = 1
     refinement: dict | None = None
     particles: int = 0

@@ -40,8 +40,7 @@ from eetrack.geometry.projection import default_template, label_image, project_p
 from eetrack.inference import filters
 from eetrack.inference.checkpoint import Checkpoint
 from eetrack.inference.endeffector_config import EndEffectorConfig
-from eetrack.inference.endeffectors import EndEffectorTracker
-from eetrack.inference.limb_constraint import EndEffectorLoop, NoLimbLoop
+from eetrack.inference.limb_constraint import limb_loop
 from eetrack.inference.methods import (
     ANNEALED,
     DEFAULT_CONTOUR_DENSITY,
@@ -49,7 +48,13 @@ from eetrack.inference.methods import (
     KEYPOINT_PARTICLES,
     METHODS,
 )
-from eetrack.inference.recovery import RecoveryConfig, disagreement_mm, reseed
+from eetrack.inference.recovery import (
+    RecoveryConfig,
+    disagreement_mm,
+    far_limbs,
+    limbs_to_restart,
+    reseed,
+)
 from eetrack.inference.refine import RefineConfig, refine_trajectory
 from eetrack.inference.run_state import RunState, TrackResult
 from eetrack.inference.start import INIT_MODES, Start, complete_joints, first_rooted, measure_body
@@ -71,7 +76,6 @@ from eetrack.observation.keypoints.keypoint_term import (
     SubjectKeypoints,
     subject_keypoints,
 )
-from eetrack.observation.limbs.appearance import appearance_from_frame, load_appearance
 from eetrack.threads import tracking_threads
 
 __all__ = ["FramePosterior", "TrackConfig", "check_backend", "state_model", "track"]
@@ -438,6 +442,9 @@ class _FrameLoop:
                            config.silhouette.foreground_points * thin))
                        ) if self.coarse_layers else None
         self.recover = subject is not None and config.recovery.enabled
+        self.limbs_recover = (self.recover and config.recovery.limbs
+                              and isinstance(model, RandomWalk)  # the state is the pose
+                              and len(cameras) >= config.recovery.limb_cameras)
 
     def filter_step(self, particles: np.ndarray, logw: np.ndarray,
                     posterior: FramePosterior, coarse: FramePosterior | None = None
@@ -502,7 +509,7 @@ class _FrameLoop:
     def _recovered(self, t: int, state: RunState, step: filters.StepResult,
                    posterior: FramePosterior, coarse: FramePosterior | None = None
                    ) -> filters.StepResult:
-        """The step, or, where the subject is lost, the step again from a partly restarted filter.
+        """The step, or, where the subject or a limb is lost, the step again, partly restarted.
 
         :mod:`eetrack.inference.recovery`; appends the frame's disagreement to ``state.health``.
         """
@@ -510,12 +517,18 @@ class _FrameLoop:
         triangulated = subject.joints[subject.row(t)]
         estimate = model.joints(step.estimate[None])[0]
         h = disagreement_mm(estimate, triangulated, config.recovery.min_joints)
-        if h > config.recovery.lost_mm:  # lost: restart part of the filter, eq. (2) again
+        lost = h > config.recovery.lost_mm
+        far = () if lost or not self.limbs_recover else far_limbs(
+            estimate, triangulated, config.recovery.limb_mm)
+        state.limb_misses, limbs = limbs_to_restart(state.limb_misses, far,
+                                                    config.recovery.limb_frames)
+        if lost or limbs:  # restart part of the filter (or of some limbs), eq. (2) again
             target, _ = complete_joints(subject.joints, subject.row(t), self.shape, estimate)
             step = self.filter_step(*reseed(state.particles, state.logw,
                                             model.initial_state(target),
-                                            config.recovery.reseed_fraction), posterior, coarse)
-            state.recovered.append(t)
+                                            config.recovery.reseed_fraction, limbs),
+                                    posterior, coarse)
+            (state.recovered if lost else state.limbs_restarted).append(t)
         state.health.append(h)
         return step
 
@@ -536,8 +549,8 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
         rng = np.random.default_rng(config.seed)
         # the limb filters and their templates start at the measured pose, not at its projection
         # onto the pose model (a prior's subspace misses the limbs by centimetres)
-        limbs = _limb_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
-                           extractor.images(t0))
+        limbs = limb_loop(config, prior, shape, cameras, sequence.fps, rng, start.joints,
+                          extractor.images(t0))
         loop = _FrameLoop(config, model, shape, cameras, extractor, rng, limbs, subject)
         first = model.joints(x0[None])[0]
         # pose_joints: the pose filter's own estimate (joints[-1] may be fused)
@@ -571,27 +584,9 @@ def _track(sequence, config: TrackConfig, frames: range, progress: bool,
                            start={**start.report(), "settled_frames": int(settle)},
                            keypoints=None if subject is None else subject.report(),
                            health_mm=np.array(state.health) if loop.recover else None,
-                           recovered_frames=state.recovered, threads=numba.get_num_threads(),
+                           recovered_frames=state.recovered,
+                           limb_restarted_frames=state.limbs_restarted,
+                           threads=numba.get_num_threads(),
                            particles=loop.particles,
                            **limbs.result_fields())
 
-
-def _limb_loop(config: TrackConfig, prior: MotionPrior | None, shape: BodyShape,
-                       cameras, fps: float, rng: np.random.Generator,
-                       initial_joints: np.ndarray, initial_images) -> EndEffectorLoop | NoLimbLoop:
-    """The limb filters of ``ee`` (:class:`NoLimbLoop` for the other methods).
-
-    Their dynamics (eq. 9) come from the motion prior where it has them; their eigen-templates
-    from ``config.appearance``.
-    """
-    if config.method != "ee":
-        return NoLimbLoop()
-    dynamics = (prior.limb_dynamics or None) if prior is not None else None
-    if config.appearance == "initial":
-        appearance = appearance_from_frame(initial_images, initial_joints, shape, cameras, rng)
-    else:
-        appearance = (None if config.appearance == "none"
-                      else load_appearance(config.appearance))
-    tracker = EndEffectorTracker(cameras, shape, fps, rng, config.endeffectors, dynamics,
-                                 appearance)
-    return EndEffectorLoop(tracker, shape, cameras, initial_joints)

@@ -249,6 +249,7 @@ def write_files(out: Path, sequence, config: TrackConfig, result: TrackResult,
         "start": result.start,
         "keypoints": result.keypoints,
         "lost_frames": [int(f) for f in result.recovered_frames],
+        "limb_restarted_frames": [int(f) for f in result.limb_restarted_frames],
     }
     if getattr(sequence, "time_offsets", None):  # eetrack track --offsets
         covered = sequence.covered_frames
