@@ -178,7 +178,7 @@ def reseed(particles: np.ndarray, logw: np.ndarray, state: np.ndarray, fraction:
     state = np.array(state, dtype=np.float64)
     yaw = DOF_INDEX["root_yaw"]
     reference = out[int(np.argmax(logw)), yaw]
-    state[yaw] = reference + (state[yaw] - reference + np.pi) % (2 * np.pi) - np.pi
+    state[yaw] -= 2 * np.pi * np.round((state[yaw] - reference) / (2 * np.pi))  # whole turns
     lightest = np.argsort(logw, kind="stable")[:k]
     if limbs:
         entries = np.concatenate([LIMBS[name][1] for name in limbs])
