@@ -61,6 +61,9 @@ def test_two_people_are_tracked_with_their_identities(scene, tmp_path, capsys):
         assert np.flatnonzero(tracked).tolist() == list(range(first, last + 1))
         one = np.load(tmp_path / "out" / person["folder"] / "joints.npz")  # a one-person run
         np.testing.assert_array_equal(one["joints"], joints[first:last + 1])
+        own = json.loads((tmp_path / "out" / person["folder"] / "report.json").read_text())
+        for restarts in ("lost_frames", "limb_restarted_frames"):
+            assert person[restarts] == own[restarts]
     scores = report["scores"]
     assert sorted(s["truth_id"] for s in scores) == [0, 1]
     for s in scores:

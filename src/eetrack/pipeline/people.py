@@ -230,7 +230,8 @@ def _person_entry(person: PersonTrack, run: TrackResult | None, frames: np.ndarr
         entry.update({"folder": f"person_{person.id}",
                       "tracked_frames": [int(run.frames[0]), int(run.frames[-1])],
                       "seconds_per_frame": float(np.mean(run.seconds_per_frame)),
-                      "lost_frames": [int(f) for f in run.recovered_frames]})
+                      "lost_frames": [int(f) for f in run.recovered_frames],
+                      "limb_restarted_frames": [int(f) for f in run.limb_restarted_frames]})
     return entry
 
 
