@@ -53,7 +53,7 @@ def test_a_limb_far_from_the_keypoints_is_found():
     joints = triangulated.copy()
     joints[[J["r_elbow"], J["r_wrist"]]] += [0.0, 0.0, 0.15]  # the right arm 15 cm up
     joints[J["l_ankle"]] += [0.05, 0.0, 0.0]  # a foot 5 cm off: within the limit
-    assert far_limbs(joints, triangulated, 100.0) == ("r_arm",)
+    assert far_limbs(joints, triangulated, 100.0) == ("r_forearm",)
     assert far_limbs(joints, triangulated, 200.0) == ()
     triangulated[J["r_wrist"]] = np.nan  # a limb with a joint not triangulated is not judged
     assert far_limbs(joints, triangulated, 100.0) == ()
@@ -62,10 +62,10 @@ def test_a_limb_far_from_the_keypoints_is_found():
 def test_a_limb_restart_changes_only_that_limbs_pose_entries():
     particles, logw = _filter(0.3)
     state = np.full(N_DOF, 0.7)
-    out, new_logw = reseed(particles, logw, state, 0.25, ("r_arm",))
+    out, new_logw = reseed(particles, logw, state, 0.25, ("r_forearm",))
     lightest = np.argsort(logw)[:10]
     arm = [i for name, i in DOF_INDEX.items() if name.startswith(("r_shoulder_", "r_elbow_"))]
-    assert set(LIMBS["r_arm"][1]) == set(arm)
+    assert set(LIMBS["r_forearm"][1]) == set(arm)
     expected = particles.copy()
     expected[np.ix_(lightest, arm)] = 0.7
     np.testing.assert_array_equal(out, expected)
@@ -73,10 +73,10 @@ def test_a_limb_restart_changes_only_that_limbs_pose_entries():
 
 
 def test_a_limb_restarts_after_the_frames_it_has_been_far():
-    misses, limbs = limbs_to_restart({}, ("r_arm", "l_leg"), 2)
-    assert misses == {"r_arm": 1, "l_leg": 1} and limbs == ()  # a glitch of one frame
-    misses, limbs = limbs_to_restart(misses, ("r_arm",), 2)
-    assert misses == {"r_arm": 2} and limbs == ("r_arm",)
-    misses, limbs = limbs_to_restart(misses, ("l_leg",), 2)  # the leg's count started again
-    assert misses == {"l_leg": 1} and limbs == ()
-    assert limbs_to_restart({}, ("r_arm",), 1)[1] == ("r_arm",)
+    misses, limbs = limbs_to_restart({}, ("r_forearm", "l_shin"), 2)
+    assert misses == {"r_forearm": 1, "l_shin": 1} and limbs == ()  # a glitch of one frame
+    misses, limbs = limbs_to_restart(misses, ("r_forearm",), 2)
+    assert misses == {"r_forearm": 2} and limbs == ("r_forearm",)
+    misses, limbs = limbs_to_restart(misses, ("l_shin",), 2)  # the leg's count started again
+    assert misses == {"l_shin": 1} and limbs == ()
+    assert limbs_to_restart({}, ("r_forearm",), 1)[1] == ("r_forearm",)

@@ -38,21 +38,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from eetrack.config.configfile import check_fields
-from eetrack.geometry.body import DOF_INDEX, J
+from eetrack.geometry.body import DOF_INDEX, DOFS, JOINT_NAMES, N_ROOT, PART_JOINTS
+from eetrack.geometry.limbs import LIMB_JOINTS, LIMB_NAMES, LIMB_PARENT_INDEX
 
 __all__ = ["LIMBS", "RecoveryConfig", "disagreement_mm", "far_limbs", "limbs_to_restart",
            "reseed"]
 
-#: the limbs that restart alone: name -> (the two joints that judge it, the pose entries that
-#: move them: the shoulder's and elbow's of an arm, the hip's and knee's of a leg)
-LIMBS = {
-    f"{side}_{limb}": (np.array([J[f"{side}_{a}"], J[f"{side}_{b}"]]),
-                       np.array([i for name, i in DOF_INDEX.items()
-                                 if name.startswith((f"{side}_{c}_", f"{side}_{d}_"))]))
-    for side in "lr"
-    for limb, (a, b, c, d) in {"arm": ("elbow", "wrist", "shoulder", "elbow"),
-                               "leg": ("knee", "ankle", "hip", "knee")}.items()
-}
+
+def _moving_entries(limb: int) -> np.ndarray:
+    """Pose entries of the rotations that move limb ``limb``'s joints: its parent's and its own."""
+    rotations = {JOINT_NAMES[PART_JOINTS[LIMB_PARENT_INDEX[limb], 0]],
+                 JOINT_NAMES[LIMB_JOINTS[limb, 0]]}
+    return np.array([N_ROOT + i for i, dof in enumerate(DOFS) if dof[1] in rotations])
+
+
+#: the limbs that restart alone, those of ``ee``'s limb filters (:data:`eetrack.geometry.limbs.
+#: LIMB_NAMES`: forearms and shins): name -> (the two joints that judge it, elbow and wrist or
+#: knee and ankle; the pose entries that move them, the shoulder's and elbow's or the hip's
+#: and knee's)
+LIMBS = {name: (LIMB_JOINTS[i], _moving_entries(i)) for i, name in enumerate(LIMB_NAMES)}
 
 
 @dataclass(frozen=True)
